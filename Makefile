@@ -1,0 +1,37 @@
+# Two commands do all the set-up on a fresh machine with only python3 and make:
+#   make demo   - the main job (creates .venv and installs Raptor when missing)
+#   make test   - the test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test test-all lint bench plan clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/raptor demo
+
+plan: $(STAMP)
+	$(BIN)/raptor plan --bed 4x2 --model true --evaluate --out out/plan.json --plots out/
+
+test: $(STAMP)
+	$(BIN)/ruff check raptor drivers tests tools
+	$(BIN)/python -m pytest -m "not browser" -q
+
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check raptor drivers tests tools
+
+bench: $(STAMP)
+	$(BIN)/python -m tools.bench
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .ruff_cache

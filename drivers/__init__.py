@@ -1,0 +1,1 @@
+"""Device protocols (RoboClaw, Marvelmind) and the transport seam. Never imports ``raptor``."""

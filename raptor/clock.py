@@ -1,0 +1,127 @@
+"""Time for the whole process comes from the asyncio event loop.
+
+Every part of Raptor — drivers, control loop, estimator, mission, recorder — reads time with
+``asyncio.get_running_loop().time()`` and waits with ``asyncio.sleep`` / ``asyncio.timeout``. So
+the clock is injected by choosing the event loop, and nothing has to thread a clock object
+through its constructors:
+
+* ``real``: the ordinary loop; ``loop.time()`` is ``time.monotonic()``.
+* ``scaled`` (factor K): loop time runs K times faster than the wall clock. The simulator and the
+  runtime use the same K, so a two-minute mission can run in seconds with every timeout, serial
+  timeout and control period scaled alike. Implemented by a selector whose waits are divided by K.
+* ``virtual``: loop time only moves when every task is waiting; it then jumps straight to the next
+  timer. Replay runs on it, deterministically and as fast as the CPU allows. Real file
+  descriptors still work (they are polled without blocking first), but a virtual loop is meant
+  for in-memory transports.
+
+``run(main, clock)`` runs a coroutine on the chosen loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import selectors
+import time
+from collections.abc import Coroutine
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ClockKind(enum.Enum):
+    REAL = "real"
+    SCALED = "scaled"
+    VIRTUAL = "virtual"
+
+
+@dataclass(frozen=True)
+class ClockSpec:
+    """Which clock a process runs on. ``speed`` is the factor K of a scaled clock."""
+
+    kind: ClockKind = ClockKind.REAL
+    speed: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (self.speed > 0.0 and self.speed < 1e6):
+            raise ValueError(f"clock speed must be in (0, 1e6), got {self.speed!r}")
+
+    @classmethod
+    def from_speed(cls, speed: float) -> ClockSpec:
+        """Real time for K == 1, a scaled clock otherwise."""
+        return cls(ClockKind.REAL if speed == 1.0 else ClockKind.SCALED, float(speed))
+
+
+class _ScaledSelector(selectors.DefaultSelector):
+    """Waits 1/K of the loop's requested timeout, because loop time runs K times faster."""
+
+    def __init__(self, speed: float) -> None:
+        super().__init__()
+        self._speed = speed
+
+    def select(self, timeout: float | None = None):  # type: ignore[override]
+        if timeout is not None and timeout > 0:
+            timeout = timeout / self._speed
+        return super().select(timeout)
+
+
+class ScaledEventLoop(asyncio.SelectorEventLoop):
+    """An event loop whose ``time()`` runs ``speed`` times faster than ``time.monotonic()``."""
+
+    def __init__(self, speed: float) -> None:
+        super().__init__(_ScaledSelector(speed))
+        self.speed = speed
+        self._origin_real = time.monotonic()
+
+    def time(self) -> float:
+        return self._origin_real + (time.monotonic() - self._origin_real) * self.speed
+
+
+class _VirtualSelector(selectors.DefaultSelector):
+    """Never blocks on a timeout: it advances the virtual clock by it instead."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.now = 0.0
+
+    def select(self, timeout: float | None = None):  # type: ignore[override]
+        ready = super().select(0)
+        if ready or timeout == 0:
+            return ready
+        if timeout is None:
+            return super().select(None)
+        self.now += timeout
+        return []
+
+
+class VirtualEventLoop(asyncio.SelectorEventLoop):
+    """An event loop on virtual time, starting at ``start_s``; see the module docstring."""
+
+    def __init__(self, start_s: float = 0.0) -> None:
+        self._virtual = _VirtualSelector()
+        self._virtual.now = start_s
+        super().__init__(self._virtual)
+
+    def time(self) -> float:
+        return self._virtual.now
+
+
+def new_event_loop(spec: ClockSpec) -> asyncio.AbstractEventLoop:
+    if spec.kind is ClockKind.VIRTUAL:
+        return VirtualEventLoop()
+    if spec.kind is ClockKind.SCALED:
+        return ScaledEventLoop(spec.speed)
+    return asyncio.new_event_loop()
+
+
+def run(main: Coroutine[Any, Any, T], spec: ClockSpec | None = None) -> T:
+    """Run ``main`` to completion on an event loop with the given clock."""
+    spec = spec or ClockSpec()
+    with asyncio.Runner(loop_factory=lambda: new_event_loop(spec)) as runner:
+        return runner.run(main)
+
+
+def now_s() -> float:
+    """The running loop's time: the one clock every part of the runtime reads."""
+    return asyncio.get_running_loop().time()
