@@ -1,0 +1,1 @@
+"""The simulated robot: the physical plant shared by the simulated devices, `raptor sim`, demo."""
