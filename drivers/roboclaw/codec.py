@@ -1,0 +1,606 @@
+"""RoboClaw packet-serial codec: bytes to typed frames and back, no I/O (sans-I/O).
+
+The client (host side) and the simulator (device side) share this module, so both speak exactly
+the same protocol (``docs/roboclaw.md``, ``shared/reference/roboclaw-protocol.md``):
+
+* write request ``addr cmd data… crc_hi crc_lo`` → reply ``FF``;
+* read request ``addr cmd`` (no CRC) → reply ``data… crc_hi crc_lo`` with the CRC over
+  ``addr cmd data…``;
+* CRC-16/XMODEM (``binascii.crc_hqx(data, 0)``), every integer big-endian.
+
+:data:`COMMANDS` is the one table of layouts. Host side: :func:`encode_request` and
+:class:`ReplyDecoder`. Device side: :class:`RequestParser` and :func:`encode_reply`.
+"""
+
+from __future__ import annotations
+
+import binascii
+import enum
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from drivers.roboclaw.errors import AckError, CrcError, FrameError, InvalidArgument
+
+ACK = 0xFF
+ADDRESS_MIN = 0x80
+ADDRESS_MAX = 0x87
+FIRMWARE_MAX_TEXT = 48
+PACKET_TIMEOUT_S = 0.010
+FIXED_POINT = 65536
+
+
+def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
+    """CRC-16/XMODEM (poly 0x1021, init 0, no reflection, no final XOR)."""
+    return binascii.crc_hqx(data, crc)
+
+
+def with_crc(frame: bytes) -> bytes:
+    return frame + crc16(frame).to_bytes(2, "big")
+
+
+class Cmd(enum.IntEnum):
+    DRIVE_FORWARD_M1 = 0
+    DRIVE_BACKWARD_M1 = 1
+    DRIVE_FORWARD_M2 = 4
+    DRIVE_BACKWARD_M2 = 5
+    SET_SERIAL_TIMEOUT = 14
+    READ_SERIAL_TIMEOUT = 15
+    READ_ENCODER_M1 = 16
+    READ_ENCODER_M2 = 17
+    READ_SPEED_M1 = 18
+    READ_SPEED_M2 = 19
+    RESET_ENCODERS = 20
+    READ_FIRMWARE = 21
+    SET_ENCODER_M1 = 22
+    SET_ENCODER_M2 = 23
+    READ_MAIN_BATTERY = 24
+    READ_LOGIC_BATTERY = 25
+    SET_VELOCITY_PID_M1 = 28
+    SET_VELOCITY_PID_M2 = 29
+    READ_RAW_SPEED_M1 = 30
+    READ_RAW_SPEED_M2 = 31
+    DUTY_M1 = 32
+    DUTY_M2 = 33
+    DUTY_M1M2 = 34
+    SPEED_M1 = 35
+    SPEED_M2 = 36
+    SPEED_M1M2 = 37
+    SPEED_ACCEL_M1 = 38
+    SPEED_ACCEL_M2 = 39
+    SPEED_ACCEL_M1M2 = 40
+    BUFFERED_SPEED_DIST_M1 = 41
+    BUFFERED_SPEED_DIST_M2 = 42
+    BUFFERED_SPEED_DIST_M1M2 = 43
+    BUFFERED_SPEED_ACCEL_DIST_M1 = 44
+    BUFFERED_SPEED_ACCEL_DIST_M2 = 45
+    BUFFERED_SPEED_ACCEL_DIST_M1M2 = 46
+    READ_BUFFER_LENGTH = 47
+    READ_PWMS = 48
+    READ_CURRENTS = 49
+    DUTY_ACCEL_M1 = 52
+    DUTY_ACCEL_M2 = 53
+    READ_VELOCITY_PID_M1 = 55
+    READ_VELOCITY_PID_M2 = 56
+    READ_ENCODERS = 78
+    READ_ISPEEDS = 79
+    READ_TEMPERATURE = 82
+    READ_TEMPERATURE_2 = 83
+    READ_STATUS = 90
+    READ_AVERAGE_SPEEDS = 108
+
+
+# --- typed results -------------------------------------------------------------------------
+
+
+class EncoderFlag(enum.Flag, boundary=enum.KEEP):
+    """Status byte of commands 16/17 (bits 3–7 reserved, kept raw)."""
+
+    UNDERFLOW = 0x01
+    BACKWARD = 0x02
+    OVERFLOW = 0x04
+
+
+class StatusFlag(enum.Flag, boundary=enum.KEEP):
+    """Command 90, current firmware (4-byte reply): errors low 16 bits, warnings high 16."""
+
+    E_STOP = 0x00000001
+    TEMPERATURE_ERROR = 0x00000002
+    TEMPERATURE2_ERROR = 0x00000004
+    MAIN_VOLTAGE_HIGH_ERROR = 0x00000008
+    LOGIC_VOLTAGE_HIGH_ERROR = 0x00000010
+    LOGIC_VOLTAGE_LOW_ERROR = 0x00000020
+    M1_DRIVER_FAULT = 0x00000040
+    M2_DRIVER_FAULT = 0x00000080
+    M1_SPEED_ERROR = 0x00000100
+    M2_SPEED_ERROR = 0x00000200
+    M1_POSITION_ERROR = 0x00000400
+    M2_POSITION_ERROR = 0x00000800
+    M1_CURRENT_ERROR = 0x00001000
+    M2_CURRENT_ERROR = 0x00002000
+    M1_OVER_CURRENT_WARNING = 0x00010000
+    M2_OVER_CURRENT_WARNING = 0x00020000
+    MAIN_VOLTAGE_HIGH_WARNING = 0x00040000
+    MAIN_VOLTAGE_LOW_WARNING = 0x00080000
+    TEMPERATURE_WARNING = 0x00100000
+    TEMPERATURE2_WARNING = 0x00200000
+    S4_TRIGGERED = 0x00400000
+    S5_TRIGGERED = 0x00800000
+    SPEED_ERROR_LIMIT_WARNING = 0x01000000
+    POSITION_ERROR_LIMIT_WARNING = 0x02000000
+
+
+class LegacyStatusFlag(enum.Flag, boundary=enum.KEEP):
+    """Command 90, old firmware (2-byte reply), Ion Motion Control layout."""
+
+    M1_OVER_CURRENT_WARNING = 0x0001
+    M2_OVER_CURRENT_WARNING = 0x0002
+    E_STOP = 0x0004
+    TEMPERATURE_ERROR = 0x0008
+    TEMPERATURE2_ERROR = 0x0010
+    MAIN_BATTERY_HIGH_ERROR = 0x0020
+    LOGIC_BATTERY_HIGH_ERROR = 0x0040
+    LOGIC_BATTERY_LOW_ERROR = 0x0080
+    M1_DRIVER_FAULT = 0x0100
+    M2_DRIVER_FAULT = 0x0200
+    MAIN_BATTERY_HIGH_WARNING = 0x0400
+    MAIN_BATTERY_LOW_WARNING = 0x0800
+    TEMPERATURE_WARNING = 0x1000
+    TEMPERATURE2_WARNING = 0x2000
+    M1_HOME = 0x4000
+    M2_HOME = 0x8000
+
+
+_LEGACY_ERRORS = 0x03F8
+_LEGACY_OVER_CURRENT = 0x0003
+_OVER_CURRENT = 0x00033000
+
+
+@dataclass(frozen=True)
+class Status:
+    """The status word; ``flags`` is in the layout of the firmware that sent it (``legacy``)."""
+
+    flags: StatusFlag | LegacyStatusFlag
+    raw: int
+    legacy: bool = False
+
+    @property
+    def estop(self) -> bool:
+        return bool(self.raw & (0x0004 if self.legacy else 0x0001))
+
+    @property
+    def fault(self) -> bool:
+        """Any error bit (not warnings): the controller is not driving as commanded."""
+        return bool(self.raw & (_LEGACY_ERRORS if self.legacy else 0xFFFF))
+
+    @property
+    def over_current(self) -> bool:
+        return bool(self.raw & (_LEGACY_OVER_CURRENT if self.legacy else _OVER_CURRENT))
+
+    @classmethod
+    def from_raw(cls, raw: int, legacy: bool = False) -> Status:
+        return cls(LegacyStatusFlag(raw) if legacy else StatusFlag(raw), raw, legacy)
+
+
+@dataclass(frozen=True)
+class Encoders:
+    m1_counts: int
+    m2_counts: int
+
+
+@dataclass(frozen=True)
+class EncoderReading:
+    counts: int
+    flags: EncoderFlag
+
+
+@dataclass(frozen=True)
+class SpeedReading:
+    """18/19/30/31: signed counts/s plus the direction byte (1 = backward)."""
+
+    qpps: int
+    backward: bool
+
+
+@dataclass(frozen=True)
+class Speeds:
+    m1_qpps: int
+    m2_qpps: int
+
+
+@dataclass(frozen=True)
+class Currents:
+    m1_a: float
+    m2_a: float
+
+
+@dataclass(frozen=True)
+class Pwms:
+    m1_fraction: float
+    m2_fraction: float
+
+
+@dataclass(frozen=True)
+class BufferLengths:
+    """47: queued buffered commands per motor; 0x80 means idle (queue empty, last move done)."""
+
+    m1: int
+    m2: int
+
+    IDLE = 0x80
+
+    @property
+    def idle(self) -> bool:
+        return self.m1 == self.IDLE and self.m2 == self.IDLE
+
+
+@dataclass(frozen=True)
+class VelocityPid:
+    """Velocity PID gains (16.16 fixed point on the wire) and the QPPS at 100 % duty."""
+
+    p: float
+    i: float
+    d: float
+    qpps: int
+
+
+def to_fixed(gain: float) -> int:
+    value = round(gain * FIXED_POINT)
+    if not 0 <= value <= 0xFFFFFFFF:
+        raise InvalidArgument(f"PID gain {gain} outside 0..65535.99998")
+    return value
+
+
+# --- the command table ---------------------------------------------------------------------
+
+
+class Kind(enum.Enum):
+    READ = "read"
+    WRITE = "write"
+
+
+@dataclass(frozen=True)
+class CommandSpec:
+    """Layout of one command: request data (writes) or reply data (reads), big-endian."""
+
+    cmd: Cmd
+    kind: Kind
+    request: struct.Struct
+    reply: struct.Struct
+    decode: Callable[[tuple[Any, ...]], Any] | None = None
+    variable: bool = False
+
+    @property
+    def request_len(self) -> int:
+        """Bytes on the wire after addr+cmd: data and CRC for writes, nothing for reads."""
+        return self.request.size + 2 if self.kind is Kind.WRITE else 0
+
+    @property
+    def reply_len(self) -> int:
+        """Fixed reply length including CRC; the ack for writes; maximum for the firmware."""
+        if self.kind is Kind.WRITE:
+            return 1
+        if self.variable:
+            return FIRMWARE_MAX_TEXT + 1 + 2
+        return self.reply.size + 2
+
+
+_NONE = struct.Struct(">")
+
+
+def _w(cmd: Cmd, fmt: str) -> CommandSpec:
+    return CommandSpec(cmd, Kind.WRITE, struct.Struct(">" + fmt), _NONE)
+
+
+def _r(cmd: Cmd, fmt: str, decode: Callable[[tuple[Any, ...]], Any]) -> CommandSpec:
+    return CommandSpec(cmd, Kind.READ, _NONE, struct.Struct(">" + fmt), decode)
+
+
+def _speed_reading(v: tuple[int, int]) -> SpeedReading:
+    return SpeedReading(v[0], v[1] != 0)
+
+
+_SPECS = [
+    _w(Cmd.DRIVE_FORWARD_M1, "B"),
+    _w(Cmd.DRIVE_BACKWARD_M1, "B"),
+    _w(Cmd.DRIVE_FORWARD_M2, "B"),
+    _w(Cmd.DRIVE_BACKWARD_M2, "B"),
+    _w(Cmd.SET_SERIAL_TIMEOUT, "B"),
+    _r(Cmd.READ_SERIAL_TIMEOUT, "B", lambda v: v[0] / 10.0),
+    _r(Cmd.READ_ENCODER_M1, "iB", lambda v: EncoderReading(v[0], EncoderFlag(v[1]))),
+    _r(Cmd.READ_ENCODER_M2, "iB", lambda v: EncoderReading(v[0], EncoderFlag(v[1]))),
+    _r(Cmd.READ_SPEED_M1, "iB", _speed_reading),
+    _r(Cmd.READ_SPEED_M2, "iB", _speed_reading),
+    _w(Cmd.RESET_ENCODERS, ""),
+    CommandSpec(Cmd.READ_FIRMWARE, Kind.READ, _NONE, _NONE, None, variable=True),
+    _w(Cmd.SET_ENCODER_M1, "I"),
+    _w(Cmd.SET_ENCODER_M2, "I"),
+    _r(Cmd.READ_MAIN_BATTERY, "H", lambda v: v[0] / 10.0),
+    _r(Cmd.READ_LOGIC_BATTERY, "H", lambda v: v[0] / 10.0),
+    _w(Cmd.SET_VELOCITY_PID_M1, "IIII"),
+    _w(Cmd.SET_VELOCITY_PID_M2, "IIII"),
+    _r(Cmd.READ_RAW_SPEED_M1, "iB", _speed_reading),
+    _r(Cmd.READ_RAW_SPEED_M2, "iB", _speed_reading),
+    _w(Cmd.DUTY_M1, "h"),
+    _w(Cmd.DUTY_M2, "h"),
+    _w(Cmd.DUTY_M1M2, "hh"),
+    _w(Cmd.SPEED_M1, "i"),
+    _w(Cmd.SPEED_M2, "i"),
+    _w(Cmd.SPEED_M1M2, "ii"),
+    _w(Cmd.SPEED_ACCEL_M1, "Ii"),
+    _w(Cmd.SPEED_ACCEL_M2, "Ii"),
+    _w(Cmd.SPEED_ACCEL_M1M2, "Iii"),
+    _w(Cmd.BUFFERED_SPEED_DIST_M1, "iIB"),
+    _w(Cmd.BUFFERED_SPEED_DIST_M2, "iIB"),
+    _w(Cmd.BUFFERED_SPEED_DIST_M1M2, "iIiIB"),
+    _w(Cmd.BUFFERED_SPEED_ACCEL_DIST_M1, "IiIB"),
+    _w(Cmd.BUFFERED_SPEED_ACCEL_DIST_M2, "IiIB"),
+    _w(Cmd.BUFFERED_SPEED_ACCEL_DIST_M1M2, "IiIiIB"),
+    _r(Cmd.READ_BUFFER_LENGTH, "BB", lambda v: BufferLengths(v[0], v[1])),
+    _r(Cmd.READ_PWMS, "hh", lambda v: Pwms(v[0] / 32767, v[1] / 32767)),
+    _r(Cmd.READ_CURRENTS, "hh", lambda v: Currents(v[0] / 100.0, v[1] / 100.0)),
+    _w(Cmd.DUTY_ACCEL_M1, "hI"),
+    _w(Cmd.DUTY_ACCEL_M2, "hI"),
+    _r(Cmd.READ_VELOCITY_PID_M1, "IIII",
+       lambda v: VelocityPid(v[0] / FIXED_POINT, v[1] / FIXED_POINT, v[2] / FIXED_POINT, v[3])),
+    _r(Cmd.READ_VELOCITY_PID_M2, "IIII",
+       lambda v: VelocityPid(v[0] / FIXED_POINT, v[1] / FIXED_POINT, v[2] / FIXED_POINT, v[3])),
+    _r(Cmd.READ_ENCODERS, "ii", lambda v: Encoders(v[0], v[1])),
+    _r(Cmd.READ_ISPEEDS, "ii", lambda v: Speeds(v[0], v[1])),
+    _r(Cmd.READ_TEMPERATURE, "H", lambda v: v[0] / 10.0),
+    _r(Cmd.READ_TEMPERATURE_2, "H", lambda v: v[0] / 10.0),
+    _r(Cmd.READ_STATUS, "I", lambda v: Status.from_raw(v[0])),
+    _r(Cmd.READ_AVERAGE_SPEEDS, "ii", lambda v: Speeds(v[0], v[1])),
+]
+
+COMMANDS: dict[int, CommandSpec] = {spec.cmd: spec for spec in _SPECS}
+LEGACY_STATUS = struct.Struct(">H")
+
+BUFFERED_MOVES = frozenset({
+    Cmd.BUFFERED_SPEED_DIST_M1, Cmd.BUFFERED_SPEED_DIST_M2, Cmd.BUFFERED_SPEED_DIST_M1M2,
+    Cmd.BUFFERED_SPEED_ACCEL_DIST_M1, Cmd.BUFFERED_SPEED_ACCEL_DIST_M2,
+    Cmd.BUFFERED_SPEED_ACCEL_DIST_M1M2,
+})
+
+
+def is_idempotent(cmd: int, values: tuple[int, ...] = ()) -> bool:
+    """Whether sending a request twice is harmless: not for a buffered move that appends
+    (buffer flag 0), because a retry after a lost ack would queue the move twice."""
+    return not (cmd in BUFFERED_MOVES and values and values[-1] == 0)
+
+
+# --- host side -----------------------------------------------------------------------------
+
+
+def _check_address(address: int) -> None:
+    if not ADDRESS_MIN <= address <= ADDRESS_MAX:
+        raise InvalidArgument(f"address 0x{address:02X} outside 0x80..0x87")
+
+
+def encode_request(address: int, cmd: int, *values: int) -> bytes:
+    """The request bytes: ``addr cmd`` for reads, ``addr cmd data crc`` for writes."""
+    _check_address(address)
+    spec = COMMANDS.get(cmd)
+    if spec is None:
+        raise InvalidArgument(f"command {cmd} is not supported")
+    if spec.kind is Kind.READ:
+        if values:
+            raise InvalidArgument(f"read command {cmd} takes no data")
+        return bytes((address, cmd))
+    try:
+        data = spec.request.pack(*values)
+    except struct.error as exc:
+        raise InvalidArgument(f"command {spec.cmd.name}: bad values {values}: {exc}") from exc
+    return with_crc(bytes((address, cmd)) + data)
+
+
+class ReplyDecoder:
+    """Incrementally decodes the reply to one request: feed bytes until :meth:`feed` is true.
+
+    Raises :class:`AckError` (write answered by a byte other than 0xFF), :class:`CrcError` or
+    :class:`FrameError`; never anything else, whatever the bytes (property-tested). Bytes after
+    the end of the frame are not consumed (``stray`` counts them).
+
+    Command 90 has two firmware forms. ``status_form`` 4 or 2 expects that one; ``None`` (auto)
+    expects 4 bytes and, if the line falls silent after exactly a valid 2-byte frame,
+    :meth:`on_silence` accepts it as the old firmware's reply.
+    """
+
+    __slots__ = ("_buf", "_cmd", "_form", "_legacy", "_prefix", "_spec", "done", "expected",
+                 "stray", "value")
+
+    def __init__(self, address: int, cmd: int, *, status_form: int | None = 4) -> None:
+        self._spec = COMMANDS[cmd]
+        self._cmd = cmd
+        self._prefix = bytes((address, cmd))
+        self._buf = bytearray()
+        self._form = status_form
+        self.done = False
+        self.value: Any = None
+        self.stray = 0
+        self.expected = self._spec.reply_len
+        self._legacy = cmd == Cmd.READ_STATUS and status_form == 2
+        if self._legacy:
+            self.expected = LEGACY_STATUS.size + 2
+
+    @property
+    def received(self) -> int:
+        return len(self._buf)
+
+    @property
+    def bytes_needed(self) -> int:
+        """An upper bound on the bytes still to read (exact except for the firmware string)."""
+        return 0 if self.done else self.expected - len(self._buf)
+
+    def feed(self, data: bytes) -> bool:
+        if self.done:
+            self.stray += len(data)
+            return True
+        if self._spec.kind is Kind.WRITE:
+            if not data:
+                return False
+            if data[0] != ACK:
+                raise AckError(f"command {self._cmd}: ack 0x{data[0]:02X}, expected 0xFF")
+            self.stray += len(data) - 1
+            self.done = True
+            return True
+        if self._spec.variable:
+            return self._feed_text(data)
+        take = self.expected - len(self._buf)
+        self._buf += data[:take]
+        self.stray += max(0, len(data) - take)
+        if len(self._buf) < self.expected:
+            return False
+        self._finish(bytes(self._buf), legacy=self._legacy)
+        return True
+
+    def _feed_text(self, data: bytes) -> bool:
+        for i, byte in enumerate(data):
+            self._buf.append(byte)
+            nul = self._buf.find(0)
+            if nul >= 0 and len(self._buf) == nul + 3:
+                self.stray += len(data) - i - 1
+                frame = bytes(self._buf)
+                self._check_crc(frame[:-2], frame[-2:])
+                text = frame[: nul]
+                try:
+                    self.value = text.decode("ascii").rstrip("\n")
+                except UnicodeDecodeError as exc:
+                    raise FrameError(f"firmware string is not ASCII: {text!r}") from exc
+                self.done = True
+                return True
+            if nul < 0 and len(self._buf) > FIRMWARE_MAX_TEXT:
+                raise FrameError(f"firmware string without NUL in {len(self._buf)} bytes")
+        return False
+
+    def on_silence(self) -> bool:
+        """Called when the reply timeout expires: accepts an old firmware's 2-byte status."""
+        if (self._cmd == Cmd.READ_STATUS and self._form is None and not self.done
+                and len(self._buf) == LEGACY_STATUS.size + 2):
+            frame = bytes(self._buf)
+            if crc16(self._prefix + frame[:2]) == int.from_bytes(frame[2:], "big"):
+                self._finish(frame, legacy=True)
+                return True
+        return False
+
+    def _check_crc(self, data: bytes, crc: bytes) -> None:
+        expect = crc16(self._prefix + data)
+        got = int.from_bytes(crc, "big")
+        if expect != got:
+            raise CrcError(f"command {self._cmd}: CRC 0x{got:04X}, expected 0x{expect:04X}")
+
+    def _finish(self, frame: bytes, legacy: bool) -> None:
+        self._check_crc(frame[:-2], frame[-2:])
+        if legacy:
+            self.value = Status.from_raw(LEGACY_STATUS.unpack(frame[:-2])[0], legacy=True)
+        else:
+            self.value = self._spec.decode(self._spec.reply.unpack(frame[:-2]))  # type: ignore[misc]
+        self.done = True
+
+
+def decode_reply(address: int, cmd: int, reply: bytes, *, status_form: int | None = 4) -> Any:
+    """Decode one complete reply (tests and tools); raises the decoder's errors, or
+    :class:`FrameError` when the bytes end before the frame does."""
+    dec = ReplyDecoder(address, cmd, status_form=status_form)
+    if dec.feed(reply) or dec.on_silence():
+        if dec.stray:
+            raise FrameError(f"command {cmd}: {dec.stray} bytes after the reply")
+        return dec.value
+    raise FrameError(f"command {cmd}: reply incomplete after {dec.received} bytes")
+
+
+# --- device side ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Request:
+    """A whole, CRC-checked request as the device received it."""
+
+    address: int
+    cmd: Cmd
+    values: tuple[int, ...]
+    raw: bytes
+
+
+class Reject(enum.Enum):
+    """Why the device ignored bytes (it never answers them)."""
+
+    BAD_ADDRESS = "bad address"
+    UNKNOWN_COMMAND = "unknown command"
+    BAD_CRC = "bad crc"
+    GAP = "packet timeout"
+
+
+class RequestParser:
+    """Device side: reassembles requests from fragments and applies the packet timeout.
+
+    ``feed(data, t_s)`` returns the complete requests and the rejections, in order. A gap longer
+    than ``packet_timeout_s`` between two bytes of one packet discards the partial packet
+    (``None`` turns the rule off). An unknown command or an address outside 0x80..0x87 drops one
+    byte and resynchronises; a bad CRC drops the whole packet. Addresses are not filtered here:
+    on a shared bus the unit still has to skip a packet meant for another one.
+    """
+
+    def __init__(self, packet_timeout_s: float | None = PACKET_TIMEOUT_S) -> None:
+        self.packet_timeout_s = packet_timeout_s
+        self._buf = bytearray()
+        self._last_t: float | None = None
+
+    @property
+    def pending(self) -> int:
+        return len(self._buf)
+
+    def feed(self, data: bytes, t_s: float) -> list[Request | Reject]:
+        out: list[Request | Reject] = []
+        if (self._buf and self.packet_timeout_s is not None and self._last_t is not None
+                and t_s - self._last_t > self.packet_timeout_s):
+            self._buf.clear()
+            out.append(Reject.GAP)
+        self._last_t = t_s
+        buf = self._buf
+        buf += data
+        while buf:
+            address = buf[0]
+            if not ADDRESS_MIN <= address <= ADDRESS_MAX:
+                del buf[0]
+                out.append(Reject.BAD_ADDRESS)
+                continue
+            if len(buf) < 2:
+                break
+            spec = COMMANDS.get(buf[1])
+            if spec is None:
+                del buf[0]
+                out.append(Reject.UNKNOWN_COMMAND)
+                continue
+            total = 2 + spec.request_len
+            if len(buf) < total:
+                break
+            frame = bytes(buf[:total])
+            del buf[:total]
+            if spec.kind is Kind.READ:
+                out.append(Request(address, spec.cmd, (), frame))
+                continue
+            if crc16(frame[:-2]) != int.from_bytes(frame[-2:], "big"):
+                out.append(Reject.BAD_CRC)
+                continue
+            out.append(Request(address, spec.cmd, spec.request.unpack(frame[2:-2]), frame))
+        return out
+
+
+def encode_reply(address: int, cmd: int, *values: int) -> bytes:
+    """A read reply: data and CRC over ``addr cmd data`` (device side)."""
+    return encode_reply_data(address, cmd, COMMANDS[cmd].reply.pack(*values))
+
+
+def encode_reply_data(address: int, cmd: int, data: bytes) -> bytes:
+    """A read reply from raw data bytes (firmware text, the 2-byte legacy status)."""
+    return data + crc16(bytes((address, cmd)) + data).to_bytes(2, "big")
+
+
+def encode_firmware(address: int, text: str) -> bytes:
+    """Reply to 21: text (must end with LF, ≤ 48 bytes), NUL, CRC."""
+    raw = text.encode("ascii")
+    if len(raw) > FIRMWARE_MAX_TEXT or 0 in raw:
+        raise InvalidArgument(f"firmware string must be ≤ {FIRMWARE_MAX_TEXT} bytes without NUL")
+    return encode_reply_data(address, Cmd.READ_FIRMWARE, raw + b"\x00")
