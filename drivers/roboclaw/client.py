@@ -74,6 +74,7 @@ class ClientStatsSnapshot:
     retries: int = 0
     bad_acks: int = 0
     frame_errors: int = 0
+    cancelled: int = 0
     not_retried: int = 0
     port_lost: int = 0
     reconnects: int = 0
@@ -88,7 +89,8 @@ class ClientStatsSnapshot:
 
 @dataclass
 class ClientStats:
-    """Live counters. ``transactions`` counts calls; each ends ``ok`` or ``failed``. Every
+    """Live counters. ``transactions`` counts calls; each ends ``ok``, ``failed`` or
+    ``cancelled`` (by the caller, e.g. a timeout around it). Every
     failed attempt is counted once by cause (``crc_errors``, ``timeouts``, ``bad_acks``,
     ``frame_errors``, ``port_lost``); ``retries`` counts re-sends."""
 
@@ -100,6 +102,7 @@ class ClientStats:
     retries: int = 0
     bad_acks: int = 0
     frame_errors: int = 0
+    cancelled: int = 0
     not_retried: int = 0
     port_lost: int = 0
     reconnects: int = 0
@@ -213,49 +216,51 @@ class RoboclawClient:
         an acknowledged write). Retries as described in the module docstring."""
         packet = encode_request(self.address, cmd, *values)
         idempotent = is_idempotent(cmd, values)
-        attempts = 1 + (self.retries if idempotent else 0)
         stats = self.stats
         async with self._lock:
             stats.transactions += 1
-            if not self.transport.is_open:
-                if self._port_ok and not self._closed:
-                    stats.failed += 1
-                    await self._lost(f"{self.name}: port lost")
-                try:
-                    await self._reconnect_locked()
-                except RoboclawPortLost:
-                    stats.failed += 1
-                    raise
-            error: RoboclawError | None = None
-            for attempt in range(attempts):
-                if attempt:
-                    stats.retries += 1
-                    await asyncio.sleep(self.retry_wait_s)
-                try:
-                    value = await self._attempt(cmd, packet)
-                except RoboclawTimeout as exc:
-                    stats.timeouts += 1
-                    error = exc
-                except CrcError as exc:
-                    stats.crc_errors += 1
-                    error = exc
-                except AckError as exc:
-                    stats.bad_acks += 1
-                    error = exc
-                except FrameError as exc:
-                    stats.frame_errors += 1
-                    error = exc
-                except PortLost as exc:
-                    stats.failed += 1
-                    await self._lost(f"{self.name}: {exc}")
-                else:
-                    stats.ok += 1
-                    return value
-            stats.failed += 1
-            if not idempotent and self.retries:
-                stats.not_retried += 1
-            assert error is not None
-            raise error
+            try:
+                value = await self._transact(cmd, packet, idempotent)
+            except asyncio.CancelledError:
+                stats.cancelled += 1
+                raise
+            except RoboclawError:
+                stats.failed += 1
+                raise
+            stats.ok += 1
+            return value
+
+    async def _transact(self, cmd: int, packet: bytes, idempotent: bool) -> Any:
+        stats = self.stats
+        if not self.transport.is_open:
+            if self._port_ok and not self._closed:
+                await self._lost(f"{self.name}: port lost")
+            await self._reconnect_locked()
+        error: RoboclawError | None = None
+        for attempt in range(1 + (self.retries if idempotent else 0)):
+            if attempt:
+                stats.retries += 1
+                await asyncio.sleep(self.retry_wait_s)
+            try:
+                return await self._attempt(cmd, packet)
+            except RoboclawTimeout as exc:
+                stats.timeouts += 1
+                error = exc
+            except CrcError as exc:
+                stats.crc_errors += 1
+                error = exc
+            except AckError as exc:
+                stats.bad_acks += 1
+                error = exc
+            except FrameError as exc:
+                stats.frame_errors += 1
+                error = exc
+            except PortLost as exc:
+                await self._lost(f"{self.name}: {exc}")
+        if not idempotent and self.retries:
+            stats.not_retried += 1
+        assert error is not None
+        raise error
 
     async def _attempt(self, cmd: int, packet: bytes) -> Any:
         transport = self.transport
