@@ -1,0 +1,66 @@
+"""Marvelmind "hedgehog" indoor-positioning beacon: codec, streaming parser, reader, simulator.
+
+The codec (:mod:`.frames`, :mod:`.crc`) and :class:`MarvelmindParser` are pure (sans-I/O);
+:class:`~drivers.marvelmind.reader.MarvelmindReader` owns the port;
+:class:`~drivers.marvelmind.sim.HedgehogSim` serves a simulated hedgehog on a pty with the same
+codec. Imports nothing from ``raptor``.
+"""
+
+from drivers.marvelmind.crc import crc16_modbus
+from drivers.marvelmind.frames import (
+    BeaconPositions,
+    Code,
+    Distance,
+    Frame,
+    FrameError,
+    FusedImu,
+    HedgehogPosition,
+    PathItem,
+    PathMovement,
+    PositionFlags,
+    Quality,
+    RawDistances,
+    RawImu,
+    StationaryBeacon,
+    Telemetry,
+    TimestampKind,
+    UnknownFrame,
+    UserPayload,
+    ZoneItem,
+    as_dict,
+    decode_payload,
+    encode,
+    encode_frame,
+    encode_write_ack,
+)
+from drivers.marvelmind.parser import MarvelmindParser, ParserStats
+
+__all__ = [
+    "BeaconPositions",
+    "Code",
+    "Distance",
+    "Frame",
+    "FrameError",
+    "FusedImu",
+    "HedgehogPosition",
+    "MarvelmindParser",
+    "ParserStats",
+    "PathItem",
+    "PathMovement",
+    "PositionFlags",
+    "Quality",
+    "RawDistances",
+    "RawImu",
+    "StationaryBeacon",
+    "Telemetry",
+    "TimestampKind",
+    "UnknownFrame",
+    "UserPayload",
+    "ZoneItem",
+    "as_dict",
+    "crc16_modbus",
+    "decode_payload",
+    "encode",
+    "encode_frame",
+    "encode_write_ack",
+]
