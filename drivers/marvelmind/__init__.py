@@ -3,7 +3,8 @@
 The codec (:mod:`.frames`, :mod:`.crc`) and :class:`MarvelmindParser` are pure (sans-I/O);
 :class:`~drivers.marvelmind.reader.MarvelmindReader` owns the port;
 :class:`~drivers.marvelmind.sim.HedgehogSim` serves a simulated hedgehog on a pty with the same
-codec. Imports nothing from ``raptor``.
+codec (import it from ``drivers.marvelmind.sim``; it is also ``python -m
+drivers.marvelmind.sim``). Imports nothing from ``raptor``.
 """
 
 from drivers.marvelmind.crc import crc16_modbus
@@ -34,6 +35,7 @@ from drivers.marvelmind.frames import (
     encode_write_ack,
 )
 from drivers.marvelmind.parser import MarvelmindParser, ParserStats
+from drivers.marvelmind.reader import MarvelmindReader
 
 __all__ = [
     "BeaconPositions",
@@ -44,6 +46,7 @@ __all__ = [
     "FusedImu",
     "HedgehogPosition",
     "MarvelmindParser",
+    "MarvelmindReader",
     "ParserStats",
     "PathItem",
     "PathMovement",

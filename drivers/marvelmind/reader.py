@@ -1,0 +1,86 @@
+"""The asyncio owner of a hedgehog's port: reads, parses, hands frames on, survives unplugging.
+
+It never writes to the port: over USB any request pauses the hedgehog's streaming for 5 s.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from typing import Any
+
+from drivers.marvelmind.frames import Frame
+from drivers.marvelmind.parser import MarvelmindParser
+from drivers.transport import PortLost, Transport
+
+FrameCallback = Callable[[Frame, float], None]
+
+
+class MarvelmindReader:
+    """Owns one transport until cancelled and calls ``on_frame(frame, rx_time_s)`` per frame.
+
+    ``rx_time_s`` is the event loop's time when the read that completed the frame returned
+    (every frame completed by one read shares it). When the port is lost (unplugged, I/O error)
+    the partial frame is dropped (counted as skipped bytes), and the port is reopened every
+    ``reconnect_delay_s`` until it comes back. ``on_frame`` runs in the reader's task: keep it
+    short, hand work over rather than block.
+    """
+
+    def __init__(self, transport: Transport, *, name: str = "hedgehog",
+                 reconnect_delay_s: float = 0.5) -> None:
+        if reconnect_delay_s <= 0:
+            raise ValueError(f"reconnect_delay_s must be > 0, got {reconnect_delay_s!r}")
+        self.transport = transport
+        self.name = name
+        self.reconnect_delay_s = reconnect_delay_s
+        self.parser = MarvelmindParser()
+        self.reconnects = 0
+        self.port_lost = 0
+        self.open_failures = 0
+        self.bytes_read = 0
+        self.last_rx_time_s: float | None = None
+        self.connected = False
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        """Parser counters plus the link's: reconnects, port_lost, open_failures, bytes_read."""
+        return self.parser.stats.as_dict() | {
+            "reconnects": self.reconnects,
+            "port_lost": self.port_lost,
+            "open_failures": self.open_failures,
+            "bytes_read": self.bytes_read,
+            "rx_overflow_bytes": self.transport.rx_overflow_bytes,
+            "connected": self.connected,
+        }
+
+    async def run(self, on_frame: FrameCallback) -> None:
+        loop = asyncio.get_running_loop()
+        ever_open = False
+        try:
+            while True:
+                try:
+                    if not self.transport.is_open:
+                        await self.transport.open()
+                        if ever_open:
+                            self.reconnects += 1
+                        ever_open = True
+                    self.connected = True
+                    while True:
+                        data = await self.transport.read()
+                        t = loop.time()
+                        self.bytes_read += len(data)
+                        self.last_rx_time_s = t
+                        for frame in self.parser.feed(data):
+                            on_frame(frame, t)
+                except PortLost:
+                    if self.connected:
+                        self.port_lost += 1
+                    else:
+                        self.open_failures += 1
+                    self.connected = False
+                    self.parser.reset()
+                    await self.transport.close()
+                    await asyncio.sleep(self.reconnect_delay_s)
+        finally:
+            self.connected = False
+            await self.transport.close()
