@@ -57,8 +57,8 @@ class EkfConfig:
     """Extra encoder yaw-rate σ per unit yaw rate: skid-steer scrub in turns (3 % expected,
     5 % assumed so the gyro dominates the heading whenever the robot turns)."""
     gyro_sigma_rad_s: float = 0.01
-    """White noise of one gyro sample (MEMS gyro at 100 Hz); the mean of n samples in an encoder
-    interval gets σ/√n."""
+    """White noise of one gyro sample (MEMS gyro at 100 Hz). Each sample in an encoder interval
+    is a separate update (and gated on its own) of the interval's mean yaw rate plus bias."""
     gyro_bias_sigma_rad_s: float = 0.02
     """Initial uncertainty of the gyro bias (≈ 1.1 °/s: an uncalibrated MEMS gyro)."""
     gyro_bias_walk_rad_s_sqrt_s: float = 2e-4
@@ -72,7 +72,7 @@ class EkfConfig:
     """Position random walk not explained by the wheels (bumps, sideways skid)."""
     yaw_walk_rad_sqrt_s: float = 0.002
     """Heading random walk not explained by wheels and gyro."""
-    dead_reckoning_accel_m_s2: float = 0.5
+    dead_reckoning_accel_m_s2: float = 0.3
     """σ of the speed change per second when an interval has no encoder data."""
     dead_reckoning_yaw_accel_rad_s2: float = 2.0
     """σ of the yaw-rate change per second when an interval has no encoder data."""

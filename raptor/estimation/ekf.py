@@ -83,8 +83,7 @@ class _Interval:
     v_m_s: float
     omega_rad_s: float
     has_wheels: bool
-    gyro_rad_s: float | None = None
-    gyro_n: int = 0
+    gyro_rad_s: list[float] = field(default_factory=list)
     heading_rad: float | None = None
     beacons: list[tuple[float, np.ndarray]] = field(default_factory=list)
     x: np.ndarray | None = None
@@ -143,6 +142,7 @@ class PoseEstimator:
                                 c.yaw_walk_rad_sqrt_s ** 2, 0.0, 0.0,
                                 c.gyro_bias_walk_rad_s_sqrt_s ** 2])
         self._r_beacon = np.eye(2) * c.beacon_sigma_m ** 2
+        self._r_gyro = np.array([[c.gyro_sigma_rad_s ** 2]])
         self._r_heading = np.array([[c.heading_sigma_rad ** 2]])
         self._lever = (float(c.beacon_lever_arm_m[0]), float(c.beacon_lever_arm_m[1]))
         self._stats = {name: SensorStats() for name in ("wheels", "imu", "heading", "beacon")}
@@ -270,7 +270,7 @@ class PoseEstimator:
         """Counters per sensor, the health at the latest time seen, replays and reacquisitions."""
         self._check_timeouts(self._now_s)
         out: dict = {name: s.as_dict() for name, s in self._stats.items()}
-        out["health"] = self._health(self._now_s, _position_sigma(self._kf.P)).value
+        out["health"] = self.estimate(self._now_s).health.value
         out["replays"] = self._replays
         out["reacquired"] = self._reacquired
         return out
@@ -364,8 +364,7 @@ class PoseEstimator:
         else:
             iv = _Interval(self._t1_s, t1_s, control[0], control[1], True)
         if samples:
-            iv.gyro_rad_s = sum(s[1] for s in samples) / len(samples)
-            iv.gyro_n = len(samples)
+            iv.gyro_rad_s = [s[1] for s in samples]
             headings = [s[2] for s in samples if s[2] is not None]
             if headings and self.config.heading_mode is not HeadingMode.OFF:
                 iv.heading_rad = headings[-1]
@@ -396,17 +395,17 @@ class PoseEstimator:
                 Q = self._dead_reckoning_q(x, dt)
                 F = m.dead_reckoning_jacobian(x, dt)
             kf.predict_control(iv.v_m_s, iv.omega_rad_s, dt, F, Q)
-        if iv.gyro_rad_s is not None:
-            R = np.array([[c.gyro_sigma_rad_s ** 2 / iv.gyro_n]])
-            z = np.array([[iv.gyro_rad_s]])
-            ok = kf.gated_update(z, m.gyro_jacobian(kf.x), m.gyro_h(kf.x), R,
-                                 c.gyro_gate_sigma if live else 0.0)
+        kept = []
+        for rate in iv.gyro_rad_s:
+            ok = kf.gated_update(np.array([[rate]]), m.gyro_jacobian(kf.x), m.gyro_h(kf.x),
+                                 self._r_gyro, c.gyro_gate_sigma if live else 0.0)
+            if ok:
+                kept.append(rate)
             if live:
-                self._stats["imu"].count(ok, iv.gyro_n)
-                if ok:
-                    self._fresh("imu", iv.t1_s)
-                else:
-                    iv.gyro_rad_s = None
+                self._stats["imu"].count(ok)
+        if live and kept:
+            self._fresh("imu", iv.t1_s)
+        iv.gyro_rad_s = kept
         if iv.heading_rad is not None:
             if self._heading_offset_rad is None:
                 self._heading_offset_rad = (

@@ -245,18 +245,21 @@ class RunResult:
 
 
 def run_estimator(streams: Streams, config, *, use_beacon: bool = True, aligner=None,
-                  timer=None) -> RunResult:
+                  timer=None, start_error: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                  ) -> RunResult:
     """Feed every stream to a fresh :class:`PoseEstimator` in arrival order and score it.
 
     Beacon times go through ``aligner`` (a :class:`DeviceClockAligner`) when given, otherwise
     the true emission time is used. ``timer`` (e.g. ``time.perf_counter``) times each call.
+    The estimator starts at the true pose plus ``start_error`` (x_m, y_m, yaw_rad).
     """
     from raptor.estimation.ekf import PoseEstimator
     from raptor.estimation.models import wrap_angle
 
     truth = streams.truth
-    est = PoseEstimator(config, 0.0, (float(truth.x_m[0]), float(truth.y_m[0]),
-                                      float(truth.yaw_rad[0])))
+    dx, dy, dyaw = start_error
+    est = PoseEstimator(config, 0.0, (float(truth.x_m[0]) + dx, float(truth.y_m[0]) + dy,
+                                      float(truth.yaw_rad[0]) + dyaw))
     ts, pos, hdg, sig, accepted = [], [], [], [], []
     wheel_step, beacon_step = [], []
     for _, r in streams.events():
