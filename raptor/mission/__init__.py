@@ -1,0 +1,1 @@
+"""The zig-zag mission: state machine, line-following controllers, progress journal."""

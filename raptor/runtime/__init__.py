@@ -1,0 +1,1 @@
+"""The robot runtime: supervisor, device tasks, control loop, safety, systemd notify."""
