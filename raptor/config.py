@@ -1,0 +1,541 @@
+"""The runtime configuration: a TOML file turned into frozen dataclasses, every key checked.
+
+``load_config(path)`` reads the file (``systemd/raptor.toml`` is the documented example) and
+returns a :class:`Config` or raises :class:`raptor.errors.ConfigError` naming the file, the
+dotted key and what is allowed. Unknown keys are errors too (a misspelt key silently falling
+back to its default is how robots drive into walls). ``check_devices=True`` also requires
+every configured device path to exist as a character device.
+
+The ``[estimator]`` table is read against the estimator's own frozen ``EkfConfig``: its keys
+are that dataclass's fields, typed as annotated, and the dataclass's own checks become config
+errors for the ``estimator`` key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import os
+import stat
+import tomllib
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from raptor.errors import ConfigError
+from raptor.runtime.api import LinkAuth, LinkConfig, LinkLossPolicy, LinkTls, ZenohMode
+
+BAUD_RATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
+
+
+class Side(enum.StrEnum):
+    LEFT = "left"
+    RIGHT = "right"
+
+
+class Axle(enum.StrEnum):
+    FRONT = "front"
+    BACK = "back"
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    """One RoboClaw channel: which side of the robot it drives and the sign that makes
+    positive QPPS (and rising encoder counts) mean forward."""
+
+    side: Side
+    sign: int
+
+
+@dataclass(frozen=True)
+class RoboclawConfig:
+    name: str
+    axle: Axle
+    path: str
+    baudrate: int
+    address: int
+    serial_timeout_s: float
+    reply_margin_s: float
+    retries: int
+    m1: MotorConfig
+    m2: MotorConfig
+
+
+@dataclass(frozen=True)
+class HedgehogConfig:
+    path: str
+    baudrate: int
+
+
+@dataclass(frozen=True)
+class DevicesConfig:
+    roboclaw_front: RoboclawConfig
+    roboclaw_back: RoboclawConfig
+    hedgehog: HedgehogConfig
+
+    @property
+    def roboclaws(self) -> tuple[RoboclawConfig, RoboclawConfig]:
+        return (self.roboclaw_front, self.roboclaw_back)
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    wheel_diameter_m: float
+    track_m: float
+    encoder_counts_per_rev: float
+    body_length_m: float
+    body_width_m: float
+
+    @property
+    def counts_per_m(self) -> float:
+        return self.encoder_counts_per_rev / (math.pi * self.wheel_diameter_m)
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    max_speed_m_s: float
+    max_accel_m_s2: float
+    max_omega_rad_s: float
+    max_alpha_rad_s2: float
+    max_wheel_speed_m_s: float
+    battery_cutoff_v: float
+    battery_cutoff_delay_s: float
+    max_overrun_s: float
+    device_timeout_s: float
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    rate_hz: float
+    row_speed_m_s: float
+    transition_speed_m_s: float
+    min_speed_m_s: float
+    heading_gain: float
+    cross_track_gain: float
+    cross_track_softening_m_s: float
+    turn_gain: float
+    turn_min_omega_rad_s: float
+    heading_tolerance_rad: float
+    align_tolerance_rad: float
+    position_tolerance_m: float
+    status_period_s: float
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    bed_length_m: float
+    bed_width_m: float
+    bed_margin_m: float
+    state_dir: str
+    plan_path: str
+    auto_resume: bool
+    resume_after_restart: bool
+    beacon_timeout_s: float
+    initial_yaw_rad: float
+    journal_period_s: float
+
+
+@dataclass(frozen=True)
+class CaptureConfig:
+    enabled: bool
+    directory: str
+    max_file_mb: float
+    max_file_s: float
+    retention_mb: float
+
+
+@dataclass(frozen=True)
+class Config:
+    path: str
+    robot_name: str
+    devices: DevicesConfig
+    geometry: GeometryConfig
+    limits: LimitsConfig
+    control: ControlConfig
+    mission: MissionConfig
+    estimator: Any  # raptor.estimation's EkfConfig
+    link: LinkConfig
+    capture: CaptureConfig
+
+
+_MISSING = object()
+
+
+class _Table:
+    """One TOML table being read: typed getters that name the dotted key, and a check that
+    nothing was left unread (unknown keys)."""
+
+    def __init__(self, path: str, where: str, doc: Any) -> None:
+        self.path, self.where = path, where
+        if not isinstance(doc, dict):
+            raise ConfigError(path, where, f"must be a table, got {_kind(doc)}")
+        self.doc = doc
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.where}.{name}" if self.where else name
+
+    def error(self, name: str, message: str) -> ConfigError:
+        return ConfigError(self.path, self.key(name), message)
+
+    def _raw(self, name: str, default: Any) -> Any:
+        self.used.add(name)
+        if name in self.doc:
+            return self.doc[name]
+        if default is _MISSING:
+            raise self.error(name, "missing (required)")
+        return default
+
+    def table(self, name: str, required: bool = True) -> _Table | None:
+        self.used.add(name)
+        if name not in self.doc:
+            if required:
+                raise self.error(name, "missing table (required)")
+            return None
+        return _Table(self.path, self.key(name), self.doc[name])
+
+    def number(self, name: str, default: Any = _MISSING, *, lo: float = -math.inf,
+               hi: float = math.inf, lo_open: bool = False) -> float:
+        value = self._raw(name, default)
+        rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(name, f"must be a number in {rng}, got {_kind(value)} {value!r}")
+        value = float(value)
+        if not math.isfinite(value) or value < lo or value > hi or (lo_open and value == lo):
+            raise self.error(name, f"must be in {rng}, got {value:g}")
+        return value
+
+    def integer(self, name: str, default: Any = _MISSING, *, lo: int, hi: int) -> int:
+        value = self._raw(name, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(name, f"must be an integer in [{lo}, {hi}], got "
+                                   f"{_kind(value)} {value!r}")
+        if not lo <= value <= hi:
+            raise self.error(name, f"must be in [{lo}, {hi}], got {value}")
+        return value
+
+    def boolean(self, name: str, default: Any = _MISSING) -> bool:
+        value = self._raw(name, default)
+        if not isinstance(value, bool):
+            raise self.error(name, f"must be true or false, got {_kind(value)} {value!r}")
+        return value
+
+    def string(self, name: str, default: Any = _MISSING, *, nonempty: bool = True) -> str:
+        value = self._raw(name, default)
+        if not isinstance(value, str):
+            raise self.error(name, f"must be a string, got {_kind(value)} {value!r}")
+        if nonempty and not value:
+            raise self.error(name, "must not be empty")
+        return value
+
+    def choice(self, name: str, enum_type: type[enum.StrEnum], default: Any = _MISSING):
+        value = self._raw(name, default)
+        allowed = [e.value for e in enum_type]
+        if isinstance(value, enum_type):
+            return value
+        if not isinstance(value, str) or value not in allowed:
+            raise self.error(name, f"must be one of {', '.join(map(repr, allowed))}, "
+                                   f"got {value!r}")
+        return enum_type(value)
+
+    def strings(self, name: str, default: Any = _MISSING) -> tuple[str, ...]:
+        value = self._raw(name, default)
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise self.error(name, f"must be a list of strings, got {value!r}")
+        return tuple(value)
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.doc) - self.used)
+        if unknown:
+            allowed = ", ".join(sorted(self.used)) or "none"
+            raise self.error(unknown[0], f"unknown key (allowed here: {allowed})")
+
+
+def _kind(value: Any) -> str:
+    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "array",
+            dict: "table"}.get(type(value), type(value).__name__)
+
+
+def _motor(t: _Table) -> MotorConfig:
+    side = t.choice("side", Side)
+    sign = t.integer("sign", lo=-1, hi=1)
+    if sign == 0:
+        raise t.error("sign", "must be 1 or -1, got 0")
+    t.finish()
+    return MotorConfig(side, sign)
+
+
+def _roboclaw(t: _Table, name: str, axle: Axle, default_path: str) -> RoboclawConfig:
+    path = t.string("path", default_path)
+    baudrate = t.integer("baudrate", 38400, lo=2400, hi=460800)
+    if baudrate not in BAUD_RATES:
+        raise t.error("baudrate", f"must be one of {', '.join(map(str, BAUD_RATES))}, "
+                                  f"got {baudrate}")
+    cfg = RoboclawConfig(
+        name=name, axle=axle, path=path, baudrate=baudrate,
+        address=t.integer("address", 0x80, lo=0x80, hi=0x87),
+        serial_timeout_s=t.number("serial_timeout_s", 0.5, lo=0.1, hi=25.5),
+        reply_margin_s=t.number("reply_margin_s", 0.015, lo=0.001, hi=1.0),
+        retries=t.integer("retries", 2, lo=0, hi=5),
+        m1=_motor(t.table("m1")), m2=_motor(t.table("m2")),
+    )
+    t.finish()
+    if cfg.m1.side is cfg.m2.side:
+        raise t.error("m2.side", f"m1 and m2 both drive the {cfg.m1.side.value} side; one "
+                                 "channel must drive each side")
+    return cfg
+
+
+def _devices(t: _Table) -> DevicesConfig:
+    hh = t.table("hedgehog")
+    hedgehog = HedgehogConfig(path=hh.string("path", "/dev/raptor/hedgehog"),
+                              baudrate=hh.integer("baudrate", 115200, lo=2400, hi=460800))
+    hh.finish()
+    cfg = DevicesConfig(
+        roboclaw_front=_roboclaw(t.table("roboclaw_front"), "roboclaw_front", Axle.FRONT,
+                                 "/dev/raptor/roboclaw-front"),
+        roboclaw_back=_roboclaw(t.table("roboclaw_back"), "roboclaw_back", Axle.BACK,
+                                "/dev/raptor/roboclaw-back"),
+        hedgehog=hedgehog,
+    )
+    t.finish()
+    if os.path.realpath(cfg.roboclaw_front.path) == os.path.realpath(cfg.roboclaw_back.path):
+        raise t.error("roboclaw_back.path", "is the same device as roboclaw_front.path")
+    return cfg
+
+
+def _geometry(t: _Table) -> GeometryConfig:
+    cfg = GeometryConfig(
+        wheel_diameter_m=t.number("wheel_diameter_m", lo=0.01, hi=1.0),
+        track_m=t.number("track_m", lo=0.05, hi=2.0),
+        encoder_counts_per_rev=t.number("encoder_counts_per_rev", lo=1.0, hi=1e7),
+        body_length_m=t.number("body_length_m", 0.39, lo=0.05, hi=5.0),
+        body_width_m=t.number("body_width_m", 0.35, lo=0.05, hi=5.0),
+    )
+    t.finish()
+    return cfg
+
+
+def _limits(t: _Table) -> LimitsConfig:
+    cfg = LimitsConfig(
+        max_speed_m_s=t.number("max_speed_m_s", 0.3, lo=0.0, hi=5.0, lo_open=True),
+        max_accel_m_s2=t.number("max_accel_m_s2", 0.5, lo=0.0, hi=20.0, lo_open=True),
+        max_omega_rad_s=t.number("max_omega_rad_s", 1.0, lo=0.0, hi=20.0, lo_open=True),
+        max_alpha_rad_s2=t.number("max_alpha_rad_s2", 3.0, lo=0.0, hi=100.0, lo_open=True),
+        max_wheel_speed_m_s=t.number("max_wheel_speed_m_s", 0.5, lo=0.0, hi=5.0, lo_open=True),
+        battery_cutoff_v=t.number("battery_cutoff_v", 10.5, lo=0.0, hi=60.0),
+        battery_cutoff_delay_s=t.number("battery_cutoff_delay_s", 2.0, lo=0.0, hi=60.0),
+        max_overrun_s=t.number("max_overrun_s", 0.2, lo=0.0, hi=10.0, lo_open=True),
+        device_timeout_s=t.number("device_timeout_s", 0.25, lo=0.0, hi=10.0, lo_open=True),
+    )
+    t.finish()
+    return cfg
+
+
+def _control(t: _Table, limits: LimitsConfig) -> ControlConfig:
+    cfg = ControlConfig(
+        rate_hz=t.number("rate_hz", 50.0, lo=1.0, hi=500.0),
+        row_speed_m_s=t.number("row_speed_m_s", 0.2, lo=0.0, hi=5.0, lo_open=True),
+        transition_speed_m_s=t.number("transition_speed_m_s", 0.2, lo=0.0, hi=5.0,
+                                      lo_open=True),
+        min_speed_m_s=t.number("min_speed_m_s", 0.03, lo=0.0, hi=1.0, lo_open=True),
+        heading_gain=t.number("heading_gain", 2.0, lo=0.0, hi=100.0),
+        cross_track_gain=t.number("cross_track_gain", 1.5, lo=0.0, hi=100.0),
+        cross_track_softening_m_s=t.number("cross_track_softening_m_s", 0.05, lo=0.0,
+                                           hi=10.0, lo_open=True),
+        turn_gain=t.number("turn_gain", 2.5, lo=0.0, hi=100.0, lo_open=True),
+        turn_min_omega_rad_s=t.number("turn_min_omega_rad_s", 0.1, lo=0.0, hi=10.0),
+        heading_tolerance_rad=t.number("heading_tolerance_rad", 0.02, lo=0.0, hi=0.5,
+                                       lo_open=True),
+        align_tolerance_rad=t.number("align_tolerance_rad", 0.1, lo=0.0, hi=1.0,
+                                     lo_open=True),
+        position_tolerance_m=t.number("position_tolerance_m", 0.05, lo=0.0, hi=1.0,
+                                      lo_open=True),
+        status_period_s=t.number("status_period_s", 1.0, lo=0.05, hi=60.0),
+    )
+    t.finish()
+    for name in ("row_speed_m_s", "transition_speed_m_s", "min_speed_m_s"):
+        if getattr(cfg, name) > limits.max_speed_m_s:
+            raise t.error(name, f"must not exceed limits.max_speed_m_s "
+                                f"({limits.max_speed_m_s:g}), got {getattr(cfg, name):g}")
+    return cfg
+
+
+def _mission(t: _Table) -> MissionConfig:
+    cfg = MissionConfig(
+        bed_length_m=t.number("bed_length_m", lo=0.0, hi=100.0, lo_open=True),
+        bed_width_m=t.number("bed_width_m", lo=0.0, hi=100.0, lo_open=True),
+        bed_margin_m=t.number("bed_margin_m", 0.05, lo=0.0, hi=10.0),
+        state_dir=t.string("state_dir", "/var/lib/raptor"),
+        plan_path=t.string("plan_path", "", nonempty=False),
+        auto_resume=t.boolean("auto_resume", True),
+        resume_after_restart=t.boolean("resume_after_restart", True),
+        beacon_timeout_s=t.number("beacon_timeout_s", 2.0, lo=0.0, hi=600.0, lo_open=True),
+        initial_yaw_rad=t.number("initial_yaw_rad", 0.0, lo=-math.pi, hi=math.pi),
+        journal_period_s=t.number("journal_period_s", 1.0, lo=0.05, hi=60.0),
+    )
+    t.finish()
+    return cfg
+
+
+def _link(t: _Table | None, robot_name: str) -> LinkConfig:
+    if t is None:
+        return LinkConfig(robot_name=robot_name, enabled=False)
+    auth = tls = None
+    if (a := t.table("auth", required=False)) is not None:
+        auth = LinkAuth(user=a.string("user"), password_file=a.string("password_file"))
+        a.finish()
+    if (s := t.table("tls", required=False)) is not None:
+        tls = LinkTls(ca_path=s.string("ca_path"), cert_path=s.string("cert_path"),
+                      key_path=s.string("key_path"), mutual=s.boolean("mutual", False))
+        s.finish()
+    cfg = LinkConfig(
+        robot_name=robot_name,
+        enabled=t.boolean("enabled", True),
+        prefix=t.string("prefix", "raptor"),
+        mode=t.choice("mode", ZenohMode, ZenohMode.PEER),
+        listen=t.strings("listen", ["tcp/127.0.0.1:7447"]),
+        connect=t.strings("connect", []),
+        pose_rate_hz=t.number("pose_rate_hz", 10.0, lo=0.0, hi=50.0, lo_open=True),
+        state_rate_hz=t.number("state_rate_hz", 1.0, lo=0.0, hi=50.0, lo_open=True),
+        telemetry_rate_hz=t.number("telemetry_rate_hz", 1.0, lo=0.0, hi=50.0, lo_open=True),
+        on_link_loss=t.choice("on_link_loss", LinkLossPolicy, LinkLossPolicy.CONTINUE),
+        auth=auth, tls=tls,
+        operators=t.strings("operators", []),
+        viewers=t.strings("viewers", []),
+    )
+    t.finish()
+    for name in ("listen", "connect"):
+        for endpoint in getattr(cfg, name):
+            proto, _, addr = endpoint.partition("/")
+            if proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream") or not addr:
+                raise t.error(name, f"{endpoint!r} is not a Zenoh endpoint like "
+                                    "'tcp/127.0.0.1:7447'")
+    if cfg.enabled and cfg.mode is ZenohMode.CLIENT and not cfg.connect:
+        raise t.error("connect", "client mode needs at least one endpoint to connect to")
+    return cfg
+
+
+def _capture(t: _Table) -> CaptureConfig:
+    cfg = CaptureConfig(
+        enabled=t.boolean("enabled", True),
+        directory=t.string("directory", "/var/lib/raptor/captures"),
+        max_file_mb=t.number("max_file_mb", 64.0, lo=0.1, hi=1e5),
+        max_file_s=t.number("max_file_s", 3600.0, lo=1.0, hi=1e6),
+        retention_mb=t.number("retention_mb", 1024.0, lo=1.0, hi=1e7),
+    )
+    t.finish()
+    return cfg
+
+
+def _ekf_config_class() -> type:
+    from raptor.estimation import EkfConfig
+
+    return EkfConfig
+
+
+def _field_value(t: _Table, name: str, hint: Any) -> Any:
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        return t.boolean(name)
+    if hint is int:
+        return t.integer(name, lo=-(2**63), hi=2**63 - 1)
+    if hint is float:
+        return t.number(name)
+    if hint is str:
+        return t.string(name, nonempty=False)
+    if isinstance(hint, type) and issubclass(hint, enum.StrEnum):
+        return t.choice(name, hint)
+    if origin is tuple:
+        value = t._raw(name, _MISSING)
+        if (not isinstance(value, list)
+                or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                           for v in value)):
+            raise t.error(name, f"must be an array of numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if t.doc.get(name) is None:
+            t.used.add(name)
+            return None
+        return _field_value(t, name, args[0])
+    raise t.error(name, f"cannot be set from TOML (type {hint})")
+
+
+def build_dataclass(t: _Table, cls: type, overrides: dict[str, Any] | None = None) -> Any:
+    """Build a frozen dataclass from a table: keys are its fields, typed as annotated; fields
+    not in the table keep their defaults; the dataclass's own validation becomes a
+    ConfigError for the table's key."""
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = dict(overrides or {})
+    for f in dataclasses.fields(cls):
+        if f.name in t.doc and f.init:
+            kwargs[f.name] = _field_value(t, f.name, hints[f.name])
+        else:
+            t.used.add(f.name)
+    t.finish()
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(t.path, t.where, str(exc)) from exc
+
+
+def _check_device(path: str, key: str, device_path: str) -> None:
+    try:
+        st = os.stat(device_path)
+    except OSError as exc:
+        raise ConfigError(path, key, f"no such device {device_path!r} ({exc.strerror})") \
+            from exc
+    if not stat.S_ISCHR(st.st_mode):
+        raise ConfigError(path, key, f"{device_path!r} is not a character device")
+
+
+def parse_config(doc: dict[str, Any], path: str = "<config>",
+                 ekf_config_class: type | None = None) -> Config:
+    """Validate a decoded TOML document; see :func:`load_config`."""
+    root = _Table(path, "", doc)
+    robot = root.table("robot")
+    robot_name = robot.string("name")
+    if not all(c.isalnum() or c in "-_" for c in robot_name):
+        raise robot.error("name", f"may contain only letters, digits, '-' and '_', "
+                                  f"got {robot_name!r}")
+    robot.finish()
+    limits = _limits(root.table("limits"))
+    cfg_estimator = root.table("estimator", required=False) or _Table(path, "estimator", {})
+    cfg = Config(
+        path=path,
+        robot_name=robot_name,
+        devices=_devices(root.table("devices")),
+        geometry=_geometry(root.table("geometry")),
+        limits=limits,
+        control=_control(root.table("control"), limits),
+        mission=_mission(root.table("mission")),
+        estimator=build_dataclass(cfg_estimator, ekf_config_class or _ekf_config_class()),
+        link=_link(root.table("link", required=False), robot_name),
+        capture=_capture(root.table("capture", required=False) or _Table(path, "capture", {})),
+    )
+    root.finish()
+    return cfg
+
+
+def load_config(path: str | os.PathLike[str], *, check_devices: bool = False,
+                ekf_config_class: type | None = None) -> Config:
+    """Read and validate a runtime config file; raise ConfigError naming file and key."""
+    path = str(path)
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(path, "(file)", f"cannot read: {exc.strerror}") from exc
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, "(file)", f"not valid TOML: {exc}") from exc
+    cfg = parse_config(doc, path, ekf_config_class)
+    if check_devices:
+        for rc in cfg.devices.roboclaws:
+            _check_device(path, f"devices.{rc.name}.path", rc.path)
+        _check_device(path, "devices.hedgehog.path", cfg.devices.hedgehog.path)
+    return cfg

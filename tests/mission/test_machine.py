@@ -1,0 +1,177 @@
+import math
+
+import pytest
+
+from raptor.mission.machine import MissionMachine, MissionStateError, State
+from tests.mission.util import KinematicPose, example_config, two_row_plan
+
+CFG = example_config()
+DT = 0.02
+
+
+class Run:
+    def __init__(self, pose: KinematicPose | None = None, **kw) -> None:
+        self.m = MissionMachine(CFG.control, CFG.limits, **kw)
+        self.pose = pose or KinematicPose(0.3, 0.25, 0.0)
+        self.t = 0.0
+        self.m.step(self.t, self.pose)
+
+    def until(self, cond, max_s: float = 120.0) -> None:
+        while not cond():
+            self.t += DT
+            cmd = self.m.step(self.t, self.pose)
+            self.pose.apply(cmd, DT)
+            assert self.t < max_s, f"timed out in {self.m.state}"
+
+    def steps(self, n: int) -> None:
+        for _ in range(n):
+            self.t += DT
+            self.pose.apply(self.m.step(self.t, self.pose), DT)
+
+    def states(self) -> list[str]:
+        return [tr.state.value for tr in self.m.transitions]
+
+
+def test_runs_the_two_row_plan_to_done():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.until(lambda: r.m.state is State.DONE)
+    assert r.states() == ["row", "turning", "transition", "turning", "row", "done"]
+    assert r.m.rows_completed == [0, 1]
+    assert r.m.progress().resume_index == 5
+    assert (r.pose.x_m, r.pose.y_m) == pytest.approx((0.3, 0.75), abs=0.03)
+    assert all(tr.reason for tr in r.m.transitions)
+
+
+def test_pause_holds_and_resume_continues_the_row():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.until(lambda: r.pose.x_m > 0.8)
+    r.m.pause(r.t)
+    assert r.m.state is State.PAUSED and r.m.reason == "operator pause"
+    r.steps(5)
+    x = r.pose.x_m
+    r.steps(50)
+    assert r.pose.x_m == x  # held still
+    with pytest.raises(MissionStateError):
+        r.m.start(two_row_plan(), r.t)
+    r.m.resume(r.t)
+    assert r.m.state is State.ROW  # on the line: no aligning, no restart of the row
+    driven = r.m.progress().distance_along_row_m
+    assert driven == pytest.approx(x - 0.3, abs=0.01)
+    r.until(lambda: r.m.state is State.DONE)
+    assert r.m.rows_completed == [0, 1]
+
+
+def test_hold_pauses_and_clears_by_itself():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.until(lambda: r.pose.x_m > 0.8)
+    r.m.set_hold("estimator", "estimator health lost", r.t)
+    assert (r.m.state, r.m.reason) == (State.PAUSED, "estimator health lost")
+    with pytest.raises(MissionStateError, match="held: estimator health lost"):
+        r.m.resume(r.t)
+    r.steps(10)
+    r.m.set_hold("estimator", None, r.t)
+    assert r.m.state is State.ROW and "estimator cleared" in r.m.reason
+    r.until(lambda: r.m.state is State.DONE)
+
+
+def test_hold_without_auto_resume_waits_for_the_operator():
+    r = Run(auto_resume=False)
+    r.m.start(two_row_plan(), r.t)
+    r.steps(20)
+    r.m.set_hold("beacon", "no beacon fix for 2.0 s", r.t)
+    r.m.set_hold("beacon", None, r.t)
+    assert r.m.state is State.PAUSED
+    r.m.resume(r.t)
+    assert r.m.state is State.ROW
+
+
+def test_operator_pause_during_a_hold_is_not_auto_resumed():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.steps(20)
+    r.m.set_hold("beacon", "no beacon", r.t)
+    r.m.pause(r.t)
+    r.m.set_hold("beacon", None, r.t)
+    assert r.m.state is State.PAUSED
+
+
+def test_hold_raised_while_idle_pauses_a_later_start():
+    r = Run()
+    r.m.set_hold("device:roboclaw_front", "roboclaw_front not answering", r.t)
+    r.m.start(two_row_plan(), r.t)
+    r.steps(1)
+    assert r.m.state is State.PAUSED and "roboclaw_front" in r.m.reason
+
+
+def test_estop_latches_until_stop():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.steps(30)
+    r.m.estop(r.t)
+    assert r.m.state is State.ESTOP and r.m.motors_cut
+    with pytest.raises(MissionStateError):
+        r.m.resume(r.t)
+    with pytest.raises(MissionStateError):
+        r.m.start(two_row_plan(), r.t)
+    r.m.stop(r.t)
+    assert r.m.state is State.IDLE and not r.m.motors_cut
+
+
+def test_fault_latches_and_estop_stays_estop():
+    r = Run()
+    r.m.fault(r.t, "battery 10.2 V below cut-off 10.5 V")
+    assert r.m.state is State.FAULT and r.m.motors_cut
+    r.m.estop(r.t)
+    r.m.fault(r.t, "another")
+    assert r.m.state is State.ESTOP
+
+
+def test_stop_comes_to_rest_then_idle():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.steps(50)
+    r.m.stop(r.t)
+    assert r.m.state is State.STOPPING
+    r.until(lambda: r.m.state is State.IDLE)
+    assert r.states()[-2:] == ["stopping", "idle"]
+
+
+def test_invalid_commands():
+    r = Run()
+    with pytest.raises(MissionStateError):
+        r.m.pause(r.t)
+    with pytest.raises(MissionStateError):
+        r.m.resume(r.t)
+    with pytest.raises(MissionStateError):
+        r.m.start(two_row_plan(), r.t, resume_index=99)
+
+
+def test_a_jump_of_the_estimate_is_not_coverage():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.until(lambda: r.pose.x_m > 0.6)
+    r.pose.x_m = 1.71  # the estimate jumps to the end of row 0
+    r.steps(1)
+    assert r.m.rows_completed == []
+    assert r.m.state is State.TURNING  # the plan goes on; the row is not counted
+
+
+def test_resume_index_aligns_to_the_motion_start_first():
+    r = Run(KinematicPose(1.0, 0.75, 0.0))  # mid row 1, facing the wrong way
+    r.m.start(two_row_plan(), r.t, resume_index=3, rows_completed=(0,))
+    assert r.m.state is State.ALIGNING
+    r.until(lambda: r.m.state is State.TURNING)
+    assert (r.pose.x_m, r.pose.y_m) == pytest.approx((1.7, 0.75), abs=0.06)
+    r.until(lambda: r.m.state is State.DONE)
+    assert r.m.rows_completed == [0, 1]
+
+
+def test_start_away_from_the_first_line_aligns():
+    r = Run(KinematicPose(0.3, 0.25, math.pi / 2))
+    r.m.start(two_row_plan(), r.t)
+    assert r.m.state is State.ALIGNING
+    r.until(lambda: r.m.state is State.ROW)
+    assert abs(r.pose.yaw_rad) < CFG.control.heading_tolerance_rad * 1.5

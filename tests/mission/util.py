@@ -1,0 +1,59 @@
+"""Shared pieces of the mission tests: the example config's control section and a small plan."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+from raptor.config import parse_config
+from raptor.mission.controller import Command
+from raptor.plan import Plan, plan_from_json
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "systemd" / "raptor.toml"
+
+
+@dataclasses.dataclass(frozen=True)
+class NoEkf:
+    pass
+
+
+def example_config():
+    doc = tomllib.loads(EXAMPLE.read_text())
+    doc["estimator"] = {}
+    return parse_config(doc, str(EXAMPLE), NoEkf)
+
+
+def two_row_plan(length_m: float = 2.0, width_m: float = 1.0) -> Plan:
+    """The 2 × 1 m, 2-row zig-zag of the end-to-end tests."""
+    x0, x1, y0, y1 = 0.3, length_m - 0.3, 0.25, width_m - 0.25
+    return plan_from_json({
+        "schema": "raptor.plan/1",
+        "bed": {"length_m": length_m, "width_m": width_m},
+        "start": {"x_m": x0, "y_m": y0, "yaw_rad": 0.0},
+        "motions": [
+            {"kind": "straight", "from_m": [x0, y0], "to_m": [x1, y0], "row": 0},
+            {"kind": "rotate", "at_m": [x1, y0], "heading_rad": math.pi / 2},
+            {"kind": "straight", "from_m": [x1, y0], "to_m": [x1, y1], "row": None},
+            {"kind": "rotate", "at_m": [x1, y1], "heading_rad": math.pi},
+            {"kind": "straight", "from_m": [x1, y1], "to_m": [x0, y1], "row": 1},
+        ],
+    })
+
+
+@dataclasses.dataclass
+class KinematicPose:
+    """A unicycle that does exactly what it is told: the pose the machine sees."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    v_m_s: float = 0.0
+    omega_rad_s: float = 0.0
+
+    def apply(self, cmd: Command, dt_s: float) -> None:
+        self.v_m_s, self.omega_rad_s = cmd.v_m_s, cmd.omega_rad_s
+        self.yaw_rad += cmd.omega_rad_s * dt_s
+        self.x_m += cmd.v_m_s * math.cos(self.yaw_rad) * dt_s
+        self.y_m += cmd.v_m_s * math.sin(self.yaw_rad) * dt_s
