@@ -1,0 +1,100 @@
+"""`raptor sim`: serve the simulated robot's devices on ptys until stopped.
+
+It prints one line per device (``<name> <path>``) and then ``config <path>`` — the ``raptor
+run`` configuration written for this simulated robot — and ``ready``, flushing each line, so a
+supervising process (``raptor demo``, the fault campaign, a person) can start the runtime
+against it. The ground truth goes to ``OUT/truth.jsonl``. SIGTERM or SIGINT ends it cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import signal
+from pathlib import Path
+
+from raptor.errors import UsageError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="simulator config (TOML; see docs/sim.md)")
+    p.add_argument("--out", metavar="DIR", default="out/sim",
+                   help="where devices, truth log and runtime config go (default out/sim)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="K",
+                   help="time scale: the world runs K times faster than real time (default 1)")
+    p.add_argument("--bed", metavar="LxB", help="bed size in metres, overrides the config")
+    p.add_argument("--start", metavar="X,Y,YAW", help="start pose (m, m, rad)")
+    p.add_argument("--robot-name", default="raptor-sim", help="name in the runtime config")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint the runtime listens on (repeatable)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint the runtime connects to (repeatable)")
+    p.add_argument("--no-link", action="store_true", help="runtime config without Zenoh")
+    p.add_argument("--capture", action="store_true", help="runtime config records captures")
+
+
+def _floats(option: str, text: str, n: int, sep: str = ",") -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.lower().split(sep))
+    except ValueError:
+        values = ()
+    if len(values) != n:
+        raise UsageError(option, f"expected {n} numbers separated by '{sep}', got {text!r}")
+    return values
+
+
+def build_world_config(args: argparse.Namespace):
+    import dataclasses
+
+    from raptor.sim.config import load_world_config
+    from raptor.sim.world import WorldConfig
+
+    cfg = load_world_config(args.config) if args.config else WorldConfig()
+    changes = {}
+    if args.bed:
+        length_m, width_m = _floats("--bed", args.bed, 2, "x")
+        if not (0 < length_m <= 100 and 0 < width_m <= 100):
+            raise UsageError("--bed", f"sides must be in (0, 100] m, got {args.bed}")
+        changes.update(bed_length_m=length_m, bed_width_m=width_m)
+    if args.start:
+        changes["start"] = _floats("--start", args.start, 3)
+    return dataclasses.replace(cfg, **changes)
+
+
+async def serve(args: argparse.Namespace) -> int:
+    from raptor.sim.config import dumps_toml, runtime_config
+    from raptor.sim.world import SimWorld
+
+    out = Path(args.out)
+    cfg = build_world_config(args)
+    try:
+        world = SimWorld(cfg, out / "dev", out / "truth.jsonl")
+    except ValueError as exc:
+        raise UsageError("--start", str(exc)) from exc
+    await world.open()
+    doc = runtime_config(cfg, world.device_paths, out / "state", robot_name=args.robot_name,
+                         listen=tuple(args.listen), connect=tuple(args.connect),
+                         link_enabled=not args.no_link,
+                         capture_dir=out / "captures" if args.capture else None)
+    config_path = out / "raptor.toml"
+    config_path.write_text(dumps_toml(doc))
+    for name, path in world.device_paths.items():
+        print(name, path, flush=True)
+    print("config", config_path, flush=True)
+    print("ready", flush=True)
+    loop = asyncio.get_running_loop()
+    task = asyncio.current_task()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, task.cancel)
+    with contextlib.suppress(asyncio.CancelledError):
+        await world.run()
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    from raptor import clock
+
+    if not 0 < args.speed <= 1000:
+        raise UsageError("--speed", f"must be in (0, 1000], got {args.speed}")
+    return clock.run(serve(args), clock.ClockSpec.from_speed(args.speed))
