@@ -1,0 +1,199 @@
+"""`raptor plan`: find the camera mounting and zig-zag for a bed, or evaluate one given design.
+
+The options are turned into a request for :func:`raptor.footprint.service.plan_request` (the same
+code path the Zenoh planner service uses); its validation errors name the request key, which is
+mapped back to the option here, so every bad value gives one line naming the option and the
+allowed range (exit 2). Options are parsed as strings on purpose: argparse's own type errors
+print a usage block, not one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+from raptor.errors import UsageError
+
+#: request key -> command-line option
+OPTION_OF = {
+    "bed": "--bed", "camera.height_m": "--camera-height", "camera.fov_rad": "--fov",
+    "bounds.x_m": "--x-bounds", "bounds.y_m": "--y-bounds", "bounds.alpha_rad": "--alpha-bounds",
+    "bounds.beta_rad": "--beta-bounds", "robot": "--robot-size", "model": "--model",
+    "rows": "--rows", "design": "--design", "algorithm": "--algorithm", "pop": "--pop",
+    "gens": "--gens", "seed": "--seed", "workers": "--workers", "select": "--select",
+    "max_path_m": "--max-path", "evaluate": "--evaluate",
+}
+
+
+#: values such as ``-0.1499,-0.0999,0.0002,0.685`` or ``-4x2`` are values, not options
+_NEGATIVE_VALUE = re.compile(r"^-\d*\.?\d+(e-?\d+)?([,x]-?\d*\.?\d+(e-?\d+)?)*$")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p._negative_number_matcher = _NEGATIVE_VALUE
+    p.add_argument("--bed", default="4x2", metavar="LxB", help="bed length x width in m (4x2)")
+    p.add_argument("--model", default="paper", help="paper (closed form) | true (geometry)")
+    p.add_argument("--design", metavar="X,Y,ALPHA,BETA",
+                   help="evaluate this design (m, m, rad, rad) instead of optimising")
+    p.add_argument("--algorithm", default="nsga2", help="nsga2 | moead")
+    p.add_argument("--pop", default="100", help="population size (100)")
+    p.add_argument("--gens", default="50", help="generations (50)")
+    p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
+    p.add_argument("--workers", default="1", help="processes evaluating each generation (1)")
+    p.add_argument("--select", default="knee",
+                   help="knee | min-area | min-path | max-coverage (knee)")
+    p.add_argument("--max-path", metavar="M", help="only select designs with a path <= M metres")
+    p.add_argument("--rows", default="floor", help="paper model's row count rule: floor | round")
+    p.add_argument("--out", metavar="plan.json", help="write the plan document here")
+    p.add_argument("--evaluate", action="store_true",
+                   help="also measure the selected plan's true coverage")
+    p.add_argument("--coverage-plot", metavar="map.png", help="draw the missed area")
+    p.add_argument("--plots", metavar="DIR", help="write Pareto-front and path plots here")
+    p.add_argument("--camera-height", metavar="M", help="camera height z in m (0.2251)")
+    p.add_argument("--fov", metavar="RAD", help="field of view θ in rad, in (0, pi) (0.92412)")
+    for name, what in (("x", "m"), ("y", "m"), ("alpha", "rad"), ("beta", "rad")):
+        p.add_argument(f"--{name}-bounds", metavar="MIN,MAX", help=f"bounds of {name} in {what}")
+    p.add_argument("--robot-size", metavar="LxW", help="robot body length x width in m (0.39x0.35)")
+
+
+def _floats(text: str, option: str, n: int, sep: str, what: str) -> list[float]:
+    parts = text.lower().split(sep)
+    try:
+        values = [float(v) for v in parts]
+    except ValueError:
+        values = []
+    if len(values) != n:
+        raise UsageError(option, f"must be {what}, got {text!r}")
+    return values
+
+
+def _int(text: str, option: str) -> int | str:
+    try:
+        return int(text)
+    except ValueError:
+        return text
+
+
+def build_request(args: argparse.Namespace) -> dict:
+    bed = _floats(args.bed, "--bed", 2, "x", "LxB in metres, e.g. 4x2, each in (0, 100]")
+    request: dict = {
+        "bed": {"length_m": bed[0], "width_m": bed[1]},
+        "model": args.model, "algorithm": args.algorithm, "rows": args.rows,
+        "pop": _int(args.pop, "--pop"), "gens": _int(args.gens, "--gens"),
+        "seed": _int(args.seed, "--seed"), "workers": _int(args.workers, "--workers"),
+        "select": args.select, "evaluate": bool(args.evaluate or args.coverage_plot),
+    }
+    if args.max_path is not None:
+        request["max_path_m"] = _floats(args.max_path, "--max-path", 1, ",",
+                                        "a path length in metres (> 0)")[0]
+    camera = {}
+    if args.camera_height is not None:
+        camera["height_m"] = _floats(args.camera_height, "--camera-height", 1, ",",
+                                     "a height in metres in (0, 10]")[0]
+    if args.fov is not None:
+        camera["fov_rad"] = _floats(args.fov, "--fov", 1, ",", "an angle in rad in (0, pi)")[0]
+    if camera:
+        request["camera"] = camera
+    bounds = {}
+    for name, key in (("x", "x_m"), ("y", "y_m"), ("alpha", "alpha_rad"), ("beta", "beta_rad")):
+        text = getattr(args, f"{name}_bounds")
+        if text is not None:
+            bounds[key] = _floats(text, f"--{name}-bounds", 2, ",", "MIN,MAX with MIN <= MAX")
+    if bounds:
+        request["bounds"] = bounds
+    if args.robot_size is not None:
+        size = _floats(args.robot_size, "--robot-size", 2, "x",
+                       "LxW in metres, e.g. 0.39x0.35, each in (0, 10]")
+        request["robot"] = {"length_m": size[0], "width_m": size[1]}
+    if args.design is not None:
+        request["design"] = _floats(args.design, "--design", 4, ",",
+                                    "x,y,alpha,beta (m, m, rad, rad) within the bounds")
+    return request
+
+
+class ProgressBar:
+    """A one-line bar on a terminal's stderr; nothing at all when stderr is not a terminal."""
+
+    def __init__(self, stream=None, width: int = 40) -> None:
+        self.stream, self.width = stream or sys.stderr, width
+        self.active = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.shown = -1
+
+    def __call__(self, fraction: float) -> None:
+        if not self.active:
+            return
+        filled = round(fraction * self.width)
+        if filled == self.shown:
+            return
+        self.shown = filled
+        bar = "#" * filled + "." * (self.width - filled)
+        self.stream.write(f"\rplanning [{bar}] {100 * fraction:5.1f}%")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.active and self.shown >= 0:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def summary(doc: dict) -> str:
+    d, o, z = doc["design"], doc["objectives"], doc["zigzag"]
+    lines = [
+        f"model: {doc['model']}   bed: {doc['bed']['length_m']:g} x {doc['bed']['width_m']:g} m",
+        f"design: x = {d['x_m']:.4f} m, y = {d['y_m']:.4f} m, "
+        f"alpha = {d['alpha_rad']:.4f} rad, beta = {d['beta_rad']:.4f} rad",
+    ]
+    if "l_m" in z:
+        lines.append(f"l: {z['l_m']:.4f} m   b: {z['b_m']:.4f} m")
+    lines += [
+        f"n_rows: {z['n_rows']}",
+        f"S_row: {z['row_length_m']:.4f} m",
+        f"S_transition: {z['transition_length_m']:.4f} m",
+        f"path: {o['path_length_m']:.4f} m",
+        f"area missed: {o['area_missed_m2']:.4f} m2",
+    ]
+    if "driven_path_length_m" in z:
+        lines.append(f"driven path (return rows inside the bed): "
+                     f"{z['driven_path_length_m']:.4f} m")
+    alg = doc.get("algorithm")
+    if alg:
+        lines.append(f"algorithm: {alg['name']} pop {alg['pop']} gens {alg['gens']} seed "
+                     f"{alg['seed']}   front: {len(doc['front'])} designs   "
+                     f"select: {doc['selection']['rule']}   wall: {doc['wall_s']:.3f} s")
+    tc = doc.get("true_coverage")
+    if tc:
+        lines.append(f"true coverage: {100 * tc['coverage_fraction']:.2f} %   "
+                     f"true area missed: {tc['area_missed_m2']:.4f} m2")
+        for key, label in (("with_occlusion", "with body occlusion"),
+                           ("tracking_error", "under tracking error")):
+            sub = tc.get(key)
+            if isinstance(sub, dict) and "coverage_fraction" in sub:
+                lines.append(f"  {label}: {100 * sub['coverage_fraction']:.2f} %")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from raptor.footprint import service
+
+    request = build_request(args)
+    bar = ProgressBar()
+    try:
+        doc = service.plan_request(request, progress=bar)
+    except UsageError as exc:
+        option = OPTION_OF.get(exc.option, exc.option)
+        raise UsageError(option, str(exc).split(": ", 1)[1]) from None
+    finally:
+        bar.close()
+    if args.out:
+        Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+    if args.plots or args.coverage_plot:
+        from raptor.footprint import plots
+        if args.plots:
+            plots.write_all(doc, Path(args.plots))
+        if args.coverage_plot:
+            plots.coverage_map_for(doc, Path(args.coverage_plot))
+    print(summary(doc))
+    return 0

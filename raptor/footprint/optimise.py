@@ -1,0 +1,189 @@
+"""pymoo 0.6 NSGA-II / MOEA/D on a vectorised footprint problem, and the choice of one design.
+
+* :class:`PaperProblem` — the closed form of :mod:`raptor.footprint.paper_model` as a vectorised
+  pymoo ``Problem`` (objectives: area missed m², path length m; bounds only, no constraints).
+* :func:`optimise` — runs the algorithm through pymoo's ask/tell loop (so a progress callback sees
+  every generation) and returns the non-dominated set in the problem's own units. The same seed
+  gives the same front. MOEA/D refuses constraints, and its Tchebycheff decomposition works on raw
+  objective values, so it runs on :class:`Normalised` objectives (each scaled by its range over a
+  seeded uniform sample of the bounds); the front is reported in raw units either way. NSGA-II
+  uses pymoo's defaults (SBX, polynomial mutation, random sampling); MOEA/D uses the paper's
+  15 neighbours and 0.7 neighbour-mating probability with ``pop`` uniform reference directions.
+* Parallel evaluation: ``workers > 1`` splits each generation's batch across a process pool
+  (:class:`PoolProblem`) — for the true-coverage problem, whose evaluation dominates the run.
+* :func:`select` — the rules ``knee`` (the front point farthest from the line through the two
+  extremes, in objectives normalised to [0, 1]), ``min-area``, ``min-path`` and ``max-coverage``
+  (= least area missed; meaningful when the first objective is the true missed area). Every rule
+  considers only designs whose path is ≤ ``max_path_m`` when that is given.
+* :func:`hypervolume` — pymoo's HV for a stated reference point.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass
+
+import numpy as np
+from pymoo.core.problem import Problem
+
+from raptor.errors import PlanError
+from raptor.footprint import paper_model
+
+ALGORITHMS = ("nsga2", "moead")
+RULES = ("knee", "min-area", "min-path", "max-coverage")
+
+
+class PaperProblem(Problem):
+    """The paper's eq. 17 over the box of eq. 18: minimise [area missed, path length]."""
+
+    def __init__(self, *, length_m: float, width_m: float,
+                 camera: paper_model.Camera = paper_model.PAPER_CAMERA,
+                 bounds: dict[str, tuple[float, float]] | None = None, rows: str = "floor"):
+        bounds = bounds or paper_model.DEFAULT_BOUNDS
+        xl = np.array([bounds[k][0] for k in paper_model.DESIGN_KEYS], dtype=float)
+        xu = np.array([bounds[k][1] for k in paper_model.DESIGN_KEYS], dtype=float)
+        super().__init__(n_var=4, n_obj=2, xl=xl, xu=xu)
+        self.length_m, self.width_m, self.camera, self.rows = length_m, width_m, camera, rows
+
+    def _evaluate(self, X, out, *args, **kwargs):
+        out["F"] = paper_model.objectives(X, length_m=self.length_m, width_m=self.width_m,
+                                          camera=self.camera, rows=self.rows)
+
+
+class Normalised(Problem):
+    """``inner``'s objectives mapped to ≈ [0, 1] by fixed per-objective offsets and scales."""
+
+    def __init__(self, inner: Problem, low: np.ndarray, scale: np.ndarray):
+        super().__init__(n_var=inner.n_var, n_obj=inner.n_obj, xl=inner.xl, xu=inner.xu)
+        self.inner, self.low, self.scale = inner, low, scale
+
+    @classmethod
+    def from_sample(cls, inner: Problem, seed: int, n: int = 512) -> Normalised:
+        rng = np.random.default_rng(seed)
+        X = inner.xl + (inner.xu - inner.xl) * rng.random((n, inner.n_var))
+        F = inner.evaluate(X, return_values_of=["F"])
+        low, high = F.min(axis=0), F.max(axis=0)
+        return cls(inner, low, np.where(high > low, high - low, 1.0))
+
+    def _evaluate(self, X, out, *args, **kwargs):
+        out["F"] = (self.inner.evaluate(X, return_values_of=["F"]) - self.low) / self.scale
+
+
+def _evaluate_chunk(problem: Problem, X: np.ndarray) -> dict:
+    return problem.evaluate(X, return_as_dictionary=True)
+
+
+class PoolProblem(Problem):
+    """``inner`` evaluated in ``n_chunks`` slices of each batch on an executor (both cores)."""
+
+    def __init__(self, inner: Problem, executor: Executor, n_chunks: int):
+        super().__init__(n_var=inner.n_var, n_obj=inner.n_obj, n_ieq_constr=inner.n_ieq_constr,
+                         xl=inner.xl, xu=inner.xu)
+        self.inner, self.executor, self.n_chunks = inner, executor, n_chunks
+
+    def _evaluate(self, X, out, *args, **kwargs):
+        chunks = [c for c in np.array_split(X, self.n_chunks) if len(c)]
+        parts = list(self.executor.map(_evaluate_chunk, [self.inner] * len(chunks), chunks))
+        out["F"] = np.concatenate([p["F"] for p in parts])
+        if self.n_ieq_constr:
+            out["G"] = np.concatenate([p["G"] for p in parts])
+
+
+@dataclass(frozen=True)
+class OptimiseResult:
+    """The non-dominated designs (N, n_var) and their objectives (N, n_obj), in raw units."""
+
+    X: np.ndarray
+    F: np.ndarray
+    wall_s: float
+    n_eval: int
+    algorithm: str
+    pop: int
+    gens: int
+    seed: int
+
+
+def make_algorithm(name: str, pop: int):
+    if name == "nsga2":
+        from pymoo.algorithms.moo.nsga2 import NSGA2
+        return NSGA2(pop_size=pop)
+    if name == "moead":
+        from pymoo.algorithms.moo.moead import MOEAD
+        from pymoo.util.ref_dirs import get_reference_directions
+        ref_dirs = get_reference_directions("uniform", 2, n_partitions=max(pop - 1, 1))
+        return MOEAD(ref_dirs, n_neighbors=min(15, len(ref_dirs)), prob_neighbor_mating=0.7)
+    raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {name!r}")
+
+
+def optimise(problem: Problem, *, algorithm: str = "nsga2", pop: int = 100, gens: int = 50,
+             seed: int = 1, progress: Callable[[float], None] | None = None,
+             executor: Executor | None = None, n_chunks: int = 2) -> OptimiseResult:
+    """Run ``algorithm`` for ``gens`` generations of ``pop``; see the module docstring."""
+    from pymoo.core.evaluator import Evaluator
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+    t0 = time.perf_counter()
+    inner = PoolProblem(problem, executor, n_chunks) if executor is not None else problem
+    if algorithm == "moead":
+        if problem.n_ieq_constr:
+            raise PlanError("algorithm: moead does not support constraints; use nsga2")
+        run_problem = Normalised.from_sample(inner, seed)
+    else:
+        run_problem = inner
+    algo = make_algorithm(algorithm, pop)
+    algo.setup(run_problem, termination=("n_gen", gens), seed=seed, verbose=False)
+    evaluator = Evaluator()
+    done = 0
+    while algo.has_next():
+        infills = algo.ask()
+        evaluator.eval(run_problem, infills)
+        algo.tell(infills=infills)
+        done += 1
+        if progress is not None:
+            progress(min(done / gens, 1.0))
+    res = algo.result()
+    X = np.atleast_2d(res.X)
+    if algorithm == "moead":
+        F = problem.evaluate(X, return_values_of=["F"]) if executor is None else \
+            inner.evaluate(X, return_values_of=["F"])
+    else:
+        F = np.atleast_2d(res.F)
+    front = NonDominatedSorting().do(F, only_non_dominated_front=True)
+    X, F = X[front], F[front]
+    order = np.lexsort((F[:, 0], F[:, 1]))
+    return OptimiseResult(X[order], F[order], time.perf_counter() - t0, evaluator.n_eval,
+                          algorithm, pop, gens, seed)
+
+
+def select(F: np.ndarray, rule: str = "knee", max_path_m: float | None = None) -> int:
+    """Index into ``F`` (columns: area missed, path) of the design chosen by ``rule``."""
+    F = np.asarray(F, dtype=float)
+    idx = np.arange(len(F))
+    if max_path_m is not None:
+        idx = idx[F[:, 1] <= max_path_m]
+        if not len(idx):
+            raise PlanError(f"max_path: no design on the front has a path <= {max_path_m} m "
+                            f"(the shortest is {F[:, 1].min():.3f} m)")
+    sub = F[idx]
+    if rule in ("min-area", "max-coverage"):
+        return int(idx[np.lexsort((sub[:, 1], sub[:, 0]))[0]])
+    if rule == "min-path":
+        return int(idx[np.lexsort((sub[:, 0], sub[:, 1]))[0]])
+    if rule != "knee":
+        raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
+    if len(sub) < 3:
+        return int(idx[np.lexsort((sub[:, 1], sub[:, 0]))[0]])
+    low, high = sub.min(axis=0), sub.max(axis=0)
+    N = (sub - low) / np.where(high > low, high - low, 1.0)
+    a, b = N[np.argmin(N[:, 0])], N[np.argmin(N[:, 1])]
+    d = b - a
+    dist = np.abs(d[0] * (N[:, 1] - a[1]) - d[1] * (N[:, 0] - a[0])) / max(np.hypot(*d), 1e-12)
+    return int(idx[np.argmax(dist)])
+
+
+def hypervolume(F: np.ndarray, ref_point: tuple[float, float]) -> float:
+    """Hypervolume of ``F`` dominated up to ``ref_point`` (points beyond it count nothing)."""
+    from pymoo.indicators.hv import HV
+    return float(HV(ref_point=np.asarray(ref_point, dtype=float))(np.asarray(F, dtype=float)))

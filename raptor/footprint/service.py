@@ -1,0 +1,265 @@
+"""One planning entry point: a JSON-able request in, the plan document out.
+
+``raptor plan`` and the Zenoh planner service both call :func:`plan_request`, so a plan made on
+the command line and one made over the network are the same computation.
+
+Request fields (all optional; defaults in brackets):
+
+* ``bed`` {``length_m``, ``width_m``} [4 × 2], each in (0, 100] m
+* ``camera`` {``height_m`` (0, 10] [0.2251], ``fov_rad`` (0, π) [0.92412]}
+* ``bounds`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``: [min, max]} [eq. 18 of the paper]
+* ``robot`` {``length_m``, ``width_m``} [0.39 × 0.35], each in (0, 10] m
+* ``model`` ``paper`` | ``true`` [paper]; ``rows`` ``floor`` | ``round`` [floor] (paper model)
+* ``design`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``} or [x, y, α, β]: evaluate this one
+  design instead of optimising; it must lie within ``bounds``
+* ``algorithm`` ``nsga2`` | ``moead`` [nsga2]; ``pop`` ≥ 1 [100]; ``gens`` ≥ 1 [50];
+  ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 [1] processes evaluating each generation
+* ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [knee];
+  ``max_path_m`` > 0 or null: only designs with a path ≤ this are selectable
+* ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
+
+The answer is a ``raptor.plan/1`` document (:mod:`raptor.plan`) with the fields described in
+``docs/planner.md``. Bad requests raise :class:`~raptor.errors.UsageError` whose ``option`` is the
+request key (``bed``, ``camera.fov_rad``, ``bounds.x_m``, ``pop`` …) so the CLI can name its
+own option; requests that cannot be planned raise :class:`~raptor.errors.PlanError`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from raptor.errors import UsageError
+from raptor.footprint import paper_model
+
+MODELS = ("paper", "true")
+ALGORITHMS = ("nsga2", "moead")
+RULES = ("knee", "min-area", "min-path", "max-coverage")
+DEFAULT_ROBOT_M = (0.39, 0.35)
+MAX_POP = 100_000
+MAX_GENS = 100_000
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """A validated request (see the module docstring for the fields and their ranges)."""
+
+    length_m: float
+    width_m: float
+    camera: paper_model.Camera
+    bounds: dict[str, tuple[float, float]]
+    robot_length_m: float
+    robot_width_m: float
+    model: str
+    rows: str
+    design: tuple[float, float, float, float] | None
+    algorithm: str
+    pop: int
+    gens: int
+    seed: int
+    workers: int
+    select: str
+    max_path_m: float | None
+    evaluate: bool
+
+
+def _number(value: Any, key: str, low: float, high: float, *, open_low: bool = True,
+            open_high: bool = False, unit: str = "") -> float:
+    lo_b, hi_b = "(" if open_low else "[", ")" if open_high else "]"
+    allowed = f"must be a number in {lo_b}{low:g}, {high:g}{hi_b}{unit}"
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise UsageError(key, f"{allowed}, got {value!r}")
+    v = float(value)
+    if (v <= low if open_low else v < low) or (v >= high if open_high else v > high):
+        raise UsageError(key, f"{allowed}, got {value!r}")
+    return v
+
+
+def _integer(value: Any, key: str, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise UsageError(key, f"must be an integer in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
+def _choice(value: Any, key: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise UsageError(key, f"must be one of {', '.join(choices)}, got {value!r}")
+    return str(value)
+
+
+def _object(request: dict, key: str) -> dict:
+    value = request.get(key) or {}
+    if not isinstance(value, dict):
+        raise UsageError(key, f"must be an object, got {value!r}")
+    return value
+
+
+def parse_request(request: Any) -> PlanRequest:
+    """Validate a request dict; every error names the key and the allowed range."""
+    if not isinstance(request, dict):
+        raise UsageError("request", "must be a JSON object")
+    known = {"bed", "camera", "bounds", "robot", "model", "rows", "design", "algorithm", "pop",
+             "gens", "seed", "workers", "select", "max_path_m", "evaluate"}
+    unknown = sorted(set(request) - known)
+    if unknown:
+        raise UsageError(unknown[0], f"unknown field; allowed: {', '.join(sorted(known))}")
+    bed = _object(request, "bed")
+    length_m = _number(bed.get("length_m", 4.0), "bed", 0, 100, unit=" m (length)")
+    width_m = _number(bed.get("width_m", 2.0), "bed", 0, 100, unit=" m (width)")
+    cam = _object(request, "camera")
+    camera = paper_model.Camera(
+        _number(cam.get("height_m", paper_model.DEFAULT_CAMERA_HEIGHT_M), "camera.height_m",
+                0, 10, unit=" m"),
+        _number(cam.get("fov_rad", paper_model.DEFAULT_FOV_RAD), "camera.fov_rad", 0, math.pi,
+                open_high=True, unit=" rad"))
+    given = _object(request, "bounds")
+    bad = sorted(set(given) - set(paper_model.DESIGN_KEYS))
+    if bad:
+        raise UsageError(f"bounds.{bad[0]}",
+                         f"unknown bound; allowed: {', '.join(paper_model.DESIGN_KEYS)}")
+    bounds: dict[str, tuple[float, float]] = {}
+    for k in paper_model.DESIGN_KEYS:
+        pair = given.get(k, paper_model.DEFAULT_BOUNDS[k])
+        key = f"bounds.{k}"
+        if not isinstance(pair, list | tuple) or len(pair) != 2:
+            raise UsageError(key, f"must be [min, max], got {pair!r}")
+        lo = _number(pair[0], key, -10, 10, open_low=False)
+        hi = _number(pair[1], key, -10, 10, open_low=False)
+        if lo > hi:
+            raise UsageError(key, f"min must be <= max, got min {lo:g} > max {hi:g}")
+        bounds[k] = (lo, hi)
+    robot = _object(request, "robot")
+    robot_l = _number(robot.get("length_m", DEFAULT_ROBOT_M[0]), "robot", 0, 10,
+                      unit=" m (length)")
+    robot_w = _number(robot.get("width_m", DEFAULT_ROBOT_M[1]), "robot", 0, 10, unit=" m (width)")
+    design = request.get("design")
+    if design is not None:
+        if isinstance(design, dict):
+            missing = [k for k in paper_model.DESIGN_KEYS if k not in design]
+            if missing:
+                raise UsageError("design", f"missing {', '.join(missing)}")
+            design = [design[k] for k in paper_model.DESIGN_KEYS]
+        if not isinstance(design, list | tuple) or len(design) != 4:
+            raise UsageError("design", f"must be x,y,alpha,beta (4 numbers), got {design!r}")
+        values = []
+        for k, v in zip(paper_model.DESIGN_KEYS, design, strict=True):
+            lo, hi = bounds[k]
+            values.append(_number(v, "design", lo, hi, open_low=False,
+                                  unit=f" for {k} (its bounds)"))
+        design = tuple(values)
+    max_path = request.get("max_path_m")
+    if max_path is not None:
+        max_path = _number(max_path, "max_path_m", 0, 10_000, unit=" m")
+    evaluate = request.get("evaluate", False)
+    if not isinstance(evaluate, bool):
+        raise UsageError("evaluate", f"must be true or false, got {evaluate!r}")
+    return PlanRequest(
+        length_m, width_m, camera, bounds, robot_l, robot_w,
+        _choice(request.get("model", "paper"), "model", MODELS),
+        _choice(request.get("rows", "floor"), "rows", paper_model.ROW_RULES),
+        design,
+        _choice(request.get("algorithm", "nsga2"), "algorithm", ALGORITHMS),
+        _integer(request.get("pop", 100), "pop", 1, MAX_POP),
+        _integer(request.get("gens", 50), "gens", 1, MAX_GENS),
+        _integer(request.get("seed", 1), "seed", 0, 2**32 - 1),
+        _integer(request.get("workers", 1), "workers", 1, 64),
+        _choice(request.get("select", "knee"), "select", RULES),
+        max_path, evaluate)
+
+
+def design_json(x) -> dict[str, float]:
+    return {k: float(v) for k, v in zip(paper_model.DESIGN_KEYS, x, strict=False)}
+
+
+def objectives_json(f) -> dict[str, float]:
+    return {"area_missed_m2": float(f[0]), "path_length_m": float(f[1])}
+
+
+def hv_reference(length_m: float, width_m: float) -> tuple[float, float]:
+    """The hypervolume reference point: a quarter of the bed missed, 2.5 m of path per m²."""
+    return 0.25 * length_m * width_m, 2.5 * length_m * width_m
+
+
+def plan_request(request: dict, progress: Callable[[float], None] | None = None) -> dict:
+    """Plan from a request dict (module docstring) and return the plan document."""
+    req = parse_request(request)
+    if req.model == "true":
+        from raptor.footprint import true_planning
+        return true_planning.plan(req, progress)
+    return _plan_paper(req, progress)
+
+
+def _common_meta(req: PlanRequest) -> dict[str, Any]:
+    return {
+        "model": req.model,
+        "camera": {"height_m": req.camera.height_m, "fov_rad": req.camera.fov_rad},
+        "robot": {"length_m": req.robot_length_m, "width_m": req.robot_width_m},
+        "bounds": {k: list(v) for k, v in req.bounds.items()},
+    }
+
+
+def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> dict:
+    import numpy as np
+
+    from raptor.footprint import optimise, zigzag_paper
+
+    t0 = time.perf_counter()
+    meta = _common_meta(req)
+    meta["rows_rule"] = req.rows
+    if req.design is not None:
+        X = np.array([req.design])
+        F = paper_model.objectives(X, length_m=req.length_m, width_m=req.width_m,
+                                   camera=req.camera, rows=req.rows)
+        chosen = 0
+        meta["algorithm"] = None
+        meta["selection"] = {"rule": "given"}
+        if progress is not None:
+            progress(1.0)
+    else:
+        problem = optimise.PaperProblem(length_m=req.length_m, width_m=req.width_m,
+                                        camera=req.camera, bounds=req.bounds, rows=req.rows)
+        res = optimise.optimise(problem, algorithm=req.algorithm, pop=req.pop, gens=req.gens,
+                                seed=req.seed, progress=progress)
+        X, F = res.X, res.F
+        rule = "min-area" if req.select == "max-coverage" else req.select
+        chosen = optimise.select(F, rule, req.max_path_m)
+        ref = hv_reference(req.length_m, req.width_m)
+        meta["algorithm"] = {"name": req.algorithm, "pop": req.pop, "gens": req.gens,
+                             "seed": req.seed, "n_eval": res.n_eval,
+                             "hypervolume": optimise.hypervolume(F, ref),
+                             "hv_reference": {"area_missed_m2": ref[0],
+                                              "path_length_m": ref[1]}}
+        meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m,
+                             "index": chosen}
+        if req.select == "max-coverage":
+            meta["selection"]["note"] = ("paper model: max-coverage = least closed-form area "
+                                         "missed")
+    design = tuple(float(v) for v in X[chosen])
+    z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
+                             camera=req.camera, rows=req.rows)
+    plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
+                                   camera=req.camera, rows=req.rows)
+    meta["design"] = design_json(design)
+    meta["objectives"] = objectives_json(F[chosen])
+    meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
+                      "driven_path_length_m": plan.path_length_m}
+    meta["front"] = [{"design": design_json(x), "objectives": objectives_json(f)}
+                     for x, f in zip(X, F, strict=True)]
+    if req.evaluate:
+        from raptor.footprint import true_planning
+        meta["true_coverage"] = true_planning.evaluate_plan(plan, design, req)
+    meta["wall_s"] = time.perf_counter() - t0
+    out = plan.to_json()
+    out.update({k: v for k, v in meta.items() if k not in out})
+    return _ordered(out)
+
+
+def _ordered(doc: dict) -> dict:
+    first = ("schema", "bed", "start", "model", "design", "objectives", "zigzag", "selection",
+             "algorithm", "wall_s", "true_coverage", "camera", "robot", "bounds")
+    keys = [k for k in first if k in doc] + [k for k in doc if k not in first]
+    return {k: doc[k] for k in keys}
+

@@ -1,0 +1,121 @@
+"""`raptor plan`: --design output, the --out document, bad input → one line and exit 2."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from raptor.cli import main
+from raptor.plan import check_fits_bed, plan_from_json
+
+STAR = "-0.1499,-0.0999,0.0002,0.685"
+
+
+def figures(stdout: str) -> dict[str, float]:
+    out = {}
+    for line in stdout.splitlines():
+        key, _, rest = line.partition(": ")
+        if key in ("n_rows", "S_row", "S_transition", "path", "area missed"):
+            out[key] = float(rest.split()[0])
+    return out
+
+
+@pytest.mark.parametrize(("bed", "row", "path"),
+                         [("2x2", 1.401, 7.089), ("3x2", 2.401, 11.089), ("4x2", 3.401, 15.089)])
+def test_design_prints_table2(capsys, bed, row, path):
+    assert main(["plan", "--bed", bed, "--model", "paper", "--design", STAR]) == 0
+    f = figures(capsys.readouterr().out)
+    assert f["n_rows"] == 4
+    assert f["S_row"] == pytest.approx(row, abs=1e-3)
+    assert f["S_transition"] == pytest.approx(0.4951, abs=1e-3)
+    assert f["path"] == pytest.approx(path, abs=0.01)
+    assert f["area missed"] == pytest.approx(0.186, abs=0.005)
+
+
+def test_design_out_document(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--bed", "4x2", "--design", STAR, "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    plan = plan_from_json(doc)
+    check_fits_bed(plan, 4.0, 2.0)
+    assert doc["design"] == pytest.approx(
+        {"x_m": -0.1499, "y_m": -0.0999, "alpha_rad": 0.0002, "beta_rad": 0.685})
+    assert doc["zigzag"]["n_rows"] == 4
+    assert doc["zigzag"]["row_length_m"] == pytest.approx(3.401, abs=1e-3)
+    assert doc["objectives"]["path_length_m"] == pytest.approx(15.089, abs=0.01)
+    assert doc["selection"]["rule"] == "given" and doc["algorithm"] is None
+
+
+def test_optimisation_out_schema(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    argv = ["plan", "--bed", "4x2", "--model", "paper", "--algorithm", "nsga2", "--pop", "40",
+            "--gens", "15", "--seed", "3", "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads(out.read_text())
+    plan = plan_from_json(doc)
+    check_fits_bed(plan, 4.0, 2.0)
+    assert doc["schema"] == "raptor.plan/1"
+    assert set(doc["design"]) == {"x_m", "y_m", "alpha_rad", "beta_rad"}
+    assert set(doc["objectives"]) == {"area_missed_m2", "path_length_m"}
+    assert {"n_rows", "row_length_m", "transition_length_m"} <= set(doc["zigzag"])
+    assert doc["zigzag"]["n_rows"] == plan.n_rows
+    assert doc["algorithm"]["name"] == "nsga2" and doc["algorithm"]["pop"] == 40
+    assert doc["algorithm"]["gens"] == 15 and doc["algorithm"]["seed"] == 3
+    assert doc["selection"]["rule"] == "knee"
+    assert doc["wall_s"] > 0
+    front = doc["front"]
+    assert len(front) >= 2
+    assert all(set(p) == {"design", "objectives"} for p in front)
+    assert doc["design"] in [p["design"] for p in front]
+    for key in ("camera", "robot", "model"):
+        assert key in doc
+    # same seed, same front
+    out2 = tmp_path / "again.json"
+    assert main([*argv[:-1], str(out2)]) == 0
+    assert json.loads(out2.read_text())["front"] == front
+
+
+@pytest.mark.parametrize(("argv", "option"), [
+    (["--bed", "0x2"], "--bed"),
+    (["--bed", "4x-1"], "--bed"),
+    (["--bed", "101x2"], "--bed"),
+    (["--bed", "four"], "--bed"),
+    (["--x-bounds", "0.1,-0.1"], "--x-bounds"),
+    (["--beta-bounds", "0.5"], "--beta-bounds"),
+    (["--design", "0.2,-0.05,0.1,0.5"], "--design"),
+    (["--design", "0,-0.05,0.1,0.9"], "--design"),
+    (["--fov", "0"], "--fov"),
+    (["--fov", "3.2"], "--fov"),
+    (["--camera-height", "-1"], "--camera-height"),
+    (["--algorithm", "ga"], "--algorithm"),
+    (["--select", "best"], "--select"),
+    (["--pop", "0"], "--pop"),
+    (["--gens", "0"], "--gens"),
+    (["--gens", "1.5"], "--gens"),
+    (["--model", "exact"], "--model"),
+    (["--max-path", "-3"], "--max-path"),
+    (["--robot-size", "0.39"], "--robot-size"),
+    (["--bed", "1x2", "--design", STAR], "bed"),
+])
+def test_bad_input_is_one_line_exit_2(capsys, argv, option):
+    assert main(["plan", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert option in err[0] and "Traceback" not in err[0]
+
+
+def test_max_path_below_the_front_is_refused(capsys):
+    assert main(["plan", "--pop", "20", "--gens", "3", "--max-path", "1"]) == 2
+    assert "max_path" in capsys.readouterr().err
+
+
+def test_entry_point_is_quiet_when_piped(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "raptor", "plan", "--pop", "20", "--gens", "5"],
+        capture_output=True, text=True, check=True)
+    assert proc.stderr == ""
+    assert "n_rows:" in proc.stdout
+    bad = subprocess.run([sys.executable, "-m", "raptor", "plan", "--pop", "0"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
