@@ -188,7 +188,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if args.out:
-        Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(doc, indent=1) + "\n")
     if args.plots or args.coverage_plot:
         from raptor.footprint import plots
         if args.plots:
