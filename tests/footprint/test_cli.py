@@ -119,3 +119,13 @@ def test_entry_point_is_quiet_when_piped(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "raptor", "plan", "--pop", "0"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_plots_are_written(tmp_path, capsys):
+    argv = ["plan", "--pop", "20", "--gens", "5", "--plots", str(tmp_path / "plots"),
+            "--out", str(tmp_path / "out" / "plan.json")]
+    assert main(argv) == 0
+    for name in ("zigzag.png", "front_objectives.png", "front_design.png"):
+        data = (tmp_path / "plots" / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    assert (tmp_path / "out" / "plan.json").exists()
