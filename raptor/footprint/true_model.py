@@ -1,0 +1,393 @@
+"""``--model true``: optimise the TRUE missed area and the path length, zig-zag included.
+
+The closed form of the paper fixes the zig-zag from the mount alone (rows of width b, length
+L − R). Here the plan itself is searched together with the mount, and every candidate is scored
+by sweeping the camera's real footprint (:mod:`raptor.footprint.camera`) along the real motions
+(:mod:`raptor.footprint.sweep`) over the bed (:mod:`raptor.footprint.coverage_raster`).
+
+Design vector (:data:`VARIABLES`, bounds from :func:`bounds`):
+
+====  ==================  ==========================================================================
+ 0-3  x_m y_m α β         the mount, in the paper's coordinates and bounds (eq. 18)
+ 4    n_rows              number of rows (real, rounded)
+ 5    side_lo_m           how far the outer band reaches beyond the wall Y = 0 (− = short of it)
+ 6    side_hi_m           the same beyond the wall Y = B
+ 7    end_far_m           how far the view's forward reach goes beyond the wall X = L at row end
+ 8    end_near_m          the same beyond X = 0 (where return rows end and the first row starts)
+ 9    scan_far_rad        end-of-row scan at X = L: before turning towards the next row, first
+                          turn this far the other way (the view sweeps the corner behind)
+10    scan_near_rad       the same at X = 0
+11    start_scan_rad      the plan starts turned this far from row 0's heading and turns onto it
+                          (the view sweeps the start wall); > 0 turned towards the bed's inside,
+                          < 0 towards the outer wall
+12    end_scan_rad        the last row ends with a turn this far (same sign rule)
+13    first_dir           row 0 drives +X (< 0.5) or −X (≥ 0.5)
+14    first_side          row 0 lies at the wall Y = 0 (< 0.5) or Y = B (≥ 0.5)
+====  ==================  ==========================================================================
+
+How a plan is built from it (:func:`build_plan`):
+
+* the footprint band of a straight row is the footprint's lateral extent ``[w_lo, w_hi]`` in the
+  robot frame (to the left of the heading); a row at ``Y_k`` heading +X covers
+  ``Y_k + [w_lo, w_hi]``, heading −X ``Y_k − [w_hi, w_lo]`` — a yawed or offset camera makes the
+  band asymmetric and it flips side with the heading;
+* row 0 is placed so its band reaches ``side_*`` beyond its wall, the last row likewise at the
+  other wall, and the rows between are evenly spaced; headings alternate;
+* rows run between ``X_near = reach + end_near`` and ``X_far = L − reach − end_far`` (``reach``:
+  the footprint's forward extent from the rotation centre), so return rows have the right length;
+* between rows: the end-of-row scan, a 90° turn, the transition straight across, a 90° turn;
+* the body (:class:`raptor.footprint.sweep.RobotBody`, 390 × 350 mm) stays inside the bed at
+  every pose: every point where the robot turns keeps the circle of the body's half-diagonal
+  (plus ``clearance_m``) inside the bed — positions are clipped to that, so coverage, not
+  safety, pays for a design that wants to go further.
+
+Objectives (both minimised): true missed area [m²] at ``resolution_m`` (with ``robust`` the
+worst of the nominal plan and the two alternating ±``tracking_m`` row offsets, which together
+open every gap between neighbouring rows and both walls once), and path length [m] (the
+straights; in-place turns have no length).
+
+Public API: :func:`evaluate_plan_coverage` (any Plan, e.g. the paper's), :func:`build_plan`,
+:func:`objectives`, :func:`tracking_robustness`, :class:`TrueProblem` (pymoo),
+:func:`optimise_true` → :class:`TrueFront` (``front.plan(i)`` turns a member into a Plan,
+``front.select_max_coverage(max_path_m)`` picks one).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from raptor.footprint.camera import CameraModel, Mount
+from raptor.footprint.camera import footprint_robot as _footprint_robot
+from raptor.footprint.coverage_raster import BedGrid, CoverageResult, coverage_of_moves
+from raptor.footprint.sweep import RobotBody, offset_rows, plan_moves, visible_pieces
+from raptor.plan import Plan, Pose2D, Rotate, Straight
+
+VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "n_rows", "side_lo_m", "side_hi_m",
+             "end_far_m", "end_near_m", "scan_far_rad", "scan_near_rad", "start_scan_rad",
+             "end_scan_rad", "first_dir", "first_side")
+PAPER_BOUNDS = ((-0.15, 0.15), (-0.10, 0.0), (0.0, 0.9547), (0.0, 0.687))
+
+
+def evaluate_plan_coverage(plan: Plan, camera: CameraModel, design: Mount | Sequence[float],
+                           resolution_m: float = 0.01, occlusion: bool = False,
+                           body: RobotBody | None = None) -> CoverageResult:
+    """True coverage of ``plan`` with the camera mounted as ``design`` (the paper's x, y, α, β).
+
+    Continuous capture along every motion, seen through the body unless ``occlusion``."""
+    grid = BedGrid(plan.bed_length_m, plan.bed_width_m, resolution_m)
+    pieces = visible_pieces(camera, design, body or RobotBody(), occlusion)
+    return coverage_of_moves(plan_moves(plan), pieces, grid, occlusion)
+
+
+@dataclass(frozen=True)
+class TrueConfig:
+    """Everything a true-model evaluation depends on besides the design vector."""
+
+    length_m: float = 4.0
+    width_m: float = 2.0
+    camera: CameraModel = field(default_factory=CameraModel)
+    body: RobotBody = field(default_factory=RobotBody)
+    clearance_m: float = 0.005
+    resolution_m: float = 0.02
+    occlusion: bool = False
+    robust: bool = True
+    tracking_m: float = 0.02
+    mount_bounds: tuple[tuple[float, float], ...] = PAPER_BOUNDS
+    max_rows: int = 0
+
+    @property
+    def turn_radius_m(self) -> float:
+        return self.body.half_diagonal_m + self.clearance_m
+
+
+def bounds(cfg: TrueConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the design vector (see :data:`VARIABLES`)."""
+    max_rows = cfg.max_rows or max(2, math.ceil(cfg.width_m / 0.2))
+    lo = [b[0] for b in cfg.mount_bounds] + [0.51, -0.05, -0.05, -0.40, -0.40,
+                                             0.0, 0.0, -3.0, -3.0, 0.0, 0.0]
+    hi = [b[1] for b in cfg.mount_bounds] + [max_rows + 0.49, 0.10, 0.10, 0.10, 0.10,
+                                             1.5, 1.5, 3.0, 3.0, 1.0, 1.0]
+    return np.array(lo, dtype=float), np.array(hi, dtype=float)
+
+
+def _band(fp: np.ndarray) -> tuple[float, float, float]:
+    """(w_lo, w_hi, reach): lateral extent of the footprint and its forward extent."""
+    return float(fp[:, 1].min()), float(fp[:, 1].max()), float(fp[:, 0].max())
+
+
+def _limit(angle: float) -> float:
+    """A scan angle kept short of ±π, so that 'the shorter way round' is unambiguous."""
+    return max(-math.pi + 0.05, min(math.pi - 0.05, angle))
+
+
+def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = None) -> Plan:
+    """The zig-zag of a true-model design vector as plan motions (see the module docstring)."""
+    v = np.asarray(design, dtype=float)
+    mount = Mount.of(v[:4])
+    n = max(1, round(float(v[4])))
+    side_lo, side_hi, end_far, end_near = (float(t) for t in v[5:9])
+    scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[9:13])
+    dir0 = -1.0 if v[13] >= 0.5 else 1.0
+    at_top = v[14] >= 0.5
+    L, B, r = cfg.length_m, cfg.width_m, cfg.turn_radius_m
+    fp = _footprint_robot(cfg.camera, mount)
+    if len(fp) == 0:
+        w_lo, w_hi, reach = 0.0, 0.0, 0.0
+    else:
+        w_lo, w_hi, reach = _band(fp)
+
+    def clip(val: float, lo: float, hi: float) -> float:
+        return min(max(val, lo), hi) if lo <= hi else 0.5 * (lo + hi)
+
+    dirs = [dir0 * (1 if k % 2 == 0 else -1) for k in range(n)]
+
+    def band_low(d: float) -> float:     # bed-Y offset of the band's low edge from the row
+        return w_lo if d > 0 else -w_hi
+
+    # the bands tile [−side_lo, B + side_hi] with equal overlaps, listed from Y = 0 upwards;
+    # each row's line follows from its band (asymmetric bands make the spacing alternate)
+    up_dirs = dirs[::-1] if at_top else dirs
+    width = w_hi - w_lo
+    span = B + side_lo + side_hi
+    step = (span - width) / (n - 1) if n > 1 else 0.0
+    ys_up = []
+    for k, d in enumerate(up_dirs):
+        low = -side_lo + k * step if n > 1 else 0.5 * (B - width)
+        ys_up.append(clip(low - band_low(d), r, B - r))
+    ys = ys_up[::-1] if at_top else ys_up
+    x_near = clip(reach + end_near, r, L - r)
+    x_far = clip(L - reach - end_far, r, L - r)
+    x_far = max(x_far, x_near)
+
+    motions: list[Straight | Rotate] = []
+    h0 = 0.0 if dir0 > 0 else math.pi
+    x = x_start = x_near if dir0 > 0 else x_far
+    inside = 1.0 if not at_top else -1.0        # +Y is the bed's inside for a row at Y = 0
+    turn_in = inside * dir0                     # sign of a turn from row 0 towards +inside
+    start_yaw = h0 + turn_in * _limit(start_scan)
+    if abs(start_scan) > 1e-6:
+        motions.append(Rotate((x, ys[0]), h0))
+    for k in range(n):
+        d = dirs[k]
+        h = 0.0 if d > 0 else math.pi
+        x_end = x_far if d > 0 else x_near
+        if abs(x_end - x) > 1e-9:
+            motions.append(Straight((x, ys[k]), (x_end, ys[k]), k))
+        x = x_end
+        if k + 1 < n:
+            up = 1.0 if ys[k + 1] > ys[k] else -1.0
+            h_t = up * math.pi / 2
+            turn = 1.0 if math.sin(h_t - h) > 0 else -1.0   # +1: counter-clockwise
+            scan = scan_far if d > 0 else scan_near
+            if scan > 1e-6:
+                motions.append(Rotate((x, ys[k]), h - turn * scan))
+            motions.append(Rotate((x, ys[k]), h_t))
+            if abs(ys[k + 1] - ys[k]) > 1e-9:
+                motions.append(Straight((x, ys[k]), (x, ys[k + 1]), None))
+            h_next = 0.0 if dirs[k + 1] > 0 else math.pi
+            motions.append(Rotate((x, ys[k + 1]), h_next))
+        elif abs(end_scan) > 1e-6:
+            last_inside = -inside if n > 1 else inside
+            motions.append(Rotate((x, ys[k]), h + last_inside * d * _limit(end_scan)))
+    if not motions:
+        motions.append(Rotate((x, ys[0]), h0))
+    doc = dict(meta or {})
+    doc.setdefault("zigzag", {
+        "n_rows": n, "row_length_m": x_far - x_near,
+        "transition_length_m": abs(ys[1] - ys[0]) if n > 1 else 0.0})
+    return Plan(L, B, Pose2D(x_start, ys[0], start_yaw), tuple(motions), doc)
+
+
+def _coverage(plan: Plan, design: Sequence[float], cfg: TrueConfig,
+              resolution_m: float | None = None) -> float:
+    grid = BedGrid(cfg.length_m, cfg.width_m, resolution_m or cfg.resolution_m)
+    pieces = visible_pieces(cfg.camera, design[:4], cfg.body, cfg.occlusion)
+    return coverage_of_moves(plan_moves(plan), pieces, grid).coverage_fraction
+
+
+def _alternating(plan: Plan, tol_m: float) -> list[Plan]:
+    rows = range(plan.n_rows)
+    return [offset_rows(plan, {k: tol_m * (1 if (k + s) % 2 else -1) for k in rows})
+            for s in (0, 1)]
+
+
+def objectives(design: Sequence[float], cfg: TrueConfig) -> tuple[float, float]:
+    """(true missed area m², path length m) of one design vector (the worst of the nominal
+    and the two alternating ±tracking offsets when ``cfg.robust``)."""
+    plan = build_plan(design, cfg)
+    bed = cfg.length_m * cfg.width_m
+    cov = _coverage(plan, design, cfg)
+    if cfg.robust and plan.n_rows > 0:
+        cov = min([cov] + [_coverage(p, design, cfg) for p in _alternating(plan, cfg.tracking_m)])
+    return bed * (1.0 - cov), plan.path_length_m
+
+
+@dataclass(frozen=True)
+class Robustness:
+    """Coverage of a plan when each row is driven off its line (uniform in ±tracking_m)."""
+
+    nominal: float
+    mean: float
+    min: float
+    p05: float
+    draws: int
+    tracking_m: float
+    share_above_99: float
+
+    def to_json(self) -> dict:
+        return {"nominal_fraction": self.nominal, "mean_fraction": self.mean,
+                "min_fraction": self.min, "p05_fraction": self.p05, "draws": self.draws,
+                "tracking_m": self.tracking_m, "share_at_least_99pct": self.share_above_99}
+
+
+def tracking_robustness(plan: Plan, camera: CameraModel, design: Sequence[float], *,
+                        tracking_m: float = 0.02, draws: int = 200, seed: int = 0,
+                        resolution_m: float = 0.01, occlusion: bool = False,
+                        body: RobotBody | None = None) -> Robustness:
+    """Coverage when every row is driven a random offset, uniform in ±``tracking_m``, off its
+    line (each draw offsets all rows independently; transitions stretch to meet them)."""
+    rng = np.random.default_rng(seed)
+    body = body or RobotBody()
+    grid = BedGrid(plan.bed_length_m, plan.bed_width_m, resolution_m)
+    pieces = visible_pieces(camera, design[:4], body, occlusion)
+    rows = sorted({m.row for m in plan.motions if isinstance(m, Straight) and m.row is not None})
+    nominal = coverage_of_moves(plan_moves(plan), pieces, grid).coverage_fraction
+    covs = []
+    for _ in range(draws):
+        off = dict(zip(rows, rng.uniform(-tracking_m, tracking_m, len(rows)), strict=True))
+        p = offset_rows(plan, off)
+        covs.append(coverage_of_moves(plan_moves(p), pieces, grid).coverage_fraction)
+    c = np.asarray(covs)
+    return Robustness(nominal, float(c.mean()), float(c.min()), float(np.quantile(c, 0.05)),
+                      draws, tracking_m, float((c >= 0.99).mean()))
+
+
+def _eval_chunk(args: tuple[np.ndarray, TrueConfig]) -> np.ndarray:
+    designs, cfg = args
+    return np.array([objectives(d, cfg) for d in designs])
+
+
+class _Pool:
+    """A process pool (or none for one worker) that evaluates design batches in chunks."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, workers)
+        self._pool = (multiprocessing.get_context("fork").Pool(self.workers)
+                      if self.workers > 1 else None)
+
+    def evaluate(self, designs: np.ndarray, cfg: TrueConfig) -> np.ndarray:
+        if self._pool is None:
+            return _eval_chunk((designs, cfg))
+        chunks = np.array_split(designs, self.workers * 2)
+        parts = self._pool.map(_eval_chunk, [(c, cfg) for c in chunks if len(c)])
+        return np.concatenate(parts)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+
+
+def _problem_class():
+    from pymoo.core.problem import Problem
+
+    class TrueProblem(Problem):
+        """pymoo problem: minimise (true missed area m², path length m) over the design
+        vector of :data:`VARIABLES`, the population evaluated on ``workers`` processes."""
+
+        def __init__(self, cfg: TrueConfig, pool: _Pool) -> None:
+            lo, hi = bounds(cfg)
+            super().__init__(n_var=len(VARIABLES), n_obj=2, xl=lo, xu=hi)
+            self.cfg, self.pool = cfg, pool
+
+        def _evaluate(self, x, out, *args, **kwargs):
+            out["F"] = self.pool.evaluate(np.asarray(x), self.cfg)
+
+    return TrueProblem
+
+
+def seed_designs(cfg: TrueConfig) -> np.ndarray:
+    """A few hand-made starting designs (yawed and straight cameras, 4 and 5 rows, both
+    directions), mixed into the random initial population."""
+    lo, hi = bounds(cfg)
+    rows = []
+    for x in (-0.15, 0.0):
+        for alpha in (0.0, 0.9):
+            for n in (4, 5):
+                for d in (0.0, 1.0):
+                    rows.append([x, -0.1, alpha, 0.687, n, 0.02, 0.02, 0.0, 0.0, 0.5, 0.5,
+                                 -2.5, -2.5, d, 0.0])
+    return np.clip(np.array(rows), lo, hi)
+
+
+@dataclass
+class TrueFront:
+    """The non-dominated designs of a true-model run and what they score."""
+
+    designs: np.ndarray            # (N, len(VARIABLES))
+    objectives: np.ndarray         # (N, 2): area missed m², path m
+    cfg: TrueConfig
+    wall_s: float
+    evaluations: int
+    coverage_1cm: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def plan(self, i: int, meta: dict | None = None) -> Plan:
+        return build_plan(self.designs[i], self.cfg, meta)
+
+    def coverage_fraction(self) -> np.ndarray:
+        bed = self.cfg.length_m * self.cfg.width_m
+        return 1.0 - self.objectives[:, 0] / bed
+
+    def select_max_coverage(self, max_path_m: float | None = None) -> int:
+        """Index of the highest (worst-case when robust) coverage with path ≤ max_path_m."""
+        path = self.objectives[:, 1]
+        ok = np.ones(len(path), bool) if max_path_m is None else path <= max_path_m + 1e-9
+        if not ok.any():
+            raise ValueError(f"no front member has a path <= {max_path_m} m "
+                             f"(shortest {path.min():.3f} m)")
+        idx = np.nonzero(ok)[0]
+        return int(idx[np.argmin(self.objectives[idx, 0])])
+
+    def design_json(self, i: int) -> dict:
+        return {k: float(v) for k, v in zip(VARIABLES, self.designs[i], strict=True)}
+
+
+def optimise_true(cfg: TrueConfig | None = None, *, pop: int = 100, gens: int = 50,
+                  seed: int = 1, workers: int = 2,
+                  progress: Callable[[int, int], None] | None = None) -> TrueFront:
+    """NSGA-II on the true model. Same seed → same front. ``progress(gen, gens)`` after each
+    generation. The front's objectives are those of ``cfg`` (resolution, robust)."""
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.core.callback import Callback
+    from pymoo.optimize import minimize
+
+    cfg = cfg or TrueConfig()
+    t0 = time.perf_counter()
+    pool = _Pool(workers)
+    try:
+        problem = _problem_class()(cfg, pool)
+        rng = np.random.default_rng(seed)
+        lo, hi = bounds(cfg)
+        seeds = seed_designs(cfg)[:max(0, pop // 4)]
+        init = np.vstack([seeds, lo + rng.random((pop - len(seeds), len(lo))) * (hi - lo)])
+
+        class _Progress(Callback):
+            def notify(self, algorithm):
+                if progress is not None:
+                    progress(algorithm.n_gen, gens)
+
+        res = minimize(problem, NSGA2(pop_size=pop, sampling=init, eliminate_duplicates=True),
+                       ("n_gen", gens), seed=seed, callback=_Progress(), verbose=False)
+        n_eval = int(res.algorithm.evaluator.n_eval)
+    finally:
+        pool.close()
+    X = np.atleast_2d(res.X)
+    F = np.atleast_2d(res.F)
+    order = np.argsort(F[:, 1])
+    return TrueFront(X[order], F[order], cfg, time.perf_counter() - t0, n_eval)
