@@ -7,8 +7,10 @@ result's ``covered`` array is indexed ``covered[iy, ix]`` with cell (ix, iy) spa
 the rows, Y across): draw it with ``imshow(covered, origin="lower", extent=(0, L, 0, B))``.
 
 How the sweep is rasterised (:mod:`raptor.footprint.sweep` gives the moves): each move covers
-its footprint at both end poses plus the trace of the footprint's boundary, and every edge's
-trace between two poses is the quad of its two copies — exact for translations (a
+its footprint at its start pose plus the trace of the footprint's *leading* boundary (the
+edges whose outward normal points along their own velocity: whatever a move newly covers, its
+leading boundary passes over), and every edge's trace between two poses is the quad of its two
+copies — exact for translations (a
 parallelogram), and within the chord-to-arc sagitta for in-place turns, sampled finely enough
 that the sagitta stays below a quarter cell (edges are first split at the point nearest the
 rotation centre, so no quad folds over). All the convex polygons of a plan are rasterised in one
@@ -29,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from raptor.footprint.sweep import Move, move_poses, place, split_at_foot
+from raptor.footprint.sweep import Move, place, split_at_foot
 
 
 @dataclass(frozen=True)
@@ -96,6 +98,23 @@ def rasterise_convex(grid: BedGrid, polys: Sequence[np.ndarray] | np.ndarray) ->
     return np.cumsum(diff.reshape(ny, nx + 1), axis=1)[:, :nx] > 0
 
 
+def covered_cells(grid: BedGrid, polys: Sequence[np.ndarray] | np.ndarray) -> int:
+    """How many cells :func:`rasterise_convex` would mark, without building the raster: the
+    spans are sorted and merged (O(spans·log spans) instead of O(cells))."""
+    batch = _pad(polys)
+    if len(batch) == 0:
+        return 0
+    starts, stops = _spans(grid, batch)
+    if len(starts) == 0:
+        return 0
+    # flat indices already separate the rows (row·(nx + 1) + column), so one global merge works
+    order = np.argsort(starts, kind="stable")
+    s, e = starts[order], stops[order]
+    reach = np.maximum.accumulate(e)
+    prev = np.concatenate([[s[0]], reach[:-1]])
+    return int(np.maximum(e - np.maximum(s, prev), 0).sum())
+
+
 def _pad(polys: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
     if isinstance(polys, np.ndarray):
         return polys.astype(float, copy=False)
@@ -110,33 +129,46 @@ def _pad(polys: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
 
 
 def _spans(grid: BedGrid, polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Flat difference-array indices (+1 at each span's first cell, −1 after its last)."""
+    """Flat difference-array indices (+1 at each span's first cell, −1 after its last).
+
+    A convex polygon crosses each cell row's centre line once on its left chain and once on
+    its right chain (edges going down resp. up for a counter-clockwise polygon; the other way
+    round for a clockwise one). Each edge covers the rows whose centre is in ``[y_min, y_max)``
+    of the edge, so the chains give exactly one left and one right end per row."""
     ny, nx, dx, dy = grid.ny, grid.nx, grid.dx, grid.dy
-    ys = polys[:, :, 1]
-    lo = np.maximum(np.ceil(ys.min(axis=1) / dy - 0.5).astype(np.int64), 0)
-    hi = np.minimum(np.floor(ys.max(axis=1) / dy - 0.5).astype(np.int64), ny - 1)
-    n = np.maximum(hi - lo + 1, 0)
+    P, K = polys.shape[:2]
+    ax, ay = polys[:, :, 0], polys[:, :, 1]
+    bx, by = np.roll(ax, -1, axis=1), np.roll(ay, -1, axis=1)
+    area2 = (ax * by - bx * ay).sum(axis=1)
+    row_lo = np.maximum(np.ceil(ay.min(axis=1) / dy - 0.5), 0).astype(np.int64)
+    row_hi = np.minimum(np.ceil(ay.max(axis=1) / dy - 0.5) - 1, ny - 1).astype(np.int64)
+    n = np.where(area2 != 0.0, np.maximum(row_hi - row_lo + 1, 0), 0)
     total = int(n.sum())
     if total == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    pidx = np.repeat(np.arange(len(polys)), n)
     first = np.cumsum(n) - n
-    iy = lo[pidx] + (np.arange(total) - first[pidx])
-    y = ((iy + 0.5) * dy)[:, None]
-    a = polys[pidx]                                     # (T, K, 2)
-    ax, ay = a[:, :, 0], a[:, :, 1]
-    bx, by = np.roll(ax, -1, axis=1), np.roll(ay, -1, axis=1)
-    cross = (ay > y) != (by > y)
-    den = np.where(cross, by - ay, 1.0)
-    xs = ax + (y - ay) * (bx - ax) / den
-    xl = np.where(cross, xs, np.inf).min(axis=1)
-    xr = np.where(cross, xs, -np.inf).max(axis=1)
-    ok = np.isfinite(xl)
-    ix0 = np.maximum(np.ceil(xl[ok] / dx - 0.5), 0).astype(np.int64)
-    ix1 = np.minimum(np.floor(xr[ok] / dx - 0.5), nx - 1).astype(np.int64)
-    keep = ix1 >= ix0
-    row = iy[ok][keep] * (nx + 1)
-    return row + ix0[keep], row + ix1[keep] + 1
+    e_lo = np.ceil(np.minimum(ay, by) / dy - 0.5).astype(np.int64)
+    e_hi = np.ceil(np.maximum(ay, by) / dy - 0.5).astype(np.int64) - 1
+    e_lo = np.maximum(e_lo, row_lo[:, None]).ravel()
+    e_hi = np.minimum(e_hi, row_hi[:, None]).ravel()
+    cnt = np.where(np.repeat(n > 0, K), np.maximum(e_hi - e_lo + 1, 0), 0)
+    eidx = np.repeat(np.arange(P * K), cnt)
+    iy = e_lo[eidx] + (np.arange(len(eidx)) - (np.cumsum(cnt) - cnt)[eidx])
+    fax, fay, fbx, fby = ax.ravel(), ay.ravel(), bx.ravel(), by.ravel()
+    slope = (fbx - fax) / np.where(fby != fay, fby - fay, 1.0)
+    x = fax[eidx] + ((iy + 0.5) * dy - fay[eidx]) * slope[eidx]
+    poly = eidx // K
+    sid = first[poly] + (iy - row_lo[poly])
+    left = (fby < fay)[eidx] == (area2 > 0)[poly]
+    xl = np.full(total, np.inf)
+    xr = np.full(total, -np.inf)
+    xl[sid[left]] = x[left]
+    xr[sid[~left]] = x[~left]
+    ix0 = np.maximum(np.ceil(xl / dx - 0.5), 0)
+    ix1 = np.minimum(np.floor(xr / dx - 0.5), nx - 1)
+    keep = (ix1 >= ix0) & np.isfinite(xl) & np.isfinite(xr)
+    row = (np.repeat(row_lo, n) + (np.arange(total) - np.repeat(first, n)))[keep] * (nx + 1)
+    return row + ix0[keep].astype(np.int64), row + ix1[keep].astype(np.int64) + 1
 
 
 def turn_step_rad(pieces: Sequence[np.ndarray], resolution_m: float) -> float:
@@ -146,29 +178,57 @@ def turn_step_rad(pieces: Sequence[np.ndarray], resolution_m: float) -> float:
     return 2.0 * math.acos(max(-1.0, 1.0 - resolution_m / (4.0 * max(reach, 1e-9))))
 
 
+def _leading(split: np.ndarray, kind: int) -> np.ndarray:
+    """Which (foot-split) edges lead the motion — translate (0), turn counter-clockwise (+1)
+    or clockwise (−1): their outward normal has a positive component along their own
+    velocity. Only those sweep new ground."""
+    d = np.roll(split, -1, axis=0) - split
+    normal = np.column_stack([d[:, 1], -d[:, 0]])           # outward for a CCW polygon
+    if kind == 0:
+        return normal[:, 0] > 0.0                            # robot-frame velocity (1, 0)
+    mid = split + 0.5 * d
+    vel = kind * np.column_stack([-mid[:, 1], mid[:, 0]])
+    return (normal * vel).sum(axis=1) > 0.0
+
+
 def sweep_polygons(moves: Sequence[Move], pieces: Sequence[np.ndarray],
                    max_step_rad: float) -> list[np.ndarray]:
-    """The convex polygons (batches of (P, K, 2)) whose union is the swept footprint."""
+    """Convex polygons (batches of (P, K, 2)) whose union is the swept footprint: each move's
+    start copy plus the quads traced by its leading edges between consecutive poses (whatever
+    a move newly covers, its leading boundary passes over)."""
+    if not moves:
+        return []
+    start = np.array([[m.start.x_m, m.start.y_m, m.start.yaw_rad] for m in moves])
+    end = np.array([[m.end.x_m, m.end.y_m, m.end.yaw_rad] for m in moves])
+    delta = np.array([m.delta_rad for m in moves])
+    kind = np.where([m.kind == "translate" for m in moves], 0, np.sign(delta)).astype(int)
+    steps = np.where(kind == 0, 1, np.maximum(1, np.ceil(np.abs(delta) / max_step_rad)))
+    steps = steps.astype(np.int64)
+    midx = np.repeat(np.arange(len(moves)), steps)
+    j = np.arange(len(midx)) - np.repeat(np.cumsum(steps) - steps, steps)
+    f0 = (j / steps[midx])[:, None]
+    f1 = ((j + 1) / steps[midx])[:, None]
+    span = end - start
+    p0 = start[midx] + f0 * span[midx]
+    p1 = start[midx] + f1 * span[midx]
+    pair_kind = kind[midx]
     out: list[np.ndarray] = []
+    copies = np.vstack([start, end[-1:]])
     for piece in pieces:
         if len(piece) < 3:
             continue
+        out.append(place(piece, copies))
         split = split_at_foot(piece)
-        poses = [move_poses(m, max_step_rad) for m in moves]
-        if not poses:
-            continue
-        # both end copies of every move (the union of all copies is the same set)
-        ends = np.concatenate([p[[0, -1]] for p in poses])
-        out.append(place(piece, ends))
-        # quads of every edge between consecutive poses of each move
-        allp = np.concatenate(poses)
-        w = place(split, allp)                                  # (S, n, 2)
-        step_ok = np.ones(len(allp), dtype=bool)
-        step_ok[np.cumsum([len(p) for p in poses]) - 1] = False  # no quad across moves
-        i0 = np.nonzero(step_ok)[0]
-        w0, w1 = w[i0], w[i0 + 1]
-        quads = np.stack([w0, np.roll(w0, -1, axis=1), np.roll(w1, -1, axis=1), w1], axis=2)
-        out.append(quads.reshape(-1, 4, 2))
+        nxt = np.roll(split, -1, axis=0)
+        for k in (0, 1, -1):
+            sel = pair_kind == k
+            lead = _leading(split, k)
+            if not sel.any() or not lead.any():
+                continue
+            a, b = split[lead], nxt[lead]
+            q = np.stack([place(a, p0[sel]), place(b, p0[sel]),
+                          place(b, p1[sel]), place(a, p1[sel])], axis=2)
+            out.append(q.reshape(-1, 4, 2))
     return out
 
 
@@ -183,3 +243,10 @@ def coverage_of_moves(moves: Sequence[Move], pieces: Sequence[np.ndarray], grid:
     return CoverageResult(seen / bed, bed - seen, seen, bed, covered,
                           min(grid.dx, grid.dy), (0.0, 0.0),
                           (0.0, grid.length_m, 0.0, grid.width_m), occlusion)
+
+
+def coverage_fraction_of_moves(moves: Sequence[Move], pieces: Sequence[np.ndarray],
+                               grid: BedGrid) -> float:
+    """The same coverage fraction as :func:`coverage_of_moves`, without the raster (faster)."""
+    step = turn_step_rad(pieces, min(grid.dx, grid.dy))
+    return covered_cells(grid, sweep_polygons(moves, pieces, step)) / (grid.nx * grid.ny)

@@ -64,7 +64,12 @@ import numpy as np
 
 from raptor.footprint.camera import CameraModel, Mount
 from raptor.footprint.camera import footprint_robot as _footprint_robot
-from raptor.footprint.coverage_raster import BedGrid, CoverageResult, coverage_of_moves
+from raptor.footprint.coverage_raster import (
+    BedGrid,
+    CoverageResult,
+    coverage_fraction_of_moves,
+    coverage_of_moves,
+)
 from raptor.footprint.sweep import RobotBody, offset_rows, plan_moves, visible_pieces
 from raptor.plan import Plan, Pose2D, Rotate, Straight
 
@@ -94,7 +99,7 @@ class TrueConfig:
     camera: CameraModel = field(default_factory=CameraModel)
     body: RobotBody = field(default_factory=RobotBody)
     clearance_m: float = 0.005
-    resolution_m: float = 0.02
+    resolution_m: float = 0.01
     occlusion: bool = False
     robust: bool = True
     tracking_m: float = 0.02
@@ -208,7 +213,7 @@ def _coverage(plan: Plan, design: Sequence[float], cfg: TrueConfig,
               resolution_m: float | None = None) -> float:
     grid = BedGrid(cfg.length_m, cfg.width_m, resolution_m or cfg.resolution_m)
     pieces = visible_pieces(cfg.camera, design[:4], cfg.body, cfg.occlusion)
-    return coverage_of_moves(plan_moves(plan), pieces, grid).coverage_fraction
+    return coverage_fraction_of_moves(plan_moves(plan), pieces, grid)
 
 
 def _alternating(plan: Plan, tol_m: float) -> list[Plan]:
@@ -257,12 +262,12 @@ def tracking_robustness(plan: Plan, camera: CameraModel, design: Sequence[float]
     grid = BedGrid(plan.bed_length_m, plan.bed_width_m, resolution_m)
     pieces = visible_pieces(camera, design[:4], body, occlusion)
     rows = sorted({m.row for m in plan.motions if isinstance(m, Straight) and m.row is not None})
-    nominal = coverage_of_moves(plan_moves(plan), pieces, grid).coverage_fraction
+    nominal = coverage_fraction_of_moves(plan_moves(plan), pieces, grid)
     covs = []
     for _ in range(draws):
         off = dict(zip(rows, rng.uniform(-tracking_m, tracking_m, len(rows)), strict=True))
         p = offset_rows(plan, off)
-        covs.append(coverage_of_moves(plan_moves(p), pieces, grid).coverage_fraction)
+        covs.append(coverage_fraction_of_moves(plan_moves(p), pieces, grid))
     c = np.asarray(covs)
     return Robustness(nominal, float(c.mean()), float(c.min()), float(np.quantile(c, 0.05)),
                       draws, tracking_m, float((c >= 0.99).mean()))
