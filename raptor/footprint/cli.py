@@ -42,7 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pop", default="100", help="population size (100)")
     p.add_argument("--gens", default="50", help="generations (50)")
     p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
-    p.add_argument("--workers", default="1", help="processes evaluating each generation (1)")
+    p.add_argument("--workers", help="processes evaluating each generation "
+                   "(true model: min(2, CPUs))")
     p.add_argument("--select", default="knee",
                    help="knee | min-area | min-path | max-coverage (knee)")
     p.add_argument("--max-path", metavar="M", help="only select designs with a path <= M metres")
@@ -83,9 +84,11 @@ def build_request(args: argparse.Namespace) -> dict:
         "bed": {"length_m": bed[0], "width_m": bed[1]},
         "model": args.model, "algorithm": args.algorithm, "rows": args.rows,
         "pop": _int(args.pop, "--pop"), "gens": _int(args.gens, "--gens"),
-        "seed": _int(args.seed, "--seed"), "workers": _int(args.workers, "--workers"),
+        "seed": _int(args.seed, "--seed"),
         "select": args.select, "evaluate": bool(args.evaluate or args.coverage_plot),
     }
+    if args.workers is not None:
+        request["workers"] = _int(args.workers, "--workers")
     if args.max_path is not None:
         request["max_path_m"] = _floats(args.max_path, "--max-path", 1, ",",
                                         "a path length in metres (> 0)")[0]

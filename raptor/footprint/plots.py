@@ -147,3 +147,21 @@ def write_all(doc: dict, directory: Path) -> list[Path]:
         out += [front_objectives(doc, directory / "front_objectives.png"),
                 front_design(doc, directory / "front_design.png")]
     return out
+
+
+def coverage_map_for(doc: dict, path: Path, resolution_m: float = 0.01) -> Path:
+    """The true coverage map of a plan document (its motions, camera and mount)."""
+    from raptor.footprint import true_model
+    from raptor.footprint.camera import CameraModel
+    from raptor.plan import plan_from_json
+
+    plan = plan_from_json(doc)
+    cam = CameraModel(height_m=doc["camera"]["height_m"], fov_rad=doc["camera"]["fov_rad"])
+    d = doc["design"]
+    mount = (d["x_m"], d["y_m"], d["alpha_rad"], d["beta_rad"])
+    result = true_model.evaluate_plan_coverage(plan, cam, mount, resolution_m=resolution_m)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return coverage_map(result.covered, doc, path,
+                        f"true coverage ({doc.get('model')} plan): "
+                        f"{100 * result.coverage_fraction:.2f} % seen, "
+                        f"{result.area_missed_m2:.4f} m² missed (red)")

@@ -12,8 +12,9 @@ Request fields (all optional; defaults in brackets):
 * ``model`` ``paper`` | ``true`` [paper]; ``rows`` ``floor`` | ``round`` [floor] (paper model)
 * ``design`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``} or [x, y, α, β]: evaluate this one
   design instead of optimising; it must lie within ``bounds``
-* ``algorithm`` ``nsga2`` | ``moead`` [nsga2]; ``pop`` ≥ 1 [100]; ``gens`` ≥ 1 [50];
-  ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 [1] processes evaluating each generation
+* ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100];
+  ``gens`` ≥ 1 [50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes evaluating each generation
+  [true model: min(2, CPUs); paper model: 1]
 * ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [knee];
   ``max_path_m`` > 0 or null: only designs with a path ≤ this are selectable
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
@@ -32,7 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from raptor.errors import UsageError
+from raptor.errors import PlanError, UsageError
 from raptor.footprint import paper_model
 
 MODELS = ("paper", "true")
@@ -61,6 +62,7 @@ class PlanRequest:
     gens: int
     seed: int
     workers: int
+    workers_given: bool
     select: str
     max_path_m: float | None
     evaluate: bool
@@ -166,6 +168,7 @@ def parse_request(request: Any) -> PlanRequest:
         _integer(request.get("gens", 50), "gens", 1, MAX_GENS),
         _integer(request.get("seed", 1), "seed", 0, 2**32 - 1),
         _integer(request.get("workers", 1), "workers", 1, 64),
+        request.get("workers") is not None,
         _choice(request.get("select", "knee"), "select", RULES),
         max_path, evaluate)
 
@@ -187,8 +190,7 @@ def plan_request(request: dict, progress: Callable[[float], None] | None = None)
     """Plan from a request dict (module docstring) and return the plan document."""
     req = parse_request(request)
     if req.model == "true":
-        from raptor.footprint import true_planning
-        return true_planning.plan(req, progress)
+        return _plan_true(req, progress)
     return _plan_paper(req, progress)
 
 
@@ -224,8 +226,10 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         res = optimise.optimise(problem, algorithm=req.algorithm, pop=req.pop, gens=req.gens,
                                 seed=req.seed, progress=progress)
         X, F = res.X, res.F
-        rule = "min-area" if req.select == "max-coverage" else req.select
-        chosen = optimise.select(F, rule, req.max_path_m)
+        if req.select == "max-coverage":
+            chosen = _max_true_coverage(X, F, req)
+        else:
+            chosen = optimise.select(F, req.select, req.max_path_m)
         ref = hv_reference(req.length_m, req.width_m)
         meta["algorithm"] = {"name": req.algorithm, "pop": req.pop, "gens": req.gens,
                              "seed": req.seed, "n_eval": res.n_eval,
@@ -235,8 +239,8 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m,
                              "index": chosen}
         if req.select == "max-coverage":
-            meta["selection"]["note"] = ("paper model: max-coverage = least closed-form area "
-                                         "missed")
+            meta["selection"]["note"] = ("paper model: the front member whose zig-zag has the "
+                                         "highest true coverage (1 cm raster)")
     design = tuple(float(v) for v in X[chosen])
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
@@ -249,8 +253,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     meta["front"] = [{"design": design_json(x), "objectives": objectives_json(f)}
                      for x, f in zip(X, F, strict=True)]
     if req.evaluate:
-        from raptor.footprint import true_planning
-        meta["true_coverage"] = true_planning.evaluate_plan(plan, design, req)
+        meta["true_coverage"] = true_coverage(plan, design, req)
     meta["wall_s"] = time.perf_counter() - t0
     out = plan.to_json()
     out.update({k: v for k, v in meta.items() if k not in out})
@@ -263,3 +266,119 @@ def _ordered(doc: dict) -> dict:
     keys = [k for k in first if k in doc] + [k for k in doc if k not in first]
     return {k: doc[k] for k in keys}
 
+
+
+def _camera_model(req: PlanRequest):
+    from raptor.footprint.camera import CameraModel
+    return CameraModel(height_m=req.camera.height_m, fov_rad=req.camera.fov_rad)
+
+
+def _body(req: PlanRequest):
+    from raptor.footprint.sweep import RobotBody
+    return RobotBody(length_m=req.robot_length_m, width_m=req.robot_width_m)
+
+
+def _max_true_coverage(X, F, req: PlanRequest) -> int:
+    """Paper model, ``max-coverage``: the front member (path ≤ max_path_m) whose driven zig-zag
+    has the highest true coverage; members whose zig-zag does not fit the bed count as 0."""
+    from raptor.footprint import true_model, zigzag_paper
+
+    camera, best, best_cov = _camera_model(req), None, -1.0
+    for i, (x, f) in enumerate(zip(X, F, strict=True)):
+        if req.max_path_m is not None and f[1] > req.max_path_m:
+            continue
+        try:
+            plan = zigzag_paper.build_plan(tuple(x), length_m=req.length_m, width_m=req.width_m,
+                                           camera=req.camera, rows=req.rows)
+        except PlanError:
+            continue
+        cov = true_model.evaluate_plan_coverage(plan, camera, tuple(x)).coverage_fraction
+        if cov > best_cov:
+            best, best_cov = i, cov
+    if best is None:
+        raise PlanError(f"max_path: no design on the front has a path <= {req.max_path_m} m "
+                        f"and a zig-zag that fits the bed (the shortest is {F[:, 1].min():.3f} m)")
+    return best
+
+
+#: random row-offset draws for the tracking-error figure of ``true_coverage``
+TRACKING_DRAWS = 100
+TRACKING_M = 0.02
+
+
+def true_coverage(plan, mount, req: PlanRequest) -> dict[str, Any]:
+    """The true coverage of ``plan`` at 1 cm: continuous capture without occlusion, with the
+    body's occlusion, and with every row driven a random ±2 cm off its line."""
+    from raptor.footprint import true_model
+
+    camera, body = _camera_model(req), _body(req)
+    mount = tuple(mount)[:4]
+    free = true_model.evaluate_plan_coverage(plan, camera, mount, body=body)
+    occluded = true_model.evaluate_plan_coverage(plan, camera, mount, occlusion=True, body=body)
+    robust = true_model.tracking_robustness(plan, camera, mount, tracking_m=TRACKING_M,
+                                            draws=TRACKING_DRAWS, seed=req.seed, body=body)
+    bed = req.length_m * req.width_m
+    return {
+        "coverage_fraction": free.coverage_fraction,
+        "area_missed_m2": free.area_missed_m2,
+        "resolution_m": free.resolution_m,
+        "occlusion": False,
+        "with_occlusion": {"coverage_fraction": occluded.coverage_fraction,
+                           "area_missed_m2": occluded.area_missed_m2},
+        "tracking_error": {**robust.to_json(),
+                           "coverage_fraction": robust.mean,
+                           "area_missed_m2": bed * (1.0 - robust.mean)},
+    }
+
+
+def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> dict:
+    import os
+
+    import numpy as np
+
+    from raptor.footprint import optimise, true_model
+
+    if req.algorithm != "nsga2":
+        raise UsageError("algorithm", "the true model is optimised with nsga2 only")
+    if req.design is not None:
+        raise UsageError("design", "evaluating one design is for the paper model; "
+                         "use --model paper --design ... --evaluate for its true coverage")
+    t0 = time.perf_counter()
+    cfg = true_model.TrueConfig(
+        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=_body(req),
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
+    workers = req.workers if req.workers_given else min(2, os.cpu_count() or 1)
+    report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
+    front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
+                                     workers=workers, progress=report)
+    X, F = front.designs, front.objectives
+    chosen = optimise.select(F, req.select, req.max_path_m)
+    plan = front.plan(chosen)
+    bed = req.length_m * req.width_m
+    ref = hv_reference(req.length_m, req.width_m)
+
+    def objectives_of(f) -> dict[str, float]:
+        return {**objectives_json(f), "coverage_fraction": 1.0 - float(f[0]) / bed}
+
+    meta = _common_meta(req)
+    meta["design"] = design_json(X[chosen][:4])
+    meta["objectives"] = objectives_of(F[chosen])
+    meta["objectives_basis"] = {
+        "resolution_m": cfg.resolution_m, "robust": cfg.robust, "tracking_m": cfg.tracking_m,
+        "note": "area missed: the worst of the nominal plan and the two alternating "
+                "row offsets of +-tracking_m"}
+    meta["zigzag"] = {**plan.meta.get("zigzag", {}), "search": front.design_json(chosen)}
+    meta["front"] = [{"design": design_json(x[:4]), "zigzag": front.design_json(i),
+                      "objectives": objectives_of(f)}
+                     for i, (x, f) in enumerate(zip(X, F, strict=True))]
+    meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m, "index": chosen}
+    meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
+                         "workers": workers, "n_eval": front.evaluations,
+                         "hypervolume": optimise.hypervolume(np.asarray(F), ref),
+                         "hv_reference": {"area_missed_m2": ref[0], "path_length_m": ref[1]}}
+    if req.evaluate:
+        meta["true_coverage"] = true_coverage(plan, X[chosen][:4], req)
+    meta["wall_s"] = time.perf_counter() - t0
+    out = plan.to_json()
+    out.update({k: v for k, v in meta.items() if k not in ("schema", "bed", "start", "motions")})
+    return _ordered(out)

@@ -129,3 +129,42 @@ def test_plots_are_written(tmp_path, capsys):
         data = (tmp_path / "plots" / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     assert (tmp_path / "out" / "plan.json").exists()
+
+
+def test_evaluate_reports_true_coverage(tmp_path, capsys):
+    out, png = tmp_path / "plan.json", tmp_path / "map.png"
+    argv = ["plan", "--bed", "4x2", "--design", STAR, "--evaluate", "--out", str(out),
+            "--coverage-plot", str(png)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "true coverage:" in text
+    tc = json.loads(out.read_text())["true_coverage"]
+    assert 0.5 < tc["coverage_fraction"] < 0.95       # the paper's plan covers far less
+    assert tc["area_missed_m2"] == pytest.approx(8.0 * (1 - tc["coverage_fraction"]))
+    assert tc["with_occlusion"]["coverage_fraction"] <= tc["coverage_fraction"]
+    assert tc["tracking_error"]["tracking_m"] == 0.02
+    assert tc["tracking_error"]["draws"] > 1
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_true_model_plan_is_drivable(tmp_path, capsys):
+    from raptor.footprint.sweep import RobotBody, body_violations
+
+    out = tmp_path / "plan.json"
+    argv = ["plan", "--bed", "3x2", "--model", "true", "--pop", "12", "--gens", "2",
+            "--workers", "1", "--seed", "4", "--select", "max-coverage", "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads(out.read_text())
+    plan = plan_from_json(doc)
+    check_fits_bed(plan, 3.0, 2.0)
+    assert not body_violations(plan, RobotBody())
+    assert doc["model"] == "true" and doc["algorithm"]["name"] == "nsga2"
+    assert 0 <= doc["objectives"]["coverage_fraction"] <= 1
+    best = max(p["objectives"]["coverage_fraction"] for p in doc["front"])
+    assert doc["objectives"]["coverage_fraction"] == best
+    assert set(doc["design"]) == {"x_m", "y_m", "alpha_rad", "beta_rad"}
+
+
+def test_true_model_refuses_moead(capsys):
+    assert main(["plan", "--model", "true", "--algorithm", "moead"]) == 2
+    assert "--algorithm" in capsys.readouterr().err
