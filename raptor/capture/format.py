@@ -1,0 +1,184 @@
+"""The Raptor capture format: an MCAP file with one channel per serial port and JSON channels.
+
+Why MCAP: Foxglove and the ``mcap`` CLI open it as is, it has per-channel sequence numbers and two
+nanosecond timestamps per message, and chunks carry a CRC so a damaged part is detected.
+
+Layout (profile :data:`PROFILE`, format :data:`FORMAT_VERSION`):
+
+* Metadata record ``raptor.header``: wall-clock start (UTC ISO-8601 and ns since the Unix epoch),
+  the loop time at the start (ns), software version, format version, file index of a rotated run.
+* Metadata record ``raptor.config``: the full runtime config as JSON (key ``json``).
+* Metadata records ``raptor.device/<port>``: facts learnt during the run (firmware strings, ...);
+  a later record for the same port adds to the earlier ones.
+* Channel ``/serial/<port>`` (JSON, schema :data:`SERIAL_SCHEMA`): every chunk the drivers read
+  (``rx``) or wrote (``tx``) and every port event (``open``, ``reconnect``, ``close``, ``error``),
+  in the order they happened. The MCAP ``sequence`` is the per-port sequence number (it continues
+  across rotated files, so a gap shows a lost record); ``publish_time`` is the event loop's time in
+  ns, exactly as the drivers saw it; ``log_time`` is the same instant on the wall clock (start +
+  elapsed loop time) so Foxglove shows real dates instead of 1970.
+* Decoded channels (``/pose``, ``/mission/state``, ``/tick``, ...): JSON objects written by the
+  runtime, for plotting a run without Raptor.
+
+Bytes are base64 in JSON with ``contentEncoding: base64`` so Foxglove shows them as byte arrays.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+PROFILE = "raptor-capture"
+FORMAT_VERSION = 1
+SERIAL_PREFIX = "/serial/"
+HEADER_NAME = "raptor.header"
+CONFIG_NAME = "raptor.config"
+DEVICE_PREFIX = "raptor.device/"
+FILE_SUFFIX = ".mcap"
+
+
+class Kind(enum.Enum):
+    """What a record on a serial channel is."""
+
+    RX = "rx"
+    TX = "tx"
+    OPEN = "open"
+    RECONNECT = "reconnect"
+    CLOSE = "close"
+    ERROR = "error"
+
+    @property
+    def is_data(self) -> bool:
+        return self in (Kind.RX, Kind.TX)
+
+
+SERIAL_SCHEMA: dict[str, Any] = {
+    "title": "raptor.SerialRecord",
+    "description": "One read or write on a serial port, or a port event.",
+    "type": "object",
+    "properties": {
+        "kind": {"type": "string", "enum": [k.value for k in Kind]},
+        "data": {"type": "string", "contentEncoding": "base64"},
+        "detail": {"type": "string"},
+    },
+    "required": ["kind"],
+}
+
+POSE_SCHEMA: dict[str, Any] = {
+    "title": "raptor.Pose",
+    "type": "object",
+    "properties": {
+        "x_m": {"type": "number"},
+        "y_m": {"type": "number"},
+        "yaw_rad": {"type": "number"},
+    },
+}
+
+MISSION_STATE_SCHEMA: dict[str, Any] = {
+    "title": "raptor.MissionState",
+    "type": "object",
+    "properties": {"state": {"type": "string"}, "row": {"type": "integer"}},
+}
+
+TICK_SCHEMA: dict[str, Any] = {
+    "title": "raptor.Tick",
+    "description": "One control tick: nominal time, when it really ran, and whether it overran.",
+    "type": "object",
+    "properties": {
+        "n": {"type": "integer"},
+        "nominal_s": {"type": "number"},
+        "start_s": {"type": "number"},
+        "end_s": {"type": "number"},
+        "overrun": {"type": "boolean"},
+    },
+}
+
+#: Schemas of the decoded channels Raptor knows; any other topic gets :data:`GENERIC_SCHEMA`.
+KNOWN_SCHEMAS: dict[str, dict[str, Any]] = {
+    "/pose": POSE_SCHEMA,
+    "/mission/state": MISSION_STATE_SCHEMA,
+    "/tick": TICK_SCHEMA,
+}
+GENERIC_SCHEMA: dict[str, Any] = {"type": "object"}
+
+
+def serial_topic(port: str) -> str:
+    return SERIAL_PREFIX + port
+
+
+def port_of_topic(topic: str) -> str | None:
+    """The port of a serial channel's topic, None for any other topic."""
+    return topic[len(SERIAL_PREFIX):] if topic.startswith(SERIAL_PREFIX) else None
+
+
+def schema_bytes(schema: dict[str, Any]) -> bytes:
+    return json.dumps(schema, sort_keys=True).encode()
+
+
+@dataclass(frozen=True, slots=True)
+class SerialRecord:
+    """One record of a serial channel. ``t_ns`` is loop time; ``seq`` the per-port sequence."""
+
+    port: str
+    kind: Kind
+    t_ns: int
+    seq: int
+    data: bytes = b""
+    detail: str = ""
+
+    @property
+    def t_s(self) -> float:
+        return self.t_ns / 1e9
+
+
+@dataclass(frozen=True, slots=True)
+class JsonRecord:
+    """One message of a decoded (JSON) channel."""
+
+    topic: str
+    t_ns: int
+    seq: int
+    obj: Any
+
+    @property
+    def t_s(self) -> float:
+        return self.t_ns / 1e9
+
+
+@dataclass(frozen=True)
+class Header:
+    """What ``raptor.header`` says about a capture file."""
+
+    wall_start_ns: int
+    wall_start_iso: str
+    loop_start_ns: int
+    software_version: str
+    format_version: int
+    file_index: int = 0
+    extra: dict[str, str] = field(default_factory=dict)
+
+    def to_metadata(self) -> dict[str, str]:
+        return {
+            "wall_start_ns": str(self.wall_start_ns),
+            "wall_start_iso": self.wall_start_iso,
+            "loop_start_ns": str(self.loop_start_ns),
+            "software_version": self.software_version,
+            "format_version": str(self.format_version),
+            "file_index": str(self.file_index),
+            **self.extra,
+        }
+
+    @classmethod
+    def from_metadata(cls, md: dict[str, str]) -> Header:
+        known = {"wall_start_ns", "wall_start_iso", "loop_start_ns", "software_version",
+                 "format_version", "file_index"}
+        return cls(
+            wall_start_ns=int(md.get("wall_start_ns", "0")),
+            wall_start_iso=md.get("wall_start_iso", ""),
+            loop_start_ns=int(md.get("loop_start_ns", "0")),
+            software_version=md.get("software_version", ""),
+            format_version=int(md.get("format_version", "0")),
+            file_index=int(md.get("file_index", "0")),
+            extra={k: v for k, v in md.items() if k not in known},
+        )
