@@ -1,0 +1,411 @@
+"""Replay: a transport that serves a capture to the real drivers and checks what they send.
+
+:class:`ReplayTransport` is a :class:`drivers.transport.Transport` the drivers cannot tell from a
+real port. For its port it
+
+* serves the recorded rx chunks in order, each released at its recorded loop time — but a chunk
+  recorded after a tx (a reply) is not released before that tx has been reproduced: it comes at
+  ``max(recorded time, time the tx was matched + the recorded tx→rx delay)``. So solicited replies
+  stay causal, and unsolicited streams (the hedgehog) flow at their recorded times;
+* checks every byte written against the recorded tx byte stream (write boundaries need not match
+  the recorded ones) and reports the first divergence — replay time, recorded time, port, byte
+  offset, expected and got bytes — to the shared :class:`ReplaySession`;
+* replays the port's life: a loss recorded while a read was waiting raises
+  :class:`~drivers.transport.PortLost` from ``read`` at that point, a loss recorded on a write
+  raises it from that write; after a loss, ``open()`` fails until half-way between the last
+  recorded failure and the recorded successful reopen (so the jitter of a real-time recording
+  does not flip an attempt made on the nominal schedule), then succeeds. The first open (and a
+  reopen after the runtime's own close) always succeeds. A successful ``open()`` returns at its
+  recorded time, not before: time the recorded process spent starting up (imports, config) costs
+  nothing on a virtual loop, and this puts the replay back on the recorded timeline.
+
+Only ``loop.time()`` and ``loop.call_at`` are used, so the same code runs on the virtual loop (as
+fast as possible, deterministic: two replays give identical results) and on a real or scaled loop
+(paced). Recorded time t maps to loop time ``t + offset``; the offset is fixed when the first
+transport is first used, and is 0 on :meth:`ReplaySession.virtual_loop`, which starts at the
+capture's start time.
+
+Every recorded rx byte was read by the driver during the recording, so ``discard_input`` drops
+nothing: a discard in the recording only ever dropped bytes that were never recorded.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import bisect
+from dataclasses import dataclass
+from pathlib import Path
+
+from drivers.transport import PortLost, Transport
+from raptor.capture import format as fmt
+from raptor.capture.reader import Capture, read_capture
+from raptor.clock import VirtualEventLoop
+from raptor.errors import RaptorError
+
+#: An error recorded this soon after a tx was raised by that write (the tap stamps both within
+#: one call); a later one was raised by a read.
+_WRITE_FAILURE_S = 50e-6
+
+
+class ReplayError(RaptorError):
+    """A replay cannot be set up (e.g. the runtime asks for a port the capture does not have)."""
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """The first point where the replayed runtime did something the recording did not."""
+
+    port: str
+    t_s: float
+    recorded_t_s: float | None
+    tx_offset: int
+    expected: bytes
+    got: bytes
+    reason: str
+
+    def __str__(self) -> str:
+        rec = f" (recorded at {self.recorded_t_s:.6f} s)" if self.recorded_t_s is not None else ""
+        return (f"{self.port}: {self.reason} at t={self.t_s:.6f} s{rec}, tx byte "
+                f"{self.tx_offset}: expected [{self.expected.hex(' ')}] got [{self.got.hex(' ')}]")
+
+
+@dataclass(frozen=True)
+class PortReport:
+    port: str
+    rx_bytes_served: int
+    rx_bytes_recorded: int
+    tx_bytes_matched: int
+    tx_bytes_recorded: int
+    tx_writes: int
+    losses_replayed: int
+    opens: int
+    max_tx_lag_s: float
+
+    @property
+    def complete(self) -> bool:
+        return (self.rx_bytes_served == self.rx_bytes_recorded
+                and self.tx_bytes_matched == self.tx_bytes_recorded)
+
+
+@dataclass(frozen=True)
+class ReplayReport:
+    divergence: Divergence | None
+    ports: dict[str, PortReport]
+
+    @property
+    def ok(self) -> bool:
+        """No divergence and every recorded byte served and reproduced."""
+        return self.divergence is None and all(p.complete for p in self.ports.values())
+
+
+@dataclass(frozen=True, slots=True)
+class _Incoming:
+    """An rx chunk (``lost`` None) or a loss, released after action ``dep`` was reproduced."""
+
+    t_s: float
+    data: bytes
+    lost: str | None
+    dep: int
+
+
+@dataclass(frozen=True, slots=True)
+class _Tx:
+    t_s: float
+    data: bytes
+    start: int
+    action: int
+    fails: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class _Open:
+    t_s: float
+    action: int
+    not_before_s: float | None
+    absent_reason: str
+
+
+class _Script:
+    """What one port's recording expects, split into incoming items, tx chunks and opens."""
+
+    def __init__(self, port: str, records: list[fmt.SerialRecord], start_s: float) -> None:
+        self.port = port
+        self.incoming: list[_Incoming] = []
+        self.tx: list[_Tx] = []
+        self.opens: list[_Open] = []
+        self.action_t_s: list[float] = []
+        tx_pos = 0
+        is_open = False
+        lost_reason: str | None = None
+        last_action = -1
+        first = records[0].kind if records else fmt.Kind.OPEN
+        if first not in (fmt.Kind.OPEN, fmt.Kind.RECONNECT, fmt.Kind.ERROR):
+            last_action = self._action(start_s)  # the recording starts with the port open
+            self.opens.append(_Open(start_s, last_action, None, ""))
+            is_open = True
+        prev: fmt.SerialRecord | None = None
+        last_error_s = start_s
+        for r in records:
+            t = r.t_s
+            if r.kind in (fmt.Kind.OPEN, fmt.Kind.RECONNECT):
+                last_action = self._action(t)
+                not_before = (last_error_s + t) / 2 if lost_reason is not None else None
+                self.opens.append(_Open(t, last_action, not_before, lost_reason or ""))
+                is_open, lost_reason = True, None
+            elif r.kind is fmt.Kind.CLOSE:
+                is_open = False
+            elif r.kind is fmt.Kind.ERROR and not is_open:
+                last_error_s = t
+                lost_reason = lost_reason or r.detail or "port absent"
+            elif r.kind is fmt.Kind.ERROR:
+                last_error_s = t
+                is_open, lost_reason = False, r.detail or "port lost"
+                if (prev is not None and prev.kind is fmt.Kind.TX
+                        and t - prev.t_s <= _WRITE_FAILURE_S):
+                    self.tx[-1] = _Tx(prev.t_s, prev.data, self.tx[-1].start,
+                                      self.tx[-1].action, lost_reason)
+                else:
+                    self.incoming.append(_Incoming(t, b"", lost_reason, last_action))
+            elif r.kind is fmt.Kind.TX:
+                last_action = self._action(t)
+                self.tx.append(_Tx(t, r.data, tx_pos, last_action, None))
+                tx_pos += len(r.data)
+            elif r.kind is fmt.Kind.RX:
+                self.incoming.append(_Incoming(t, r.data, None, last_action))
+            prev = r
+        self.tx_stream = b"".join(c.data for c in self.tx)
+        self.tx_starts = [c.start for c in self.tx]
+        self.rx_bytes = sum(len(i.data) for i in self.incoming)
+
+    def _action(self, t_s: float) -> int:
+        self.action_t_s.append(t_s)
+        return len(self.action_t_s) - 1
+
+
+class ReplaySession:
+    """One replay of a capture: its transports, the time offset and the first divergence."""
+
+    def __init__(self, capture: Capture | str | Path, *, offset_s: float | None = None) -> None:
+        self.capture = capture if isinstance(capture, Capture) else read_capture(capture)
+        self.start_s = self.capture.start_ns / 1e9
+        self.end_s = self.capture.end_ns / 1e9
+        self.offset_s = offset_s
+        self.divergence: Divergence | None = None
+        self.diverged = asyncio.Event()
+        self._records: dict[str, list[fmt.SerialRecord]] = {}
+        for r in self.capture.serial:
+            self._records.setdefault(r.port, []).append(r)
+        self.transports: dict[str, ReplayTransport] = {}
+
+    @property
+    def ports(self) -> list[str]:
+        return sorted(self._records)
+
+    def virtual_loop(self) -> VirtualEventLoop:
+        """A virtual event loop starting at the capture's start time (offset 0)."""
+        return VirtualEventLoop(start_s=self.start_s)
+
+    def transport(self, port: str) -> ReplayTransport:
+        """The replay transport of ``port`` (one per port and session)."""
+        if port not in self.transports:
+            if port not in self._records:
+                raise ReplayError(f"the capture has no port {port!r}; it has "
+                                  f"{', '.join(self.ports) or 'none'}")
+            self.transports[port] = ReplayTransport(self, port)
+        return self.transports[port]
+
+    def anchor(self, loop: asyncio.AbstractEventLoop) -> float:
+        if self.offset_s is None:
+            self.offset_s = loop.time() - self.start_s
+        return self.offset_s
+
+    def report_divergence(self, d: Divergence) -> None:
+        if self.divergence is None:
+            self.divergence = d
+            self.diverged.set()
+
+    def report(self) -> ReplayReport:
+        return ReplayReport(self.divergence, {p: t.report() for p, t in
+                                              sorted(self.transports.items())})
+
+
+class ReplayTransport(Transport):
+    """A port served from a capture; see the module docstring for what it replays."""
+
+    def __init__(self, source: ReplaySession | Capture | str | Path, port: str) -> None:
+        session = source if isinstance(source, ReplaySession) else ReplaySession(source)
+        if session.transports.get(port, self) is not self:
+            raise ReplayError(f"port {port!r} already has a replay transport in this session")
+        if port not in session._records:
+            raise ReplayError(f"the capture has no port {port!r}; it has "
+                              f"{', '.join(session.ports) or 'none'}")
+        session.transports[port] = self
+        self.session = session
+        self.name = port
+        self.rx_overflow_bytes = 0
+        self._script = _Script(port, session._records[port], session.start_s)
+        self._done_at: list[float | None] = [None] * len(self._script.action_t_s)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._offset = 0.0
+        self._next_in = 0
+        self._next_open = 0
+        self._tx_pos = 0
+        self._tx_done = 0
+        self._rx = bytearray()
+        self._readable = asyncio.Event()
+        self._open = False
+        self._lost: str | None = None
+        self._handle: asyncio.TimerHandle | None = None
+        self._rx_served = 0
+        self._tx_writes = 0
+        self._losses = 0
+        self._opens = 0
+        self._max_lag_s = 0.0
+
+    # -- Transport ---------------------------------------------------------------------------
+
+    @property
+    def is_open(self) -> bool:
+        return self._open and self._lost is None
+
+    async def open(self) -> None:
+        loop = self._bind()
+        now = loop.time()
+        script = self._script
+        if self._next_open >= len(script.opens):
+            self._diverge(now, None, b"", b"", "open() that the recording does not have")
+            self._open, self._lost = True, None
+            return
+        o = script.opens[self._next_open]
+        if o.not_before_s is not None and now < o.not_before_s + self._offset:
+            raise PortLost(f"{self.name}: device absent in the recording ({o.absent_reason})")
+        if now < o.t_s + self._offset:
+            await asyncio.sleep(o.t_s + self._offset - now)
+            now = loop.time()
+        self._next_open += 1
+        self._opens += 1
+        self._open, self._lost = True, None
+        self._rx.clear()
+        self._readable = asyncio.Event()
+        self._reproduced(o.action, now)
+
+    async def close(self) -> None:
+        self._open = False
+        self._readable.set()
+
+    async def write(self, data: bytes) -> None:
+        loop = self._bind()
+        if not self.is_open:
+            raise PortLost(f"{self.name}: {self._lost or 'not open'}")
+        now = loop.time()
+        data = bytes(data)
+        self._tx_writes += 1
+        script = self._script
+        pos = self._tx_pos
+        expected = script.tx_stream[pos : pos + len(data)]
+        if expected != data and self.session.divergence is None:
+            i = next((k for k, (a, b) in enumerate(zip(expected, data, strict=False)) if a != b),
+                     len(expected))
+            k = bisect.bisect_right(script.tx_starts, pos + i) - 1
+            rec_t = script.tx[k].t_s if 0 <= k < len(script.tx) and pos + i < len(
+                script.tx_stream) else None
+            reason = ("tx bytes differ" if pos + i < len(script.tx_stream)
+                      else "tx after the end of the recorded tx")
+            self._diverge(now, rec_t, expected, data, reason, offset=pos + i)
+        self._tx_pos = pos + len(data)
+        fails = None
+        while self._tx_done < len(script.tx):
+            c = script.tx[self._tx_done]
+            if c.start + len(c.data) > self._tx_pos:
+                break
+            self._tx_done += 1
+            self._max_lag_s = max(self._max_lag_s, abs(now - (c.t_s + self._offset)))
+            self._reproduced(c.action, now)
+            fails = fails or c.fails
+        if fails is not None:
+            self._mark_lost(fails)
+            raise PortLost(f"{self.name}: {fails}")
+
+    async def read(self, max_bytes: int = 4096) -> bytes:
+        self._bind()
+        while not self._rx:
+            if not self._open or self._lost is not None:
+                raise PortLost(f"{self.name}: {self._lost or 'not open'}")
+            self._readable.clear()
+            await self._readable.wait()
+        data = bytes(self._rx[:max_bytes])
+        del self._rx[:max_bytes]
+        self._rx_served += len(data)
+        return data
+
+    def discard_input(self) -> int:
+        return 0
+
+    # -- replay machinery ---------------------------------------------------------------------
+
+    def report(self) -> PortReport:
+        s = self._script
+        return PortReport(
+            port=self.name,
+            rx_bytes_served=self._rx_served,
+            rx_bytes_recorded=s.rx_bytes,
+            tx_bytes_matched=min(self._tx_pos, len(s.tx_stream)),
+            tx_bytes_recorded=len(s.tx_stream),
+            tx_writes=self._tx_writes,
+            losses_replayed=self._losses,
+            opens=self._opens,
+            max_tx_lag_s=self._max_lag_s,
+        )
+
+    def _bind(self) -> asyncio.AbstractEventLoop:
+        if self._loop is None:
+            self._loop = asyncio.get_running_loop()
+            self._offset = self.session.anchor(self._loop)
+        return self._loop
+
+    def _diverge(self, now: float, rec_t: float | None, expected: bytes, got: bytes,
+                 reason: str, offset: int | None = None) -> None:
+        self.session.report_divergence(Divergence(
+            self.name, now, rec_t, self._tx_pos if offset is None else offset,
+            expected, got, reason))
+
+    def _reproduced(self, action: int, now: float) -> None:
+        self._done_at[action] = now
+        if self._handle is None:
+            self._pump()
+
+    def _due(self, item: _Incoming) -> float | None:
+        t = item.t_s + self._offset
+        if item.dep < 0:
+            return t
+        done = self._done_at[item.dep]
+        if done is None:
+            return None
+        return max(t, done + (item.t_s - self._script.action_t_s[item.dep]))
+
+    def _pump(self) -> None:
+        """Release every incoming item that is due; wait (a timer, or an action) for the next."""
+        self._handle = None
+        loop = self._loop
+        assert loop is not None
+        incoming = self._script.incoming
+        now = loop.time()
+        while self._next_in < len(incoming):
+            item = incoming[self._next_in]
+            due = self._due(item)
+            if due is None:
+                return
+            if due > now:
+                self._handle = loop.call_at(due, self._pump)
+                return
+            self._next_in += 1
+            if item.lost is None:
+                self._rx += item.data
+            else:
+                self._mark_lost(item.lost)
+            self._readable.set()
+
+    def _mark_lost(self, reason: str) -> None:
+        self._lost = reason
+        self._losses += 1
+        self._readable.set()

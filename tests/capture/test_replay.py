@@ -1,0 +1,241 @@
+import asyncio
+
+import pytest
+
+from drivers.transport import PortLost, PtyDevice, SerialTransport, TappedTransport
+from raptor.capture import format as fmt
+from raptor.capture.reader import Capture, read_capture
+from raptor.capture.recorder import Recorder, RecorderConfig
+from raptor.capture.replay import ReplayError, ReplaySession, ReplayTransport
+from tests.capture import toy
+
+TICKS = 50
+
+
+async def _record_run(directory, *, unplug_at_s=None, replug_at_s=None):
+    """A real run over ptys on the real loop, recorded through the tap."""
+    rc_dev = PtyDevice("rc-sim", link=directory / "rc")
+    bc_dev = PtyDevice("beacon-sim")
+    await rc_dev.open()
+    await bc_dev.open()
+    with Recorder(RecorderConfig(directory / "cap"), runtime_config={"ticks": TICKS}) as rec:
+        rc = TappedTransport(SerialTransport(rc_dev.path, 38400), rec, port="rc")
+        beacon = TappedTransport(SerialTransport(bc_dev.path, 115200), rec, port="beacon")
+        ctrl = toy.ToyController(rc, beacon, TICKS)
+
+        async def faults():
+            if unplug_at_s is None:
+                return
+            await asyncio.sleep(unplug_at_s)
+            await rc_dev.unplug()
+            await asyncio.sleep(replug_at_s - unplug_at_s)
+            await rc_dev.replug()
+
+        async with asyncio.TaskGroup() as tg:
+            servers = [tg.create_task(toy.serve_controller(rc_dev)),
+                       tg.create_task(toy.serve_beacon(bc_dev))]
+            tg.create_task(faults())
+            results = await ctrl.run()
+            for s in servers:
+                s.cancel()
+    await rc_dev.close()
+    await bc_dev.close()
+    return results, read_capture(directory / "cap")
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    return asyncio.run(_record_run(tmp_path_factory.mktemp("run")))
+
+
+@pytest.fixture(scope="module")
+def recorded_unplug(tmp_path_factory):
+    return asyncio.run(_record_run(tmp_path_factory.mktemp("unplug"), unplug_at_s=0.35,
+                                   replug_at_s=0.55))
+
+
+def replay(capture: Capture, gain: int = 3, loop_factory=None):
+    session = ReplaySession(capture)
+    ctrl = toy.ToyController(session.transport("rc"), session.transport("beacon"), TICKS, gain)
+    with asyncio.Runner(loop_factory=loop_factory or session.virtual_loop) as runner:
+        runner.run(ctrl.run())
+    return ctrl, session.report()
+
+
+def test_replay_reproduces_the_recorded_run_byte_for_byte(recorded):
+    results, cap = recorded
+    assert cap.problems == []
+    assert sum(1 for r in results if isinstance(r[2], int)) >= TICKS - 3  # a healthy run
+    ctrl, report = replay(cap)
+    assert report.divergence is None, report.divergence
+    assert ctrl.results == results
+    rc = report.ports["rc"]
+    assert rc.tx_bytes_matched == rc.tx_bytes_recorded == TICKS * 5
+    assert rc.rx_bytes_served == rc.rx_bytes_recorded
+    assert report.ports["beacon"].rx_bytes_served > 0
+
+
+def test_two_replays_are_identical(recorded):
+    _, cap = recorded
+    a, ra = replay(cap)
+    b, rb = replay(cap)
+    assert a.results == b.results
+    assert a.fixes == b.fixes
+    assert a.tick_times == b.tick_times
+    assert ra == rb
+
+
+def test_changed_control_code_is_reported_as_divergence(recorded):
+    results, cap = recorded
+    ctrl, report = replay(cap, gain=4)
+    d = report.divergence
+    assert d is not None and not report.ok
+    first_fix_tick = next(k for k, (r, n) in enumerate(zip(results, ctrl.results, strict=True))
+                          if r != n)
+    assert d.port == "rc" and d.reason == "tx bytes differ"
+    assert d.tx_offset // 5 == first_fix_tick  # the first request whose bytes changed
+    rec_tx = [r for r in cap.port_records("rc") if r.kind is fmt.Kind.TX]
+    assert d.recorded_t_s == rec_tx[first_fix_tick].t_s
+    assert d.expected != d.got and len(d.got) == 5
+    assert d.expected == rec_tx[first_fix_tick].data  # aligned with the write that differs
+    assert d.tx_offset % 5 in (2, 3)  # the first differing byte is in the argument
+    assert "rc: tx bytes differ at t=" in str(d) and d.expected.hex(" ") in str(d)
+
+
+def test_a_single_changed_tx_byte_is_reported_with_time_port_and_bytes(recorded):
+    _, cap = recorded
+
+    async def main(session):
+        rc = session.transport("rc")
+        await rc.open()
+        rec_tx = [r for r in cap.port_records("rc") if r.kind is fmt.Kind.TX]
+        await rc.write(rec_tx[0].data)
+        bad = bytearray(rec_tx[1].data)
+        bad[3] ^= 0x01
+        await asyncio.sleep(rec_tx[1].t_s - asyncio.get_running_loop().time())
+        await rc.write(bytes(bad))
+        return rec_tx[1], bytes(bad)
+
+    session = ReplaySession(cap)
+    with asyncio.Runner(loop_factory=session.virtual_loop) as r:
+        second, bad = r.run(main(session))
+    d = session.divergence
+    assert (d.port, d.tx_offset, d.reason) == ("rc", 5 + 3, "tx bytes differ")
+    assert d.t_s == pytest.approx(second.t_s, abs=1e-6) and d.recorded_t_s == second.t_s
+    assert (d.expected, d.got) == (second.data, bad)
+
+
+def test_rx_is_served_in_order_and_replies_wait_for_their_request(recorded):
+    _, cap = recorded
+
+    async def main(session):
+        loop = asyncio.get_running_loop()
+        rc = session.transport("rc")
+        await rc.open()
+        rec = cap.port_records("rc")
+        first_tx = next(i for i, r in enumerate(rec) if r.kind is fmt.Kind.TX)
+        reply = rec[first_tx + 1]
+        assert reply.kind is fmt.Kind.RX
+        # Nothing arrives while the request is not sent, however long we wait.
+        with pytest.raises(TimeoutError):
+            async with asyncio.timeout(reply.t_s - loop.time() + 5.0):
+                await rc.read()
+        t_sent = loop.time()
+        await rc.write(rec[first_tx].data)
+        got = await rc.read()
+        lag = loop.time() - t_sent
+        return got, reply, lag, rec[first_tx]
+
+    session = ReplaySession(cap)
+    with asyncio.Runner(loop_factory=session.virtual_loop) as r:
+        got, reply, lag, tx = r.run(main(session))
+    assert got == reply.data
+    assert lag == pytest.approx(reply.t_s - tx.t_s, abs=1e-6)  # the recorded request→reply delay
+
+    async def stream(session):
+        beacon = session.transport("beacon")
+        await beacon.open()
+        loop = asyncio.get_running_loop()
+        out = []
+        while len(out) < 5:
+            data = await beacon.read()
+            out.append((loop.time(), data))
+        return out
+
+    session = ReplaySession(cap)
+    with asyncio.Runner(loop_factory=session.virtual_loop) as r:
+        got = r.run(stream(session))
+    rec_rx = [x for x in cap.port_records("beacon") if x.kind is fmt.Kind.RX][:5]
+    assert [d for _, d in got] == [x.data for x in rec_rx]
+    assert [t for t, _ in got] == pytest.approx([x.t_s for x in rec_rx], abs=1e-6)  # recorded times
+
+
+def test_unplug_and_reconnect_are_replayed(recorded_unplug):
+    results, cap = recorded_unplug
+    kinds = [r.kind for r in cap.port_records("rc")]
+    assert fmt.Kind.ERROR in kinds and fmt.Kind.RECONNECT in kinds
+    statuses = [r[-1] for r in results]
+    assert "lost" in statuses and "absent" in statuses and "reopened" in statuses
+    ctrl, report = replay(cap)
+    assert report.divergence is None, report.divergence
+    assert ctrl.results == results
+    assert report.ports["rc"].losses_replayed == 1
+    assert report.ports["rc"].opens == 2
+
+
+def test_replay_also_runs_paced_on_a_real_loop(recorded):
+    _, cap = recorded
+    rec = cap.port_records("rc")
+    rec_tx = [r for r in rec if r.kind is fmt.Kind.TX][:10]
+    rec_rx = [r for r in rec if r.kind is fmt.Kind.RX][:10]
+
+    async def main(session):
+        loop = asyncio.get_running_loop()
+        rc = session.transport("rc")
+        await rc.open()
+        t0 = loop.time()
+        got = []
+        for tx in rec_tx:
+            await asyncio.sleep(max(0.0, tx.t_s + session.offset_s - loop.time()))
+            await rc.write(tx.data)
+            buf = b""
+            while len(buf) < 4:
+                buf += await rc.read()
+            got.append(buf)
+        return got, loop.time() - t0
+
+    session = ReplaySession(cap)
+    got, elapsed_s = asyncio.run(main(session))  # an ordinary loop: replies at recorded pace
+    assert got == [r.data for r in rec_rx]
+    assert session.divergence is None
+    assert elapsed_s == pytest.approx(rec_rx[-1].t_s - rec_tx[0].t_s, abs=0.1)
+
+
+def test_writes_beyond_the_recording_diverge_and_unknown_ports_are_refused(recorded):
+    _, cap = recorded
+    with pytest.raises(ReplayError, match="no port 'front'; it has beacon, rc"):
+        ReplaySession(cap).transport("front")
+
+    async def main(session):
+        rc = session.transport("rc")
+        await rc.open()
+        for r in cap.port_records("rc"):
+            if r.kind is fmt.Kind.TX:
+                await rc.write(r.data)
+        await rc.write(b"\x01")
+        await rc.close()
+        with pytest.raises(PortLost, match="not open"):
+            await rc.read()
+
+    session = ReplaySession(cap)
+    with asyncio.Runner(loop_factory=session.virtual_loop) as r:
+        r.run(main(session))
+    assert session.divergence.reason == "tx after the end of the recorded tx"
+    assert session.divergence.got == b"\x01" and session.divergence.expected == b""
+    assert session.diverged.is_set()
+
+
+def test_transport_accepts_a_capture_directly(recorded):
+    _, cap = recorded
+    t = ReplayTransport(cap, "beacon")
+    assert t.name == "beacon" and not t.is_open and t.discard_input() == 0
