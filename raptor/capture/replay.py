@@ -214,6 +214,18 @@ class ReplaySession:
             self.transports[port] = ReplayTransport(self, port)
         return self.transports[port]
 
+    def tick_times(self, topic: str = "/tick", key: str = "nominal_s") -> list[float]:
+        """The recorded control ticks' nominal times, on the replay loop's clock.
+
+        A runtime that reads its clock to schedule ticks would, on a virtual loop, tick a little
+        earlier than it did in the recording (the recorded process spent real time between its
+        clock reads); a measurement arriving in between would then be used in one run and not in
+        the other. Replaying the recorded schedule removes that: tick at these times.
+        """
+        offset = self.offset_s if self.offset_s is not None else 0.0
+        return [j.obj[key] + offset for j in self.capture.json
+                if j.topic == topic and isinstance(j.obj, dict) and key in j.obj]
+
     def anchor(self, loop: asyncio.AbstractEventLoop) -> float:
         if self.offset_s is None:
             self.offset_s = loop.time() - self.start_s
