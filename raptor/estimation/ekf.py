@@ -294,7 +294,8 @@ class PoseEstimator:
         self._history: deque[_Interval] = deque()
         self._history.append(_Interval(t_s, t_s, float(kf.x[m.IV, 0]), float(kf.x[m.IW, 0]),
                                        False, x=kf.x.copy(), P=kf.P.copy()))
-        self._pending_imu: list[tuple[float, float, float | None]] = []
+        self._pending_imu: list[tuple[float, float, float | None]] = [
+            s for s in getattr(self, "_pending_imu", []) if s[0] > t_s]
         self._heading_offset_rad: float | None = None
         self._beacon_reject_since: float | None = None
 

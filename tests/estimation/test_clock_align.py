@@ -32,6 +32,13 @@ def test_follows_clock_drift():
     assert 200e-6 * 600 > 0.1  # without the drift term the error would be > 100 ms
 
 
+def test_unix_millisecond_timestamps_keep_their_precision():
+    al = DeviceClockAligner(latency_s=0.06)
+    t_true, dev, rx = stream(16 * 30, offset_s=1.765e9)
+    err = np.array([al.to_host(d, r) for d, r in zip(dev, rx, strict=True)]) - t_true
+    assert np.abs(err[16 * 5:]).max() < 0.003
+
+
 def test_device_reset_restarts_alignment():
     al = DeviceClockAligner(latency_s=0.06)
     t1, d1, r1 = stream(16 * 20)

@@ -10,8 +10,9 @@ standstill), every 20 ms.
 
 Baselines measured in the same run: the raw beacon (each fix against the true antenna position
 at its emission time — noise only, no latency: the best the beacon alone can do), the same
-estimator without the beacon (odometry + gyro), and the clean run against which the outage and
-outlier runs are compared.
+estimator without the beacon (odometry + gyro), the same estimator taking each fix as taken at its
+arrival (no clock alignment, no replay), and the clean run against which the outage and outlier
+runs are compared.
 """
 
 from __future__ import annotations
@@ -39,9 +40,16 @@ def _config(sim: SimConfig) -> EkfConfig:
                      track_width_m=sim.track_m)
 
 
-def _run(streams: Streams, sim: SimConfig, **kw):
-    return run_estimator(streams, _config(sim), start_error=START_ERROR,
-                         aligner=DeviceClockAligner(latency_s=sim.beacon_latency_s), **kw)
+class _ArrivalTime:
+    """The naive alternative to clock alignment: a fix is taken to be as old as its arrival."""
+
+    def to_host(self, device_t_s: float, rx_t_s: float) -> float:
+        return rx_t_s
+
+
+def _run(streams: Streams, sim: SimConfig, aligner=None, **kw):
+    aligner = aligner or DeviceClockAligner(latency_s=sim.beacon_latency_s)
+    return run_estimator(streams, _config(sim), start_error=START_ERROR, aligner=aligner, **kw)
 
 
 def _rms(a: np.ndarray) -> float:
@@ -64,6 +72,7 @@ def measure(quick: bool = False, seed: int = 1) -> dict:
     streams = generate(sim)
     fused = _run(streams, sim, timer=time.perf_counter)
     odom = _run(streams, sim, use_beacon=False)
+    naive = _run(streams, sim, aligner=_ArrivalTime())
     moving = fused.t_s >= sim.start_pause_s
 
     rows = zigzag_truth(sim).rows
@@ -89,6 +98,8 @@ def measure(quick: bool = False, seed: int = 1) -> dict:
         "fused_max_m": float(fused.position_error_m[moving].max()),
         "beacon_rms_m": _rms(beacon_err),
         "beacon_max_m": float(beacon_err.max()),
+        "arrival_stamped_rms_m": naive.rms_m(moving),
+        "arrival_stamped_max_m": float(naive.position_error_m[moving].max()),
         "odom_rms_m": odom.rms_m(moving),
         "odom_max_m": float(odom.position_error_m[moving].max()),
         "heading_rms_deg": math.degrees(_rms(fused.heading_error_rad[moving])),
@@ -117,7 +128,11 @@ def measure(quick: bool = False, seed: int = 1) -> dict:
 
 
 def run(quick: bool) -> list[Result]:
-    f = measure(quick=quick)
+    return results(measure(quick=quick))
+
+
+def results(f: dict) -> list[Result]:
+    """The figures of :func:`measure` as bench-runner rows with baselines and targets."""
     b = "estimator"
     return [
         Result(b, "fused position RMS", f["fused_rms_m"] * 100, "cm", "raw beacon RMS",
@@ -125,6 +140,8 @@ def run(quick: bool) -> list[Result]:
                f["fused_rms_m"] < 0.5 * f["beacon_rms_m"] and f["fused_rms_m"] <= 0.015),
         Result(b, "fused position max", f["fused_max_m"] * 100, "cm", "raw beacon max",
                f["beacon_max_m"] * 100),
+        Result(b, "fused RMS, fixes stamped at arrival", f["arrival_stamped_rms_m"] * 100, "cm",
+               "fused RMS (aligned, replayed)", f["fused_rms_m"] * 100),
         Result(b, "odometry+gyro position RMS", f["odom_rms_m"] * 100, "cm", "fused RMS",
                f["fused_rms_m"] * 100),
         Result(b, "fused heading RMS", f["heading_rms_deg"], "deg", "odometry+gyro heading RMS",
