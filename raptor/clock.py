@@ -6,9 +6,11 @@ the clock is injected by choosing the event loop, and nothing has to thread a cl
 through its constructors:
 
 * ``real``: the ordinary loop; ``loop.time()`` is ``time.monotonic()``.
-* ``scaled`` (factor K): loop time runs K times faster than the wall clock. The simulator and the
-  runtime use the same K, so a two-minute mission can run in seconds with every timeout, serial
-  timeout and control period scaled alike. Implemented by a selector whose waits are divided by K.
+* ``scaled`` (factor K): loop time is K × ``time.monotonic()``, so it runs K times faster than
+  the wall clock and — because the monotonic clock is system-wide — every process on the same K
+  reads the same time: the simulator's ground truth and the runtime's capture line up without
+  any offset. A two-minute mission runs in seconds with every timeout, serial timeout and
+  control period scaled alike. Implemented by a selector whose waits are divided by K.
 * ``virtual``: loop time only moves when every task is waiting; it then jumps straight to the next
   timer. Replay runs on it, deterministically and as fast as the CPU allows. Real file
   descriptors still work (they are polled without blocking first), but a virtual loop is meant
@@ -67,15 +69,14 @@ class _ScaledSelector(selectors.DefaultSelector):
 
 
 class ScaledEventLoop(asyncio.SelectorEventLoop):
-    """An event loop whose ``time()`` runs ``speed`` times faster than ``time.monotonic()``."""
+    """An event loop whose ``time()`` is ``speed × time.monotonic()`` (shared by processes)."""
 
     def __init__(self, speed: float) -> None:
         super().__init__(_ScaledSelector(speed))
         self.speed = speed
-        self._origin_real = time.monotonic()
 
     def time(self) -> float:
-        return self._origin_real + (time.monotonic() - self._origin_real) * self.speed
+        return time.monotonic() * self.speed
 
 
 class _VirtualSelector(selectors.DefaultSelector):

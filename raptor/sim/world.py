@@ -6,8 +6,9 @@ exactly as udev names the real devices, so ``raptor run`` drives it unchanged. A
 owns time: every ``tick_s`` of loop time it advances the controllers' motor models, turns wheel
 speeds into body motion through :class:`~raptor.sim.plant.SkidSteerPlant` (slip, walls,
 battery), feeds the battery voltage and wall load back to the controllers, and appends the
-ground truth to a JSON-lines log. The hedgehog reads the true pose of its own mounting point
-(the lever arm from the robot centre) through its ``pose_source`` hook.
+ground truth to a JSON-lines log (``t_s`` is loop time: on a scaled clock the same in every
+process, so it lines up with the runtime's capture). The hedgehog reads the true pose of its
+own mounting point (the lever arm from the robot centre) through its ``pose_source`` hook.
 
 Time is the event loop's, so ``raptor sim --speed K`` on a scaled loop runs the whole world K
 times faster, and the runtime on the same K sees consistent time.
@@ -103,7 +104,6 @@ class SimWorld:
             pose_source=self.beacon_truth, seed=config.seed + 3)
         self._m_per_count = math.pi * config.wheel_diameter_m / config.encoder_counts_per_rev
         self._truth_file: IO[str] | None = None
-        self.t0_s: float | None = None
 
     @property
     def device_paths(self) -> dict[str, str]:
@@ -146,7 +146,7 @@ class SimWorld:
             return
         st = self.plant.state()
         self._truth_file.write(json.dumps({
-            "t_s": round(t_s - (self.t0_s or 0.0), 4), "x_m": round(st.x_m, 5),
+            "t_s": round(t_s, 4), "x_m": round(st.x_m, 5),
             "y_m": round(st.y_m, 5), "yaw_rad": round(st.yaw_rad, 5),
             "v_m_s": round(st.v_m_s, 4), "omega_rad_s": round(st.omega_rad_s, 4),
             "battery_v": round(st.battery_v, 3), "contact": st.in_contact,
@@ -184,7 +184,6 @@ class SimWorld:
         """Serve every device and run the physics until cancelled."""
         if not self.front.device.is_open:
             await self.open()
-        self.t0_s = asyncio.get_running_loop().time()
         if self.truth_path is not None:
             self.truth_path.parent.mkdir(parents=True, exist_ok=True)
             self._truth_file = self.truth_path.open("w")
