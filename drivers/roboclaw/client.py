@@ -43,6 +43,7 @@ from drivers.roboclaw.codec import (
     is_idempotent,
     to_fixed,
 )
+from drivers.roboclaw.deadline import ReusableDeadline
 from drivers.roboclaw.errors import (
     AckError,
     CrcError,
@@ -143,6 +144,8 @@ class RoboclawClient:
         self.stats = ClientStats()
         self.firmware: str | None = None
         self._lock = asyncio.Lock()
+        self._deadline = ReusableDeadline()
+        self._bare_packets: dict[int, bytes] = {}
         self._closed = True
         self._port_ok = False
         self._last_open_attempt_s: float | None = None
@@ -214,8 +217,12 @@ class RoboclawClient:
     async def request(self, cmd: int, *values: int) -> Any:
         """One transaction: send ``cmd`` with ``values``, return the decoded reply (``None`` for
         an acknowledged write). Retries as described in the module docstring."""
-        packet = encode_request(self.address, cmd, *values)
-        idempotent = is_idempotent(cmd, values)
+        if values:
+            packet = encode_request(self.address, cmd, *values)
+            idempotent = is_idempotent(cmd, values)
+        else:
+            packet = self._bare_packets.get(cmd) or self._bare_packet(cmd)
+            idempotent = True
         stats = self.stats
         async with self._lock:
             stats.transactions += 1
@@ -229,6 +236,10 @@ class RoboclawClient:
                 raise
             stats.ok += 1
             return value
+
+    def _bare_packet(self, cmd: int) -> bytes:
+        packet = self._bare_packets[cmd] = encode_request(self.address, cmd)
+        return packet
 
     async def _transact(self, cmd: int, packet: bytes, idempotent: bool) -> Any:
         stats = self.stats
@@ -270,7 +281,7 @@ class RoboclawClient:
         form = self.status_form
         decoder = ReplyDecoder(self.address, cmd, status_form=form)
         try:
-            async with asyncio.timeout(self._timeouts[cmd]):
+            async with self._deadline.after(self._timeouts[cmd]):
                 while True:
                     chunk = await transport.read(decoder.bytes_needed)
                     self.stats.bytes_rx += len(chunk)

@@ -447,6 +447,10 @@ class ReplyDecoder:
             return True
         if self._spec.variable:
             return self._feed_text(data)
+        if not self._buf and len(data) >= self.expected:  # the usual case: one whole reply
+            self.stray += len(data) - self.expected
+            self._finish(data[: self.expected], legacy=self._legacy)
+            return True
         take = self.expected - len(self._buf)
         self._buf += data[:take]
         self.stray += max(0, len(data) - take)

@@ -111,7 +111,7 @@ async def test_everything_at_once_then_recovery(make_rig):
         task = tg.create_task(device_task())
         await asyncio.sleep(0.3)
         await rig.sim.unplug(duration_s=0.3)
-        await asyncio.sleep(0.4)
+        await asyncio.sleep(rig.client.reconnect_interval_s + 0.3)
         task.cancel()
     rig.sim.faults = SimFaults()
     await asyncio.sleep(0.05)

@@ -46,7 +46,7 @@ async def test_device_task_loop_rides_through_unplug(rig):
     await asyncio.sleep(0.1)
     await sim.unplug(duration_s=0.4)
     before = readings
-    await asyncio.sleep(0.5)
+    await asyncio.sleep(client.reconnect_interval_s + 0.3)  # the next allowed attempt, and some
     task.cancel()
     await asyncio.gather(task, return_exceptions=True)
     assert readings > before, "no reading after replug"
