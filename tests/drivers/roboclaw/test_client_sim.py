@@ -134,16 +134,18 @@ async def test_serial_timeout_set_read(rig):
         await rig.client.set_serial_timeout(30)
 
 
-async def test_buffered_moves_queue_and_finish(rig):
+async def test_buffered_moves_queue_replace_and_finish(rig):
     assert await rig.client.read_buffer_lengths() == BufferLengths(0x80, 0x80)
-    await rig.client.buffered_move(100000, 4000, 400, -4000, 400, replace=True)
+    await rig.client.buffered_move(100000, 4000, 8000, -4000, 8000, replace=True)  # 2 s
     await rig.client.buffered_move(100000, 4000, 400, -4000, 400, replace=False)
     lengths = await rig.client.read_buffer_lengths()
     assert lengths == BufferLengths(1, 1) and not lengths.idle
-    await asyncio.sleep(0.45)
+    await rig.client.buffered_move(100000, 8000, 400, -8000, 400, replace=True)
+    assert await rig.client.read_buffer_lengths() == BufferLengths(0, 0)
+    await asyncio.sleep(0.3)
     assert (await rig.client.read_buffer_lengths()).idle
     enc = await rig.client.read_encoders()
-    assert enc.m1_counts >= 800 and enc.m2_counts <= -800
+    assert 400 <= enc.m1_counts < 2000 and -2000 < enc.m2_counts <= -400
     # Single-motor and no-accel forms.
     await rig.client.request(Cmd.BUFFERED_SPEED_DIST_M1, 1000, 10, 1)
     await rig.client.request(Cmd.BUFFERED_SPEED_DIST_M1M2, 1000, 10, 1000, 10, 1)

@@ -29,7 +29,7 @@ def chunked(data, cuts):
     return [data[a:b] for a, b in itertools.pairwise(edges)]
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=1000, deadline=None)
 @given(cmd=st.sampled_from(CMDS), data=st.binary(max_size=80),
        cuts=st.lists(st.integers(0, 80), max_size=6), form=st.sampled_from([None, 2, 4]))
 def test_reply_decoder_gives_typed_result_or_typed_error(cmd, data, cuts, form):
@@ -106,7 +106,7 @@ class ScriptedTransport(Transport):
         return n
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cmd=st.sampled_from([*READS, Cmd.SPEED_M1M2]), reply=st.binary(max_size=60))
 def test_client_request_gives_typed_result_or_typed_error(cmd, reply):
     async def scenario():

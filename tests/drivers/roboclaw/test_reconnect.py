@@ -49,11 +49,11 @@ async def test_device_task_loop_rides_through_unplug(rig):
     await asyncio.sleep(client.reconnect_interval_s + 0.3)  # the next allowed attempt, and some
     task.cancel()
     await asyncio.gather(task, return_exceptions=True)
-    assert readings > before, "no reading after replug"
-    assert set(errors) == {RoboclawPortLost}
     s = client.stats
-    assert s.reconnects == 1 and s.port_lost == 1
-    assert s.transactions == s.ok + s.failed and s.failed == len(errors)
+    assert readings > before, f"no reading after replug: {s}"
+    assert set(errors) == {RoboclawPortLost}, s
+    assert s.reconnects == 1 and s.port_lost == 1, s
+    assert s.transactions == s.ok + s.failed + s.cancelled and s.failed == len(errors)
     # The rate limit held: at most one open() per interval while the device was away.
     assert s.reconnect_failures <= 0.4 / client.reconnect_interval_s + 1
 

@@ -22,21 +22,21 @@ async def read_exactly(transport, n, timeout_s=1.0):
 
 
 async def test_serial_timeout_expiry_stops_both_motors(rig):
-    await rig.client.set_serial_timeout(0.2)
+    await rig.client.set_serial_timeout(0.3)
     await rig.client.set_speeds(3000, -3000)
-    for _ in range(6):  # traffic keeps the timer alive
-        await asyncio.sleep(0.08)
+    for _ in range(8):  # traffic keeps the timer alive
+        await asyncio.sleep(0.05)
         await rig.client.read_encoders()
     assert rig.sim.stats.serial_timeouts == 0
     assert rig.sim.motors[0].commanded_qpps == 3000
-    await asyncio.sleep(0.35)
+    await asyncio.sleep(0.45)
     assert rig.sim.stats.serial_timeouts == 1 and rig.sim.serial_timeout_expired
     assert [m.commanded_qpps for m in rig.sim.motors] == [0, 0]
     await asyncio.sleep(0.2)
     speeds = await rig.client.read_speeds()
     assert abs(speeds.m1_qpps) < 50 and abs(speeds.m2_qpps) < 50
     await rig.client.set_speeds(100, 100)  # a new packet re-arms the timer
-    await asyncio.sleep(0.3)
+    await asyncio.sleep(0.45)
     assert rig.sim.stats.serial_timeouts == 2
 
 
