@@ -33,9 +33,11 @@ from typing import ClassVar
 
 from drivers.roboclaw.codec import (
     ACK,
+    COMMANDS,
     LEGACY_STATUS,
     PACKET_TIMEOUT_S,
     Cmd,
+    Kind,
     Reject,
     Request,
     RequestParser,
@@ -45,12 +47,13 @@ from drivers.roboclaw.codec import (
     encode_reply_data,
 )
 from drivers.roboclaw.errors import RoboclawError
-from drivers.roboclaw.motor import DUTY_FULL, BufferedMove, MotorModel
+from drivers.roboclaw.motor import DUTY_FULL, QUEUE_MAX, BufferedMove, MotorModel
 from drivers.transport import PortLost, PtyDevice, Transport
 
 DEFAULT_FIRMWARE = "USB Roboclaw 2x7a v4.2.8\n"
 _ACK = bytes([ACK])
 _MOTION = frozenset(range(32, 47)) | {0, 1, 4, 5}
+_WRITES = frozenset(cmd for cmd, spec in COMMANDS.items() if spec.kind is Kind.WRITE)
 
 
 @dataclass
@@ -59,13 +62,15 @@ class SimFaults:
 
     ``corrupt_rate``: probability that each reply byte is flipped; ``drop_rate``: probability
     that a reply is not sent at all; ``delay_s`` with ``delay_rate``: that fraction of replies is
-    sent ``delay_s`` late (the device is busy meanwhile, as a real one is).
+    sent ``delay_s`` late (the device is busy meanwhile, as a real one is); ``garbage_rate``:
+    probability that 1–8 random bytes (line noise) precede a reply.
     """
 
     corrupt_rate: float = 0.0
     drop_rate: float = 0.0
     delay_s: float = 0.0
     delay_rate: float = 1.0
+    garbage_rate: float = 0.0
 
 
 @dataclass
@@ -77,6 +82,7 @@ class SimStats:
     dropped_replies: int = 0
     corrupted_replies: int = 0
     delayed_replies: int = 0
+    garbage_bursts: int = 0
     serial_timeouts: int = 0
     unplugs: int = 0
 
@@ -310,6 +316,9 @@ class RoboclawSim:
             if hit:
                 self.stats.corrupted_replies += 1
                 reply = bytes(out)
+        if faults.garbage_rate and rng.random() < faults.garbage_rate:
+            self.stats.garbage_bursts += 1
+            reply = rng.randbytes(rng.randint(1, 8)) + reply
         delay = 0.0
         if faults.delay_s and rng.random() < faults.delay_rate:
             self.stats.delayed_replies += 1
@@ -322,7 +331,7 @@ class RoboclawSim:
             await self.device.write(reply)
         except PortLost:
             return
-        if reply == _ACK:
+        if req.cmd in _WRITES:
             self.stats.acks += 1
         else:
             self.stats.replies += 1
@@ -441,8 +450,7 @@ class RoboclawSim:
         else:
             moves = [(self.motors[0], BufferedMove(v[1], v[0], v[2])),
                      (self.motors[1], BufferedMove(v[3], v[0], v[4]))]
-        if not replace and any(m.buffer_length != 0x80 and m.buffer_length >= 64
-                               for m, _ in moves):
+        if not replace and any(len(m.queue) >= QUEUE_MAX for m, _ in moves):
             return None
         for motor, move in moves:
             motor.buffered(move, replace)
@@ -529,7 +537,11 @@ def _address(text: str) -> int:
 
 async def _main(args: argparse.Namespace) -> None:
     device = PtyDevice("roboclaw-sim", link=args.link)
-    await device.open()
+    try:
+        await device.open()
+    except OSError as exc:
+        print(f"--link: cannot create {args.link}: {exc.strerror}", file=sys.stderr)
+        raise SystemExit(2) from None
     sim = RoboclawSim(device, args.address, args.baud, wire_time=args.wire_time,
                       status_form=args.status_form, firmware=args.firmware + "\n")
     print(device.path, flush=True)

@@ -178,3 +178,14 @@ async def test_wire_time_emulation_slows_replies(make_rig):
     for _ in range(5):
         await rig.client.read_encoders()
     assert (loop.time() - t0) / 5 >= 12 * 10 / 38400
+
+
+async def test_full_queue_is_refused_silently(make_rig):
+    rig = await make_rig(margin_s=0.02, retries=0)
+    await rig.client.buffered_move(1000, 1000, 10**6, 1000, 10**6, replace=True)
+    for _ in range(64):
+        await rig.client.buffered_move(1000, 1000, 10, 1000, 10, replace=False)
+    assert await rig.client.read_buffer_lengths() == BufferLengths(64, 64)
+    with pytest.raises(RoboclawTimeout):
+        await rig.client.buffered_move(1000, 1000, 10, 1000, 10, replace=False)
+    assert rig.sim.stats.ignored == {"refused": 1}

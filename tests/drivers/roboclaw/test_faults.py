@@ -140,3 +140,18 @@ async def test_queued_move_is_never_resent(make_rig):
     except RoboclawTimeout:
         pass
     assert rig.client.stats.retries == 2 and rig.sim.stats.requests == 4
+
+
+async def test_line_noise_before_replies(make_rig):
+    rig = await make_rig(margin_s=0.1, sim_kwargs={"seed": 6})
+    await prepare(rig)
+    rig.sim.faults = SimFaults(garbage_rate=0.05)
+    errors = await hammer(rig.client, 200)
+    s = rig.client.stats
+    bursts = rig.sim.stats.garbage_bursts
+    assert bursts >= 3
+    # A burst desynchronises that one reply (CRC error or bad ack), except an ack burst that
+    # happens to start with FF (then the rest is stray and flushed before the next request).
+    assert bursts - 3 <= s.crc_errors + s.bad_acks <= bursts
+    assert s.timeouts == 0
+    assert_consistent(s, errors)

@@ -143,3 +143,11 @@ async def test_cli_rejects_bad_address():
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
     _, err = await asyncio.wait_for(proc.communicate(), 10)
     assert proc.returncode == 2 and b"--address" in err and b"Traceback" not in err
+
+
+async def test_cli_rejects_an_impossible_link(tmp_path):
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "drivers.roboclaw.sim", "--link", str(tmp_path / "no" / "rc0"),
+        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    _, err = await asyncio.wait_for(proc.communicate(), 10)
+    assert proc.returncode == 2 and err.startswith(b"--link") and b"Traceback" not in err
