@@ -5,7 +5,7 @@ system. Two loops send the same 2-byte read-both-encoders request (78) and take 
 reply: a bare ``write`` + ``read`` on the transport (the baseline), and
 ``RoboclawClient.read_encoders()`` (lock, flush, timeout, CRC check, typed decode, counters).
 They strictly alternate, one transaction each, so load on the machine hits both alike, and the
-medians are compared. Throughput is the client's back-to-back rate (best of three runs).
+medians are compared. Throughput is measured back-to-back in alternating blocks of 100.
 """
 
 from __future__ import annotations
@@ -46,14 +46,25 @@ async def _paired(transport: SerialTransport, client: RoboclawClient, request: b
     return bare, wrapped
 
 
-async def _throughput(client: RoboclawClient, n: int) -> float:
-    t0 = time.perf_counter()
-    for _ in range(n):
-        await client.read_encoders()
-    return n / (time.perf_counter() - t0)
+async def _throughput(transport: SerialTransport, client: RoboclawClient, request: bytes,
+                      n: int, block: int = 100) -> tuple[float, float]:
+    """Back-to-back rates (1/s), bare and client, in alternating blocks of ``block``."""
+    clock = time.perf_counter
+    bare_s = client_s = 0.0
+    for _ in range(max(1, n // block)):
+        t0 = clock()
+        for _ in range(block):
+            await _bare_once(transport, request)
+        t1 = clock()
+        for _ in range(block):
+            await client.read_encoders()
+        bare_s += t1 - t0
+        client_s += clock() - t1
+    total = max(1, n // block) * block
+    return total / bare_s, total / client_s
 
 
-async def _measure(quick: bool) -> tuple[float, float, float, dict[str, int]]:
+async def _measure(quick: bool) -> tuple[float, float, float, float, dict[str, int]]:
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "drivers.roboclaw.sim", stdout=asyncio.subprocess.PIPE)
     try:
@@ -66,17 +77,18 @@ async def _measure(quick: bool) -> tuple[float, float, float, dict[str, int]]:
         n = 2000 if quick else 10000
         await _paired(transport, client, request, 200)
         bare, wrapped = await _paired(transport, client, request, n)
-        rates = [await _throughput(client, n // 4) for _ in range(3)]
+        bare_rate, client_rate = await _throughput(transport, client, request, n)
         stats = client.stats.as_dict()
         await client.close()
-        return statistics.median(bare), statistics.median(wrapped), max(rates), stats
+        return (statistics.median(bare), statistics.median(wrapped), bare_rate, client_rate,
+                stats)
     finally:
         proc.terminate()
         await proc.wait()
 
 
 def run(quick: bool) -> list[Result]:
-    bare_s, client_s, rate, stats = asyncio.run(_measure(quick))
+    bare_s, client_s, bare_rate, rate, stats = asyncio.run(_measure(quick))
     request = encode_request(0x80, Cmd.READ_ENCODERS)
     reply = encode_reply(0x80, Cmd.READ_ENCODERS, 12345, -2)
 
@@ -89,7 +101,8 @@ def run(quick: bool) -> list[Result]:
     errors = stats["crc_errors"] + stats["timeouts"] + stats["bad_acks"]
     return [
         Result(BENCH, "read_encoders transactions/s (client back-to-back, pty, sim process)",
-               rate, "1/s", "bare write+read", 1 / bare_s, "≥ 1000/s", rate >= 1000),
+               rate, "1/s", "bare write+read, back-to-back", bare_rate, "≥ 1000/s",
+               rate >= 1000),
         Result(BENCH, "median time per transaction (client, paired with bare)",
                client_s * 1e6, "µs", "bare write+read", bare_s * 1e6,
                "ratio ≤ 1.5 (≤ 50 % overhead)", client_s / bare_s <= 1.5),
