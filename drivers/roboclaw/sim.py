@@ -243,8 +243,9 @@ class RoboclawSim:
             await self._serve_requests()
 
     async def _ticker(self) -> None:
+        """Keeps the motors moving between requests (idle while a plant owns the clock)."""
         while True:
-            await asyncio.sleep(self.tick_s)
+            await asyncio.sleep(self.tick_s if not self.external_clock else 10 * self.tick_s)
             self._advance()
 
     async def _watchdog(self) -> None:
