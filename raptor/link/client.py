@@ -1,0 +1,57 @@
+"""Asking over Zenoh from asyncio: one query, its replies handed to the event loop.
+
+Zenoh calls reply callbacks in its own threads; they only convert the payload to bytes and hand
+it over with ``loop.call_soon_threadsafe``. Intermediate ``progress`` replies (the planner's) go to
+``on_progress``; the final ``result`` is returned. A query nobody answers — robot absent, or an
+access-control list that drops the query — ends as :class:`NoReply`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from raptor.link import codec
+from raptor.link.errors import LinkUnreachable
+
+if TYPE_CHECKING:
+    import zenoh
+
+
+def hand_over(loop: asyncio.AbstractEventLoop, fn: Callable[..., object], *args: Any) -> None:
+    """From a Zenoh thread, run ``fn(*args)`` on ``loop``; a closed loop means nobody listens."""
+    try:
+        loop.call_soon_threadsafe(fn, *args)
+    except RuntimeError:
+        pass
+
+
+class NoReply(LinkUnreachable):
+    """The query ended (timeout, or nobody matched or was allowed to answer) without a result."""
+
+
+async def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float,
+              on_progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """Send one query and return the final result; raise RemoteError, CodecError or NoReply."""
+    import zenoh
+
+    loop = asyncio.get_running_loop()
+    replies: asyncio.Queue[bytes | None] = asyncio.Queue()  # None: the query has ended
+
+    def on_reply(reply: zenoh.Reply) -> None:
+        sample = reply.ok if reply.ok is not None else reply.err
+        hand_over(loop, replies.put_nowait, sample.payload.to_bytes())
+
+    def on_done() -> None:
+        hand_over(loop, replies.put_nowait, None)
+
+    session.get(key, zenoh.handlers.Callback(on_reply, on_done), payload=payload,
+                timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE)
+    while (data := await replies.get()) is not None:
+        reply = codec.decode_reply(data, key)
+        if reply.result is not None:
+            return reply.result
+        if on_progress is not None and reply.progress is not None:
+            on_progress(reply.progress)
+    raise NoReply(f"{key}: no reply within {timeout_s:g} s")

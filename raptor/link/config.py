@@ -1,0 +1,296 @@
+"""The one place that builds a ``zenoh.Config`` for Raptor.
+
+Every session Raptor opens — robot, planner service, ``raptor ctl``, ``raptor router``, tests and
+benchmarks — gets its configuration from :func:`zenoh_config`, so none of them can fall back on
+Zenoh's defaults (multicast scouting on UDP 224.0.0.224:7446, listening on every interface). The
+rules applied to every config:
+
+* the endpoints are explicit: ``listen`` and ``connect`` are always written, an empty list meaning
+  "none" (a default peer would listen on ``tcp/[::]:0``);
+* multicast and gossip scouting are off;
+* the link lease is set here, because the lease that decides how fast *others* notice this node
+  has gone silent is the one this node announces (stack notes §1.5);
+* authentication (user/password), TLS (optionally mutual) and an access-control list are added
+  when configured.
+
+:class:`ZenohSettings` is Zenoh-level and complete; :func:`settings_from_link_config` adapts the
+runtime's ``[link]`` section (:class:`raptor.runtime.api.LinkConfig`) to it.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from raptor.errors import ConfigError
+
+if TYPE_CHECKING:
+    import zenoh
+
+_ENDPOINT = re.compile(
+    r"^(tcp|tls|udp|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9.\-]*):(\d{1,5})$")
+
+#: Message types an access-control rule can name (Zenoh 1.x).
+ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+
+
+class Mode(enum.StrEnum):
+    PEER = "peer"
+    CLIENT = "client"
+    ROUTER = "router"
+
+
+@dataclass(frozen=True)
+class Auth:
+    """User/password authentication.
+
+    A connecting node sets ``user`` and ``password``; a listening node (robot, router) sets
+    ``dictionary_file``: one ``user:password`` per line. A node may do both (a robot that listens
+    for laptops and connects to a router).
+    """
+
+    user: str | None = None
+    password: str | None = None
+    dictionary_file: str | None = None
+
+    def __post_init__(self) -> None:
+        if (self.user is None) != (self.password is None):
+            raise ValueError("auth: user and password go together")
+        if self.user is None and self.dictionary_file is None:
+            raise ValueError("auth: give user and password, or a dictionary file, or both")
+
+
+@dataclass(frozen=True)
+class Tls:
+    """TLS on ``tls/`` endpoints. ``mutual``: every side presents a certificate signed by ``ca``.
+
+    The same certificate and key serve for listening and for connecting; its common name is the
+    identity access control matches (``cert_common_names``).
+    """
+
+    ca: str
+    cert: str | None = None
+    key: str | None = None
+    mutual: bool = False
+    verify_name: bool = True
+
+    def __post_init__(self) -> None:
+        if (self.cert is None) != (self.key is None):
+            raise ValueError("tls: cert and key go together")
+        if self.mutual and self.cert is None:
+            raise ValueError("tls: mutual TLS needs a certificate and key")
+
+
+@dataclass(frozen=True)
+class Acl:
+    """Who may do what under the key prefix (enforced by the node that holds this config).
+
+    ``operators`` (user names or certificate common names) may do everything, including queries
+    on ``<prefix>/*/cmd/*``. ``viewers`` — read-only people, and also robots and planner services
+    joining a router — may publish, subscribe, declare queryables, reply, hold liveliness tokens,
+    and query only ``<prefix>/*/cmd/status`` and ``<prefix>/planner/**``. Everyone else is
+    denied everything (``default_permission: deny``).
+    """
+
+    operators: tuple[str, ...]
+    viewers: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    mode: Mode
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    lease_ms: int = 2000
+    keep_alive: int = 4
+    auth: Auth | None = None
+    tls: Tls | None = None
+    acl: Acl | None = None
+    prefix: str = "raptor"
+    #: Needed to read back an ephemeral (``:0``) listening port, see :func:`listening_locators`.
+    adminspace: bool = False
+    extra: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        for name in ("listen", "connect"):
+            for ep in getattr(self, name):
+                check_endpoint(ep, name)
+        if self.mode is Mode.CLIENT and not self.connect:
+            raise ValueError("connect: a client needs at least one endpoint to connect to")
+        if self.mode is Mode.ROUTER and not self.listen:
+            raise ValueError("listen: a router needs an endpoint to listen on")
+        if not 100 <= self.lease_ms <= 600_000:
+            raise ValueError(f"lease_ms: must be in [100, 600000], got {self.lease_ms}")
+        if not 1 <= self.keep_alive <= 100:
+            raise ValueError(f"keep_alive: must be in [1, 100], got {self.keep_alive}")
+
+
+def check_endpoint(endpoint: str, name: str = "endpoint") -> str:
+    """Raise ValueError unless ``endpoint`` looks like ``tcp/127.0.0.1:7447`` (port ≤ 65535)."""
+    m = _ENDPOINT.match(endpoint) if isinstance(endpoint, str) else None
+    if m is None or int(m.group(3)) > 65535:
+        raise ValueError(f"{name}: {endpoint!r} is not an endpoint like 'tcp/127.0.0.1:7447' "
+                         "(tcp, tls, udp or quic; port 0..65535)")
+    return endpoint
+
+
+def acl_document(acl: Acl, prefix: str) -> dict[str, Any]:
+    """The ``access_control`` section for ``acl`` (subjects match user names or cert CNs)."""
+    everything = [f"{prefix}/**"]
+    rules = [
+        {"id": "raptor-operate", "permission": "allow", "flows": ["ingress", "egress"],
+         "messages": list(ALL_MESSAGES), "key_exprs": everything},
+        {"id": "raptor-read", "permission": "allow", "flows": ["ingress", "egress"],
+         "messages": [m for m in ALL_MESSAGES if m != "query"], "key_exprs": everything},
+        {"id": "raptor-read-query", "permission": "allow", "flows": ["ingress", "egress"],
+         "messages": ["query"],
+         "key_exprs": [f"{prefix}/*/cmd/status", f"{prefix}/planner/**"]},
+    ]
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for group, names, group_rules in (("operators", acl.operators, ["raptor-operate"]),
+                                      ("viewers", acl.viewers,
+                                       ["raptor-read", "raptor-read-query"])):
+        if not names:
+            continue
+        ids = [f"{group}-users", f"{group}-certs"]
+        subjects += [{"id": ids[0], "usernames": list(names)},
+                     {"id": ids[1], "cert_common_names": list(names)}]
+        policies.append({"rules": group_rules, "subjects": ids})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+def zenoh_config(s: ZenohSettings) -> zenoh.Config:
+    """Build the session config for ``s``; never Zenoh's defaults (see the module docstring)."""
+    import zenoh
+
+    entries: dict[str, Any] = {
+        "mode": s.mode.value,
+        "listen/endpoints": list(s.listen),
+        "connect/endpoints": list(s.connect),
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+        "transport/link/tx/lease": s.lease_ms,
+        "transport/link/tx/keep_alive": s.keep_alive,
+        "adminspace/enabled": s.adminspace,
+    }
+    if s.auth is not None:
+        for key in ("user", "password", "dictionary_file"):
+            if (value := getattr(s.auth, key)) is not None:
+                entries[f"transport/auth/usrpwd/{key}"] = value
+    if s.tls is not None:
+        tls = "transport/link/tls"
+        entries[f"{tls}/root_ca_certificate"] = s.tls.ca
+        entries[f"{tls}/verify_name_on_connect"] = s.tls.verify_name
+        entries[f"{tls}/enable_mtls"] = s.tls.mutual
+        if s.tls.cert is not None:
+            entries[f"{tls}/listen_certificate"] = s.tls.cert
+            entries[f"{tls}/listen_private_key"] = s.tls.key
+            entries[f"{tls}/connect_certificate"] = s.tls.cert
+            entries[f"{tls}/connect_private_key"] = s.tls.key
+    if s.acl is not None:
+        entries["access_control"] = acl_document(s.acl, s.prefix)
+    entries.update(s.extra)
+    cfg = zenoh.Config()
+    for key, value in entries.items():
+        cfg.insert_json5(key, json.dumps(value))
+    return cfg
+
+
+def open_session(s: ZenohSettings) -> zenoh.Session:
+    """Open a session; a refused or unreachable connection becomes a :class:`LinkUnreachable`."""
+    import zenoh
+
+    from raptor.link.errors import LinkUnreachable
+
+    try:
+        return zenoh.open(zenoh_config(s))
+    except zenoh.ZError as exc:
+        where = ", ".join(s.connect or s.listen) or "nowhere"
+        raise LinkUnreachable(f"cannot open a Zenoh session ({s.mode.value}, {where}): "
+                              f"{exc}") from exc
+
+
+async def open_session_async(s: ZenohSettings) -> zenoh.Session:
+    """:func:`open_session` off the event loop (a peer waits ≈ 0.5 s for absent endpoints).
+
+    Cancelled while opening, the session is closed as soon as it exists: a session left open
+    keeps the process from exiting.
+    """
+    import asyncio
+
+    fut = asyncio.get_running_loop().run_in_executor(None, open_session, s)
+    try:
+        return await asyncio.shield(fut)
+    except asyncio.CancelledError:
+        fut.add_done_callback(lambda f: f.cancelled() or f.exception() or f.result().close())
+        raise
+
+
+def listening_locators(session: zenoh.Session, timeout_s: float = 2.0) -> list[str]:
+    """The locators this session really listens on (resolves ``:0`` ports); needs adminspace."""
+    zid = str(session.zid())
+    for reply in session.get(f"@/{zid}/**", timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        key = str(reply.ok.key_expr)
+        if key.rsplit("/", 1)[-1] in ("peer", "router", "client"):
+            return list(json.loads(reply.ok.payload.to_bytes()).get("locators", []))
+    return []
+
+
+def _read_secret(path: str, key: str, source: str) -> str:
+    try:
+        return Path(path).read_text().strip()
+    except OSError as exc:
+        raise ConfigError(source, key, f"cannot read {path}: {exc.strerror}") from exc
+
+
+def _existing(path: str, key: str, source: str) -> str:
+    if not Path(path).is_file():
+        raise ConfigError(source, key, f"{path}: no such file")
+    return path
+
+
+def settings_from_link_config(cfg: Any, source: str = "[link]",
+                              adminspace: bool = False) -> ZenohSettings:
+    """Adapt the runtime's ``[link]`` config (:class:`raptor.runtime.api.LinkConfig`).
+
+    Reads ``auth.password_file``; an ``auth.dictionary_file`` (users allowed to connect to this
+    node) is used when the config carries one. ``operators``/``viewers`` switch access control
+    on when ``operators`` is not empty. Errors name ``source`` and the key.
+    """
+    auth = tls = acl = None
+    if (a := getattr(cfg, "auth", None)) is not None:
+        password = user = None
+        if getattr(a, "password_file", None):
+            password = _read_secret(a.password_file, "link.auth.password_file", source)
+            user = a.user
+        dictionary = getattr(a, "dictionary_file", None)
+        if dictionary:
+            _existing(dictionary, "link.auth.dictionary_file", source)
+        try:
+            auth = Auth(user=user, password=password, dictionary_file=dictionary or None)
+        except ValueError as exc:
+            raise ConfigError(source, "link.auth", str(exc)) from exc
+    if (t := getattr(cfg, "tls", None)) is not None:
+        tls = Tls(ca=_existing(t.ca_path, "link.tls.ca_path", source),
+                  cert=_existing(t.cert_path, "link.tls.cert_path", source),
+                  key=_existing(t.key_path, "link.tls.key_path", source),
+                  mutual=bool(t.mutual))
+    if tuple(getattr(cfg, "operators", ())):
+        acl = Acl(operators=tuple(cfg.operators), viewers=tuple(getattr(cfg, "viewers", ())))
+    mode = Mode(str(getattr(cfg.mode, "value", cfg.mode)))
+    try:
+        return ZenohSettings(mode=mode, listen=tuple(cfg.listen), connect=tuple(cfg.connect),
+                             lease_ms=int(getattr(cfg, "lease_ms", 2000)), auth=auth, tls=tls,
+                             acl=acl, prefix=cfg.prefix, adminspace=adminspace)
+    except ValueError as exc:
+        key = str(exc).split(":", 1)[0]
+        raise ConfigError(source, f"link.{key}", str(exc).split(": ", 1)[-1]) from exc

@@ -1,0 +1,261 @@
+"""The robot's side of the Zenoh link: telemetry out, operator commands in.
+
+The runtime builds it with :func:`make_robot_link` from its ``[link]`` config and runs
+``await link.run(handler)`` under its TaskGroup; the control loop calls the ``publish_*``
+methods (the runtime's ``TelemetrySink``).
+
+Contracts:
+
+* **Publishing never blocks the control loop.** ``publish_*`` encode and hand the sample to
+  Zenoh with congestion control ``DROP``: with no subscriber the sample goes nowhere, and a slow
+  subscriber loses samples rather than stalling the caller. They never raise; failures are
+  counted in :class:`LinkStats` (added to every telemetry message as ``link``).
+* **Commands run on the event loop.** One queryable on ``<robot>/cmd/*`` takes each query in a
+  Zenoh thread, copies its payload and hands it over with ``loop.call_soon_threadsafe``; a task
+  in the link's TaskGroup decodes it strictly, calls ``handler.handle_command(verb, args)`` and
+  replies ``ok`` with the handler's result, or an error with a code: ``bad-request`` (malformed
+  JSON, unknown field, wrong type — caught here before the runtime sees it), or the code of the
+  handler's ``CommandError`` (``invalid-state``, ``not-found``, …), or ``internal``.
+* ``start`` with ``plan_request`` asks the planner service for the plan first, then starts it.
+* **Presence and link loss.** The link holds the liveliness token ``<robot>/alive`` while it
+  runs. Watching operators hold ``<robot>/operator/<id>`` tokens; when the last one vanishes the
+  configured policy applies: ``continue`` (default; counted) or ``pause`` (the mission pauses
+  with reason ``operator link lost``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import logging
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+from raptor.link import codec
+from raptor.link.client import ask, hand_over
+from raptor.link.config import ZenohSettings, open_session_async, settings_from_link_config
+from raptor.link.errors import CodecError, LinkError
+from raptor.link.keys import VERBS, RobotKeys, planner_plan
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from raptor.runtime.api import CommandHandler, LinkConfig
+
+log = logging.getLogger(__name__)
+
+#: A command the handler has not answered after this long is answered ``internal``.
+HANDLER_TIMEOUT_S = 10.0
+PLANNER_TIMEOUT_S = 300.0
+
+
+class LinkLossPolicy(enum.StrEnum):
+    CONTINUE = "continue"
+    PAUSE = "pause"
+
+
+@dataclass
+class LinkStats:
+    published: int = 0
+    not_running: int = 0
+    publish_errors: int = 0
+    commands: int = 0
+    command_errors: int = 0
+    bad_requests: int = 0
+    operators: int = 0
+    link_losses: int = 0
+
+
+def _error_reply(exc: BaseException) -> tuple[str, str]:
+    """(code, reason) of a refused command: ``CommandError``-like exceptions carry both."""
+    code, reason = getattr(exc, "code", None), getattr(exc, "reason", None)
+    if code is not None and isinstance(reason, str):
+        return str(getattr(code, "value", code)), reason
+    return "internal", f"{type(exc).__name__}: {exc}"
+
+
+class ZenohRobotLink:
+    """Implements the runtime's ``RobotLink`` (``run(handler)`` plus the ``publish_*`` sink)."""
+
+    def __init__(self, keys: RobotKeys, settings: ZenohSettings,
+                 link_loss: LinkLossPolicy | str = LinkLossPolicy.CONTINUE,
+                 planner_timeout_s: float = PLANNER_TIMEOUT_S) -> None:
+        self.keys = keys
+        self.settings = settings
+        self.link_loss = LinkLossPolicy(str(getattr(link_loss, "value", link_loss)))
+        self.planner_timeout_s = planner_timeout_s
+        self.stats = LinkStats()
+        self.session: zenoh.Session | None = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._seq = dict.fromkeys(("pose", "state", "health", "telemetry"), 0)
+        self._operators: set[str] = set()
+        self._tg: asyncio.TaskGroup | None = None
+        self._handler: CommandHandler | None = None
+        #: Set once everything is declared (tests and benchmarks wait on it).
+        self.ready = asyncio.Event()
+
+    # ---- the telemetry sink (called from the control loop; returns at once, never raises) ----
+
+    def publish_pose(self, pose: dict[str, Any]) -> None:
+        self._publish("pose", pose)
+
+    def publish_state(self, state: dict[str, Any]) -> None:
+        self._publish("state", state)
+
+    def publish_health(self, health: dict[str, Any]) -> None:
+        self._publish("health", health)
+
+    def publish_telemetry(self, telemetry: dict[str, Any]) -> None:
+        self._publish("telemetry", {**telemetry, "link": asdict(self.stats)})
+
+    def _publish(self, topic: str, fields: dict[str, Any]) -> None:
+        pub = self._publishers.get(topic)
+        if pub is None:
+            self.stats.not_running += 1
+            return
+        try:
+            seq = self._seq[topic]
+            self._seq[topic] = seq + 1
+            pub.put(codec.encode_message(topic, self.keys.robot, seq, fields))
+            self.stats.published += 1
+        except Exception as exc:
+            self.stats.publish_errors += 1
+            if self.stats.publish_errors == 1:
+                log.warning("%s: cannot publish %s: %r", self.keys.robot, topic, exc)
+
+    # ---- the link's task ---------------------------------------------------------------------
+
+    async def run(self, handler: CommandHandler) -> None:
+        """Serve until cancelled; the session is closed on the way out."""
+        import zenoh
+
+        loop = asyncio.get_running_loop()
+        session = await open_session_async(self.settings)
+        self.session = session
+        declared: list[Any] = []
+        try:
+            async with asyncio.TaskGroup() as tg:
+                self._tg, self._handler = tg, handler
+                for topic in self._seq:
+                    self._publishers[topic] = session.declare_publisher(
+                        self.keys.topic(topic), congestion_control=zenoh.CongestionControl.DROP,
+                        express=True)
+                declared += self._publishers.values()
+                declared.append(session.declare_queryable(
+                    self.keys.cmd_all, lambda q: self._on_query(loop, q)))
+                declared.append(session.liveliness().declare_subscriber(
+                    self.keys.operators, lambda s: self._on_operator_sample(loop, s),
+                    history=True))
+                declared.append(session.liveliness().declare_token(self.keys.alive))
+                log.info("%s: link up (%s)", self.keys.robot,
+                         ", ".join(self.settings.listen + self.settings.connect))
+                self.ready.set()
+                await loop.create_future()
+        finally:
+            self.ready.clear()
+            self._publishers = {}
+            self._tg = self._handler = None
+            for entity in reversed(declared):
+                try:
+                    entity.undeclare()
+                except Exception as exc:
+                    log.debug("undeclare: %r", exc)
+            session.close()
+            self.session = None
+
+    # ---- commands ----------------------------------------------------------------------------
+
+    def _on_query(self, loop: asyncio.AbstractEventLoop, query: zenoh.Query) -> None:
+        """Zenoh thread: copy what the loop needs and hand the query over."""
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        hand_over(loop, self._accept, query, str(query.key_expr), payload)
+
+    def _accept(self, query: zenoh.Query, key: str, payload: bytes) -> None:
+        try:
+            if self._tg is None:
+                raise RuntimeError("link stopped")
+            self._tg.create_task(self._serve(query, key, payload))
+        except RuntimeError:
+            query.drop()
+
+    async def _serve(self, query: zenoh.Query, key: str, payload: bytes) -> None:
+        verb = self.keys.verb_of(key)
+        self.stats.commands += 1
+        try:
+            body = codec.encode_ok(await self._command(verb, payload))
+        except CodecError as exc:
+            self.stats.bad_requests += 1
+            body = codec.encode_error(exc.code, exc.reason)
+        except Exception as exc:
+            self.stats.command_errors += 1
+            body = codec.encode_error(*_error_reply(exc))
+            log.info("%s: %s refused: %s", self.keys.robot, verb, exc)
+        try:
+            query.reply(key if verb in VERBS else query.key_expr, body)
+        except Exception as exc:
+            log.info("%s: reply to %s not sent: %r", self.keys.robot, key, exc)
+        finally:
+            query.drop()
+
+    async def _command(self, verb: str | None, payload: bytes) -> dict[str, Any]:
+        if verb not in VERBS:
+            raise _Refused("not-found", f"unknown command {verb!r:.40} (known: {', '.join(VERBS)})")
+        args = codec.decode_request(verb, payload)
+        if verb == "start" and "plan_request" in args:
+            args = await self._plan_for_start(args)
+        assert self._handler is not None
+        async with asyncio.timeout(HANDLER_TIMEOUT_S):
+            result = await self._handler.handle_command(verb, args)
+        if not isinstance(result, dict):
+            raise _Refused("internal", f"{verb}: the runtime returned {type(result).__name__}")
+        return result
+
+    async def _plan_for_start(self, args: dict[str, Any]) -> dict[str, Any]:
+        """Ask the planner service for the plan, then start with it."""
+        assert self.session is not None
+        request = args.pop("plan_request")
+        try:
+            plan = await ask(self.session, planner_plan(self.keys.prefix), codec.encode(request),
+                             self.planner_timeout_s)
+        except LinkError as exc:
+            raise _Refused(getattr(exc, "code", "internal"), f"planner: {exc}") from exc
+        return {**args, "plan": plan}
+
+    # ---- operators and link loss -------------------------------------------------------------
+
+    def _on_operator_sample(self, loop: asyncio.AbstractEventLoop, sample: zenoh.Sample) -> None:
+        import zenoh
+
+        hand_over(loop, self._on_operator, str(sample.key_expr),
+                  sample.kind == zenoh.SampleKind.PUT)
+
+    def _on_operator(self, key: str, present: bool) -> None:
+        had = bool(self._operators)
+        (self._operators.add if present else self._operators.discard)(key)
+        self.stats.operators = len(self._operators)
+        if had and not self._operators:
+            self.stats.link_losses += 1
+            log.warning("%s: operator link lost (policy %s)", self.keys.robot, self.link_loss)
+            if self.link_loss is LinkLossPolicy.PAUSE and self._tg is not None:
+                self._tg.create_task(self._pause_on_loss())
+
+    async def _pause_on_loss(self) -> None:
+        assert self._handler is not None
+        try:
+            await self._handler.handle_command("pause", {"reason": "operator link lost"})
+        except Exception as exc:
+            log.info("%s: link-loss pause not applied: %s", self.keys.robot, exc)
+
+
+class _Refused(Exception):
+    def __init__(self, code: str, reason: str) -> None:
+        super().__init__(f"{code}: {reason}")
+        self.code = code
+        self.reason = reason
+
+
+def make_robot_link(config: LinkConfig, source: str = "[link]") -> ZenohRobotLink:
+    """The runtime's entry point: a link for its validated ``[link]`` config."""
+    keys = RobotKeys(config.robot_name, config.prefix)
+    return ZenohRobotLink(keys, settings_from_link_config(config, source),
+                          link_loss=config.on_link_loss)

@@ -1,0 +1,210 @@
+"""Pure parts: key names, payload codec, Zenoh config building."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from raptor.errors import ConfigError
+from raptor.link import codec
+from raptor.link.config import (
+    Acl,
+    Auth,
+    Mode,
+    Tls,
+    ZenohSettings,
+    acl_document,
+    settings_from_link_config,
+    zenoh_config,
+)
+from raptor.link.errors import (
+    CodecError,
+    MalformedJson,
+    MissingField,
+    RemoteError,
+    SchemaMismatch,
+    UnknownField,
+    WrongType,
+)
+from raptor.link.keys import RobotKeys, all_alive, planner_plan
+
+# ---- keys -----------------------------------------------------------------------------------
+
+
+def test_keys_of_a_robot():
+    k = RobotKeys("r1", "site/raptor")
+    assert (k.pose, k.state, k.health, k.telemetry) == (
+        "site/raptor/r1/pose", "site/raptor/r1/state", "site/raptor/r1/health",
+        "site/raptor/r1/telemetry")
+    assert k.cmd("set-pose") == "site/raptor/r1/cmd/set-pose"
+    assert k.alive == "site/raptor/r1/alive"
+    assert k.verb_of("site/raptor/r1/cmd/estop") == "estop"
+    assert k.verb_of("site/raptor/r2/cmd/estop") is None
+    assert planner_plan("raptor") == "raptor/planner/plan"
+    assert all_alive() == "raptor/*/alive"
+
+
+@pytest.mark.parametrize("name", ["", "*", "r1/x", "**", "r 1", "r$1", "planner", "-r"])
+def test_robot_names_cannot_smuggle_wildcards(name):
+    with pytest.raises(ValueError):
+        RobotKeys(name)
+
+
+def test_unknown_verb_key_is_refused():
+    with pytest.raises(ValueError, match="not one of"):
+        RobotKeys("r1").cmd("dance")
+
+
+# ---- codec ----------------------------------------------------------------------------------
+
+def test_message_round_trip():
+    data = codec.encode_message("pose", "r1", 7, {"x_m": 1.5, "kind": "overridden"})
+    m = codec.decode_message(data, "pose")
+    assert (m.kind, m.robot, m.seq, m.fields) == ("pose", "r1", 7, {"x_m": 1.5})
+
+
+def test_message_of_other_kind_is_refused():
+    with pytest.raises(WrongType):
+        codec.decode_message(codec.encode_message("state", "r1", 0, {}), "pose")
+
+
+@pytest.mark.parametrize(("raw", "error"), [
+    (b"", MalformedJson), (b"{", MalformedJson), (b"null", MalformedJson),
+    (b'{"ok": true}', SchemaMismatch),
+    (b'{"schema": "raptor.link/1", "ok": true}', MissingField),
+    (b'{"schema": "raptor.link/1", "ok": true, "result": {}, "x": 1}', UnknownField),
+    (b'{"schema": "raptor.link/1", "ok": 1, "result": {}}', WrongType),
+    (b'{"schema": "raptor.link/1", "ok": false, "error": {"code": 1, "reason": "r"}}',
+     WrongType),
+])
+def test_bad_replies(raw, error):
+    with pytest.raises(error):
+        codec.decode_reply(raw)
+
+
+def test_reply_kinds():
+    assert codec.decode_reply(codec.encode_ok({"state": "idle"})).result == {"state": "idle"}
+    assert codec.decode_reply(codec.encode_progress(1.7)).progress == 1.0
+    with pytest.raises(RemoteError) as info:
+        codec.decode_reply(codec.encode_error("invalid-state", "not now"))
+    assert (info.value.code, info.value.reason) == ("invalid-state", "not now")
+
+
+def test_request_encoding_is_checked_before_sending():
+    with pytest.raises(UnknownField, match=r"pause\.speed"):
+        codec.encode_request("pause", {"speed": 1})
+    with pytest.raises(WrongType):
+        codec.encode_request("start", {"resume": "yes"})
+    with pytest.raises(WrongType, match="at most 200"):
+        codec.encode_request("estop", {"reason": "x" * 201})
+
+
+def test_every_verb_accepts_its_documented_arguments():
+    examples = {"status": {}, "plan": {"plan": {}}, "start": {"plan_id": "abc", "resume": False},
+                "pause": {"reason": "r"}, "resume": {}, "stop": {}, "estop": {"reason": "r"},
+                "set-pose": {"x_m": 1, "y_m": 2.5, "yaw_rad": -3}}
+    assert set(examples) == set(codec.COMMAND_ARGS)
+    for verb, args in examples.items():
+        assert codec.decode_request(verb, codec.encode_request(verb, args)) == args
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner,
+                                                                max_size=4),
+    max_leaves=8)
+
+
+@given(verb=st.sampled_from(sorted(codec.COMMAND_ARGS)),
+       data=st.binary(max_size=64) | json_values.map(lambda v: json.dumps(v).encode())
+       | st.dictionaries(st.sampled_from(["schema", "x_m", "y_m", "yaw_rad", "plan", "reason",
+                                          "plan_id", "resume", "extra"]), json_values)
+       .map(lambda d: json.dumps({"schema": "raptor.link/1", **d}).encode()))
+def test_any_payload_gives_arguments_or_a_codec_error(verb, data):
+    try:
+        args = codec.decode_request(verb, data)
+    except CodecError as exc:
+        assert exc.code == "bad-request" and exc.reason
+    else:
+        assert set(args) <= set(codec.COMMAND_ARGS[verb])
+
+
+# ---- config ---------------------------------------------------------------------------------
+
+def test_config_lists_endpoints_and_turns_scouting_off():
+    cfg = zenoh_config(ZenohSettings(mode=Mode.PEER, listen=("tcp/127.0.0.1:7447",)))
+    doc = json.loads(str(cfg))
+    assert doc["mode"] == "peer"
+    assert doc["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
+    assert doc["connect"]["endpoints"] == []
+    assert doc["scouting"]["multicast"]["enabled"] is False
+    assert doc["scouting"]["gossip"]["enabled"] is False
+    assert doc["transport"]["link"]["tx"]["lease"] == 2000
+
+
+def test_security_options_reach_the_zenoh_config():
+    cfg = zenoh_config(ZenohSettings(
+        mode=Mode.CLIENT, connect=("tls/localhost:7447",),
+        auth=Auth(user="op", password="pw"), tls=Tls(ca="ca.pem", cert="c.pem", key="k.pem",
+                                                     mutual=True),
+        acl=Acl(operators=("op",), viewers=("viewer",))))
+    doc = json.loads(str(cfg))
+    assert doc["transport"]["auth"]["usrpwd"]["user"] == "op"
+    tls = doc["transport"]["link"]["tls"]
+    assert tls["enable_mtls"] is True and tls["connect_certificate"] == "c.pem"
+    assert doc["access_control"]["enabled"] is True
+    assert doc["access_control"]["default_permission"] == "deny"
+
+
+def test_acl_lets_viewers_query_only_status_and_planner():
+    doc = acl_document(Acl(operators=("op",), viewers=("v",)), "raptor")
+    rules = {r["id"]: r for r in doc["rules"]}
+    assert "query" not in rules["raptor-read"]["messages"]
+    assert rules["raptor-read-query"]["key_exprs"] == ["raptor/*/cmd/status",
+                                                       "raptor/planner/**"]
+    viewer_policy = next(p for p in doc["policies"] if "viewers-users" in p["subjects"])
+    assert "raptor-operate" not in viewer_policy["rules"]
+
+
+@pytest.mark.parametrize(("kw", "fragment"), [
+    ({"mode": Mode.CLIENT}, "connect"),
+    ({"mode": Mode.ROUTER}, "listen"),
+    ({"mode": Mode.PEER, "listen": ("tcp/0.0.0.0",)}, "not an endpoint"),
+    ({"mode": Mode.PEER, "listen": ("tcp/127.0.0.1:70000",)}, "not an endpoint"),
+    ({"mode": Mode.PEER, "connect": ("http://x:1",)}, "not an endpoint"),
+    ({"mode": Mode.PEER, "lease_ms": 10}, "lease_ms"),
+])
+def test_bad_settings(kw, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        ZenohSettings(**kw)
+
+
+def _link_cfg(**kw):
+    base = dict(robot_name="r1", prefix="raptor", mode="peer", listen=("tcp/127.0.0.1:7447",),
+                connect=(), auth=None, tls=None, operators=(), viewers=())
+    return SimpleNamespace(**{**base, **kw})
+
+
+def test_runtime_link_config_is_adapted(tmp_path):
+    pw = tmp_path / "pw"
+    pw.write_text("secret\n")
+    s = settings_from_link_config(_link_cfg(
+        auth=SimpleNamespace(user="r1", password_file=str(pw)), operators=("op",)))
+    assert s.auth == Auth(user="r1", password="secret")
+    assert s.acl == Acl(operators=("op",), viewers=())
+
+
+def test_runtime_link_config_errors_name_file_and_key(tmp_path):
+    with pytest.raises(ConfigError, match=r"raptor\.toml: link\.auth\.password_file"):
+        settings_from_link_config(_link_cfg(auth=SimpleNamespace(
+            user="r1", password_file=str(tmp_path / "missing"))), "raptor.toml")
+    with pytest.raises(ConfigError, match=r"link\.tls\.ca_path"):
+        settings_from_link_config(_link_cfg(tls=SimpleNamespace(
+            ca_path=str(tmp_path / "ca"), cert_path="c", key_path="k", mutual=True)),
+            "raptor.toml")
+    with pytest.raises(ConfigError, match=r"link\.listen"):
+        settings_from_link_config(_link_cfg(listen=("tcp/any",)), "raptor.toml")
