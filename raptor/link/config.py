@@ -24,6 +24,7 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 from raptor.errors import ConfigError
@@ -272,6 +273,8 @@ def settings_from_link_config(cfg: Any, source: str = "[link]",
         if getattr(a, "password_file", None):
             password = _read_secret(a.password_file, "link.auth.password_file", source)
             user = a.user
+            if not user:
+                raise ConfigError(source, "link.auth.user", "needed with password_file")
         dictionary = getattr(a, "dictionary_file", None)
         if dictionary:
             _existing(dictionary, "link.auth.dictionary_file", source)
@@ -294,3 +297,75 @@ def settings_from_link_config(cfg: Any, source: str = "[link]",
     except ValueError as exc:
         key = str(exc).split(":", 1)[0]
         raise ConfigError(source, f"link.{key}", str(exc).split(": ", 1)[-1]) from exc
+
+
+_TOOL_KEYS = {"mode": str, "listen": list, "connect": list, "prefix": str, "lease_ms": int,
+              "operators": list, "viewers": list, "auth": dict, "tls": dict}
+_AUTH_KEYS = {"user": str, "password_file": str, "dictionary_file": str}
+_TLS_KEYS = {"ca_path": str, "cert_path": str, "key_path": str, "mutual": bool}
+
+
+def _table(doc: dict[str, Any], spec: dict[str, type], where: str, path: str) -> dict[str, Any]:
+    for key, value in doc.items():
+        if key not in spec:
+            raise ConfigError(path, f"{where}.{key}",
+                              f"unknown key (allowed: {', '.join(sorted(spec))})")
+        want = spec[key]
+        if not isinstance(value, want) or (want is int and isinstance(value, bool)):
+            raise ConfigError(path, f"{where}.{key}", f"must be a {want.__name__}")
+        if want is list and not all(isinstance(v, str) for v in value):
+            raise ConfigError(path, f"{where}.{key}", "must be a list of strings")
+    return doc
+
+
+def load_tool_settings(path: str, mode: Mode, listen: tuple[str, ...] = (),
+                       connect: tuple[str, ...] = ()) -> tuple[ZenohSettings, str]:
+    """Settings and prefix for a laptop tool (ctl, planner, router) from a TOML ``[link]`` table.
+
+    The table has the runtime's ``[link]`` shape (``listen``, ``connect``, ``prefix``,
+    ``operators``, ``viewers``, ``[link.auth]``, ``[link.tls]``) plus ``lease_ms`` and
+    ``auth.dictionary_file``. Relative file names are relative to the config file. Endpoints
+    given on the command line replace the file's.
+    """
+    import tomllib
+
+    base = Path(path).parent
+    try:
+        doc = tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(path, "-", f"cannot read: {exc.strerror}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, "-", f"not TOML: {exc}") from exc
+    link = doc.get("link")
+    if not isinstance(link, dict):
+        raise ConfigError(path, "link", "missing [link] table")
+    _table(link, _TOOL_KEYS, "link", path)
+
+    def rel(p: str) -> str:
+        return str(base / p) if not Path(p).is_absolute() else p
+
+    auth = tls = None
+    if "auth" in link:
+        a = _table(link["auth"], _AUTH_KEYS, "link.auth", path)
+        auth = SimpleNamespace(user=a.get("user"),
+                               password_file=rel(a["password_file"]) if "password_file" in a
+                               else None,
+                               dictionary_file=rel(a["dictionary_file"])
+                               if "dictionary_file" in a else None)
+    if "tls" in link:
+        t = _table(link["tls"], _TLS_KEYS, "link.tls", path)
+        for key in ("ca_path", "cert_path", "key_path"):
+            if key not in t:
+                raise ConfigError(path, f"link.tls.{key}", "missing")
+        tls = SimpleNamespace(ca_path=rel(t["ca_path"]), cert_path=rel(t["cert_path"]),
+                              key_path=rel(t["key_path"]), mutual=t.get("mutual", False))
+    try:
+        file_mode = Mode(link.get("mode", mode.value))
+    except ValueError as exc:
+        raise ConfigError(path, "link.mode", "must be peer, client or router") from exc
+    cfg = SimpleNamespace(
+        mode=file_mode, listen=tuple(listen or link.get("listen", ())),
+        connect=tuple(connect or link.get("connect", ())), prefix=link.get("prefix", "raptor"),
+        lease_ms=link.get("lease_ms", 2000), auth=auth, tls=tls,
+        operators=tuple(link.get("operators", ())), viewers=tuple(link.get("viewers", ())))
+    return settings_from_link_config(cfg, path), cfg.prefix

@@ -1,0 +1,243 @@
+"""``raptor planner serve``: the laptop's planner, answering ``<prefix>/planner/plan`` queries.
+
+A query's payload is a planner request (the fields of ``raptor plan``: bed, camera, bounds,
+model, algorithm, pop, gens, seed, select, …; see docs/link.md) plus the link's ``schema``. The
+service answers with intermediate ``{"ok": true, "progress": f}`` replies while it works and a
+final ``{"ok": true, "result": <plan>}`` — the same plan document ``raptor plan --out`` writes —
+or an error (``bad-request`` for a request the planner rejects, ``busy``, ``internal``).
+
+Each request runs in a worker process of a pool (spawned, never forked: the Zenoh runtime's
+threads do not survive a fork), so several requests proceed at once, each limited only by the
+CPU it needs; the event loop only routes queries, progress and replies. Progress travels from
+the workers over one multiprocessing queue.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import importlib
+import itertools
+import logging
+import os
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import multiprocessing as mp
+
+    import zenoh
+
+    from raptor.link.config import ZenohSettings
+
+log = logging.getLogger(__name__)
+
+PLAN_FN = "raptor.footprint.service:plan_request"
+PROGRESS_MIN_STEP = 0.01
+PROGRESS_MIN_PERIOD_S = 0.2
+
+# ---- worker side (runs in the pool's processes) ----------------------------------------------
+
+_progress_queue: mp.Queue | None = None
+
+
+def _init_worker(queue: mp.Queue) -> None:
+    global _progress_queue
+    _progress_queue = queue
+
+
+def _load(spec: str) -> Callable[..., dict[str, Any]]:
+    module, _, name = spec.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _warm(spec: str) -> int:
+    _load(spec)
+    return os.getpid()
+
+
+def _work(spec: str, token: int, request: dict[str, Any]) -> tuple[str, Any, str]:
+    """Run one request: ("ok", plan, "") or ("error", code, reason). Never raises."""
+    from raptor.errors import PlanError, UsageError
+
+    last = [-1.0, 0.0]
+
+    def progress(fraction: float) -> None:
+        now = time.monotonic()
+        if (fraction - last[0] >= PROGRESS_MIN_STEP and now - last[1] >= PROGRESS_MIN_PERIOD_S
+                and _progress_queue is not None):
+            last[:] = [fraction, now]
+            _progress_queue.put((token, float(fraction)))
+
+    try:
+        return "ok", _load(spec)(request, progress), ""
+    except (UsageError, PlanError) as exc:
+        return "error", "bad-request", str(exc)
+    except Exception as exc:
+        return "error", "internal", f"{type(exc).__name__}: {exc}"
+
+
+# ---- service side ------------------------------------------------------------------------------
+
+class PlannerService:
+    """Serves plan queries until cancelled (``await service.run()``)."""
+
+    def __init__(self, settings: ZenohSettings, prefix: str = "raptor", workers: int | None = None,
+                 plan_fn: str = PLAN_FN, max_pending: int | None = None) -> None:
+        self.settings = settings
+        self.prefix = prefix
+        self.workers = workers or max(1, os.cpu_count() or 1)
+        self.plan_fn = plan_fn
+        self.max_pending = max_pending or 4 * self.workers
+        self.ready = asyncio.Event()
+        self.session: zenoh.Session | None = None
+        self.served = 0
+        self._tokens = itertools.count()
+        self._queries: dict[int, zenoh.Query] = {}
+        self._tg: asyncio.TaskGroup | None = None
+
+    async def run(self) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        from raptor.link.client import hand_over
+        from raptor.link.config import open_session_async
+        from raptor.link.keys import planner_alive, planner_plan
+
+        ctx = multiprocessing.get_context("spawn")
+        queue = ctx.Queue()
+        pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(queue,))
+        loop = asyncio.get_running_loop()
+        session = None
+        entities: list[Any] = []
+        try:
+            await asyncio.gather(*(loop.run_in_executor(pool, _warm, self.plan_fn)
+                                   for _ in range(self.workers)))
+            session = self.session = await open_session_async(self.settings)
+            async with asyncio.TaskGroup() as tg:
+                self._tg = tg
+                tg.create_task(self._forward_progress(queue))
+                entities.append(session.declare_queryable(
+                    planner_plan(self.prefix),
+                    lambda q: hand_over(loop, self._accept, pool, q,
+                                        q.payload.to_bytes() if q.payload is not None else b"")))
+                entities.append(session.liveliness().declare_token(planner_alive(self.prefix)))
+                self.ready.set()
+                log.info("planner: serving %s with %d workers", planner_plan(self.prefix),
+                         self.workers)
+                await loop.create_future()
+        finally:
+            self._tg = None
+            for e in reversed(entities):
+                e.undeclare()
+            if session is not None:
+                session.close()
+            queue.put(None)
+            pool.shutdown(wait=False, cancel_futures=True)
+
+    def _accept(self, pool, query: zenoh.Query, payload: bytes) -> None:
+        from raptor.link import codec
+
+        try:
+            if self._tg is None:
+                raise RuntimeError("planner stopped")
+            if len(self._queries) >= self.max_pending:
+                query.reply(query.key_expr, codec.encode_error(
+                    "busy", f"{len(self._queries)} requests pending; try again later"))
+                query.drop()
+                return
+            self._tg.create_task(self._serve(pool, query, payload))
+        except RuntimeError:
+            query.drop()
+
+    async def _serve(self, pool, query: zenoh.Query, payload: bytes) -> None:
+        from raptor.link import codec
+        from raptor.link.errors import CodecError
+
+        token = next(self._tokens)
+        try:
+            request = codec.decode(payload, "request") if payload.strip() else {}
+            self._queries[token] = query
+            status, value, reason = await asyncio.get_running_loop().run_in_executor(
+                pool, _work, self.plan_fn, token, request)
+            body = (codec.encode_ok(value) if status == "ok"
+                    else codec.encode_error(value, reason))
+        except CodecError as exc:
+            body = codec.encode_error(exc.code, exc.reason)
+        except Exception as exc:
+            body = codec.encode_error("internal", f"{type(exc).__name__}: {exc}")
+        finally:
+            self._queries.pop(token, None)
+        self.served += 1
+        try:
+            query.reply(query.key_expr, body)
+        except Exception as exc:
+            log.info("planner: reply not sent: %r", exc)
+        finally:
+            query.drop()
+
+    async def _forward_progress(self, queue: mp.Queue) -> None:
+        """Relay (token, fraction) from the workers as progress replies to their queries."""
+        from raptor.link import codec
+
+        while (item := await asyncio.to_thread(queue.get)) is not None:
+            token, fraction = item
+            query = self._queries.get(token)
+            if query is not None:
+                try:
+                    query.reply(query.key_expr, codec.encode_progress(fraction))
+                except Exception as exc:
+                    log.debug("planner: progress not sent: %r", exc)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from raptor.link.cli_common import add_link_arguments
+
+    sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    serve = sub.add_parser("serve", help="answer plan queries until interrupted")
+    add_link_arguments(serve, listen=True, connect=True)
+    serve.add_argument("--workers", type=int, default=None,
+                       help="planning processes (default: the number of CPUs)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from raptor.errors import UsageError
+    from raptor.link.cli_common import DEFAULT_ENDPOINT, settings_from_args
+    from raptor.link.config import Mode
+
+    if args.workers is not None and not 1 <= args.workers <= 64:
+        raise UsageError("--workers", f"must be in [1, 64], got {args.workers}")
+    settings, prefix = settings_from_args(args, Mode.CLIENT,
+                                          default_connect=(DEFAULT_ENDPOINT,))
+    service = PlannerService(settings, prefix, args.workers)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        return asyncio.run(_serve_until_signal(service))
+    except KeyboardInterrupt:
+        return 0
+
+
+async def _serve_until_signal(service: PlannerService) -> int:
+    import signal
+    import sys
+
+    from raptor.link.errors import LinkUnreachable
+
+    loop = asyncio.get_running_loop()
+    task = asyncio.current_task()
+    assert task is not None
+    loop.add_signal_handler(signal.SIGTERM, task.cancel)
+    try:
+        await service.run()
+    except LinkUnreachable as exc:
+        print(f"raptor planner: {exc}", file=sys.stderr)
+        return 3
+    except ImportError as exc:
+        print(f"raptor planner: the planner ({service.plan_fn}) cannot be loaded: {exc}",
+              file=sys.stderr)
+        return 1
+    except asyncio.CancelledError:
+        pass
+    return 0

@@ -1,0 +1,169 @@
+"""``raptor ctl watch``: the operator's live view, and the text rendering of a status reply.
+
+On a terminal the view is redrawn in place (at most 5 times a second); piped, or with ``--json``,
+every update is one JSON line (``{"kind": "pose", ...}`` or ``{"event": "online"}``) so that
+scripts can follow it. While it runs, ``watch`` holds an operator liveliness token, which is what
+the robot's link-loss policy watches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import os
+import sys
+from typing import Any
+
+REDRAW_PERIOD_S = 0.2
+
+
+def _num(value: Any, fmt: str, unit: str = "") -> str:
+    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+        return f"{value:{fmt}}{unit}"
+    return "-"
+
+
+def _pose_line(p: dict[str, Any]) -> str:
+    yaw = p.get("yaw_rad")
+    yaw_deg = math.degrees(yaw) if isinstance(yaw, int | float) else None
+    return (f"x {_num(p.get('x_m'), '.3f', ' m')}  y {_num(p.get('y_m'), '.3f', ' m')}  "
+            f"yaw {_num(yaw_deg, '.1f', '°')}  v {_num(p.get('v_m_s'), '.2f', ' m/s')}  "
+            f"ω {_num(p.get('omega_rad_s'), '.2f', ' rad/s')}  "
+            f"σ {_num(p.get('position_sigma_m'), '.3f', ' m')}  [{p.get('health', '-')}]")
+
+
+def _state_line(s: dict[str, Any]) -> str:
+    parts = [str(s.get("state", "?"))]
+    if s.get("reason"):
+        parts.append(f"({s['reason']})")
+    if s.get("plan_id"):
+        parts.append(f"plan {s['plan_id']}")
+    if s.get("n_motions"):
+        parts.append(f"motion {s.get('motion_index', 0)}/{s['n_motions']}")
+    if s.get("n_rows"):
+        row = s.get("row")
+        parts.append(f"row {'-' if row is None else row}/{s['n_rows']}")
+    if isinstance(s.get("rows_completed"), list):
+        parts.append(f"{len(s['rows_completed'])} rows done")
+    return "  ".join(parts)
+
+
+def _health_line(h: dict[str, Any]) -> str:
+    est = h.get("estimator") if isinstance(h.get("estimator"), dict) else {}
+    devices = h.get("devices") if isinstance(h.get("devices"), dict) else {}
+    dev = ", ".join(f"{name} {'ok' if isinstance(d, dict) and d.get('connected') else 'DOWN'}"
+                    for name, d in devices.items()) or "-"
+    holds = ", ".join(map(str, h.get("holds") or [])) or "-"
+    fault = h.get("fault") or "-"
+    return f"estimator {est.get('health', '-')}  devices {dev}  holds {holds}  fault {fault}"
+
+
+def _telemetry_line(t: dict[str, Any]) -> str:
+    battery = t.get("battery_v") if isinstance(t.get("battery_v"), dict) else {}
+    loop = t.get("loop") if isinstance(t.get("loop"), dict) else {}
+    bat = ", ".join(f"{k} {_num(v, '.1f', ' V')}" for k, v in battery.items()) or "-"
+    jitter_ms = loop.get("jitter_p99_s")
+    jitter_ms = jitter_ms * 1e3 if isinstance(jitter_ms, int | float) else None
+    return (f"battery {bat}  loop {_num(loop.get('rate_hz'), '.1f', ' Hz')} "
+            f"jitter p99 {_num(jitter_ms, '.1f', ' ms')}  overruns {loop.get('overruns', '-')}")
+
+
+def render_status(robot: str, status: dict[str, Any]) -> str:
+    lines = [f"robot   {robot}", f"state   {_state_line(status)}"]
+    if isinstance(status.get("pose"), dict):
+        lines.append(f"pose    {_pose_line(status['pose'])}")
+    if isinstance(status.get("health"), dict):
+        lines.append(f"health  {_health_line(status['health'])}")
+    return "\n".join(lines)
+
+
+def _render_view(robot: str, online: bool | None, latest: dict[str, dict[str, Any]],
+                 ages: dict[str, float]) -> str:
+    presence = {None: "not seen yet", True: "online", False: "OFFLINE"}[online]
+    lines = [f"robot      {robot}   {presence}"]
+    for kind, fmt in (("state", _state_line), ("pose", _pose_line), ("health", _health_line),
+                      ("telemetry", _telemetry_line)):
+        body = fmt(latest[kind]) if kind in latest else "-"
+        age = f"   ({ages[kind]:.1f} s ago)" if kind in ages else ""
+        lines.append(f"{kind:<10} {body}{age}")
+    return "\n".join(lines)
+
+
+async def watch(session, keys, args: argparse.Namespace) -> int:
+    import zenoh
+
+    from raptor.link import codec
+    from raptor.link.client import hand_over
+    from raptor.link.errors import CodecError
+
+    loop = asyncio.get_running_loop()
+    events: asyncio.Queue[tuple[str, Any]] = asyncio.Queue()
+    as_lines = args.json or not sys.stdout.isatty()
+    latest: dict[str, dict[str, Any]] = {}
+    seen_at: dict[str, float] = {}
+    online: bool | None = None
+    updates = 0
+    bad = 0
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        hand_over(loop, events.put_nowait, ("sample", sample.payload.to_bytes()))
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        hand_over(loop, events.put_nowait, ("alive", sample.kind == zenoh.SampleKind.PUT))
+
+    entities = [session.declare_subscriber(keys.topic(k), on_sample)
+                for k in ("pose", "state", "health", "telemetry")]
+    entities.append(session.liveliness().declare_subscriber(keys.alive, on_alive, history=True))
+    entities.append(session.liveliness().declare_token(keys.operator(f"ctl-{os.getpid()}")))
+    start = loop.time()
+    end = start + args.duration if args.duration else math.inf
+    warned = False
+    next_draw = start
+    try:
+        while loop.time() < end and not (args.count and updates >= args.count):
+            deadline = end if as_lines else min(end, next_draw)
+            if online is None and not warned:
+                deadline = min(deadline, start + args.timeout)
+            timeout = None if math.isinf(deadline) else max(deadline - loop.time(), 0.0)
+            try:
+                kind, value = await asyncio.wait_for(events.get(), timeout)
+            except TimeoutError:
+                kind, value = "tick", None
+            now = loop.time()
+            if kind == "alive":
+                online = value
+                updates += 1
+                if as_lines:
+                    print(json.dumps({"event": "online" if value else "offline",
+                                      "robot": keys.robot}), flush=True)
+            elif kind == "sample":
+                try:
+                    msg = codec.decode_message(value)
+                except CodecError:
+                    bad += 1
+                    continue
+                latest[msg.kind], seen_at[msg.kind] = msg.fields, now
+                updates += 1
+                if as_lines:
+                    print(json.dumps({"kind": msg.kind, "robot": msg.robot, "seq": msg.seq,
+                                      **msg.fields}), flush=True)
+            if online is None and not warned and now - start > args.timeout:
+                warned = True
+                print(f"raptor ctl: robot {keys.robot!r} not seen within {args.timeout:g} s; "
+                      "still waiting (is it running, and is --connect right?)", file=sys.stderr)
+            if not as_lines and now >= next_draw:
+                ages = {k: now - t for k, t in seen_at.items()}
+                sys.stdout.write("\x1b[H\x1b[2J" + _render_view(keys.robot, online, latest, ages)
+                                 + "\n")
+                sys.stdout.flush()
+                next_draw = now + REDRAW_PERIOD_S
+    except asyncio.CancelledError:
+        pass
+    finally:
+        for entity in reversed(entities):
+            entity.undeclare()
+    if bad:
+        print(f"raptor ctl: {bad} unreadable messages skipped", file=sys.stderr)
+    return 0 if online is not None or latest else 3
