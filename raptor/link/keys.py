@@ -23,10 +23,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from raptor.runtime.api import VERBS
+
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,62}$")
 RESERVED = frozenset({"planner"})
-#: Operator commands the robot serves (the runtime's ``raptor.runtime.api.VERBS``).
-VERBS = ("status", "plan", "start", "pause", "resume", "stop", "estop", "set-pose")
 TOPICS = ("pose", "state", "health", "telemetry")
 
 

@@ -26,7 +26,6 @@ Contracts:
 from __future__ import annotations
 
 import asyncio
-import enum
 import logging
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
@@ -34,8 +33,9 @@ from typing import TYPE_CHECKING, Any
 from raptor.link import codec
 from raptor.link.client import ask, hand_over
 from raptor.link.config import ZenohSettings, open_session_async, settings_from_link_config
-from raptor.link.errors import CodecError, LinkError
+from raptor.link.errors import CodecError, LinkError, RemoteError
 from raptor.link.keys import VERBS, RobotKeys, planner_plan
+from raptor.runtime.api import CommandError, ErrorCode, LinkLossPolicy
 
 if TYPE_CHECKING:
     import zenoh
@@ -49,11 +49,6 @@ HANDLER_TIMEOUT_S = 10.0
 PLANNER_TIMEOUT_S = 300.0
 
 
-class LinkLossPolicy(enum.StrEnum):
-    CONTINUE = "continue"
-    PAUSE = "pause"
-
-
 @dataclass
 class LinkStats:
     published: int = 0
@@ -64,14 +59,6 @@ class LinkStats:
     bad_requests: int = 0
     operators: int = 0
     link_losses: int = 0
-
-
-def _error_reply(exc: BaseException) -> tuple[str, str]:
-    """(code, reason) of a refused command: ``CommandError``-like exceptions carry both."""
-    code, reason = getattr(exc, "code", None), getattr(exc, "reason", None)
-    if code is not None and isinstance(reason, str):
-        return str(getattr(code, "value", code)), reason
-    return "internal", f"{type(exc).__name__}: {exc}"
 
 
 class ZenohRobotLink:
@@ -186,10 +173,14 @@ class ZenohRobotLink:
         except CodecError as exc:
             self.stats.bad_requests += 1
             body = codec.encode_error(exc.code, exc.reason)
+        except CommandError as exc:
+            self.stats.command_errors += 1
+            body = codec.encode_error(exc.code.value, exc.reason)
+            log.info("%s: %s refused: %s", self.keys.robot, verb, exc)
         except Exception as exc:
             self.stats.command_errors += 1
-            body = codec.encode_error(*_error_reply(exc))
-            log.info("%s: %s refused: %s", self.keys.robot, verb, exc)
+            body = codec.encode_error(ErrorCode.INTERNAL.value, f"{type(exc).__name__}: {exc}")
+            log.warning("%s: %s failed: %r", self.keys.robot, verb, exc)
         try:
             query.reply(key if verb in VERBS else query.key_expr, body)
         except Exception as exc:
@@ -199,7 +190,8 @@ class ZenohRobotLink:
 
     async def _command(self, verb: str | None, payload: bytes) -> dict[str, Any]:
         if verb not in VERBS:
-            raise _Refused("not-found", f"unknown command {verb!r:.40} (known: {', '.join(VERBS)})")
+            raise CommandError(ErrorCode.NOT_FOUND,
+                               f"unknown command {verb!r:.40} (known: {', '.join(VERBS)})")
         args = codec.decode_request(verb, payload)
         if verb == "start" and "plan_request" in args:
             args = await self._plan_for_start(args)
@@ -207,7 +199,8 @@ class ZenohRobotLink:
         async with asyncio.timeout(HANDLER_TIMEOUT_S):
             result = await self._handler.handle_command(verb, args)
         if not isinstance(result, dict):
-            raise _Refused("internal", f"{verb}: the runtime returned {type(result).__name__}")
+            raise CommandError(ErrorCode.INTERNAL,
+                               f"{verb}: the runtime returned {type(result).__name__}")
         return result
 
     async def _plan_for_start(self, args: dict[str, Any]) -> dict[str, Any]:
@@ -217,8 +210,11 @@ class ZenohRobotLink:
         try:
             plan = await ask(self.session, planner_plan(self.keys.prefix), codec.encode(request),
                              self.planner_timeout_s)
+        except RemoteError as exc:
+            code = ErrorCode.BAD_REQUEST if exc.code == "bad-request" else ErrorCode.INTERNAL
+            raise CommandError(code, f"planner: {exc.reason}") from exc
         except LinkError as exc:
-            raise _Refused(getattr(exc, "code", "internal"), f"planner: {exc}") from exc
+            raise CommandError(ErrorCode.INTERNAL, f"planner: {exc}") from exc
         return {**args, "plan": plan}
 
     # ---- operators and link loss -------------------------------------------------------------
@@ -245,13 +241,6 @@ class ZenohRobotLink:
             await self._handler.handle_command("pause", {"reason": "operator link lost"})
         except Exception as exc:
             log.info("%s: link-loss pause not applied: %s", self.keys.robot, exc)
-
-
-class _Refused(Exception):
-    def __init__(self, code: str, reason: str) -> None:
-        super().__init__(f"{code}: {reason}")
-        self.code = code
-        self.reason = reason
 
 
 def make_robot_link(config: LinkConfig, source: str = "[link]") -> ZenohRobotLink:

@@ -1,7 +1,7 @@
 """A small real command handler for the link's tests: the runtime's seam, not the runtime.
 
-It follows the documented contract of ``raptor.runtime.api`` (verbs, ``CommandError(code,
-reason)``, replies carrying ``state``) with a four-state mission and plan validation against a
+It follows the contract of ``raptor.runtime.api`` (verbs, ``CommandError(code, reason)``,
+replies carrying ``state``) with a four-state mission and plan validation against a
 4 x 2 m bed, and publishes its state through the link's sink on every change.
 """
 
@@ -11,15 +11,9 @@ from typing import Any
 
 from raptor.errors import PlanError
 from raptor.plan import check_fits_bed, plan_from_json, plan_hash
+from raptor.runtime.api import CommandError, ErrorCode
 
 BED_M = (4.0, 2.0)
-
-
-class CommandError(Exception):
-    def __init__(self, code: str, reason: str) -> None:
-        super().__init__(f"{code}: {reason}")
-        self.code = code
-        self.reason = reason
 
 
 class MiniRuntime:
@@ -47,10 +41,15 @@ class MiniRuntime:
             plan = plan_from_json(doc)
             check_fits_bed(plan, *BED_M)
         except PlanError as exc:
-            raise CommandError("bad-request", f"plan: {exc}") from exc
+            raise CommandError(ErrorCode.BAD_REQUEST, f"plan: {exc}") from exc
         pid = plan_hash(plan)
         self.plans[pid] = plan
         return pid
+
+    def _require(self, verb: str, state: str) -> None:
+        if self.state != state:
+            raise CommandError(ErrorCode.INVALID_STATE,
+                               f"{verb}: not allowed in state {self.state}")
 
     async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
         self.log.append((verb, args))
@@ -60,23 +59,20 @@ class MiniRuntime:
             pid = self._plan(args["plan"])
             return {"state": self.state, "reason": self.reason, "plan_id": pid}
         if verb == "start":
-            if self.state != "idle":
-                raise CommandError("invalid-state", f"start: not allowed in state {self.state}")
+            self._require("start", "idle")
             if "plan" in args:
                 pid = self._plan(args["plan"])
             elif args.get("plan_id") in self.plans:
                 pid = args["plan_id"]
             else:
-                raise CommandError("not-found", f"start: no plan {args.get('plan_id')!r}")
+                raise CommandError(ErrorCode.NOT_FOUND, f"start: no plan {args.get('plan_id')!r}")
             self.plan_id = pid
             return {**self._set("running"), "plan_id": pid}
         if verb == "pause":
-            if self.state != "running":
-                raise CommandError("invalid-state", f"pause: not allowed in state {self.state}")
+            self._require("pause", "running")
             return self._set("paused", args.get("reason", "operator pause"))
         if verb == "resume":
-            if self.state != "paused":
-                raise CommandError("invalid-state", f"resume: not allowed in state {self.state}")
+            self._require("resume", "paused")
             return self._set("running")
         if verb == "stop":
             return self._set("idle")
@@ -85,7 +81,7 @@ class MiniRuntime:
         if verb == "set-pose":
             self.pose = {k: float(args[k]) for k in ("x_m", "y_m", "yaw_rad")}
             return {"state": self.state, "reason": self.reason}
-        raise CommandError("not-found", f"unknown command {verb!r}")
+        raise CommandError(ErrorCode.NOT_FOUND, f"unknown command {verb!r}")
 
 
 def small_plan(length_m: float = 3.0) -> dict[str, Any]:

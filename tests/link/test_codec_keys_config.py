@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from types import SimpleNamespace
 
 import pytest
 from hypothesis import given
@@ -31,6 +30,7 @@ from raptor.link.errors import (
     WrongType,
 )
 from raptor.link.keys import RobotKeys, all_alive, planner_plan
+from raptor.runtime.api import LinkAuth, LinkConfig, LinkTls
 
 # ---- keys -----------------------------------------------------------------------------------
 
@@ -184,26 +184,24 @@ def test_bad_settings(kw, fragment):
 
 
 def _link_cfg(**kw):
-    base = dict(robot_name="r1", prefix="raptor", mode="peer", listen=("tcp/127.0.0.1:7447",),
-                connect=(), auth=None, tls=None, operators=(), viewers=())
-    return SimpleNamespace(**{**base, **kw})
+    return LinkConfig(robot_name="r1", **kw)
 
 
 def test_runtime_link_config_is_adapted(tmp_path):
     pw = tmp_path / "pw"
     pw.write_text("secret\n")
     s = settings_from_link_config(_link_cfg(
-        auth=SimpleNamespace(user="r1", password_file=str(pw)), operators=("op",)))
+        auth=LinkAuth(user="r1", password_file=str(pw)), operators=("op",)))
     assert s.auth == Auth(user="r1", password="secret")
     assert s.acl == Acl(operators=("op",), viewers=())
 
 
 def test_runtime_link_config_errors_name_file_and_key(tmp_path):
     with pytest.raises(ConfigError, match=r"raptor\.toml: link\.auth\.password_file"):
-        settings_from_link_config(_link_cfg(auth=SimpleNamespace(
+        settings_from_link_config(_link_cfg(auth=LinkAuth(
             user="r1", password_file=str(tmp_path / "missing"))), "raptor.toml")
     with pytest.raises(ConfigError, match=r"link\.tls\.ca_path"):
-        settings_from_link_config(_link_cfg(tls=SimpleNamespace(
+        settings_from_link_config(_link_cfg(tls=LinkTls(
             ca_path=str(tmp_path / "ca"), cert_path="c", key_path="k", mutual=True)),
             "raptor.toml")
     with pytest.raises(ConfigError, match=r"link\.listen"):

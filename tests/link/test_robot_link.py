@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 
 import pytest
@@ -196,3 +197,30 @@ async def test_link_loss_policy(policy):
 def test_payload_is_plain_json_any_client_can_send():
     body = json.loads(codec.encode_request("set-pose", {"x_m": 1, "y_m": 2, "yaw_rad": 0}))
     assert body == {"schema": "raptor.link/1", "x_m": 1, "y_m": 2, "yaw_rad": 0}
+
+
+async def test_runtime_builds_the_link_from_its_config():
+    import socket
+
+    from raptor.link.robot import make_robot_link
+    from raptor.runtime.api import LinkConfig
+    from tests.link.mini_runtime import MiniRuntime
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    link = make_robot_link(LinkConfig(robot_name="r4", listen=(f"tcp/127.0.0.1:{port}",)))
+    task = asyncio.create_task(link.run(MiniRuntime(link)))
+    try:
+        await asyncio.wait_for(link.ready.wait(), 10)
+        session = await asyncio.to_thread(open_session,
+                                          client_settings(f"tcp/127.0.0.1:{port}"))
+        try:
+            result = await ask(session, RobotKeys("r4").cmd("status"), b"", 3)
+        finally:
+            session.close()
+        assert result["state"] == "idle"
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task

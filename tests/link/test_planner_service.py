@@ -1,0 +1,104 @@
+"""The planner service over a real Zenoh session: progress, plans, errors, concurrency."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib.util
+import json
+
+import pytest
+
+from raptor.cli import main
+from raptor.link import codec
+from raptor.link.client import ask
+from raptor.link.config import listening_locators, open_session
+from raptor.link.errors import RemoteError
+from raptor.link.keys import planner_plan
+from raptor.link.planner_service import PlannerService
+from raptor.plan import plan_from_json
+from tests.link.conftest import client_settings, robot_settings
+
+FAKE = "tests.link.fake_planner:plan_request"
+
+
+@contextlib.asynccontextmanager
+async def service(plan_fn: str = FAKE, workers: int = 2):
+    svc = PlannerService(robot_settings(), "raptor", workers=workers, plan_fn=plan_fn)
+    task = asyncio.create_task(svc.run())
+    try:
+        async with asyncio.timeout(30):
+            await svc.ready.wait()
+        locator = (await asyncio.to_thread(listening_locators, svc.session))[0]
+        session = await asyncio.to_thread(open_session, client_settings(locator))
+        try:
+            yield svc, session, locator
+        finally:
+            session.close()
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+async def test_plan_with_progress_and_errors():
+    async with service() as (_, session, _loc):
+        progress: list[float] = []
+        plan = await ask(session, planner_plan(), codec.encode({"work_s": 1.0}), 20,
+                         progress.append)
+        assert plan_from_json(plan).n_rows == 1
+        assert progress and progress == sorted(progress) and progress[-1] <= 1.0
+        with pytest.raises(RemoteError) as info:
+            await ask(session, planner_plan(), codec.encode({"pop": 0}), 20)
+        assert (info.value.code, info.value.reason) == ("bad-request",
+                                                         "pop: unknown request field")
+        with pytest.raises(RemoteError) as info:
+            await ask(session, planner_plan(), b"{oops", 20)
+        assert info.value.code == "bad-request"
+
+
+async def test_requests_run_side_by_side():
+    async with service(workers=2) as (_, session, _loc):
+        plans = await asyncio.gather(*(ask(session, planner_plan(),
+                                           codec.encode({"work_s": 1.5}), 30)
+                                       for _ in range(2)))
+    a, b = (p["served"] for p in plans)
+    assert a["pid"] != b["pid"]
+    assert a["t0"] < b["t1"] and b["t0"] < a["t1"]       # their working intervals overlap
+
+
+def test_ctl_plan_writes_the_plan(tmp_path, capsys):
+    async def go():
+        async with service() as (_, _session, locator):
+            req = tmp_path / "req.json"
+            req.write_text(json.dumps({"length_m": 2.0}))
+            out = tmp_path / "plan.json"
+            code = await asyncio.to_thread(main, ["ctl", "--connect", locator, "plan",
+                                                  "--request", str(req), "--out", str(out)])
+            return code, out
+    code, out = asyncio.run(go())
+    assert code == 0
+    assert plan_from_json(json.loads(out.read_text())).path_length_m == pytest.approx(2.0)
+    assert "plan: 1 motions, path" in capsys.readouterr().out
+
+
+def test_ctl_plan_without_a_planner_is_unreachable(capsys):
+    from tests.link.procs import robot_process
+    with robot_process("r1", {"mode": "peer", "listen": ["tcp/127.0.0.1:0"],
+                              "adminspace": True}) as (_, locator):
+        assert main(["ctl", "--connect", locator, "--timeout", "0.5", "plan"]) == 3
+    assert "no planner answered on raptor/planner/plan" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(importlib.util.find_spec("raptor.footprint.service") is None,
+                    reason="the planner (raptor.footprint.service) is not merged into this branch")
+async def test_real_planner_answers_a_plan_query():
+    async with service("raptor.footprint.service:plan_request", workers=1) as (_, session, _l):
+        request = {"bed": {"length_m": 3.0, "width_m": 2.0}, "model": "paper",
+                   "pop": 20, "gens": 5, "seed": 1}
+        progress: list[float] = []
+        plan = await ask(session, planner_plan(), codec.encode(request), 120, progress.append)
+        assert plan_from_json(plan).bed_length_m == 3.0
+        with pytest.raises(RemoteError) as info:
+            await ask(session, planner_plan(), codec.encode({"pop": 0}), 60)
+        assert info.value.code == "bad-request" and "pop" in info.value.reason
