@@ -89,17 +89,25 @@ class Tls:
 
 @dataclass(frozen=True)
 class Acl:
-    """Who may do what under the key prefix (enforced by the node that holds this config).
+    """Who may do what under the key prefix, enforced by the node holding this config.
 
-    ``operators`` (user names or certificate common names) may do everything, including queries
-    on ``<prefix>/*/cmd/*``. ``viewers`` — read-only people, and also robots and planner services
-    joining a router — may publish, subscribe, declare queryables, reply, hold liveliness tokens,
-    and query only ``<prefix>/*/cmd/status`` and ``<prefix>/planner/**``. Everyone else is
-    denied everything (``default_permission: deny``).
+    Identities are user names (``auth``) or certificate common names (mutual TLS). Everything
+    not allowed here is denied (``default_permission: deny``), unknown identities included.
+
+    * ``operators`` may do everything: command robots, ask the planner, watch.
+    * ``viewers`` may watch: subscribe, list liveliness tokens, hold an operator token
+      (``<robot>/operator/*``), query ``<robot>/cmd/status`` and the planner — and receive
+      what they asked for. They cannot publish, declare queryables or command.
+    * ``robots`` — each name is also the robot's key name — may do everything under their own
+      ``<prefix>/<name>/**`` (publish, serve cmd/*, hold ``alive``) and watch like a viewer
+      (which includes asking the planner). A robot cannot command another robot.
+    * ``planners`` may serve ``<prefix>/planner/**`` and watch.
     """
 
     operators: tuple[str, ...]
     viewers: tuple[str, ...] = ()
+    robots: tuple[str, ...] = ()
+    planners: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -141,28 +149,45 @@ def check_endpoint(endpoint: str, name: str = "endpoint") -> str:
 
 
 def acl_document(acl: Acl, prefix: str) -> dict[str, Any]:
-    """The ``access_control`` section for ``acl`` (subjects match user names or cert CNs)."""
-    everything = [f"{prefix}/**"]
+    """The ``access_control`` section for ``acl`` (see :class:`Acl` for the roles).
+
+    ``ingress`` rules govern what an identity sends, ``egress`` rules what it is sent: a viewer
+    may receive publications and replies (egress) but not publish (ingress).
+    """
+    def rule(rid: str, flows: list[str], messages: list[str], keys: list[str]) -> dict[str, Any]:
+        return {"id": rid, "permission": "allow", "flows": flows, "messages": messages,
+                "key_exprs": keys}
+
+    both = ["ingress", "egress"]
     rules = [
-        {"id": "raptor-operate", "permission": "allow", "flows": ["ingress", "egress"],
-         "messages": list(ALL_MESSAGES), "key_exprs": everything},
-        {"id": "raptor-read", "permission": "allow", "flows": ["ingress", "egress"],
-         "messages": [m for m in ALL_MESSAGES if m != "query"], "key_exprs": everything},
-        {"id": "raptor-read-query", "permission": "allow", "flows": ["ingress", "egress"],
-         "messages": ["query"],
-         "key_exprs": [f"{prefix}/*/cmd/status", f"{prefix}/planner/**"]},
+        rule("operate", both, list(ALL_MESSAGES), [f"{prefix}/**"]),
+        rule("watch-in", ["ingress"], ["declare_subscriber", "declare_liveliness_subscriber",
+                                       "liveliness_query"], [f"{prefix}/**"]),
+        rule("watch-query", ["ingress"], ["query"],
+             [f"{prefix}/*/cmd/status", f"{prefix}/planner/plan"]),
+        rule("watch-token", ["ingress"], ["liveliness_token"], [f"{prefix}/*/operator/*"]),
+        rule("watch-out", ["egress"], ["put", "delete", "reply", "liveliness_token",
+                                       "declare_subscriber", "declare_queryable",
+                                       "declare_liveliness_subscriber"], [f"{prefix}/**"]),
+        rule("planner", both, list(ALL_MESSAGES), [f"{prefix}/planner/**"]),
     ]
+    watch = ["watch-in", "watch-query", "watch-token", "watch-out"]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
-    for group, names, group_rules in (("operators", acl.operators, ["raptor-operate"]),
-                                      ("viewers", acl.viewers,
-                                       ["raptor-read", "raptor-read-query"])):
-        if not names:
-            continue
-        ids = [f"{group}-users", f"{group}-certs"]
-        subjects += [{"id": ids[0], "usernames": list(names)},
-                     {"id": ids[1], "cert_common_names": list(names)}]
-        policies.append({"rules": group_rules, "subjects": ids})
+
+    def grant(group: str, names: tuple[str, ...], group_rules: list[str]) -> None:
+        if names:
+            ids = [f"{group}-users", f"{group}-certs"]
+            subjects.extend([{"id": ids[0], "usernames": list(names)},
+                             {"id": ids[1], "cert_common_names": list(names)}])
+            policies.append({"rules": group_rules, "subjects": ids})
+
+    grant("operators", acl.operators, ["operate"])
+    grant("viewers", acl.viewers, watch)
+    grant("planners", acl.planners, ["planner", *watch])
+    for name in acl.robots:
+        rules.append(rule(f"robot-{name}", both, list(ALL_MESSAGES), [f"{prefix}/{name}/**"]))
+        grant(f"robot-{name}", (name,), [f"robot-{name}", *watch])
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
@@ -264,8 +289,9 @@ def settings_from_link_config(cfg: Any, source: str = "[link]",
     """Adapt the runtime's ``[link]`` config (:class:`raptor.runtime.api.LinkConfig`).
 
     Reads ``auth.password_file``; an ``auth.dictionary_file`` (users allowed to connect to this
-    node) is used when the config carries one. ``operators``/``viewers`` switch access control
-    on when ``operators`` is not empty. Errors name ``source`` and the key.
+    node) is used when the config carries one. A non-empty ``operators`` switches access control
+    on (with ``viewers``, and ``robots``/``planners`` where the config has them). Errors name
+    ``source`` and the key.
     """
     auth = tls = acl = None
     if (a := getattr(cfg, "auth", None)) is not None:
@@ -283,12 +309,17 @@ def settings_from_link_config(cfg: Any, source: str = "[link]",
         except ValueError as exc:
             raise ConfigError(source, "link.auth", str(exc)) from exc
     if (t := getattr(cfg, "tls", None)) is not None:
-        tls = Tls(ca=_existing(t.ca_path, "link.tls.ca_path", source),
-                  cert=_existing(t.cert_path, "link.tls.cert_path", source),
-                  key=_existing(t.key_path, "link.tls.key_path", source),
-                  mutual=bool(t.mutual))
+        try:
+            tls = Tls(ca=_existing(t.ca_path, "link.tls.ca_path", source),
+                      cert=t.cert_path and _existing(t.cert_path, "link.tls.cert_path", source),
+                      key=t.key_path and _existing(t.key_path, "link.tls.key_path", source),
+                      mutual=bool(t.mutual))
+        except ValueError as exc:
+            raise ConfigError(source, "link.tls", str(exc).split(": ", 1)[-1]) from exc
     if tuple(getattr(cfg, "operators", ())):
-        acl = Acl(operators=tuple(cfg.operators), viewers=tuple(getattr(cfg, "viewers", ())))
+        acl = Acl(operators=tuple(cfg.operators), viewers=tuple(getattr(cfg, "viewers", ())),
+                  robots=tuple(getattr(cfg, "robots", ())),
+                  planners=tuple(getattr(cfg, "planners", ())))
     mode = Mode(str(getattr(cfg.mode, "value", cfg.mode)))
     try:
         return ZenohSettings(mode=mode, listen=tuple(cfg.listen), connect=tuple(cfg.connect),
@@ -300,7 +331,8 @@ def settings_from_link_config(cfg: Any, source: str = "[link]",
 
 
 _TOOL_KEYS = {"mode": str, "listen": list, "connect": list, "prefix": str, "lease_ms": int,
-              "operators": list, "viewers": list, "auth": dict, "tls": dict}
+              "operators": list, "viewers": list, "robots": list, "planners": list,
+              "auth": dict, "tls": dict}
 _AUTH_KEYS = {"user": str, "password_file": str, "dictionary_file": str}
 _TLS_KEYS = {"ca_path": str, "cert_path": str, "key_path": str, "mutual": bool}
 
@@ -354,11 +386,12 @@ def load_tool_settings(path: str, mode: Mode, listen: tuple[str, ...] = (),
                                if "dictionary_file" in a else None)
     if "tls" in link:
         t = _table(link["tls"], _TLS_KEYS, "link.tls", path)
-        for key in ("ca_path", "cert_path", "key_path"):
-            if key not in t:
-                raise ConfigError(path, f"link.tls.{key}", "missing")
-        tls = SimpleNamespace(ca_path=rel(t["ca_path"]), cert_path=rel(t["cert_path"]),
-                              key_path=rel(t["key_path"]), mutual=t.get("mutual", False))
+        if "ca_path" not in t:
+            raise ConfigError(path, "link.tls.ca_path", "missing")
+        tls = SimpleNamespace(ca_path=rel(t["ca_path"]),
+                              cert_path=rel(t["cert_path"]) if "cert_path" in t else None,
+                              key_path=rel(t["key_path"]) if "key_path" in t else None,
+                              mutual=t.get("mutual", False))
     try:
         file_mode = Mode(link.get("mode", mode.value))
     except ValueError as exc:
@@ -367,5 +400,6 @@ def load_tool_settings(path: str, mode: Mode, listen: tuple[str, ...] = (),
         mode=file_mode, listen=tuple(listen or link.get("listen", ())),
         connect=tuple(connect or link.get("connect", ())), prefix=link.get("prefix", "raptor"),
         lease_ms=link.get("lease_ms", 2000), auth=auth, tls=tls,
-        operators=tuple(link.get("operators", ())), viewers=tuple(link.get("viewers", ())))
+        operators=tuple(link.get("operators", ())), viewers=tuple(link.get("viewers", ())),
+        robots=tuple(link.get("robots", ())), planners=tuple(link.get("planners", ())))
     return settings_from_link_config(cfg, path), cfg.prefix

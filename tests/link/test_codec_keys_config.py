@@ -160,14 +160,20 @@ def test_security_options_reach_the_zenoh_config():
     assert doc["access_control"]["default_permission"] == "deny"
 
 
-def test_acl_lets_viewers_query_only_status_and_planner():
-    doc = acl_document(Acl(operators=("op",), viewers=("v",)), "raptor")
+def test_acl_roles():
+    doc = acl_document(Acl(operators=("op",), viewers=("v",), robots=("r1",),
+                           planners=("lap",)), "raptor")
     rules = {r["id"]: r for r in doc["rules"]}
-    assert "query" not in rules["raptor-read"]["messages"]
-    assert rules["raptor-read-query"]["key_exprs"] == ["raptor/*/cmd/status",
-                                                       "raptor/planner/**"]
-    viewer_policy = next(p for p in doc["policies"] if "viewers-users" in p["subjects"])
-    assert "raptor-operate" not in viewer_policy["rules"]
+    policies = {tuple(p["subjects"]): p["rules"] for p in doc["policies"]}
+    assert policies[("operators-users", "operators-certs")] == ["operate"]
+    viewer = policies[("viewers-users", "viewers-certs")]
+    ingress = {m for r in viewer for m in rules[r]["messages"]
+               if "ingress" in rules[r]["flows"]}
+    assert "put" not in ingress and "declare_queryable" not in ingress
+    assert rules["watch-query"]["key_exprs"] == ["raptor/*/cmd/status", "raptor/planner/plan"]
+    assert rules["robot-r1"]["key_exprs"] == ["raptor/r1/**"]
+    assert "robot-r1" in policies[("robot-r1-users", "robot-r1-certs")]
+    assert doc["default_permission"] == "deny"
 
 
 @pytest.mark.parametrize(("kw", "fragment"), [
