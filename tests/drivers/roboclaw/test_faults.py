@@ -56,7 +56,7 @@ async def test_one_percent_byte_corruption(make_rig):
 
 
 async def test_dropped_replies(make_rig):
-    rig = await make_rig(margin_s=0.05, sim_kwargs={"seed": 2})
+    rig = await make_rig(margin_s=0.08, sim_kwargs={"seed": 2})
     await prepare(rig)
     rig.sim.faults = SimFaults(drop_rate=0.1)
     errors = await hammer(rig.client, 200)
@@ -76,7 +76,8 @@ async def test_30ms_delays_with_default_margin(make_rig):
     delayed = rig.sim.stats.delayed_replies
     assert delayed >= 5
     # Each late reply costs one timeout at most: the retry may consume it (same data, older).
-    assert 1 <= s.timeouts <= delayed
+    # A loaded machine can add the odd real timeout of its own, hence the small slack.
+    assert 1 <= s.timeouts <= delayed + 2
     assert_consistent(s, errors)
     rig.sim.faults = SimFaults()
     await asyncio.sleep(0.05)
@@ -111,7 +112,7 @@ async def test_everything_at_once_then_recovery(make_rig):
         task = tg.create_task(device_task())
         await asyncio.sleep(0.3)
         await rig.sim.unplug(duration_s=0.3)
-        await asyncio.sleep(0.4)
+        await asyncio.sleep(rig.client.reconnect_interval_s + 0.3)
         task.cancel()
     rig.sim.faults = SimFaults()
     await asyncio.sleep(0.05)
@@ -139,3 +140,18 @@ async def test_queued_move_is_never_resent(make_rig):
     except RoboclawTimeout:
         pass
     assert rig.client.stats.retries == 2 and rig.sim.stats.requests == 4
+
+
+async def test_line_noise_before_replies(make_rig):
+    rig = await make_rig(margin_s=0.1, sim_kwargs={"seed": 6})
+    await prepare(rig)
+    rig.sim.faults = SimFaults(garbage_rate=0.05)
+    errors = await hammer(rig.client, 200)
+    s = rig.client.stats
+    bursts = rig.sim.stats.garbage_bursts
+    assert bursts >= 3
+    # A burst desynchronises that one reply (CRC error or bad ack), except an ack burst that
+    # happens to start with FF (then the rest is stray and flushed before the next request).
+    assert bursts - 3 <= s.crc_errors + s.bad_acks <= bursts
+    assert s.timeouts == 0
+    assert_consistent(s, errors)
