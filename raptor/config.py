@@ -68,6 +68,7 @@ class RoboclawConfig:
 class HedgehogConfig:
     path: str
     baudrate: int
+    latency_s: float  # the device's own measurement-to-send delay its timestamps do not show
 
 
 @dataclass(frozen=True)
@@ -292,7 +293,8 @@ def _roboclaw(t: _Table, name: str, axle: Axle, default_path: str) -> RoboclawCo
 def _devices(t: _Table) -> DevicesConfig:
     hh = t.table("hedgehog")
     hedgehog = HedgehogConfig(path=hh.string("path", "/dev/raptor/hedgehog"),
-                              baudrate=hh.integer("baudrate", 115200, lo=2400, hi=460800))
+                              baudrate=hh.integer("baudrate", 115200, lo=2400, hi=460800),
+                              latency_s=hh.number("latency_s", 0.06, lo=0.0, hi=2.0))
     hh.finish()
     cfg = DevicesConfig(
         roboclaw_front=_roboclaw(t.table("roboclaw_front"), "roboclaw_front", Axle.FRONT,

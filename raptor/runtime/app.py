@@ -1,0 +1,513 @@
+"""The supervisor: one asyncio process that owns the robot.
+
+Under one TaskGroup: an owner task per device (front and back RoboClaw, the hedgehog), the
+fixed-rate control loop, the journal writer and the link. The control loop, at every nominal
+tick ``t`` (``rate_hz``):
+
+1. feeds the estimator every measurement stamped at or before ``t`` (encoders of both
+   controllers, IMU, beacon fixes), in time order, and takes the estimate at ``t``;
+2. raises or clears the mission's holds (estimator lost, beacon gone, a controller silent) and
+   its faults (controller status, low battery, the loop itself losing its rate);
+3. steps the mission, limits and mixes (v, ω) to QPPS and hands each controller its set-point
+   — or cuts the motors (e-stop, fault, a controller gone, shutting down);
+4. pings the systemd watchdog (only while every device task makes progress), publishes to the
+   link's sink, hands progress to the journal, and logs the tick to the capture.
+
+It computes with the nominal tick time, never the time it woke up, so a replay on a virtual
+clock reproduces every command. Whatever ends the process — SIGTERM/SIGINT (exit 0), an
+unhandled error (exit 1) — the motors are commanded to zero first; and should the process die
+without that, the controllers' serial timeout (set at connection) stops them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+from raptor.config import Config
+from raptor.mission.controller import STILL
+from raptor.mission.journal import Journal, JournalEntry
+from raptor.mission.machine import ACTIVE, MissionMachine, State, Transition
+from raptor.plan import Plan, plan_hash
+from raptor.runtime.api import NullSink, TelemetrySink
+from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
+from raptor.runtime.mixing import Mixer
+from raptor.runtime.notify import Notifier, WatchdogPacer
+from raptor.runtime.safety import BatteryMonitor, LoopTiming, OverrunMonitor, status_fault
+
+log = logging.getLogger("raptor.runtime")
+
+#: a device task that has not gone round its loop for this long (loop seconds) is wedged
+DEVICE_STALL_S = 2.0
+SHUTDOWN_STOP_TIMEOUT_S = 0.5
+
+
+class _Shutdown(Exception):
+    """Raised inside the TaskGroup to end it on SIGTERM/SIGINT."""
+
+
+class Runtime:
+    """``await Runtime(config, ...).run()`` → exit code. See the module docstring.
+
+    ``plan``: the current plan at start-up (else the last uploaded one from the state
+    directory); ``start``: start it as soon as the first pose exists. ``recorder`` (optional):
+    a capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj, t_s)``.
+    ``link``: a :class:`raptor.runtime.api.RobotLink`, or ``None`` to build one from the
+    config (none when ``[link] enabled = false``).
+    """
+
+    def __init__(self, config: Config, *, notifier: Notifier | None = None,
+                 plan: Plan | None = None, start: bool = False, recorder: Any = None,
+                 link: Any = None, journal_fsync: bool = True) -> None:
+        self.cfg = config
+        self.notifier = notifier or Notifier()
+        self.recorder = recorder
+        self.link = link
+        self.sink: TelemetrySink = NullSink()
+        self.start_at_first_pose = start
+        self.state_dir = Path(config.mission.state_dir)
+        self.journal = Journal(self.state_dir / "journal.json", fsync=journal_fsync)
+        self.plans: dict[str, Plan] = {}
+        self.plan: Plan | None = plan or self._stored_plan()
+        if self.plan is not None:
+            self.plans[plan_hash(self.plan)] = self.plan
+        self.mixer = Mixer(config.geometry, config.limits)
+        self.period_s = 1.0 / config.control.rate_hz
+        self.timing = LoopTiming(self.period_s)
+        self.overrun = OverrunMonitor(self.period_s, config.limits.max_overrun_s)
+        self.batteries = {rc.name: BatteryMonitor(config.limits.battery_cutoff_v,
+                                                  config.limits.battery_cutoff_delay_s)
+                          for rc in config.devices.roboclaws}
+        self.mission = MissionMachine(config.control, config.limits,
+                                      auto_resume=config.mission.auto_resume,
+                                      on_transition=self._on_transition)
+        self.estimator: Any = None
+        self.estimate: Any = None
+        self.roboclaws: list[RoboclawDevice] = []
+        self.hedgehog: HedgehogDevice | None = None
+        self.ready_sent = False
+        self.shutting_down = False
+        self.exit_reason = ""
+        self.watchdog = WatchdogPacer(self.notifier.watchdog_s)
+        self.watchdog_pings = 0
+        self._shutdown = asyncio.Event()
+        self._journal_wake = asyncio.Event()
+        self._journal_pending: JournalEntry | None = None
+        self._journal_key: tuple | None = None
+        self._journal_t = -math.inf
+        self._published: dict[str, float] = {}
+        self._state_dirty = True
+        self._last_wheel_t = -math.inf
+        self._now = 0.0
+        self._tick_no = 0
+
+    # ---- building -------------------------------------------------------------------------
+
+    def _stored_plan(self) -> Plan | None:
+        from raptor.errors import PlanError
+        from raptor.plan import load_plan
+
+        path = self.cfg.mission.plan_path or str(self.state_dir / "plan.json")
+        if not os.path.exists(path):
+            return None
+        try:
+            return load_plan(path)
+        except PlanError as exc:
+            log.warning("ignoring the stored plan: %s", exc)
+            return None
+
+    def _transport(self, path: str, baudrate: int, name: str) -> Any:
+        from drivers.transport import TappedTransport, open_transport
+
+        transport = open_transport(path, baudrate, name=name)
+        if self.recorder is not None:
+            transport = TappedTransport(transport, self.recorder, port=name)
+        return transport
+
+    def _build_devices(self) -> None:
+        from drivers.marvelmind import MarvelmindReader
+        from drivers.roboclaw import RoboclawClient
+
+        from raptor.estimation import DeviceClockAligner
+
+        for rc in self.cfg.devices.roboclaws:
+            client = RoboclawClient(self._transport(rc.path, rc.baudrate, rc.name),
+                                    address=rc.address, baudrate=rc.baudrate,
+                                    retries=rc.retries, margin_s=rc.reply_margin_s, name=rc.name)
+            self.roboclaws.append(RoboclawDevice(rc, client, self.mixer,
+                                                 self.cfg.control.status_period_s,
+                                                 self.cfg.limits.device_timeout_s))
+        hh = self.cfg.devices.hedgehog
+        reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
+                                  name="hedgehog")
+        self.hedgehog = HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
+                                       DeviceClockAligner(latency_s=0.0))
+
+    def _build_link(self) -> None:
+        if self.link is None and self.cfg.link.enabled:
+            try:
+                from raptor.link.robot import make_robot_link
+            except ModuleNotFoundError as exc:
+                log.warning("link disabled: %s", exc)
+                return
+            self.link = make_robot_link(self.cfg.link)
+        if self.link is not None:
+            self.sink = self.link
+
+    # ---- the supervisor -------------------------------------------------------------------
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        self._build_devices()
+        self._build_link()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, self.request_shutdown, sig.name)
+        code = 0
+        try:
+            async with asyncio.TaskGroup() as tg:
+                for dev in self.roboclaws:
+                    tg.create_task(dev.run(), name=dev.name)
+                assert self.hedgehog is not None
+                tg.create_task(self.hedgehog.run(), name="hedgehog")
+                tg.create_task(self._journal_task(), name="journal")
+                if self.link is not None:
+                    tg.create_task(self._link_task(), name="link")
+                tg.create_task(self._control_loop(), name="control")
+                tg.create_task(self._until_shutdown(), name="shutdown")
+        except* _Shutdown:
+            code = 0
+        except* Exception as group:
+            for exc in group.exceptions:
+                log.critical("unhandled error, stopping the motors: %r", exc, exc_info=exc)
+            self.exit_reason = f"unhandled error: {group.exceptions[0]!r}"
+            code = 1
+        finally:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                loop.remove_signal_handler(sig)
+            await self._stop_motors()
+            self.notifier.close()
+        log.info("exit %d (%s)", code, self.exit_reason)
+        return code
+
+    def request_shutdown(self, reason: str = "shutdown requested") -> None:
+        if not self._shutdown.is_set():
+            self.exit_reason = reason
+            self._shutdown.set()
+
+    async def _until_shutdown(self) -> None:
+        await self._shutdown.wait()
+        self.shutting_down = True
+        log.info("%s: stopping the motors", self.exit_reason)
+        self.notifier.stopping(f"stopping: {self.exit_reason}")
+        for dev in self.roboclaws:
+            dev.cut()
+        raise _Shutdown(self.exit_reason)
+
+    async def _stop_motors(self) -> None:
+        """Zero speed on every controller directly (their tasks are gone by now)."""
+        for dev in self.roboclaws:
+            try:
+                async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
+                    if dev.client.is_open:
+                        await dev.client.stop()
+            except Exception as exc:
+                log.warning("%s: could not send stop at shutdown: %r", dev.name, exc)
+            try:
+                await dev.client.close()
+            except Exception as exc:
+                log.warning("%s: close: %r", dev.name, exc)
+
+    async def _link_task(self) -> None:
+        """The link never takes the robot down: it is restarted after a failure."""
+        while True:
+            try:
+                await self.link.run(self)
+                return
+            except Exception as exc:
+                log.error("link failed, restarting in 1 s: %r", exc, exc_info=exc)
+                await asyncio.sleep(1.0)
+
+    async def _journal_task(self) -> None:
+        """Writes the latest progress; the control loop never touches the disk."""
+        while True:
+            await self._journal_wake.wait()
+            self._journal_wake.clear()
+            entry, self._journal_pending = self._journal_pending, None
+            if entry is not None:
+                self.journal.write(entry)
+
+    # ---- the control loop -----------------------------------------------------------------
+
+    async def _control_loop(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = self.period_s
+        t_next = loop.time()
+        while True:
+            now = loop.time()
+            if now < t_next:
+                await asyncio.sleep(t_next - now)
+                now = loop.time()
+            late = now - t_next
+            missed = math.floor(late / period) if late > period else 0
+            t_nom = t_next + missed * period
+            self.timing.record(now - t_nom, missed, now)
+            self._tick(t_nom, late, period * (missed + 1))
+            t_next = t_nom + period
+
+    def _tick(self, t: float, late_s: float, dt_s: float) -> None:
+        self._now = t
+        self._tick_no += 1
+        self._feed(t)
+        if self.estimator is None:
+            self._maybe_first_pose(t)
+        est = self.estimate = self.estimator.estimate(t) if self.estimator else None
+        self._update_holds(t, est)
+        self._update_faults(t, late_s)
+        cmd = self.mission.step(t, est) if est is not None else STILL
+        silent = [d for d in self.roboclaws if not self._answering(d, t)]
+        cut = self.mission.motors_cut or self.shutting_down or bool(silent)
+        if cut:
+            self.mixer.reset()
+            for dev in self.roboclaws:
+                dev.cut()
+            out = STILL
+        else:
+            out = self.mixer.limit(cmd, dt_s)
+            wheels = self.mixer.wheels(out)
+            for dev in self.roboclaws:
+                dev.command(*self.mixer.qpps(wheels, dev.cfg))
+        self._watchdog(t)
+        self._publish(t, est)
+        self._journal_progress(t)
+        if self.recorder is not None:
+            self.recorder.log_json("/tick", {
+                "tick": self._tick_no, "t_s": t, "late_s": late_s, "state": self.mission.state,
+                "v_m_s": out.v_m_s, "omega_rad_s": out.omega_rad_s, "cut": cut,
+                "pose": None if est is None else [est.x_m, est.y_m, est.yaw_rad]}, t)
+
+    def _answering(self, dev: RoboclawDevice, t: float) -> bool:
+        return dev.ready and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
+
+    def _feed(self, t: float) -> None:
+        """Every measurement stamped at or before ``t``, in time order, to the estimator."""
+        assert self.hedgehog is not None
+        items: list[tuple[float, str, tuple]] = [
+            (m.t_s, m.kind, m.values) for m in self.hedgehog.take(t)]
+        readings = [d.latest for d in self.roboclaws]
+        if all(r is not None for r in readings) and all(d.ready for d in self.roboclaws):
+            t_w = max(r.t_s for r in readings)  # type: ignore[union-attr]
+            if self._last_wheel_t < t_w <= t:
+                front, back = readings
+                counts = (front.left_counts, front.right_counts,  # type: ignore[union-attr]
+                          back.left_counts, back.right_counts)  # type: ignore[union-attr]
+                items.append((t_w, "wheels", counts))
+                self._last_wheel_t = t_w
+        if self.estimator is None:
+            return
+        items.sort(key=lambda i: i[0])
+        for t_m, kind, values in items:
+            if kind == "wheels":
+                self.estimator.on_wheels(t_m, values)
+            elif kind == "imu":
+                self.estimator.on_imu(t_m, values[0])
+            else:
+                self.estimator.on_beacon(t_m, values[0], values[1])
+
+    def _maybe_first_pose(self, t: float) -> None:
+        """Once both controllers answered and a beacon fix exists: start the estimator there,
+        tell systemd we are ready, and resume or start the mission if asked to."""
+        assert self.hedgehog is not None
+        fix = self.hedgehog.first_fix
+        if fix is None or not all(d.ready for d in self.roboclaws):
+            return
+        from raptor.estimation import PoseEstimator
+
+        yaw = self.cfg.mission.initial_yaw_rad
+        lx, ly = self.cfg.estimator.beacon_lever_arm_m
+        x = fix.values[0] - (math.cos(yaw) * lx - math.sin(yaw) * ly)
+        y = fix.values[1] - (math.sin(yaw) * lx + math.cos(yaw) * ly)
+        self.estimator = PoseEstimator(self.cfg.estimator, t, (x, y, yaw))
+        log.info("first pose (%.3f, %.3f, %.3f rad); ready", x, y, yaw)
+        self.ready_sent = True
+        self.notifier.ready(self._status_text())
+        self._auto_start(t)
+
+    def _auto_start(self, t: float) -> None:
+        if self.plan is None:
+            return
+        pid = plan_hash(self.plan)
+        entry = self.journal.load(pid) if self.cfg.mission.resume_after_restart else None
+        resumable = entry is not None and entry.state in (
+            {s.value for s in ACTIVE} | {State.PAUSED.value})
+        if resumable:
+            assert entry is not None
+            log.info("resuming plan %s after a restart at motion %d (rows done: %s)", pid,
+                     entry.resume_index, list(entry.rows_completed))
+            self.mission.start(self.plan, t, resume_index=entry.resume_index,
+                               rows_completed=entry.rows_completed)
+        elif self.start_at_first_pose:
+            self.journal.discard()
+            self.mission.start(self.plan, t)
+
+    def _update_holds(self, t: float, est: Any) -> None:
+        m = self.mission
+        if est is not None:
+            lost = est.health.value == "lost"
+            m.set_hold("estimator", f"estimator lost (position sigma {est.position_sigma_m:.2f}"
+                       " m)" if lost else None, t)
+        assert self.hedgehog is not None
+        age = self.hedgehog.beacon_age_s(t)
+        m.set_hold("beacon", f"no beacon fix for {age:.1f} s"
+                   if age > self.cfg.mission.beacon_timeout_s else None, t)
+        for dev in self.roboclaws:
+            reason = None if self._answering(dev, t) else \
+                f"{dev.name} not answering ({dev.last_error or 'not connected'})"
+            m.set_hold(f"device:{dev.name}", reason, t)
+
+    def _update_faults(self, t: float, late_s: float) -> None:
+        reasons = []
+        if (r := self.overrun.update(t, late_s)) is not None:
+            reasons.append(r)
+        for dev in self.roboclaws:
+            if dev.status is not None and (r := status_fault(dev.name, dev.status)):
+                reasons.append(r)
+            if dev.battery_t_s is not None and dev.battery_v is not None:
+                r = self.batteries[dev.name].update(dev.battery_t_s, dev.battery_v)
+                if r is not None:
+                    reasons.append(f"{dev.name}: {r}")
+        if reasons and self.mission.state not in (State.FAULT, State.ESTOP):
+            log.error("fault: %s", "; ".join(reasons))
+            self.mission.fault(t, reasons[0])
+
+    def _watchdog(self, t: float) -> None:
+        if not self.watchdog.due(t):
+            return
+        progressing = all(d.heartbeat_s is not None and t - d.heartbeat_s < DEVICE_STALL_S
+                          for d in self.roboclaws)
+        progressing = progressing and self.hedgehog is not None and self.hedgehog.alive
+        if progressing and self.ready_sent:
+            self.notifier.watchdog()
+            self.watchdog_pings += 1
+            self.watchdog.pinged(t)
+
+    # ---- mission events, journal, publishing ----------------------------------------------
+
+    def _on_transition(self, tr: Transition) -> None:
+        self._state_dirty = True
+        self.notifier.status(self._status_text())
+        if self.recorder is not None:
+            self.recorder.log_json("/mission", {"previous": tr.previous, "state": tr.state,
+                                                "reason": tr.reason}, tr.t_s)
+
+    def _status_text(self) -> str:
+        p = self.mission.progress()
+        row = f", row {p.row}/{p.n_rows}" if p.row is not None else ""
+        return f"{p.state.value}{row}: {p.reason}"
+
+    def _journal_progress(self, t: float) -> None:
+        p = self.mission.progress()
+        if p.plan_id is None:
+            return
+        key = (p.state, p.motion_index, p.rows_completed, p.resume_index)
+        moving = self.mission.state in ACTIVE
+        if key != self._journal_key or (
+                moving and t - self._journal_t >= self.cfg.mission.journal_period_s):
+            self._journal_key, self._journal_t = key, t
+            self._journal_pending = JournalEntry.from_progress(p, t)
+            self._journal_wake.set()
+
+    def _due(self, name: str, t: float, rate_hz: float) -> bool:
+        if t - self._published.get(name, -math.inf) >= 1.0 / rate_hz - 1e-9:
+            self._published[name] = t
+            return True
+        return False
+
+    def pose_dict(self, t: float) -> dict[str, Any] | None:
+        e = self.estimate
+        if e is None:
+            return None
+        return {"t_s": t, "x_m": e.x_m, "y_m": e.y_m, "yaw_rad": e.yaw_rad, "v_m_s": e.v_m_s,
+                "omega_rad_s": e.omega_rad_s, "position_sigma_m": e.position_sigma_m,
+                "health": e.health.value}
+
+    def state_dict(self, t: float) -> dict[str, Any]:
+        p = self.mission.progress()
+        return {"t_s": t, "state": p.state.value, "reason": p.reason, "plan_id": p.plan_id,
+                "motion_index": p.motion_index, "n_motions": p.n_motions, "row": p.row,
+                "n_rows": p.n_rows, "distance_along_row_m": p.distance_along_row_m,
+                "rows_completed": list(p.rows_completed)}
+
+    def health_dict(self, t: float) -> dict[str, Any]:
+        assert self.hedgehog is not None
+        e = self.estimate
+        estimator = {"health": None if e is None else e.health.value,
+                     "position_sigma_m": None if e is None else e.position_sigma_m,
+                     "beacon_age_s": _finite(self.hedgehog.beacon_age_s(t))}
+        if self.estimator is not None:
+            estimator["counters"] = self.estimator.stats
+        devices = {d.name: d.snapshot(t) for d in self.roboclaws}
+        devices["hedgehog"] = self.hedgehog.snapshot(t)
+        fault = self.mission.reason if self.mission.state is State.FAULT else None
+        return {"t_s": t, "estimator": estimator, "devices": devices,
+                "holds": list(self.mission.holds.values()), "fault": fault}
+
+    def telemetry_dict(self, t: float) -> dict[str, Any]:
+        assert self.hedgehog is not None
+        return {
+            "t_s": t,
+            "battery_v": {d.name: d.battery_v for d in self.roboclaws},
+            "currents_a": {d.name: d.currents_a and list(d.currents_a) for d in self.roboclaws},
+            "temperature_c": {d.name: d.temperature_c for d in self.roboclaws},
+            "drivers": {**{d.name: d.client.stats.as_dict() for d in self.roboclaws},
+                        "hedgehog": dict(self.hedgehog.reader.stats)},
+            "estimator": None if self.estimator is None else self.estimator.stats,
+            "loop": self.timing.as_dict(),
+            "notify": {"sent": self.notifier.sent, "errors": self.notifier.errors,
+                       "watchdog_pings": self.watchdog_pings},
+        }
+
+    def status_dict(self) -> dict[str, Any]:
+        t = self._now
+        return self.state_dict(t) | {"pose": self.pose_dict(t), "health": self.health_dict(t)}
+
+    def _publish(self, t: float, est: Any) -> None:
+        link = self.cfg.link
+        if est is not None and self._due("pose", t, link.pose_rate_hz):
+            self.sink.publish_pose(self.pose_dict(t))  # type: ignore[arg-type]
+        if self._state_dirty or self._due("state", t, link.state_rate_hz):
+            self._state_dirty = False
+            self.sink.publish_state(self.state_dict(t))
+        if self._due("telemetry", t, link.telemetry_rate_hz):
+            self.sink.publish_health(self.health_dict(t))
+            self.sink.publish_telemetry(self.telemetry_dict(t))
+
+    # ---- commands (the link's seam) -------------------------------------------------------
+
+    async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
+        from raptor.runtime.commands import dispatch
+
+        reply = dispatch(self, verb, args)
+        if self.recorder is not None:
+            self.recorder.log_json("/cmd", {"verb": verb, "args": args, "reply": reply},
+                                   asyncio.get_running_loop().time())
+        return reply
+
+    def store_plan(self, plan: Plan) -> str:
+        """Keep ``plan`` as the current one, also on disk for a restart; returns its id."""
+        pid = plan_hash(plan)
+        self.plans[pid] = self.plan = plan
+        self.state_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.state_dir / "plan.json.tmp"
+        tmp.write_text(json.dumps(plan.to_json()))
+        tmp.replace(self.state_dir / "plan.json")
+        return pid
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None

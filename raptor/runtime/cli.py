@@ -1,0 +1,62 @@
+"""`raptor run --config FILE`: the robot's process (the systemd service).
+
+Exit codes: 0 after SIGTERM/SIGINT (motors stopped), 1 after an unhandled error (motors
+stopped; systemd restarts it), 2 for a bad config, plan or option (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from raptor.errors import UsageError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", required=True, metavar="FILE",
+                        help="the runtime config (TOML), e.g. /etc/raptor/raptor.toml")
+    parser.add_argument("--plan", metavar="FILE",
+                        help="plan to load at start-up (default: the last uploaded one)")
+    parser.add_argument("--start", action="store_true",
+                        help="start the plan as soon as the first pose exists")
+    parser.add_argument("--speed", type=float, default=1.0, metavar="K",
+                        help="clock speed factor for runs against the simulator (default 1: "
+                             "real time)")
+    parser.add_argument("--log-level", default="info",
+                        choices=["debug", "info", "warning", "error"])
+
+
+def run(args: argparse.Namespace) -> int:
+    from raptor.clock import ClockSpec
+    from raptor.clock import run as run_on_clock
+    from raptor.config import load_config
+    from raptor.plan import check_fits_bed, load_plan
+    from raptor.runtime.app import Runtime
+
+    if not 0.01 <= args.speed <= 1000:
+        raise UsageError("--speed", f"must be in [0.01, 1000], got {args.speed:g}")
+    if args.start and not args.plan:
+        raise UsageError("--start", "needs --plan FILE")
+    logging.basicConfig(stream=sys.stderr, level=args.log_level.upper(),
+                        format="%(levelname)s %(name)s: %(message)s")
+    cfg = load_config(args.config, check_devices=True)
+    plan = None
+    if args.plan:
+        plan = load_plan(args.plan)
+        m = cfg.mission
+        check_fits_bed(plan, m.bed_length_m, m.bed_width_m, m.bed_margin_m)
+    runtime = Runtime(cfg, plan=plan, start=args.start, recorder=_recorder(cfg))
+    return run_on_clock(runtime.run(), ClockSpec.from_speed(args.speed))
+
+
+def _recorder(cfg):
+    """The capture recorder when capture is enabled and installed, else ``None``."""
+    if not cfg.capture.enabled:
+        return None
+    try:
+        from raptor.capture.recorder import open_recorder
+    except ModuleNotFoundError:
+        logging.getLogger("raptor.runtime").warning("capture not installed: not recording")
+        return None
+    return open_recorder(cfg)

@@ -1,0 +1,193 @@
+"""Operator commands on the runtime: argument checking and the mission calls behind each verb.
+
+The verbs and their arguments are documented in :mod:`raptor.runtime.api`. Every bad input is a
+:class:`CommandError` (``bad-request`` for malformed arguments — unknown fields, wrong types, a
+plan that does not parse or does not fit the bed; ``invalid-state`` when the mission state does
+not allow it; ``not-found`` for an unknown verb or plan id). Nothing here blocks: each command
+changes state and returns; the control loop acts on it at its next tick — except ``estop``,
+which cuts the motors before replying.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from raptor.errors import PlanError
+from raptor.mission.machine import AT_REST, MissionStateError
+from raptor.plan import Plan, check_fits_bed, plan_from_json
+from raptor.runtime.api import VERBS, CommandError, ErrorCode
+
+if TYPE_CHECKING:
+    from raptor.runtime.app import Runtime
+
+_NUMBER = "number"
+
+
+def _check_args(verb: str, args: Any, allowed: dict[str, str]) -> dict[str, Any]:
+    if not isinstance(args, dict):
+        raise CommandError(ErrorCode.BAD_REQUEST, f"{verb}: arguments must be an object")
+    for key, value in args.items():
+        kind = allowed.get(key)
+        if kind is None:
+            names = ", ".join(sorted(allowed)) or "none"
+            raise CommandError(ErrorCode.BAD_REQUEST,
+                               f"{verb}: unknown field {key!r} (allowed: {names})")
+        ok = {
+            _NUMBER: isinstance(value, int | float) and not isinstance(value, bool)
+            and math.isfinite(value),
+            "string": isinstance(value, str),
+            "boolean": isinstance(value, bool),
+            "object": isinstance(value, dict),
+        }[kind]
+        if not ok:
+            raise CommandError(ErrorCode.BAD_REQUEST,
+                               f"{verb}: field {key!r} must be a {kind}, got {value!r:.60}")
+    return args
+
+
+def _parse_plan(rt: Runtime, doc: dict[str, Any]) -> Plan:
+    m = rt.cfg.mission
+    try:
+        plan = plan_from_json(doc)
+        check_fits_bed(plan, m.bed_length_m, m.bed_width_m, m.bed_margin_m)
+    except PlanError as exc:
+        raise CommandError(ErrorCode.BAD_REQUEST, f"plan: {exc}") from exc
+    return plan
+
+
+def _now() -> float:
+    return asyncio.get_running_loop().time()
+
+
+def _reply(rt: Runtime, **extra: Any) -> dict[str, Any]:
+    return {"state": rt.mission.state.value, "reason": rt.mission.reason, **extra}
+
+
+def _status(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("status", args, {})
+    return rt.status_dict()
+
+
+def _plan(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("plan", args, {"plan": "object"})
+    if "plan" not in args:
+        raise CommandError(ErrorCode.BAD_REQUEST, "plan: missing field 'plan'")
+    plan = _parse_plan(rt, args["plan"])
+    pid = rt.store_plan(plan)
+    return _reply(rt, plan_id=pid, n_rows=plan.n_rows, path_length_m=plan.path_length_m)
+
+
+def _start(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("start", args, {"plan": "object", "plan_id": "string", "resume": "boolean"})
+    if "plan" in args and "plan_id" in args:
+        raise CommandError(ErrorCode.BAD_REQUEST, "start: give 'plan' or 'plan_id', not both")
+    if rt.estimator is None:
+        raise CommandError(ErrorCode.INVALID_STATE,
+                           "start: no pose yet (waiting for the controllers and a beacon fix)")
+    if "plan" in args:
+        plan = _parse_plan(rt, args["plan"])
+    elif "plan_id" in args:
+        plan = rt.plans.get(args["plan_id"])  # type: ignore[assignment]
+        if plan is None:
+            raise CommandError(ErrorCode.NOT_FOUND, f"start: no plan {args['plan_id']!r}")
+    elif rt.plan is not None:
+        plan = rt.plan
+    else:
+        raise CommandError(ErrorCode.NOT_FOUND, "start: no plan loaded (upload one first)")
+    if rt.mission.state.value not in ("idle", "done"):
+        raise CommandError(ErrorCode.INVALID_STATE,
+                           f"start: not allowed in state {rt.mission.state.value} (stop first)")
+    pid = rt.store_plan(plan)
+    entry = rt.journal.load(pid) if args.get("resume", True) else None
+    if entry is None:
+        rt.journal.discard()
+    try:
+        if entry is not None:
+            rt.mission.start(plan, _now(), resume_index=entry.resume_index,
+                             rows_completed=entry.rows_completed)
+        else:
+            rt.mission.start(plan, _now())
+    except MissionStateError as exc:
+        raise CommandError(ErrorCode.INVALID_STATE, f"start: {exc}") from exc
+    return _reply(rt, plan_id=pid, resumed_at=None if entry is None else entry.resume_index)
+
+
+def _mission_call(verb: str, call: Callable[[], None]) -> None:
+    try:
+        call()
+    except MissionStateError as exc:
+        raise CommandError(ErrorCode.INVALID_STATE, f"{verb}: {exc}") from exc
+
+
+def _pause(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("pause", args, {"reason": "string"})
+    reason = args.get("reason") or "operator pause"
+    _mission_call("pause", lambda: rt.mission.pause(_now(), reason[:200]))
+    return _reply(rt)
+
+
+def _resume(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("resume", args, {})
+    if rt.mission.state.value == "estop":
+        raise CommandError(ErrorCode.INVALID_STATE,
+                           "resume: e-stop is latched; send stop to release it, then start "
+                           "(the journal resumes after the last completed row)")
+    _mission_call("resume", lambda: rt.mission.resume(_now()))
+    return _reply(rt)
+
+
+def _stop(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("stop", args, {})
+    rt.mission.stop(_now())
+    return _reply(rt)
+
+
+def _estop(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("estop", args, {"reason": "string"})
+    for dev in rt.roboclaws:
+        dev.cut()
+    rt.mixer.reset()
+    rt.mission.estop(_now(), (args.get("reason") or "operator e-stop")[:200])
+    return _reply(rt)
+
+
+def _set_pose(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+    _check_args("set-pose", args, {"x_m": _NUMBER, "y_m": _NUMBER, "yaw_rad": _NUMBER})
+    missing = [k for k in ("x_m", "y_m", "yaw_rad") if k not in args]
+    if missing:
+        raise CommandError(ErrorCode.BAD_REQUEST, f"set-pose: missing {', '.join(missing)}")
+    if rt.mission.state not in AT_REST:
+        raise CommandError(ErrorCode.INVALID_STATE,
+                           f"set-pose: only while nothing moves, not in {rt.mission.state.value}")
+    if rt.estimator is None:
+        raise CommandError(ErrorCode.INVALID_STATE, "set-pose: the estimator has not started")
+    m = rt.cfg.mission
+    x, y = float(args["x_m"]), float(args["y_m"])
+    if not (-m.bed_margin_m <= x <= m.bed_length_m + m.bed_margin_m
+            and -m.bed_margin_m <= y <= m.bed_width_m + m.bed_margin_m):
+        raise CommandError(ErrorCode.BAD_REQUEST,
+                           f"set-pose: ({x:g}, {y:g}) m is outside the {m.bed_length_m:g} x "
+                           f"{m.bed_width_m:g} m bed")
+    rt.estimator.set_pose(_now(), x, y, float(args["yaw_rad"]))
+    return _reply(rt)
+
+
+HANDLERS: dict[str, Callable[[Runtime, dict[str, Any]], dict[str, Any]]] = {
+    "status": _status, "plan": _plan, "start": _start, "pause": _pause, "resume": _resume,
+    "stop": _stop, "estop": _estop, "set-pose": _set_pose,
+}
+
+
+def dispatch(rt: Runtime, verb: str, args: Any) -> dict[str, Any]:
+    handler = HANDLERS.get(verb)
+    if handler is None:
+        raise CommandError(ErrorCode.NOT_FOUND,
+                           f"unknown command {verb!r:.40} (known: {', '.join(VERBS)})")
+    if args is None:
+        args = {}
+    if not isinstance(args, dict):
+        raise CommandError(ErrorCode.BAD_REQUEST, f"{verb}: arguments must be an object")
+    return handler(rt, args)

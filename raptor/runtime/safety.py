@@ -1,0 +1,107 @@
+"""Safety monitors of the control loop: pure, clocked by the tick's nominal time.
+
+Each turns a stream of observations into a reason to stop (a one-line string) or ``None``:
+
+* :class:`BatteryMonitor` — main battery below the cut-off for longer than the delay (a short
+  sag under acceleration is not a flat battery; a flat one must not be driven further).
+* :class:`OverrunMonitor` — the loop started each tick more than one period late for longer
+  than ``max_overrun_s``: the control loop has lost its rate, so the robot is not controlled.
+* :class:`LoopTiming` — period, jitter and overrun statistics for telemetry and the benchmark
+  (a bounded window of recent jitters for percentiles).
+* :func:`status_fault` — the reason a RoboClaw status word means "stop".
+
+The runtime decides what each reason does (fault the mission, cut the motors).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import deque
+from typing import Any
+
+
+class BatteryMonitor:
+    def __init__(self, cutoff_v: float, delay_s: float) -> None:
+        self.cutoff_v, self.delay_s = cutoff_v, delay_s
+        self._low_since: float | None = None
+
+    def update(self, t_s: float, battery_v: float) -> str | None:
+        if battery_v >= self.cutoff_v:
+            self._low_since = None
+            return None
+        if self._low_since is None:
+            self._low_since = t_s
+        if t_s - self._low_since >= self.delay_s:
+            return (f"main battery {battery_v:.2f} V below the cut-off {self.cutoff_v:.2f} V "
+                    f"for {t_s - self._low_since:.1f} s")
+        return None
+
+
+class OverrunMonitor:
+    def __init__(self, period_s: float, max_overrun_s: float) -> None:
+        self.period_s, self.max_overrun_s = period_s, max_overrun_s
+        self._late_since: float | None = None
+
+    def update(self, t_nominal_s: float, late_s: float) -> str | None:
+        if late_s <= self.period_s:
+            self._late_since = None
+            return None
+        if self._late_since is None:
+            self._late_since = t_nominal_s
+        if t_nominal_s - self._late_since >= self.max_overrun_s:
+            return (f"control loop more than one period ({self.period_s * 1e3:.0f} ms) late for "
+                    f"{t_nominal_s - self._late_since:.2f} s")
+        return None
+
+
+def _percentile(sorted_values: list[float], q: float) -> float:
+    if not sorted_values:
+        return 0.0
+    i = min(len(sorted_values) - 1, max(0, round(q * (len(sorted_values) - 1))))
+    return sorted_values[i]
+
+
+class LoopTiming:
+    """Jitter = how late a tick started after its nominal time; an overrun = a tick missed
+    entirely (started more than one period late)."""
+
+    def __init__(self, period_s: float, window: int = 3000) -> None:
+        self.period_s = period_s
+        self.ticks = 0
+        self.overruns = 0
+        self.max_jitter_s = 0.0
+        self._jitter: deque[float] = deque(maxlen=window)
+        self._wake: deque[float] = deque(maxlen=window)
+
+    def record(self, late_s: float, missed_ticks: int, wake_s: float) -> None:
+        self.ticks += 1
+        self.overruns += missed_ticks
+        self._jitter.append(late_s)
+        self._wake.append(wake_s)
+        self.max_jitter_s = max(self.max_jitter_s, late_s)
+
+    def jitters(self) -> list[float]:
+        return list(self._jitter)
+
+    def as_dict(self) -> dict[str, Any]:
+        jit = sorted(self._jitter)
+        wakes = list(self._wake)
+        periods = sorted(b - a for a, b in itertools.pairwise(wakes))
+        return {
+            "rate_hz": 1.0 / self.period_s,
+            "ticks": self.ticks,
+            "overruns": self.overruns,
+            "period_p50_s": _percentile(periods, 0.5),
+            "jitter_p50_s": _percentile(jit, 0.5),
+            "jitter_p99_s": _percentile(jit, 0.99),
+            "jitter_max_s": self.max_jitter_s,
+        }
+
+
+def status_fault(name: str, status: Any) -> str | None:
+    """A stop reason for a RoboClaw status word with an error or E-stop bit, else ``None``."""
+    if status.estop:
+        return f"{name}: E-stop input active (status 0x{status.raw:08x})"
+    if status.fault:
+        return f"{name}: controller fault {status.flags!r} (status 0x{status.raw:08x})"
+    return None
