@@ -449,8 +449,13 @@ def _field_value(t: _Table, name: str, hint: Any) -> Any:
         return t.number(name)
     if hint is str:
         return t.string(name, nonempty=False)
-    if isinstance(hint, type) and issubclass(hint, enum.StrEnum):
-        return t.choice(name, hint)
+    if isinstance(hint, type) and issubclass(hint, enum.Enum):
+        value = t._raw(name, _MISSING)
+        allowed = [e.value for e in hint]
+        if value not in allowed:
+            raise t.error(name, f"must be one of {', '.join(map(repr, allowed))}, "
+                                f"got {value!r}")
+        return hint(value)
     if origin is tuple:
         value = t._raw(name, _MISSING)
         if (not isinstance(value, list)
@@ -485,6 +490,33 @@ def build_dataclass(t: _Table, cls: type, overrides: dict[str, Any] | None = Non
         raise ConfigError(t.path, t.where, str(exc)) from exc
 
 
+#: EkfConfig fields that follow from [geometry] (one source of truth for the wheels)
+_DERIVED_FROM_GEOMETRY = {"metres_per_count": "wheel_diameter_m and encoder_counts_per_rev",
+                          "track_width_m": "track_m"}
+
+
+def _estimator(t: _Table, cls: type, geometry: GeometryConfig) -> Any:
+    """The estimator's config: its own keys from ``[estimator]`` (through its
+    ``from_mapping`` when it has one), its wheel geometry from ``[geometry]``."""
+    for name, source in _DERIVED_FROM_GEOMETRY.items():
+        if name in t.doc:
+            raise t.error(name, f"follows from geometry.{source}; set it there")
+    if hasattr(cls, "from_mapping"):
+        cfg = cls.from_mapping(t.doc, t.path, prefix=t.where)
+        t.used.update(t.doc)
+    else:
+        cfg = build_dataclass(t, cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    derived = {"metres_per_count": 1.0 / geometry.counts_per_m, "track_width_m": geometry.track_m}
+    try:
+        return dataclasses.replace(cfg, **{k: v for k, v in derived.items() if k in names})
+    except ConfigError as exc:
+        raise ConfigError(t.path, f"geometry (as estimator.{exc.key})",
+                          str(exc).split(": ", 2)[-1]) from None
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(t.path, "geometry", str(exc)) from exc
+
+
 def _check_device(path: str, key: str, device_path: str) -> None:
     try:
         st = os.stat(device_path)
@@ -506,16 +538,17 @@ def parse_config(doc: dict[str, Any], path: str = "<config>",
                                   f"got {robot_name!r}")
     robot.finish()
     limits = _limits(root.table("limits"))
+    geometry = _geometry(root.table("geometry"))
     cfg_estimator = root.table("estimator", required=False) or _Table(path, "estimator", {})
     cfg = Config(
         path=path,
         robot_name=robot_name,
         devices=_devices(root.table("devices")),
-        geometry=_geometry(root.table("geometry")),
+        geometry=geometry,
         limits=limits,
         control=_control(root.table("control"), limits),
         mission=_mission(root.table("mission")),
-        estimator=build_dataclass(cfg_estimator, ekf_config_class or _ekf_config_class()),
+        estimator=_estimator(cfg_estimator, ekf_config_class or _ekf_config_class(), geometry),
         link=_link(root.table("link", required=False), robot_name),
         capture=_capture(root.table("capture", required=False) or _Table(path, "capture", {})),
     )

@@ -51,7 +51,7 @@ def test_resume_after_restart_from_the_last_completed_row(tmp_path):
     plan = two_row_plan()
     j = Journal(tmp_path / "journal.json", fsync=False)
     m = MissionMachine(CFG.control, CFG.limits)
-    pose = KinematicPose(0.3, 0.25, 0.0)
+    pose = KinematicPose(0.3, 0.3, 0.0)
     t = 0.0
     m.step(t, pose)
     m.start(plan, t)

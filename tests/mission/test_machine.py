@@ -12,7 +12,7 @@ DT = 0.02
 class Run:
     def __init__(self, pose: KinematicPose | None = None, **kw) -> None:
         self.m = MissionMachine(CFG.control, CFG.limits, **kw)
-        self.pose = pose or KinematicPose(0.3, 0.25, 0.0)
+        self.pose = pose or KinematicPose(0.3, 0.3, 0.0)
         self.t = 0.0
         self.m.step(self.t, self.pose)
 
@@ -39,7 +39,7 @@ def test_runs_the_two_row_plan_to_done():
     assert r.states() == ["row", "turning", "transition", "turning", "row", "done"]
     assert r.m.rows_completed == [0, 1]
     assert r.m.progress().resume_index == 5
-    assert (r.pose.x_m, r.pose.y_m) == pytest.approx((0.3, 0.75), abs=0.03)
+    assert (r.pose.x_m, r.pose.y_m) == pytest.approx((0.3, 0.7), abs=0.03)
     assert all(tr.reason for tr in r.m.transitions)
 
 
@@ -160,17 +160,17 @@ def test_a_jump_of_the_estimate_is_not_coverage():
 
 
 def test_resume_index_aligns_to_the_motion_start_first():
-    r = Run(KinematicPose(1.0, 0.75, 0.0))  # mid row 1, facing the wrong way
+    r = Run(KinematicPose(1.0, 0.7, 0.0))  # mid row 1, facing the wrong way
     r.m.start(two_row_plan(), r.t, resume_index=3, rows_completed=(0,))
     assert r.m.state is State.ALIGNING
     r.until(lambda: r.m.state is State.TURNING)
-    assert (r.pose.x_m, r.pose.y_m) == pytest.approx((1.7, 0.75), abs=0.06)
+    assert (r.pose.x_m, r.pose.y_m) == pytest.approx((1.7, 0.7), abs=0.06)
     r.until(lambda: r.m.state is State.DONE)
     assert r.m.rows_completed == [0, 1]
 
 
 def test_start_away_from_the_first_line_aligns():
-    r = Run(KinematicPose(0.3, 0.25, math.pi / 2))
+    r = Run(KinematicPose(0.3, 0.3, math.pi / 2))
     r.m.start(two_row_plan(), r.t)
     assert r.m.state is State.ALIGNING
     r.until(lambda: r.m.state is State.ROW)

@@ -27,7 +27,7 @@ def example_config():
 
 def two_row_plan(length_m: float = 2.0, width_m: float = 1.0) -> Plan:
     """The 2 × 1 m, 2-row zig-zag of the end-to-end tests."""
-    x0, x1, y0, y1 = 0.3, length_m - 0.3, 0.25, width_m - 0.25
+    x0, x1, y0, y1 = 0.3, length_m - 0.3, 0.3, width_m - 0.3
     return plan_from_json({
         "schema": "raptor.plan/1",
         "bed": {"length_m": length_m, "width_m": width_m},

@@ -1,0 +1,130 @@
+"""End-to-end harness: the real runtime against the simulated world over real ptys.
+
+:class:`raptor.sim.world.SimWorld` serves two simulated RoboClaws and a hedgehog on ptys (their
+real byte protocols) with a physical plant between them; the runtime opens the ptys by their
+stable symlinks exactly as it opens /dev/raptor/* on the robot. Both run in one event loop on a
+scaled clock (``SPEED`` times real time), so a 25 s mission takes a few seconds.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import copy
+import tomllib
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any
+
+from raptor.config import Config, parse_config
+from raptor.plan import Plan
+from raptor.runtime.app import Runtime
+from raptor.runtime.notify import Notifier
+from raptor.sim.world import SimWorld, WorldConfig
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "systemd" / "raptor.toml"
+SPEED = 3.0
+BED = (2.0, 1.0)
+START = (0.3, 0.3, 0.0)
+
+
+def config_doc(tmp_path: Path, device_dir: Path) -> dict[str, Any]:
+    """The example config pointed at the simulated devices and a temporary state dir."""
+    doc = tomllib.loads(EXAMPLE.read_text())
+    dev = doc["devices"]
+    dev["roboclaw_front"]["path"] = str(device_dir / "roboclaw-front")
+    dev["roboclaw_back"]["path"] = str(device_dir / "roboclaw-back")
+    dev["hedgehog"]["path"] = str(device_dir / "hedgehog")
+    doc["geometry"]["track_m"] = 0.30
+    doc["estimator"]["track_slip_factor"] = 1.25  # the plant's skid-steer turn slip
+    doc["mission"].update(bed_length_m=BED[0], bed_width_m=BED[1],
+                          state_dir=str(tmp_path / "state"), initial_yaw_rad=START[2])
+    doc["link"]["enabled"] = False
+    doc["capture"]["enabled"] = False
+    return doc
+
+
+def make_config(tmp_path: Path, device_dir: Path,
+                overrides: dict[str, dict[str, Any]] | None = None) -> Config:
+    doc = config_doc(tmp_path, device_dir)
+    for section, values in (overrides or {}).items():
+        target = doc
+        for part in section.split("."):
+            target = target[part]
+        target.update(copy.deepcopy(values))
+    return parse_config(doc, "e2e.toml")
+
+
+def world_config(**kw: Any) -> WorldConfig:
+    return WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1], start=START, **kw)
+
+
+def _bounded_accel(source: Callable[[float], Any]) -> Callable[[float], Any]:
+    """Work around the world's acceleration estimate, which divides by the physics loop's
+    remainder step (can be ~1 µs) and then overflows the fused-IMU frame's int16 mm/s²."""
+    import dataclasses
+
+    def bounded(t_s: float) -> Any:
+        p = source(t_s)
+        return dataclasses.replace(p, ax_m_s2=max(-20.0, min(20.0, p.ax_m_s2)),
+                                   ay_m_s2=max(-20.0, min(20.0, p.ay_m_s2)))
+
+    return bounded
+
+
+async def wait_until(cond: Callable[[], bool], timeout_s: float, what: str = "") -> None:
+    """Poll ``cond`` on loop time (scaled) until true; AssertionError after ``timeout_s``."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while not cond():
+        if loop.time() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s (loop time) waiting for {what}")
+        await asyncio.sleep(0.02)
+
+
+class Scenario:
+    """A world and a runtime; ``await run(script)`` serves both while ``script`` runs, then
+    shuts the runtime down (SIGTERM's path) and returns (exit code, script result)."""
+
+    def __init__(self, tmp_path: Path, *, plan: Plan | None = None, start: bool = False,
+                 overrides: dict[str, dict[str, Any]] | None = None,
+                 world: WorldConfig | None = None, notifier: Notifier | None = None) -> None:
+        self.device_dir = tmp_path / "dev"
+        self.cfg = make_config(tmp_path, self.device_dir, overrides)
+        self.world = SimWorld(world or world_config(), self.device_dir)
+        self.world.hedgehog.pose_source = _bounded_accel(self.world.beacon_truth)
+        self.runtime = Runtime(self.cfg, plan=plan, start=start, notifier=notifier or
+                               Notifier({}), journal_fsync=False)
+        self.code: int | None = None
+
+    async def run(self, script: Callable[[Scenario], Awaitable[Any]]) -> tuple[int, Any]:
+        await self.world.open()
+        async with asyncio.TaskGroup() as tg:
+            world_task = tg.create_task(self.world.run())
+            runtime_task = tg.create_task(self.runtime.run())
+            try:
+                result = await script(self)
+            finally:
+                self.runtime.request_shutdown("end of test")
+                self.code = await runtime_task
+                await asyncio.sleep(0.3)  # the simulated motors' lag after the stop
+                self.world_motor_speeds = self.motor_speeds()
+                world_task.cancel()
+        return self.code, result
+
+    async def ready(self, timeout_s: float = 10.0) -> None:
+        await wait_until(lambda: self.runtime.ready_sent, timeout_s, "READY (first pose)")
+
+    def motor_speeds(self) -> list[float]:
+        return [m.speed_qpps for sim in (self.world.front, self.world.back) for m in sim.motors]
+
+    def commanded(self) -> list[int]:
+        return [m.commanded_qpps for sim in (self.world.front, self.world.back)
+                for m in sim.motors]
+
+    @property
+    def state(self) -> str:
+        return self.runtime.mission.state.value
+
+    async def command(self, verb: str, args: dict[str, Any] | None = None) -> dict[str, Any]:
+        return await self.runtime.handle_command(verb, args or {})
