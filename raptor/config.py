@@ -377,7 +377,7 @@ def _mission(t: _Table) -> MissionConfig:
         resume_after_restart=t.boolean("resume_after_restart", True),
         beacon_timeout_s=t.number("beacon_timeout_s", 2.0, lo=0.0, hi=600.0, lo_open=True),
         initial_yaw_rad=t.number("initial_yaw_rad", 0.0, lo=-math.pi, hi=math.pi),
-        journal_period_s=t.number("journal_period_s", 1.0, lo=0.05, hi=60.0),
+        journal_period_s=t.number("journal_period_s", 0.25, lo=0.05, hi=60.0),
     )
     t.finish()
     return cfg

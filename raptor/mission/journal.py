@@ -2,10 +2,12 @@
 
 One small JSON file (schema ``raptor.journal/1``): the plan's hash (:func:`raptor.plan.plan_hash`),
 the motion after the last completed row (``resume_index``: where a restarted mission continues),
-the rows completed, and — for people and telemetry — the current motion, row and distance driven
-along it. Writes go to a temporary file in the same directory, are fsynced, and replace the
-journal with ``os.replace`` (then the directory is fsynced), so after ``kill -9`` or a power cut
-the journal is the old one or the new one, never a torn mix.
+the rows completed, the pose estimate when it was written (a restarted runtime takes its heading
+from it — a beacon fix gives no heading — when the first fix finds the robot where it was), and —
+for people and telemetry — the current motion, row and distance driven along it. Writes go to a
+temporary file in the same directory, are fsynced, and replace the journal with ``os.replace``
+(then the directory is fsynced), so after ``kill -9`` or a power cut the journal is the old one
+or the new one, never a torn mix.
 
 :meth:`Journal.load` returns nothing for another plan (the journal is discarded: a plan that
 changed must start from its beginning) and reports a corrupt journal instead of trusting it.
@@ -36,6 +38,7 @@ class JournalEntry:
     row: int | None
     distance_along_row_m: float
     t_s: float
+    pose: tuple[float, float, float] | None = None  # (x_m, y_m, yaw_rad) when written
 
     @property
     def complete(self) -> bool:
@@ -45,18 +48,25 @@ class JournalEntry:
         return {"schema": SCHEMA, "plan_id": self.plan_id, "state": self.state,
                 "resume_index": self.resume_index, "rows_completed": list(self.rows_completed),
                 "motion_index": self.motion_index, "row": self.row,
-                "distance_along_row_m": self.distance_along_row_m, "t_s": self.t_s}
+                "distance_along_row_m": self.distance_along_row_m, "t_s": self.t_s,
+                "pose": None if self.pose is None else list(self.pose)}
 
     @classmethod
-    def from_progress(cls, progress: Progress, t_s: float) -> JournalEntry:
+    def from_progress(cls, progress: Progress, t_s: float,
+                      pose: tuple[float, float, float] | None = None) -> JournalEntry:
         assert progress.plan_id is not None
         return cls(progress.plan_id, progress.state.value, progress.resume_index,
                    progress.rows_completed, progress.motion_index, progress.row,
-                   progress.distance_along_row_m, t_s)
+                   progress.distance_along_row_m, t_s, pose)
 
 
 class JournalCorrupt(ValueError):
     """The journal file exists but cannot be trusted."""
+
+
+def _pose(value: Any) -> tuple[float, float, float]:
+    x, y, yaw = (float(v) for v in value)
+    return x, y, yaw
 
 
 def _parse(doc: Any) -> JournalEntry:
@@ -69,7 +79,8 @@ def _parse(doc: Any) -> JournalEntry:
             rows_completed=tuple(int(r) for r in doc["rows_completed"]),
             motion_index=int(doc["motion_index"]),
             row=None if doc["row"] is None else int(doc["row"]),
-            distance_along_row_m=float(doc["distance_along_row_m"]), t_s=float(doc["t_s"]))
+            distance_along_row_m=float(doc["distance_along_row_m"]), t_s=float(doc["t_s"]),
+            pose=None if doc.get("pose") is None else _pose(doc["pose"]))
     except (KeyError, TypeError, ValueError) as exc:
         raise JournalCorrupt(f"bad field: {exc}") from exc
     if entry.resume_index < 0:

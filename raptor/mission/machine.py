@@ -39,6 +39,7 @@ from raptor.mission.controller import (
     ARRIVE_M,
     STILL,
     Command,
+    LineError,
     follow_line,
     heading_error,
     line_error,
@@ -213,6 +214,9 @@ class MissionMachine:
         self._pose = pose
         if self.state in ACTIVE and self.holds:
             self._pause(t_s, next(iter(self.holds.values())))
+        if (self.state in (State.PAUSED, State.STOPPING) and self._last_along_m is not None
+                and isinstance(motion := self._motion(), Straight)):
+            self._track(motion, pose, dt)  # still rolling along the row while coming to rest
         if self.state is State.ALIGNING:
             return self._step_aligning(t_s, pose)
         if self.state in (State.ROW, State.TRANSITION):
@@ -282,7 +286,7 @@ class MissionMachine:
             return
         if not keep_progress:
             self._driven_m = 0.0
-        self._last_along_m = None
+            self._last_along_m = None
         pose = self._pose
         if isinstance(motion, Straight):
             along = 0.0
@@ -298,6 +302,7 @@ class MissionMachine:
         if pose is not None and self._on_target(pose):
             self._go(t_s, self._motion_state(motion), reason)
         else:
+            self._last_along_m = None  # what aligning drives is not coverage
             self._phase = _Phase.FACE_POINT
             self._go(t_s, State.ALIGNING, reason)
 
@@ -343,18 +348,23 @@ class MissionMachine:
     def _step_straight(self, t_s: float, pose: Pose, dt: float) -> Command:
         motion = self._motion()
         assert isinstance(motion, Straight)
-        err = line_error(motion.from_m, motion.to_m, pose.x_m, pose.y_m, pose.yaw_rad)
-        along = min(max(err.along_m, 0.0), err.length_m)
-        if self._last_along_m is not None:
-            cap = self.limits.max_speed_m_s * 1.5 * dt + 1e-3
-            self._driven_m += min(max(along - self._last_along_m, 0.0), cap)
-        self._last_along_m = along
+        err = self._track(motion, pose, dt)
         if err.remaining_m <= ARRIVE_M:
             self._next_motion(t_s, "segment complete")
             return STILL
         speed = (self.control.row_speed_m_s if motion.row is not None
                  else self.control.transition_speed_m_s)
         return follow_line(err, speed, self.control, self.limits)
+
+    def _track(self, motion: Straight, pose: Pose, dt: float) -> LineError:
+        """Grow the driven distance along ``motion`` by this tick's progress (capped)."""
+        err = line_error(motion.from_m, motion.to_m, pose.x_m, pose.y_m, pose.yaw_rad)
+        along = min(max(err.along_m, 0.0), err.length_m)
+        if self._last_along_m is not None:
+            cap = self.limits.max_speed_m_s * 1.5 * dt + 1e-3
+            self._driven_m += min(max(along - self._last_along_m, 0.0), cap)
+        self._last_along_m = along
+        return err
 
     def _next_motion(self, t_s: float, reason: str) -> None:
         motion = self._motion()

@@ -46,6 +46,8 @@ log = logging.getLogger("raptor.runtime")
 #: a device task that has not gone round its loop for this long (loop seconds) is wedged
 DEVICE_STALL_S = 2.0
 SHUTDOWN_STOP_TIMEOUT_S = 0.5
+#: a first beacon fix this close to the journal's last pose means "the robot did not move"
+RESTART_POSE_TOLERANCE_M = 0.15
 
 
 class _Shutdown(Exception):
@@ -133,7 +135,6 @@ class Runtime:
     def _build_devices(self) -> None:
         from drivers.marvelmind import MarvelmindReader
         from drivers.roboclaw import RoboclawClient
-
         from raptor.estimation import DeviceClockAligner
 
         for rc in self.cfg.devices.roboclaws:
@@ -205,19 +206,46 @@ class Runtime:
         self.shutting_down = True
         log.info("%s: stopping the motors", self.exit_reason)
         self.notifier.stopping(f"stopping: {self.exit_reason}")
+        before = [dev.cycles for dev in self.roboclaws]
         for dev in self.roboclaws:
             dev.cut()
+        self._journal_final()
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + SHUTDOWN_STOP_TIMEOUT_S
+        # let each device task send its stop itself rather than cancel it mid-transaction
+        while loop.time() < deadline and any(
+                dev.ready and dev.cycles <= n for dev, n in zip(self.roboclaws, before,
+                                                                strict=True)):
+            await asyncio.sleep(0.005)
         raise _Shutdown(self.exit_reason)
 
+    def _journal_final(self) -> None:
+        """The last progress and pose, so a restart resumes from exactly here."""
+        p = self.mission.progress()
+        if p.plan_id is not None:
+            e = self.estimate
+            pose = None if e is None else (e.x_m, e.y_m, e.yaw_rad)
+            self.journal.write(JournalEntry.from_progress(p, self._now, pose))
+
     async def _stop_motors(self) -> None:
-        """Zero speed on every controller directly (their tasks are gone by now)."""
+        """Zero speed on every controller directly (their tasks are gone by now); a port that
+        looks lost is reopened once for it."""
+        from drivers.roboclaw import RoboclawPortLost
+
         for dev in self.roboclaws:
-            try:
-                async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
-                    if dev.client.is_open:
+            for attempt in range(2):
+                try:
+                    async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
+                        if attempt:
+                            await dev.client.reconnect()
                         await dev.client.stop()
-            except Exception as exc:
-                log.warning("%s: could not send stop at shutdown: %r", dev.name, exc)
+                    break
+                except RoboclawPortLost as exc:
+                    if attempt:
+                        log.warning("%s: could not send stop at shutdown: %r", dev.name, exc)
+                except Exception as exc:
+                    log.warning("%s: could not send stop at shutdown: %r", dev.name, exc)
+                    break
             try:
                 await dev.client.close()
             except Exception as exc:
@@ -257,10 +285,10 @@ class Runtime:
             missed = math.floor(late / period) if late > period else 0
             t_nom = t_next + missed * period
             self.timing.record(now - t_nom, missed, now)
-            self._tick(t_nom, late, period * (missed + 1))
+            self._tick(t_nom, late, period * (missed + 1), now)
             t_next = t_nom + period
 
-    def _tick(self, t: float, late_s: float, dt_s: float) -> None:
+    def _tick(self, t: float, late_s: float, dt_s: float, wake_s: float) -> None:
         self._now = t
         self._tick_no += 1
         self._feed(t)
@@ -268,7 +296,7 @@ class Runtime:
             self._maybe_first_pose(t)
         est = self.estimate = self.estimator.estimate(t) if self.estimator else None
         self._update_holds(t, est)
-        self._update_faults(t, late_s)
+        self._update_faults(t, late_s, wake_s)
         cmd = self.mission.step(t, est) if est is not None else STILL
         silent = [d for d in self.roboclaws if not self._answering(d, t)]
         cut = self.mission.motors_cut or self.shutting_down or bool(silent)
@@ -328,7 +356,9 @@ class Runtime:
             return
         from raptor.estimation import PoseEstimator
 
-        yaw = self.cfg.mission.initial_yaw_rad
+        yaw = self._restart_yaw(fix.values)
+        if yaw is None:
+            yaw = self.cfg.mission.initial_yaw_rad
         lx, ly = self.cfg.estimator.beacon_lever_arm_m
         x = fix.values[0] - (math.cos(yaw) * lx - math.sin(yaw) * ly)
         y = fix.values[1] - (math.sin(yaw) * lx + math.cos(yaw) * ly)
@@ -337,6 +367,20 @@ class Runtime:
         self.ready_sent = True
         self.notifier.ready(self._status_text())
         self._auto_start(t)
+
+    def _restart_yaw(self, fix_xy: tuple[float, ...]) -> float | None:
+        """The journal's heading when the robot is still where the journal saw it (a restart
+        of the process, not a robot carried elsewhere)."""
+        try:
+            entry = self.journal.read()
+        except ValueError:
+            return None
+        if entry is None or entry.pose is None or entry.complete:
+            return None
+        if math.dist(entry.pose[:2], fix_xy[:2]) > RESTART_POSE_TOLERANCE_M:
+            return None
+        log.info("heading %.3f rad from the journal (robot where it was left)", entry.pose[2])
+        return entry.pose[2]
 
     def _auto_start(self, t: float) -> None:
         if self.plan is None:
@@ -370,9 +414,9 @@ class Runtime:
                 f"{dev.name} not answering ({dev.last_error or 'not connected'})"
             m.set_hold(f"device:{dev.name}", reason, t)
 
-    def _update_faults(self, t: float, late_s: float) -> None:
+    def _update_faults(self, t: float, late_s: float, wake_s: float) -> None:
         reasons = []
-        if (r := self.overrun.update(t, late_s)) is not None:
+        if (r := self.overrun.update(wake_s, late_s)) is not None:
             reasons.append(r)
         for dev in self.roboclaws:
             if dev.status is not None and (r := status_fault(dev.name, dev.status)):
@@ -419,7 +463,9 @@ class Runtime:
         if key != self._journal_key or (
                 moving and t - self._journal_t >= self.cfg.mission.journal_period_s):
             self._journal_key, self._journal_t = key, t
-            self._journal_pending = JournalEntry.from_progress(p, t)
+            e = self.estimate
+            pose = None if e is None else (e.x_m, e.y_m, e.yaw_rad)
+            self._journal_pending = JournalEntry.from_progress(p, t, pose)
             self._journal_wake.set()
 
     def _due(self, name: str, t: float, rate_hz: float) -> bool:

@@ -38,19 +38,23 @@ class BatteryMonitor:
 
 
 class OverrunMonitor:
+    """Stop when one stall, or a run of late ticks, keeps the loop off its schedule for
+    ``max_overrun_s``. ``late_s`` is how late the tick started after its scheduled time."""
+
     def __init__(self, period_s: float, max_overrun_s: float) -> None:
         self.period_s, self.max_overrun_s = period_s, max_overrun_s
         self._late_since: float | None = None
 
-    def update(self, t_nominal_s: float, late_s: float) -> str | None:
+    def update(self, t_s: float, late_s: float) -> str | None:
         if late_s <= self.period_s:
             self._late_since = None
             return None
         if self._late_since is None:
-            self._late_since = t_nominal_s
-        if t_nominal_s - self._late_since >= self.max_overrun_s:
-            return (f"control loop more than one period ({self.period_s * 1e3:.0f} ms) late for "
-                    f"{t_nominal_s - self._late_since:.2f} s")
+            self._late_since = t_s - late_s
+        behind_s = t_s - self._late_since
+        if behind_s >= self.max_overrun_s:
+            return (f"control loop off its {self.period_s * 1e3:.0f} ms schedule for "
+                    f"{behind_s:.2f} s")
         return None
 
 

@@ -175,3 +175,19 @@ def test_start_away_from_the_first_line_aligns():
     assert r.m.state is State.ALIGNING
     r.until(lambda: r.m.state is State.ROW)
     assert abs(r.pose.yaw_rad) < CFG.control.heading_tolerance_rad * 1.5
+
+
+def test_rolling_to_a_stop_after_a_pause_still_counts_along_the_row():
+    r = Run()
+    r.m.start(two_row_plan(), r.t)
+    r.until(lambda: r.pose.x_m > 0.8)
+    r.m.pause(r.t)
+    before = r.m.progress().distance_along_row_m
+    for _ in range(10):  # the motors' ramp: the robot rolls on 4 cm
+        r.t += DT
+        r.pose.x_m += 0.004
+        r.m.step(r.t, r.pose)
+    assert r.m.progress().distance_along_row_m == pytest.approx(before + 0.04, abs=0.005)
+    r.m.resume(r.t)
+    r.until(lambda: r.m.state is State.DONE)
+    assert r.m.rows_completed == [0, 1]

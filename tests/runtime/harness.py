@@ -101,12 +101,12 @@ class Scenario:
         await self.world.open()
         async with asyncio.TaskGroup() as tg:
             world_task = tg.create_task(self.world.run())
-            runtime_task = tg.create_task(self.runtime.run())
+            self.runtime_task = tg.create_task(self.runtime.run())
             try:
                 result = await script(self)
             finally:
                 self.runtime.request_shutdown("end of test")
-                self.code = await runtime_task
+                self.code = await self.runtime_task
                 await asyncio.sleep(0.3)  # the simulated motors' lag after the stop
                 self.world_motor_speeds = self.motor_speeds()
                 world_task.cancel()
