@@ -27,6 +27,7 @@ import logging
 import math
 import os
 import signal
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -62,12 +63,21 @@ class Runtime:
     a capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj, t_s)``.
     ``link``: a :class:`raptor.runtime.api.RobotLink`, or ``None`` to build one from the
     config (none when ``[link] enabled = false``).
+
+    For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
+    (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
+    ``tick_times`` are the nominal tick times to run (the recorded ``/tick`` ``nominal_s``);
+    the runtime shuts down after the last one.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
                  plan: Plan | None = None, start: bool = False, recorder: Any = None,
-                 link: Any = None, journal_fsync: bool = True) -> None:
+                 link: Any = None, journal_fsync: bool = True,
+                 transport_factory: Callable[[str, str, int], Any] | None = None,
+                 tick_times: Sequence[float] | None = None) -> None:
         self.cfg = config
+        self.transport_factory = transport_factory
+        self.tick_times = tick_times
         self.notifier = notifier or Notifier()
         self.recorder = recorder
         self.link = link
@@ -127,7 +137,10 @@ class Runtime:
     def _transport(self, path: str, baudrate: int, name: str) -> Any:
         from drivers.transport import TappedTransport, open_transport
 
-        transport = open_transport(path, baudrate, name=name)
+        if self.transport_factory is not None:
+            transport = self.transport_factory(name, path, baudrate)
+        else:
+            transport = open_transport(path, baudrate, name=name)
         if self.recorder is not None:
             transport = TappedTransport(transport, self.recorder, port=name)
         return transport
@@ -165,6 +178,8 @@ class Runtime:
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
+        if self.recorder is not None:
+            self.recorder.start()
         self._build_devices()
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -193,6 +208,8 @@ class Runtime:
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
             self.notifier.close()
+            if self.recorder is not None:
+                self.recorder.close()
         log.info("exit %d (%s)", code, self.exit_reason)
         return code
 
@@ -273,6 +290,9 @@ class Runtime:
     # ---- the control loop -----------------------------------------------------------------
 
     async def _control_loop(self) -> None:
+        if self.tick_times is not None:
+            await self._replay_ticks(self.tick_times)
+            return
         loop = asyncio.get_running_loop()
         period = self.period_s
         t_next = loop.time()
@@ -287,6 +307,21 @@ class Runtime:
             self.timing.record(now - t_nom, missed, now)
             self._tick(t_nom, late, period * (missed + 1), now)
             t_next = t_nom + period
+
+    async def _replay_ticks(self, times: Sequence[float]) -> None:
+        loop = asyncio.get_running_loop()
+        last: float | None = None
+        for t_nom in times:
+            now = loop.time()
+            if now < t_nom:
+                await asyncio.sleep(t_nom - now)
+                now = loop.time()
+            dt = self.period_s if last is None else t_nom - last
+            missed = max(0, round(dt / self.period_s) - 1)
+            self.timing.record(now - t_nom, missed, now)
+            self._tick(t_nom, now - t_nom, dt, now)
+            last = t_nom
+        self.request_shutdown("replay finished")
 
     def _tick(self, t: float, late_s: float, dt_s: float, wake_s: float) -> None:
         self._now = t
@@ -315,9 +350,10 @@ class Runtime:
         self._journal_progress(t)
         if self.recorder is not None:
             self.recorder.log_json("/tick", {
-                "tick": self._tick_no, "t_s": t, "late_s": late_s, "state": self.mission.state,
-                "v_m_s": out.v_m_s, "omega_rad_s": out.omega_rad_s, "cut": cut,
-                "pose": None if est is None else [est.x_m, est.y_m, est.yaw_rad]}, t)
+                "n": self._tick_no, "nominal_s": t, "start_s": wake_s,
+                "end_s": asyncio.get_running_loop().time(), "overrun": late_s > self.period_s,
+                "state": self.mission.state.value, "v_m_s": out.v_m_s,
+                "omega_rad_s": out.omega_rad_s, "cut": cut}, t)
 
     def _answering(self, dev: RoboclawDevice, t: float) -> bool:
         return dev.ready and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
@@ -364,6 +400,10 @@ class Runtime:
         y = fix.values[1] - (math.sin(yaw) * lx + math.cos(yaw) * ly)
         self.estimator = PoseEstimator(self.cfg.estimator, t, (x, y, yaw))
         log.info("first pose (%.3f, %.3f, %.3f rad); ready", x, y, yaw)
+        if self.recorder is not None:
+            for dev in self.roboclaws:
+                self.recorder.set_device_info(dev.name, firmware=dev.firmware,
+                                              battery_v=dev.battery_v)
         self.ready_sent = True
         self.notifier.ready(self._status_text())
         self._auto_start(t)
@@ -446,8 +486,10 @@ class Runtime:
         self._state_dirty = True
         self.notifier.status(self._status_text())
         if self.recorder is not None:
-            self.recorder.log_json("/mission", {"previous": tr.previous, "state": tr.state,
-                                                "reason": tr.reason}, tr.t_s)
+            self.recorder.log_json("/mission/state", {
+                "state": tr.state.value, "previous": tr.previous.value, "reason": tr.reason,
+                "row": self.mission.progress().row}, tr.t_s)
+            self.recorder.request_flush()
 
     def _status_text(self) -> str:
         p = self.mission.progress()
@@ -525,7 +567,10 @@ class Runtime:
     def _publish(self, t: float, est: Any) -> None:
         link = self.cfg.link
         if est is not None and self._due("pose", t, link.pose_rate_hz):
-            self.sink.publish_pose(self.pose_dict(t))  # type: ignore[arg-type]
+            pose = self.pose_dict(t)
+            self.sink.publish_pose(pose)  # type: ignore[arg-type]
+            if self.recorder is not None:
+                self.recorder.log_json("/pose", pose, t)
         if self._state_dirty or self._due("state", t, link.state_rate_hz):
             self._state_dirty = False
             self.sink.publish_state(self.state_dict(t))

@@ -51,12 +51,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _recorder(cfg):
-    """The capture recorder when capture is enabled and installed, else ``None``."""
+    """The capture recorder when capture is enabled, else ``None``."""
     if not cfg.capture.enabled:
         return None
-    try:
-        from raptor.capture.recorder import open_recorder
-    except ModuleNotFoundError:
-        logging.getLogger("raptor.runtime").warning("capture not installed: not recording")
-        return None
-    return open_recorder(cfg)
+    import dataclasses
+    from pathlib import Path
+
+    from raptor.capture.recorder import Recorder, RecorderConfig
+
+    c = cfg.capture
+    rc = RecorderConfig(directory=Path(c.directory), prefix=cfg.robot_name,
+                        max_file_bytes=int(c.max_file_mb * 2**20), max_file_s=c.max_file_s,
+                        max_total_bytes=int(c.retention_mb * 2**20))
+    return Recorder(rc, runtime_config=dataclasses.asdict(cfg))

@@ -55,6 +55,37 @@ def make_config(tmp_path: Path, device_dir: Path,
     return parse_config(doc, "e2e.toml")
 
 
+def toml_text(doc: dict[str, Any]) -> str:
+    """Enough of a TOML writer for a config document (tables, inline tables for m1/m2)."""
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        return repr(v)
+
+    lines: list[str] = []
+
+    def table(prefix: str, t: dict[str, Any]) -> None:
+        lines.append(f"[{prefix}]")
+        subtables = {}
+        for k, v in t.items():
+            if isinstance(v, dict) and k not in ("m1", "m2"):
+                subtables[k] = v
+            else:
+                lines.append(f"{k} = {value(v)}")
+        for k, v in subtables.items():
+            table(f"{prefix}.{k}", v)
+
+    for name, t in doc.items():
+        table(name, t)
+    return "\n".join(lines) + "\n"
+
+
 def world_config(**kw: Any) -> WorldConfig:
     return WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1], start=START, **kw)
 
