@@ -229,8 +229,20 @@ async def _serve_until_signal(service: PlannerService) -> int:
     task = asyncio.current_task()
     assert task is not None
     loop.add_signal_handler(signal.SIGTERM, task.cancel)
+
+    from raptor.link.keys import planner_plan
+
+    serving = asyncio.ensure_future(service.run())
+    ready = asyncio.ensure_future(service.ready.wait())
     try:
-        await service.run()
+        await asyncio.wait({serving, ready}, return_when=asyncio.FIRST_COMPLETED)
+        if ready.done():
+            where = ", ".join(service.settings.listen + service.settings.connect)
+            print(f"raptor planner: serving {planner_plan(service.prefix)} via {where} with "
+                  f"{service.workers} workers", flush=True)
+        else:
+            ready.cancel()
+        await serving
     except LinkUnreachable as exc:
         print(f"raptor planner: {exc}", file=sys.stderr)
         return 3

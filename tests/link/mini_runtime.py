@@ -54,7 +54,7 @@ class MiniRuntime:
     async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
         self.log.append((verb, args))
         if verb == "status":
-            return {**self.state_dict(), "pose": self.pose}
+            return {**self.state_dict(), "pose": self.pose, "commands": len(self.log)}
         if verb == "plan":
             pid = self._plan(args["plan"])
             return {"state": self.state, "reason": self.reason, "plan_id": pid}

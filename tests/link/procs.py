@@ -56,6 +56,8 @@ def robot_process(robot: str, settings: dict, **spec) -> Iterator[tuple[subproce
 
 @contextlib.contextmanager
 def router_process(*extra: str) -> Iterator[tuple[subprocess.Popen, str]]:
-    with started(["-m", "raptor", "router", "--listen", "tcp/127.0.0.1:0", *extra]) as (p, line):
+    """``raptor router`` on an ephemeral port (``extra`` may give --config instead)."""
+    listen = [] if "--config" in extra else ["--listen", "tcp/127.0.0.1:0"]
+    with started(["-m", "raptor", "router", *listen, *extra]) as (p, line):
         assert line.startswith("raptor router: listening on "), line
         yield p, line.split()[-1]
