@@ -232,7 +232,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
             chosen = optimise.select(F, req.select, req.max_path_m)
         ref = hv_reference(req.length_m, req.width_m)
         meta["algorithm"] = {"name": req.algorithm, "pop": req.pop, "gens": req.gens,
-                             "seed": req.seed, "n_eval": res.n_eval,
+                             "seed": req.seed, "n_eval": res.n_eval, "wall_s": res.wall_s,
                              "hypervolume": optimise.hypervolume(F, ref),
                              "hv_reference": {"area_missed_m2": ref[0],
                                               "path_length_m": ref[1]}}
@@ -374,6 +374,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m, "index": chosen}
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
+                         "wall_s": front.wall_s,
                          "hypervolume": optimise.hypervolume(np.asarray(F), ref),
                          "hv_reference": {"area_missed_m2": ref[0], "path_length_m": ref[1]}}
     if req.evaluate:

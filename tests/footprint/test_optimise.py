@@ -71,3 +71,14 @@ def test_selection_rules():
 def test_hypervolume_against_a_hand_computed_value():
     hv = optimise.hypervolume(np.array([[1.0, 3.0], [2.0, 1.0]]), (4.0, 4.0))
     assert hv == pytest.approx(3 * 1 + 2 * 2)
+
+
+def test_true_model_same_seed_same_front_on_one_or_two_workers():
+    from raptor.footprint.service import plan_request
+
+    request = {"bed": {"length_m": 3.0, "width_m": 2.0}, "model": "true", "pop": 12,
+               "gens": 2, "seed": 9}
+    one = plan_request({**request, "workers": 1})
+    two = plan_request({**request, "workers": 2})
+    assert one["front"] == two["front"]
+    assert one["motions"] == two["motions"]
