@@ -168,3 +168,29 @@ def test_true_model_plan_is_drivable(tmp_path, capsys):
 def test_true_model_refuses_moead(capsys):
     assert main(["plan", "--model", "true", "--algorithm", "moead"]) == 2
     assert "--algorithm" in capsys.readouterr().err
+
+
+class _Tty:
+    def __init__(self, tty: bool):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_only_on_a_terminal():
+    from raptor.footprint.cli import ProgressBar
+
+    for tty in (True, False):
+        stream = _Tty(tty)
+        bar = ProgressBar(stream)
+        for f in (0.1, 0.5, 1.0):
+            bar(f)
+        bar.close()
+        assert ("100.0%" in stream.text) is tty and (stream.text == "") is not tty
