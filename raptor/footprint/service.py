@@ -337,6 +337,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     import numpy as np
 
     from raptor.footprint import optimise, true_model
+    from raptor.footprint.sweep import body_violations
 
     if req.algorithm != "nsga2":
         raise UsageError("algorithm", "the true model is optimised with nsga2 only")
@@ -344,8 +345,14 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
         raise UsageError("design", "evaluating one design is for the paper model; "
                          "use --model paper --design ... --evaluate for its true coverage")
     t0 = time.perf_counter()
+    body = _body(req)
+    turn_m = 2.0 * body.half_diagonal_m
+    if turn_m > min(req.length_m, req.width_m):
+        raise UsageError("bed", f"must be at least {turn_m:.3f} m each way for the "
+                         f"{req.robot_length_m:g} x {req.robot_width_m:g} m robot to turn in "
+                         f"place, got {req.length_m:g} x {req.width_m:g} m")
     cfg = true_model.TrueConfig(
-        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=_body(req),
+        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=body,
         mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
     workers = req.workers if req.workers_given else min(2, os.cpu_count() or 1)
     report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
@@ -354,6 +361,9 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     X, F = front.designs, front.objectives
     chosen = optimise.select(F, req.select, req.max_path_m)
     plan = front.plan(chosen)
+    bad = body_violations(plan, body)
+    if bad:
+        raise PlanError(f"plan: the selected plan would put the robot outside the bed: {bad[0]}")
     bed = req.length_m * req.width_m
     ref = hv_reference(req.length_m, req.width_m)
 
