@@ -13,7 +13,7 @@ that reproduces Table 2: the paper's objective must differ in ways its text does
 Table 2 (NSGA-II 2000, 2 × 2 / 3 × 2 / 4 × 2 m): S_row, S_transition, area missed and path of
 (a) the closed form at the paper's converged design X* = (−0.1499, −0.0999, 0.0002, 0.685),
 which reproduces the paper's digits, and (b) the design our run selects with the knee rule (the
-paper does not say how it chose its design).
+paper does not say how it chose its design); each with the true coverage of its driven zig-zag.
 """
 
 from __future__ import annotations
@@ -60,6 +60,15 @@ def table1(seeds: list[int], gens: int) -> list[dict]:
     return rows
 
 
+def _true_coverage(design, length_m: float) -> float:
+    """True coverage (1 cm raster, continuous capture) of the design's driven paper zig-zag."""
+    from raptor.footprint import true_model
+    from raptor.footprint.camera import CameraModel
+
+    plan = zigzag_paper.build_plan(tuple(design), length_m=length_m, width_m=2.0)
+    return true_model.evaluate_plan_coverage(plan, CameraModel(), tuple(design)).coverage_fraction
+
+
 def table2(seed: int, gens: int) -> list[dict]:
     rows = []
     for length_m, paper in PAPER_TABLE2.items():
@@ -77,12 +86,15 @@ def table2(seed: int, gens: int) -> list[dict]:
                                      "s_transition_m": at_star.transition_length_m,
                                      "area_m2": at_star.area_missed_m2,
                                      "path_m": at_star.path_length_m,
-                                     "n_rows": at_star.n_rows},
+                                     "n_rows": at_star.n_rows,
+                                     "true_coverage": _true_coverage(paper_model.PAPER_DESIGN,
+                                                                     length_m)},
             "ours_knee": {"design": [float(v) for v in res.X[k]],
                           "s_row_m": knee.row_length_m,
                           "s_transition_m": knee.transition_length_m,
                           "area_m2": knee.area_missed_m2, "path_m": knee.path_length_m,
-                          "n_rows": knee.n_rows},
+                          "n_rows": knee.n_rows,
+                          "true_coverage": _true_coverage(res.X[k], length_m)},
             "time_s": res.wall_s, "front_size": len(res.F),
             "hypervolume": optimise.hypervolume(res.F, ref), "hv_reference": ref,
         })
@@ -110,21 +122,27 @@ def print_tables(t1: list[dict], t2: list[dict]) -> None:
     print("Table 2 — NSGA-II 2000: the closed form at the paper's X* = (-0.1499, -0.0999, 0.0002, "
           "0.685), and at our knee-selected design")
     print(f"{'bed':<4} {'':<9} {'S_row':>7} {'S_trans':>8} {'area m2':>8} {'path m':>8} "
-          f"{'rows':>4} | {'design (x, y, α, β)':<32} | {'time s':>6} {'front':>5} {'HV':>7}")
+          f"{'rows':>4} {'true cov':>8} | {'design (x, y, α, β)':<32} | {'time s':>6} "
+          f"{'front':>5} {'HV':>7}")
     for r in t2:
         p, s, k = r["paper"], r["ours_at_paper_design"], r["ours_knee"]
         print(f"{r['bed']:<4} {'paper':<9} {p['s_row_m']:7.3f} {p['s_transition_m']:8.4f} "
-              f"{p['area_m2']:8.3f} {p['path_m']:8.3f} {4:4d} |")
+              f"{p['area_m2']:8.3f} {p['path_m']:8.3f} {4:4d} {'':>8} |")
         print(f"{'':<4} {'ours @X*':<9} {s['s_row_m']:7.4f} {s['s_transition_m']:8.4f} "
-              f"{s['area_m2']:8.4f} {s['path_m']:8.4f} {s['n_rows']:4d} |")
+              f"{s['area_m2']:8.4f} {s['path_m']:8.4f} {s['n_rows']:4d} "
+              f"{100 * s['true_coverage']:7.2f}% |")
         d = ", ".join(f"{v:.4f}" for v in k["design"])
         print(f"{'':<4} {'ours knee':<9} {k['s_row_m']:7.4f} {k['s_transition_m']:8.4f} "
-              f"{k['area_m2']:8.4f} {k['path_m']:8.4f} {k['n_rows']:4d} | {d:<32} | "
+              f"{k['area_m2']:8.4f} {k['path_m']:8.4f} {k['n_rows']:4d} "
+              f"{100 * k['true_coverage']:7.2f}% | {d:<32} | "
               f"{r['time_s']:6.3f} {r['front_size']:5d} {r['hypervolume']:7.3f}")
     print("  HV reference point per bed: (0.25·L·B m2, 2.5·L·B m). The paper's printed paths "
           "are truncated\n  (15.0893 -> 15.08). The paper does not say how it picked its design "
           "from the front; our knee\n  rule picks a design on the same four-row plateau with "
-          "less closed-form area and a slightly\n  longer path.")
+          "less closed-form area and a slightly\n  longer path. 'true cov': what the camera "
+          "really sees along the driven zig-zag (1 cm raster,\n  continuous capture) — the "
+          "closed form's ~0.19 m2 missed is far from the truth; `raptor plan\n  --model true "
+          "--select max-coverage --max-path 15.09` optimises the real thing.")
 
 
 def main(argv: list[str] | None = None) -> int:
