@@ -21,8 +21,8 @@ Design vector (:data:`VARIABLES`, bounds from :func:`bounds`):
                           (the view sweeps the start wall); > 0 turned towards the bed's inside,
                           < 0 towards the outer wall
 12    end_scan_rad        the last row ends with a turn this far (same sign rule)
-13    first_dir           row 0 drives +X (< 0.5) or −X (≥ 0.5)
-14    first_side          row 0 lies at the wall Y = 0 (< 0.5) or Y = B (≥ 0.5)
+13    first_dir           row 0 drives +X (< 0.5) or −X (≥ 0.5); it lies at the wall Y = 0 (a
+                          plan starting at Y = B is the 180° rotation of one of these two)
 ====  ==================  ==========================================================================
 
 How a plan is built from it (:func:`build_plan`):
@@ -54,6 +54,7 @@ Public API: :func:`evaluate_plan_coverage` (any Plan, e.g. the paper's), :func:`
 
 from __future__ import annotations
 
+import itertools
 import math
 import multiprocessing
 import time
@@ -75,7 +76,7 @@ from raptor.plan import Plan, Pose2D, Rotate, Straight
 
 VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "n_rows", "side_lo_m", "side_hi_m",
              "end_far_m", "end_near_m", "scan_far_rad", "scan_near_rad", "start_scan_rad",
-             "end_scan_rad", "first_dir", "first_side")
+             "end_scan_rad", "first_dir")
 PAPER_BOUNDS = ((-0.15, 0.15), (-0.10, 0.0), (0.0, 0.9547), (0.0, 0.687))
 
 
@@ -115,9 +116,9 @@ def bounds(cfg: TrueConfig) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds of the design vector (see :data:`VARIABLES`)."""
     max_rows = cfg.max_rows or max(2, math.ceil(cfg.width_m / 0.2))
     lo = [b[0] for b in cfg.mount_bounds] + [0.51, -0.05, -0.05, -0.40, -0.40,
-                                             0.0, 0.0, -3.0, -3.0, 0.0, 0.0]
+                                             0.0, 0.0, -3.0, -3.0, 0.0]
     hi = [b[1] for b in cfg.mount_bounds] + [max_rows + 0.49, 0.10, 0.10, 0.10, 0.10,
-                                             1.5, 1.5, 3.0, 3.0, 1.0, 1.0]
+                                             1.5, 1.5, 3.0, 3.0, 1.0]
     return np.array(lo, dtype=float), np.array(hi, dtype=float)
 
 
@@ -139,7 +140,6 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     side_lo, side_hi, end_far, end_near = (float(t) for t in v[5:9])
     scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[9:13])
     dir0 = -1.0 if v[13] >= 0.5 else 1.0
-    at_top = v[14] >= 0.5
     L, B, r = cfg.length_m, cfg.width_m, cfg.turn_radius_m
     fp = _footprint_robot(cfg.camera, mount)
     if len(fp) == 0:
@@ -155,17 +155,15 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     def band_low(d: float) -> float:     # bed-Y offset of the band's low edge from the row
         return w_lo if d > 0 else -w_hi
 
-    # the bands tile [−side_lo, B + side_hi] with equal overlaps, listed from Y = 0 upwards;
-    # each row's line follows from its band (asymmetric bands make the spacing alternate)
-    up_dirs = dirs[::-1] if at_top else dirs
+    # the bands tile [−side_lo, B + side_hi] with equal overlaps from Y = 0 upwards; each
+    # row's line follows from its band (asymmetric bands make the spacing alternate)
     width = w_hi - w_lo
     span = B + side_lo + side_hi
     step = (span - width) / (n - 1) if n > 1 else 0.0
-    ys_up = []
-    for k, d in enumerate(up_dirs):
+    ys = []
+    for k, d in enumerate(dirs):
         low = -side_lo + k * step if n > 1 else 0.5 * (B - width)
-        ys_up.append(clip(low - band_low(d), r, B - r))
-    ys = ys_up[::-1] if at_top else ys_up
+        ys.append(clip(low - band_low(d), r, B - r))
     x_near = clip(reach + end_near, r, L - r)
     x_far = clip(L - reach - end_far, r, L - r)
     x_far = max(x_far, x_near)
@@ -173,9 +171,7 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     motions: list[Straight | Rotate] = []
     h0 = 0.0 if dir0 > 0 else math.pi
     x = x_start = x_near if dir0 > 0 else x_far
-    inside = 1.0 if not at_top else -1.0        # +Y is the bed's inside for a row at Y = 0
-    turn_in = inside * dir0                     # sign of a turn from row 0 towards +inside
-    start_yaw = h0 + turn_in * _limit(start_scan)
+    start_yaw = h0 + dir0 * _limit(start_scan)  # > 0: turned towards +Y, the bed's inside
     if abs(start_scan) > 1e-6:
         motions.append(Rotate((x, ys[0]), h0))
     for k in range(n):
@@ -198,14 +194,15 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
             h_next = 0.0 if dirs[k + 1] > 0 else math.pi
             motions.append(Rotate((x, ys[k + 1]), h_next))
         elif abs(end_scan) > 1e-6:
-            last_inside = -inside if n > 1 else inside
-            motions.append(Rotate((x, ys[k]), h + last_inside * d * _limit(end_scan)))
+            inside = -1.0 if n > 1 else 1.0         # the last row's inside is −Y
+            motions.append(Rotate((x, ys[k]), h + inside * d * _limit(end_scan)))
     if not motions:
         motions.append(Rotate((x, ys[0]), h0))
     doc = dict(meta or {})
     doc.setdefault("zigzag", {
         "n_rows": n, "row_length_m": x_far - x_near,
-        "transition_length_m": abs(ys[1] - ys[0]) if n > 1 else 0.0})
+        "transition_length_m": abs(ys[1] - ys[0]) if n > 1 else 0.0,
+        "transition_lengths_m": [abs(b - a) for a, b in itertools.pairwise(ys)]})
     return Plan(L, B, Pose2D(x_start, ys[0], start_yaw), tuple(motions), doc)
 
 
@@ -318,16 +315,23 @@ def _problem_class():
 
 
 def seed_designs(cfg: TrueConfig) -> np.ndarray:
-    """A few hand-made starting designs (yawed and straight cameras, 4 and 5 rows, both
-    directions), mixed into the random initial population."""
+    """Hand-made starting designs mixed into the random initial population: the widest view
+    (β at its bound, yawed so the trapezoid's diagonal spans the band, or straight), the camera
+    at either side, 4–5 rows, both directions, row ends short of the walls by 0–0.25 m with
+    end-of-row scans, start and end scans either way."""
     lo, hi = bounds(cfg)
     rows = []
-    for x in (-0.15, 0.0):
-        for alpha in (0.0, 0.9):
-            for n in (4, 5):
-                for d in (0.0, 1.0):
-                    rows.append([x, -0.1, alpha, 0.687, n, 0.02, 0.02, 0.0, 0.0, 0.5, 0.5,
-                                 -2.5, -2.5, d, 0.0])
+    beta = cfg.mount_bounds[3][1]
+    rng = np.random.default_rng(12345)
+    for x in (cfg.mount_bounds[0][0], cfg.mount_bounds[0][1]):
+        for alpha in (0.0, 0.85):
+            for d in (0.0, 1.0):
+                for end in (0.0, -0.25):
+                    n = 5 if alpha == 0.0 else 4
+                    scan = rng.uniform(0.3, 1.3, 2)
+                    start, stop = rng.choice([-2.7, 2.7], 2)
+                    rows.append([x, cfg.mount_bounds[1][0], alpha, beta, n, 0.02, 0.02,
+                                 end, end, scan[0], scan[1], start, stop, d])
     return np.clip(np.array(rows), lo, hi)
 
 
