@@ -196,3 +196,24 @@ def test_progress_bar_only_on_a_terminal():
             bar(f)
         bar.close()
         assert ("100.0%" in stream.text) is tty and (stream.text == "") is not tty
+
+
+def test_paper_max_coverage_picks_the_best_true_coverage(tmp_path, capsys):
+    from raptor.footprint import true_model, zigzag_paper
+    from raptor.footprint.camera import CameraModel
+
+    out = tmp_path / "plan.json"
+    argv = ["plan", "--pop", "16", "--gens", "4", "--select", "max-coverage", "--max-path", "20",
+            "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads(out.read_text())
+    covs = []
+    for p in doc["front"]:
+        d = tuple(p["design"][k] for k in ("x_m", "y_m", "alpha_rad", "beta_rad"))
+        if p["objectives"]["path_length_m"] > 20:
+            covs.append(-1.0)
+            continue
+        plan = zigzag_paper.build_plan(d, length_m=4.0, width_m=2.0)
+        covs.append(true_model.evaluate_plan_coverage(plan, CameraModel(), d).coverage_fraction)
+    assert doc["selection"]["index"] == covs.index(max(covs))
+    assert doc["objectives"]["path_length_m"] <= 20
