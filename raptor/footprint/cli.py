@@ -13,6 +13,7 @@ import argparse
 import json
 import re
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from raptor.errors import UsageError
@@ -170,11 +171,15 @@ def summary(doc: dict) -> str:
     if tc:
         lines.append(f"true coverage: {100 * tc['coverage_fraction']:.2f} %   "
                      f"true area missed: {tc['area_missed_m2']:.4f} m2")
-        for key, label in (("with_occlusion", "with body occlusion"),
-                           ("tracking_error", "under tracking error")):
-            sub = tc.get(key)
-            if isinstance(sub, dict) and "coverage_fraction" in sub:
-                lines.append(f"  {label}: {100 * sub['coverage_fraction']:.2f} %")
+        occ = tc.get("with_occlusion")
+        if occ:
+            lines.append(f"  with the body's occlusion: {100 * occ['coverage_fraction']:.2f} %")
+        tr = tc.get("tracking_error")
+        if tr:
+            lines.append(f"  rows driven +-{100 * tr['tracking_m']:g} cm off their line "
+                         f"({tr['draws']} draws): mean {100 * tr['mean_fraction']:.2f} %, "
+                         f"5th percentile {100 * tr['p05_fraction']:.2f} %, "
+                         f"worst {100 * tr['min_fraction']:.2f} %")
     return "\n".join(lines)
 
 
@@ -192,13 +197,24 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     if args.out:
         out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(doc, indent=1) + "\n")
+        with _writing("--out", out):
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(doc, indent=1) + "\n")
     if args.plots or args.coverage_plot:
         from raptor.footprint import plots
         if args.plots:
-            plots.write_all(doc, Path(args.plots))
+            with _writing("--plots", Path(args.plots)):
+                plots.write_all(doc, Path(args.plots))
         if args.coverage_plot:
-            plots.coverage_map_for(doc, Path(args.coverage_plot))
+            with _writing("--coverage-plot", Path(args.coverage_plot)):
+                plots.coverage_map_for(doc, Path(args.coverage_plot))
     print(summary(doc))
     return 0
+
+
+@contextmanager
+def _writing(option: str, path: Path):
+    try:
+        yield
+    except OSError as exc:
+        raise UsageError(option, f"cannot write {path}: {exc.strerror or exc}") from None

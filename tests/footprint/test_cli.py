@@ -98,6 +98,7 @@ def test_optimisation_out_schema(tmp_path, capsys):
     (["--robot-size", "0.39"], "--robot-size"),
     (["--bed", "1x2", "--design", STAR], "bed"),
     (["--model", "true", "--bed", "0.4x2"], "--bed"),
+    (["--design", STAR, "--out", "/proc/no/such/plan.json"], "--out"),
     (["--model", "true", "--robot-size", "0.39x0.35x0.2"], "--robot-size"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys, argv, option):
