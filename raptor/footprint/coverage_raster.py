@@ -225,10 +225,12 @@ def sweep_polygons(moves: Sequence[Move], pieces: Sequence[np.ndarray],
             lead = _leading(split, k)
             if not sel.any() or not lead.any():
                 continue
-            a, b = split[lead], nxt[lead]
-            q = np.stack([place(a, p0[sel]), place(b, p0[sel]),
-                          place(b, p1[sel]), place(a, p1[sel])], axis=2)
-            out.append(q.reshape(-1, 4, 2))
+            e = int(lead.sum())
+            m = int(sel.sum())
+            w = place(np.vstack([split[lead], nxt[lead]]), np.vstack([p0[sel], p1[sel]]))
+            wa0, wb0 = w[:m, :e], w[:m, e:]
+            wa1, wb1 = w[m:, :e], w[m:, e:]
+            out.append(np.stack([wa0, wb0, wb1, wa1], axis=2).reshape(-1, 4, 2))
     return out
 
 

@@ -132,8 +132,13 @@ def _limit(angle: float) -> float:
     return max(-math.pi + 0.05, min(math.pi - 0.05, angle))
 
 
-def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = None) -> Plan:
-    """The zig-zag of a true-model design vector as plan motions (see the module docstring)."""
+def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = None,
+               row_offsets_m: Sequence[float] | None = None) -> Plan:
+    """The zig-zag of a true-model design vector as plan motions (see the module docstring).
+
+    ``row_offsets_m[k]`` drives row k that far to the left of its line (the tracking-error
+    model of :func:`raptor.footprint.sweep.offset_rows`, built in directly for speed); such
+    a plan is for measuring coverage only — its body clearance is not guaranteed."""
     v = np.asarray(design, dtype=float)
     mount = Mount.of(v[:4])
     n = max(1, round(float(v[4])))
@@ -164,6 +169,8 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     for k, d in enumerate(dirs):
         low = -side_lo + k * step if n > 1 else 0.5 * (B - width)
         ys.append(clip(low - band_low(d), r, B - r))
+    if row_offsets_m is not None:
+        ys = [y + d * float(o) for y, d, o in zip(ys, dirs, row_offsets_m, strict=False)]
     x_near = clip(reach + end_near, r, L - r)
     x_far = clip(L - reach - end_far, r, L - r)
     x_far = max(x_far, x_near)
@@ -206,17 +213,9 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     return Plan(L, B, Pose2D(x_start, ys[0], start_yaw), tuple(motions), doc)
 
 
-def _coverage(plan: Plan, design: Sequence[float], cfg: TrueConfig,
-              resolution_m: float | None = None) -> float:
-    grid = BedGrid(cfg.length_m, cfg.width_m, resolution_m or cfg.resolution_m)
-    pieces = visible_pieces(cfg.camera, design[:4], cfg.body, cfg.occlusion)
+def _coverage(plan: Plan, pieces: Sequence[np.ndarray], cfg: TrueConfig) -> float:
+    grid = BedGrid(cfg.length_m, cfg.width_m, cfg.resolution_m)
     return coverage_fraction_of_moves(plan_moves(plan), pieces, grid)
-
-
-def _alternating(plan: Plan, tol_m: float) -> list[Plan]:
-    rows = range(plan.n_rows)
-    return [offset_rows(plan, {k: tol_m * (1 if (k + s) % 2 else -1) for k in rows})
-            for s in (0, 1)]
 
 
 def objectives(design: Sequence[float], cfg: TrueConfig) -> tuple[float, float]:
@@ -224,9 +223,13 @@ def objectives(design: Sequence[float], cfg: TrueConfig) -> tuple[float, float]:
     and the two alternating ±tracking offsets when ``cfg.robust``)."""
     plan = build_plan(design, cfg)
     bed = cfg.length_m * cfg.width_m
-    cov = _coverage(plan, design, cfg)
+    pieces = visible_pieces(cfg.camera, design[:4], cfg.body, cfg.occlusion)
+    cov = _coverage(plan, pieces, cfg)
     if cfg.robust and plan.n_rows > 0:
-        cov = min([cov] + [_coverage(p, design, cfg) for p in _alternating(plan, cfg.tracking_m)])
+        n = plan.n_rows
+        for s in (0, 1):
+            off = [cfg.tracking_m * (1 if (k + s) % 2 else -1) for k in range(n)]
+            cov = min(cov, _coverage(build_plan(design, cfg, row_offsets_m=off), pieces, cfg))
     return bed * (1.0 - cov), plan.path_length_m
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from raptor.footprint.camera import CameraModel
-from raptor.footprint.sweep import RobotBody, body_violations, plan_moves
+from raptor.footprint.sweep import RobotBody, body_violations, offset_rows, plan_moves
 from raptor.footprint.true_model import (
     VARIABLES,
     TrueConfig,
@@ -136,3 +136,18 @@ def test_optimiser_reaches_the_coverage_target_on_4x2():
     assert body_violations(plan, CFG.body) == []
     cov = evaluate_plan_coverage(plan, CFG.camera, front.designs[i][:4])
     assert cov.coverage_fraction >= 0.995
+
+
+def test_built_in_row_offsets_match_the_generic_ones():
+    plan = build_plan(GOOD, CFG)
+    off = [0.02, -0.01, 0.015, -0.02]
+    fast = build_plan(GOOD, CFG, row_offsets_m=off)
+    generic = offset_rows(plan, dict(enumerate(off)))
+    assert (fast.start.x_m, fast.start.y_m, fast.start.yaw_rad) == pytest.approx(
+        (generic.start.x_m, generic.start.y_m, generic.start.yaw_rad))
+    for a, b in zip(fast.motions, generic.motions, strict=True):
+        assert type(a) is type(b)
+        ja, jb = a.to_json(), b.to_json()
+        for key in ("from_m", "to_m", "at_m", "heading_rad"):
+            if key in ja:
+                assert ja[key] == pytest.approx(jb[key])
