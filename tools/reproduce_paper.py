@@ -43,6 +43,8 @@ RUNS = (("nsga2-250", "nsga2", 250), ("nsga2-500", "nsga2", 500),
 def table1(seeds: list[int], gens: int) -> list[dict]:
     problem = optimise.PaperProblem(length_m=4.0, width_m=2.0)
     ref = service.hv_reference(4.0, 2.0)
+    for algorithm in ("nsga2", "moead"):       # pymoo's imports, not its speed
+        optimise.optimise(problem, algorithm=algorithm, pop=20, gens=2, seed=0)
     rows = []
     for name, algorithm, pop in RUNS:
         results = [optimise.optimise(problem, algorithm=algorithm, pop=pop, gens=gens, seed=s)

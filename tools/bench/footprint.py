@@ -50,6 +50,7 @@ def closed_form(quick: bool) -> list[Result]:
 
 def nsga2_times(quick: bool) -> list[Result]:
     problem = optimise.PaperProblem(length_m=4.0, width_m=2.0)
+    optimise.optimise(problem, pop=20, gens=2, seed=0)    # pymoo's imports, not its speed
     out = []
     for pop in (250, 500) if quick else (250, 500, 2000):
         times = [optimise.optimise(problem, pop=pop, gens=10, seed=s).wall_s
