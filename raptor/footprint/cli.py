@@ -43,8 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pop", default="100", help="population size (100)")
     p.add_argument("--gens", default="50", help="generations (50)")
     p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
-    p.add_argument("--workers", help="processes evaluating each generation "
-                   "(true model: min(2, CPUs))")
+    p.add_argument("--workers", help="true model: processes evaluating each generation "
+                   "(min(2, CPUs))")
     p.add_argument("--select", default="knee",
                    help="knee | min-area | min-path | max-coverage (knee)")
     p.add_argument("--max-path", metavar="M", help="only select designs with a path <= M metres")

@@ -9,8 +9,9 @@
   seeded uniform sample of the bounds); the front is reported in raw units either way. NSGA-II
   uses pymoo's defaults (SBX, polynomial mutation, random sampling); MOEA/D uses the paper's
   15 neighbours and 0.7 neighbour-mating probability with ``pop`` uniform reference directions.
-* Parallel evaluation: ``workers > 1`` splits each generation's batch across a process pool
-  (:class:`PoolProblem`) — for the true-coverage problem, whose evaluation dominates the run.
+* The closed form evaluates a whole population in one numpy call, so it runs in-process; the
+  true-coverage search (:func:`raptor.footprint.true_model.optimise_true`) spreads each
+  generation over a process pool instead.
 * :func:`select` — the rules ``knee`` (the front point farthest from the line through the two
   extremes, in objectives normalised to [0, 1]), ``min-area``, ``min-path`` and ``max-coverage``
   (= least area missed; meaningful when the first objective is the true missed area). Every rule
@@ -22,7 +23,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,26 +71,6 @@ class Normalised(Problem):
         out["F"] = (self.inner.evaluate(X, return_values_of=["F"]) - self.low) / self.scale
 
 
-def _evaluate_chunk(problem: Problem, X: np.ndarray) -> dict:
-    return problem.evaluate(X, return_as_dictionary=True)
-
-
-class PoolProblem(Problem):
-    """``inner`` evaluated in ``n_chunks`` slices of each batch on an executor (both cores)."""
-
-    def __init__(self, inner: Problem, executor: Executor, n_chunks: int):
-        super().__init__(n_var=inner.n_var, n_obj=inner.n_obj, n_ieq_constr=inner.n_ieq_constr,
-                         xl=inner.xl, xu=inner.xu)
-        self.inner, self.executor, self.n_chunks = inner, executor, n_chunks
-
-    def _evaluate(self, X, out, *args, **kwargs):
-        chunks = [c for c in np.array_split(X, self.n_chunks) if len(c)]
-        parts = list(self.executor.map(_evaluate_chunk, [self.inner] * len(chunks), chunks))
-        out["F"] = np.concatenate([p["F"] for p in parts])
-        if self.n_ieq_constr:
-            out["G"] = np.concatenate([p["G"] for p in parts])
-
-
 @dataclass(frozen=True)
 class OptimiseResult:
     """The non-dominated designs (N, n_var) and their objectives (N, n_obj), in raw units."""
@@ -118,20 +98,19 @@ def make_algorithm(name: str, pop: int):
 
 
 def optimise(problem: Problem, *, algorithm: str = "nsga2", pop: int = 100, gens: int = 50,
-             seed: int = 1, progress: Callable[[float], None] | None = None,
-             executor: Executor | None = None, n_chunks: int = 2) -> OptimiseResult:
+             seed: int = 1,
+             progress: Callable[[float], None] | None = None) -> OptimiseResult:
     """Run ``algorithm`` for ``gens`` generations of ``pop``; see the module docstring."""
     from pymoo.core.evaluator import Evaluator
     from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
     t0 = time.perf_counter()
-    inner = PoolProblem(problem, executor, n_chunks) if executor is not None else problem
     if algorithm == "moead":
         if problem.n_ieq_constr:
             raise PlanError("algorithm: moead does not support constraints; use nsga2")
-        run_problem = Normalised.from_sample(inner, seed)
+        run_problem = Normalised.from_sample(problem, seed)
     else:
-        run_problem = inner
+        run_problem = problem
     algo = make_algorithm(algorithm, pop)
     algo.setup(run_problem, termination=("n_gen", gens), seed=seed, verbose=False)
     evaluator = Evaluator()
@@ -146,8 +125,7 @@ def optimise(problem: Problem, *, algorithm: str = "nsga2", pop: int = 100, gens
     res = algo.result()
     X = np.atleast_2d(res.X)
     if algorithm == "moead":
-        F = problem.evaluate(X, return_values_of=["F"]) if executor is None else \
-            inner.evaluate(X, return_values_of=["F"])
+        F = problem.evaluate(X, return_values_of=["F"])
     else:
         F = np.atleast_2d(res.F)
     front = NonDominatedSorting().do(F, only_non_dominated_front=True)

@@ -14,7 +14,7 @@ Request fields (all optional; defaults in brackets):
   design instead of optimising; it must lie within ``bounds``
 * ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100];
   ``gens`` ≥ 1 [50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes evaluating each generation
-  [true model: min(2, CPUs); paper model: 1]
+  of the true model [min(2, CPUs)] (the closed form runs in-process)
 * ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [knee];
   ``max_path_m`` > 0 or null: only designs with a path ≤ this are selectable
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
@@ -61,8 +61,7 @@ class PlanRequest:
     pop: int
     gens: int
     seed: int
-    workers: int
-    workers_given: bool
+    workers: int | None
     select: str
     max_path_m: float | None
     evaluate: bool
@@ -167,8 +166,8 @@ def parse_request(request: Any) -> PlanRequest:
         _integer(request.get("pop", 100), "pop", 1, MAX_POP),
         _integer(request.get("gens", 50), "gens", 1, MAX_GENS),
         _integer(request.get("seed", 1), "seed", 0, 2**32 - 1),
-        _integer(request.get("workers", 1), "workers", 1, 64),
-        request.get("workers") is not None,
+        None if request.get("workers") is None else _integer(request["workers"], "workers",
+                                                             1, 64),
         _choice(request.get("select", "knee"), "select", RULES),
         max_path, evaluate)
 
@@ -354,7 +353,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     cfg = true_model.TrueConfig(
         length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=body,
         mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
-    workers = req.workers if req.workers_given else min(2, os.cpu_count() or 1)
+    workers = req.workers or min(2, os.cpu_count() or 1)
     report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
     front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
                                      workers=workers, progress=report)

@@ -1,7 +1,5 @@
 """pymoo NSGA-II / MOEA/D on the closed form: determinism, raw-unit fronts, selection rules."""
 
-from concurrent.futures import ProcessPoolExecutor
-
 import numpy as np
 import pytest
 
@@ -45,13 +43,6 @@ def test_progress_reports_every_generation(problem):
     seen = []
     optimise.optimise(problem, pop=20, gens=7, seed=1, progress=seen.append)
     assert len(seen) == 7 and seen[-1] == 1.0 and seen == sorted(seen)
-
-
-def test_pool_evaluation_matches_serial(problem):
-    serial = optimise.optimise(problem, pop=30, gens=5, seed=2)
-    with ProcessPoolExecutor(2) as pool:
-        parallel = optimise.optimise(problem, pop=30, gens=5, seed=2, executor=pool)
-    np.testing.assert_array_equal(serial.F, parallel.F)
 
 
 F = np.array([[0.0, 10.0], [0.1, 5.0], [0.5, 4.0], [2.0, 3.9]])
