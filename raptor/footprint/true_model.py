@@ -47,9 +47,10 @@ open every gap between neighbouring rows and both walls once), and path length [
 straights; in-place turns have no length).
 
 Public API: :func:`evaluate_plan_coverage` (any Plan, e.g. the paper's), :func:`build_plan`,
-:func:`objectives`, :func:`tracking_robustness`, :class:`TrueProblem` (pymoo),
+:func:`objectives`, :func:`tracking_robustness`, :func:`true_problem` (the pymoo problem),
 :func:`optimise_true` → :class:`TrueFront` (``front.plan(i)`` turns a member into a Plan,
-``front.select_max_coverage(max_path_m)`` picks one).
+``front.select_max_coverage(max_path_m)`` picks one, ``front.design_json(i)`` names the
+variables).
 """
 
 from __future__ import annotations
@@ -299,6 +300,12 @@ class _Pool:
             self._pool.join()
 
 
+def true_problem(cfg: TrueConfig, workers: int = 1):
+    """The pymoo problem of ``cfg`` evaluating on ``workers`` processes; call ``.close()``
+    on its ``pool`` when done."""
+    return _problem_class()(cfg, _Pool(workers))
+
+
 def _problem_class():
     from pymoo.core.problem import Problem
 
@@ -347,7 +354,6 @@ class TrueFront:
     cfg: TrueConfig
     wall_s: float
     evaluations: int
-    coverage_1cm: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def plan(self, i: int, meta: dict | None = None) -> Plan:
         return build_plan(self.designs[i], self.cfg, meta)
