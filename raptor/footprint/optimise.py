@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymoo.core.problem import Problem
 
-from raptor.errors import PlanError
+from raptor.errors import PlanError, UsageError
 from raptor.footprint import paper_model
 
 ALGORITHMS = ("nsga2", "moead")
@@ -142,8 +142,8 @@ def select(F: np.ndarray, rule: str = "knee", max_path_m: float | None = None) -
     if max_path_m is not None:
         idx = idx[F[:, 1] <= max_path_m]
         if not len(idx):
-            raise PlanError(f"max_path: no design on the front has a path <= {max_path_m} m "
-                            f"(the shortest is {F[:, 1].min():.3f} m)")
+            raise UsageError("max_path_m", f"no design on the front has a path <= "
+                             f"{max_path_m} m (the shortest is {F[:, 1].min():.3f} m)")
     sub = F[idx]
     if rule in ("min-area", "max-coverage"):
         return int(idx[np.lexsort((sub[:, 1], sub[:, 0]))[0]])

@@ -295,8 +295,9 @@ def _max_true_coverage(X, F, req: PlanRequest) -> int:
         if cov > best_cov:
             best, best_cov = i, cov
     if best is None:
-        raise PlanError(f"max_path: no design on the front has a path <= {req.max_path_m} m "
-                        f"and a zig-zag that fits the bed (the shortest is {F[:, 1].min():.3f} m)")
+        raise UsageError("max_path_m", f"no design on the front has a path <= "
+                         f"{req.max_path_m} m and a zig-zag that fits the bed (the shortest "
+                         f"is {F[:, 1].min():.3f} m)")
     return best
 
 

@@ -110,7 +110,10 @@ def test_bad_input_is_one_line_exit_2(capsys, argv, option):
 
 def test_max_path_below_the_front_is_refused(capsys):
     assert main(["plan", "--pop", "20", "--gens", "3", "--max-path", "1"]) == 2
-    assert "max_path" in capsys.readouterr().err
+    assert capsys.readouterr().err.startswith("raptor plan: error: --max-path: no design")
+    argv = ["plan", "--pop", "20", "--gens", "3", "--max-path", "1", "--select", "max-coverage"]
+    assert main(argv) == 2
+    assert "--max-path" in capsys.readouterr().err
 
 
 def test_entry_point_is_quiet_when_piped(tmp_path):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from raptor.errors import PlanError
+from raptor.errors import UsageError
 from raptor.footprint import optimise
 from raptor.footprint.paper_model import DEFAULT_BOUNDS
 
@@ -55,7 +55,7 @@ def test_selection_rules():
     assert optimise.select(F, "knee") == 1
     assert optimise.select(F, "min-area", max_path_m=6.0) == 1
     assert optimise.select(F, "knee", max_path_m=4.5) in (2, 3)
-    with pytest.raises(PlanError, match="max_path"):
+    with pytest.raises(UsageError, match="max_path_m"):
         optimise.select(F, "knee", max_path_m=1.0)
 
 
