@@ -45,8 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
     p.add_argument("--workers", help="true model: processes evaluating each generation "
                    "(min(2, CPUs))")
-    p.add_argument("--select", default="knee",
-                   help="knee | min-area | min-path | max-coverage (knee)")
+    p.add_argument("--select", help="knee | min-area | min-path | max-coverage "
+                   "(paper model: knee, true model: max-coverage)")
     p.add_argument("--max-path", metavar="M", help="only select designs with a path <= M metres")
     p.add_argument("--rows", default="floor", help="paper model's row count rule: floor | round")
     p.add_argument("--out", metavar="plan.json", help="write the plan document here")

@@ -15,7 +15,9 @@ Request fields (all optional; defaults in brackets):
 * ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100];
   ``gens`` ≥ 1 [50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes evaluating each generation
   of the true model [min(2, CPUs)] (the closed form runs in-process)
-* ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [knee];
+* ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper model: knee;
+  true model: max-coverage — its front runs from short plans that see a quarter of the bed
+  to full coverage, and the knee of that trade-off can be a plan that misses a third];
   ``max_path_m`` > 0 or null: only designs with a path ≤ this are selectable
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
 
@@ -39,6 +41,7 @@ from raptor.footprint import paper_model
 MODELS = ("paper", "true")
 ALGORITHMS = ("nsga2", "moead")
 RULES = ("knee", "min-area", "min-path", "max-coverage")
+DEFAULT_RULE = {"paper": "knee", "true": "max-coverage"}
 DEFAULT_ROBOT_M = (0.39, 0.35)
 MAX_POP = 100_000
 MAX_GENS = 100_000
@@ -154,12 +157,13 @@ def parse_request(request: Any) -> PlanRequest:
     max_path = request.get("max_path_m")
     if max_path is not None:
         max_path = _number(max_path, "max_path_m", 0, 10_000, unit=" m")
+    model = _choice(request.get("model", "paper"), "model", MODELS)
     evaluate = request.get("evaluate", False)
     if not isinstance(evaluate, bool):
         raise UsageError("evaluate", f"must be true or false, got {evaluate!r}")
     return PlanRequest(
         length_m, width_m, camera, bounds, robot_l, robot_w,
-        _choice(request.get("model", "paper"), "model", MODELS),
+        model,
         _choice(request.get("rows", "floor"), "rows", paper_model.ROW_RULES),
         design,
         _choice(request.get("algorithm", "nsga2"), "algorithm", ALGORITHMS),
@@ -168,7 +172,7 @@ def parse_request(request: Any) -> PlanRequest:
         _integer(request.get("seed", 1), "seed", 0, 2**32 - 1),
         None if request.get("workers") is None else _integer(request["workers"], "workers",
                                                              1, 64),
-        _choice(request.get("select", "knee"), "select", RULES),
+        _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
         max_path, evaluate)
 
 

@@ -158,13 +158,14 @@ def test_true_model_plan_is_drivable(tmp_path, capsys):
 
     out = tmp_path / "plan.json"
     argv = ["plan", "--bed", "3x2", "--model", "true", "--pop", "12", "--gens", "2",
-            "--workers", "1", "--seed", "4", "--select", "max-coverage", "--out", str(out)]
+            "--workers", "1", "--seed", "4", "--out", str(out)]
     assert main(argv) == 0
     doc = json.loads(out.read_text())
     plan = plan_from_json(doc)
     check_fits_bed(plan, 3.0, 2.0)
     assert not body_violations(plan, RobotBody())
     assert doc["model"] == "true" and doc["algorithm"]["name"] == "nsga2"
+    assert doc["selection"]["rule"] == "max-coverage"          # the true model's default
     assert 0 <= doc["objectives"]["coverage_fraction"] <= 1
     best = max(p["objectives"]["coverage_fraction"] for p in doc["front"])
     assert doc["objectives"]["coverage_fraction"] == best
