@@ -58,6 +58,7 @@ from __future__ import annotations
 import itertools
 import math
 import multiprocessing
+import resource
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -354,6 +355,7 @@ class TrueFront:
     cfg: TrueConfig
     wall_s: float
     evaluations: int
+    cpu_s: float = float("nan")
 
     def plan(self, i: int, meta: dict | None = None) -> Plan:
         return build_plan(self.designs[i], self.cfg, meta)
@@ -387,6 +389,7 @@ def optimise_true(cfg: TrueConfig | None = None, *, pop: int = 100, gens: int = 
 
     cfg = cfg or TrueConfig()
     t0 = time.perf_counter()
+    cpu0 = _cpu_s()
     pool = _Pool(workers)
     try:
         problem = _problem_class()(cfg, pool)
@@ -408,4 +411,13 @@ def optimise_true(cfg: TrueConfig | None = None, *, pop: int = 100, gens: int = 
     X = np.atleast_2d(res.X)
     F = np.atleast_2d(res.F)
     order = np.argsort(F[:, 1])
-    return TrueFront(X[order], F[order], cfg, time.perf_counter() - t0, n_eval)
+    return TrueFront(X[order], F[order], cfg, time.perf_counter() - t0, n_eval,
+                     _cpu_s() - cpu0)
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the pool's workers): on a
+    shared machine this, not the wall time, is what a run costs."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
