@@ -184,3 +184,42 @@ def test_offset_rows_moves_rows_and_stretches_transitions():
     assert transition.from_m[1] == pytest.approx(rows[0].to_m[1])
     assert transition.to_m[1] == pytest.approx(rows[1].from_m[1])
     assert shifted.start.y_m == pytest.approx(plan.start.y_m + 0.02)
+
+
+def _segment_hits_box(c, q, body):
+    """Brute force: does the segment camera→ground point pass through the body box?"""
+    hl, hw, h = body.length_m / 2, body.width_m / 2, body.height_m
+    t = np.linspace(0.0, 1.0, 2001)
+    p = c[None, :] + t[:, None] * (q - c)[None, :]
+    inside = (np.abs(p[:, 0]) <= hl) & (np.abs(p[:, 1]) <= hw) & (p[:, 2] <= h)
+    return bool(inside.any())
+
+
+@pytest.mark.parametrize("design", [(0.0, -0.1, 0.0, 0.5), (0.1, -0.05, 0.6, 0.3),
+                                    (-0.15, 0.0, 0.9, 0.1)])
+def test_shadow_matches_brute_force_ray_casting(design):
+    from shapely.geometry import Point, Polygon
+
+    body = RobotBody(height_m=0.15)
+    sh = Polygon(shadow_robot(CAM, design, body))
+    fwd, left = -design[1], design[0]
+    c = np.array([fwd, left, CAM.height_m])
+    rng = np.random.default_rng(4)
+    for q in rng.uniform([-0.6, -0.6], [0.9, 0.6], (150, 2)):
+        qq = np.array([q[0], q[1], 0.0])
+        if abs(sh.exterior.distance(Point(q))) < 2e-3:
+            continue                           # too close to the edge to call
+        assert sh.contains(Point(q)) == _segment_hits_box(c, qq, body), q
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_raster_and_polygons_agree_on_random_true_model_plans(seed):
+    from raptor.footprint.true_model import bounds
+
+    cfg = TrueConfig()
+    lo, hi = bounds(cfg)
+    v = lo + np.random.default_rng(100 + seed).random(len(lo)) * (hi - lo)
+    plan = build_plan(v, cfg)
+    raster = evaluate_plan_coverage(plan, CAM, v[:4])
+    exact = polygon_coverage(plan, CAM, v[:4])
+    assert abs(raster.area_covered_m2 - exact.area_covered_m2) <= 0.005 * BED_M2
