@@ -16,8 +16,8 @@ Layout (profile :data:`PROFILE`, format :data:`FORMAT_VERSION`):
   across rotated files, so a gap shows a lost record); ``publish_time`` is the event loop's time in
   ns, exactly as the drivers saw it; ``log_time`` is the same instant on the wall clock (start +
   elapsed loop time) so Foxglove shows real dates instead of 1970.
-* Decoded channels (``/pose``, ``/mission/state``, ``/tick``, ...): JSON objects written by the
-  runtime, for plotting a run without Raptor.
+* Decoded channels (``/tick`` with the pose and commanded speeds, ``/mission``, ``/cmd``, ...):
+  JSON objects written by the runtime, for plotting a run without Raptor.
 
 Bytes are base64 in JSON with ``contentEncoding: base64`` so Foxglove shows them as byte arrays.
 """
@@ -65,40 +65,41 @@ SERIAL_SCHEMA: dict[str, Any] = {
     "required": ["kind"],
 }
 
-POSE_SCHEMA: dict[str, Any] = {
-    "title": "raptor.Pose",
-    "type": "object",
-    "properties": {
-        "x_m": {"type": "number"},
-        "y_m": {"type": "number"},
-        "yaw_rad": {"type": "number"},
-    },
-}
-
-MISSION_STATE_SCHEMA: dict[str, Any] = {
-    "title": "raptor.MissionState",
-    "type": "object",
-    "properties": {"state": {"type": "string"}, "row": {"type": "integer"}},
-}
-
 TICK_SCHEMA: dict[str, Any] = {
     "title": "raptor.Tick",
-    "description": "One control tick: nominal time, when it really ran, and whether it overran.",
+    "description": "One control tick, logged by the runtime at its nominal time t_s.",
     "type": "object",
     "properties": {
-        "n": {"type": "integer"},
-        "nominal_s": {"type": "number"},
-        "start_s": {"type": "number"},
-        "end_s": {"type": "number"},
-        "overrun": {"type": "boolean"},
+        "tick": {"type": "integer"},
+        "t_s": {"type": "number", "description": "nominal tick time (loop clock)"},
+        "late_s": {"type": "number", "description": "how late the tick ran"},
+        "state": {"type": "string", "description": "mission state"},
+        "v_m_s": {"type": "number"},
+        "omega_rad_s": {"type": "number"},
+        "cut": {"type": "boolean", "description": "motors cut"},
+        "pose": {"type": ["array", "null"], "items": {"type": "number"},
+                 "description": "estimate [x_m, y_m, yaw_rad]"},
     },
 }
 
-#: Schemas of the decoded channels Raptor knows; any other topic gets :data:`GENERIC_SCHEMA`.
+MISSION_SCHEMA: dict[str, Any] = {
+    "title": "raptor.MissionTransition",
+    "type": "object",
+    "properties": {"previous": {"type": "string"}, "state": {"type": "string"}},
+}
+
+COMMAND_SCHEMA: dict[str, Any] = {
+    "title": "raptor.Command",
+    "type": "object",
+    "properties": {"verb": {"type": "string"}, "args": {"type": "object"},
+                   "reply": {"type": "object"}},
+}
+
+#: Schemas of the decoded channels the runtime writes; any other topic gets :data:`GENERIC_SCHEMA`.
 KNOWN_SCHEMAS: dict[str, dict[str, Any]] = {
-    "/pose": POSE_SCHEMA,
-    "/mission/state": MISSION_STATE_SCHEMA,
     "/tick": TICK_SCHEMA,
+    "/mission": MISSION_SCHEMA,
+    "/cmd": COMMAND_SCHEMA,
 }
 GENERIC_SCHEMA: dict[str, Any] = {"type": "object"}
 

@@ -171,6 +171,7 @@ class Capture:
     files: list[Path]
     header: fmt.Header | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    config_text: str | None = None
     devices: dict[str, dict[str, str]] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     serial: list[fmt.SerialRecord] = field(default_factory=list)
@@ -232,6 +233,7 @@ def _apply_metadata(cap: Capture, item: MetadataItem) -> None:
         if cap.header is None:
             cap.header = fmt.Header.from_metadata(item.data)
     elif item.name == fmt.CONFIG_NAME:
+        cap.config_text = item.data.get("text")
         try:
             cap.config = json.loads(item.data.get("json", "{}"))
         except json.JSONDecodeError as exc:

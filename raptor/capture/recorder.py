@@ -17,8 +17,10 @@ the same prefix are deleted to respect ``max_total_bytes`` and ``max_files``.
 from __future__ import annotations
 
 import asyncio
+import atexit
 import base64
 import collections
+import dataclasses
 import json
 import os
 import threading
@@ -132,9 +134,11 @@ class Recorder:
         runtime_config: Mapping[str, Any] | None = None,
         software_version: str = __version__,
         header_extra: Mapping[str, str] | None = None,
+        config_text: str | None = None,
     ) -> None:
         self.config = config
         self._runtime_config = json.dumps(runtime_config or {}, sort_keys=True, default=str)
+        self._config_text = config_text
         self._software_version = software_version
         self._header_extra = dict(header_extra or {})
         self._queue: collections.deque[tuple[int, str, float, Any]] = collections.deque()
@@ -143,7 +147,7 @@ class Recorder:
         self._stopped = True
         self._closing = False
         self._opened_ports: set[str] = set()
-        self._loop_start_ns = 0
+        self._loop_start_ns: int | None = None
         self._wall_start_ns = 0
         self._run_stamp = ""
         # Written only by the writer thread; read by stats().
@@ -162,26 +166,35 @@ class Recorder:
     # -- lifecycle -------------------------------------------------------------------------
 
     def start(self, t_s: float | None = None) -> None:
-        """Open the first file and start the writer; ``t_s`` defaults to the loop's time."""
+        """Start the writer. The capture's start is ``t_s``, else the running loop's time, else
+        (started before the loop exists) the time of the first record."""
         if t_s is None:
-            t_s = asyncio.get_running_loop().time()
-        self._loop_start_ns = round(t_s * 1e9)
-        self._wall_start_ns = time.time_ns()
-        self._run_stamp = datetime.fromtimestamp(self._wall_start_ns / 1e9, UTC).strftime(
-            "%Y%m%dT%H%M%S.%fZ")
+            try:
+                t_s = asyncio.get_running_loop().time()
+            except RuntimeError:
+                t_s = None
+        if t_s is not None:
+            self._anchor(t_s)
         try:
             self.config.directory.mkdir(parents=True, exist_ok=True)
             self._apply_retention(reserve_files=1)
-            self._open_file()
         except OSError as exc:
             self._fail(exc)
             return
         self._stopped = False
         self._thread = threading.Thread(target=self._run, name="raptor-recorder", daemon=True)
         self._thread.start()
+        atexit.register(self.close)
+
+    def _anchor(self, t_s: float) -> None:
+        self._wall_start_ns = time.time_ns()
+        self._run_stamp = datetime.fromtimestamp(self._wall_start_ns / 1e9, UTC).strftime(
+            "%Y%m%dT%H%M%S.%fZ")
+        self._loop_start_ns = round(t_s * 1e9)
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Write what is queued, finish the file (its index and summary) and stop the writer."""
+        atexit.unregister(self.close)
         self._closing = True
         self._wake.set()
         if self._thread is not None:
@@ -204,6 +217,8 @@ class Recorder:
         if len(self._queue) >= self.config.max_pending_records:
             self._dropped += 1
             return
+        if self._loop_start_ns is None and item[0] != _META:
+            self._anchor(item[2])
         self._queue.append(item)
 
     def on_rx(self, port: str, data: bytes, t_s: float) -> None:
@@ -221,7 +236,7 @@ class Recorder:
         self._put((_EVENT, port, t_s, (kind, detail)))
 
     def log_json(self, topic: str, obj: Any, t_s: float) -> None:
-        """Record a decoded value (``/pose``, ``/mission/state``, ``/tick``) at loop time t_s."""
+        """Record a decoded value (``/tick``, ``/mission``, ...) at loop time t_s; JSON-able."""
         try:
             data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
         except (TypeError, ValueError):
@@ -260,6 +275,13 @@ class Recorder:
             self._wake.clear()
             closing = self._closing
             try:
+                if self._file is None:
+                    if self._loop_start_ns is None:
+                        if closing:
+                            self._stopped = True
+                            return
+                        continue
+                    self._open_file()
                 self._write_batch()
                 f = self._file
                 assert f is not None
@@ -285,6 +307,7 @@ class Recorder:
         f = self._file
         assert f is not None
         serial_schema = fmt.SERIAL_SCHEMA
+        wall0, loop0 = self._wall_start_ns, self._loop_start_ns or 0
         for _ in range(len(q)):
             code, name, t_s, payload = q.popleft()
             if code == _META:
@@ -308,7 +331,7 @@ class Recorder:
                     data = json.dumps({"kind": kind.value, "detail": detail}).encode()
             seq = self._seq.get(topic, 0)
             self._seq[topic] = seq + 1
-            log_ns = max(0, self._wall_start_ns + t_ns - self._loop_start_ns)
+            log_ns = max(0, wall0 + t_ns - loop0)
             f.writer.add_message(cid, log_ns, data, t_ns, seq & 0xFFFFFFFF)
             if f.first_t_ns is None:
                 f.first_t_ns = t_ns
@@ -330,6 +353,7 @@ class Recorder:
     def _open_file(self) -> None:
         name = f"{self.config.prefix}-{self._run_stamp}-{self._file_index:04d}{fmt.FILE_SUFFIX}"
         f = _File(self.config.directory / name, _COMPRESSION[self.config.compression])
+        assert self._loop_start_ns is not None
         header = fmt.Header(
             wall_start_ns=self._wall_start_ns,
             wall_start_iso=datetime.fromtimestamp(self._wall_start_ns / 1e9, UTC).isoformat(),
@@ -340,7 +364,10 @@ class Recorder:
             extra=self._header_extra,
         )
         f.writer.add_metadata(fmt.HEADER_NAME, header.to_metadata())
-        f.writer.add_metadata(fmt.CONFIG_NAME, {"json": self._runtime_config})
+        config = {"json": self._runtime_config}
+        if self._config_text is not None:
+            config["text"] = self._config_text
+        f.writer.add_metadata(fmt.CONFIG_NAME, config)
         for port, info in self._devices.items():
             f.writer.add_metadata(fmt.DEVICE_PREFIX + port, dict(info))
         f.stream.flush()
@@ -386,3 +413,29 @@ def _tell(f: _File) -> int:
         return f.stream.tell()
     except (OSError, ValueError):
         return 0
+
+
+def open_recorder(cfg: Any) -> Recorder:
+    """A started recorder for a runtime config (:class:`raptor.config.Config`).
+
+    Its ``[capture]`` section gives the directory and limits; the header keeps the parsed config
+    and the config file's text, so a replay can run with exactly the recorded configuration.
+    Started before the event loop exists, the capture starts at the first record's loop time.
+    """
+    cc = cfg.capture
+    rc = RecorderConfig(
+        Path(cc.directory),
+        max_file_bytes=max(1, int(cc.max_file_mb * 1e6)),
+        max_file_s=float(cc.max_file_s),
+        max_total_bytes=max(1, int(cc.retention_mb * 1e6)),
+    )
+    path = getattr(cfg, "path", None)
+    try:
+        text = Path(path).read_text() if path else None
+    except OSError:
+        text = None
+    values = dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else dict(cfg)
+    rec = Recorder(rc, runtime_config=values, config_text=text,
+                   header_extra={"config_path": str(path)} if path else None)
+    rec.start()
+    return rec

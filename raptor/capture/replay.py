@@ -6,7 +6,9 @@ real port. For its port it
 * serves the recorded rx chunks in order, each released at its recorded loop time — but a chunk
   recorded after a tx (a reply) is not released before that tx has been reproduced: it comes at
   ``max(recorded time, time the tx was matched + the recorded tx→rx delay)``. So solicited replies
-  stay causal, and unsolicited streams (the hedgehog) flow at their recorded times;
+  stay causal, and unsolicited streams (the hedgehog) flow at their recorded times. Nothing comes
+  before the port is opened; what was recorded between the recorded and the replayed open
+  arrives at once when it opens;
 * checks every byte written against the recorded tx byte stream (write boundaries need not match
   the recorded ones) and reports the first divergence — replay time, recorded time, port, byte
   offset, expected and got bytes — to the shared :class:`ReplaySession`;
@@ -134,13 +136,14 @@ class _Script:
         self.tx: list[_Tx] = []
         self.opens: list[_Open] = []
         self.action_t_s: list[float] = []
+        self.action_is_open: list[bool] = []
         tx_pos = 0
         is_open = False
         lost_reason: str | None = None
         last_action = -1
         first = records[0].kind if records else fmt.Kind.OPEN
         if first not in (fmt.Kind.OPEN, fmt.Kind.RECONNECT, fmt.Kind.ERROR):
-            last_action = self._action(start_s)  # the recording starts with the port open
+            last_action = self._action(start_s, is_open=True)  # recorded while already open
             self.opens.append(_Open(start_s, last_action, None, ""))
             is_open = True
         prev: fmt.SerialRecord | None = None
@@ -148,7 +151,7 @@ class _Script:
         for r in records:
             t = r.t_s
             if r.kind in (fmt.Kind.OPEN, fmt.Kind.RECONNECT):
-                last_action = self._action(t)
+                last_action = self._action(t, is_open=True)
                 not_before = (last_error_s + t) / 2 if lost_reason is not None else None
                 self.opens.append(_Open(t, last_action, not_before, lost_reason or ""))
                 is_open, lost_reason = True, None
@@ -177,8 +180,9 @@ class _Script:
         self.tx_starts = [c.start for c in self.tx]
         self.rx_bytes = sum(len(i.data) for i in self.incoming)
 
-    def _action(self, t_s: float) -> int:
+    def _action(self, t_s: float, is_open: bool = False) -> int:
         self.action_t_s.append(t_s)
+        self.action_is_open.append(is_open)
         return len(self.action_t_s) - 1
 
 
@@ -201,9 +205,15 @@ class ReplaySession:
     def ports(self) -> list[str]:
         return sorted(self._records)
 
-    def virtual_loop(self) -> VirtualEventLoop:
-        """A virtual event loop starting at the capture's start time (offset 0)."""
-        return VirtualEventLoop(start_s=self.start_s)
+    def virtual_loop(self, start_s: float | None = None) -> VirtualEventLoop:
+        """A virtual event loop on the capture's clock (offset 0), starting at ``start_s``.
+
+        The default is the capture's start. A runtime that starts its tick grid at the loop's
+        time when its control task starts should be given the first recorded tick's time
+        (``tick_times()[0]``): its ticks then fall exactly on the recorded grid.
+        """
+        self.offset_s = 0.0
+        return VirtualEventLoop(start_s=self.start_s if start_s is None else start_s)
 
     def transport(self, port: str) -> ReplayTransport:
         """The replay transport of ``port`` (one per port and session)."""
@@ -214,7 +224,7 @@ class ReplaySession:
             self.transports[port] = ReplayTransport(self, port)
         return self.transports[port]
 
-    def tick_times(self, topic: str = "/tick", key: str = "nominal_s") -> list[float]:
+    def tick_times(self, topic: str = "/tick", key: str = "t_s") -> list[float]:
         """The recorded control ticks' nominal times, on the replay loop's clock.
 
         A runtime that reads its clock to schedule ticks would, on a virtual loop, tick a little
@@ -393,6 +403,8 @@ class ReplayTransport(Transport):
         done = self._done_at[item.dep]
         if done is None:
             return None
+        if self._script.action_is_open[item.dep]:
+            return max(t, done)  # a device streams whenever the host opens its port
         return max(t, done + (item.t_s - self._script.action_t_s[item.dep]))
 
     def _pump(self) -> None:

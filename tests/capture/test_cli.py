@@ -40,7 +40,7 @@ def two_port_capture(tmp_path_factory):
         t = 10.0 + 0.02 * (k + 1)
         rec.on_tx("front", bytes([0x80, 0x4E]), t)
         rec.on_rx("front", bytes([k]) * 10, t + 0.001)
-        rec.log_json("/tick", {"n": k, "nominal_s": t}, t)
+        rec.log_json("/tick", {"tick": k, "t_s": t}, t)
     rec.on_event("front", TapEvent.ERROR, "front: end of file", 10.5)
     rec.set_device_info("front", firmware="USB Roboclaw 2x7a v4.2.8")
     rec.close()

@@ -3,6 +3,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from mcap.reader import make_reader
 from drivers.transport import TapEvent
 from raptor.capture import format as fmt
 from raptor.capture.reader import CaptureError, read_capture
-from raptor.capture.recorder import Recorder, RecorderConfig
+from raptor.capture.recorder import Recorder, RecorderConfig, open_recorder
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -28,7 +29,7 @@ def record(directory, batches, *, per_batch=50, **cfg):
             t += 0.01
             rec.on_tx("front", bytes([0x80, 0x10, b % 256, i]), t)
             rec.on_rx("front", bytes([b % 256, i]) * 4, t + 0.002)
-        rec.log_json("/tick", {"n": b, "nominal_s": t}, t)
+        rec.log_json("/tick", {"tick": b, "t_s": t}, t)
         _wait_written(rec, expected=1 + (b + 1) * (2 * per_batch + 1))
     rec.close()
     return rec
@@ -230,3 +231,43 @@ def test_bad_config_is_refused():
         RecorderConfig(Path("."), flush_period_s=2.0)
     with pytest.raises(ValueError, match="compression"):
         RecorderConfig(Path("."), compression="gzip")
+
+
+def test_started_before_the_loop_the_capture_starts_at_the_first_record(tmp_path):
+    rec = Recorder(RecorderConfig(tmp_path, flush_period_s=0.01))
+    rec.start()  # no running loop: as `raptor run` does before the clock's loop exists
+    rec.set_device_info("front", firmware="v1")
+    rec.on_tx("front", b"\x80\x15", 42.5)
+    rec.close()
+    cap = read_capture(tmp_path)
+    assert cap.header.loop_start_ns == 42_500_000_000
+    assert cap.devices == {"front": {"firmware": "v1"}}
+
+
+@dataclass(frozen=True)
+class _CaptureSection:
+    enabled: bool
+    directory: str
+    max_file_mb: float
+    max_file_s: float
+    retention_mb: float
+
+
+@dataclass(frozen=True)
+class _RuntimeConfig:
+    path: str
+    capture: _CaptureSection
+
+
+def test_open_recorder_takes_the_runtime_config_section_and_file(tmp_path):
+    toml = tmp_path / "raptor.toml"
+    toml.write_text('[capture]\ndirectory = "caps"\n')
+    cfg = _RuntimeConfig(str(toml), _CaptureSection(True, str(tmp_path / "caps"), 0.5, 60.0, 5.0))
+    rec = open_recorder(cfg)
+    assert rec.config.max_file_bytes == 500_000 and rec.config.max_total_bytes == 5_000_000
+    rec.on_rx("hedgehog", b"\xff", 1.0)
+    rec.close()
+    cap = read_capture(tmp_path / "caps")
+    assert cap.config_text == toml.read_text()
+    assert cap.config["capture"]["max_file_s"] == 60.0
+    assert cap.header.extra == {"config_path": str(toml)}

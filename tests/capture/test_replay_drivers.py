@@ -42,7 +42,7 @@ async def robot(front, hedgehog, *, ticks_s=None, log_json=None, gain_qpps_per_m
             t_k = ticks_s[k] if ticks_s is not None else t0 + (k + 1) * 0.02
             await asyncio.sleep(max(0.0, t_k - loop.time()))
             if log_json is not None:
-                log_json("/tick", {"n": k, "nominal_s": t_k, "start_s": loop.time()}, t_k)
+                log_json("/tick", {"tick": k, "t_s": t_k, "late_s": loop.time() - t_k}, t_k)
             x_m = next((x for t, x, _ in reversed(fixes) if t <= t_k), 0.0)
             qpps = round(gain_qpps_per_m * x_m) + 10 * k
             try:
