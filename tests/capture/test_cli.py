@@ -163,3 +163,15 @@ def test_real_hedgehog_capture_replays_through_the_reader_and_the_ekf(hedgehog_c
     assert math.hypot(est.x_m - last_x, est.y_m - last_y) < 0.3
     beacon = ekf.stats["beacon"]
     assert beacon["accepted"] > 50, beacon
+
+
+def test_replay_command_says_clearly_when_the_runtime_is_missing(hedgehog_capture):
+    import importlib.util
+
+    r = subprocess.run([sys.executable, "-m", "raptor", "replay", str(hedgehog_capture)],
+                       cwd=ROOT, capture_output=True, text=True)
+    if importlib.util.find_spec("raptor.runtime") is None:
+        assert r.returncode == 2
+        assert "replay needs the robot runtime" in r.stderr and "Traceback" not in r.stderr
+    else:  # with the runtime, a capture without a config is a one-line usage error
+        assert r.returncode == 2 and "--config" in r.stderr
