@@ -170,7 +170,7 @@ def test_replay_command_says_clearly_when_the_runtime_is_missing(hedgehog_captur
 
     r = subprocess.run([sys.executable, "-m", "raptor", "replay", str(hedgehog_capture)],
                        cwd=ROOT, capture_output=True, text=True)
-    if importlib.util.find_spec("raptor.runtime") is None:
+    if importlib.util.find_spec("raptor.runtime.app") is None:
         assert r.returncode == 2
         assert "replay needs the robot runtime" in r.stderr and "Traceback" not in r.stderr
     else:  # with the runtime, a capture without a config is a one-line usage error
