@@ -51,11 +51,15 @@ class EkfConfig:
     per wheel, averaged over four) plus small floor irregularities."""
     wheel_speed_slip_fraction: float = 0.01
     """Extra forward-speed σ per unit speed (1 % longitudinal slip)."""
-    wheel_yaw_rate_sigma_rad_s: float = 0.02
+    wheel_yaw_rate_sigma_rad_s: float = 0.05
     """Yaw-rate noise of the encoders at standstill / straight driving."""
     wheel_turn_slip_fraction: float = 0.05
     """Extra encoder yaw-rate σ per unit yaw rate: skid-steer scrub in turns (3 % expected,
     5 % assumed so the gyro dominates the heading whenever the robot turns)."""
+    standstill_speed_sigma_m_s: float = 0.001
+    standstill_yaw_rate_sigma_rad_s: float = 0.002
+    """Speed and yaw-rate σ of an interval in which no encoder moved by a count: the robot
+    stands, and the gyro bias is learned there, free of wheel-diameter errors."""
     gyro_sigma_rad_s: float = 0.01
     """White noise of one gyro sample (MEMS gyro at 100 Hz). Each sample in an encoder interval
     is a separate update (and gated on its own) of the interval's mean yaw rate plus bias."""
@@ -68,7 +72,7 @@ class EkfConfig:
     heading_mode: HeadingMode = HeadingMode.OFF
     beacon_sigma_m: float = 0.02
     """Marvelmind position noise per axis (its ±2 cm read as 1σ, on the safe side)."""
-    pose_walk_m_sqrt_s: float = 0.002
+    pose_walk_m_sqrt_s: float = 0.001
     """Position random walk not explained by the wheels (bumps, sideways skid)."""
     yaw_walk_rad_sqrt_s: float = 0.002
     """Heading random walk not explained by wheels and gyro."""
@@ -103,7 +107,8 @@ class EkfConfig:
     def __post_init__(self) -> None:
         positive = [
             "metres_per_count", "track_width_m", "track_slip_factor", "wheel_speed_sigma_m_s",
-            "wheel_yaw_rate_sigma_rad_s", "gyro_sigma_rad_s", "gyro_bias_sigma_rad_s",
+            "wheel_yaw_rate_sigma_rad_s", "standstill_speed_sigma_m_s",
+            "standstill_yaw_rate_sigma_rad_s", "gyro_sigma_rad_s", "gyro_bias_sigma_rad_s",
             "heading_sigma_rad", "beacon_sigma_m", "initial_position_sigma_m",
             "initial_yaw_sigma_rad", "wheel_timeout_s", "imu_timeout_s", "beacon_timeout_s",
             "lost_position_sigma_m", "history_s", "max_wheel_speed_m_s",

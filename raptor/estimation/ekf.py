@@ -83,6 +83,7 @@ class _Interval:
     v_m_s: float
     omega_rad_s: float
     has_wheels: bool
+    standstill: bool = False
     gyro_rad_s: list[float] = field(default_factory=list)
     heading_rad: float | None = None
     beacons: list[tuple[float, np.ndarray]] = field(default_factory=list)
@@ -185,7 +186,7 @@ class PoseEstimator:
         st.accepted += 1
         self._fresh("wheels", t_s)
         v, w = m.skid_steer_speeds(deltas, dt_enc, c.metres_per_count, c.effective_track_m)
-        self._close_interval(t_s, (v, w))
+        self._close_interval(t_s, (v, w), standstill=not any(deltas))
 
     def on_imu(self, t_s: float, yaw_rate_rad_s: float, yaw_rad: float | None = None) -> None:
         """A gyro yaw rate (and optionally the device's heading) sampled at ``t_s``."""
@@ -351,8 +352,12 @@ class PoseEstimator:
                        c.dead_reckoning_yaw_accel_rad_s2 ** 2 * dt_s])
         return g @ q_u @ g.T + self._q_diag * dt_s
 
-    def _close_interval(self, t1_s: float, control: tuple[float, float] | None) -> None:
-        """Close the interval ending at ``t1_s`` (``control`` None: no encoder data) and run it."""
+    def _close_interval(self, t1_s: float, control: tuple[float, float] | None,
+                        standstill: bool = False) -> None:
+        """Close the interval ending at ``t1_s`` (``control`` None: no encoder data) and run it.
+
+        ``standstill``: no wheel moved by a count, so the robot stands (a zero-velocity update
+        that lets the gyro bias be learned free of wheel-diameter errors)."""
         if t1_s <= self._t1_s:
             return
         n = 0
@@ -363,7 +368,7 @@ class PoseEstimator:
         if control is None:
             iv = _Interval(self._t1_s, t1_s, float(x[m.IV, 0]), float(x[m.IW, 0]), False)
         else:
-            iv = _Interval(self._t1_s, t1_s, control[0], control[1], True)
+            iv = _Interval(self._t1_s, t1_s, control[0], control[1], True, standstill)
         if samples:
             iv.gyro_rad_s = [s[1] for s in samples]
             headings = [s[2] for s in samples if s[2] is not None]
@@ -386,9 +391,12 @@ class PoseEstimator:
         dt = iv.t1_s - iv.t0_s
         if dt > 0.0:
             x = kf.x
-            if iv.has_wheels:
+            if iv.standstill:
+                sv, sw = c.standstill_speed_sigma_m_s, c.standstill_yaw_rate_sigma_rad_s
+            if iv.has_wheels and not iv.standstill:
                 sv = c.wheel_speed_sigma_m_s + c.wheel_speed_slip_fraction * abs(iv.v_m_s)
                 sw = c.wheel_yaw_rate_sigma_rad_s + c.wheel_turn_slip_fraction * abs(iv.omega_rad_s)
+            if iv.has_wheels:
                 g = m.noise_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
                 Q = g @ np.diag([sv * sv, sw * sw]) @ g.T + self._q_diag * dt
                 F = m.predict_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)

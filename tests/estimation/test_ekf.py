@@ -275,3 +275,14 @@ def test_nan_measurements_are_counted_not_fused():
     s = est.stats
     assert s["beacon"]["gated"] == 1 and s["imu"]["gated"] == 1
     assert np.isfinite(est._kf.x).all()
+
+
+def test_relative_heading_learns_its_offset_and_holds_yaw_against_gyro_bias():
+    est = PoseEstimator(config(heading_mode=HeadingMode.RELATIVE), 0.0, (0.0, 0.0, 0.3))
+    robot = Robot(est, (0.0, 0.0, 0.3))
+    for _ in range(1000):  # 10 s standing, gyro biased, wheels say nothing turns
+        robot.step(imu=False)
+        est.on_imu(robot.t + 0.001, 0.05, wrap_angle(robot.yaw + 1.0))
+    e = est.estimate(robot.t)
+    assert abs(wrap_angle(e.yaw_rad - 0.3)) < 0.01
+    assert est.stats["heading"]["accepted"] > 400
