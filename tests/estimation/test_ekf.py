@@ -286,3 +286,12 @@ def test_relative_heading_learns_its_offset_and_holds_yaw_against_gyro_bias():
     e = est.estimate(robot.t)
     assert abs(wrap_angle(e.yaw_rad - 0.3)) < 0.01
     assert est.stats["heading"]["accepted"] > 400
+
+
+def test_standstill_learns_the_gyro_bias_and_holds_heading():
+    est = PoseEstimator(config(), 0.0, (0.0, 0.0, 1.0))
+    robot = Robot(est, (0.0, 0.0, 1.0))
+    robot.run(3.0, gyro_bias=-0.03)
+    e = est.estimate(robot.t)
+    assert e.gyro_bias_rad_s == pytest.approx(-0.03, abs=0.002)
+    assert abs(wrap_angle(e.yaw_rad - 1.0)) < 0.003
