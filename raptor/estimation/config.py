@@ -101,6 +101,13 @@ class EkfConfig:
     beacon_timeout_s: float = 1.0
     lost_position_sigma_m: float = 0.25
     """Health is ``lost`` when the 1σ position uncertainty (worst axis) exceeds this."""
+    max_time_jump_s: float = 2.0
+    """A measurement this much newer than the filter's time is refused (a bad timestamp must
+    not throw the filter into the future); a second one close to it confirms a real gap (all
+    sensors silent), which is then crossed (counted as ``time_jumps``)."""
+    max_dead_reckoning_s: float = 10.0
+    """A confirmed gap up to this long is dead reckoned; a longer one restarts the filter there
+    with the speeds zeroed and the position uncertain (health ``lost`` until the beacon)."""
     history_s: float = 0.5
     """How far back a delayed beacon fix can be fused at its own time (≥ beacon latency)."""
 
@@ -111,7 +118,8 @@ class EkfConfig:
             "standstill_yaw_rate_sigma_rad_s", "gyro_sigma_rad_s", "gyro_bias_sigma_rad_s",
             "heading_sigma_rad", "beacon_sigma_m", "initial_position_sigma_m",
             "initial_yaw_sigma_rad", "wheel_timeout_s", "imu_timeout_s", "beacon_timeout_s",
-            "lost_position_sigma_m", "history_s", "max_wheel_speed_m_s",
+            "lost_position_sigma_m", "history_s", "max_time_jump_s",
+            "max_dead_reckoning_s", "max_wheel_speed_m_s",
             "dead_reckoning_accel_m_s2", "dead_reckoning_yaw_accel_rad_s2", "reacquire_s",
         ]
         non_negative = [

@@ -123,6 +123,7 @@ class _SkidSteerEKF(ExtendedKalmanFilter):
         self.update(z, lambda _x: H, lambda _x: hx, R=R,
                     residual=m.wrap_residual if angle else np.subtract)
         self.x[m.IYAW, 0] = m.wrap_angle(float(self.x[m.IYAW, 0]))
+        self.P = 0.5 * (self.P + self.P.T)
         return True
 
 
@@ -149,6 +150,8 @@ class PoseEstimator:
         self._stats = {name: SensorStats() for name in ("wheels", "imu", "heading", "beacon")}
         self._replays = 0
         self._reacquired = 0
+        self._time_jumps = 0
+        self._jump_candidate_s: float | None = None
         self._kf.x = np.zeros((m.DIM_X, 1))
         self._kf.P = np.diag([c.initial_position_sigma_m ** 2, c.initial_position_sigma_m ** 2,
                               c.initial_yaw_sigma_rad ** 2, 0.01, 0.01,
@@ -274,6 +277,7 @@ class PoseEstimator:
         out["health"] = self.estimate(self._now_s).health.value
         out["replays"] = self._replays
         out["reacquired"] = self._reacquired
+        out["time_jumps"] = self._time_jumps
         return out
 
     # ---- internals ----
@@ -313,8 +317,43 @@ class PoseEstimator:
         if t_s < last or t_s < self._t_reset_s:
             st.out_of_order += 1
             return False
+        if t_s > self._t1_s + self.config.max_time_jump_s:
+            cand = self._jump_candidate_s
+            if cand is None or abs(t_s - cand) > self.config.max_time_jump_s:
+                self._jump_candidate_s = t_s
+                st.out_of_order += 1
+                return False
+            self._time_jump(t_s)
+        self._jump_candidate_s = None
         self._last_t[sensor] = t_s
         return True
+
+    def _time_jump(self, t_s: float) -> None:
+        """Move the filter's clock to ``t_s`` across a gap in which nothing was measured.
+
+        Up to ``max_dead_reckoning_s`` it is dead reckoned (the uncertainty grows honestly, so
+        the beacon is accepted again). Beyond, predicting would be fiction and numerically
+        absurd: the speeds are zeroed (the motors stop when control is lost) and the position
+        σ raised by 4× the ``lost`` bound, so health is ``lost`` until the beacon is back."""
+        self._time_jumps += 1
+        c, kf = self.config, self._kf
+        if t_s - self._t1_s <= c.max_dead_reckoning_s:
+            self._close_interval(t_s, None)
+            return
+        x, P = kf.x.copy(), kf.P.copy()
+        for i in (m.IV, m.IW):
+            x[i, 0] = 0.0
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+            P[i, i] = 0.01
+        P[0, 0] += (4.0 * c.lost_position_sigma_m) ** 2
+        P[1, 1] += (4.0 * c.lost_position_sigma_m) ** 2
+        P[2, 2] += c.initial_yaw_sigma_rad ** 2
+        kf.x, kf.P = x, P
+        self._t1_s = t_s
+        self._history.clear()
+        self._history.append(_Interval(t_s, t_s, 0.0, 0.0, False, x=x.copy(), P=P.copy()))
+        self._pending_imu = [s for s in self._pending_imu if s[0] > t_s]
 
     def _touch(self, t_s: float) -> None:
         if t_s > self._now_s:

@@ -295,3 +295,22 @@ def test_standstill_learns_the_gyro_bias_and_holds_heading():
     e = est.estimate(robot.t)
     assert e.gyro_bias_rad_s == pytest.approx(-0.03, abs=0.002)
     assert abs(wrap_angle(e.yaw_rad - 1.0)) < 0.003
+
+
+def test_a_bogus_future_timestamp_is_refused_and_a_long_gap_is_survived():
+    est = PoseEstimator(config(), 0.0)
+    robot = Robot(est, v=0.2)
+    robot.run(1.0, beacon_every=6)
+    assert not est.on_beacon(robot.t + 1e6, robot.x, robot.y)  # a corrupt stamp
+    robot.run(1.0, beacon_every=6)
+    s = est.stats
+    assert s["beacon"]["out_of_order"] == 1 and s["time_jumps"] == 0
+    assert est.estimate(robot.t).health is Health.OK and robot.error()[0] < 0.005
+    robot.v = 0.0
+    robot.run(0.1)
+    robot.t += 60.0  # the process was stopped for a minute; the robot stood still
+    robot.run(0.3)
+    e = est.estimate(robot.t)
+    assert est.stats["time_jumps"] == 1 and e.health is Health.LOST
+    robot.run(1.0, beacon_every=6)
+    assert est.estimate(robot.t).health is Health.OK and robot.error()[0] < 0.01
