@@ -168,11 +168,18 @@ class PoseEstimator:
     def on_wheels(self, t_s: float, counts: tuple[int, int, int, int]) -> None:
         """Cumulative encoder counts (FL, FR, BL, BR), forward positive, read at ``t_s``."""
         st = self._stats["wheels"]
+        try:
+            now = tuple(int(n) for n in counts)
+        except (TypeError, ValueError, OverflowError):
+            now = ()
+        if len(now) != 4:
+            st.gated += 1
+            return
         if not self._in_order("wheels", t_s):
             return
         self._touch(t_s)
         prev, prev_t = self._last_counts, self._last_seen["wheels"]
-        self._last_counts = tuple(int(n) for n in counts)
+        self._last_counts = now
         self._last_seen["wheels"] = t_s
         if prev is None or not math.isfinite(prev_t) or t_s <= self._t1_s:
             st.accepted += 1
@@ -266,15 +273,17 @@ class PoseEstimator:
 
     def set_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
         """Reset the pose (and its uncertainty) at ``t_s``; older measurements are then refused."""
+        if not all(math.isfinite(v) for v in (t_s, x_m, y_m, yaw_rad)):
+            raise ValueError(f"set_pose needs finite values, got {(t_s, x_m, y_m, yaw_rad)!r}")
         self._touch(t_s)
         self._reset_pose(t_s, x_m, y_m, yaw_rad)
 
     @property
     def stats(self) -> dict:
         """Counters per sensor, the health at the latest time seen, replays and reacquisitions."""
-        self._check_timeouts(self._now_s)
+        health = self.estimate(self._now_s).health.value
         out: dict = {name: s.as_dict() for name, s in self._stats.items()}
-        out["health"] = self.estimate(self._now_s).health.value
+        out["health"] = health
         out["replays"] = self._replays
         out["reacquired"] = self._reacquired
         out["time_jumps"] = self._time_jumps

@@ -272,9 +272,13 @@ def test_nan_measurements_are_counted_not_fused():
     robot.run(0.5)
     assert not est.on_beacon(robot.t, float("nan"), 0.0)
     est.on_imu(robot.t + 0.001, float("nan"))
+    est.on_wheels(robot.t + 0.001, (1, 2, 3))
+    est.on_wheels(robot.t + 0.002, (1, 2, 3, float("nan")))
     s = est.stats
-    assert s["beacon"]["gated"] == 1 and s["imu"]["gated"] == 1
+    assert s["beacon"]["gated"] == 1 and s["imu"]["gated"] == 1 and s["wheels"]["gated"] == 2
     assert np.isfinite(est._kf.x).all()
+    with pytest.raises(ValueError, match="finite"):
+        est.set_pose(robot.t, float("nan"), 0.0, 0.0)
 
 
 def test_relative_heading_learns_its_offset_and_holds_yaw_against_gyro_bias():
