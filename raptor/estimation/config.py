@@ -62,7 +62,8 @@ class EkfConfig:
     stands, and the gyro bias is learned there, free of wheel-diameter errors."""
     gyro_sigma_rad_s: float = 0.01
     """White noise of one gyro sample (MEMS gyro at 100 Hz). Each sample in an encoder interval
-    is a separate update (and gated on its own) of the interval's mean yaw rate plus bias."""
+    is gated on its own against the prediction; the mean of those kept updates the interval's
+    yaw rate plus bias with σ²/n (one update per interval whatever the IMU rate)."""
     gyro_bias_sigma_rad_s: float = 0.02
     """Initial uncertainty of the gyro bias (≈ 1.1 °/s: an uncalibrated MEMS gyro)."""
     gyro_bias_walk_rad_s_sqrt_s: float = 2e-4

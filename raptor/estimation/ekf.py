@@ -452,17 +452,21 @@ class PoseEstimator:
                 Q = self._dead_reckoning_q(x, dt)
                 F = m.dead_reckoning_jacobian(x, dt)
             kf.predict_control(iv.v_m_s, iv.omega_rad_s, dt, F, Q)
-        kept = []
-        for rate in iv.gyro_rad_s:
-            ok = kf.gated_update(np.array([[rate]]), m.gyro_jacobian(kf.x), m.gyro_h(kf.x),
-                                 self._r_gyro, c.gyro_gate_sigma if live else 0.0)
-            if ok:
-                kept.append(rate)
-            if live:
-                self._stats["imu"].count(ok)
-        if live and kept:
-            self._fresh("imu", iv.t1_s)
-        iv.gyro_rad_s = kept
+        if iv.gyro_rad_s:
+            H, hx = m.gyro_jacobian(kf.x), m.gyro_h(kf.x)
+            if live and c.gyro_gate_sigma > 0.0:
+                s = float((H @ kf.P @ H.T)[0, 0]) + c.gyro_sigma_rad_s ** 2
+                limit = c.gyro_gate_sigma ** 2 * s
+                kept = [r for r in iv.gyro_rad_s if (r - float(hx[0, 0])) ** 2 <= limit]
+                self._stats["imu"].count(True, len(kept))
+                self._stats["imu"].count(False, len(iv.gyro_rad_s) - len(kept))
+                iv.gyro_rad_s = kept
+            if iv.gyro_rad_s:
+                n = len(iv.gyro_rad_s)
+                kf.gated_update(np.array([[sum(iv.gyro_rad_s) / n]]), H, hx,
+                                self._r_gyro / n, 0.0)
+                if live:
+                    self._fresh("imu", iv.t1_s)
         if iv.heading_rad is not None:
             if self._heading_offset_rad is None:
                 self._heading_offset_rad = (
