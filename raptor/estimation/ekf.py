@@ -63,6 +63,9 @@ class SensorStats:
     duplicates: int = 0
     out_of_order: int = 0
     timeouts: int = 0
+    ignored: int = 0
+    """Read but not used by design: IMU headings with ``heading_mode`` off, or all but the
+    latest heading of an encoder interval."""
 
     def count(self, accepted: bool, n: int = 1) -> None:
         if accepted:
@@ -86,6 +89,7 @@ class _Interval:
     standstill: bool = False
     gyro_rad_s: list[float] = field(default_factory=list)
     heading_rad: float | None = None
+    heading_back_s: float = 0.0
     beacons: list[tuple[float, np.ndarray]] = field(default_factory=list)
     x: np.ndarray | None = None
     P: np.ndarray | None = None
@@ -419,9 +423,13 @@ class PoseEstimator:
             iv = _Interval(self._t1_s, t1_s, control[0], control[1], True, standstill)
         if samples:
             iv.gyro_rad_s = [s[1] for s in samples]
-            headings = [s[2] for s in samples if s[2] is not None]
-            if headings and self.config.heading_mode is not HeadingMode.OFF:
-                iv.heading_rad = headings[-1]
+            headings = [(s[0], s[2]) for s in samples if s[2] is not None]
+            if headings and self.config.heading_mode is HeadingMode.OFF:
+                self._stats["heading"].ignored += len(headings)
+            elif headings:
+                self._stats["heading"].ignored += len(headings) - 1
+                iv.heading_back_s = t1_s - headings[-1][0]
+                iv.heading_rad = headings[-1][1]
         self._run(iv, live=True)
         self._t1_s = t1_s
         self._history.append(iv)
@@ -456,8 +464,8 @@ class PoseEstimator:
             H, hx = m.gyro_jacobian(kf.x), m.gyro_h(kf.x)
             if live and c.gyro_gate_sigma > 0.0:
                 s = float((H @ kf.P @ H.T)[0, 0]) + c.gyro_sigma_rad_s ** 2
-                limit = c.gyro_gate_sigma ** 2 * s
-                kept = [r for r in iv.gyro_rad_s if (r - float(hx[0, 0])) ** 2 <= limit]
+                limit = c.gyro_gate_sigma * math.sqrt(s)
+                kept = [r for r in iv.gyro_rad_s if abs(r - float(hx[0, 0])) <= limit]
                 self._stats["imu"].count(True, len(kept))
                 self._stats["imu"].count(False, len(iv.gyro_rad_s) - len(kept))
                 iv.gyro_rad_s = kept
@@ -473,7 +481,8 @@ class PoseEstimator:
                     m.wrap_angle(float(kf.x[m.IYAW, 0]) - iv.heading_rad)
                     if c.heading_mode is HeadingMode.RELATIVE else 0.0)
             z = np.array([[m.wrap_angle(iv.heading_rad + self._heading_offset_rad)]])
-            ok = kf.gated_update(z, m.heading_jacobian(kf.x), m.heading_h(kf.x),
+            ok = kf.gated_update(z, m.heading_jacobian(kf.x, iv.heading_back_s),
+                                 m.heading_h(kf.x, iv.heading_back_s),
                                  self._r_heading, c.heading_gate_sigma if live else 0.0,
                                  angle=True)
             if live:

@@ -135,8 +135,6 @@ def beacon_jacobian(x: np.ndarray, lever_x_m: float, lever_y_m: float, back_s: f
 _GYRO_H = np.zeros((1, DIM_X))
 _GYRO_H[0, IW] = 1.0
 _GYRO_H[0, IB] = 1.0
-_HEADING_H = np.zeros((1, DIM_X))
-_HEADING_H[0, IYAW] = 1.0
 
 
 def gyro_h(x: np.ndarray) -> np.ndarray:
@@ -148,12 +146,16 @@ def gyro_jacobian(x: np.ndarray) -> np.ndarray:
     return _GYRO_H
 
 
-def heading_h(x: np.ndarray) -> np.ndarray:
-    return np.array([[float(x[IYAW, 0])]])
+def heading_h(x: np.ndarray, back_s: float = 0.0) -> np.ndarray:
+    """Heading ``back_s`` seconds before the state's time (1×1, wrapped)."""
+    return np.array([[wrap_angle(float(x[IYAW, 0]) - float(x[IW, 0]) * back_s)]])
 
 
-def heading_jacobian(x: np.ndarray) -> np.ndarray:
-    return _HEADING_H
+def heading_jacobian(x: np.ndarray, back_s: float = 0.0) -> np.ndarray:
+    h = np.zeros((1, DIM_X))
+    h[0, IYAW] = 1.0
+    h[0, IW] = -back_s
+    return h
 
 
 def dead_reckoning_jacobian(x: np.ndarray, dt_s: float) -> np.ndarray:

@@ -318,3 +318,14 @@ def test_a_bogus_future_timestamp_is_refused_and_a_long_gap_is_survived():
     assert est.stats["time_jumps"] == 1 and e.health is Health.LOST
     robot.run(1.0, beacon_every=6)
     assert est.estimate(robot.t).health is Health.OK and robot.error()[0] < 0.01
+
+
+def test_imu_heading_is_ignored_by_default_but_counted():
+    est = PoseEstimator(config(), 0.0)
+    robot = Robot(est)
+    for _ in range(10):
+        robot.step(imu=False)
+        est.on_imu(robot.t - 0.001, 0.0, 2.0)  # a heading far from the estimate
+    assert abs(est.estimate(robot.t).yaw_rad) < 1e-6
+    s = est.stats["heading"]
+    assert s["ignored"] == 10 and s["accepted"] == 0 and s["gated"] == 0

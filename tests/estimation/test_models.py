@@ -108,8 +108,10 @@ def test_beacon_h_applies_lever_arm_and_moves_back_in_time():
 def test_gyro_and_heading_models():
     for x, *_ in random_states(5):
         np.testing.assert_allclose(m.gyro_jacobian(x), numeric_jacobian(m.gyro_h, x), atol=1e-8)
-        np.testing.assert_allclose(m.heading_jacobian(x), numeric_jacobian(m.heading_h, x),
-                                   atol=1e-8)
+        for back in (0.0, 0.015):
+            np.testing.assert_allclose(
+                m.heading_jacobian(x, back),
+                numeric_jacobian(lambda s, back=back: m.heading_h(s, back), x), atol=1e-8)
         assert m.gyro_h(x)[0, 0] == pytest.approx(x[m.IW, 0] + x[m.IB, 0])
 
 
