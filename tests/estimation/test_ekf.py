@@ -326,6 +326,8 @@ def test_imu_heading_is_ignored_by_default_but_counted():
     for _ in range(10):
         robot.step(imu=False)
         est.on_imu(robot.t - 0.001, 0.0, 2.0)  # a heading far from the estimate
+    robot.step(imu=False)
+    robot.step(imu=False)  # the next encoder interval takes the last sample
     assert abs(est.estimate(robot.t).yaw_rad) < 1e-6
     s = est.stats["heading"]
     assert s["ignored"] == 10 and s["accepted"] == 0 and s["gated"] == 0
