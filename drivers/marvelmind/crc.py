@@ -31,6 +31,11 @@ _T16 = T16
 _WORDS: dict[int, struct.Struct] = {k: struct.Struct(f"<{k}H") for k in range(132)}
 
 
+def words_struct(k: int) -> struct.Struct:
+    """The struct that reads ``k`` little-endian 16-bit words."""
+    return _WORDS[k] if k in _WORDS else struct.Struct(f"<{k}H")
+
+
 def crc16_modbus(data: bytes | bytearray | memoryview, start: int = 0,
                  end: int | None = None) -> int:
     """CRC of ``data[start:end]``. A frame with its CRC appended (low byte first) gives 0."""
@@ -39,12 +44,7 @@ def crc16_modbus(data: bytes | bytearray | memoryview, start: int = 0,
     length = end - start
     crc = 0xFFFF
     t16 = _T16
-    k = length >> 1
-    if k < 132:
-        words = _WORDS[k].unpack_from(data, start)
-    else:
-        words = struct.unpack_from(f"<{k}H", data, start)
-    for w in words:
+    for w in words_struct(length >> 1).unpack_from(data, start):
         crc = t16[crc ^ w]
     if length & 1:
         crc = (crc >> 8) ^ _T8[(crc ^ data[end - 1]) & 0xFF]

@@ -120,6 +120,24 @@ class _Timestamped:
         return self.timestamp_ms / 1000.0
 
 
+def _maker(cls: type) -> Any:
+    """A constructor for decoded frames that takes *every* field positionally.
+
+    A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``, which is
+    most of the parser's per-frame cost; filling the instance dict in one update is ~2× faster
+    and gives an equal, equally frozen object.
+    """
+    names = tuple(f.name for f in fields(cls))
+    new = object.__new__
+
+    def make(*values: Any) -> Any:
+        obj = new(cls)
+        obj.__dict__.update(zip(names, values, strict=True))
+        return obj
+
+    return make
+
+
 # --- position ---------------------------------------------------------------------------------
 
 _POS_CM = struct.Struct("<IhhhBBHH")
@@ -129,7 +147,7 @@ _SPEED = struct.Struct("<hhh")
 SPEED_ITEM_ID = 1
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class HedgehogPosition(_Timestamped):
     """0x0001 (cm, u32 local time), 0x0011 (mm, u32 local time), 0x0081 (mm, i64 Unix ms).
 
@@ -208,14 +226,19 @@ class HedgehogPosition(_Timestamped):
             raise FrameError(f"position 0x{self.code:04x}: {exc}") from exc
 
 
+_new_position = _maker(HedgehogPosition)
+
+
 def _dec_pos_cm(b: bytes | bytearray, o: int, n: int) -> HedgehogPosition:
     ts, x, y, z, fl, ad, orient, lat = _POS_CM.unpack_from(b, o)
-    return HedgehogPosition(0x0001, ts, x / 100, y / 100, z / 100, fl, ad, orient, lat)
+    return _new_position(0x0001, ts, x / 100, y / 100, z / 100, fl, ad, orient, lat, None, None,
+                         None, b"")
 
 
 def _dec_pos_mm(b: bytes | bytearray, o: int, n: int) -> HedgehogPosition:
     ts, x, y, z, fl, ad, orient, lat = _POS_MM.unpack_from(b, o)
-    return HedgehogPosition(0x0011, ts, x / 1000, y / 1000, z / 1000, fl, ad, orient, lat)
+    return _new_position(0x0011, ts, x / 1000, y / 1000, z / 1000, fl, ad, orient, lat, None,
+                         None, None, b"")
 
 
 def _dec_pos_rt(b: bytes | bytearray, o: int, n: int) -> HedgehogPosition:
@@ -226,8 +249,8 @@ def _dec_pos_rt(b: bytes | bytearray, o: int, n: int) -> HedgehogPosition:
         vxi, vyi, vzi = _SPEED.unpack_from(b, pos + 1)
         vx, vy, vz = vxi / 1000, vyi / 1000, vzi / 1000
         pos += 7
-    return HedgehogPosition(0x0081, ts, x / 1000, y / 1000, z / 1000, fl, ad, orient, lat,
-                            vx, vy, vz, bytes(b[pos:end]))
+    return _new_position(0x0081, ts, x / 1000, y / 1000, z / 1000, fl, ad, orient, lat,
+                         vx, vy, vz, bytes(b[pos:end]))
 
 
 # --- stationary beacons -----------------------------------------------------------------------
@@ -236,7 +259,7 @@ _BEACON_CM = struct.Struct("<BhhhB")
 _BEACON_MM = struct.Struct("<BiiiB")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class StationaryBeacon:
     address: int
     x_m: float
@@ -250,7 +273,7 @@ class StationaryBeacon:
         return not self.flags & 0x01
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class BeaconPositions:
     """0x0002 (cm) / 0x0012 (mm): the frozen map of stationary beacons, repeated every 10 s."""
 
@@ -293,7 +316,7 @@ _RAW_IMU = struct.Struct("<9hB5xIB3x")
 _RAW_IMU_RT = struct.Struct("<9hB5xqB3x")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class RawImu(_Timestamped):
     """0x0003 (u32 local ms) / 0x0083 (Unix ms): accelerometer, gyroscope, compass at ~100 Hz.
 
@@ -346,12 +369,13 @@ class RawImu(_Timestamped):
 
 def _dec_raw_imu(code: int) -> Any:
     s = _RAW_IMU if code == Code.RAW_IMU else _RAW_IMU_RT
+    new = _maker(RawImu)
     a, g, cxy, cz = ACC_M_S2_PER_LSB, GYRO_RAD_S_PER_LSB, COMPASS_XY_GAUSS_PER_LSB, \
         COMPASS_Z_GAUSS_PER_LSB
 
     def dec(b: bytes | bytearray, o: int, n: int) -> RawImu:
         ax, ay, az, gx, gy, gz, mx, my, mz, ad, ts, fl = s.unpack_from(b, o)
-        return RawImu(code, ax * a, ay * a, az * a, gx * g, gy * g, gz * g, mx * cxy, my * cxy,
+        return new(code, ax * a, ay * a, az * a, gx * g, gy * g, gz * g, mx * cxy, my * cxy,
                       mz * cz, ad, ts, fl)
 
     return dec
@@ -363,7 +387,7 @@ _DIST = struct.Struct("<BBIBBIBBIBBIBIHB")
 _DIST_RT = struct.Struct("<BBIBBIBBIBBIBqHB")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class Distance:
     """One of the four distance slots; ``beacon_address`` 0 means the slot is empty."""
 
@@ -376,7 +400,7 @@ class Distance:
         return self.beacon_address != 0 and not self.flags & 0x01
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class RawDistances(_Timestamped):
     """0x0004 (u32 local ms) / 0x0084 (Unix ms): hedgehog-to-beacon distances of one update."""
 
@@ -403,11 +427,12 @@ class RawDistances(_Timestamped):
 
 def _dec_distances(code: int) -> Any:
     s = _DIST if code == Code.DISTANCES else _DIST_RT
+    new, new_slot = _maker(RawDistances), _maker(Distance)
 
     def dec(b: bytes | bytearray, o: int, n: int) -> RawDistances:
         v = s.unpack_from(b, o)
-        slots = tuple(Distance(v[i], v[i + 1] / 1000, v[i + 2]) for i in (1, 4, 7, 10))
-        return RawDistances(code, v[0], slots, v[13], v[14])  # type: ignore[arg-type]
+        slots = tuple(new_slot(v[i], v[i + 1] / 1000, v[i + 2]) for i in (1, 4, 7, 10))
+        return new(code, v[0], slots, v[13], v[14])
 
     return dec
 
@@ -418,7 +443,7 @@ _FUSED = struct.Struct("<3i4h3h3hBxIB3x")
 _FUSED_RT = struct.Struct("<3i4h3h3hBxqB3x")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class FusedImu(_Timestamped):
     """0x0005 (u32 local ms) / 0x0085 (Unix ms): the beacon's own fusion of IMU and position.
 
@@ -484,10 +509,11 @@ class FusedImu(_Timestamped):
 
 def _dec_fused(code: int) -> Any:
     s = _FUSED if code == Code.FUSED_IMU else _FUSED_RT
+    new = _maker(FusedImu)
 
     def dec(b: bytes | bytearray, o: int, n: int) -> FusedImu:
         x, y, z, qw, qx, qy, qz, vx, vy, vz, ax, ay, az, ad, ts, fl = s.unpack_from(b, o)
-        return FusedImu(code, x / 1000, y / 1000, z / 1000, qw / 10000, qx / 10000, qy / 10000,
+        return new(code, x / 1000, y / 1000, z / 1000, qw / 10000, qx / 10000, qy / 10000,
                         qz / 10000, vx / 1000, vy / 1000, vz / 1000, ax / 1000, ay / 1000,
                         az / 1000, ad, ts, fl)
 
@@ -500,7 +526,7 @@ _TELEMETRY = struct.Struct("<HbB12x")
 _QUALITY = struct.Struct("<BBB13x")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class Telemetry:
     """0x0006: battery voltage and radio signal strength of a beacon."""
 
@@ -516,7 +542,7 @@ class Telemetry:
             raise FrameError(f"telemetry: {exc}") from exc
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class Quality:
     """0x0007: positioning quality (%) and geofencing alarm (0 none, else the zone index)."""
 
@@ -539,7 +565,7 @@ _ZONE = struct.Struct("<BBBBB8i")
 _USER_TS = struct.Struct("<q")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class PathItem:
     """0x4A/0x0201: one movement-path item uploaded from the Dashboard (the host ACKs each).
 
@@ -564,7 +590,7 @@ class PathItem:
             raise FrameError(f"path item: {exc}") from exc
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class ZoneItem:
     """0x4A/0x0202: a chunk of up to four points of one geofencing polygon (always 4 slots)."""
 
@@ -588,7 +614,7 @@ class ZoneItem:
             raise FrameError(f"zone item: {exc}") from exc
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class UserPayload(_Timestamped):
     """0x4A/0x0280: generic user data relayed by the system, stamped with Unix ms."""
 
@@ -607,7 +633,7 @@ class UserPayload(_Timestamped):
         return _USER_TS.pack(self.timestamp_raw) + bytes(self.data)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class UnknownFrame:
     """A CRC-valid frame whose (type, code) the codec does not know: reported, not dropped."""
 
@@ -633,7 +659,7 @@ def _dec_user(b: bytes | bytearray, o: int, n: int) -> UserPayload:
     return UserPayload(_USER_TS.unpack_from(b, o)[0], bytes(b[o + 8:o + n]))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class CodeSpec:
     """What the parser checks in a header before waiting for the payload."""
 

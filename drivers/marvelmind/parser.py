@@ -25,9 +25,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from drivers.marvelmind.crc import crc16_modbus
+from drivers.marvelmind.crc import T8, T16, crc16_modbus, words_struct
 from drivers.marvelmind.frames import (
     DEVICE_PACKET_TYPES,
+    MAX_FRAME,
     SPECS,
     Frame,
     FrameError,
@@ -35,6 +36,9 @@ from drivers.marvelmind.frames import (
 )
 
 _FF = 0xFF
+# Frame length → the struct that reads its whole 16-bit words (the CRC loop, inlined in feed).
+_FRAME_WORDS = [words_struct(length >> 1) for length in range(MAX_FRAME + 1)]
+_SPECS = {key: (spec.lengths, spec.decode) for key, spec in SPECS.items()}
 
 
 @dataclass(slots=True)
@@ -71,7 +75,8 @@ class MarvelmindParser:
         buf += data
         out: list[Frame] = []
         stats = self.stats
-        specs = SPECS
+        specs = _SPECS
+        t16, t8, frame_words = T16, T8, _FRAME_WORDS
         size = len(buf)
         pos = 0
         skipped = 0
@@ -97,20 +102,26 @@ class MarvelmindParser:
                     skipped += 1
                     pos = p + 1
                     continue
-            elif n not in spec.lengths:
+            elif n not in spec[0]:
                 skipped += 1
                 pos = p + 1
                 continue
             end = p + n + 7
             if end > size:
-                q = self._later_frame(buf, p + 1, size)
+                q = buf.find(_FF, p + 1)
+                q = self._later_frame(buf, q, size) if q >= 0 and q + 7 <= size else -1
                 if q < 0:
                     pos = p
                     break
                 skipped += q - p
                 pos = q
                 continue
-            if crc16_modbus(buf, p, end):
+            crc = 0xFFFF
+            for w in frame_words[n + 7].unpack_from(buf, p):
+                crc = t16[crc ^ w]
+            if not n & 1:
+                crc = (crc >> 8) ^ t8[(crc ^ buf[end - 1]) & 0xFF]
+            if crc:
                 stats.crc_errors += 1
                 skipped += 1
                 pos = p + 1
@@ -121,7 +132,7 @@ class MarvelmindParser:
                 stats.unknown_codes += 1
             else:
                 try:
-                    out.append(spec.decode(buf, p + 5, n))
+                    out.append(spec[1](buf, p + 5, n))
                 except FrameError:
                     stats.malformed += 1
                     skipped += end - p
@@ -137,7 +148,7 @@ class MarvelmindParser:
     @staticmethod
     def _later_frame(buf: bytearray, start: int, size: int) -> int:
         """Start of the first complete, CRC-valid frame at or after ``start``, else -1."""
-        specs = SPECS
+        specs = _SPECS
         q = start
         while True:
             q = buf.find(_FF, q)
@@ -148,6 +159,6 @@ class MarvelmindParser:
             end = q + n + 7
             if end <= size and ptype in DEVICE_PACKET_TYPES:
                 spec = specs.get((ptype << 16) | buf[q + 2] | (buf[q + 3] << 8))
-                if (spec is None or n in spec.lengths) and not crc16_modbus(buf, q, end):
+                if (spec is None or n in spec[0]) and not crc16_modbus(buf, q, end):
                     return q
             q += 1
