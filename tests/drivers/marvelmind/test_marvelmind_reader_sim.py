@@ -126,18 +126,20 @@ async def test_faults_outage_outliers_garbage_are_survived_and_counted(tmp_path)
         2.0, tmp_path, imu_rate_hz=50, seed=3, outlier_rate=0.2, garbage_rate_hz=8,
         dropout=(Outage(0.5, 0.4), Outage(1.2, 0.3, silent=True)), fail_rate=0.05)
     positions = [f for f, _ in rec.of(HedgehogPosition)]
-    sent_positions = sim.stats["positions_sent"]
-    assert len(positions) == sent_positions  # garbage bursts never cost a good frame
-    assert sim.stats["garbage_bytes"] > 0 and sim.stats["outliers"] > 0
-    assert reader.stats["bytes_skipped"] == sim.stats["garbage_bytes"]
-    assert sim.stats["failed_fixes"] >= 5
+    assert len(positions) == sim.stats["positions_sent"]  # garbage never costs a good frame
+    garbage = sim.stats["garbage_bytes"]
+    assert garbage > 0 and reader.stats["bytes_skipped"] + reader.parser.pending_bytes == garbage
+    assert reader.stats["frames"] == len(rec.frames)
+    # a fix measured in the last latency_s before the stop was counted but never sent
     invalid = [f for f in positions if not f.position_valid]
-    assert len(invalid) == sim.stats["failed_fixes"]
+    assert len(invalid) >= 5 and sim.stats["failed_fixes"] - len(invalid) in (0, 1, 2)
     jumps = [f for f in positions if f.position_valid and math.hypot(f.x_m, f.y_m) > 0.3]
-    assert len(jumps) == sim.stats["outliers"]
-    t_fix = sorted(fixes[f.timestamp_raw][0] for f in positions)
-    start = min(fixes.values(), key=lambda v: v[0])[0]
-    assert not [t for t in t_fix if 1.2 + 0.01 < t - start < 1.5 - 0.07]  # the silent outage
+    assert jumps and sim.stats["outliers"] - len(jumps) in (0, 1, 2)
+    start = min(t for t, _, _ in fixes.values())
+    since_start = [fixes[f.timestamp_raw][0] - start for f in positions]
+    assert not any(1.2 <= t < 1.5 for t in since_start)  # the silent outage sent nothing
+    in_outage = [f for f, t in zip(positions, since_start, strict=True) if 0.5 <= t < 0.9]
+    assert len(in_outage) >= 5 and not any(f.position_valid for f in in_outage)
 
 
 @pytest.mark.parametrize(("code", "kind"), [(0x0001, TimestampKind.LOCAL_TICKS_64),
