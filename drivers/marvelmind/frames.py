@@ -206,6 +206,8 @@ class HedgehogPosition(_Timestamped):
     def payload(self) -> bytes:
         try:
             if self.code == Code.POSITION_CM:
+                if self.vx_m_s is not None or self.extension:
+                    raise FrameError("only 0x0081 carries a speed item or an extension")
                 return _POS_CM.pack(self.timestamp_raw, round(self.x_m * 100),
                                     round(self.y_m * 100), round(self.z_m * 100), self.flags,
                                     self.address, self.orientation, self.latency_ms)
@@ -216,6 +218,8 @@ class HedgehogPosition(_Timestamped):
                           round(self.z_m * 1000), self.flags, self.address, self.orientation,
                           self.latency_ms)
             if self.code == Code.POSITION_MM:
+                if self.vx_m_s is not None or self.extension:
+                    raise FrameError("only 0x0081 carries a speed item or an extension")
                 return body
             if self.vx_m_s is not None:
                 body += bytes([SPEED_ITEM_ID]) + _SPEED.pack(
@@ -752,7 +756,7 @@ def as_dict(frame: Frame) -> dict[str, Any]:
         "packet_type": f"0x{packet_type_of(frame):02x}",
     }
     for f in fields(frame):  # type: ignore[arg-type]
-        if f.name != "code":
+        if f.name not in ("code", "packet_type"):
             out[f.name] = _jsonable(getattr(frame, f.name))
     for prop in ("timestamp_kind", "device_time_s", "position_valid", "heading_rad", "yaw_rad"):
         if hasattr(frame, prop):

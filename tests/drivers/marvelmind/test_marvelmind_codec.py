@@ -1,5 +1,6 @@
 """Codec facts: CRC check values, the reference's worked frames, encoder→parser round trips."""
 
+import json
 import math
 
 import pytest
@@ -22,6 +23,7 @@ from drivers.marvelmind import (
     UnknownFrame,
     UserPayload,
     ZoneItem,
+    as_dict,
     crc16_modbus,
     encode,
     encode_frame,
@@ -227,7 +229,16 @@ def test_every_known_code_has_a_round_trip():
     assert {(s.packet_type, int(s.code)) for s in SPECS.values()} <= covered
 
 
+@pytest.mark.parametrize("frame", ALL_FRAMES, ids=lambda f: f"{type(f).__name__}-{f.code:04x}")
+def test_as_dict_is_json_with_code_and_type(frame):
+    view = json.loads(json.dumps(as_dict(frame)))
+    assert view["code"] == f"0x{frame.code:04x}" and view["type"] == type(frame).__name__
+    assert view["packet_type"] == f"0x{getattr(frame, 'packet_type', 0x47):02x}"
+
+
 def test_encoder_rejects_out_of_range_values():
+    with pytest.raises(FrameError):
+        encode(HedgehogPosition(0x0011, 0, 0.0, 0.0, 0.0, 0, 0, vx_m_s=1.0))
     with pytest.raises(FrameError):
         encode(HedgehogPosition(0x0001, 0, 400.0, 0.0, 0.0, 0, 0))
     with pytest.raises(FrameError):
