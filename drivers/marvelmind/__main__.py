@@ -8,12 +8,12 @@ the end of the input counts as skipped bytes.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 from typing import BinaryIO
 
+from drivers.marvelmind._cli import OneLineErrorParser
 from drivers.marvelmind.frames import as_dict
 from drivers.marvelmind.parser import MarvelmindParser
 
@@ -33,8 +33,8 @@ def decode_stream(src: BinaryIO, out, chunk_bytes: int = 4096) -> dict[str, int]
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m drivers.marvelmind",
-                                 description="Marvelmind hedgehog stream tools.")
+    ap = OneLineErrorParser(prog="python -m drivers.marvelmind",
+                            description="Marvelmind hedgehog stream tools.")
     sub = ap.add_subparsers(dest="command", required=True)
     dec = sub.add_parser("decode", help="print the frames of a raw byte stream as JSON lines")
     dec.add_argument("file", help="a raw capture, or - for standard input")

@@ -37,6 +37,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from drivers.marvelmind._cli import OneLineErrorParser
 from drivers.marvelmind.frames import (
     G_M_S2,
     BeaconPositions,
@@ -364,14 +365,30 @@ def _code(text: str) -> int:
     return value
 
 
+def _number(lo: float, hi: float, *, lo_open: bool = False) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not ((lo < value) if lo_open else (lo <= value)) or not value <= hi:
+            bracket = "(" if lo_open else "["
+            raise argparse.ArgumentTypeError(f"must be in {bracket}{lo:g}, {hi:g}], got {text}")
+        return value
+
+    return parse
+
+
 def build_arg_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineErrorParser(
         prog="python -m drivers.marvelmind.sim",
         description="Serve a simulated Marvelmind hedgehog on a pty; prints its path first.")
-    ap.add_argument("--rate", type=float, default=16.0, help="position rate, Hz (default 16)")
-    ap.add_argument("--imu-rate", type=float, default=100.0, help="IMU rate, Hz; 0 = off")
-    ap.add_argument("--noise", type=float, default=0.02, help="position noise 1σ, m")
-    ap.add_argument("--latency", type=float, default=0.06, help="fix latency, s")
+    ap.add_argument("--rate", type=_number(0, 100, lo_open=True), default=16.0,
+                    help="position rate, Hz (default 16)")
+    ap.add_argument("--imu-rate", type=_number(0, 1000), default=100.0,
+                    help="IMU rate, Hz; 0 = off")
+    ap.add_argument("--noise", type=_number(0, 10), default=0.02, help="position noise 1σ, m")
+    ap.add_argument("--latency", type=_number(0, 10), default=0.06, help="fix latency, s")
     ap.add_argument("--code", type=_code, default=0x0011,
                     help="position code: 0x0001 (legacy cm), 0x0011 (mm), 0x0081 (FW ≥ 7.200)")
     ap.add_argument("--link", help="stable symlink to the pty (like a udev name)")
@@ -379,9 +396,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--y", type=float, default=0.0, help="fixed true y, m")
     ap.add_argument("--outage", type=_outage, action="append", default=[],
                     metavar="START:DURATION", help="a positioning outage (repeatable)")
-    ap.add_argument("--fail-rate", type=float, default=0.0, help="fraction of failed fixes")
-    ap.add_argument("--outlier-rate", type=float, default=0.0, help="fraction of outliers")
-    ap.add_argument("--garbage-rate", type=float, default=0.0, help="garbage bursts per s")
+    ap.add_argument("--fail-rate", type=_number(0, 1), default=0.0, help="fraction of failed fixes")
+    ap.add_argument("--outlier-rate", type=_number(0, 1), default=0.0, help="fraction of outliers")
+    ap.add_argument("--garbage-rate", type=_number(0, 1000), default=0.0,
+                    help="garbage bursts per s")
     ap.add_argument("--extras", action="store_true", help="also send 0x0004/0x0006/0x0007")
     ap.add_argument("--seed", type=int, default=0)
     return ap

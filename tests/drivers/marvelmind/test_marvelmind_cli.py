@@ -46,3 +46,10 @@ def test_missing_file_is_one_line_exit_2(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.decode().count("\n") == 1 and "nope.bin" in proc.stderr.decode()
     assert b"Traceback" not in proc.stderr
+
+
+def test_sim_cli_bad_option_is_one_line_exit_2():
+    proc = subprocess.run([sys.executable, "-m", "drivers.marvelmind.sim", "--rate", "0"],
+                          capture_output=True, timeout=60, text=True)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and "--rate" in proc.stderr and "(0, 100]" in proc.stderr
