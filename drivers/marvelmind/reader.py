@@ -20,10 +20,12 @@ class MarvelmindReader:
     """Owns one transport until cancelled and calls ``on_frame(frame, rx_time_s)`` per frame.
 
     ``rx_time_s`` is the event loop's time when the read that completed the frame returned
-    (every frame completed by one read shares it). When the port is lost (unplugged, I/O error)
-    the partial frame is dropped (counted as skipped bytes), and the port is reopened every
-    ``reconnect_delay_s`` until it comes back. ``on_frame`` runs in the reader's task: keep it
-    short, hand work over rather than block.
+    (every frame completed by one read shares it). Bytes a device sent before the port was
+    opened are not delivered (pyserial flushes the input on open), so no stale backlog arrives
+    with one wrong receive time. When the port is lost (unplugged, I/O error) the partial frame
+    is dropped (counted as skipped bytes), and the port is reopened every ``reconnect_delay_s``
+    until it comes back. ``on_frame`` runs in the reader's task: keep it short, hand work over
+    rather than block.
     """
 
     def __init__(self, transport: Transport, *, name: str = "hedgehog",

@@ -21,7 +21,8 @@ It reuses the codec, so a client cannot tell it from a beacon on USB. What it mo
   without it the hedgehog stands still at the origin.
 
 Time comes from the event loop only, so a scaled clock speeds the whole stream up. When nobody
-reads the pty (or it is unplugged) frames are dropped and counted, never queued without bound.
+reads the pty (its ~20 KB buffer is full) or it is unplugged, frames are dropped and counted:
+the simulator never blocks and never queues without bound.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ from drivers.marvelmind.frames import (
 from drivers.transport import PortLost, PtyDevice, Transport
 
 REQUEST_PAUSE_S = 5.0
+STALL_BACKOFF_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -137,7 +139,7 @@ class HedgehogSim:
         garbage_rate_hz: float = 0.0,
         garbage_bytes: tuple[int, int] = (8, 64),
         pause_on_request: bool = True,
-        write_timeout_s: float = 0.2,
+        write_timeout_s: float = 0.02,
         on_fix: FixObserver | None = None,
     ) -> None:
         if position_code not in (Code.POSITION_CM, Code.POSITION_MM, Code.POSITION_RT):
@@ -184,10 +186,12 @@ class HedgehogSim:
         self._rng = random.Random(seed)
         self._t0: float | None = None
         self._paused_until = -math.inf
+        self._stalled_until = -math.inf
         self._events: list[tuple[float, int, str, Any]] = []
         self._seq = 0
         self.counters = dict(frames_sent=0, positions_sent=0, imu_sent=0, failed_fixes=0,
-                             outliers=0, garbage_bytes=0, dropped_frames=0, request_pauses=0)
+                             outliers=0, garbage_bytes=0, dropped_frames=0, request_pauses=0,
+                             stalls=0)
 
     @property
     def realtime(self) -> bool:
@@ -339,12 +343,18 @@ class HedgehogSim:
         return False
 
     async def _write(self, data: bytes) -> bool:
-        if not self.device.is_open:
+        """Write or drop: a full pty (nobody reading) costs one short timeout per backoff."""
+        now = asyncio.get_running_loop().time()
+        if not self.device.is_open or now < self._stalled_until:
             return False
         try:
             async with asyncio.timeout(self.write_timeout_s):
                 await self.device.write(data)
-        except (TimeoutError, PortLost):
+        except TimeoutError:
+            self._stalled_until = now + STALL_BACKOFF_S
+            self.counters["stalls"] += 1
+            return False
+        except PortLost:
             return False
         return True
 

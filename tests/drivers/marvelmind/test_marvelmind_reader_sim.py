@@ -227,3 +227,31 @@ def test_sim_cli_prints_path_and_stops_on_sigterm(tmp_path):
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(5) == 0
     assert not link.exists()
+
+
+def test_unread_sim_never_stalls_and_a_late_reader_gets_fresh_frames(tmp_path):
+    async def main():
+        loop = asyncio.get_running_loop()
+        device = PtyDevice("hedgehog-sim")
+        await device.open()
+        sim = HedgehogSim(device, imu_rate_hz=200, extras=True, seed=7)
+        rec = Recorder()
+        reader = MarvelmindReader(SerialTransport(device.path))
+        async with asyncio.TaskGroup() as tg:
+            sim_task = tg.create_task(sim.serve())
+            await asyncio.sleep(4.0)  # ~18 kB/s into a ~20 KB pty buffer nobody reads
+            opened_at = loop.time()
+            reader_task = tg.create_task(reader.run(rec))
+            await asyncio.sleep(1.0)
+            sim_task.cancel()
+            reader_task.cancel()
+        await device.close()
+        return sim, reader, rec, opened_at
+
+    sim, reader, rec, opened_at = run_on_clock(main(), ClockSpec.from_speed(4.0))
+    assert sim.stats["stalls"] >= 1 and sim.stats["dropped_frames"] > 0
+    positions = [f for f, _ in rec.of(HedgehogPosition)]
+    assert len(positions) >= 10
+    first = positions[0].device_time_s
+    assert first >= sim.device_time_s(opened_at) - 0.06 - 0.1  # no stale backlog
+    assert reader.stats["crc_errors"] <= 1  # a write cut by the stall timeout
