@@ -123,19 +123,18 @@ class _Timestamped:
 def _maker(cls: type) -> Any:
     """A constructor for decoded frames that takes *every* field positionally.
 
-    A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``, which is
-    most of the parser's per-frame cost; filling the instance dict in one update is ~2× faster
-    and gives an equal, equally frozen object.
+    A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``, which was
+    most of the parser's per-frame cost. This one fills the instance dict directly (generated
+    like dataclasses generates ``__init__``): about 3× faster, and the object is equal to, and
+    as frozen as, one built by ``__init__``.
     """
-    names = tuple(f.name for f in fields(cls))
-    new = object.__new__
-
-    def make(*values: Any) -> Any:
-        obj = new(cls)
-        obj.__dict__.update(zip(names, values, strict=True))
-        return obj
-
-    return make
+    names = [f.name for f in fields(cls)]
+    body = "".join(f"    _d_[{n!r}] = {n}\n" for n in names)
+    src = f"def make({', '.join(names)}):\n    _o_ = _new_(_cls_)\n    _d_ = _o_.__dict__\n" \
+          f"{body}    return _o_\n"
+    namespace: dict[str, Any] = {"_new_": object.__new__, "_cls_": cls}
+    exec(src, namespace)
+    return namespace["make"]
 
 
 # --- position ---------------------------------------------------------------------------------

@@ -4,7 +4,8 @@ The baseline is computed, not measured: a hedgehog on FW ≥ 7.200 at its fastes
 of 0x0081 positions (33 B) plus raw IMU 0x0083 (43 B) and fused IMU 0x0085 (53 B) at 100 Hz
 each: 216 frames/s, 10128 B/s. The stream parsed is exactly that mix, with varying values, fed
 in 4096-byte chunks (a full transport read) and in 64-byte chunks (a typical live USB read), and
-once more with 0.1 % of its bytes flipped (resynchronisation cost).
+once more with 0.1 % of its bytes flipped (resynchronisation cost). A last figure is the
+worst case: garbage made only of plausible headers, each forcing a CRC check.
 """
 
 from __future__ import annotations
@@ -87,6 +88,11 @@ def run(quick: bool) -> list[Result]:
     results.append(Result("marvelmind", "parser throughput, 0.1 % bytes flipped", bps / 1e6,
                           "MB/s", "hedgehog max", device_bps / 1e6, "≥ 1000×",
                           bps / device_bps >= 1000))
+    hostile = (b"\xff\x4a\x42\x02\xf0" + b"\xff\x47" * 20) * (2000 if quick else 10000)
+    bps, _, _ = _parse_rate(hostile, 4096, min_time / 2)
+    results.append(Result("marvelmind", "worst case: garbage of false headers", bps / 1e6, "MB/s",
+                          "hedgehog max", device_bps / 1e6, "> 1× (never stalls)",
+                          bps > device_bps))
     return results
 
 

@@ -255,3 +255,14 @@ def test_inconsistent_beacon_count_is_counted_as_malformed():
     parser = MarvelmindParser()
     assert parser.feed(bad + good) == [Telemetry(4.0, -50, 3)]
     assert parser.stats.malformed == 1 and parser.stats.bytes_skipped == len(bad)
+
+
+def test_decoded_frames_are_frozen_and_hash_like_constructed_ones():
+    import dataclasses
+
+    for frame in ALL_FRAMES:
+        (got,) = MarvelmindParser().feed(encode(frame))
+        assert got == frame and hash(got) == hash(frame) and type(got) is type(frame)
+        name = dataclasses.fields(got)[0].name
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(got, name, 1)
