@@ -218,9 +218,10 @@ class HedgehogSim:
         heapq.heappush(self._events, (t, self._seq, kind, arg))
 
     async def serve(self) -> None:
-        """Stream until cancelled."""
+        """Stream until cancelled. Serving again restarts the device clock and the schedule."""
         loop = asyncio.get_running_loop()
         self._t0 = t0 = loop.time()
+        self._events.clear()
         self._push(t0, "fix")
         if self.imu_rate_hz > 0 and (self.raw_imu or self.fused_imu):
             self._push(t0, "imu")
