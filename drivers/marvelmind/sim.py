@@ -207,6 +207,13 @@ class HedgehogSim:
             raise RuntimeError("the simulator has not started")
         return self.clock_offset_s + (loop_t - self._t0) * (1.0 + self.clock_drift_ppm * 1e-6)
 
+    def host_time_s(self, device_time_s: float) -> float:
+        """The loop time at which the device clock read ``device_time_s`` (ground truth)."""
+        if self._t0 is None:
+            raise RuntimeError("the simulator has not started")
+        return self._t0 + (device_time_s - self.clock_offset_s) / (
+            1.0 + self.clock_drift_ppm * 1e-6)
+
     def _stamp(self, loop_t: float, *, ticks: bool = False) -> int:
         dev = self.device_time_s(loop_t)
         if self.realtime:

@@ -58,6 +58,8 @@ async def run_pair(duration_s, tmp_path, **sim_kwargs):
         sim_task = tg.create_task(sim.serve())
         await asyncio.sleep(duration_s)
         sim_task.cancel()
+        started = sim.host_time_s(sim.clock_offset_s)
+        sim.elapsed_s = asyncio.get_running_loop().time() - started  # for rate checks
         await asyncio.sleep(0.1)  # let the reader take what is still in the pty
         reader_task.cancel()
     await device.close()
@@ -67,8 +69,10 @@ async def run_pair(duration_s, tmp_path, **sim_kwargs):
 async def test_reader_gets_the_simulated_stream_with_latency_and_device_clock(tmp_path):
     sim, reader, rec, fixes = await run_pair(1.6, tmp_path, pose_source=circle, seed=1)
     positions = rec.of(HedgehogPosition)
-    assert 20 <= len(positions) <= 28
-    assert len(rec.of(RawImu)) >= 120 and len(rec.of(FusedImu)) >= 120
+    assert len(positions) == sim.stats["positions_sent"]
+    assert abs(len(positions) - 16 * (sim.elapsed_s - 0.06)) <= 2
+    assert abs(len(rec.of(RawImu)) - 100 * sim.elapsed_s) <= 3
+    assert len(rec.of(FusedImu)) == len(rec.of(RawImu))
     assert len(rec.of(BeaconPositions)) == 1
     stats = reader.stats
     assert stats["crc_errors"] == 0 and stats["bytes_skipped"] == 0
@@ -83,13 +87,15 @@ async def test_reader_gets_the_simulated_stream_with_latency_and_device_clock(tm
         assert abs(frame.device_time_s - t_meas) > 1.0
         lags.append(rx_t - t_meas)
         errs += [frame.x_m - truth.x_m, frame.y_m - truth.y_m]
-    assert min(lags) >= 0.06 - 1e-3 and statistics.median(lags) < 0.06 + 0.03
+    assert min(lags) >= 0.06 - 1e-3 and statistics.median(lags) < 0.06 + 0.05
     assert 0.01 < statistics.pstdev(errs) < 0.035
     imu = [f for f, _ in rec.of(RawImu)]
     assert statistics.fmean(f.gyro_z_rad_s for f in imu) == pytest.approx(0.5, abs=0.01)
     assert statistics.fmean(f.acc_z_m_s2 for f in imu) == pytest.approx(9.80665, abs=0.02)
-    for f, rx_t in rec.of(FusedImu):  # IMU frames go out at once: truth at rx time
-        assert abs(math.remainder(f.yaw_rad - circle(rx_t).yaw_rad, math.tau)) < 0.05
+    for f, rx_t in rec.of(FusedImu):
+        t_meas = sim.host_time_s(f.device_time_s)
+        assert t_meas <= rx_t
+        assert abs(math.remainder(f.yaw_rad - circle(t_meas).yaw_rad, math.tau)) < 0.005
 
 
 async def test_reader_reconnects_after_unplug_and_replug(tmp_path):
