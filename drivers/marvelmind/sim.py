@@ -21,7 +21,8 @@ It reuses the codec, so a client cannot tell it from a beacon on USB. What it mo
   without it the hedgehog stands still at the origin.
 
 Time comes from the event loop only, so a scaled clock speeds the whole stream up. When nobody
-reads the pty (or it is unplugged) frames are dropped and counted, never queued without bound.
+reads the pty (its ~20 KB buffer is full) or it is unplugged, frames are dropped and counted:
+the simulator never blocks and never queues without bound.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from drivers.marvelmind._cli import OneLineErrorParser
 from drivers.marvelmind.frames import (
     G_M_S2,
     BeaconPositions,
@@ -56,6 +58,7 @@ from drivers.marvelmind.frames import (
 from drivers.transport import PortLost, PtyDevice, Transport
 
 REQUEST_PAUSE_S = 5.0
+STALL_BACKOFF_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -136,7 +139,7 @@ class HedgehogSim:
         garbage_rate_hz: float = 0.0,
         garbage_bytes: tuple[int, int] = (8, 64),
         pause_on_request: bool = True,
-        write_timeout_s: float = 0.2,
+        write_timeout_s: float = 0.02,
         on_fix: FixObserver | None = None,
     ) -> None:
         if position_code not in (Code.POSITION_CM, Code.POSITION_MM, Code.POSITION_RT):
@@ -183,10 +186,12 @@ class HedgehogSim:
         self._rng = random.Random(seed)
         self._t0: float | None = None
         self._paused_until = -math.inf
+        self._stalled_until = -math.inf
         self._events: list[tuple[float, int, str, Any]] = []
         self._seq = 0
         self.counters = dict(frames_sent=0, positions_sent=0, imu_sent=0, failed_fixes=0,
-                             outliers=0, garbage_bytes=0, dropped_frames=0, request_pauses=0)
+                             outliers=0, garbage_bytes=0, dropped_frames=0, request_pauses=0,
+                             stalls=0)
 
     @property
     def realtime(self) -> bool:
@@ -202,6 +207,13 @@ class HedgehogSim:
             raise RuntimeError("the simulator has not started")
         return self.clock_offset_s + (loop_t - self._t0) * (1.0 + self.clock_drift_ppm * 1e-6)
 
+    def host_time_s(self, device_time_s: float) -> float:
+        """The loop time at which the device clock read ``device_time_s`` (ground truth)."""
+        if self._t0 is None:
+            raise RuntimeError("the simulator has not started")
+        return self._t0 + (device_time_s - self.clock_offset_s) / (
+            1.0 + self.clock_drift_ppm * 1e-6)
+
     def _stamp(self, loop_t: float, *, ticks: bool = False) -> int:
         dev = self.device_time_s(loop_t)
         if self.realtime:
@@ -213,9 +225,10 @@ class HedgehogSim:
         heapq.heappush(self._events, (t, self._seq, kind, arg))
 
     async def serve(self) -> None:
-        """Stream until cancelled."""
+        """Stream until cancelled. Serving again restarts the device clock and the schedule."""
         loop = asyncio.get_running_loop()
         self._t0 = t0 = loop.time()
+        self._events.clear()
         self._push(t0, "fix")
         if self.imu_rate_hz > 0 and (self.raw_imu or self.fused_imu):
             self._push(t0, "imu")
@@ -338,12 +351,18 @@ class HedgehogSim:
         return False
 
     async def _write(self, data: bytes) -> bool:
-        if not self.device.is_open:
+        """Write or drop: a full pty (nobody reading) costs one short timeout per backoff."""
+        now = asyncio.get_running_loop().time()
+        if not self.device.is_open or now < self._stalled_until:
             return False
         try:
             async with asyncio.timeout(self.write_timeout_s):
                 await self.device.write(data)
-        except (TimeoutError, PortLost):
+        except TimeoutError:
+            self._stalled_until = now + STALL_BACKOFF_S
+            self.counters["stalls"] += 1
+            return False
+        except PortLost:
             return False
         return True
 
@@ -364,14 +383,30 @@ def _code(text: str) -> int:
     return value
 
 
+def _number(lo: float, hi: float, *, lo_open: bool = False) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not ((lo < value) if lo_open else (lo <= value)) or not value <= hi:
+            bracket = "(" if lo_open else "["
+            raise argparse.ArgumentTypeError(f"must be in {bracket}{lo:g}, {hi:g}], got {text}")
+        return value
+
+    return parse
+
+
 def build_arg_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = OneLineErrorParser(
         prog="python -m drivers.marvelmind.sim",
         description="Serve a simulated Marvelmind hedgehog on a pty; prints its path first.")
-    ap.add_argument("--rate", type=float, default=16.0, help="position rate, Hz (default 16)")
-    ap.add_argument("--imu-rate", type=float, default=100.0, help="IMU rate, Hz; 0 = off")
-    ap.add_argument("--noise", type=float, default=0.02, help="position noise 1σ, m")
-    ap.add_argument("--latency", type=float, default=0.06, help="fix latency, s")
+    ap.add_argument("--rate", type=_number(0, 100, lo_open=True), default=16.0,
+                    help="position rate, Hz (default 16)")
+    ap.add_argument("--imu-rate", type=_number(0, 1000), default=100.0,
+                    help="IMU rate, Hz; 0 = off")
+    ap.add_argument("--noise", type=_number(0, 10), default=0.02, help="position noise 1σ, m")
+    ap.add_argument("--latency", type=_number(0, 10), default=0.06, help="fix latency, s")
     ap.add_argument("--code", type=_code, default=0x0011,
                     help="position code: 0x0001 (legacy cm), 0x0011 (mm), 0x0081 (FW ≥ 7.200)")
     ap.add_argument("--link", help="stable symlink to the pty (like a udev name)")
@@ -379,9 +414,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--y", type=float, default=0.0, help="fixed true y, m")
     ap.add_argument("--outage", type=_outage, action="append", default=[],
                     metavar="START:DURATION", help="a positioning outage (repeatable)")
-    ap.add_argument("--fail-rate", type=float, default=0.0, help="fraction of failed fixes")
-    ap.add_argument("--outlier-rate", type=float, default=0.0, help="fraction of outliers")
-    ap.add_argument("--garbage-rate", type=float, default=0.0, help="garbage bursts per s")
+    ap.add_argument("--fail-rate", type=_number(0, 1), default=0.0, help="fraction of failed fixes")
+    ap.add_argument("--outlier-rate", type=_number(0, 1), default=0.0, help="fraction of outliers")
+    ap.add_argument("--garbage-rate", type=_number(0, 1000), default=0.0,
+                    help="garbage bursts per s")
     ap.add_argument("--extras", action="store_true", help="also send 0x0004/0x0006/0x0007")
     ap.add_argument("--seed", type=int, default=0)
     return ap

@@ -14,8 +14,10 @@ Request fields (all optional; defaults in brackets):
   design instead of optimising; it must lie within ``bounds``
 * ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100];
   ``gens`` ≥ 1 [50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes evaluating each generation
-  [true model: min(2, CPUs); paper model: 1]
-* ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [knee];
+  of the true model [min(2, CPUs)] (the closed form runs in-process)
+* ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper model: knee;
+  true model: max-coverage — its front runs from short plans that see a quarter of the bed
+  to full coverage, and the knee of that trade-off can be a plan that misses a third];
   ``max_path_m`` > 0 or null: only designs with a path ≤ this are selectable
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
 
@@ -39,6 +41,7 @@ from raptor.footprint import paper_model
 MODELS = ("paper", "true")
 ALGORITHMS = ("nsga2", "moead")
 RULES = ("knee", "min-area", "min-path", "max-coverage")
+DEFAULT_RULE = {"paper": "knee", "true": "max-coverage"}
 DEFAULT_ROBOT_M = (0.39, 0.35)
 MAX_POP = 100_000
 MAX_GENS = 100_000
@@ -61,8 +64,7 @@ class PlanRequest:
     pop: int
     gens: int
     seed: int
-    workers: int
-    workers_given: bool
+    workers: int | None
     select: str
     max_path_m: float | None
     evaluate: bool
@@ -155,21 +157,22 @@ def parse_request(request: Any) -> PlanRequest:
     max_path = request.get("max_path_m")
     if max_path is not None:
         max_path = _number(max_path, "max_path_m", 0, 10_000, unit=" m")
+    model = _choice(request.get("model", "paper"), "model", MODELS)
     evaluate = request.get("evaluate", False)
     if not isinstance(evaluate, bool):
         raise UsageError("evaluate", f"must be true or false, got {evaluate!r}")
     return PlanRequest(
         length_m, width_m, camera, bounds, robot_l, robot_w,
-        _choice(request.get("model", "paper"), "model", MODELS),
+        model,
         _choice(request.get("rows", "floor"), "rows", paper_model.ROW_RULES),
         design,
         _choice(request.get("algorithm", "nsga2"), "algorithm", ALGORITHMS),
         _integer(request.get("pop", 100), "pop", 1, MAX_POP),
         _integer(request.get("gens", 50), "gens", 1, MAX_GENS),
         _integer(request.get("seed", 1), "seed", 0, 2**32 - 1),
-        _integer(request.get("workers", 1), "workers", 1, 64),
-        request.get("workers") is not None,
-        _choice(request.get("select", "knee"), "select", RULES),
+        None if request.get("workers") is None else _integer(request["workers"], "workers",
+                                                             1, 64),
+        _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
         max_path, evaluate)
 
 
@@ -232,7 +235,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
             chosen = optimise.select(F, req.select, req.max_path_m)
         ref = hv_reference(req.length_m, req.width_m)
         meta["algorithm"] = {"name": req.algorithm, "pop": req.pop, "gens": req.gens,
-                             "seed": req.seed, "n_eval": res.n_eval,
+                             "seed": req.seed, "n_eval": res.n_eval, "wall_s": res.wall_s,
                              "hypervolume": optimise.hypervolume(F, ref),
                              "hv_reference": {"area_missed_m2": ref[0],
                                               "path_length_m": ref[1]}}
@@ -296,8 +299,9 @@ def _max_true_coverage(X, F, req: PlanRequest) -> int:
         if cov > best_cov:
             best, best_cov = i, cov
     if best is None:
-        raise PlanError(f"max_path: no design on the front has a path <= {req.max_path_m} m "
-                        f"and a zig-zag that fits the bed (the shortest is {F[:, 1].min():.3f} m)")
+        raise UsageError("max_path_m", f"no design on the front has a path <= "
+                         f"{req.max_path_m} m and a zig-zag that fits the bed (the shortest "
+                         f"is {F[:, 1].min():.3f} m)")
     return best
 
 
@@ -337,6 +341,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     import numpy as np
 
     from raptor.footprint import optimise, true_model
+    from raptor.footprint.sweep import body_violations
 
     if req.algorithm != "nsga2":
         raise UsageError("algorithm", "the true model is optimised with nsga2 only")
@@ -344,16 +349,25 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
         raise UsageError("design", "evaluating one design is for the paper model; "
                          "use --model paper --design ... --evaluate for its true coverage")
     t0 = time.perf_counter()
+    body = _body(req)
+    turn_m = 2.0 * body.half_diagonal_m
+    if turn_m > min(req.length_m, req.width_m):
+        raise UsageError("bed", f"must be at least {turn_m:.3f} m each way for the "
+                         f"{req.robot_length_m:g} x {req.robot_width_m:g} m robot to turn in "
+                         f"place, got {req.length_m:g} x {req.width_m:g} m")
     cfg = true_model.TrueConfig(
-        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=_body(req),
+        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=body,
         mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
-    workers = req.workers if req.workers_given else min(2, os.cpu_count() or 1)
+    workers = req.workers or min(2, os.cpu_count() or 1)
     report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
     front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
                                      workers=workers, progress=report)
     X, F = front.designs, front.objectives
     chosen = optimise.select(F, req.select, req.max_path_m)
     plan = front.plan(chosen)
+    bad = body_violations(plan, body)
+    if bad:
+        raise PlanError(f"plan: the selected plan would put the robot outside the bed: {bad[0]}")
     bed = req.length_m * req.width_m
     ref = hv_reference(req.length_m, req.width_m)
 
@@ -374,6 +388,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m, "index": chosen}
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
+                         "wall_s": front.wall_s,
                          "hypervolume": optimise.hypervolume(np.asarray(F), ref),
                          "hv_reference": {"area_missed_m2": ref[0], "path_length_m": ref[1]}}
     if req.evaluate:
