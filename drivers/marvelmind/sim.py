@@ -41,6 +41,7 @@ from typing import Any
 from drivers.marvelmind._cli import OneLineErrorParser
 from drivers.marvelmind.frames import (
     G_M_S2,
+    GYRO_RAD_S_PER_LSB,
     BeaconPositions,
     Code,
     Distance,
@@ -58,6 +59,13 @@ from drivers.marvelmind.frames import (
 from drivers.transport import PortLost, PtyDevice, Transport
 
 REQUEST_PAUSE_S = 5.0
+#: what the raw IMU can report (its int16 fields); a real sensor saturates, so does the twin's
+ACC_RANGE_M_S2 = 32.0 * G_M_S2
+GYRO_RANGE_RAD_S = 32000 * GYRO_RAD_S_PER_LSB
+
+
+def _saturate(value: float, limit: float) -> float:
+    return max(-limit, min(limit, value))
 STALL_BACKOFF_S = 0.25
 
 
@@ -300,13 +308,14 @@ class HedgehogSim:
         frames: list[Frame] = []
         if self.raw_imu:
             acc_n = self.acc_noise_m_s2
-            ax_b = c * p.ax_m_s2 + s * p.ay_m_s2 + g(0, acc_n)
-            ay_b = -s * p.ax_m_s2 + c * p.ay_m_s2 + g(0, acc_n)
+            ax_b = _saturate(c * p.ax_m_s2 + s * p.ay_m_s2 + g(0, acc_n), ACC_RANGE_M_S2)
+            ay_b = _saturate(-s * p.ax_m_s2 + c * p.ay_m_s2 + g(0, acc_n), ACC_RANGE_M_S2)
             frames.append(RawImu(
                 Code.RAW_IMU_RT if self.realtime else Code.RAW_IMU,
                 ax_b, ay_b, G_M_S2 + g(0, acc_n),
                 g(0, self.gyro_noise_rad_s), g(0, self.gyro_noise_rad_s),
-                p.yaw_rate_rad_s + self.gyro_bias_rad_s + g(0, self.gyro_noise_rad_s),
+                _saturate(p.yaw_rate_rad_s + self.gyro_bias_rad_s
+                          + g(0, self.gyro_noise_rad_s), GYRO_RANGE_RAD_S),
                 0.2 * c, -0.2 * s, -0.4, self.address, stamp, 0))
         if self.fused_imu:
             n = self.noise_m / 2

@@ -76,7 +76,8 @@ async def serve(args: argparse.Namespace) -> int:
     doc = runtime_config(cfg, world.device_paths, out / "state", robot_name=args.robot_name,
                          listen=tuple(args.listen), connect=tuple(args.connect),
                          link_enabled=not args.no_link,
-                         capture_dir=out / "captures" if args.capture else None)
+                         capture_dir=out / "captures" if args.capture else None,
+                         speed=args.speed)
     config_path = out / "raptor.toml"
     config_path.write_text(dumps_toml(doc))
     for name, path in world.device_paths.items():

@@ -90,14 +90,21 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
                    robot_name: str = "raptor-sim", listen: tuple[str, ...] = (),
                    connect: tuple[str, ...] = (), mode: str = "peer",
                    link_enabled: bool = True, capture_dir: Path | None = None,
-                   serial_timeout_s: float = 0.5) -> dict[str, Any]:
-    """The ``raptor run`` configuration document for this simulated robot."""
+                   speed: float = 1.0) -> dict[str, Any]:
+    """The ``raptor run`` configuration document for this simulated robot.
+
+    The tolerances that absorb the *host's* scheduling delays (reply margin, device timeout,
+    loop-overrun limit, the controllers' serial timeout) are real-time figures; on a clock
+    running ``speed`` times faster, one wall millisecond of a busy CPU is ``speed`` loop
+    milliseconds, so they are scaled by ``speed`` (≥ 1) to keep the same wall-time slack."""
+    k = max(1.0, speed)
     def motors(maps) -> dict[str, dict[str, Any]]:
         return {f"m{i + 1}": {"side": m.side, "sign": m.sign} for i, m in enumerate(maps)}
 
     def roboclaw(name: str, address: int, maps) -> dict[str, Any]:
         return {"path": device_paths[name], "baudrate": 38400, "address": address,
-                "serial_timeout_s": serial_timeout_s, **motors(maps)}
+                "serial_timeout_s": min(25.5, round(0.5 * k, 1)),
+                "reply_margin_s": 0.015 * k, **motors(maps)}
 
     return {
         "robot": {"name": robot_name},
@@ -116,7 +123,8 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
         "limits": {
             "max_speed_m_s": 0.3, "max_accel_m_s2": 0.5, "max_omega_rad_s": 1.0,
             "max_alpha_rad_s2": 3.0, "max_wheel_speed_m_s": 0.45, "battery_cutoff_v": 10.5,
-            "battery_cutoff_delay_s": 2.0, "max_overrun_s": 0.2, "device_timeout_s": 0.25,
+            "battery_cutoff_delay_s": 2.0, "max_overrun_s": 0.2 * k,
+            "device_timeout_s": 0.25 * k,
         },
         "control": {},
         "mission": {

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import time
@@ -80,17 +81,17 @@ class Demo:
         return reply
 
     def plan(self) -> dict:
+        """Ask the planner service for the plan (with its true coverage evaluated)."""
         a = self.args
-        cmd = ["plan", "--bed", a.bed, "--model", a.model, "--seed", str(a.seed),
-               "--out", str(self.out / "plan.json")]
-        pop, gens = a.pop, a.gens
-        if a.model == "true":
-            pop, gens = pop or 48, gens or 30
-        if pop:
-            cmd += ["--pop", str(pop)]
-        if gens:
-            cmd += ["--gens", str(gens)]
-        self.ctl(*cmd, timeout_s=600.0)
+        length_m, width_m = _bed(a.bed)
+        request: dict = {"bed": {"length_m": length_m, "width_m": width_m}, "model": a.model,
+                         "seed": a.seed, "evaluate": True}
+        defaults = {"true": (48, 30), "paper": (2000, 10)}[a.model]
+        request["pop"], request["gens"] = a.pop or defaults[0], a.gens or defaults[1]
+        request_path = self.out / "plan_request.json"
+        request_path.write_text(json.dumps(request, indent=2))
+        self.ctl("plan", "--request", str(request_path), "--out", str(self.out / "plan.json"),
+                 timeout_s=600.0)
         return json.loads((self.out / "plan.json").read_text())
 
     def wait_robot(self, timeout_s: float = 60.0) -> None:
@@ -134,8 +135,12 @@ class Demo:
         procs = self.procs
         with procs:
             self.say(f"router on {self.endpoint}")
-            procs.start("router", "router", "--listen", self.endpoint)
-            procs.start("planner", "planner", "serve", "--connect", self.endpoint)
+            router = procs.start("router", "router", "--listen", self.endpoint,
+                                 stdout_pipe=True)
+            procs.wait_line(router, "router: listening", 30.0)
+            planner = procs.start("planner", "planner", "serve", "--connect", self.endpoint,
+                                  stdout_pipe=True)
+            procs.wait_line(planner, "planner: serving", 60.0)
             self.say(f"planning the {a.bed} m bed ({a.model} model) on the planner service")
             plan_doc = self.plan()
             tc = plan_doc.get("true_coverage") or {}
@@ -143,9 +148,10 @@ class Demo:
                      f"{plan_doc['objectives']['path_length_m']:.2f} m, predicted true coverage "
                      f"{100 * tc.get('coverage_fraction', float('nan')):.2f} %")
             s = plan_doc["start"]
+            yaw_rad = math.remainder(s["yaw_rad"], math.tau)
             sim = procs.start("sim", "sim", "--out", str(self.out / "sim"), "--speed",
                               str(a.speed), "--bed", a.bed, "--robot-name", ROBOT,
-                              "--start", f"{s['x_m']},{s['y_m']},{s['yaw_rad']}",
+                              "--start", f"{s['x_m']},{s['y_m']},{yaw_rad}",
                               "--connect", self.endpoint, "--capture", stdout_pipe=True)
             lines = procs.wait_line(sim, "ready", 30.0)
             procs.start("run", "run", "--config", lines["config"], "--speed", str(a.speed))

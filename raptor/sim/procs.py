@@ -68,8 +68,9 @@ class ProcessGroup:
         return child
 
     def wait_line(self, child: Child, word: str, timeout_s: float) -> dict[str, str]:
-        """Read ``child``'s stdout until a line starting with ``word``; return every
-        ``key value`` line seen. Copies the lines to its log."""
+        """Read ``child``'s stdout until a line starting with (or, for a phrase with a space,
+        containing) ``word``; return every ``key value`` line seen. Copies the lines to its
+        log."""
         seen: dict[str, str] = {}
         deadline = time.monotonic() + timeout_s
         assert child.proc.stdout is not None
@@ -82,7 +83,7 @@ class ProcessGroup:
                 log.write(line)
                 key, _, value = line.strip().partition(" ")
                 seen[key] = value
-                if key == word:
+                if key == word or (" " in word and word in line):
                     return seen
         raise ProcessError(f"{child.name} did not print '{word}' within {timeout_s} s")
 

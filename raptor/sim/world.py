@@ -153,22 +153,21 @@ class SimWorld:
             "collisions": self.plant.collisions}) + "\n")
 
     async def _physics_loop(self) -> None:
+        """Fixed ``tick_s`` steps of loop time (catching up after a late wake-up, at most ten
+        at once), so the physics does not depend on how the host schedules this task."""
         loop = asyncio.get_running_loop()
         cfg = self.config
-        last = loop.time()
-        next_truth = next_flush = last
+        sim_t = next_truth = next_flush = loop.time()
         while True:
             await asyncio.sleep(cfg.tick_s)
             now = loop.time()
-            dt = min(now - last, 10 * cfg.tick_s)
-            last = now
-            while dt > 0:
-                step = min(dt, cfg.tick_s)
-                self._physics(step)
-                dt -= step
+            sim_t = max(sim_t, now - 10 * cfg.tick_s)
+            while sim_t + cfg.tick_s <= now:
+                self._physics(cfg.tick_s)
+                sim_t += cfg.tick_s
             if now >= next_truth:
                 self._write_truth(now)
-                next_truth += cfg.truth_period_s
+                next_truth = max(next_truth + cfg.truth_period_s, now)
             if now >= next_flush and self._truth_file is not None:
                 self._truth_file.flush()
                 next_flush = now + 0.5
