@@ -16,6 +16,9 @@ Contract of every transport:
   called again to reconnect.
 * Received bytes are buffered up to ``rx_limit``; beyond that the oldest are dropped and counted
   in ``rx_overflow_bytes`` (bounded memory whatever the device sends).
+* ``last_rx_t_s`` is the loop time at which the last ``read()`` returned. Drivers stamp received
+  data with it rather than with a later ``loop.time()``: through a :class:`TappedTransport` it is
+  exactly the time the capture records, so a replay stamps identically.
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ class Transport(abc.ABC):
 
     name: str
     rx_overflow_bytes: int = 0
+    last_rx_t_s: float | None = None
 
     @property
     @abc.abstractmethod
@@ -148,6 +152,7 @@ class FdTransport(Transport):
             await self._readable.wait()
         data = bytes(self._rx[:max_bytes])
         del self._rx[:max_bytes]
+        self.last_rx_t_s = asyncio.get_running_loop().time()
         return data
 
     async def write(self, data: bytes) -> None:
@@ -277,7 +282,9 @@ class TappedTransport(Transport):
         except TransportError as exc:
             self.tap.on_event(self.name, TapEvent.ERROR, str(exc), self._now())
             raise
-        self.tap.on_rx(self.name, data, self._now())
+        t = self._now()
+        self.tap.on_rx(self.name, data, t)
+        self.last_rx_t_s = t
         return data
 
     def discard_input(self) -> int:
