@@ -11,7 +11,11 @@ real port. For its port it
   arrives at once when it opens;
 * checks every byte written against the recorded tx byte stream (write boundaries need not match
   the recorded ones) and reports the first divergence — replay time, recorded time, port, byte
-  offset, expected and got bytes — to the shared :class:`ReplaySession`;
+  offset, expected and got bytes — to the shared :class:`ReplaySession`. A matching write made
+  earlier than recorded returns at the recorded time (a port may take time to accept bytes): a
+  runtime that runs ahead of the recording — on a virtual loop it spends no time on what cost
+  the recorded process time, e.g. under load — is held to the recorded timeline, so a reply
+  released at its recorded time never overruns a timeout the driver started after writing;
 * replays the port's life: a loss recorded while a read was waiting raises
   :class:`~drivers.transport.PortLost` from ``read`` at that point, a loss recorded on a write
   raises it from that write; after a loss, ``open()`` fails until half-way between the last
@@ -334,6 +338,11 @@ class ReplayTransport(Transport):
             reason = ("tx bytes differ" if pos + i < len(script.tx_stream)
                       else "tx after the end of the recorded tx")
             self._diverge(now, rec_t, expected, data, reason, offset=pos + i)
+        elif self._tx_done < len(script.tx):
+            due = script.tx[self._tx_done].t_s + self._offset
+            if now < due:
+                await asyncio.sleep(due - now)
+                now = loop.time()
         self._tx_pos = pos + len(data)
         fails = None
         while self._tx_done < len(script.tx):
@@ -357,6 +366,7 @@ class ReplayTransport(Transport):
             await self._readable.wait()
         data = bytes(self._rx[:max_bytes])
         del self._rx[:max_bytes]
+        self.last_rx_t_s = asyncio.get_running_loop().time()
         self._rx_served += len(data)
         return data
 

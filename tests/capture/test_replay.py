@@ -75,6 +75,14 @@ def test_replay_reproduces_the_recorded_run_byte_for_byte(recorded):
     assert report.ports["beacon"].rx_bytes_served > 0
 
 
+def test_replayed_rx_carry_their_recorded_times(recorded):
+    _, cap = recorded
+    ctrl, _ = replay(cap)
+    recorded_rx = [r.t_s for r in cap.port_records("beacon") if r.kind is fmt.Kind.RX]
+    stamps = sorted({t for t, _ in ctrl.fixes})
+    assert stamps and all(min(abs(s - r) for r in recorded_rx) < 1e-9 for s in stamps)
+
+
 def test_two_replays_are_identical(recorded):
     _, cap = recorded
     a, ra = replay(cap)
@@ -225,7 +233,9 @@ def test_writes_beyond_the_recording_diverge_and_unknown_ports_are_refused(recor
         await rc.write(b"\x01")
         await rc.close()
         with pytest.raises(PortLost, match="not open"):
-            await rc.read()
+            await rc.write(b"\x02")
+        with pytest.raises(PortLost, match="not open"):
+            await session.transport("beacon").read()
 
     session = ReplaySession(cap)
     with asyncio.Runner(loop_factory=session.virtual_loop) as r:

@@ -84,11 +84,10 @@ class ToyController:
         return self.results
 
     async def _read_beacon(self) -> None:
-        loop = asyncio.get_running_loop()
         buf = bytearray()
         while True:
             buf += await self.beacon.read()
-            t = loop.time()
+            t = self.beacon.last_rx_t_s  # the recorded time, not a later loop.time()
             while len(buf) >= 4:
                 if buf[0] != 0xFF or buf[3] != _sum(buf[:3]):
                     del buf[0]
