@@ -136,7 +136,8 @@ def _info(args: argparse.Namespace) -> int:
           f"format {s['format_version'] or '?'})")
     print(f"duration:  {s['duration_s']:.3f} s")
     print(f"config:    {', '.join(s['config_keys']) or '(empty)'}")
-    header = (f"{'port':<14}{'device':<12}{'rx chunks':>10}{'rx bytes':>10}{'tx chunks':>10}"
+    w = max([len("port"), *map(len, s["ports"])]) + 2
+    header = (f"{'port':<{w}}{'device':<12}{'rx chunks':>10}{'rx bytes':>10}{'tx chunks':>10}"
               f"{'tx bytes':>10}  events / frames")
     print(header)
     for port, p in sorted(s["ports"].items()):
@@ -147,12 +148,12 @@ def _info(args: argparse.Namespace) -> int:
         else:
             frames = "; ".join(f"{d} frames {c['frames']} ({c['errors']} errors)"
                                for d, c in p["frames"].items())
-        print(f"{port:<14}{p['device'] or '-':<12}{p['rx_chunks']:>10}{p['rx_bytes']:>10}"
+        print(f"{port:<{w}}{p['device'] or '-':<12}{p['rx_chunks']:>10}{p['rx_bytes']:>10}"
               f"{p['tx_chunks']:>10}{p['tx_bytes']:>10}  {events}; {frames}")
         for k, v in sorted(p["device_info"].items()):
-            print(f"{'':<14}{k}: {v}")
+            print(f"{'':<{w}}{k}: {v}")
         for e in p["errors"]:
-            print(f"{'':<14}error at {e['t_s']:.6f} s: {e['detail']}")
+            print(f"{'':<{w}}error at {e['t_s']:.6f} s: {e['detail']}")
     for topic, n in sorted(s["topics"].items()):
         print(f"topic {topic}: {n} messages")
     for p in s["problems"]:
@@ -180,12 +181,13 @@ def _dump(args: argparse.Namespace) -> int:
     make_decoder = decoder_factory(cap.devices)
     decoders = {}
     items = sorted([*cap.serial, *([] if wanted else cap.json)], key=lambda r: r.t_ns)
+    w = max([14, *(len(p) + 1 for p in cap.ports)])
     out = sys.stdout
     for r in items:
         t = (r.t_ns - cap.start_ns) / 1e9
         if isinstance(r, fmt.JsonRecord):
             if lo <= t <= hi:
-                out.write(f"{t:12.6f}  {r.topic:<14}json {json.dumps(r.obj)}\n")
+                out.write(f"{t:12.6f}  {r.topic:<{w}}json {json.dumps(r.obj)}\n")
             continue
         if wanted is not None and r.port not in wanted:
             continue
@@ -195,13 +197,13 @@ def _dump(args: argparse.Namespace) -> int:
         if not lo <= t <= hi:
             continue
         if r.kind.is_data:
-            out.write(f"{t:12.6f}  {r.port:<14}{r.kind.value:<4} {len(r.data):4d}  "
+            out.write(f"{t:12.6f}  {r.port:<{w}}{r.kind.value:<4} {len(r.data):4d}  "
                       f"{r.data.hex(' ')}\n")
         else:
-            out.write(f"{t:12.6f}  {r.port:<14}{r.kind.value} {r.detail}\n")
+            out.write(f"{t:12.6f}  {r.port:<{w}}{r.kind.value} {r.detail}\n")
         if args.decode:
             for f in frames:
-                out.write(f"{'':14}{'':<14}  = {f}\n")
+                out.write(f"{'':14}{'':<{w}}= {f}\n")
     return 0
 
 

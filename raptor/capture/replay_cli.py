@@ -5,9 +5,10 @@ serial device, the configuration recorded in the capture (or ``--config``), the 
 ``/plan`` as ``{"plan": <plan JSON>, "start": bool}`` (or ``--plan``/``--start``), a private
 state directory and no link; the commands recorded on ``/cmd`` are issued again at their
 recorded times and their replies compared. It runs on a virtual loop whose ticks fall on the
-recorded tick grid, as fast as possible, until the end of the capture (or the first divergence
-with ``--stop-on-divergence``); ``--paced`` runs on an ordinary loop at recorded speed
-(``--speed K``: K times faster).
+recorded tick grid, as fast as possible, until the recorded shutdown request (a ``/shutdown``
+record, else the end of the capture or just before the tick after the last recorded one; or the
+first divergence with ``--stop-on-divergence``);
+``--paced`` runs on an ordinary loop at recorded speed (``--speed K``: K times faster).
 
 It prints the mission outcome, the trajectory (from the replayed ``/tick`` poses, compared with
 the recorded ones), the first divergence if the runtime sent anything other than what was
@@ -206,10 +207,21 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
                     mismatches.append(f"{j.obj['verb']} at {j.t_s:.3f} s: replied {reply}, "
                                       f"recorded {j.obj.get('reply')}")
 
+        # Shut down when the recorded run was asked to: at its /shutdown record; without one,
+        # at the end of the capture but before the tick after the last recorded one (the
+        # request came between them: later would run a tick the recording does not have).
+        shutdowns = [j.t_s for j in cap.json if j.topic == "/shutdown"]
+        rec_ticks = [j.obj["t_s"] for j in cap.json
+                     if j.topic == "/tick" and isinstance(j.obj, dict) and "t_s" in j.obj]
+        stop_s = session.end_s
+        if shutdowns:
+            stop_s = shutdowns[0]
+        elif len(rec_ticks) >= 2:
+            stop_s = min(stop_s, rec_ticks[-1] + 0.999 * (rec_ticks[-1] - rec_ticks[-2]))
+
         async def until_end() -> None:
             loop = asyncio.get_running_loop()
-            end = asyncio.create_task(asyncio.sleep(session.end_s + session.offset_s
-                                                    - loop.time()))
+            end = asyncio.create_task(asyncio.sleep(stop_s + session.offset_s - loop.time()))
             waits = {end}
             if args.stop_on_divergence:
                 waits.add(asyncio.create_task(session.diverged.wait()))
