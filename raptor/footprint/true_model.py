@@ -101,7 +101,7 @@ class TrueConfig:
     width_m: float = 2.0
     camera: CameraModel = field(default_factory=CameraModel)
     body: RobotBody = field(default_factory=RobotBody)
-    clearance_m: float = 0.005
+    clearance_m: float = 0.03
     resolution_m: float = 0.01
     occlusion: bool = False
     robust: bool = True

@@ -67,11 +67,10 @@ class Demo:
         cmd = [sys.executable, "-m", "raptor", "ctl", "--connect", self.endpoint, "--json",
                "--timeout", str(timeout_s), *args]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s + 30)
-        lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
         try:
-            reply = json.loads(lines[-1]) if lines else {}
+            reply = json.loads(proc.stdout) if proc.stdout.strip() else {}
         except json.JSONDecodeError:
-            reply = {"raw": lines[-1]}
+            reply = {"raw": proc.stdout}
         if check and proc.returncode != 0:
             from raptor.sim.procs import ProcessError
 
