@@ -102,6 +102,7 @@ class Runtime:
         self.estimator: Any = None
         self.estimate: Any = None
         self.roboclaws: list[RoboclawDevice] = []
+        self._device_tasks: list[asyncio.Task] = []
         self.hedgehog: HedgehogDevice | None = None
         self.ready_sent = False
         self.shutting_down = False
@@ -187,8 +188,8 @@ class Runtime:
         code = 0
         try:
             async with asyncio.TaskGroup() as tg:
-                for dev in self.roboclaws:
-                    tg.create_task(dev.run(), name=dev.name)
+                self._device_tasks = [tg.create_task(dev.run(), name=dev.name)
+                                      for dev in self.roboclaws]
                 assert self.hedgehog is not None
                 tg.create_task(self.hedgehog.run(), name="hedgehog")
                 tg.create_task(self._journal_task(), name="journal")
@@ -223,17 +224,16 @@ class Runtime:
         self.shutting_down = True
         log.info("%s: stopping the motors", self.exit_reason)
         self.notifier.stopping(f"stopping: {self.exit_reason}")
-        before = [dev.cycles for dev in self.roboclaws]
         for dev in self.roboclaws:
-            dev.cut()
+            dev.finish()
         self._journal_final()
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + SHUTDOWN_STOP_TIMEOUT_S
-        # let each device task send its stop itself rather than cancel it mid-transaction
-        while loop.time() < deadline and any(
-                dev.ready and dev.cycles <= n for dev, n in zip(self.roboclaws, before,
-                                                                strict=True)):
-            await asyncio.sleep(0.005)
+        # each device task sends its last stop and returns, rather than being cancelled
+        # mid-transaction; a wedged one is cancelled after the timeout
+        try:
+            async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
+                await asyncio.gather(*self._device_tasks, return_exceptions=True)
+        except TimeoutError:
+            log.warning("device tasks did not finish within %.1f s", SHUTDOWN_STOP_TIMEOUT_S)
         raise _Shutdown(self.exit_reason)
 
     def _journal_final(self) -> None:
@@ -254,6 +254,7 @@ class Runtime:
                 try:
                     async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
                         if attempt:
+                            await asyncio.sleep(dev.client.reconnect_interval_s)
                             await dev.client.reconnect()
                         await dev.client.stop()
                     break

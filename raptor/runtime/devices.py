@@ -71,6 +71,7 @@ class RoboclawDevice:
         self.serial_timeout_set_s: float | None = None
         self._setpoint: tuple[int, int] = (0, 0)
         self._cut = True
+        self._finish = False
         self._wake = asyncio.Event()
         self._offset = (0, 0)
         self._raw_prev: tuple[int, int] | None = None
@@ -88,6 +89,11 @@ class RoboclawDevice:
         """Stop both motors at the next transaction (an e-stop does not wait for a tick)."""
         self._setpoint, self._cut = (0, 0), True
         self._wake.set()
+
+    def finish(self) -> None:
+        """Send a last stop and end the task cleanly (not cancelled mid-transaction)."""
+        self._finish = True
+        self.cut()
 
     def silent_for(self, now_s: float) -> float:
         return math.inf if self.last_ok_s is None else now_s - self.last_ok_s
@@ -114,13 +120,20 @@ class RoboclawDevice:
                     await self.client.reconnect()
                 if not self.ready:
                     await self._configure()
+                if self._finish:
+                    await self.client.stop()
+                    return
                 await self._wake_or_timeout()
                 await self._cycle()
             except RoboclawPortLost as exc:
+                if self._finish:
+                    return
                 self._error(exc, lost=True)
                 await asyncio.sleep(RECONNECT_DELAY_S)
             except RoboclawError as exc:
                 self._error(exc, lost=False)
+                if self._finish:
+                    return
                 if self.ready and self.silent_for(loop.time()) > self.device_timeout_s:
                     log.warning("%s: silent for %.2f s; will reconfigure when it answers",
                                 self.name, self.silent_for(loop.time()))

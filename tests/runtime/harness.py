@@ -41,6 +41,12 @@ def config_doc(tmp_path: Path, device_dir: Path) -> dict[str, Any]:
                           state_dir=str(tmp_path / "state"), initial_yaw_rad=START[2])
     doc["link"]["enabled"] = False
     doc["capture"]["enabled"] = False
+    # the scaled clock shrinks every wall-time margin by SPEED, on a machine shared by many
+    # test runs: widen the ones a scheduling hiccup would trip (the tests that exercise them
+    # set their own)
+    doc["limits"].update(max_overrun_s=1.0, device_timeout_s=0.5)
+    for name in ("roboclaw_front", "roboclaw_back"):
+        dev[name]["reply_margin_s"] = 0.03
     return doc
 
 

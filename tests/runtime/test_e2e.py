@@ -115,7 +115,7 @@ def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path):
                          "mid row")
         front = sc.runtime.roboclaws[0]
         unplug = asyncio.create_task(sc.world.front.unplug(duration_s=1.5))
-        await wait_until(lambda: sc.state == "paused", 0.5, "paused by the hold")
+        await wait_until(lambda: sc.state == "paused", 1.0, "paused by the hold")
         assert "roboclaw_front" in sc.runtime.mission.reason
         # the back controller is commanded to zero by us, the front one stops by its serial
         # timeout (it cannot hear us)
@@ -195,14 +195,14 @@ def test_a_stalled_control_loop_faults_and_cuts(tmp_path):
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
                          "driving")
-        time.sleep(0.4 / SPEED)  # the whole event loop stalls for 0.4 s of loop time
+        time.sleep(1.5 / SPEED)  # the whole event loop stalls for 1.5 s of loop time
         await wait_until(lambda: sc.state == "fault", 0.5, "overrun fault")
         assert "schedule" in sc.runtime.mission.reason
         await wait_until(lambda: sc.commanded() == [0, 0, 0, 0], 0.2, "motors cut")
         return sc.runtime.timing.overruns
 
     code, overruns = run(sc.run(script))
-    assert code == 0 and overruns >= 10
+    assert code == 0 and overruns >= 50
 
 
 def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path):
