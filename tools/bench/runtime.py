@@ -25,6 +25,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -37,10 +38,11 @@ ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.02
 
 
-def _cpu_s(pid: int) -> float:
-    """utime + stime of a process (all threads), in seconds."""
+def _cpu_s(pid: int) -> tuple[float, float]:
+    """(utime, stime) of a process (all threads), in seconds."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[11]) / tick, int(fields[12]) / tick
 
 
 def _zigzag(length_m: float, width_m: float, margin_m: float, spacing_m: float) -> dict:
@@ -97,7 +99,7 @@ def _ticks(capture_dir: Path, t_from: float, t_to: float) -> list[dict]:
     return ticks
 
 
-def measure(window_s: float, warmup_s: float = 4.0) -> dict:
+def measure(window_s: float, warmup_s: float = 2.0) -> dict:
     py = sys.executable
     env = os.environ | {"PYTHONPATH": str(ROOT)}
     with tempfile.TemporaryDirectory(prefix="raptor-bench-") as tmp:
@@ -118,10 +120,16 @@ def measure(window_s: float, warmup_s: float = 4.0) -> dict:
                 raise RuntimeError("raptor sim did not start")
             plan = out / "plan.json"
             plan.write_text(json.dumps(_zigzag(4.0, 2.0, 0.3, 0.35)))
+            notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+            notify.bind(str(out / "notify"))
+            notify.settimeout(60.0)
             runtime = subprocess.Popen(
                 [py, "-m", "raptor", "run", "--config", config, "--plan", str(plan), "--start",
                  "--log-level", "warning"],
-                stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+                stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                env=env | {"NOTIFY_SOCKET": str(out / "notify")})
+            while not notify.recv(4096).startswith(b"READY=1"):
+                pass  # start-up (imports, devices, first pose) is not part of the figure
             time.sleep(warmup_s)
             if runtime.poll() is not None:
                 raise RuntimeError(f"raptor run exited: {runtime.stderr.read()[-2000:]}")
@@ -146,9 +154,13 @@ def measure(window_s: float, warmup_s: float = 4.0) -> dict:
                  for a, b in itertools.pairwise(ticks))
     minutes = (ticks[-1]["nominal_s"] - ticks[0]["nominal_s"]) / 60.0
     bare = asyncio.run(_bare_loop_jitter(min(window_s, 10.0)))
+    span = wall1 - wall0
     return {
-        "cpu_percent": 100.0 * (cpu1 - cpu0) / (wall1 - wall0),
-        "sim_cpu_percent": 100.0 * (sim_cpu1 - sim_cpu0) / (wall1 - wall0),
+        "cpu_percent": 100.0 * (sum(cpu1) - sum(cpu0)) / span,
+        "cpu_user_percent": 100.0 * (cpu1[0] - cpu0[0]) / span,
+        "cpu_system_percent": 100.0 * (cpu1[1] - cpu0[1]) / span,
+        "sim_cpu_percent": 100.0 * (sum(sim_cpu1) - sum(sim_cpu0)) / span,
+        "load_avg_1min": os.getloadavg()[0],
         "jitter_p50_ms": 1e3 * _percentile(late, 0.5),
         "jitter_p99_ms": 1e3 * _percentile(late, 0.99),
         "overruns_per_min": missed / minutes if minutes > 0 else math.nan,
