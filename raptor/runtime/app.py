@@ -103,7 +103,7 @@ class Runtime:
         self.estimate: Any = None
         self.roboclaws: list[RoboclawDevice] = []
         self._device_tasks: list[asyncio.Task] = []
-        self.hedgehog: HedgehogDevice | None = None
+        self.hedgehog: HedgehogDevice = self._build_devices()
         self.ready_sent = False
         self.shutting_down = False
         self.exit_reason = ""
@@ -146,7 +146,7 @@ class Runtime:
             transport = TappedTransport(transport, self.recorder, port=name)
         return transport
 
-    def _build_devices(self) -> None:
+    def _build_devices(self) -> HedgehogDevice:
         from drivers.marvelmind import MarvelmindReader
         from drivers.roboclaw import RoboclawClient
         from raptor.estimation import DeviceClockAligner
@@ -161,8 +161,8 @@ class Runtime:
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
-        self.hedgehog = HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
-                                       DeviceClockAligner(latency_s=0.0))
+        return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
+                              DeviceClockAligner(latency_s=0.0))
 
     def _build_link(self) -> None:
         if self.link is None and self.cfg.link.enabled:
@@ -181,7 +181,6 @@ class Runtime:
         loop = asyncio.get_running_loop()
         if self.recorder is not None:
             self.recorder.start()
-        self._build_devices()
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
@@ -190,7 +189,6 @@ class Runtime:
             async with asyncio.TaskGroup() as tg:
                 self._device_tasks = [tg.create_task(dev.run(), name=dev.name)
                                       for dev in self.roboclaws]
-                assert self.hedgehog is not None
                 tg.create_task(self.hedgehog.run(), name="hedgehog")
                 tg.create_task(self._journal_task(), name="journal")
                 if self.link is not None:
@@ -203,6 +201,8 @@ class Runtime:
             for exc in group.exceptions:
                 log.critical("unhandled error, stopping the motors: %r", exc, exc_info=exc)
             self.exit_reason = f"unhandled error: {group.exceptions[0]!r}"
+            self._shutdown.set()
+            self.notifier.stopping(f"stopping: {self.exit_reason}")
             code = 1
         finally:
             for sig in (signal.SIGTERM, signal.SIGINT):
@@ -361,7 +361,6 @@ class Runtime:
 
     def _feed(self, t: float) -> None:
         """Every measurement stamped at or before ``t``, in time order, to the estimator."""
-        assert self.hedgehog is not None
         items: list[tuple[float, str, tuple]] = [
             (m.t_s, m.kind, m.values) for m in self.hedgehog.take(t)]
         readings = [d.latest for d in self.roboclaws]
@@ -387,7 +386,6 @@ class Runtime:
     def _maybe_first_pose(self, t: float) -> None:
         """Once both controllers answered and a beacon fix exists: start the estimator there,
         tell systemd we are ready, and resume or start the mission if asked to."""
-        assert self.hedgehog is not None
         fix = self.hedgehog.first_fix
         if fix is None or not all(d.ready for d in self.roboclaws):
             return
@@ -446,7 +444,6 @@ class Runtime:
             lost = est.health.value == "lost"
             m.set_hold("estimator", f"estimator lost (position sigma {est.position_sigma_m:.2f}"
                        " m)" if lost else None, t)
-        assert self.hedgehog is not None
         age = self.hedgehog.beacon_age_s(t)
         m.set_hold("beacon", f"no beacon fix for {age:.1f} s"
                    if age > self.cfg.mission.beacon_timeout_s else None, t)
@@ -475,7 +472,7 @@ class Runtime:
             return
         progressing = all(d.heartbeat_s is not None and t - d.heartbeat_s < DEVICE_STALL_S
                           for d in self.roboclaws)
-        progressing = progressing and self.hedgehog is not None and self.hedgehog.alive
+        progressing = progressing and self.hedgehog.alive
         if progressing and self.ready_sent:
             self.notifier.watchdog()
             self.watchdog_pings += 1
@@ -533,7 +530,6 @@ class Runtime:
                 "rows_completed": list(p.rows_completed)}
 
     def health_dict(self, t: float) -> dict[str, Any]:
-        assert self.hedgehog is not None
         e = self.estimate
         estimator = {"health": None if e is None else e.health.value,
                      "position_sigma_m": None if e is None else e.position_sigma_m,
@@ -547,7 +543,6 @@ class Runtime:
                 "holds": list(self.mission.holds.values()), "fault": fault}
 
     def telemetry_dict(self, t: float) -> dict[str, Any]:
-        assert self.hedgehog is not None
         return {
             "t_s": t,
             "battery_v": {d.name: d.battery_v for d in self.roboclaws},

@@ -233,3 +233,37 @@ def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path)
     reasons = [tr.reason for tr in mission.transitions]
     assert reasons[0] == "start, resuming at motion 1"
     assert mission.rows_completed == [0, 1]
+
+
+def test_stop_brings_the_robot_to_rest(tmp_path):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+
+    async def script(sc: Scenario):
+        await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
+                         "driving")
+        assert (await sc.command("stop"))["state"] == "stopping"
+        await wait_until(lambda: sc.state == "idle", 5.0, "idle")
+        assert abs(sc.world.plant.v_m_s) < 0.01
+        assert sc.runtime.journal.read().state == "idle"  # not resumed after a restart
+
+    code, _ = run(sc.run(script))
+    assert code == 0
+
+
+def test_an_unhandled_error_stops_the_motors_and_exits_1(tmp_path):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+
+    async def script(sc: Scenario):
+        await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
+                         "driving")
+
+        def broken(*_a, **_kw):
+            raise ZeroDivisionError("a bug in the mission")
+
+        sc.runtime.mission.step = broken
+        await asyncio.wait_for(asyncio.shield(sc.runtime_task), 5.0)
+
+    code, _ = run(sc.run(script))
+    assert code == 1
+    assert sc.commanded() == [0, 0, 0, 0]
+    assert "ZeroDivisionError" in sc.runtime.exit_reason

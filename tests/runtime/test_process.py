@@ -102,6 +102,14 @@ def test_raptor_run_notifies_stops_on_sigterm_and_records(tmp_path):
     topics = {j.topic for j in cap.json}
     assert {"/tick", "/pose", "/mission/state"} <= topics
     assert {"roboclaw_front", "roboclaw_back", "hedgehog"} <= set(cap.ports)
+    # before anything moved: the first packet to each controller sets its serial timeout
+    # (command 14), then it is read back (15), then stop (37 with zeros)
+    for port in ("roboclaw_front", "roboclaw_back"):
+        tx = [r.data for r in cap.port_records(port) if r.kind.value == "tx"]
+        tx = [p for i, p in enumerate(tx) if i == 0 or p != tx[i - 1]]  # retries
+        assert [p[1] for p in tx[:3]] == [14, 15, 37]
+        assert tx[0][2] == 5  # 0.5 s in units of 100 ms
+    assert cap.devices["roboclaw_front"]["firmware"].startswith("USB Roboclaw")
 
 
 def test_watchdog_stops_when_a_device_task_is_wedged(tmp_path):
