@@ -97,6 +97,9 @@ def test_optimisation_out_schema(tmp_path, capsys):
     (["--max-path", "-3"], "--max-path"),
     (["--robot-size", "0.39"], "--robot-size"),
     (["--bed", "1x2", "--design", STAR], "bed"),
+    (["--model", "true", "--bed", "0.4x2"], "--bed"),
+    (["--design", STAR, "--out", "/proc/no/such/plan.json"], "--out"),
+    (["--model", "true", "--robot-size", "0.39x0.35x0.2"], "--robot-size"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys, argv, option):
     assert main(["plan", *argv]) == 2
@@ -107,7 +110,10 @@ def test_bad_input_is_one_line_exit_2(capsys, argv, option):
 
 def test_max_path_below_the_front_is_refused(capsys):
     assert main(["plan", "--pop", "20", "--gens", "3", "--max-path", "1"]) == 2
-    assert "max_path" in capsys.readouterr().err
+    assert capsys.readouterr().err.startswith("raptor plan: error: --max-path: no design")
+    argv = ["plan", "--pop", "20", "--gens", "3", "--max-path", "1", "--select", "max-coverage"]
+    assert main(argv) == 2
+    assert "--max-path" in capsys.readouterr().err
 
 
 def test_entry_point_is_quiet_when_piped(tmp_path):
@@ -152,13 +158,14 @@ def test_true_model_plan_is_drivable(tmp_path, capsys):
 
     out = tmp_path / "plan.json"
     argv = ["plan", "--bed", "3x2", "--model", "true", "--pop", "12", "--gens", "2",
-            "--workers", "1", "--seed", "4", "--select", "max-coverage", "--out", str(out)]
+            "--workers", "1", "--seed", "4", "--out", str(out)]
     assert main(argv) == 0
     doc = json.loads(out.read_text())
     plan = plan_from_json(doc)
     check_fits_bed(plan, 3.0, 2.0)
     assert not body_violations(plan, RobotBody())
     assert doc["model"] == "true" and doc["algorithm"]["name"] == "nsga2"
+    assert doc["selection"]["rule"] == "max-coverage"          # the true model's default
     assert 0 <= doc["objectives"]["coverage_fraction"] <= 1
     best = max(p["objectives"]["coverage_fraction"] for p in doc["front"])
     assert doc["objectives"]["coverage_fraction"] == best
@@ -168,3 +175,50 @@ def test_true_model_plan_is_drivable(tmp_path, capsys):
 def test_true_model_refuses_moead(capsys):
     assert main(["plan", "--model", "true", "--algorithm", "moead"]) == 2
     assert "--algorithm" in capsys.readouterr().err
+
+
+class _Tty:
+    def __init__(self, tty: bool):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_progress_bar_only_on_a_terminal():
+    from raptor.footprint.cli import ProgressBar
+
+    for tty in (True, False):
+        stream = _Tty(tty)
+        bar = ProgressBar(stream)
+        for f in (0.1, 0.5, 1.0):
+            bar(f)
+        bar.close()
+        assert ("100.0%" in stream.text) is tty and (stream.text == "") is not tty
+
+
+def test_paper_max_coverage_picks_the_best_true_coverage(tmp_path, capsys):
+    from raptor.footprint import true_model, zigzag_paper
+    from raptor.footprint.camera import CameraModel
+
+    out = tmp_path / "plan.json"
+    argv = ["plan", "--pop", "16", "--gens", "4", "--select", "max-coverage", "--max-path", "20",
+            "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads(out.read_text())
+    covs = []
+    for p in doc["front"]:
+        d = tuple(p["design"][k] for k in ("x_m", "y_m", "alpha_rad", "beta_rad"))
+        if p["objectives"]["path_length_m"] > 20:
+            covs.append(-1.0)
+            continue
+        plan = zigzag_paper.build_plan(d, length_m=4.0, width_m=2.0)
+        covs.append(true_model.evaluate_plan_coverage(plan, CameraModel(), d).coverage_fraction)
+    assert doc["selection"]["index"] == covs.index(max(covs))
+    assert doc["objectives"]["path_length_m"] <= 20

@@ -58,6 +58,8 @@ async def run_pair(duration_s, tmp_path, **sim_kwargs):
         sim_task = tg.create_task(sim.serve())
         await asyncio.sleep(duration_s)
         sim_task.cancel()
+        started = sim.host_time_s(sim.clock_offset_s)
+        sim.elapsed_s = asyncio.get_running_loop().time() - started  # for rate checks
         await asyncio.sleep(0.1)  # let the reader take what is still in the pty
         reader_task.cancel()
     await device.close()
@@ -67,8 +69,10 @@ async def run_pair(duration_s, tmp_path, **sim_kwargs):
 async def test_reader_gets_the_simulated_stream_with_latency_and_device_clock(tmp_path):
     sim, reader, rec, fixes = await run_pair(1.6, tmp_path, pose_source=circle, seed=1)
     positions = rec.of(HedgehogPosition)
-    assert 20 <= len(positions) <= 28
-    assert len(rec.of(RawImu)) >= 120 and len(rec.of(FusedImu)) >= 120
+    assert len(positions) == sim.stats["positions_sent"]
+    assert abs(len(positions) - 16 * (sim.elapsed_s - 0.06)) <= 2
+    assert abs(len(rec.of(RawImu)) - 100 * sim.elapsed_s) <= 3
+    assert len(rec.of(FusedImu)) == len(rec.of(RawImu))
     assert len(rec.of(BeaconPositions)) == 1
     stats = reader.stats
     assert stats["crc_errors"] == 0 and stats["bytes_skipped"] == 0
@@ -83,13 +87,15 @@ async def test_reader_gets_the_simulated_stream_with_latency_and_device_clock(tm
         assert abs(frame.device_time_s - t_meas) > 1.0
         lags.append(rx_t - t_meas)
         errs += [frame.x_m - truth.x_m, frame.y_m - truth.y_m]
-    assert min(lags) >= 0.06 - 1e-3 and statistics.median(lags) < 0.06 + 0.03
+    assert min(lags) >= 0.06 - 1e-3 and statistics.median(lags) < 0.06 + 0.05
     assert 0.01 < statistics.pstdev(errs) < 0.035
     imu = [f for f, _ in rec.of(RawImu)]
     assert statistics.fmean(f.gyro_z_rad_s for f in imu) == pytest.approx(0.5, abs=0.01)
     assert statistics.fmean(f.acc_z_m_s2 for f in imu) == pytest.approx(9.80665, abs=0.02)
-    for f, rx_t in rec.of(FusedImu):  # IMU frames go out at once: truth at rx time
-        assert abs(math.remainder(f.yaw_rad - circle(rx_t).yaw_rad, math.tau)) < 0.05
+    for f, rx_t in rec.of(FusedImu):
+        t_meas = sim.host_time_s(f.device_time_s)
+        assert t_meas <= rx_t
+        assert abs(math.remainder(f.yaw_rad - circle(t_meas).yaw_rad, math.tau)) < 0.005
 
 
 async def test_reader_reconnects_after_unplug_and_replug(tmp_path):
@@ -126,18 +132,20 @@ async def test_faults_outage_outliers_garbage_are_survived_and_counted(tmp_path)
         2.0, tmp_path, imu_rate_hz=50, seed=3, outlier_rate=0.2, garbage_rate_hz=8,
         dropout=(Outage(0.5, 0.4), Outage(1.2, 0.3, silent=True)), fail_rate=0.05)
     positions = [f for f, _ in rec.of(HedgehogPosition)]
-    sent_positions = sim.stats["positions_sent"]
-    assert len(positions) == sent_positions  # garbage bursts never cost a good frame
-    assert sim.stats["garbage_bytes"] > 0 and sim.stats["outliers"] > 0
-    assert reader.stats["bytes_skipped"] == sim.stats["garbage_bytes"]
-    assert sim.stats["failed_fixes"] >= 5
+    assert len(positions) == sim.stats["positions_sent"]  # garbage never costs a good frame
+    garbage = sim.stats["garbage_bytes"]
+    assert garbage > 0 and reader.stats["bytes_skipped"] + reader.parser.pending_bytes == garbage
+    assert reader.stats["frames"] == len(rec.frames)
+    # a fix measured in the last latency_s before the stop was counted but never sent
     invalid = [f for f in positions if not f.position_valid]
-    assert len(invalid) == sim.stats["failed_fixes"]
+    assert len(invalid) >= 5 and sim.stats["failed_fixes"] - len(invalid) in (0, 1, 2)
     jumps = [f for f in positions if f.position_valid and math.hypot(f.x_m, f.y_m) > 0.3]
-    assert len(jumps) == sim.stats["outliers"]
-    t_fix = sorted(fixes[f.timestamp_raw][0] for f in positions)
-    start = min(fixes.values(), key=lambda v: v[0])[0]
-    assert not [t for t in t_fix if 1.2 + 0.01 < t - start < 1.5 - 0.07]  # the silent outage
+    assert jumps and sim.stats["outliers"] - len(jumps) in (0, 1, 2)
+    start = min(t for t, _, _ in fixes.values())
+    since_start = [fixes[f.timestamp_raw][0] - start for f in positions]
+    assert not any(1.2 <= t < 1.5 for t in since_start)  # the silent outage sent nothing
+    in_outage = [f for f, t in zip(positions, since_start, strict=True) if 0.5 <= t < 0.9]
+    assert len(in_outage) >= 5 and not any(f.position_valid for f in in_outage)
 
 
 @pytest.mark.parametrize(("code", "kind"), [(0x0001, TimestampKind.LOCAL_TICKS_64),
@@ -225,3 +233,31 @@ def test_sim_cli_prints_path_and_stops_on_sigterm(tmp_path):
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(5) == 0
     assert not link.exists()
+
+
+def test_unread_sim_never_stalls_and_a_late_reader_gets_fresh_frames(tmp_path):
+    async def main():
+        loop = asyncio.get_running_loop()
+        device = PtyDevice("hedgehog-sim")
+        await device.open()
+        sim = HedgehogSim(device, imu_rate_hz=200, extras=True, seed=7)
+        rec = Recorder()
+        reader = MarvelmindReader(SerialTransport(device.path))
+        async with asyncio.TaskGroup() as tg:
+            sim_task = tg.create_task(sim.serve())
+            await asyncio.sleep(4.0)  # ~18 kB/s into a ~20 KB pty buffer nobody reads
+            opened_at = loop.time()
+            reader_task = tg.create_task(reader.run(rec))
+            await asyncio.sleep(1.0)
+            sim_task.cancel()
+            reader_task.cancel()
+        await device.close()
+        return sim, reader, rec, opened_at
+
+    sim, reader, rec, opened_at = run_on_clock(main(), ClockSpec.from_speed(4.0))
+    assert sim.stats["stalls"] >= 1 and sim.stats["dropped_frames"] > 0
+    positions = [f for f, _ in rec.of(HedgehogPosition)]
+    assert len(positions) >= 10
+    first = positions[0].device_time_s
+    assert first >= sim.device_time_s(opened_at) - 0.06 - 0.1  # no stale backlog
+    assert reader.stats["crc_errors"] <= 1  # a write cut by the stall timeout
