@@ -216,11 +216,15 @@ class RoboclawDevice:
 
 @dataclass(frozen=True)
 class Measurement:
-    """A sensor value in host time: ``kind`` "beacon" (x_m, y_m) or "imu" (yaw rate)."""
+    """A sensor value in host time: ``kind`` "beacon" (x_m, y_m) or "imu" (yaw rate).
+
+    ``t_s`` is when it was measured, ``rx_t_s`` when it arrived (a fix is measured before it
+    arrives)."""
 
     t_s: float
     kind: str
     values: tuple[float, ...]
+    rx_t_s: float = -math.inf
 
 
 class HedgehogDevice:
@@ -259,7 +263,7 @@ class HedgehogDevice:
                 self.invalid_fixes += 1
                 return
             t = self.beacon_aligner.to_host(frame.device_time_s, rx_t_s)
-            m = Measurement(t, "beacon", (frame.x_m, frame.y_m))
+            m = Measurement(t, "beacon", (frame.x_m, frame.y_m), rx_t_s)
             self.fixes += 1
             self.last_fix_rx_s = rx_t_s
             if self.first_fix is None:
@@ -268,13 +272,17 @@ class HedgehogDevice:
         elif isinstance(frame, raw_imu_type):
             t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
             self.imu_samples += 1
-            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s,)))
+            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s,), rx_t_s))
 
     def take(self, t_s: float) -> list[Measurement]:
-        """The queued measurements stamped at or before ``t_s``, oldest first."""
-        ready = [m for m in self.queue if m.t_s <= t_s]
+        """The queued measurements stamped *and received* at or before ``t_s``, oldest first.
+
+        Received too: a fix that arrived after ``t_s`` but before a late tick ran must wait for
+        the next tick, as it does on replay (whose ticks are never late) — else the two runs
+        feed the estimator differently and their commands differ."""
+        ready = [m for m in self.queue if m.t_s <= t_s and m.rx_t_s <= t_s]
         if ready:
-            keep = [m for m in self.queue if m.t_s > t_s]
+            keep = [m for m in self.queue if not (m.t_s <= t_s and m.rx_t_s <= t_s)]
             self.queue.clear()
             self.queue.extend(keep)
             ready.sort(key=lambda m: m.t_s)
