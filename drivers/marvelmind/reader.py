@@ -20,12 +20,13 @@ class MarvelmindReader:
     """Owns one transport until cancelled and calls ``on_frame(frame, rx_time_s)`` per frame.
 
     ``rx_time_s`` is the event loop's time when the read that completed the frame returned
-    (every frame completed by one read shares it). Bytes a device sent before the port was
-    opened are not delivered (pyserial flushes the input on open), so no stale backlog arrives
-    with one wrong receive time. When the port is lost (unplugged, I/O error) the partial frame
-    is dropped (counted as skipped bytes), and the port is reopened every ``reconnect_delay_s``
-    until it comes back. ``on_frame`` runs in the reader's task: keep it short, hand work over
-    rather than block.
+    (every frame completed by one read shares it): the transport's ``last_rx_t_s``, which is
+    the time a capture records, so a replay stamps every frame exactly as the recorded run
+    did. Bytes a device sent before the port was opened are not delivered (pyserial flushes the
+    input on open), so no stale backlog arrives with one wrong receive time. When the port is
+    lost (unplugged, I/O error) the partial frame is dropped (counted as skipped bytes), and the
+    port is reopened every ``reconnect_delay_s`` until it comes back. ``on_frame`` runs in the
+    reader's task: keep it short, hand work over rather than block.
     """
 
     def __init__(self, transport: Transport, *, name: str = "hedgehog",
@@ -69,7 +70,9 @@ class MarvelmindReader:
                     self.connected = True
                     while True:
                         data = await self.transport.read()
-                        t = loop.time()
+                        t = self.transport.last_rx_t_s
+                        if t is None:
+                            t = loop.time()
                         self.bytes_read += len(data)
                         self.last_rx_time_s = t
                         for frame in self.parser.feed(data):
