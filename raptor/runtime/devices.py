@@ -159,24 +159,30 @@ class RoboclawDevice:
 
     async def _configure(self) -> None:
         """Everything that must happen before a connected controller may move a motor."""
-        loop = asyncio.get_running_loop()
         c = self.client
         await c.set_serial_timeout(self.cfg.serial_timeout_s)
         self.serial_timeout_set_s = await c.read_serial_timeout()
         await c.stop()
         self.firmware = await c.read_firmware()
         self.battery_v = await c.read_main_battery_v()
-        self.battery_t_s = loop.time()
+        self.battery_t_s = self._rx_time()
         self.status = await c.read_status()
         enc = await c.read_encoders()
         self._raw_prev = None
-        self._accumulate(enc.m1_counts, enc.m2_counts, loop.time())
-        self.last_ok_s = loop.time()
+        now = self._rx_time()
+        self._accumulate(enc.m1_counts, enc.m2_counts, now)
+        self.last_ok_s = now
         self.ready = True
         self.connects += 1
-        self._next_status_s = loop.time() + self.status_period_s
+        self._next_status_s = now + self.status_period_s
         log.info("%s: %s, serial timeout %.1f s, battery %.2f V, status 0x%08x", self.name,
                  self.firmware, self.serial_timeout_set_s, self.battery_v, self.status.raw)
+
+    def _rx_time(self) -> float:
+        """When the last reply arrived: the transport's ``last_rx_t_s`` (what a capture records,
+        so a replay stamps identically), not a later ``loop.time()``."""
+        t = self.client.transport.last_rx_t_s
+        return asyncio.get_running_loop().time() if t is None else t
 
     def _accumulate(self, m1: int, m2: int, t_s: float) -> None:
         left, right = self.mixer.wheel_counts(self.cfg, m1, m2)
@@ -188,14 +194,13 @@ class RoboclawDevice:
         self.latest = WheelReading(t_s, *self._cont)
 
     async def _cycle(self) -> None:
-        loop = asyncio.get_running_loop()
         c = self.client
         if self._cut:
             await c.stop()
         else:
             await c.set_speeds(*self._setpoint, accel_qpps2=self.mixer.accel_qpps2())
         enc = await c.read_encoders()
-        now = loop.time()
+        now = self._rx_time()
         self._accumulate(enc.m1_counts, enc.m2_counts, now)
         self.last_ok_s = now
         self.cycles += 1
@@ -206,7 +211,7 @@ class RoboclawDevice:
                 self.status = await c.read_status()
             elif turn == 1:
                 self.battery_v = await c.read_main_battery_v()
-                self.battery_t_s = loop.time()
+                self.battery_t_s = self._rx_time()
             elif turn == 2:
                 cur = await c.read_currents()
                 self.currents_a = (cur.m1_a, cur.m2_a)
