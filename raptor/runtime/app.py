@@ -181,6 +181,10 @@ class Runtime:
         loop = asyncio.get_running_loop()
         if self.recorder is not None:
             self.recorder.start()
+            if self.plan is not None:
+                self.recorder.log_json("/plan", {"plan": self.plan.to_json(),
+                                                 "start": self.start_at_first_pose},
+                                       loop.time())
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
@@ -218,6 +222,9 @@ class Runtime:
         if not self._shutdown.is_set():
             self.exit_reason = reason
             self._shutdown.set()
+            if self.recorder is not None:
+                self.recorder.log_json("/shutdown", {"reason": reason},
+                                       asyncio.get_running_loop().time())
 
     async def _until_shutdown(self) -> None:
         await self._shutdown.wait()
