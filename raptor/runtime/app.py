@@ -67,17 +67,22 @@ class Runtime:
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
     ``tick_times`` are the nominal tick times to run (the recorded ``/tick`` ``nominal_s``);
-    the runtime shuts down after the last one.
+    the runtime shuts down after the last one. ``tick_wakes`` (the recorded ``start_s``, one per
+    tick) makes each tick run when the recorded one woke up rather than at its nominal time:
+    it then sees the devices' state exactly as the recorded tick did (a controller that became
+    ready, a fix that arrived while the tick was late) and has the recorded lateness.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
                  plan: Plan | None = None, start: bool = False, recorder: Any = None,
                  link: Any = None, journal_fsync: bool = True,
                  transport_factory: Callable[[str, str, int], Any] | None = None,
-                 tick_times: Sequence[float] | None = None) -> None:
+                 tick_times: Sequence[float] | None = None,
+                 tick_wakes: Sequence[float] | None = None) -> None:
         self.cfg = config
         self.transport_factory = transport_factory
         self.tick_times = tick_times
+        self.tick_wakes = tick_wakes
         self.notifier = notifier or Notifier()
         self.recorder = recorder
         self.link = link
@@ -319,10 +324,11 @@ class Runtime:
     async def _replay_ticks(self, times: Sequence[float]) -> None:
         loop = asyncio.get_running_loop()
         last: float | None = None
-        for t_nom in times:
+        for i, t_nom in enumerate(times):
+            t_run = t_nom if self.tick_wakes is None else max(t_nom, self.tick_wakes[i])
             now = loop.time()
-            if now < t_nom:
-                await asyncio.sleep(t_nom - now)
+            if now < t_run:
+                await asyncio.sleep(t_run - now)
                 now = loop.time()
             dt = self.period_s if last is None else t_nom - last
             missed = max(0, round(dt / self.period_s) - 1)
