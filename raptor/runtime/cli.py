@@ -46,12 +46,13 @@ def run(args: argparse.Namespace) -> int:
         plan = load_plan(args.plan)
         m = cfg.mission
         check_fits_bed(plan, m.bed_length_m, m.bed_width_m, m.bed_margin_m)
-    runtime = Runtime(cfg, plan=plan, start=args.start, recorder=_recorder(cfg))
+    runtime = Runtime(cfg, plan=plan, start=args.start, recorder=_recorder(cfg, args.config))
     return run_on_clock(runtime.run(), ClockSpec.from_speed(args.speed))
 
 
-def _recorder(cfg):
-    """The capture recorder when capture is enabled, else ``None``."""
+def _recorder(cfg, config_path: str):
+    """The capture recorder when capture is enabled, else ``None``. It keeps the config file's
+    text, which ``raptor replay`` runs with."""
     if not cfg.capture.enabled:
         return None
     import dataclasses
@@ -63,4 +64,5 @@ def _recorder(cfg):
     rc = RecorderConfig(directory=Path(c.directory), prefix=cfg.robot_name,
                         max_file_bytes=int(c.max_file_mb * 2**20), max_file_s=c.max_file_s,
                         max_total_bytes=int(c.retention_mb * 2**20))
-    return Recorder(rc, runtime_config=dataclasses.asdict(cfg))
+    return Recorder(rc, runtime_config=dataclasses.asdict(cfg),
+                    config_text=Path(config_path).read_text())
