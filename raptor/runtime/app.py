@@ -67,10 +67,12 @@ class Runtime:
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
     ``tick_times`` are the nominal tick times to run (the recorded ``/tick`` ``nominal_s``);
-    the runtime shuts down after the last one. ``tick_wakes`` (the recorded ``start_s``, one per
-    tick) makes each tick run when the recorded one woke up rather than at its nominal time:
-    it then sees the devices' state exactly as the recorded tick did (a controller that became
-    ready, a fix that arrived while the tick was late) and has the recorded lateness.
+    the runtime shuts down after the last one. ``tick_wakes`` — ``(start_s, waited)`` of each
+    recorded tick — makes each tick run when the recorded one woke up (right after the previous
+    one, without yielding, when it had not ``waited``) rather than at its nominal time: it then
+    sees the devices' state exactly as the recorded tick did (a controller that became ready, a
+    fix that arrived while the tick was late, a set-point a device task had not yet taken) and
+    has the recorded lateness.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
@@ -124,6 +126,7 @@ class Runtime:
         self._last_wheel_t = -math.inf
         self._now = 0.0
         self._tick_no = 0
+        self._tick_waited = True
 
     # ---- building -------------------------------------------------------------------------
 
@@ -311,7 +314,10 @@ class Runtime:
         t_next = loop.time()
         while True:
             now = loop.time()
-            if now < t_next:
+            # a tick that is already due runs at once, without letting the device tasks in
+            # between: the capture's /tick says which did (``waited``), so replay does the same
+            self._tick_waited = now < t_next
+            if self._tick_waited:
                 await asyncio.sleep(t_next - now)
                 now = loop.time()
             late = now - t_next
@@ -323,17 +329,26 @@ class Runtime:
 
     async def _replay_ticks(self, times: Sequence[float]) -> None:
         loop = asyncio.get_running_loop()
+        period = self.period_s
         last: float | None = None
         for i, t_nom in enumerate(times):
-            t_run = t_nom if self.tick_wakes is None else max(t_nom, self.tick_wakes[i])
             now = loop.time()
-            if now < t_run:
-                await asyncio.sleep(t_run - now)
-                now = loop.time()
-            dt = self.period_s if last is None else t_nom - last
-            missed = max(0, round(dt / self.period_s) - 1)
-            self.timing.record(now - t_nom, missed, now)
-            self._tick(t_nom, now - t_nom, dt, now)
+            if self.tick_wakes is None:
+                if now < t_nom:
+                    await asyncio.sleep(t_nom - now)
+                    now = loop.time()
+                wake = now
+            else:
+                wake, waited = self.tick_wakes[i]
+                if waited:
+                    await asyncio.sleep(max(0.0, wake - now))
+            gap = period if last is None else t_nom - last
+            missed = max(0, round(gap / period) - 1)
+            # computed as the live loop computes them: t_nom - last is off by float rounding
+            # (1e-12 s), which the rate limiters turn into commands that differ in the last bit
+            late = wake - (t_nom if last is None else last + period)
+            self.timing.record(wake - t_nom, missed, wake)
+            self._tick(t_nom, late, period * (missed + 1), wake)
             last = t_nom
         self.request_shutdown("replay finished")
 
@@ -367,7 +382,7 @@ class Runtime:
                 "n": self._tick_no, "nominal_s": t, "start_s": wake_s,
                 "end_s": asyncio.get_running_loop().time(), "overrun": late_s > self.period_s,
                 "state": self.mission.state.value, "v_m_s": out.v_m_s,
-                "omega_rad_s": out.omega_rad_s, "cut": cut}, t)
+                "omega_rad_s": out.omega_rad_s, "cut": cut, "waited": self._tick_waited}, t)
 
     def _answering(self, dev: RoboclawDevice, t: float) -> bool:
         return dev.ready and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
