@@ -62,6 +62,8 @@ REQUEST_PAUSE_S = 5.0
 #: what the raw IMU can report (its int16 fields); a real sensor saturates, so does the twin's
 ACC_RANGE_M_S2 = 32.0 * G_M_S2
 GYRO_RANGE_RAD_S = 32000 * GYRO_RAD_S_PER_LSB
+#: the fused frame carries accelerations in mm/s² as int16
+FUSED_ACC_RANGE_M_S2 = 32.767
 
 
 def _saturate(value: float, limit: float) -> float:
@@ -323,7 +325,8 @@ class HedgehogSim:
                 Code.FUSED_IMU_RT if self.realtime else Code.FUSED_IMU,
                 p.x_m + g(0, n), p.y_m + g(0, n), p.z_m + g(0, n),
                 math.cos(p.yaw_rad / 2), 0.0, 0.0, math.sin(p.yaw_rad / 2),
-                p.vx_m_s, p.vy_m_s, 0.0, p.ax_m_s2, p.ay_m_s2, 0.0, self.address, stamp, 0))
+                p.vx_m_s, p.vy_m_s, 0.0, _saturate(p.ax_m_s2, FUSED_ACC_RANGE_M_S2),
+                _saturate(p.ay_m_s2, FUSED_ACC_RANGE_M_S2), 0.0, self.address, stamp, 0))
         self.counters["imu_sent"] += len(frames)
         await self._send(frames)
 
