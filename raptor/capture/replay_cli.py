@@ -21,7 +21,9 @@ The call into ``raptor.runtime`` is :func:`run_runtime`, the only place that kno
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,13 +34,20 @@ from raptor.errors import RaptorError, UsageError
 
 @dataclass
 class RuntimeOutcome:
-    """What the replayed runtime did."""
+    """What the replayed runtime did: its exit, its mission's progress, what it logged (the
+    decoded channels, by topic) and its error counters (per device, and the estimator's)."""
 
     exit_code: int
     exit_reason: str
     mission_state: str
-    ticks: list[dict[str, Any]] = field(default_factory=list)
+    logged: dict[str, list[Any]] = field(default_factory=dict)
     command_mismatches: list[str] = field(default_factory=list)
+    progress: dict[str, Any] = field(default_factory=dict)
+    counters: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ticks(self) -> list[dict[str, Any]]:
+        return self.logged.get("/tick", [])
 
 
 class _Collector:
@@ -61,6 +70,15 @@ class _Collector:
         self.json.setdefault(topic, []).append(obj)
 
     def set_device_info(self, port: str, **info: object) -> None:
+        pass
+
+    def start(self, t_s: float | None = None) -> None:
+        pass
+
+    def request_flush(self) -> None:
+        pass
+
+    def close(self) -> None:
         pass
 
 
@@ -98,17 +116,7 @@ def run(args: argparse.Namespace) -> int:
     session = ReplaySession(cap)
     outcome = run_runtime(session, args)
     report = session.report()
-    recorded_ticks = [j.obj for j in cap.json if j.topic == "/tick"]
-    summary = {
-        "exit_code": outcome.exit_code,
-        "exit_reason": outcome.exit_reason,
-        "mission_state": outcome.mission_state,
-        "ticks": {"replayed": len(outcome.ticks), "recorded": len(recorded_ticks)},
-        "trajectory": _trajectory(outcome.ticks, recorded_ticks),
-        "divergence": None if report.divergence is None else str(report.divergence),
-        "command_mismatches": outcome.command_mismatches,
-        "ports": {p: vars(r) | {"complete": r.complete} for p, r in report.ports.items()},
-    }
+    summary = summarise(cap, outcome, report)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:
@@ -116,29 +124,81 @@ def run(args: argparse.Namespace) -> int:
     return 0 if report.ok and not outcome.command_mismatches else 1
 
 
-def _trajectory(replayed: list[dict], recorded: list[dict]) -> dict[str, Any]:
-    poses = [t.get("pose") for t in replayed]
-    rec = {t.get("t_s"): t.get("pose") for t in recorded}
-    diffs = []
-    for t in replayed:
-        a, b = t.get("pose"), rec.get(t.get("t_s"))
-        if a and b:
-            diffs.append(max(abs(a[0] - b[0]), abs(a[1] - b[1])))
-    known = [p for p in poses if p]
+#: what a replayed tick must reproduce of the recorded one (its timing is the replay's own)
+TICK_KEYS = ("n", "nominal_s", "state", "v_m_s", "omega_rad_s", "cut")
+
+
+def summarise(cap: Any, outcome: RuntimeOutcome, report: Any) -> dict[str, Any]:
+    """The replay's report as plain data (what ``--json`` prints)."""
+    recorded = {}
+    for j in cap.json:
+        recorded.setdefault(j.topic, []).append(j.obj)
+    ticks, rec_ticks = outcome.ticks, recorded.get("/tick", [])
+    differing = [(a, b) for a, b in zip(ticks, rec_ticks, strict=False)
+                 if any(a.get(k) != b.get(k) for k in TICK_KEYS)]
+    states = [j.get("state") for j in outcome.logged.get("/mission/state", [])]
+    rec_states = [j.get("state") for j in recorded.get("/mission/state", [])]
     return {
-        "poses": len(known),
-        "first": known[0] if known else None,
-        "last": known[-1] if known else None,
+        "exit_code": outcome.exit_code,
+        "exit_reason": outcome.exit_reason,
+        "mission_state": outcome.mission_state,
+        "progress": outcome.progress,
+        "mission_states": {"replayed": states, "recorded": rec_states},
+        "ticks": {"replayed": len(ticks), "recorded": len(rec_ticks),
+                  "differing": len(differing) + abs(len(ticks) - len(rec_ticks)),
+                  "first_differing": None if not differing else
+                  {"replayed": differing[0][0], "recorded": differing[0][1]}},
+        "trajectory": _trajectory(outcome.logged.get("/pose", []), recorded.get("/pose", [])),
+        "divergence": None if report.divergence is None else str(report.divergence),
+        "command_mismatches": outcome.command_mismatches,
+        "counters": outcome.counters,
+        "ports": {p: vars(r) | {"complete": r.complete} for p, r in report.ports.items()},
+    }
+
+
+def _trajectory(replayed: list[dict], recorded: list[dict]) -> dict[str, Any]:
+    """The replayed ``/pose`` estimates, compared with the recorded ones at the same times."""
+    rec = {p.get("t_s"): p for p in recorded}
+    diffs = [math.hypot(p["x_m"] - r["x_m"], p["y_m"] - r["y_m"]) for p in replayed
+             if (r := rec.get(p.get("t_s"))) is not None]
+    xs = [p["x_m"] for p in replayed]
+    ys = [p["y_m"] for p in replayed]
+    path_m = sum(math.dist(a, b) for a, b in itertools.pairwise(zip(xs, ys, strict=True)))
+
+    def pose(p: dict | None) -> list[float] | None:
+        return None if p is None else [p["x_m"], p["y_m"], p["yaw_rad"]]
+
+    return {
+        "poses": len(replayed),
+        "recorded_poses": len(recorded),
+        "compared": len(diffs),
+        "first": pose(replayed[0] if replayed else None),
+        "last": pose(replayed[-1] if replayed else None),
+        "recorded_last": pose(recorded[-1] if recorded else None),
+        "path_m": path_m,
+        "bounds_m": None if not xs else [min(xs), min(ys), max(xs), max(ys)],
         "max_diff_from_recorded_m": max(diffs) if diffs else None,
     }
 
 
 def _print(s: dict[str, Any]) -> None:
     print(f"mission:    {s['mission_state']} (runtime exit {s['exit_code']}: {s['exit_reason']})")
-    print(f"ticks:      {s['ticks']['replayed']} replayed, {s['ticks']['recorded']} recorded")
+    p = s["progress"]
+    if p:
+        print(f"progress:   rows {p.get('rows_completed')} of {p.get('n_rows')}, "
+              f"motion {p.get('motion_index')}/{p.get('n_motions')}")
+    t = s["ticks"]
+    print(f"ticks:      {t['replayed']} replayed, {t['recorded']} recorded, "
+          f"{t['differing']} differing")
     tr = s["trajectory"]
-    print(f"trajectory: {tr['poses']} poses, first {tr['first']}, last {tr['last']}, "
-          f"max difference from recorded {tr['max_diff_from_recorded_m']} m")
+
+    def fmt_pose(pose: list[float] | None) -> str:
+        return "-" if pose is None else "({:.3f}, {:.3f}, {:.3f})".format(*pose)
+
+    diff = tr["max_diff_from_recorded_m"]
+    print(f"trajectory: {tr['poses']} poses, {tr['path_m']:.3f} m, first "
+          f"{fmt_pose(tr['first'])}, last {fmt_pose(tr['last'])}; max difference from the "
+          f"recorded poses {'-' if diff is None else f'{diff:.6f}'} m over {tr['compared']}")
     print(f"divergence: {s['divergence'] or 'none: every transmitted byte as recorded'}")
     for m in s["command_mismatches"]:
         print(f"command:    {m}")
@@ -188,13 +248,8 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
         else:
             plan, start = None, False
         collector = _Collector()
-
-        class ReplayRuntime(Runtime):
-            def _transport(self, path: str, baudrate: int, name: str) -> Any:
-                return session.transport(name)
-
-        runtime = ReplayRuntime(config=cfg, plan=plan, start=start,
-                                recorder=collector, journal_fsync=False)
+        runtime = Runtime(cfg, plan=plan, start=start, recorder=collector, journal_fsync=False,
+                          transport_factory=lambda port, path, baudrate: session.transport(port))
         commands = [j for j in cap.json if j.topic == "/cmd"]
         mismatches: list[str] = []
 
@@ -211,13 +266,15 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
         # at the end of the capture but before the tick after the last recorded one (the
         # request came between them: later would run a tick the recording does not have).
         shutdowns = [j.t_s for j in cap.json if j.topic == "/shutdown"]
-        rec_ticks = [j.obj["t_s"] for j in cap.json
-                     if j.topic == "/tick" and isinstance(j.obj, dict) and "t_s" in j.obj]
+        rec_ticks = [j.obj for j in cap.json if j.topic == "/tick" and isinstance(j.obj, dict)
+                     and "nominal_s" in j.obj and "start_s" in j.obj]
+        tick_nominal = [t["nominal_s"] for t in rec_ticks]
         stop_s = session.end_s
         if shutdowns:
             stop_s = shutdowns[0]
-        elif len(rec_ticks) >= 2:
-            stop_s = min(stop_s, rec_ticks[-1] + 0.999 * (rec_ticks[-1] - rec_ticks[-2]))
+        elif len(tick_nominal) >= 2:
+            stop_s = min(stop_s, tick_nominal[-1]
+                         + 0.999 * (tick_nominal[-1] - tick_nominal[-2]))
 
         async def until_end() -> None:
             loop = asyncio.get_running_loop()
@@ -231,23 +288,36 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
             runtime.request_shutdown("replay: end of the capture")
 
         async def main() -> int:
-            session.anchor(asyncio.get_running_loop())
+            offset = session.anchor(asyncio.get_running_loop())
+            if rec_ticks:
+                # the recorded tick grid, each tick run when the recorded one woke up
+                runtime.tick_times = [t + offset for t in tick_nominal]
+                runtime.tick_wakes = [(t["start_s"] + offset, bool(t.get("waited", True)))
+                                      for t in rec_ticks]
             async with asyncio.TaskGroup() as tg:
                 rt = tg.create_task(runtime.run())
                 tg.create_task(issue_commands())
                 tg.create_task(until_end())
             return rt.result()
 
-        ticks = session.tick_times()
         if args.paced:
             def factory() -> asyncio.AbstractEventLoop:
                 return asyncio.new_event_loop() if args.speed == 1.0 else ScaledEventLoop(
                     args.speed)
         else:
-            def factory() -> asyncio.AbstractEventLoop:
-                return session.virtual_loop(start_s=ticks[0] if ticks else None)
+            factory = session.virtual_loop
         with asyncio.Runner(loop_factory=factory) as runner:
             code = runner.run(main())
         state = runtime.mission.state
+        progress = runtime.state_dict(0.0)
+        progress.pop("t_s", None)
+        counters: dict[str, Any] = {d.name: {**d.client.stats.as_dict(), "errors": d.errors,
+                                             "connects": d.connects}
+                                    for d in runtime.roboclaws}
+        counters["hedgehog"] = {k: v for k, v in runtime.hedgehog.reader.stats.items()
+                                if k != "connected"} | {
+            "fixes": runtime.hedgehog.fixes, "invalid_fixes": runtime.hedgehog.invalid_fixes}
+        if runtime.estimator is not None:
+            counters["estimator"] = dict(runtime.estimator.stats)
         return RuntimeOutcome(code, runtime.exit_reason, str(getattr(state, "value", state)),
-                              collector.json.get("/tick", []), mismatches)
+                              collector.json, mismatches, progress, counters)
