@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+import collections
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,6 +87,8 @@ class PortReport:
     losses_replayed: int
     opens: int
     max_tx_lag_s: float
+    #: reads cancelled (timed out) in the replay that the recording completed; see read()
+    timeouts_overridden: int = 0
 
     @property
     def complete(self) -> bool:
@@ -278,6 +281,8 @@ class ReplayTransport(Transport):
         self._tx_pos = 0
         self._tx_done = 0
         self._rx = bytearray()
+        self._rx_times: collections.deque[tuple[int, float]] = collections.deque()
+        self._rx_pos = 0
         self._readable = asyncio.Event()
         self._open = False
         self._lost: str | None = None
@@ -287,6 +292,7 @@ class ReplayTransport(Transport):
         self._losses = 0
         self._opens = 0
         self._max_lag_s = 0.0
+        self._absorbed = 0
 
     # -- Transport ---------------------------------------------------------------------------
 
@@ -311,7 +317,9 @@ class ReplayTransport(Transport):
         self._next_open += 1
         self._opens += 1
         self._open, self._lost = True, None
+        self._rx_pos += len(self._rx)
         self._rx.clear()
+        self._rx_times.clear()
         self._readable = asyncio.Event()
         self._reproduced(o.action, now)
 
@@ -359,16 +367,43 @@ class ReplayTransport(Transport):
 
     async def read(self, max_bytes: int = 4096) -> bytes:
         self._bind()
+        absorbed = False
         while not self._rx:
             if not self._open or self._lost is not None:
                 raise PortLost(f"{self.name}: {self._lost or 'not open'}")
             self._readable.clear()
-            await self._readable.wait()
+            try:
+                await self._readable.wait()
+            except asyncio.CancelledError:
+                if absorbed or not self._reply_pending():
+                    raise
+                # The recording's read got this reply (it is recorded, before any further
+                # write): its loop, stalled, ran the I/O before the timer that cancels us here.
+                absorbed = True
+                self._absorbed += 1
         data = bytes(self._rx[:max_bytes])
         del self._rx[:max_bytes]
-        self.last_rx_t_s = asyncio.get_running_loop().time()
+        self._rx_pos += len(data)
+        last = None
+        while self._rx_times and self._rx_times[0][0] <= self._rx_pos:
+            last = self._rx_times.popleft()
+        if last is not None and last[0] == self._rx_pos:
+            self.last_rx_t_s = last[1]
+        elif self._rx_times:  # the last byte returned is in a chunk not read to its end
+            self.last_rx_t_s = self._rx_times[0][1]
         self._rx_served += len(data)
         return data
+
+    def _reply_pending(self) -> bool:
+        """The next recorded item is a reply to a write already reproduced: the recorded read
+        that was waiting for it got it (a timed-out request is retried, and what arrives
+        before the retry is discarded, never recorded as read)."""
+        s = self._script
+        if self._next_in >= len(s.incoming):
+            return False
+        item = s.incoming[self._next_in]
+        return (item.lost is None and item.dep >= 0 and not s.action_is_open[item.dep]
+                and self._done_at[item.dep] is not None)
 
     def discard_input(self) -> int:
         return 0
@@ -387,6 +422,7 @@ class ReplayTransport(Transport):
             losses_replayed=self._losses,
             opens=self._opens,
             max_tx_lag_s=self._max_lag_s,
+            timeouts_overridden=self._absorbed,
         )
 
     def _bind(self) -> asyncio.AbstractEventLoop:
@@ -435,6 +471,9 @@ class ReplayTransport(Transport):
             self._next_in += 1
             if item.lost is None:
                 self._rx += item.data
+                # the recorded time of the bytes, for last_rx_t_s (a reply may be released
+                # later than recorded, when its request was reproduced late)
+                self._rx_times.append((self._rx_pos + len(self._rx), item.t_s + self._offset))
             else:
                 self._mark_lost(item.lost)
             self._readable.set()
