@@ -67,12 +67,12 @@ class Runtime:
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
     ``tick_times`` are the nominal tick times to run (the recorded ``/tick`` ``nominal_s``);
-    the runtime shuts down after the last one. ``tick_wakes`` — ``(start_s, waited)`` of each
-    recorded tick — makes each tick run when the recorded one woke up (right after the previous
-    one, without yielding, when it had not ``waited``) rather than at its nominal time: it then
-    sees the devices' state exactly as the recorded tick did (a controller that became ready, a
-    fix that arrived while the tick was late, a set-point a device task had not yet taken) and
-    has the recorded lateness.
+    the runtime shuts down when the tick after the last one would be due. ``tick_wakes`` —
+    ``(start_s, waited)`` of each recorded tick — makes each tick run when the recorded one
+    woke up (right after the previous one, without yielding, when it had not ``waited``) rather
+    than at its nominal time: it then sees the devices' state exactly as the recorded tick did
+    (a controller that became ready, a fix that arrived while the tick was late, a set-point a
+    device task had not yet taken) and has the recorded lateness.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
@@ -350,6 +350,8 @@ class Runtime:
             self.timing.record(wake - t_nom, missed, wake)
             self._tick(t_nom, late, period * (missed + 1), wake)
             last = t_nom
+        if last is not None:  # the recorded run was stopped before its next tick was due
+            await asyncio.sleep(max(0.0, last + period - loop.time()))
         self.request_shutdown("replay finished")
 
     def _tick(self, t: float, late_s: float, dt_s: float, wake_s: float) -> None:
