@@ -197,6 +197,15 @@ def plan_request(request: dict, progress: Callable[[float], None] | None = None)
     return _plan_paper(req, progress)
 
 
+#: the robot's body stays this far from the walls at the start of the paper's zig-zag
+START_CLEARANCE_M = 0.03
+
+
+def paper_start_x_m(req: PlanRequest) -> float:
+    """Row 0 of the paper's zig-zag starts with the robot's back this far from the wall."""
+    return req.robot_length_m / 2.0 + START_CLEARANCE_M
+
+
 def _common_meta(req: PlanRequest) -> dict[str, Any]:
     return {
         "model": req.model,
@@ -248,7 +257,8 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
     plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
-                                   camera=req.camera, rows=req.rows)
+                                   camera=req.camera, rows=req.rows,
+                                   start_x_m=paper_start_x_m(req))
     meta["design"] = design_json(design)
     meta["objectives"] = objectives_json(F[chosen])
     meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
@@ -292,7 +302,8 @@ def _max_true_coverage(X, F, req: PlanRequest) -> int:
             continue
         try:
             plan = zigzag_paper.build_plan(tuple(x), length_m=req.length_m, width_m=req.width_m,
-                                           camera=req.camera, rows=req.rows)
+                                           camera=req.camera, rows=req.rows,
+                                           start_x_m=paper_start_x_m(req))
         except PlanError:
             continue
         cov = true_model.evaluate_plan_coverage(plan, camera, tuple(x)).coverage_fraction

@@ -8,9 +8,10 @@ consistent version of the same zig-zag, for the robot's reference point in the b
 
 * rows run along X at ``Y_k = b/2 + k·s`` (k = 0 … n − 1) with spacing ``s = S_transition``,
   shrunk only if the last row would otherwise lie beyond ``B − b/2`` (never with the defaults);
-* row 0 starts at the wall (X = 0, heading 0) and ends at ``X = L − R`` where the view reaches
-  the far wall; every later row runs between ``X = R`` and ``X = L − R`` (length L − 2R), so the
-  view reaches each wall exactly once and the robot never leaves the bed;
+* row 0 starts at the wall (X = 0, or ``start_x_m`` — half the body's length plus a
+  clearance for a plan the robot drives — heading 0) and ends at ``X = L − R`` where the view
+  reaches the far wall; every later row runs between ``X = R`` and ``X = L − R`` (length
+  L − 2R), so the view reaches each wall exactly once and the robot never leaves the bed;
 * between rows: rotate in place to +90°, drive the transition, rotate to the next row's heading.
 
 So the driven path is ``(L − R) + (n − 1)·(L − 2R) + (n − 1)·s`` — shorter than the paper's
@@ -56,8 +57,11 @@ def figures(design: tuple[float, float, float, float], *, length_m: float, width
 
 def build_plan(design: tuple[float, float, float, float], *, length_m: float, width_m: float,
                camera: paper_model.Camera = paper_model.PAPER_CAMERA, rows: str = "floor",
-               meta: dict | None = None) -> Plan:
-    """The plan motions of the paper's zig-zag for ``design`` (see the module docstring)."""
+               meta: dict | None = None, start_x_m: float = 0.0) -> Plan:
+    """The plan motions of the paper's zig-zag for ``design`` (see the module docstring).
+
+    ``start_x_m`` is where row 0 starts: the paper starts the reference point at the wall,
+    a robot that must keep its body inside the bed starts half its length from it."""
     z = figures(design, length_m=length_m, width_m=width_m, camera=camera, rows=rows)
     reach = z.reach_m
     if not 2.0 * reach < length_m:
@@ -70,7 +74,7 @@ def build_plan(design: tuple[float, float, float, float], *, length_m: float, wi
         spacing = min(spacing, (width_m - y0 - y0) / (z.n_rows - 1))
     near, far = reach, length_m - reach
     motions: list[Straight | Rotate] = []
-    x, y_prev = 0.0, y0
+    x, y_prev = start_x_m, y0
     for k in range(z.n_rows):
         y = y0 + k * spacing
         heading = 0.0 if k % 2 == 0 else math.pi
@@ -81,4 +85,4 @@ def build_plan(design: tuple[float, float, float, float], *, length_m: float, wi
             motions.append(Rotate((x, y), heading))
         motions.append(Straight((x, y), (end, y), k))
         x, y_prev = end, y
-    return Plan(length_m, width_m, Pose2D(0.0, y0, 0.0), tuple(motions), dict(meta or {}))
+    return Plan(length_m, width_m, Pose2D(start_x_m, y0, 0.0), tuple(motions), dict(meta or {}))
