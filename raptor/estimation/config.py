@@ -50,7 +50,8 @@ class EkfConfig:
     """Forward-speed noise of one encoder interval: count quantisation (1 count / 20 ms ≈ 6 mm/s
     per wheel, averaged over four) plus small floor irregularities."""
     wheel_speed_slip_fraction: float = 0.01
-    """Extra forward-speed σ per unit speed (1 % longitudinal slip)."""
+    """Extra forward-speed σ per unit speed: the random part of longitudinal slip (its
+    systematic part is the estimated odometry scale)."""
     wheel_yaw_rate_sigma_rad_s: float = 0.05
     """Yaw-rate noise of the encoders at standstill / straight driving."""
     wheel_turn_slip_fraction: float = 0.05
@@ -60,6 +61,11 @@ class EkfConfig:
     standstill_yaw_rate_sigma_rad_s: float = 0.002
     """Speed and yaw-rate σ of an interval in which no encoder moved by a count: the robot
     stands, and the gyro bias is learned there, free of wheel-diameter errors."""
+    odometry_scale_sigma: float = 0.03
+    """Initial uncertainty of the odometry scale (ground per encoder travel): slip and the
+    error of ``metres_per_count``."""
+    odometry_scale_walk_sqrt_s: float = 1e-3
+    """How fast the odometry scale may change (floor, load): σ of its change after 1 s."""
     gyro_sigma_rad_s: float = 0.01
     """White noise of one gyro sample (MEMS gyro at 100 Hz). Each sample in an encoder interval
     is gated on its own against the prediction; the mean of those kept updates the interval's
@@ -116,7 +122,8 @@ class EkfConfig:
         positive = [
             "metres_per_count", "track_width_m", "track_slip_factor", "wheel_speed_sigma_m_s",
             "wheel_yaw_rate_sigma_rad_s", "standstill_speed_sigma_m_s",
-            "standstill_yaw_rate_sigma_rad_s", "gyro_sigma_rad_s", "gyro_bias_sigma_rad_s",
+            "standstill_yaw_rate_sigma_rad_s", "gyro_sigma_rad_s", "odometry_scale_sigma",
+            "gyro_bias_sigma_rad_s",
             "heading_sigma_rad", "beacon_sigma_m", "initial_position_sigma_m",
             "initial_yaw_sigma_rad", "wheel_timeout_s", "imu_timeout_s", "beacon_timeout_s",
             "lost_position_sigma_m", "history_s", "max_time_jump_s",
@@ -125,7 +132,8 @@ class EkfConfig:
         ]
         non_negative = [
             "wheel_speed_slip_fraction", "wheel_turn_slip_fraction",
-            "gyro_bias_walk_rad_s_sqrt_s", "pose_walk_m_sqrt_s", "yaw_walk_rad_sqrt_s",
+            "gyro_bias_walk_rad_s_sqrt_s", "pose_walk_m_sqrt_s", "odometry_scale_walk_sqrt_s",
+            "yaw_walk_rad_sqrt_s",
             "beacon_gate_sigma", "gyro_gate_sigma", "heading_gate_sigma",
         ]
         for key in positive:

@@ -54,6 +54,8 @@ class Estimate:
     position_sigma_m: float
     """1σ position uncertainty along the worst axis."""
     gyro_bias_rad_s: float = 0.0
+    odometry_scale: float = 1.0
+    """Estimated ground travel per encoder travel (1 − rolling slip, wheel-size error)."""
 
 
 @dataclass
@@ -84,6 +86,7 @@ class _Interval:
     t0_s: float
     t1_s: float
     v_m_s: float
+    """Encoder speed (before the odometry scale) with wheels, the held speed without."""
     omega_rad_s: float
     has_wheels: bool
     standstill: bool = False
@@ -146,7 +149,8 @@ class PoseEstimator:
         c = config
         self._q_diag = np.diag([c.pose_walk_m_sqrt_s ** 2, c.pose_walk_m_sqrt_s ** 2,
                                 c.yaw_walk_rad_sqrt_s ** 2, 0.0, 0.0,
-                                c.gyro_bias_walk_rad_s_sqrt_s ** 2])
+                                c.gyro_bias_walk_rad_s_sqrt_s ** 2,
+                                c.odometry_scale_walk_sqrt_s ** 2])
         self._r_beacon = np.eye(2) * c.beacon_sigma_m ** 2
         self._r_gyro = np.array([[c.gyro_sigma_rad_s ** 2]])
         self._r_heading = np.array([[c.heading_sigma_rad ** 2]])
@@ -157,9 +161,10 @@ class PoseEstimator:
         self._time_jumps = 0
         self._jump_candidate_s: float | None = None
         self._kf.x = np.zeros((m.DIM_X, 1))
+        self._kf.x[m.IK, 0] = 1.0
         self._kf.P = np.diag([c.initial_position_sigma_m ** 2, c.initial_position_sigma_m ** 2,
                               c.initial_yaw_sigma_rad ** 2, 0.01, 0.01,
-                              c.gyro_bias_sigma_rad_s ** 2])
+                              c.gyro_bias_sigma_rad_s ** 2, c.odometry_scale_sigma ** 2])
         self._last_counts: tuple[int, int, int, int] | None = None
         self._last_t = {"wheels": -math.inf, "imu": -math.inf, "beacon": -math.inf}
         self._last_seen = {"wheels": -math.inf, "imu": -math.inf, "beacon": -math.inf}
@@ -273,7 +278,8 @@ class PoseEstimator:
                         yaw_rad=float(x[m.IYAW, 0]), v_m_s=float(x[m.IV, 0]),
                         omega_rad_s=float(x[m.IW, 0]), cov=cov,
                         health=self._health(t_s, sigma), position_sigma_m=sigma,
-                        gyro_bias_rad_s=float(x[m.IB, 0]))
+                        gyro_bias_rad_s=float(x[m.IB, 0]),
+                        odometry_scale=float(x[m.IK, 0]))
 
     def set_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
         """Reset the pose (and its uncertainty) at ``t_s``; older measurements are then refused."""
@@ -453,13 +459,15 @@ class PoseEstimator:
                 sv = c.wheel_speed_sigma_m_s + c.wheel_speed_slip_fraction * abs(iv.v_m_s)
                 sw = c.wheel_yaw_rate_sigma_rad_s + c.wheel_turn_slip_fraction * abs(iv.omega_rad_s)
             if iv.has_wheels:
-                g = m.noise_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
+                v = float(x[m.IK, 0]) * iv.v_m_s
+                g = m.noise_jacobian(x, v, iv.omega_rad_s, dt)
                 Q = g @ np.diag([sv * sv, sw * sw]) @ g.T + self._q_diag * dt
-                F = m.predict_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
+                F = m.wheel_predict_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
             else:
+                v = iv.v_m_s
                 Q = self._dead_reckoning_q(x, dt)
                 F = m.dead_reckoning_jacobian(x, dt)
-            kf.predict_control(iv.v_m_s, iv.omega_rad_s, dt, F, Q)
+            kf.predict_control(v, iv.omega_rad_s, dt, F, Q)
         if iv.gyro_rad_s:
             H, hx = m.gyro_jacobian(kf.x), m.gyro_h(kf.x)
             if live and c.gyro_gate_sigma > 0.0:

@@ -1,8 +1,11 @@
 """The skid-steer motion model and the measurement models of the pose EKF, with their Jacobians.
 
-State vector (column, shape (6, 1)), indices in :data:`IX` … :data:`IB`::
+State vector (column, shape (7, 1)), indices in :data:`IX` … :data:`IK`::
 
-    [x_m, y_m, yaw_rad, v_m_s, omega_rad_s, gyro_bias_rad_s]
+    [x_m, y_m, yaw_rad, v_m_s, omega_rad_s, gyro_bias_rad_s, odometry_scale]
+
+``odometry_scale`` is ground travel per encoder-measured travel (≈ 1 − rolling slip, times the
+error of ``metres_per_count``): slip is systematic, so it is estimated, not only tolerated.
 
 Prediction covers one encoder interval of length ``dt``. Its control input is the interval's
 mean forward speed and yaw rate from the skid-steer model (:func:`skid_steer_speeds`), so ``v``
@@ -23,8 +26,8 @@ import math
 
 import numpy as np
 
-IX, IY, IYAW, IV, IW, IB = range(6)
-DIM_X = 6
+IX, IY, IYAW, IV, IW, IB, IK = range(7)
+DIM_X = 7
 
 
 def wrap_angle(a_rad: float) -> float:
@@ -92,6 +95,21 @@ def noise_jacobian(x: np.ndarray, v_m_s: float, omega_rad_s: float, dt_s: float)
     g[IYAW, 1] = dt_s
     g[IW, 1] = 1.0
     return g
+
+
+def wheel_predict_state(x: np.ndarray, v_enc_m_s: float, omega_rad_s: float,
+                        dt_s: float) -> np.ndarray:
+    """:func:`predict_state` with the encoder speed scaled by the state's odometry scale."""
+    return predict_state(x, float(x[IK, 0]) * v_enc_m_s, omega_rad_s, dt_s)
+
+
+def wheel_predict_jacobian(x: np.ndarray, v_enc_m_s: float, omega_rad_s: float,
+                           dt_s: float) -> np.ndarray:
+    """∂ wheel_predict_state / ∂ x: :func:`predict_jacobian` plus the odometry-scale column."""
+    v = float(x[IK, 0]) * v_enc_m_s
+    f = predict_jacobian(x, v, omega_rad_s, dt_s)
+    f[:, IK] += noise_jacobian(x, v, omega_rad_s, dt_s)[:, 0] * v_enc_m_s
+    return f
 
 
 def beacon_h(x: np.ndarray, lever_x_m: float, lever_y_m: float, back_s: float) -> np.ndarray:

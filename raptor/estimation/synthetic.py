@@ -5,8 +5,8 @@ zig-zag of rows along X joined by in-place 90° turns and short transitions, dri
 trapezoidal speed profiles and integrated at 1 kHz. The sensors are modelled on the real ones:
 
 * wheels (50 Hz): four cumulative encoder counts, quantised, each wheel with its own small
-  diameter error, and the wheels *over-rotating* by ``turn_slip_fraction`` while the body turns
-  (skid-steer scrub);
+  diameter error, the wheels over-rotating by ``rolling_slip_fraction`` always and by
+  ``turn_slip_fraction`` more while the body turns (skid-steer scrub);
 * gyro (100 Hz): true yaw rate + constant bias + white noise;
 * beacon (16 Hz): the antenna position (lever arm from the centre) at the emission time plus
   Gaussian noise, stamped with a device clock that has its own offset and drift, arriving
@@ -14,6 +14,12 @@ trapezoidal speed profiles and integrated at 1 kHz. The sensors are modelled on 
 
 Everything is drawn from one seeded generator, so a run is reproducible; outliers come from a
 second generator so a run with outliers differs from the clean one only in the replaced fixes.
+
+With a ``plant`` (duck-typed like ``raptor.sim.plant.SkidSteerPlant``: ``step(dt_s, wheel
+speeds) -> bool`` and ``x_m``/``y_m``/``yaw_rad``/``v_m_s``/``omega_rad_s``), the zig-zag's
+speed profile is mixed to wheel surface speeds with ``plant_track_factor`` and driven open loop
+through the plant: the truth is what the plant did (its slip, its noise, its walls) and the
+encoders count the wheels' rotation.
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ class SimConfig:
     metres_per_count: float = math.pi * 0.080 / 2048
     wheel_scale_sigma: float = 0.002
     turn_slip_fraction: float = 0.03
+    rolling_slip_fraction: float = 0.01
+    """The ground moves this much less than the wheels' rotation (encoders over-count)."""
     wheel_rate_hz: float = 50.0
     wheel_jitter_s: float = 0.001
     imu_rate_hz: float = 100.0
@@ -56,6 +64,8 @@ class SimConfig:
     outage_s: tuple[float, float] | None = None
     outlier_fraction: float = 0.0
     outlier_range_m: tuple[float, float] = (0.5, 2.0)
+    plant_track_factor: float = 1.25
+    """Effective / geometric track the wheel speeds are mixed with when driving a plant."""
 
 
 @dataclass
@@ -175,17 +185,37 @@ def zigzag_truth(cfg: SimConfig) -> Truth:
     return Truth(t, x, y, yaw, v, w, rows)
 
 
-def generate(cfg: SimConfig = SimConfig()) -> Streams:
-    """The truth and every sensor stream of one run."""
+def _drive_plant(cfg: SimConfig, plan: Truth, plant) -> tuple[Truth, dict[str, np.ndarray]]:
+    """Drive ``plant`` open loop with the wheel speeds of ``plan``; its states are the truth."""
+    dt = 1.0 / TRUTH_RATE_HZ
+    half = 0.5 * cfg.track_m * cfg.plant_track_factor * plan.omega_rad_s
+    left, right = plan.v_m_s - half, plan.v_m_s + half
+    n = len(plan.t_s)
+    state = np.empty((n, 5))
+    for k in range(n):
+        state[k] = plant.x_m, plant.y_m, plant.yaw_rad, plant.v_m_s, plant.omega_rad_s
+        plant.step(dt, (left[k], right[k], left[k], right[k]))
+    travel = {s: np.concatenate([[0.0], np.cumsum(w[:-1] * dt)])
+              for s, w in (("l", left), ("r", right))}
+    truth = Truth(plan.t_s, state[:, 0], state[:, 1], np.unwrap(state[:, 2]), state[:, 3],
+                  state[:, 4], plan.rows)
+    return truth, travel
+
+
+def generate(cfg: SimConfig = SimConfig(), plant=None) -> Streams:
+    """The truth and every sensor stream of one run (driven through ``plant`` if given)."""
     rng = np.random.default_rng(cfg.seed)
     truth = zigzag_truth(cfg)
     dt = 1.0 / TRUTH_RATE_HZ
     t_end = float(truth.t_s[-1])
-    turning = np.abs(truth.omega_rad_s) > 1e-3
-    scale = 1.0 + cfg.turn_slip_fraction * turning
-    half = 0.5 * cfg.track_m * truth.omega_rad_s
-    side = {"l": (truth.v_m_s - half) * scale, "r": (truth.v_m_s + half) * scale}
-    travel = {k: np.concatenate([[0.0], np.cumsum(s[:-1] * dt)]) for k, s in side.items()}
+    if plant is None:
+        turning = np.abs(truth.omega_rad_s) > 1e-3
+        scale = (1.0 + cfg.turn_slip_fraction * turning) / (1.0 - cfg.rolling_slip_fraction)
+        half = 0.5 * cfg.track_m * truth.omega_rad_s
+        side = {"l": (truth.v_m_s - half) * scale, "r": (truth.v_m_s + half) * scale}
+        travel = {k: np.concatenate([[0.0], np.cumsum(s[:-1] * dt)]) for k, s in side.items()}
+    else:
+        truth, travel = _drive_plant(cfg, truth, plant)
     wheel_scale = 1.0 + rng.normal(0.0, cfg.wheel_scale_sigma, 4)
 
     n_w = int(t_end * cfg.wheel_rate_hz)

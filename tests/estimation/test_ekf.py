@@ -71,7 +71,7 @@ def test_estimate_contract_and_state_shapes():
     assert e.position_sigma_m == pytest.approx(config().initial_position_sigma_m)
     robot = Robot(est, (1.0, 2.0, 0.5), v=0.2, t=5.0)
     robot.run(1.0, beacon_every=6)
-    assert est._kf.x.shape == (6, 1) and est._kf.P.shape == (6, 6)
+    assert est._kf.x.shape == (7, 1) and est._kf.P.shape == (7, 7)
     assert robot.error()[0] < 0.005
     stats = est.stats
     for sensor in ("wheels", "imu", "beacon"):
@@ -331,3 +331,21 @@ def test_imu_heading_is_ignored_by_default_but_counted():
     assert abs(est.estimate(robot.t).yaw_rad) < 1e-6
     s = est.stats["heading"]
     assert s["ignored"] == 10 and s["accepted"] == 0 and s["gated"] == 0
+
+
+def test_odometry_scale_is_learned_from_the_beacon_and_helps_dead_reckoning():
+    est = PoseEstimator(config(), 0.0)
+    robot = Robot(est, v=0.25)
+    robot.travel_scale = 1.0 / 0.97  # encoders over-count 3 % (slip, a wrong wheel diameter)
+    for _ in range(1000):  # 10 s with the beacon
+        robot.travel[0] += 0.25 * 0.01 * (robot.travel_scale - 1.0)
+        robot.travel[1] += 0.25 * 0.01 * (robot.travel_scale - 1.0)
+        robot.step()
+        if robot.tick % 6 == 0:
+            est.on_beacon(robot.t, *robot.beacon_at_now())
+    assert est.estimate(robot.t).odometry_scale == pytest.approx(0.97, abs=0.005)
+    for _ in range(300):  # 3 s without: the learned scale keeps dead reckoning on track
+        robot.travel[0] += 0.25 * 0.01 * (robot.travel_scale - 1.0)
+        robot.travel[1] += 0.25 * 0.01 * (robot.travel_scale - 1.0)
+        robot.step()
+    assert robot.error()[0] < 0.01  # unscaled it would be 0.75 m × 3 % ≈ 2.3 cm

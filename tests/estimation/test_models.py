@@ -25,7 +25,8 @@ def random_states(n=20, seed=3):
     rng = np.random.default_rng(seed)
     for _ in range(n):
         x = np.array([[rng.uniform(0, 4)], [rng.uniform(0, 2)], [rng.uniform(-math.pi, math.pi)],
-                      [rng.uniform(-0.5, 0.5)], [rng.uniform(-1.5, 1.5)], [rng.normal(0, 0.02)]])
+                      [rng.uniform(-0.5, 0.5)], [rng.uniform(-1.5, 1.5)], [rng.normal(0, 0.02)],
+                      [rng.uniform(0.95, 1.05)]])
         yield x, rng.uniform(-0.5, 0.5), rng.uniform(-1.5, 1.5), rng.uniform(0.001, 0.05)
 
 
@@ -41,9 +42,9 @@ def test_skid_steer_speeds_straight_and_in_place_turn():
 
 
 def test_predict_state_straight_turn_and_wrap():
-    x = np.array([[1.0], [2.0], [math.pi / 2], [0.0], [0.0], [0.01]])
+    x = np.array([[1.0], [2.0], [math.pi / 2], [0.0], [0.0], [0.01], [1.0]])
     out = m.predict_state(x, 0.5, 0.0, 0.1)
-    assert out.shape == (6, 1)
+    assert out.shape == (7, 1)
     assert out[m.IX, 0] == pytest.approx(1.0, abs=1e-12) and out[m.IY, 0] == pytest.approx(2.05)
     assert out[m.IV, 0] == 0.5 and out[m.IB, 0] == 0.01
     x[m.IYAW, 0] = math.pi - 0.01
@@ -52,8 +53,15 @@ def test_predict_state_straight_turn_and_wrap():
     assert out[m.IX, 0] == 1.0 and out[m.IW, 0] == 1.0
 
 
+def test_odometry_scale_shortens_the_encoder_travel():
+    x = np.array([[0.0], [0.0], [0.0], [0.0], [0.0], [0.0], [0.98]])
+    out = m.wheel_predict_state(x, 0.5, 0.0, 0.1)
+    assert out[m.IX, 0] == pytest.approx(0.049) and out[m.IV, 0] == pytest.approx(0.49)
+    assert out[m.IK, 0] == 0.98
+
+
 def test_midpoint_integration_follows_a_circle():
-    x = np.zeros((6, 1))
+    x = np.zeros((7, 1))
     n, v, dt = 500, 0.2, 0.02
     w = 2 * math.pi / (n * dt)
     for i in range(n):
@@ -64,12 +72,16 @@ def test_midpoint_integration_follows_a_circle():
     assert abs(m.wrap_angle(x[m.IYAW, 0])) < 1e-9
 
 
-@pytest.mark.parametrize("which", ["predict", "noise", "dead_reckoning"])
+@pytest.mark.parametrize("which", ["predict", "wheel_predict", "noise", "dead_reckoning"])
 def test_motion_jacobians_match_numeric(which):
     for x, v, w, dt in random_states():
         if which == "predict":
             analytic = m.predict_jacobian(x, v, w, dt)
             numeric = numeric_jacobian(lambda s, v=v, w=w, dt=dt: m.predict_state(s, v, w, dt), x)
+        elif which == "wheel_predict":
+            analytic = m.wheel_predict_jacobian(x, v, w, dt)
+            numeric = numeric_jacobian(
+                lambda s, v=v, w=w, dt=dt: m.wheel_predict_state(s, v, w, dt), x)
         elif which == "noise":
             analytic = m.noise_jacobian(x, v, w, dt)
             u0 = np.array([[v], [w]])
@@ -98,7 +110,7 @@ def test_beacon_jacobian_matches_numeric(back_s):
 
 
 def test_beacon_h_applies_lever_arm_and_moves_back_in_time():
-    x = np.array([[1.0], [1.0], [math.pi / 2], [0.2], [0.0], [0.0]])
+    x = np.array([[1.0], [1.0], [math.pi / 2], [0.2], [0.0], [0.0], [1.0]])
     h = m.beacon_h(x, 0.1, 0.05, 0.0)
     np.testing.assert_allclose(h[:, 0], [1.0 - 0.05, 1.0 + 0.1], atol=1e-12)
     h = m.beacon_h(x, 0.0, 0.0, 0.06)

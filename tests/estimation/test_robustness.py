@@ -39,7 +39,7 @@ def test_arbitrary_call_sequences_never_break_the_filter(seq, sorted_times):
         else:
             est.set_pose(t, *args)
         x, P = est._kf.x, est._kf.P
-        assert x.shape == (6, 1) and P.shape == (6, 6)
+        assert x.shape == (7, 1) and P.shape == (7, 7)
         assert np.isfinite(x).all() and np.isfinite(P).all()
         assert -math.pi <= x[2, 0] < math.pi
         assert np.allclose(P, P.T, atol=1e-9)

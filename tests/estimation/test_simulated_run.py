@@ -4,6 +4,7 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 
 from raptor.estimation import DeviceClockAligner, EkfConfig
 from raptor.estimation.synthetic import SimConfig, generate, run_estimator
@@ -47,3 +48,38 @@ def test_beacon_corrects_a_wrong_start_that_dead_reckoning_keeps():
     odom = run_estimator(streams, CFG, use_beacon=False, start_error=start_error)
     late = fused.t_s > 5.0
     assert fused.rms_m(late) < 0.01 and odom.rms_m(late) > 0.03
+
+
+class KinematicPlant:
+    """A stand-in with the plant's interface: moves 10 % less than the wheels, turns 20 % less."""
+
+    def __init__(self, pose):
+        self.x_m, self.y_m, self.yaw_rad = pose
+        self.v_m_s = self.omega_rad_s = 0.0
+
+    def step(self, dt_s, wheels):
+        fl, fr, bl, br = wheels
+        left, right = (fl + bl) / 2, (fr + br) / 2
+        self.v_m_s = 0.9 * (left + right) / 2
+        self.omega_rad_s = (right - left) / (SIM.track_m * 1.2)
+        mid = self.yaw_rad + 0.5 * self.omega_rad_s * dt_s
+        self.x_m += self.v_m_s * dt_s * math.cos(mid)
+        self.y_m += self.v_m_s * dt_s * math.sin(mid)
+        self.yaw_rad = math.remainder(self.yaw_rad + self.omega_rad_s * dt_s, math.tau)
+        return True
+
+
+def test_generate_through_a_plant_takes_truth_from_it_and_encoders_from_the_wheels():
+    plain = generate(SIM)
+    plant = KinematicPlant((float(plain.truth.x_m[0]), float(plain.truth.y_m[0]), 0.0))
+    sim = dataclasses.replace(SIM, plant_track_factor=1.2)
+    driven = generate(sim, plant=plant)
+    row_end = int(SIM.start_pause_s * 1000) + 2000
+    travelled = driven.truth.x_m[row_end] - driven.truth.x_m[0]
+    planned = plain.truth.x_m[row_end] - plain.truth.x_m[0]
+    assert travelled == pytest.approx(0.9 * planned, rel=0.01)
+    assert driven.truth.x_m[-1] == pytest.approx(plant.x_m, abs=1e-3)
+    cfg = dataclasses.replace(CFG, track_slip_factor=1.2)
+    r = run_estimator(driven, cfg, aligner=DeviceClockAligner(latency_s=SIM.beacon_latency_s))
+    assert r.rms_m(scored(r)) < 0.015
+    assert abs(r.heading_error_rad[scored(r)]).max() < math.radians(5)

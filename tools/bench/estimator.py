@@ -8,6 +8,10 @@ noise with a 0.01 rad/s bias. The estimator starts 2.5 cm / 1.1° off the true p
 from a plan), and errors are scored from the moment the robot starts moving (after the 2 s
 standstill), every 20 ms.
 
+Without ``--quick``, and where the simulator's physical plant (``raptor.sim.plant``) is
+installed, the same zig-zag is also driven open loop through it (25 % turn scrub, 1 % rolling
+slip, slip noise, walls; the EKF's track factor calibrated to it) and scored as ``plant_*``.
+
 Baselines measured in the same run: the raw beacon (each fix against the true antenna position
 at its emission time — noise only, no latency: the best the beacon alone can do), the same
 estimator without the beacon (odometry + gyro), the same estimator taking each fix as taken at its
@@ -64,6 +68,33 @@ def _beacon_errors(streams: Streams, sim: SimConfig) -> np.ndarray:
     ax = x + lx * np.cos(yaw) - ly * np.sin(yaw)
     ay = y + lx * np.sin(yaw) + ly * np.cos(yaw)
     return np.hypot(np.array([f.x_m for f in fixes]) - ax, np.array([f.y_m for f in fixes]) - ay)
+
+
+def _plant_figures(sim: SimConfig) -> dict:
+    """The same zig-zag driven open loop through the simulator's physical plant, if present."""
+    try:
+        from raptor.sim.plant import SkidSteerPlant
+    except ImportError:
+        return {}
+    plan = zigzag_truth(sim)
+    plant = SkidSteerPlant(*sim.bed_m, (float(plan.x_m[0]), float(plan.y_m[0]), 0.0),
+                           seed=sim.seed)
+    streams = generate(dataclasses.replace(
+        sim, plant_track_factor=1.0 + plant.body.turn_slip), plant=plant)
+    cfg = dataclasses.replace(_config(sim), track_slip_factor=1.0 + plant.body.turn_slip)
+    kw = {"start_error": START_ERROR}
+    fused = run_estimator(streams, cfg, aligner=DeviceClockAligner(sim.beacon_latency_s), **kw)
+    odom = run_estimator(streams, cfg, use_beacon=False, **kw)
+    moving = fused.t_s >= sim.start_pause_s
+    return {
+        "plant_fused_rms_m": fused.rms_m(moving),
+        "plant_fused_max_m": float(fused.position_error_m[moving].max()),
+        "plant_odom_rms_m": odom.rms_m(moving),
+        "plant_heading_rms_deg": math.degrees(_rms(fused.heading_error_rad[moving])),
+        "plant_within_3sigma_fraction": float(np.mean(
+            fused.position_error_m[moving] < 3.0 * fused.sigma_m[moving])),
+        "plant_collisions": plant.collisions,
+    }
 
 
 def measure(quick: bool = False, seed: int = 1) -> dict:
@@ -124,7 +155,7 @@ def measure(quick: bool = False, seed: int = 1) -> dict:
         "beacon_step_us_p90": float(np.percentile(beacon_us, 90)),
         "final_health": fused.stats["health"],
         "health_ok": fused.stats["health"] == Health.OK.value,
-    }
+    } | ({} if quick else _plant_figures(sim))
 
 
 def run(quick: bool) -> list[Result]:
@@ -153,6 +184,9 @@ def results(f: dict) -> list[Result]:
                f["outlier_rms_change"] < 0.10
                and f["outliers_rejected"] == f["outliers_injected"]
                and f["outliers_counted_gated"] >= f["outliers_injected"]),
+        *([Result(b, "fused RMS on the sim's physical plant", f["plant_fused_rms_m"] * 100, "cm",
+                  "plant, odometry+gyro RMS", f["plant_odom_rms_m"] * 100, "≤ 1.5 cm",
+                  f["plant_fused_rms_m"] <= 0.015)] if "plant_fused_rms_m" in f else []),
         Result(b, "predict+update step median", f["step_us_median"], "µs",
                "beacon update with replay", f["beacon_step_us_median"], "≤ 200 µs (under load)",
                f["step_us_median"] <= 200.0),
