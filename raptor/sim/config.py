@@ -131,7 +131,7 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
             "bed_length_m": world.bed_length_m, "bed_width_m": world.bed_width_m,
             "state_dir": str(state_dir), "initial_yaw_rad": world.start[2],
         },
-        "estimator": {},
+        "estimator": {"track_slip_factor": 1.0 + world.body.turn_slip},
         "link": {"enabled": link_enabled, "mode": mode, "listen": list(listen),
                  "connect": list(connect)},
         "capture": {"enabled": capture_dir is not None,
