@@ -43,8 +43,9 @@ How a plan is built from it (:func:`build_plan`):
 
 Objectives (both minimised): true missed area [m²] at ``resolution_m`` (with ``robust`` the
 worst of the nominal plan and the two alternating ±``tracking_m`` row offsets, which together
-open every gap between neighbouring rows and both walls once), and path length [m] (the
-straights; in-place turns have no length).
+open every gap between neighbouring rows and both walls once — for designs whose nominal
+coverage reaches ``robust_from_fraction``), and path length [m] (the straights; in-place turns
+have no length).
 
 Public API: :func:`evaluate_plan_coverage` (any Plan, e.g. the paper's), :func:`build_plan`,
 :func:`objectives`, :func:`tracking_robustness`, :func:`true_problem` (the pymoo problem),
@@ -106,6 +107,7 @@ class TrueConfig:
     occlusion: bool = False
     robust: bool = True
     tracking_m: float = 0.02
+    robust_from_fraction: float = 0.9
     mount_bounds: tuple[tuple[float, float], ...] = PAPER_BOUNDS
     max_rows: int = 0
 
@@ -221,13 +223,17 @@ def _coverage(plan: Plan, pieces: Sequence[np.ndarray], cfg: TrueConfig) -> floa
 
 
 def objectives(design: Sequence[float], cfg: TrueConfig) -> tuple[float, float]:
-    """(true missed area m², path length m) of one design vector (the worst of the nominal
-    and the two alternating ±tracking offsets when ``cfg.robust``)."""
+    """(true missed area m², path length m) of one design vector.
+
+    With ``cfg.robust`` the area is the worst of the nominal plan and the two alternating
+    ±tracking offsets — for designs whose nominal coverage reaches ``robust_from_fraction``;
+    below that (most of a population, far from any useful plan) the nominal area is kept, which
+    saves ~40 % of the work and never makes such a design look better than it is nominally."""
     plan = build_plan(design, cfg)
     bed = cfg.length_m * cfg.width_m
     pieces = visible_pieces(cfg.camera, design[:4], cfg.body, cfg.occlusion)
     cov = _coverage(plan, pieces, cfg)
-    if cfg.robust and plan.n_rows > 0:
+    if cfg.robust and plan.n_rows > 0 and cov >= cfg.robust_from_fraction:
         n = plan.n_rows
         for s in (0, 1):
             off = [cfg.tracking_m * (1 if (k + s) % 2 else -1) for k in range(n)]
