@@ -66,6 +66,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from raptor.errors import PlanError
 from raptor.footprint.camera import CameraModel, Mount
 from raptor.footprint.camera import footprint_robot as _footprint_robot
 from raptor.footprint.coverage_raster import (
@@ -150,6 +151,11 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[9:13])
     dir0 = -1.0 if v[13] >= 0.5 else 1.0
     L, B, r = cfg.length_m, cfg.width_m, cfg.turn_radius_m
+    if min(L, B) < 2 * r:
+        raise PlanError(
+            f"bed: {L} x {B} m is too small for the robot to turn in place inside it "
+            f"(needs at least {2 * r:.3f} m each way for a {cfg.body.length_m} x "
+            f"{cfg.body.width_m} m body)")
     fp = _footprint_robot(cfg.camera, mount)
     if len(fp) == 0:
         w_lo, w_hi, reach = 0.0, 0.0, 0.0

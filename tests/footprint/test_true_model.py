@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from raptor.errors import PlanError
 from raptor.footprint.camera import CameraModel
 from raptor.footprint.sweep import RobotBody, body_violations, offset_rows, plan_moves
 from raptor.footprint.true_model import (
@@ -151,3 +152,20 @@ def test_built_in_row_offsets_match_the_generic_ones():
         for key in ("from_m", "to_m", "at_m", "heading_rad"):
             if key in ja:
                 assert ja[key] == pytest.approx(jb[key])
+
+
+def test_a_bed_too_small_to_turn_in_is_refused():
+    with pytest.raises(PlanError, match="too small"):
+        build_plan(GOOD, TrueConfig(length_m=0.5, width_m=2.0))
+
+
+def test_max_coverage_selection_respects_the_path_limit():
+    cfg = TrueConfig(resolution_m=0.04, robust=False)
+    front = optimise_true(cfg, pop=12, gens=2, seed=3, workers=1)
+    limit = float(np.median(front.objectives[:, 1]))
+    i = front.select_max_coverage(limit)
+    ok = front.objectives[:, 1] <= limit
+    assert front.objectives[i, 1] <= limit
+    assert front.objectives[i, 0] == front.objectives[ok, 0].min()
+    with pytest.raises(ValueError, match="no front member"):
+        front.select_max_coverage(0.0)
