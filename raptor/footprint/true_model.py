@@ -215,12 +215,14 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
             motions.append(Rotate((x, ys[k]), h + inside * d * _limit(end_scan)))
     if not motions:
         motions.append(Rotate((x, ys[0]), h0))
-    doc = dict(meta or {})
-    doc.setdefault("zigzag", {
+    plan = Plan(L, B, Pose2D(x_start, ys[0], start_yaw), tuple(motions), dict(meta or {}))
+    plan.meta.setdefault("zigzag", {
         "n_rows": n, "row_length_m": x_far - x_near,
         "transition_length_m": abs(ys[1] - ys[0]) if n > 1 else 0.0,
-        "transition_lengths_m": [abs(b - a) for a, b in itertools.pairwise(ys)]})
-    return Plan(L, B, Pose2D(x_start, ys[0], start_yaw), tuple(motions), doc)
+        "transition_lengths_m": [abs(b - a) for a, b in itertools.pairwise(ys)],
+        # in-place turns cost no path length but take time: say how much turning the plan has
+        "rotation_total_rad": sum(abs(m.delta_rad) for m in plan_moves(plan))})
+    return plan
 
 
 def _coverage(plan: Plan, pieces: Sequence[np.ndarray], cfg: TrueConfig) -> float:
@@ -400,6 +402,7 @@ def optimise_true(cfg: TrueConfig | None = None, *, pop: int = 100, gens: int = 
     from pymoo.optimize import minimize
 
     cfg = cfg or TrueConfig()
+    build_plan(seed_designs(cfg)[0], cfg)          # a bed the robot cannot use fails here
     t0 = time.perf_counter()
     cpu0 = _cpu_s()
     pool = _Pool(workers)

@@ -223,3 +223,16 @@ def test_raster_and_polygons_agree_on_random_true_model_plans(seed):
     raster = evaluate_plan_coverage(plan, CAM, v[:4])
     exact = polygon_coverage(plan, CAM, v[:4])
     assert abs(raster.area_covered_m2 - exact.area_covered_m2) <= 0.005 * BED_M2
+
+
+def test_full_turn_of_a_view_around_the_rotation_centre_sweeps_a_disc():
+    design = (0.0, 0.0, 0.3, 0.0)                # nadir view centred on the rotation centre
+    fp = footprint_robot(CAM, design)
+    assert (np.abs(fp).max(axis=0) > 0).all() and polygon_area(fp) > 0
+    radius = np.hypot(fp[:, 0], fp[:, 1]).max()
+    plan = Plan(4.0, 2.0, Pose2D(2.0, 1.0, 0.0),
+                (Rotate((2.0, 1.0), 2.0), Rotate((2.0, 1.0), 4.0), Rotate((2.0, 1.0), 6.3)))
+    disc = math.pi * radius ** 2
+    assert polygon_coverage(plan, CAM, design).area_covered_m2 == pytest.approx(disc, rel=1e-3)
+    raster = evaluate_plan_coverage(plan, CAM, design, resolution_m=0.005)
+    assert raster.area_covered_m2 == pytest.approx(disc, rel=1e-2)
