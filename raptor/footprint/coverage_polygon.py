@@ -27,7 +27,14 @@ from shapely.geometry import MultiPoint, box
 from shapely.geometry.base import BaseGeometry
 
 from raptor.footprint.camera import CameraModel, Mount
-from raptor.footprint.sweep import Move, RobotBody, place, plan_moves, visible_pieces
+from raptor.footprint.sweep import (
+    Move,
+    RobotBody,
+    move_poses,
+    place,
+    plan_moves,
+    visible_pieces,
+)
 from raptor.plan import Plan
 
 DEFAULT_TURN_STEP_RAD = math.radians(0.25)
@@ -56,14 +63,7 @@ def swept_geometry(moves: Sequence[Move], pieces: Sequence[np.ndarray],
         if len(piece) < 3:
             continue
         for m in moves:
-            a, b = m.start, m.end
-            if m.kind == "translate":
-                poses = np.array([[a.x_m, a.y_m, a.yaw_rad], [b.x_m, b.y_m, b.yaw_rad]])
-            else:
-                n = max(1, math.ceil(abs(m.delta_rad) / turn_step_rad))
-                yaw = a.yaw_rad + m.delta_rad * np.arange(n + 1) / n
-                poses = np.column_stack([np.full(n + 1, a.x_m), np.full(n + 1, a.y_m), yaw])
-            parts.extend(_hulls(place(piece, poses)))
+            parts.extend(_hulls(place(piece, move_poses(m, turn_step_rad))))
     if not parts:
         return shapely.Polygon()
     return shapely.unary_union(parts)

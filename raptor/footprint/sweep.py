@@ -267,24 +267,20 @@ def offset_rows(plan: Plan, offsets_m: Mapping[int, float]) -> Plan:
                 return s
         return context
 
+    def moved(p: tuple[float, float], shift: np.ndarray) -> tuple[float, float]:
+        return float(p[0] + shift[0]), float(p[1] + shift[1])
+
     context = ends[0][2] if ends else np.zeros(2)
-    out = []
+    start_shift = shift_of((plan.start.x_m, plan.start.y_m), context)
+    out: list[Straight | Rotate] = []
     for m in motions:
-        if isinstance(m, Straight) and m.row is not None and m.row in row_shift:
-            s = row_shift[m.row]
-            context = s
-            out.append(Straight(tuple(np.add(m.from_m, s)), tuple(np.add(m.to_m, s)), m.row))
+        if isinstance(m, Straight) and m.row in row_shift:
+            context = row_shift[m.row]
+            out.append(Straight(moved(m.from_m, context), moved(m.to_m, context), m.row))
         elif isinstance(m, Straight):
-            a, b = shift_of(m.from_m, context), shift_of(m.to_m, context)
-            out.append(Straight(tuple(np.add(m.from_m, a)), tuple(np.add(m.to_m, b)), m.row))
+            out.append(Straight(moved(m.from_m, shift_of(m.from_m, context)),
+                                moved(m.to_m, shift_of(m.to_m, context)), m.row))
         else:
-            s = shift_of(m.at_m, context)
-            out.append(Rotate(tuple(np.add(m.at_m, s)), m.heading_rad))
-    s0 = shift_of((plan.start.x_m, plan.start.y_m), context if not ends else ends[0][2])
-    start = Pose2D(plan.start.x_m + float(s0[0]), plan.start.y_m + float(s0[1]),
-                   plan.start.yaw_rad)
-    return replace(plan, start=start,
-                   motions=tuple(Straight(tuple(map(float, m.from_m)), tuple(map(float, m.to_m)),
-                                          m.row) if isinstance(m, Straight)
-                                 else Rotate(tuple(map(float, m.at_m)), m.heading_rad)
-                                 for m in out))
+            out.append(Rotate(moved(m.at_m, shift_of(m.at_m, context)), m.heading_rad))
+    x0, y0 = moved((plan.start.x_m, plan.start.y_m), start_shift)
+    return replace(plan, start=Pose2D(x0, y0, plan.start.yaw_rad), motions=tuple(out))
