@@ -350,14 +350,14 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
                          "use --model paper --design ... --evaluate for its true coverage")
     t0 = time.perf_counter()
     body = _body(req)
-    turn_m = 2.0 * body.half_diagonal_m
+    cfg = true_model.TrueConfig(
+        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=body,
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
+    turn_m = 2.0 * cfg.turn_radius_m
     if turn_m > min(req.length_m, req.width_m):
         raise UsageError("bed", f"must be at least {turn_m:.3f} m each way for the "
                          f"{req.robot_length_m:g} x {req.robot_width_m:g} m robot to turn in "
                          f"place, got {req.length_m:g} x {req.width_m:g} m")
-    cfg = true_model.TrueConfig(
-        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=body,
-        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
     workers = req.workers or min(2, os.cpu_count() or 1)
     report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
     front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
@@ -388,7 +388,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m, "index": chosen}
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
-                         "wall_s": front.wall_s,
+                         "wall_s": front.wall_s, "cpu_s": front.cpu_s,
                          "hypervolume": optimise.hypervolume(np.asarray(F), ref),
                          "hv_reference": {"area_missed_m2": ref[0], "path_length_m": ref[1]}}
     if req.evaluate:

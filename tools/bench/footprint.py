@@ -97,6 +97,8 @@ def true_coverage(quick: bool) -> list[Result]:
     out.append(Result("footprint", f"true-model NSGA-II pop 100 x {gens} gens ({workers} "
                       f"workers)", wall, "s", target="< 30" if gens == 50 else "",
                       ok=(wall < 30) if gens == 50 else None))
+    out.append(Result("footprint", "  ... its CPU time (all processes)",
+                      doc["algorithm"]["cpu_s"], "s"))
     tc = doc["true_coverage"]
     cov, path = 100 * tc["coverage_fraction"], doc["objectives"]["path_length_m"]
     tracked = 100 * tc["tracking_error"]["p05_fraction"]
