@@ -115,12 +115,14 @@ def print_tables(t1: list[dict], t2: list[dict]) -> None:
         print(f"{r['run']:<11} {r['time_s']:8.3f} {p['time_s']:7.4f} | {r['front_size']:5.0f} | "
               f"{r['best_area_m2']:9.3f} {p['area_m2']:6.3f} | {r['best_path_m']:9.3f} "
               f"{p['path_m']:6.1f} | {r['hypervolume']:7.3f}")
-    print("  Times reproduce the paper's to within machine differences (measured under load on "
-          "a shared 2-core VM).\n  The paper's best areas/paths are NOT reproducible under the "
-          "reading that reproduces Table 2:\n  that closed form reaches ~0.02 m2 (more rows) "
-          "and 14.85 m (yaw α ≈ 0.46 lengthens the view's reach,\n  paid for by the S4 = "
-          "n·L·l·sin α term) on its front; the paper's objective must differ in ways its\n  text "
-          "does not reveal (reading guide §6), so we do not tune the model to those numbers.\n")
+    print("\n".join([
+        "  Times are of the paper's order; they depend on the machine and its load (this VM's",
+        "  2 cores are shared). The paper's best areas/paths are NOT reproducible under the",
+        "  reading that reproduces Table 2: that closed form reaches ~0.02 m2 (more rows) and",
+        "  14.85 m (yaw α ≈ 0.46 lengthens the view's reach, paid for by the S4 = n·L·l·sin α",
+        "  term) on its front; the paper's objective must differ in ways its text does not",
+        "  reveal (reading guide §6), so we do not tune the model to those numbers.",
+        ""]))
     print("Table 2 — NSGA-II 2000: the closed form at the paper's X* = (-0.1499, -0.0999, 0.0002, "
           "0.685), and at our knee-selected design")
     print(f"{'bed':<4} {'':<9} {'S_row':>7} {'S_trans':>8} {'area m2':>8} {'path m':>8} "
