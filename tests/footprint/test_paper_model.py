@@ -103,3 +103,16 @@ def test_motions_are_continuous():
         start = m.from_m if isinstance(m, Straight) else m.at_m
         assert start == pytest.approx(here)
         here = m.to_m if isinstance(m, Straight) else m.at_m
+
+
+def test_reproduce_paper_prints_table2_digits(capsys):
+    from tools import reproduce_paper
+
+    rows = reproduce_paper.table2(seed=1, gens=1)
+    for row in rows:
+        ours, paper = row["ours_at_paper_design"], row["paper"]
+        assert ours["s_row_m"] == pytest.approx(paper["s_row_m"], abs=1e-3)
+        assert ours["s_transition_m"] == pytest.approx(paper["s_transition_m"], abs=1e-4)
+        assert ours["path_m"] == pytest.approx(paper["path_m"], abs=0.01)
+        assert 0 < ours["true_coverage"] < 0.9
+        assert row["hypervolume"] > 0
