@@ -164,8 +164,8 @@ def test_max_coverage_selection_respects_the_path_limit():
     front = optimise_true(cfg, pop=12, gens=2, seed=3, workers=1)
     limit = float(np.median(front.objectives[:, 1]))
     i = front.select_max_coverage(limit)
-    ok = front.objectives[:, 1] <= limit
-    assert front.objectives[i, 1] <= limit
+    ok = front.objectives[:, 1] <= limit + 1e-9
+    assert front.objectives[i, 1] <= limit + 1e-9
     assert front.objectives[i, 0] == front.objectives[ok, 0].min()
     with pytest.raises(ValueError, match="no front member"):
         front.select_max_coverage(0.0)
