@@ -123,6 +123,9 @@ class ZenohSettings:
     prefix: str = "raptor"
     #: Needed to read back an ephemeral (``:0``) listening port, see :func:`listening_locators`.
     adminspace: bool = False
+    #: How long a ``DROP`` publication waits for room in a full queue before it is dropped
+    #: (Zenoh's default: 1000 µs). The robot link lowers it so the control loop never waits.
+    drop_wait_us: int | None = None
     extra: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
@@ -206,6 +209,9 @@ def zenoh_config(s: ZenohSettings) -> zenoh.Config:
         "transport/link/tx/keep_alive": s.keep_alive,
         "adminspace/enabled": s.adminspace,
     }
+    if s.drop_wait_us is not None:
+        entries["transport/link/tx/queue/congestion_control/drop/wait_before_drop"] = \
+            s.drop_wait_us
     if s.auth is not None:
         for key in ("user", "password", "dictionary_file"):
             if (value := getattr(s.auth, key)) is not None:

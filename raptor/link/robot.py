@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from raptor.link import codec
@@ -44,6 +44,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+#: A full queue makes a DROP publication wait this long before dropping (Zenoh's default 1 ms).
+DROP_WAIT_US = 50
 #: A command the handler has not answered after this long is answered ``internal``.
 HANDLER_TIMEOUT_S = 10.0
 PLANNER_TIMEOUT_S = 300.0
@@ -68,7 +70,8 @@ class ZenohRobotLink:
                  link_loss: LinkLossPolicy | str = LinkLossPolicy.CONTINUE,
                  planner_timeout_s: float = PLANNER_TIMEOUT_S) -> None:
         self.keys = keys
-        self.settings = settings
+        self.settings = (settings if settings.drop_wait_us is not None
+                         else replace(settings, drop_wait_us=DROP_WAIT_US))
         self.link_loss = LinkLossPolicy(str(getattr(link_loss, "value", link_loss)))
         self.planner_timeout_s = planner_timeout_s
         self.stats = LinkStats()

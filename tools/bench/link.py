@@ -1,0 +1,367 @@
+"""Zenoh link figures: command round trip, e-stop to zero speed, telemetry, CPU, publish cost.
+
+The robot side runs in its own process (``python -m tools.bench.link robot [SIM_PATH]``): the
+real :class:`~raptor.link.robot.ZenohRobotLink` on ``tcp/127.0.0.1:0`` with a small handler
+that drives a real :class:`~drivers.roboclaw.client.RoboclawClient` against the RoboClaw
+simulator (``python -m drivers.roboclaw.sim``, a third process, over a pty). The benchmark
+process is the operator.
+
+* **Command round trip**: ``cmd/status`` through the link (decode, hand over to the loop,
+  handler, encode, reply), strictly alternating with a bare Zenoh queryable in the same robot
+  process answering from its own thread (the baseline), so machine load hits both alike.
+* **E-stop to zero speed**: ``cmd/estop`` → the handler sends speed 0 to both motors and awaits
+  the controller's ack → the time at which the ack arrived (CLOCK_MONOTONIC, shared by the
+  processes) minus the time the operator sent the query. Before each e-stop the motors are set
+  running with ``cmd/start``. (The full runtime adds its own dispatch; this is the link's path.)
+* **Telemetry throughput**: the robot publishes poses back to back through ``publish_pose``;
+  the operator counts what arrives (congestion control DROP, so losses are counted, not hidden).
+* **CPU the link adds**: the robot process runs a 50 Hz loop for a while, once publishing pose
+  10 Hz + state, health, telemetry 1 Hz to a connected subscriber and once publishing nothing;
+  the difference of process CPU time over wall time.
+* **publish cost with a slow subscriber**: in this process, ``publish_pose`` call durations at
+  100 Hz while a subscriber's callback takes 200 ms per sample (it never keeps up).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import statistics
+import sys
+import threading
+import time
+from typing import Any
+
+from tools.bench import Result
+
+BENCH = "link"
+POSE = {"t_s": 0.0, "x_m": 1.234, "y_m": 0.567, "yaw_rad": 0.1, "v_m_s": 0.2,
+        "omega_rad_s": 0.0, "position_sigma_m": 0.012, "health": "ok"}
+STATE = {"t_s": 0.0, "state": "row", "reason": "", "plan_id": "0123456789abcdef",
+         "motion_index": 3, "n_motions": 20, "row": 1, "n_rows": 5,
+         "distance_along_row_m": 1.5, "rows_completed": [0]}
+HEALTH = {"t_s": 0.0, "estimator": {"health": "ok", "position_sigma_m": 0.012,
+                                    "beacon_age_s": 0.05, "gated": 1, "updates": 1000},
+          "devices": {n: {"connected": True, "last_ok_age_s": 0.02, "firmware": "v4.2.8"}
+                      for n in ("front", "back", "hedgehog")}, "holds": [], "fault": None}
+TELEMETRY = {"t_s": 0.0, "battery_v": {"front": 12.1, "back": 12.0},
+             "currents_a": {"front": [0.5, 0.6], "back": [0.5, 0.4]},
+             "temperature_c": {"front": 31.0, "back": 30.5},
+             "drivers": {n: {"transactions": 10000, "crc_errors": 0, "timeouts": 1,
+                             "retries": 1, "reconnects": 0} for n in ("front", "back")},
+             "loop": {"rate_hz": 50.0, "period_p50_s": 0.02, "jitter_p50_s": 0.0002,
+                      "jitter_p99_s": 0.001, "overruns": 0, "ticks": 100000}}
+
+
+def _pct(values: list[float], q: float) -> float:
+    return statistics.quantiles(values, n=100, method="inclusive")[q - 1] if len(values) > 1 \
+        else values[0]
+
+
+# ---- robot side (its own process) -------------------------------------------------------------
+
+class _BenchHandler:
+    def __init__(self, client: Any) -> None:
+        self.client = client
+        self.state = "idle"
+
+    async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
+        if verb == "start" and self.client is not None:
+            await self.client.set_speeds(2000, 2000)
+            self.state = "running"
+        elif verb == "estop" and self.client is not None:
+            await self.client.stop()
+            self.state = "estop"
+            return {"state": self.state, "reason": "", "zero_at_s": time.monotonic()}
+        return {"state": self.state, "reason": ""}
+
+
+async def _cpu_window(link: Any, seconds: float, publish: bool) -> float:
+    """Run a 50 Hz loop for ``seconds``; returns the process CPU time it took."""
+    loop = asyncio.get_running_loop()
+    c0, t0 = time.process_time(), loop.time()
+    tick = 0
+    while (now := loop.time()) - t0 < seconds:
+        if publish:
+            if tick % 5 == 0:
+                link.publish_pose({**POSE, "t_s": now})
+            if tick % 50 == 0:
+                link.publish_state({**STATE, "t_s": now})
+                link.publish_health({**HEALTH, "t_s": now})
+                link.publish_telemetry({**TELEMETRY, "t_s": now})
+        tick += 1
+        await asyncio.sleep(max(0.0, t0 + tick * 0.02 - loop.time()))
+    return time.process_time() - c0
+
+
+async def robot_side(sim_path: str | None) -> None:
+    import signal
+
+    import zenoh
+
+    from raptor.link.client import hand_over
+    from raptor.link.config import Mode, ZenohSettings, listening_locators
+    from raptor.link.keys import RobotKeys
+    from raptor.link.robot import ZenohRobotLink
+
+    client = None
+    if sim_path:
+        from drivers.roboclaw.client import RoboclawClient
+        from drivers.transport import SerialTransport
+        client = RoboclawClient(SerialTransport(sim_path, 38400))
+        await client.open()
+    link = ZenohRobotLink(RobotKeys("bench"), ZenohSettings(
+        mode=Mode.PEER, listen=("tcp/127.0.0.1:0",), adminspace=True))
+    loop = asyncio.get_running_loop()
+    task = asyncio.create_task(link.run(_BenchHandler(client)))
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, task.cancel)
+    await link.ready.wait()
+    session = link.session
+
+    def echo(query: zenoh.Query) -> None:
+        query.reply(query.key_expr, query.payload.to_bytes() if query.payload else b"")
+        query.drop()
+
+    async def flood(query: zenoh.Query, n: int) -> None:
+        t0 = time.perf_counter()
+        for i in range(n):
+            link.publish_pose({**POSE, "t_s": float(i)})
+        reply(query, {"publish_s": time.perf_counter() - t0})
+
+    async def cpu(query: zenoh.Query, seconds: float, publish: bool) -> None:
+        reply(query, {"cpu_s": await _cpu_window(link, seconds, publish)})
+
+    def reply(query: zenoh.Query, doc: dict[str, Any]) -> None:
+        query.reply(query.key_expr, json.dumps(doc).encode())
+        query.drop()
+
+    background: set[asyncio.Task] = set()
+
+    def on_loop(query: zenoh.Query, doc: dict[str, Any]) -> None:
+        coro = (flood(query, doc["n"]) if doc["op"] == "flood"
+                else cpu(query, doc["seconds"], doc["publish"]))
+        t = asyncio.ensure_future(coro)
+        background.add(t)
+        t.add_done_callback(background.discard)
+
+    extra = [session.declare_queryable("bench/echo", echo),
+             session.declare_queryable("bench/run", lambda q: hand_over(
+                 loop, on_loop, q, json.loads(q.payload.to_bytes())))]
+    locator = (await asyncio.to_thread(listening_locators, session))[0]
+    print(json.dumps({"locator": locator}), flush=True)
+    try:
+        await task
+    except asyncio.CancelledError:
+        pass
+    finally:
+        for e in extra:
+            e.undeclare()
+        if client is not None:
+            await client.close()
+
+
+# ---- operator side (the benchmark process) ---------------------------------------------------
+
+async def _get_json(session: Any, key: str, doc: dict[str, Any], timeout_s: float) -> Any:
+    replies = await asyncio.to_thread(lambda: [
+        r.ok.payload.to_bytes() for r in session.get(key, payload=json.dumps(doc).encode(),
+                                                     timeout=timeout_s) if r.ok])
+    return json.loads(replies[0])
+
+
+async def _round_trips(session: Any, n: int) -> tuple[list[float], list[float]]:
+    from raptor.link.client import ask
+    from raptor.link.keys import RobotKeys
+
+    key = RobotKeys("bench").cmd("status")
+    bare, link = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        await asyncio.to_thread(lambda: list(session.get("bench/echo", payload=b"x",
+                                                         timeout=2)))
+        t1 = time.perf_counter()
+        await ask(session, key, b"", 2)
+        t2 = time.perf_counter()
+        bare.append(t1 - t0)
+        link.append(t2 - t1)
+    return bare, link
+
+
+async def _estops(session: Any, n: int) -> list[float]:
+    from raptor.link import codec
+    from raptor.link.client import ask
+    from raptor.link.keys import RobotKeys
+
+    keys = RobotKeys("bench")
+    out = []
+    for _ in range(n):
+        await ask(session, keys.cmd("start"), codec.encode_request("start", {}), 2)
+        await asyncio.sleep(0.02)
+        t0 = time.monotonic()
+        result = await ask(session, keys.cmd("estop"), b"", 2)
+        out.append(result["zero_at_s"] - t0)
+    return out
+
+
+async def _throughput(session: Any, n: int) -> tuple[float, float, int]:
+    received: list[float] = []
+    sub = session.declare_subscriber("raptor/bench/pose",
+                                     lambda s: received.append(time.perf_counter()))
+    try:
+        await asyncio.sleep(0.5)
+        reply = await _get_json(session, "bench/run", {"op": "flood", "n": n}, 30)
+        await asyncio.sleep(0.5)
+    finally:
+        sub.undeclare()
+    span = received[-1] - received[0] if len(received) > 1 else float("nan")
+    return len(received) / span, n / reply["publish_s"], n - len(received)
+
+
+async def _cpu(session: Any, seconds: float, rounds: int) -> tuple[float, float]:
+    """(CPU % with publishing, CPU % without), medians over alternating windows."""
+    got = []
+    sub = session.declare_subscriber("raptor/bench/*", lambda s: got.append(1))
+    try:
+        await asyncio.sleep(0.5)
+        with_pub, without = [], []
+        for _ in range(rounds):
+            for publish, out in ((True, with_pub), (False, without)):
+                r = await _get_json(session, "bench/run",
+                                    {"op": "cpu", "seconds": seconds, "publish": publish},
+                                    seconds + 10)
+                out.append(100.0 * r["cpu_s"] / seconds)
+    finally:
+        sub.undeclare()
+    return statistics.median(with_pub), statistics.median(without)
+
+
+def slow_subscriber(locator: str) -> None:
+    """A laptop that never keeps up: 200 ms per pose sample (its own process)."""
+    import signal
+
+    from raptor.link.config import Mode, ZenohSettings, open_session
+
+    session = open_session(ZenohSettings(mode=Mode.CLIENT, connect=(locator,)))
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    sub = session.declare_subscriber("raptor/slow/pose",
+                                     lambda s: stop.is_set() or time.sleep(0.2))
+    print("ready", flush=True)
+    stop.wait()
+    sub.undeclare()
+    session.close()
+
+
+async def _publish_cost(n: int, slow_subscriber: bool) -> tuple[float, float, float]:
+    """publish_pose call durations (µs p50, p99, max) at 100 Hz, with a subscriber process that
+    never keeps up (200 ms per sample), or with none."""
+    from raptor.link.config import Mode, ZenohSettings, listening_locators
+    from raptor.link.keys import RobotKeys
+    from raptor.link.robot import ZenohRobotLink
+
+    link = ZenohRobotLink(RobotKeys("slow"), ZenohSettings(
+        mode=Mode.PEER, listen=("tcp/127.0.0.1:0",), adminspace=True))
+
+    class _Idle:
+        async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
+            return {"state": "idle"}
+
+    task = asyncio.create_task(link.run(_Idle()))
+    viewer = None
+    try:
+        await link.ready.wait()
+        locator = (await asyncio.to_thread(listening_locators, link.session))[0]
+        if slow_subscriber:
+            viewer = await asyncio.create_subprocess_exec(
+                sys.executable, "-m", "tools.bench.link", "slow-sub", locator,
+                stdout=asyncio.subprocess.PIPE)
+            assert viewer.stdout is not None
+            await asyncio.wait_for(viewer.stdout.readline(), 20)
+            await asyncio.sleep(0.5)
+        durations = []
+        for i in range(n):
+            t0 = time.perf_counter()
+            link.publish_pose({**POSE, "t_s": float(i)})
+            durations.append((time.perf_counter() - t0) * 1e6)
+            await asyncio.sleep(0.01)
+    finally:
+        if viewer is not None:
+            viewer.terminate()
+            await viewer.wait()
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+    return _pct(durations, 50), _pct(durations, 99), max(durations)
+
+
+async def _measure(quick: bool) -> list[Result]:
+    from raptor.link.config import Mode, ZenohSettings, open_session_async
+
+    sim = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "drivers.roboclaw.sim", stdout=asyncio.subprocess.PIPE)
+    robot = None
+    try:
+        assert sim.stdout is not None
+        sim_path = (await asyncio.wait_for(sim.stdout.readline(), 10)).decode().strip()
+        robot = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "tools.bench.link", "robot", sim_path,
+            stdout=asyncio.subprocess.PIPE)
+        assert robot.stdout is not None
+        locator = json.loads(await asyncio.wait_for(robot.stdout.readline(), 20))["locator"]
+        session = await open_session_async(ZenohSettings(mode=Mode.CLIENT, connect=(locator,)))
+        try:
+            n = 300 if quick else 2000
+            await _round_trips(session, 50)
+            bare, wrapped = await _round_trips(session, n)
+            estop = await _estops(session, 50 if quick else 300)
+            rx_rate, tx_rate, lost = await _throughput(session, 20000 if quick else 100000)
+            cpu_with, cpu_without = await _cpu(session, 3.0 if quick else 10.0,
+                                               1 if quick else 3)
+        finally:
+            session.close()
+        n_pub = 300 if quick else 1000
+        idle50, idle99, _ = await _publish_cost(n_pub, slow_subscriber=False)
+        p50, p99, worst = await _publish_cost(n_pub, slow_subscriber=True)
+    finally:
+        for proc in (robot, sim):
+            if proc is not None and proc.returncode is None:
+                proc.terminate()
+                await proc.wait()
+    ms = 1e3
+    return [
+        Result(BENCH, "cmd/status round trip p50", statistics.median(wrapped) * ms, "ms",
+               "bare zenoh get->queryable p50", statistics.median(bare) * ms),
+        Result(BENCH, "cmd/status round trip p99", _pct(wrapped, 99) * ms, "ms",
+               "bare zenoh get->queryable p99", _pct(bare, 99) * ms),
+        Result(BENCH, "estop -> zero speed acked p50", statistics.median(estop) * ms, "ms"),
+        Result(BENCH, "estop -> zero speed acked p99", _pct(estop, 99) * ms, "ms",
+               target="p99 <= 50 ms", ok=_pct(estop, 99) * ms <= 50),
+        Result(BENCH, "pose telemetry received", rx_rate, "msg/s", "pose rate (10 Hz)", 10.0),
+        Result(BENCH, "pose publish_pose calls", tx_rate, "calls/s",
+               f"lost {lost} (congestion DROP)"),
+        Result(BENCH, "robot CPU with link publishing", cpu_with, "% of a core",
+               "same 50 Hz loop, no publishing", cpu_without),
+        Result(BENCH, "CPU the link adds", cpu_with - cpu_without, "% of a core",
+               target="< 2 %", ok=cpu_with - cpu_without < 2.0),
+        Result(BENCH, "publish_pose p50, slow subscriber", p50, "us",
+               "no subscriber p50", idle50),
+        Result(BENCH, f"publish_pose p99, slow subscriber (max {worst:.0f} us)", p99, "us",
+               "no subscriber p99", idle99, target="p99 < 1000 us (never blocks)",
+               ok=p99 < 1000),
+    ]
+
+
+def run(quick: bool) -> list[Result]:
+    return asyncio.run(_measure(quick))
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["robot"]:
+        asyncio.run(robot_side(sys.argv[2] if len(sys.argv) > 2 else None))
+    elif sys.argv[1:2] == ["slow-sub"]:
+        slow_subscriber(sys.argv[2])
+    else:
+        for r in run(quick="--quick" in sys.argv):
+            print(r)
