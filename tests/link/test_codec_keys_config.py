@@ -212,3 +212,61 @@ def test_runtime_link_config_errors_name_file_and_key(tmp_path):
             "raptor.toml")
     with pytest.raises(ConfigError, match=r"link\.listen"):
         settings_from_link_config(_link_cfg(listen=("tcp/any",)), "raptor.toml")
+
+
+# ---- laptop tool config files --------------------------------------------------------------
+
+@pytest.mark.parametrize(("text", "key"), [
+    ("[other]\n", "link"),
+    ("[link]\nconect = []\n", "link.conect"),
+    ("[link]\nconnect = \"tcp/127.0.0.1:7447\"\n", "link.connect"),
+    ("[link]\nmode = \"robot\"\n", "link.mode"),
+    ("[link]\nconnect = [\"tcp/127.0.0.1:7447\"]\n[link.tls]\ncert_path = \"c\"\n",
+     "link.tls.ca_path"),
+    ("[link]\nconnect = [\"tcp/127.0.0.1:7447\"]\n[link.auth]\nuser = \"op\"\n"
+     "password_file = \"missing.pw\"\n", "link.auth.password_file"),
+    ("[link\n", "-"),
+])
+def test_tool_config_errors_name_file_and_key(tmp_path, text, key):
+    from raptor.link.config import load_tool_settings
+    path = tmp_path / "laptop.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_tool_settings(str(path), Mode.CLIENT)
+    assert (info.value.path, info.value.key) == (str(path), key)
+
+
+def test_tool_config_resolves_paths_next_to_the_file(tmp_path):
+    from raptor.link.config import load_tool_settings
+    (tmp_path / "op.pw").write_text("pw\n")
+    (tmp_path / "ca.pem").write_text("x")
+    path = tmp_path / "laptop.toml"
+    path.write_text('[link]\nconnect = ["tls/127.0.0.1:7447"]\nprefix = "site"\n'
+                    'operators = ["op"]\nrobots = ["r1"]\n[link.auth]\nuser = "op"\n'
+                    'password_file = "op.pw"\n[link.tls]\nca_path = "ca.pem"\n')
+    s, prefix = load_tool_settings(str(path), Mode.CLIENT)
+    assert prefix == "site" and s.mode is Mode.CLIENT
+    assert s.auth == Auth(user="op", password="pw")
+    assert s.tls == Tls(ca=str(tmp_path / "ca.pem"))
+    assert s.acl == Acl(operators=("op",), robots=("r1",))
+
+
+def test_status_rendering():
+    from raptor.link.watch import render_status
+    text = render_status("r1", {
+        "state": "row", "reason": "", "plan_id": "ab12", "motion_index": 3, "n_motions": 9,
+        "row": 1, "n_rows": 4, "rows_completed": [0],
+        "pose": {"x_m": 1.5, "y_m": 0.25, "yaw_rad": 3.14159, "v_m_s": 0.2,
+                 "position_sigma_m": float("nan"), "health": "ok"},
+        "health": {"estimator": {"health": "degraded"}, "devices": {
+            "front": {"connected": True}, "hedgehog": {"connected": False}},
+            "holds": ["beacon"], "fault": None}})
+    assert "row  plan ab12  motion 3/9  row 1/4  1 rows done" in text
+    assert "x 1.500 m  y 0.250 m  yaw 180.0°" in text and "σ -" in text
+    assert "estimator degraded  devices front ok, hedgehog DOWN  holds beacon" in text
+
+
+def test_planner_serve_usage_error(capsys):
+    from raptor.cli import main
+    assert main(["planner", "serve", "--workers", "0"]) == 2
+    assert "--workers: must be in [1, 64]" in capsys.readouterr().err
