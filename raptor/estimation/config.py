@@ -51,14 +51,19 @@ class EkfConfig:
     per wheel, averaged over four) plus small floor irregularities."""
     wheel_speed_slip_fraction: float = 0.01
     """Extra forward-speed σ per unit speed (1 % longitudinal slip)."""
-    wheel_yaw_rate_sigma_rad_s: float = 0.02
+    wheel_yaw_rate_sigma_rad_s: float = 0.05
     """Yaw-rate noise of the encoders at standstill / straight driving."""
     wheel_turn_slip_fraction: float = 0.05
     """Extra encoder yaw-rate σ per unit yaw rate: skid-steer scrub in turns (3 % expected,
     5 % assumed so the gyro dominates the heading whenever the robot turns)."""
+    standstill_speed_sigma_m_s: float = 0.001
+    standstill_yaw_rate_sigma_rad_s: float = 0.002
+    """Speed and yaw-rate σ of an interval in which no encoder moved by a count: the robot
+    stands, and the gyro bias is learned there, free of wheel-diameter errors."""
     gyro_sigma_rad_s: float = 0.01
     """White noise of one gyro sample (MEMS gyro at 100 Hz). Each sample in an encoder interval
-    is a separate update (and gated on its own) of the interval's mean yaw rate plus bias."""
+    is gated on its own against the prediction; the mean of those kept updates the interval's
+    yaw rate plus bias with σ²/n (one update per interval whatever the IMU rate)."""
     gyro_bias_sigma_rad_s: float = 0.02
     """Initial uncertainty of the gyro bias (≈ 1.1 °/s: an uncalibrated MEMS gyro)."""
     gyro_bias_walk_rad_s_sqrt_s: float = 2e-4
@@ -68,7 +73,7 @@ class EkfConfig:
     heading_mode: HeadingMode = HeadingMode.OFF
     beacon_sigma_m: float = 0.02
     """Marvelmind position noise per axis (its ±2 cm read as 1σ, on the safe side)."""
-    pose_walk_m_sqrt_s: float = 0.002
+    pose_walk_m_sqrt_s: float = 0.001
     """Position random walk not explained by the wheels (bumps, sideways skid)."""
     yaw_walk_rad_sqrt_s: float = 0.002
     """Heading random walk not explained by wheels and gyro."""
@@ -97,16 +102,25 @@ class EkfConfig:
     beacon_timeout_s: float = 1.0
     lost_position_sigma_m: float = 0.25
     """Health is ``lost`` when the 1σ position uncertainty (worst axis) exceeds this."""
+    max_time_jump_s: float = 2.0
+    """A measurement this much newer than the filter's time is refused (a bad timestamp must
+    not throw the filter into the future); a second one close to it confirms a real gap (all
+    sensors silent), which is then crossed (counted as ``time_jumps``)."""
+    max_dead_reckoning_s: float = 10.0
+    """A confirmed gap up to this long is dead reckoned; a longer one restarts the filter there
+    with the speeds zeroed and the position uncertain (health ``lost`` until the beacon)."""
     history_s: float = 0.5
     """How far back a delayed beacon fix can be fused at its own time (≥ beacon latency)."""
 
     def __post_init__(self) -> None:
         positive = [
             "metres_per_count", "track_width_m", "track_slip_factor", "wheel_speed_sigma_m_s",
-            "wheel_yaw_rate_sigma_rad_s", "gyro_sigma_rad_s", "gyro_bias_sigma_rad_s",
+            "wheel_yaw_rate_sigma_rad_s", "standstill_speed_sigma_m_s",
+            "standstill_yaw_rate_sigma_rad_s", "gyro_sigma_rad_s", "gyro_bias_sigma_rad_s",
             "heading_sigma_rad", "beacon_sigma_m", "initial_position_sigma_m",
             "initial_yaw_sigma_rad", "wheel_timeout_s", "imu_timeout_s", "beacon_timeout_s",
-            "lost_position_sigma_m", "history_s", "max_wheel_speed_m_s",
+            "lost_position_sigma_m", "history_s", "max_time_jump_s",
+            "max_dead_reckoning_s", "max_wheel_speed_m_s",
             "dead_reckoning_accel_m_s2", "dead_reckoning_yaw_accel_rad_s2", "reacquire_s",
         ]
         non_negative = [

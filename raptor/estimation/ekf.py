@@ -63,6 +63,9 @@ class SensorStats:
     duplicates: int = 0
     out_of_order: int = 0
     timeouts: int = 0
+    ignored: int = 0
+    """Read but not used by design: IMU headings with ``heading_mode`` off, or all but the
+    latest heading of an encoder interval."""
 
     def count(self, accepted: bool, n: int = 1) -> None:
         if accepted:
@@ -83,8 +86,10 @@ class _Interval:
     v_m_s: float
     omega_rad_s: float
     has_wheels: bool
+    standstill: bool = False
     gyro_rad_s: list[float] = field(default_factory=list)
     heading_rad: float | None = None
+    heading_back_s: float = 0.0
     beacons: list[tuple[float, np.ndarray]] = field(default_factory=list)
     x: np.ndarray | None = None
     P: np.ndarray | None = None
@@ -122,6 +127,7 @@ class _SkidSteerEKF(ExtendedKalmanFilter):
         self.update(z, lambda _x: H, lambda _x: hx, R=R,
                     residual=m.wrap_residual if angle else np.subtract)
         self.x[m.IYAW, 0] = m.wrap_angle(float(self.x[m.IYAW, 0]))
+        self.P = 0.5 * (self.P + self.P.T)
         return True
 
 
@@ -148,6 +154,8 @@ class PoseEstimator:
         self._stats = {name: SensorStats() for name in ("wheels", "imu", "heading", "beacon")}
         self._replays = 0
         self._reacquired = 0
+        self._time_jumps = 0
+        self._jump_candidate_s: float | None = None
         self._kf.x = np.zeros((m.DIM_X, 1))
         self._kf.P = np.diag([c.initial_position_sigma_m ** 2, c.initial_position_sigma_m ** 2,
                               c.initial_yaw_sigma_rad ** 2, 0.01, 0.01,
@@ -164,11 +172,18 @@ class PoseEstimator:
     def on_wheels(self, t_s: float, counts: tuple[int, int, int, int]) -> None:
         """Cumulative encoder counts (FL, FR, BL, BR), forward positive, read at ``t_s``."""
         st = self._stats["wheels"]
+        try:
+            now = tuple(int(n) for n in counts)
+        except (TypeError, ValueError, OverflowError):
+            now = ()
+        if len(now) != 4:
+            st.gated += 1
+            return
         if not self._in_order("wheels", t_s):
             return
         self._touch(t_s)
         prev, prev_t = self._last_counts, self._last_seen["wheels"]
-        self._last_counts = tuple(int(n) for n in counts)
+        self._last_counts = now
         self._last_seen["wheels"] = t_s
         if prev is None or not math.isfinite(prev_t) or t_s <= self._t1_s:
             st.accepted += 1
@@ -185,7 +200,7 @@ class PoseEstimator:
         st.accepted += 1
         self._fresh("wheels", t_s)
         v, w = m.skid_steer_speeds(deltas, dt_enc, c.metres_per_count, c.effective_track_m)
-        self._close_interval(t_s, (v, w))
+        self._close_interval(t_s, (v, w), standstill=not any(deltas))
 
     def on_imu(self, t_s: float, yaw_rate_rad_s: float, yaw_rad: float | None = None) -> None:
         """A gyro yaw rate (and optionally the device's heading) sampled at ``t_s``."""
@@ -262,17 +277,20 @@ class PoseEstimator:
 
     def set_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
         """Reset the pose (and its uncertainty) at ``t_s``; older measurements are then refused."""
+        if not all(math.isfinite(v) for v in (t_s, x_m, y_m, yaw_rad)):
+            raise ValueError(f"set_pose needs finite values, got {(t_s, x_m, y_m, yaw_rad)!r}")
         self._touch(t_s)
         self._reset_pose(t_s, x_m, y_m, yaw_rad)
 
     @property
     def stats(self) -> dict:
         """Counters per sensor, the health at the latest time seen, replays and reacquisitions."""
-        self._check_timeouts(self._now_s)
+        health = self.estimate(self._now_s).health.value
         out: dict = {name: s.as_dict() for name, s in self._stats.items()}
-        out["health"] = self.estimate(self._now_s).health.value
+        out["health"] = health
         out["replays"] = self._replays
         out["reacquired"] = self._reacquired
+        out["time_jumps"] = self._time_jumps
         return out
 
     # ---- internals ----
@@ -312,8 +330,43 @@ class PoseEstimator:
         if t_s < last or t_s < self._t_reset_s:
             st.out_of_order += 1
             return False
+        if t_s > self._t1_s + self.config.max_time_jump_s:
+            cand = self._jump_candidate_s
+            if cand is None or abs(t_s - cand) > self.config.max_time_jump_s:
+                self._jump_candidate_s = t_s
+                st.out_of_order += 1
+                return False
+            self._time_jump(t_s)
+        self._jump_candidate_s = None
         self._last_t[sensor] = t_s
         return True
+
+    def _time_jump(self, t_s: float) -> None:
+        """Move the filter's clock to ``t_s`` across a gap in which nothing was measured.
+
+        Up to ``max_dead_reckoning_s`` it is dead reckoned (the uncertainty grows honestly, so
+        the beacon is accepted again). Beyond, predicting would be fiction and numerically
+        absurd: the speeds are zeroed (the motors stop when control is lost) and the position
+        σ raised by 4× the ``lost`` bound, so health is ``lost`` until the beacon is back."""
+        self._time_jumps += 1
+        c, kf = self.config, self._kf
+        if t_s - self._t1_s <= c.max_dead_reckoning_s:
+            self._close_interval(t_s, None)
+            return
+        x, P = kf.x.copy(), kf.P.copy()
+        for i in (m.IV, m.IW):
+            x[i, 0] = 0.0
+            P[i, :] = 0.0
+            P[:, i] = 0.0
+            P[i, i] = 0.01
+        P[0, 0] += (4.0 * c.lost_position_sigma_m) ** 2
+        P[1, 1] += (4.0 * c.lost_position_sigma_m) ** 2
+        P[2, 2] += c.initial_yaw_sigma_rad ** 2
+        kf.x, kf.P = x, P
+        self._t1_s = t_s
+        self._history.clear()
+        self._history.append(_Interval(t_s, t_s, 0.0, 0.0, False, x=x.copy(), P=P.copy()))
+        self._pending_imu = [s for s in self._pending_imu if s[0] > t_s]
 
     def _touch(self, t_s: float) -> None:
         if t_s > self._now_s:
@@ -351,8 +404,12 @@ class PoseEstimator:
                        c.dead_reckoning_yaw_accel_rad_s2 ** 2 * dt_s])
         return g @ q_u @ g.T + self._q_diag * dt_s
 
-    def _close_interval(self, t1_s: float, control: tuple[float, float] | None) -> None:
-        """Close the interval ending at ``t1_s`` (``control`` None: no encoder data) and run it."""
+    def _close_interval(self, t1_s: float, control: tuple[float, float] | None,
+                        standstill: bool = False) -> None:
+        """Close the interval ending at ``t1_s`` (``control`` None: no encoder data) and run it.
+
+        ``standstill``: no wheel moved by a count, so the robot stands (a zero-velocity update
+        that lets the gyro bias be learned free of wheel-diameter errors)."""
         if t1_s <= self._t1_s:
             return
         n = 0
@@ -363,12 +420,16 @@ class PoseEstimator:
         if control is None:
             iv = _Interval(self._t1_s, t1_s, float(x[m.IV, 0]), float(x[m.IW, 0]), False)
         else:
-            iv = _Interval(self._t1_s, t1_s, control[0], control[1], True)
+            iv = _Interval(self._t1_s, t1_s, control[0], control[1], True, standstill)
         if samples:
             iv.gyro_rad_s = [s[1] for s in samples]
-            headings = [s[2] for s in samples if s[2] is not None]
-            if headings and self.config.heading_mode is not HeadingMode.OFF:
-                iv.heading_rad = headings[-1]
+            headings = [(s[0], s[2]) for s in samples if s[2] is not None]
+            if headings and self.config.heading_mode is HeadingMode.OFF:
+                self._stats["heading"].ignored += len(headings)
+            elif headings:
+                self._stats["heading"].ignored += len(headings) - 1
+                iv.heading_back_s = t1_s - headings[-1][0]
+                iv.heading_rad = headings[-1][1]
         self._run(iv, live=True)
         self._t1_s = t1_s
         self._history.append(iv)
@@ -386,9 +447,12 @@ class PoseEstimator:
         dt = iv.t1_s - iv.t0_s
         if dt > 0.0:
             x = kf.x
-            if iv.has_wheels:
+            if iv.standstill:
+                sv, sw = c.standstill_speed_sigma_m_s, c.standstill_yaw_rate_sigma_rad_s
+            if iv.has_wheels and not iv.standstill:
                 sv = c.wheel_speed_sigma_m_s + c.wheel_speed_slip_fraction * abs(iv.v_m_s)
                 sw = c.wheel_yaw_rate_sigma_rad_s + c.wheel_turn_slip_fraction * abs(iv.omega_rad_s)
+            if iv.has_wheels:
                 g = m.noise_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
                 Q = g @ np.diag([sv * sv, sw * sw]) @ g.T + self._q_diag * dt
                 F = m.predict_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
@@ -396,24 +460,29 @@ class PoseEstimator:
                 Q = self._dead_reckoning_q(x, dt)
                 F = m.dead_reckoning_jacobian(x, dt)
             kf.predict_control(iv.v_m_s, iv.omega_rad_s, dt, F, Q)
-        kept = []
-        for rate in iv.gyro_rad_s:
-            ok = kf.gated_update(np.array([[rate]]), m.gyro_jacobian(kf.x), m.gyro_h(kf.x),
-                                 self._r_gyro, c.gyro_gate_sigma if live else 0.0)
-            if ok:
-                kept.append(rate)
-            if live:
-                self._stats["imu"].count(ok)
-        if live and kept:
-            self._fresh("imu", iv.t1_s)
-        iv.gyro_rad_s = kept
+        if iv.gyro_rad_s:
+            H, hx = m.gyro_jacobian(kf.x), m.gyro_h(kf.x)
+            if live and c.gyro_gate_sigma > 0.0:
+                s = float((H @ kf.P @ H.T)[0, 0]) + c.gyro_sigma_rad_s ** 2
+                limit = c.gyro_gate_sigma * math.sqrt(s)
+                kept = [r for r in iv.gyro_rad_s if abs(r - float(hx[0, 0])) <= limit]
+                self._stats["imu"].count(True, len(kept))
+                self._stats["imu"].count(False, len(iv.gyro_rad_s) - len(kept))
+                iv.gyro_rad_s = kept
+            if iv.gyro_rad_s:
+                n = len(iv.gyro_rad_s)
+                kf.gated_update(np.array([[sum(iv.gyro_rad_s) / n]]), H, hx,
+                                self._r_gyro / n, 0.0)
+                if live:
+                    self._fresh("imu", iv.t1_s)
         if iv.heading_rad is not None:
             if self._heading_offset_rad is None:
                 self._heading_offset_rad = (
                     m.wrap_angle(float(kf.x[m.IYAW, 0]) - iv.heading_rad)
                     if c.heading_mode is HeadingMode.RELATIVE else 0.0)
             z = np.array([[m.wrap_angle(iv.heading_rad + self._heading_offset_rad)]])
-            ok = kf.gated_update(z, m.heading_jacobian(kf.x), m.heading_h(kf.x),
+            ok = kf.gated_update(z, m.heading_jacobian(kf.x, iv.heading_back_s),
+                                 m.heading_h(kf.x, iv.heading_back_s),
                                  self._r_heading, c.heading_gate_sigma if live else 0.0,
                                  angle=True)
             if live:

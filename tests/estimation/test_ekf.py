@@ -272,6 +272,62 @@ def test_nan_measurements_are_counted_not_fused():
     robot.run(0.5)
     assert not est.on_beacon(robot.t, float("nan"), 0.0)
     est.on_imu(robot.t + 0.001, float("nan"))
+    est.on_wheels(robot.t + 0.001, (1, 2, 3))
+    est.on_wheels(robot.t + 0.002, (1, 2, 3, float("nan")))
     s = est.stats
-    assert s["beacon"]["gated"] == 1 and s["imu"]["gated"] == 1
+    assert s["beacon"]["gated"] == 1 and s["imu"]["gated"] == 1 and s["wheels"]["gated"] == 2
     assert np.isfinite(est._kf.x).all()
+    with pytest.raises(ValueError, match="finite"):
+        est.set_pose(robot.t, float("nan"), 0.0, 0.0)
+
+
+def test_relative_heading_learns_its_offset_and_holds_yaw_against_gyro_bias():
+    est = PoseEstimator(config(heading_mode=HeadingMode.RELATIVE), 0.0, (0.0, 0.0, 0.3))
+    robot = Robot(est, (0.0, 0.0, 0.3))
+    for _ in range(1000):  # 10 s standing, gyro biased, wheels say nothing turns
+        robot.step(imu=False)
+        est.on_imu(robot.t + 0.001, 0.05, wrap_angle(robot.yaw + 1.0))
+    e = est.estimate(robot.t)
+    assert abs(wrap_angle(e.yaw_rad - 0.3)) < 0.01
+    assert est.stats["heading"]["accepted"] > 400
+
+
+def test_standstill_learns_the_gyro_bias_and_holds_heading():
+    est = PoseEstimator(config(), 0.0, (0.0, 0.0, 1.0))
+    robot = Robot(est, (0.0, 0.0, 1.0))
+    robot.run(3.0, gyro_bias=-0.03)
+    e = est.estimate(robot.t)
+    assert e.gyro_bias_rad_s == pytest.approx(-0.03, abs=0.002)
+    assert abs(wrap_angle(e.yaw_rad - 1.0)) < 0.003
+
+
+def test_a_bogus_future_timestamp_is_refused_and_a_long_gap_is_survived():
+    est = PoseEstimator(config(), 0.0)
+    robot = Robot(est, v=0.2)
+    robot.run(1.0, beacon_every=6)
+    assert not est.on_beacon(robot.t + 1e6, robot.x, robot.y)  # a corrupt stamp
+    robot.run(1.0, beacon_every=6)
+    s = est.stats
+    assert s["beacon"]["out_of_order"] == 1 and s["time_jumps"] == 0
+    assert est.estimate(robot.t).health is Health.OK and robot.error()[0] < 0.005
+    robot.v = 0.0
+    robot.run(0.1)
+    robot.t += 60.0  # the process was stopped for a minute; the robot stood still
+    robot.run(0.3)
+    e = est.estimate(robot.t)
+    assert est.stats["time_jumps"] == 1 and e.health is Health.LOST
+    robot.run(1.0, beacon_every=6)
+    assert est.estimate(robot.t).health is Health.OK and robot.error()[0] < 0.01
+
+
+def test_imu_heading_is_ignored_by_default_but_counted():
+    est = PoseEstimator(config(), 0.0)
+    robot = Robot(est)
+    for _ in range(10):
+        robot.step(imu=False)
+        est.on_imu(robot.t - 0.001, 0.0, 2.0)  # a heading far from the estimate
+    robot.step(imu=False)
+    robot.step(imu=False)  # the next encoder interval takes the last sample
+    assert abs(est.estimate(robot.t).yaw_rad) < 1e-6
+    s = est.stats["heading"]
+    assert s["ignored"] == 10 and s["accepted"] == 0 and s["gated"] == 0

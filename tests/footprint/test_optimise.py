@@ -1,11 +1,9 @@
 """pymoo NSGA-II / MOEA/D on the closed form: determinism, raw-unit fronts, selection rules."""
 
-from concurrent.futures import ProcessPoolExecutor
-
 import numpy as np
 import pytest
 
-from raptor.errors import PlanError
+from raptor.errors import UsageError
 from raptor.footprint import optimise
 from raptor.footprint.paper_model import DEFAULT_BOUNDS
 
@@ -47,13 +45,6 @@ def test_progress_reports_every_generation(problem):
     assert len(seen) == 7 and seen[-1] == 1.0 and seen == sorted(seen)
 
 
-def test_pool_evaluation_matches_serial(problem):
-    serial = optimise.optimise(problem, pop=30, gens=5, seed=2)
-    with ProcessPoolExecutor(2) as pool:
-        parallel = optimise.optimise(problem, pop=30, gens=5, seed=2, executor=pool)
-    np.testing.assert_array_equal(serial.F, parallel.F)
-
-
 F = np.array([[0.0, 10.0], [0.1, 5.0], [0.5, 4.0], [2.0, 3.9]])
 
 
@@ -64,10 +55,21 @@ def test_selection_rules():
     assert optimise.select(F, "knee") == 1
     assert optimise.select(F, "min-area", max_path_m=6.0) == 1
     assert optimise.select(F, "knee", max_path_m=4.5) in (2, 3)
-    with pytest.raises(PlanError, match="max_path"):
+    with pytest.raises(UsageError, match="max_path_m"):
         optimise.select(F, "knee", max_path_m=1.0)
 
 
 def test_hypervolume_against_a_hand_computed_value():
     hv = optimise.hypervolume(np.array([[1.0, 3.0], [2.0, 1.0]]), (4.0, 4.0))
     assert hv == pytest.approx(3 * 1 + 2 * 2)
+
+
+def test_true_model_same_seed_same_front_on_one_or_two_workers():
+    from raptor.footprint.service import plan_request
+
+    request = {"bed": {"length_m": 3.0, "width_m": 2.0}, "model": "true", "pop": 12,
+               "gens": 2, "seed": 9}
+    one = plan_request({**request, "workers": 1})
+    two = plan_request({**request, "workers": 2})
+    assert one["front"] == two["front"]
+    assert one["motions"] == two["motions"]
