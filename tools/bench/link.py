@@ -296,6 +296,100 @@ async def _publish_cost(n: int, slow_subscriber: bool) -> tuple[float, float, fl
     return _pct(durations, 50), _pct(durations, 99), max(durations)
 
 
+def _moving(world: Any) -> bool:
+    from drivers.roboclaw.motor import MotorMode
+
+    return any((m.commanded_qpps if m.mode is MotorMode.SPEED else m.duty) != 0
+               for sim in (world.front, world.back) for m in sim.motors)
+
+
+async def _runtime_estops(n: int) -> list[float]:
+    """E-stop → zero commanded speed at the simulated controllers, through the real runtime.
+
+    The simulated world (RoboClaws, hedgehog, physics) runs in this process so its motors can
+    be watched every 0.5 ms; ``raptor run`` is its own process, as on the robot. Each round
+    starts a one-row plan, waits until the wheels are commanded to move, sends ``cmd/estop``,
+    and times until every motor's commanded speed (or duty) is zero; then ``stop``.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from raptor.link import codec
+    from raptor.link.client import ask
+    from raptor.link.config import Mode, ZenohSettings, open_session_async
+    from raptor.link.errors import LinkError, RemoteError
+    from raptor.link.keys import RobotKeys
+    from raptor.sim.config import dumps_toml, runtime_config
+    from raptor.sim.procs import free_port
+    from raptor.sim.world import SimWorld, WorldConfig
+
+    keys = RobotKeys("bench-rt")
+    plan = {"schema": "raptor.plan/1", "bed": {"length_m": 4.0, "width_m": 2.0},
+            "start": {"x_m": 0.25, "y_m": 0.25, "yaw_rad": 0.0},
+            "motions": [{"kind": "straight", "from_m": [0.25, 0.25], "to_m": [3.5, 0.25],
+                         "row": 0}]}
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        cfg = WorldConfig()
+        world = SimWorld(cfg, d / "dev")
+        await world.open()
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        doc = runtime_config(cfg, world.device_paths, d / "state", robot_name=keys.robot,
+                             listen=(endpoint,))
+        (d / "raptor.toml").write_text(dumps_toml(doc))
+        world_task = asyncio.ensure_future(world.run())
+        run = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "raptor", "run", "--config", str(d / "raptor.toml"),
+            stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL)
+        session = None
+        try:
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 60
+            while session is None:
+                try:
+                    session = await open_session_async(ZenohSettings(mode=Mode.CLIENT,
+                                                                     connect=(endpoint,)))
+                except LinkError:
+                    if loop.time() > deadline:
+                        raise
+                    await asyncio.sleep(0.3)
+            out = []
+            start = codec.encode_request("start", {"plan": plan, "resume": False})
+            for _ in range(n):
+                while True:
+                    try:
+                        await ask(session, keys.cmd("start"), start, 3)
+                        break
+                    except (RemoteError, LinkError):
+                        if loop.time() > deadline:
+                            raise
+                        await asyncio.sleep(0.2)
+                until = loop.time() + 10
+                while not _moving(world) and loop.time() < until:
+                    await asyncio.sleep(0.005)
+                await asyncio.sleep(0.1)
+                if not _moving(world):
+                    raise RuntimeError("the runtime never commanded the wheels to move")
+                t0 = time.monotonic()
+                reply = asyncio.ensure_future(ask(session, keys.cmd("estop"), b"", 3))
+                while _moving(world):
+                    await asyncio.sleep(0.0005)
+                out.append(time.monotonic() - t0)
+                await reply
+                await ask(session, keys.cmd("stop"), b"", 3)
+                deadline = loop.time() + 30
+            return out
+        finally:
+            if session is not None:
+                session.close()
+            if run.returncode is None:
+                run.terminate()
+                await run.wait()
+            world_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await world_task
+
+
 async def _measure(quick: bool) -> list[Result]:
     from raptor.link.config import Mode, ZenohSettings, open_session_async
 
@@ -321,6 +415,7 @@ async def _measure(quick: bool) -> list[Result]:
                                                1 if quick else 3)
         finally:
             session.close()
+        runtime_estop = await _runtime_estops(10 if quick else 40)
         n_pub = 300 if quick else 1000
         idle50, idle99, _ = await _publish_cost(n_pub, slow_subscriber=False)
         p50, p99, worst = await _publish_cost(n_pub, slow_subscriber=True)
@@ -335,9 +430,15 @@ async def _measure(quick: bool) -> list[Result]:
                "bare zenoh get->queryable p50", statistics.median(bare) * ms),
         Result(BENCH, "cmd/status round trip p99", _pct(wrapped, 99) * ms, "ms",
                "bare zenoh get->queryable p99", _pct(bare, 99) * ms),
-        Result(BENCH, "estop -> zero speed acked p50", statistics.median(estop) * ms, "ms"),
-        Result(BENCH, "estop -> zero speed acked p99", _pct(estop, 99) * ms, "ms",
+        Result(BENCH, "estop -> zero speed acked, link only, p50", statistics.median(estop) * ms,
+               "ms"),
+        Result(BENCH, "estop -> zero speed acked, link only, p99", _pct(estop, 99) * ms, "ms",
                target="p99 <= 50 ms", ok=_pct(estop, 99) * ms <= 50),
+        Result(BENCH, "estop -> zero speed, real runtime, p50", statistics.median(runtime_estop)
+               * ms, "ms"),
+        Result(BENCH, "estop -> zero speed, real runtime, p99", _pct(runtime_estop, 99) * ms,
+               "ms", f"max {max(runtime_estop) * ms:.1f} ms", target="p99 <= 50 ms",
+               ok=_pct(runtime_estop, 99) * ms <= 50),
         Result(BENCH, "pose telemetry received", rx_rate, "msg/s", "pose rate (10 Hz)", 10.0),
         Result(BENCH, "pose publish_pose calls", tx_rate, "calls/s",
                f"lost {lost} (congestion DROP)"),
