@@ -24,6 +24,8 @@ from raptor.errors import PlanError, UsageError
 from raptor.link.cli_common import DEFAULT_ENDPOINT, add_link_arguments, settings_from_args
 from raptor.link.config import Mode
 
+COMMAND_TIMEOUT_S = 3.0
+PLAN_TIMEOUT_S = 600.0
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE, EXIT_DENIED = 0, 1, 2, 3, 4
 ROBOT_VERBS = ("status", "watch", "start", "pause", "resume", "stop", "estop", "upload",
                "set-pose")
@@ -31,7 +33,7 @@ ROBOT_VERBS = ("status", "watch", "start", "pause", "resume", "stop", "estop", "
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", metavar="NAME", help="the robot's name (all verbs except plan)")
-    p.add_argument("--timeout", type=float, default=3.0, metavar="S",
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="seconds to wait for an answer (default 3; plan: 600)")
     p.add_argument("--json", action="store_true", help="print replies and updates as JSON")
     add_link_arguments(p, listen=False, connect=True)
@@ -75,6 +77,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if (args.verb in ROBOT_VERBS or (args.verb == "plan" and args.upload)) and not args.robot:
         raise UsageError("--robot", f"needed for {args.verb}")
+    if args.timeout is None:
+        args.timeout = PLAN_TIMEOUT_S if args.verb == "plan" else COMMAND_TIMEOUT_S
     if not (0 < args.timeout <= 3600):
         raise UsageError("--timeout", f"must be in (0, 3600] seconds, got {args.timeout:g}")
     from raptor.link.keys import RobotKeys
@@ -229,7 +233,7 @@ async def _plan(session, prefix: str, keys, args: argparse.Namespace) -> int:
     from raptor.link.errors import RemoteError
     from raptor.link.keys import planner_plan
 
-    timeout_s = args.timeout if args.timeout != 3.0 else 600.0
+    timeout_s = args.timeout
     show = sys.stderr.isatty() and not args.json
 
     def on_progress(fraction: float) -> None:
