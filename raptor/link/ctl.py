@@ -34,7 +34,8 @@ ROBOT_VERBS = ("status", "watch", "start", "pause", "resume", "stop", "estop", "
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", metavar="NAME", help="the robot's name (all verbs except plan)")
     p.add_argument("--timeout", type=float, default=None, metavar="S",
-                   help="seconds to wait for an answer (default 3; plan: 600)")
+                   help="seconds to wait for an answer (default 3; plan and start "
+                        "--plan-request: 600)")
     p.add_argument("--json", action="store_true", help="print replies and updates as JSON")
     add_link_arguments(p, listen=False, connect=True)
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
@@ -78,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     if (args.verb in ROBOT_VERBS or (args.verb == "plan" and args.upload)) and not args.robot:
         raise UsageError("--robot", f"needed for {args.verb}")
     if args.timeout is None:
-        args.timeout = PLAN_TIMEOUT_S if args.verb == "plan" else COMMAND_TIMEOUT_S
+        planning = args.verb == "plan" or (args.verb == "start" and args.plan_request)
+        args.timeout = PLAN_TIMEOUT_S if planning else COMMAND_TIMEOUT_S
     if not (0 < args.timeout <= 3600):
         raise UsageError("--timeout", f"must be in (0, 3600] seconds, got {args.timeout:g}")
     from raptor.link.keys import RobotKeys
@@ -260,10 +262,11 @@ async def _plan(session, prefix: str, keys, args: argparse.Namespace) -> int:
     if args.json and not args.out:
         print(json.dumps(plan))
     else:
-        obj = plan.get("objectives", {})
+        from raptor.link.watch import fmt_number
+        obj = plan.get("objectives") if isinstance(plan.get("objectives"), dict) else {}
         print(f"plan: {len(plan.get('motions', []))} motions, path "
-              f"{obj.get('path_length_m', float('nan')):.3f} m, area missed "
-              f"{obj.get('area_missed_m2', float('nan')):.4f} m²"
+              f"{fmt_number(obj.get('path_length_m'), '.3f', ' m')}, area missed "
+              f"{fmt_number(obj.get('area_missed_m2'), '.4f', ' m²')}"
               + (f" -> {args.out}" if args.out else ""))
     if args.upload:
         return await _command(session, keys, "plan", {"plan": plan}, args)

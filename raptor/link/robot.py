@@ -180,6 +180,12 @@ class ZenohRobotLink:
             self.stats.command_errors += 1
             body = codec.encode_error(exc.code.value, exc.reason)
             log.info("%s: %s refused: %s", self.keys.robot, verb, exc)
+        except TimeoutError:
+            self.stats.command_errors += 1
+            body = codec.encode_error(ErrorCode.INTERNAL.value,
+                                      f"{verb}: the runtime did not answer within "
+                                      f"{HANDLER_TIMEOUT_S:g} s")
+            log.warning("%s: %s timed out in the runtime", self.keys.robot, verb)
         except Exception as exc:
             self.stats.command_errors += 1
             body = codec.encode_error(ErrorCode.INTERNAL.value, f"{type(exc).__name__}: {exc}")

@@ -19,7 +19,7 @@ from typing import Any
 REDRAW_PERIOD_S = 0.2
 
 
-def _num(value: Any, fmt: str, unit: str = "") -> str:
+def fmt_number(value: Any, fmt: str, unit: str = "") -> str:
     if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
         return f"{value:{fmt}}{unit}"
     return "-"
@@ -28,10 +28,11 @@ def _num(value: Any, fmt: str, unit: str = "") -> str:
 def _pose_line(p: dict[str, Any]) -> str:
     yaw = p.get("yaw_rad")
     yaw_deg = math.degrees(yaw) if isinstance(yaw, int | float) else None
-    return (f"x {_num(p.get('x_m'), '.3f', ' m')}  y {_num(p.get('y_m'), '.3f', ' m')}  "
-            f"yaw {_num(yaw_deg, '.1f', '°')}  v {_num(p.get('v_m_s'), '.2f', ' m/s')}  "
-            f"ω {_num(p.get('omega_rad_s'), '.2f', ' rad/s')}  "
-            f"σ {_num(p.get('position_sigma_m'), '.3f', ' m')}  [{p.get('health', '-')}]")
+    n = fmt_number
+    return (f"x {n(p.get('x_m'), '.3f', ' m')}  y {n(p.get('y_m'), '.3f', ' m')}  "
+            f"yaw {n(yaw_deg, '.1f', '°')}  v {n(p.get('v_m_s'), '.2f', ' m/s')}  "
+            f"ω {n(p.get('omega_rad_s'), '.2f', ' rad/s')}  "
+            f"σ {n(p.get('position_sigma_m'), '.3f', ' m')}  [{p.get('health', '-')}]")
 
 
 def _state_line(s: dict[str, Any]) -> str:
@@ -63,11 +64,12 @@ def _health_line(h: dict[str, Any]) -> str:
 def _telemetry_line(t: dict[str, Any]) -> str:
     battery = t.get("battery_v") if isinstance(t.get("battery_v"), dict) else {}
     loop = t.get("loop") if isinstance(t.get("loop"), dict) else {}
-    bat = ", ".join(f"{k} {_num(v, '.1f', ' V')}" for k, v in battery.items()) or "-"
+    bat = ", ".join(f"{k} {fmt_number(v, '.1f', ' V')}" for k, v in battery.items()) or "-"
     jitter_ms = loop.get("jitter_p99_s")
     jitter_ms = jitter_ms * 1e3 if isinstance(jitter_ms, int | float) else None
-    return (f"battery {bat}  loop {_num(loop.get('rate_hz'), '.1f', ' Hz')} "
-            f"jitter p99 {_num(jitter_ms, '.1f', ' ms')}  overruns {loop.get('overruns', '-')}")
+    return (f"battery {bat}  loop {fmt_number(loop.get('rate_hz'), '.1f', ' Hz')} "
+            f"jitter p99 {fmt_number(jitter_ms, '.1f', ' ms')}  "
+            f"overruns {loop.get('overruns', '-')}")
 
 
 def render_status(robot: str, status: dict[str, Any]) -> str:

@@ -33,10 +33,11 @@ class RobotUnderTest:
 
 @contextlib.asynccontextmanager
 async def running_robot(name: str = "r1", settings: ZenohSettings | None = None,
-                        link_loss: str = "continue") -> AsyncIterator[RobotUnderTest]:
+                        link_loss: str = "continue",
+                        runtime_class: type = MiniRuntime) -> AsyncIterator[RobotUnderTest]:
     link = ZenohRobotLink(RobotKeys(name), settings or robot_settings(),
                           link_loss=LinkLossPolicy(link_loss))
-    runtime = MiniRuntime(link)
+    runtime = runtime_class(link)
     task = asyncio.create_task(link.run(runtime))
     try:
         async with asyncio.timeout(10):

@@ -62,6 +62,10 @@ async def exercise_fleet(op_session, op_ctl_argv: list[str]) -> None:
     code = await asyncio.to_thread(main, [*op_ctl_argv, "--robot", "r1", "pause"])
     assert code == 0
     assert (await ask(op_session, R2.cmd("status"), b"", 5))["state"] == "estop"
+    # the laptop pushes a plan: planner -> ctl -> robot r2
+    code = await asyncio.to_thread(main, [*op_ctl_argv, "--robot", "r2", "plan", "--upload"])
+    assert code == 0
+    assert (await ask(op_session, R2.cmd("status"), b"", 5))["commands"] == 6
 
 
 async def test_fleet_on_one_router():

@@ -224,3 +224,37 @@ async def test_runtime_builds_the_link_from_its_config():
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
+
+
+class _BrokenRuntime:
+    """A handler that fails in the ways a runtime bug would."""
+
+    def __init__(self, sink) -> None:
+        self.sink = sink
+
+    async def handle_command(self, verb: str, args: dict) -> dict:
+        if verb == "pause":
+            await asyncio.sleep(5)
+        if verb == "stop":
+            return ["not", "a", "dict"]
+        if verb == "estop":
+            return {"t_s": float("nan")}
+        raise ZeroDivisionError("boom")
+
+
+async def test_runtime_failures_become_internal_errors(monkeypatch):
+    import raptor.link.robot as robot_module
+    monkeypatch.setattr(robot_module, "HANDLER_TIMEOUT_S", 0.2)
+    async with running_robot(runtime_class=_BrokenRuntime) as r:
+        session = await asyncio.to_thread(open_session, client_settings(r.locator))
+        try:
+            for verb, fragment in (("status", "ZeroDivisionError: boom"),
+                                   ("pause", "did not answer within 0.2 s"),
+                                   ("stop", "returned list"),
+                                   ("estop", "ValueError")):
+                with pytest.raises(RemoteError) as info:
+                    await command(session, verb)
+                assert info.value.code == "internal" and fragment in info.value.reason
+            assert r.link.stats.command_errors == 4
+        finally:
+            session.close()
