@@ -102,3 +102,26 @@ async def test_real_planner_answers_a_plan_query():
         with pytest.raises(RemoteError) as info:
             await ask(session, planner_plan(), codec.encode({"pop": 0}), 60)
         assert info.value.code == "bad-request" and "pop" in info.value.reason
+
+
+async def test_too_many_pending_requests_are_refused_as_busy():
+    svc = PlannerService(robot_settings(), workers=1, plan_fn=FAKE, max_pending=1)
+    task = asyncio.create_task(svc.run())
+    try:
+        await asyncio.wait_for(svc.ready.wait(), 30)
+        locator = (await asyncio.to_thread(listening_locators, svc.session))[0]
+        session = await asyncio.to_thread(open_session, client_settings(locator))
+        try:
+            first = asyncio.ensure_future(ask(session, planner_plan(),
+                                              codec.encode({"work_s": 1.0}), 20))
+            await asyncio.sleep(0.3)
+            with pytest.raises(RemoteError) as info:
+                await ask(session, planner_plan(), codec.encode({}), 20)
+            assert info.value.code == "busy"
+            assert (await first)["motions"]
+        finally:
+            session.close()
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task

@@ -131,3 +131,33 @@ def test_liveliness_vanishes_when_the_robot_process_is_killed():
             sub.undeclare()
         finally:
             session.close()
+
+
+def test_watch_of_an_absent_robot_says_so_and_exits_3(robot, capsys):
+    assert main(["ctl", "--connect", robot[1], "--robot", "r9", "--timeout", "0.3", "--json",
+                 "watch", "--duration", "0.8"]) == 3
+    assert "robot 'r9' not seen within 0.3 s; still waiting" in capsys.readouterr().err
+
+
+def test_a_frozen_robot_vanishes_within_its_lease():
+    """SIGSTOP keeps the socket open (like a dead Wi-Fi link): the 2 s lease ends it."""
+    with robot_process("r6", PEER) as (proc, locator):
+        session = open_session(client_settings(locator))
+        try:
+            seen, gone = threading.Event(), threading.Event()
+
+            def on_alive(sample):
+                (gone if sample.kind == zenoh.SampleKind.DELETE else seen).set()
+            sub = session.liveliness().declare_subscriber("raptor/r6/alive", on_alive,
+                                                          history=True)
+            assert seen.wait(5)
+            proc.send_signal(signal.SIGSTOP)
+            t0 = time.monotonic()
+            try:
+                assert gone.wait(8)
+                assert time.monotonic() - t0 >= 1.0      # the lease, not a closed socket
+            finally:
+                proc.send_signal(signal.SIGCONT)
+            sub.undeclare()
+        finally:
+            session.close()
