@@ -31,19 +31,32 @@ ROBOT_VERBS = ("status", "watch", "start", "pause", "resume", "stop", "estop", "
                "set-pose")
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", metavar="NAME", help="the robot's name (all verbs except plan)")
-    p.add_argument("--timeout", type=float, default=None, metavar="S",
+def _common(p: argparse.ArgumentParser, default: object) -> None:
+    p.add_argument("--robot", metavar="NAME", default=default,
+                   help="the robot's name (all verbs except plan)")
+    p.add_argument("--timeout", type=float, default=default, metavar="S",
                    help="seconds to wait for an answer (default 3; plan and start "
                         "--plan-request: 600)")
-    p.add_argument("--json", action="store_true", help="print replies and updates as JSON")
+    p.add_argument("--json", action="store_true", default=default,
+                   help="print replies and updates as JSON")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    _common(p, None)
     add_link_arguments(p, listen=False, connect=True)
-    verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
-    verbs.add_parser("status", help="print the robot's state, pose and health")
-    w = verbs.add_parser("watch", help="live view of state, pose and health")
+    # the same options are accepted after the verb too (``raptor ctl status --robot r1``)
+    after = argparse.ArgumentParser(add_help=False)
+    _common(after, argparse.SUPPRESS)
+    sub = p.add_subparsers(dest="verb", metavar="VERB", required=True)
+
+    def verb(name: str, **kw: object) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[after], **kw)
+
+    verb("status", help="print the robot's state, pose and health")
+    w = verb("watch", help="live view of state, pose and health")
     w.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     w.add_argument("--count", type=int, metavar="N", help="stop after N updates")
-    s = verbs.add_parser("start", help="start a mission")
+    s = verb("start", help="start a mission")
     src = s.add_mutually_exclusive_group()
     src.add_argument("--plan", metavar="FILE", help="a plan file (raptor plan --out)")
     src.add_argument("--plan-id", metavar="ID", help="a plan uploaded before")
@@ -51,19 +64,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="a planner request (JSON): the robot asks the planner service")
     s.add_argument("--no-resume", action="store_true",
                    help="start from the first motion even if a journal exists")
-    for verb, text in (("pause", "pause the mission (holds position)"),
+    for name, text in (("pause", "pause the mission (holds position)"),
                        ("estop", "emergency stop: cut the motors (latched)")):
-        v = verbs.add_parser(verb, help=text)
+        v = verb(name, help=text)
         v.add_argument("--reason", help="recorded with the state")
-    verbs.add_parser("resume", help="resume a paused mission")
-    verbs.add_parser("stop", help="bring the robot to rest; releases an e-stop")
-    u = verbs.add_parser("upload", help="upload a plan file as the robot's current plan")
+    verb("resume", help="resume a paused mission")
+    verb("stop", help="bring the robot to rest; releases an e-stop")
+    u = verb("upload", help="upload a plan file as the robot's current plan")
     u.add_argument("file", metavar="FILE")
-    sp = verbs.add_parser("set-pose", help="reset the estimator's pose (robot at rest)")
+    sp = verb("set-pose", help="reset the estimator's pose (robot at rest)")
     sp.add_argument("x_m", type=float)
     sp.add_argument("y_m", type=float)
     sp.add_argument("yaw_rad", type=float)
-    pl = verbs.add_parser("plan", help="ask the planner service for a plan")
+    pl = verb("plan", help="ask the planner service for a plan")
     pl.add_argument("--request", metavar="FILE", help="request fields as JSON (see docs/link.md)")
     pl.add_argument("--bed", metavar="LxB", help="bed size in metres, e.g. 4x2")
     pl.add_argument("--model", choices=("paper", "true"))

@@ -161,3 +161,8 @@ def test_a_frozen_robot_vanishes_within_its_lease():
             sub.undeclare()
         finally:
             session.close()
+
+
+def test_options_may_follow_the_verb(robot, capsys):
+    assert main(["ctl", "--connect", robot[1], "status", "--robot", "r1", "--json"]) == 0
+    assert "state" in json.loads(capsys.readouterr().out)
