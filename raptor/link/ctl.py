@@ -272,11 +272,12 @@ async def _plan(session, prefix: str, keys, args: argparse.Namespace) -> int:
         with open(tmp, "w") as f:
             json.dump(plan, f, indent=1)
         os.replace(tmp, args.out)
-    if args.json and not args.out:
-        print(json.dumps(plan))
+    obj = plan.get("objectives") if isinstance(plan.get("objectives"), dict) else {}
+    if args.json:
+        print(json.dumps({"out": args.out, "n_motions": len(plan.get("motions", [])),
+                          "objectives": obj} if args.out else plan))
     else:
         from raptor.link.watch import fmt_number
-        obj = plan.get("objectives") if isinstance(plan.get("objectives"), dict) else {}
         print(f"plan: {len(plan.get('motions', []))} motions, path "
               f"{fmt_number(obj.get('path_length_m'), '.3f', ' m')}, area missed "
               f"{fmt_number(obj.get('area_missed_m2'), '.4f', ' m²')}"
