@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 from raptor.errors import UsageError
 from raptor.link.config import Mode, ZenohSettings, check_endpoint, load_tool_settings
@@ -49,17 +50,18 @@ def settings_from_args(args: argparse.Namespace, mode: Mode,
             prefix = check_prefix(args.prefix)
         except ValueError as exc:
             raise UsageError("--prefix", str(exc).split(": ", 1)[1]) from exc
-        settings = ZenohSettings(**{**settings.__dict__, "prefix": prefix})
+        settings = replace(settings, prefix=prefix)
     return settings, prefix
 
 
 def _with(base: ZenohSettings | None, listen: tuple[str, ...], connect: tuple[str, ...],
           mode: Mode) -> ZenohSettings:
-    fields = dict(base.__dict__) if base is not None else {"mode": mode}
-    fields.update(listen=listen, connect=connect)
-    if fields["mode"] is Mode.CLIENT and (listen or not connect):
-        fields["mode"] = Mode.PEER
+    mode = base.mode if base is not None else mode
+    if mode is Mode.CLIENT and (listen or not connect):
+        mode = Mode.PEER
     try:
-        return ZenohSettings(**fields)
+        if base is None:
+            return ZenohSettings(mode=mode, listen=listen, connect=connect)
+        return replace(base, mode=mode, listen=listen, connect=connect)
     except ValueError as exc:
         raise UsageError("--connect/--listen", str(exc)) from exc

@@ -20,12 +20,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import asyncio
+    from dataclasses import replace
 
     from raptor.link.cli_common import DEFAULT_ENDPOINT, settings_from_args
     from raptor.link.config import Mode
 
     settings, _ = settings_from_args(args, Mode.ROUTER, default_listen=(DEFAULT_ENDPOINT,))
-    settings = type(settings)(**{**settings.__dict__, "mode": Mode.ROUTER, "adminspace": True})
+    settings = replace(settings, mode=Mode.ROUTER, adminspace=True)
     return asyncio.run(serve(settings))
 
 
