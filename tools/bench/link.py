@@ -296,6 +296,46 @@ async def _publish_cost(n: int, slow_subscriber: bool) -> tuple[float, float, fl
     return _pct(durations, 50), _pct(durations, 99), max(durations)
 
 
+async def _presence_loss(how: str) -> float:
+    """Seconds from killing (SIGKILL) or freezing (SIGSTOP) a robot process to the DELETE of
+    its liveliness token at a watcher."""
+    import signal
+
+    import zenoh
+
+    from raptor.link.client import hand_over
+    from raptor.link.config import Mode, ZenohSettings, open_session_async
+
+    robot = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "tools.bench.link", "robot", stdout=asyncio.subprocess.PIPE)
+    session = None
+    try:
+        assert robot.stdout is not None
+        locator = json.loads(await asyncio.wait_for(robot.stdout.readline(), 20))["locator"]
+        session = await open_session_async(ZenohSettings(mode=Mode.CLIENT, connect=(locator,)))
+        loop = asyncio.get_running_loop()
+        present, gone = asyncio.Event(), asyncio.Event()
+
+        def on_alive(sample: zenoh.Sample) -> None:
+            hand_over(loop, (gone if sample.kind == zenoh.SampleKind.DELETE else present).set)
+        sub = session.liveliness().declare_subscriber("raptor/bench/alive", on_alive,
+                                                      history=True)
+        await asyncio.wait_for(present.wait(), 10)
+        t0 = time.perf_counter()
+        robot.send_signal(signal.SIGKILL if how == "kill" else signal.SIGSTOP)
+        await asyncio.wait_for(gone.wait(), 30)
+        elapsed = time.perf_counter() - t0
+        sub.undeclare()
+        return elapsed
+    finally:
+        if robot.returncode is None:        # before closing: a frozen peer stalls the close
+            robot.send_signal(signal.SIGCONT)
+            robot.kill()
+        await robot.wait()
+        if session is not None:
+            session.close()
+
+
 def _moving(world: Any) -> bool:
     from drivers.roboclaw.motor import MotorMode
 
@@ -416,6 +456,8 @@ async def _measure(quick: bool) -> list[Result]:
         finally:
             session.close()
         runtime_estop = await _runtime_estops(10 if quick else 40)
+        killed = [await _presence_loss("kill") for _ in range(2 if quick else 5)]
+        frozen = await _presence_loss("freeze")
         n_pub = 300 if quick else 1000
         idle50, idle99, _ = await _publish_cost(n_pub, slow_subscriber=False)
         p50, p99, worst = await _publish_cost(n_pub, slow_subscriber=True)
@@ -439,6 +481,10 @@ async def _measure(quick: bool) -> list[Result]:
         Result(BENCH, "estop -> zero speed, real runtime, p99", _pct(runtime_estop, 99) * ms,
                "ms", f"max {max(runtime_estop) * ms:.1f} ms", target="p99 <= 50 ms",
                ok=_pct(runtime_estop, 99) * ms <= 50),
+        Result(BENCH, "robot killed -> alive token DELETE seen", statistics.median(killed) * ms,
+               "ms"),
+        Result(BENCH, "robot frozen (SIGSTOP) -> DELETE seen", frozen, "s",
+               "robot lease", 2.0),
         Result(BENCH, "pose telemetry received", rx_rate, "msg/s", "pose rate (10 Hz)", 10.0),
         Result(BENCH, "pose publish_pose calls", tx_rate, "calls/s",
                f"lost {lost} (congestion DROP)"),
