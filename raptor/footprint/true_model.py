@@ -60,6 +60,7 @@ import itertools
 import math
 import multiprocessing
 import resource
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -295,11 +296,16 @@ def _eval_chunk(args: tuple[np.ndarray, TrueConfig]) -> np.ndarray:
 
 
 class _Pool:
-    """A process pool (or none for one worker) that evaluates design batches in chunks."""
+    """A process pool (or none for one worker) that evaluates design batches in chunks.
+
+    Workers are forked (cheap, and works from any script) unless the process already runs
+    other threads — a Zenoh session in the planner service, say — whose locks a fork could
+    copy mid-use; then they come from a fresh fork server."""
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, workers)
-        self._pool = (multiprocessing.get_context("fork").Pool(self.workers)
+        method = "fork" if threading.active_count() == 1 else "forkserver"
+        self._pool = (multiprocessing.get_context(method).Pool(self.workers)
                       if self.workers > 1 else None)
 
     def evaluate(self, designs: np.ndarray, cfg: TrueConfig) -> np.ndarray:
