@@ -113,6 +113,19 @@ class TrueConfig:
     mount_bounds: tuple[tuple[float, float], ...] = PAPER_BOUNDS
     max_rows: int = 0
 
+    def __post_init__(self) -> None:
+        checks = {
+            "length_m": self.length_m > 0, "width_m": self.width_m > 0,
+            "clearance_m": self.clearance_m >= 0, "resolution_m": self.resolution_m > 0,
+            "tracking_m": self.tracking_m >= 0, "max_rows": self.max_rows >= 0,
+            "robust_from_fraction": 0.0 <= self.robust_from_fraction <= 1.0,
+            "mount_bounds": len(self.mount_bounds) == 4
+            and all(lo <= hi for lo, hi in self.mount_bounds),
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"TrueConfig.{name}: out of range, got {getattr(self, name)!r}")
+
     @property
     def turn_radius_m(self) -> float:
         return self.body.half_diagonal_m + self.clearance_m

@@ -169,3 +169,11 @@ def test_max_coverage_selection_respects_the_path_limit():
     assert front.objectives[i, 0] == front.objectives[ok, 0].min()
     with pytest.raises(ValueError, match="no front member"):
         front.select_max_coverage(0.0)
+
+
+@pytest.mark.parametrize("kw", [{"resolution_m": 0.0}, {"tracking_m": -0.01},
+                                {"mount_bounds": ((0.1, -0.1), (0, 0), (0, 0), (0, 0))},
+                                {"robust_from_fraction": 1.5}])
+def test_bad_config_names_the_field(kw):
+    with pytest.raises(ValueError, match=f"TrueConfig.{next(iter(kw))}"):
+        TrueConfig(**kw)
