@@ -60,6 +60,7 @@ import itertools
 import math
 import multiprocessing
 import resource
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -111,6 +112,19 @@ class TrueConfig:
     robust_from_fraction: float = 0.9
     mount_bounds: tuple[tuple[float, float], ...] = PAPER_BOUNDS
     max_rows: int = 0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "length_m": self.length_m > 0, "width_m": self.width_m > 0,
+            "clearance_m": self.clearance_m >= 0, "resolution_m": self.resolution_m > 0,
+            "tracking_m": self.tracking_m >= 0, "max_rows": self.max_rows >= 0,
+            "robust_from_fraction": 0.0 <= self.robust_from_fraction <= 1.0,
+            "mount_bounds": len(self.mount_bounds) == 4
+            and all(lo <= hi for lo, hi in self.mount_bounds),
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"TrueConfig.{name}: out of range, got {getattr(self, name)!r}")
 
     @property
     def turn_radius_m(self) -> float:
@@ -295,11 +309,16 @@ def _eval_chunk(args: tuple[np.ndarray, TrueConfig]) -> np.ndarray:
 
 
 class _Pool:
-    """A process pool (or none for one worker) that evaluates design batches in chunks."""
+    """A process pool (or none for one worker) that evaluates design batches in chunks.
+
+    Workers are forked (cheap, and works from any script) unless the process already runs
+    other threads — a Zenoh session in the planner service, say — whose locks a fork could
+    copy mid-use; then they come from a fresh fork server."""
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, workers)
-        self._pool = (multiprocessing.get_context("fork").Pool(self.workers)
+        method = "fork" if threading.active_count() == 1 else "forkserver"
+        self._pool = (multiprocessing.get_context(method).Pool(self.workers)
                       if self.workers > 1 else None)
 
     def evaluate(self, designs: np.ndarray, cfg: TrueConfig) -> np.ndarray:
