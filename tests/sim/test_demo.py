@@ -1,0 +1,36 @@
+"""`raptor demo` end to end: router, planner service, simulator and runtime as processes."""
+
+import json
+import subprocess
+import sys
+
+import matplotlib.image as mpimg
+import pytest
+
+from raptor.capture.reader import read_capture
+from raptor.plan import load_plan
+
+
+@pytest.mark.slow
+def test_short_demo_completes_with_coverage_and_path_in_bounds(tmp_path):
+    out = tmp_path / "demo"
+    proc = subprocess.run(
+        [sys.executable, "-m", "raptor", "demo", "--bed", "2x2", "--speed", "5",
+         "--model", "true", "--pop", "24", "--gens", "8", "--out", str(out), "--timeout", "240"],
+        capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    report = json.loads((out / "report.json").read_text())
+    assert report["mission_state"] == "done"
+    assert abs(report["executed_path_m"] / report["planned_path_m"] - 1) < 0.05
+    assert report["true_coverage_fraction"] >= report["predicted_coverage_fraction"] - 0.03
+    assert report["ekf_rms_m"] < 0.05
+    assert report["final_pose_error_m"] < 0.08
+    for png in report["plots"]:
+        assert mpimg.imread(png).shape[0] > 100
+    load_plan(out / "plan.json")
+    capture = read_capture(report["capture"])
+    assert not capture.problems
+    assert {"roboclaw_front", "roboclaw_back", "hedgehog"} <= set(capture.ports)
+    assert any(r.topic == "/pose" for r in capture.json)
+    assert (out / "sim" / "truth.jsonl").stat().st_size > 1000
+    assert "Raptor" in proc.stdout and "paper Table 3" in proc.stdout
