@@ -1,0 +1,101 @@
+"""Members of a planner answer's Pareto front as plans the operator can look at and upload.
+
+The planner service answers with one plan (its selected design) and the whole ``front``. When
+the operator clicks another member, the console rebuilds that member's plan with the planner's
+own code — the paper zig-zag (:func:`raptor.footprint.zigzag_paper.build_plan`) for the paper
+model, :func:`raptor.footprint.true_model.build_plan` with the member's zig-zag variables for
+the true model — and copies the answer's other fields (camera, robot, bounds, algorithm), so
+the document uploaded with ``cmd/plan`` is the one the planner would have written for that
+member. :func:`predicted_coverage` is the true-coverage raster of a plan (continuous capture
+along its motions), as the page paints it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from raptor.errors import PlanError
+
+
+def front_of(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    front = doc.get("front")
+    return front if isinstance(front, list) else []
+
+
+def member_plan(doc: dict[str, Any], index: int) -> dict[str, Any]:
+    """The plan document of front member ``index`` of the planner answer ``doc``."""
+    front = front_of(doc)
+    selection = doc.get("selection") or {}
+    if not front:
+        if index == 0:
+            return doc
+        raise PlanError("design: this plan has no Pareto front")
+    if not 0 <= index < len(front):
+        raise PlanError(f"design: index must be in [0, {len(front) - 1}], got {index}")
+    if index == selection.get("index"):
+        return doc
+    member = front[index]
+    bed, cam = doc["bed"], doc["camera"]
+    if doc.get("model") == "true":
+        plan = _true_member(doc, member)
+        zigzag = {**plan.meta.get("zigzag", {}), "search": member.get("zigzag")}
+    else:
+        from raptor.footprint import paper_model, zigzag_paper
+
+        design = tuple(float(member["design"][k]) for k in paper_model.DESIGN_KEYS)
+        camera = paper_model.Camera(float(cam["height_m"]), float(cam["fov_rad"]))
+        rows = doc.get("rows_rule", "floor")
+        plan = zigzag_paper.build_plan(design, length_m=bed["length_m"],
+                                       width_m=bed["width_m"], camera=camera, rows=rows)
+        z = zigzag_paper.figures(design, length_m=bed["length_m"], width_m=bed["width_m"],
+                                 camera=camera, rows=rows)
+        zigzag = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
+                  "driven_path_length_m": plan.path_length_m}
+    out = {k: v for k, v in doc.items() if k not in ("true_coverage", "wall_s")}
+    out.update(plan.to_json())
+    out.update(design=member["design"], objectives=member["objectives"], zigzag=zigzag,
+               selection={"rule": "operator", "index": index})
+    return out
+
+
+def _true_member(doc: dict[str, Any], member: dict[str, Any]):
+    from raptor.footprint import paper_model, true_model
+    from raptor.footprint.camera import CameraModel
+    from raptor.footprint.sweep import RobotBody
+
+    search = member.get("zigzag")
+    if not isinstance(search, dict):
+        raise PlanError("design: this true-model front member has no zig-zag variables")
+    bed, cam = doc["bed"], doc["camera"]
+    robot = doc.get("robot") or {}
+    bounds = doc.get("bounds") or {}
+    cfg = true_model.TrueConfig(
+        length_m=bed["length_m"], width_m=bed["width_m"],
+        camera=CameraModel(height_m=cam["height_m"], fov_rad=cam["fov_rad"]),
+        body=RobotBody(length_m=robot.get("length_m", 0.39), width_m=robot.get("width_m", 0.35)),
+        mount_bounds=tuple(tuple(bounds.get(k, b)) for k, b in
+                           zip(paper_model.DESIGN_KEYS, true_model.PAPER_BOUNDS, strict=True)))
+    return true_model.build_plan([float(search[k]) for k in true_model.VARIABLES], cfg)
+
+
+def predicted_coverage(doc: dict[str, Any], resolution_m: float = 0.02) -> dict[str, Any]:
+    """The true-coverage raster of plan ``doc`` (packed bits) and its coverage fraction."""
+    from raptor.console.coverage import pack_bits
+    from raptor.footprint import true_model
+    from raptor.footprint.camera import CameraModel
+    from raptor.plan import plan_from_json
+
+    plan = plan_from_json(doc)
+    cam = CameraModel(height_m=doc["camera"]["height_m"], fov_rad=doc["camera"]["fov_rad"])
+    d = doc["design"]
+    mount = (d["x_m"], d["y_m"], d["alpha_rad"], d["beta_rad"])
+    result = true_model.evaluate_plan_coverage(plan, cam, mount, resolution_m=resolution_m)
+    ny, nx = result.covered.shape
+    return {"nx": nx, "ny": ny, "bits": pack_bits(result.covered),
+            "fraction": result.coverage_fraction, "area_missed_m2": result.area_missed_m2}
+
+
+def summary(doc: dict[str, Any]) -> dict[str, Any]:
+    """What the page needs to draw a plan: bed, start, motions, design and objectives."""
+    return {k: doc.get(k) for k in ("bed", "start", "motions", "design", "objectives", "model",
+                                    "selection", "zigzag")}
