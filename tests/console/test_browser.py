@@ -1,0 +1,195 @@
+"""End to end in a real browser: headless Chromium (Debian's package) driven by Playwright.
+
+The simulated robot is the real system minus the hardware: :class:`raptor.sim.world.SimWorld`
+(two RoboClaws and a hedgehog on ptys over one plant) runs in this process so that the test can
+look at the simulated controllers; ``raptor run`` (the runtime, with the ``raptor sim``
+configuration for that world) and ``raptor console`` run as their own processes, as they do on
+the robot and the laptop. The page must show the pose moving and the covered area growing, and
+its E-STOP button must stop the simulated motors. Screenshots go to ``out/artifacts/``.
+
+Run with ``pytest -m browser`` (``tools/ci-browser.sh`` installs what it needs).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+ARTIFACTS = Path(os.environ.get("RAPTOR_ARTIFACTS", ROOT / "out" / "artifacts"))
+CHROMIUM = os.environ.get("RAPTOR_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+ROBOT = "raptor-sim"
+BED = (4.0, 2.0)
+
+
+def _need_browser() -> None:
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"{CHROMIUM} missing (tools/ci-browser.sh installs Debian's chromium)")
+    pytest.importorskip("playwright.async_api", reason="pip install '.[browser]'")
+
+
+def _plan() -> dict:
+    """The planner's camera and mount with two rows that keep the body inside the bed (the
+    paper zig-zag starts on the wall, where the simulated body would not fit)."""
+    from raptor.footprint.service import plan_request
+
+    doc = plan_request({"bed": {"length_m": BED[0], "width_m": BED[1]}, "pop": 12,
+                        "gens": 3, "seed": 1})
+    doc.update(start={"x_m": 0.4, "y_m": 0.4, "yaw_rad": 0.0}, motions=[
+        {"kind": "straight", "from_m": [0.4, 0.4], "to_m": [3.4, 0.4], "row": 0},
+        {"kind": "rotate", "at_m": [3.4, 0.4], "heading_rad": 1.5708},
+        {"kind": "straight", "from_m": [3.4, 0.4], "to_m": [3.4, 0.9], "row": None},
+        {"kind": "rotate", "at_m": [3.4, 0.9], "heading_rad": 3.1416},
+        {"kind": "straight", "from_m": [3.4, 0.9], "to_m": [0.4, 0.9], "row": 1}])
+    return doc
+
+
+def _ctl(endpoint: str, *args: str, timeout_s: float = 3.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "raptor", "ctl", "--connect", endpoint,
+                           "--timeout", str(timeout_s), "--robot", ROBOT, *args],
+                          capture_output=True, text=True, timeout=timeout_s + 30, cwd=ROOT)
+
+
+async def _until(cond, timeout_s: float, what: str, period_s: float = 0.1):
+    async with asyncio.timeout(timeout_s):
+        while not (value := await cond()):
+            await asyncio.sleep(period_s)
+    return value
+
+
+async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(tmp_path):
+    _need_browser()
+    from playwright.async_api import async_playwright
+
+    from raptor.sim.config import dumps_toml, runtime_config
+    from raptor.sim.procs import ProcessGroup, free_port
+    from raptor.sim.world import SimWorld, WorldConfig
+    from tests.runtime.harness import _bounded_accel
+
+    plan = _plan()
+    plan_path = tmp_path / "plan.json"
+    plan_path.write_text(json.dumps(plan))
+    s = plan["start"]
+    world_cfg = WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
+                            start=(s["x_m"], s["y_m"], s["yaw_rad"]))
+    world = SimWorld(world_cfg, tmp_path / "dev", tmp_path / "truth.jsonl")
+    world.hedgehog.pose_source = _bounded_accel(world.beacon_truth)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config = tmp_path / "raptor.toml"
+    config.write_text(dumps_toml(runtime_config(world_cfg, world.device_paths,
+                                                tmp_path / "state", robot_name=ROBOT,
+                                                listen=(endpoint,))))
+    await world.open()
+    world_task = asyncio.create_task(world.run())
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    procs = ProcessGroup(tmp_path / "logs", env={"PYTHONPATH": str(ROOT)})
+    try:
+        procs.start("run", "run", "--config", str(config), "--speed", "1")
+        console = procs.start("console", "console", "--connect", endpoint, "--port",
+                              str(free_port()), "--plan", str(plan_path), stdout_pipe=True)
+        url = (await asyncio.to_thread(procs.wait_line, console, "console", 30.0))["console"]
+
+        async def robot_answers() -> bool:
+            procs.check_alive()
+            return (await asyncio.to_thread(_ctl, endpoint, "status")).returncode == 0
+
+        await _until(robot_answers, 60.0, "the runtime answering status", 0.3)
+        upload = await asyncio.to_thread(_ctl, endpoint, "upload", str(plan_path))
+        assert upload.returncode == 0, upload.stderr
+
+        async with async_playwright() as pw:
+            context = await pw.chromium.launch_persistent_context(
+                str(tmp_path / "chromium-profile"), executable_path=CHROMIUM,
+                args=CHROMIUM_ARGS, headless=True, bypass_csp=True, viewport={"width": 1280, "height": 900})
+            try:
+                page = context.pages[0] if context.pages else await context.new_page()
+                await page.goto(url)
+                await page.wait_for_function(
+                    f"document.getElementById('presence').textContent === '{ROBOT} online'",
+                    timeout=20_000)
+                assert not await page.locator("body.lost").count()
+
+                async def started() -> bool:
+                    await page.click("button[data-verb=start]", force=True)
+                    await page.wait_for_function(
+                        "document.getElementById('reply').textContent.includes(': ')",
+                        timeout=5_000)
+                    text = await page.text_content("#reply")
+                    return "start: ok" in text
+
+                await _until(started, 30.0, "start accepted (first pose)", 0.5)
+                pose = "window.raptor.lastPose"
+                await page.wait_for_function(f"{pose} !== null", timeout=10_000)
+                first = await page.evaluate(pose)
+                cov0 = await page.evaluate("window.raptor.coveredFraction")
+                await page.wait_for_function(
+                    f"Math.hypot({pose}.x_m - {first['x_m']}, {pose}.y_m - {first['y_m']})"
+                    " > 0.15", timeout=30_000)
+                await page.wait_for_function(
+                    f"window.raptor.coveredFraction > {cov0 or 0} + 0.01", timeout=30_000)
+                await asyncio.sleep(5.5)  # a full window of the page's rate meter
+                rate = await page.evaluate("window.raptor.rate")
+                poses = await page.evaluate("window.raptor.poses")
+                cov1 = await page.evaluate("window.raptor.coveredFraction")
+                shown = await page.text_content("#covered")
+                assert shown.endswith("%") and float(shown[:-1]) > 0
+                await page.screenshot(path=str(ARTIFACTS / "console-e2e.png"))
+                (ARTIFACTS / "console-e2e.json").write_text(json.dumps(
+                    {"pose_rate_per_s": rate, "poses": poses, "covered_fraction": cov1,
+                     "first_pose": first}, indent=1))
+                print(f"\npage update rate {rate:.2f} pose/s ({poses} poses), "
+                      f"covered {100 * cov1:.1f} %")
+                assert 5.0 <= rate <= 15.0, rate  # the runtime publishes at 10 Hz
+                assert any(abs(m.commanded_qpps) > 0 for sim in (world.front, world.back)
+                           for m in sim.motors) or world.plant.omega_rad_s != 0 \
+                    or world.plant.v_m_s != 0, "the robot was moving before the E-STOP"
+
+                await page.click("#estop")
+                await page.wait_for_function(
+                    "document.getElementById('reply').textContent.includes('estop: ok')",
+                    timeout=5_000)
+                motors = [m for sim in (world.front, world.back) for m in sim.motors]
+                assert all(m.commanded_qpps == 0 for m in motors), \
+                    [m.commanded_qpps for m in motors]
+                await _until(lambda: _async(all(abs(m.speed_qpps) < 1 for m in motors)),
+                             3.0, "the simulated motors at rest")
+                await page.wait_for_function(
+                    "document.getElementById('state').textContent === 'estop'", timeout=5_000)
+                await page.screenshot(path=str(ARTIFACTS / "console-e2e-estop.png"))
+                await page.set_viewport_size({"width": 390, "height": 844})
+                await page.screenshot(path=str(ARTIFACTS / "console-e2e-phone.png"),
+                                      full_page=False)
+                assert await page.locator("#estop").is_visible()
+
+                procs.stop("console")
+                await page.wait_for_function(
+                    "document.body.classList.contains('lost')", timeout=5_000)
+                assert "link lost since" in await page.text_content("#banner")
+            finally:
+                await context.close()
+    finally:
+        procs.stop_all()
+        world_task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await world_task
+        for name in ("run", "console"):
+            log = tmp_path / "logs" / f"{name}.log"
+            if log.exists():
+                shutil.copy(log, ARTIFACTS / f"console-e2e-{name}.log")
+
+
+async def _async(value):
+    return value
