@@ -8,8 +8,11 @@ On the loop, each sample is decoded strictly (a bad one is counted and skipped) 
 that robot's :class:`RobotView` — latest messages, the driven trail and the live coverage —
 and the resulting page message goes to :attr:`Hub.emit` (the web server's fan-out).
 
-The Zenoh link itself is watched by polling the session's peers and routers every
-:data:`LINK_POLL_S`: none means the link is lost (``{"type": "link", "zenoh": false}``).
+The session is a Zenoh *client* by default, like ``raptor ctl`` (a peer behind a router with
+gossip off would not see the robots' liveliness); while nothing listens yet it is opened again
+every :data:`OPEN_RETRY_S`, and once open Zenoh reconnects it by itself. The link is watched by
+polling the session's peers and routers every :data:`LINK_POLL_S`: none means the link is lost
+(``{"type": "link", "zenoh": false}``), shown on the page at once.
 While pages that may command are connected, the console holds an operator liveliness token on
 each online robot (``<robot>/operator/console-<pid>``), which is what the robot's link-loss
 policy watches.
@@ -41,6 +44,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 LINK_POLL_S = 0.25
+OPEN_RETRY_S = 1.0
 TRAIL_MAX_POINTS = 20_000
 TRAIL_STEP_M = 0.01
 COMMAND_TIMEOUT_S = 3.0
@@ -193,7 +197,7 @@ class Hub:
 
         loop = asyncio.get_running_loop()
         self.zenoh_changed_at = loop.time()
-        session = self.session = await open_session_async(self.settings)
+        session = self.session = await self._open(open_session_async)
         entities: list[Any] = []
         try:
             for topic in TOPICS:
@@ -221,6 +225,21 @@ class Hub:
             session.close()
             self.session = None
             self.zenoh_up = False
+
+    async def _open(self, opener) -> zenoh.Session:
+        """Open the session, retrying every :data:`OPEN_RETRY_S` while nobody listens (a client
+        session cannot open before its router or robot is up; the page shows the link lost)."""
+        from raptor.link.errors import LinkUnreachable
+
+        attempts = 0
+        while True:
+            try:
+                return await opener(self.settings)
+            except LinkUnreachable as exc:
+                if attempts % 30 == 0:
+                    log.warning("console: %s; retrying every %g s", exc, OPEN_RETRY_S)
+                attempts += 1
+                await asyncio.sleep(OPEN_RETRY_S)
 
     def _poll_link(self, now: float) -> None:
         assert self.session is not None

@@ -388,8 +388,7 @@ def _settings(args: argparse.Namespace):
     from raptor.link.cli_common import DEFAULT_ENDPOINT, settings_from_args
     from raptor.link.config import Mode
 
-    # peer mode: the console starts before the robot or router and connects when it appears
-    settings, prefix = settings_from_args(args, Mode.PEER, default_connect=(DEFAULT_ENDPOINT,))
+    settings, prefix = settings_from_args(args, Mode.CLIENT, default_connect=(DEFAULT_ENDPOINT,))
     if not is_loopback(args.bind) and settings.auth is None and settings.tls is None:
         raise UsageError("--bind", f"serving on {args.bind} (beyond loopback) needs --config "
                          "with a [link.auth] or [link.tls] table: the console must "
@@ -430,8 +429,6 @@ async def serve(console: Console, host: str, port: int,
 
     from aiohttp import web
 
-    from raptor.link.errors import LinkUnreachable
-
     loop = asyncio.get_running_loop()
     task = asyncio.current_task()
     assert task is not None
@@ -455,13 +452,8 @@ async def serve(console: Console, host: str, port: int,
             print("read-only: the page shows everything and refuses commands", flush=True)
         if started is not None and not started.done():
             started.set_result(url)
-        try:
+        with contextlib.suppress(asyncio.CancelledError):
             await console.hub.run()
-        except LinkUnreachable as exc:
-            print(f"raptor console: {exc}", file=sys.stderr)
-            return 3
-        except asyncio.CancelledError:
-            pass
         return 0
     finally:
         for client in list(console.clients):

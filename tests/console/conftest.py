@@ -30,7 +30,7 @@ class ConsoleUnderTest:
 @contextlib.asynccontextmanager
 async def running_console(locator: str, *, read_only: bool = False, token: str | None = None,
                           plans: tuple[str, ...] = ()) -> AsyncIterator[ConsoleUnderTest]:
-    hub = Hub(ZenohSettings(mode=Mode.PEER, connect=(locator,)), "raptor", PlanLibrary(plans),
+    hub = Hub(ZenohSettings(mode=Mode.CLIENT, connect=(locator,)), "raptor", PlanLibrary(plans),
               command_timeout_s=1.0)
     console = Console(hub, read_only=read_only, token=token)
     task = asyncio.create_task(hub.run())

@@ -2,10 +2,14 @@
 
 The simulated robot is the real system minus the hardware: :class:`raptor.sim.world.SimWorld`
 (two RoboClaws and a hedgehog on ptys over one plant) runs in this process so that the test can
-look at the simulated controllers; ``raptor run`` (the runtime, with the ``raptor sim``
-configuration for that world) and ``raptor console`` run as their own processes, as they do on
-the robot and the laptop. The page must show the pose moving and the covered area growing, and
-its E-STOP button must stop the simulated motors. Screenshots go to ``out/artifacts/``.
+look at the simulated controllers; ``raptor router``, ``raptor planner serve``, ``raptor run``
+(the runtime, with the ``raptor sim`` configuration for that world) and ``raptor console`` run
+as their own processes, connected as ``raptor demo`` connects them. The page must show the pose
+moving and the covered area growing, its E-STOP button must stop the simulated motors, and its
+planning panel must get a Pareto front from the planner service, show a clicked design and
+upload it. Screenshots go to ``out/artifacts/``. (Playwright evaluates its predicates with
+``eval``, which the page's Content-Security-Policy forbids, so the test's browser context
+bypasses CSP; the header itself is checked in test_server.py.)
 
 Run with ``pytest -m browser`` (``tools/ci-browser.sh`` installs what it needs).
 """
@@ -91,12 +95,14 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
     config = tmp_path / "raptor.toml"
     config.write_text(dumps_toml(runtime_config(world_cfg, world.device_paths,
                                                 tmp_path / "state", robot_name=ROBOT,
-                                                listen=(endpoint,))))
+                                                connect=(endpoint,))))
     await world.open()
     world_task = asyncio.create_task(world.run())
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     procs = ProcessGroup(tmp_path / "logs", env={"PYTHONPATH": str(ROOT)})
     try:
+        procs.start("router", "router", "--listen", endpoint)
+        procs.start("planner", "planner", "serve", "--connect", endpoint, "--workers", "1")
         procs.start("run", "run", "--config", str(config), "--speed", "1")
         console = procs.start("console", "console", "--connect", endpoint, "--port",
                               str(free_port()), "--plan", str(plan_path), stdout_pipe=True)
@@ -113,7 +119,8 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
         async with async_playwright() as pw:
             context = await pw.chromium.launch_persistent_context(
                 str(tmp_path / "chromium-profile"), executable_path=CHROMIUM,
-                args=CHROMIUM_ARGS, headless=True, bypass_csp=True, viewport={"width": 1280, "height": 900})
+                args=CHROMIUM_ARGS, headless=True, bypass_csp=True,
+                viewport={"width": 1280, "height": 900})
             try:
                 page = context.pages[0] if context.pages else await context.new_page()
                 await page.goto(url)
@@ -174,6 +181,27 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
                                       full_page=False)
                 assert await page.locator("#estop").is_visible()
 
+                await page.set_viewport_size({"width": 1280, "height": 900})
+                await page.fill("input[name=pop]", "12")
+                await page.fill("input[name=gens]", "4")
+                await page.click("#plan-form button[type=submit]")
+                await page.wait_for_function(
+                    "document.querySelectorAll('#front circle').length >= 2", timeout=60_000)
+                assert "designs on the front" in await page.text_content("#plan-status")
+                other = page.locator("#front circle:not(.sel)").first
+                index = await other.get_attribute("data-index")
+                await other.click()
+                await page.wait_for_function(
+                    f"document.getElementById('design-info').textContent"
+                    f".startsWith('design {index}:')", timeout=15_000)
+                assert "predicted true coverage" in await page.text_content("#design-info")
+                await page.click("#upload")
+                await page.wait_for_function(
+                    "document.getElementById('plan-status').textContent.includes('plan: ok')",
+                    timeout=10_000)
+                await page.locator("#plan-panel").screenshot(
+                    path=str(ARTIFACTS / "console-e2e-planning.png"))
+
                 procs.stop("console")
                 await page.wait_for_function(
                     "document.body.classList.contains('lost')", timeout=5_000)
@@ -185,7 +213,7 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
         world_task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await world_task
-        for name in ("run", "console"):
+        for name in ("router", "planner", "run", "console"):
             log = tmp_path / "logs" / f"{name}.log"
             if log.exists():
                 shutil.copy(log, ARTIFACTS / f"console-e2e-{name}.log")
