@@ -40,9 +40,19 @@ BED = (4.0, 2.0)
 
 
 def _need_browser() -> None:
+    """Skip without Chromium or Playwright — but fail in CI (``RAPTOR_BROWSER_REQUIRED``)."""
+    missing = None
     if not Path(CHROMIUM).exists():
-        pytest.skip(f"{CHROMIUM} missing (tools/ci-browser.sh installs Debian's chromium)")
-    pytest.importorskip("playwright.async_api", reason="pip install '.[browser]'")
+        missing = f"{CHROMIUM} missing (tools/ci-browser.sh installs Debian's chromium)"
+    else:
+        try:
+            import playwright.async_api  # noqa: F401
+        except ImportError:
+            missing = "playwright missing (pip install '.[browser]')"
+    if missing and os.environ.get("RAPTOR_BROWSER_REQUIRED"):
+        pytest.fail(missing)
+    if missing:
+        pytest.skip(missing)
 
 
 def _plan() -> dict:
