@@ -2,12 +2,12 @@
 
 The planner service answers with one plan (its selected design) and the whole ``front``. When
 the operator clicks another member, the console rebuilds that member's plan with the planner's
-own code — the paper zig-zag (:func:`raptor.footprint.zigzag_paper.build_plan`) for the paper
+own code — :func:`raptor.footprint.service.plan_request` with that ``design`` for the paper
 model, :func:`raptor.footprint.true_model.build_plan` with the member's zig-zag variables for
-the true model — and copies the answer's other fields (camera, robot, bounds, algorithm), so
-the document uploaded with ``cmd/plan`` is the one the planner would have written for that
-member. :func:`predicted_coverage` is the true-coverage raster of a plan (continuous capture
-along its motions), as the page paints it.
+the true model (whose planner does not take a given design) — and copies the answer's other
+fields (camera, robot, bounds, algorithm), so the document uploaded with ``cmd/plan`` is the one
+the planner would have written for that member. :func:`predicted_coverage` is the
+true-coverage raster of a plan (continuous capture along its motions), as the page paints it.
 """
 
 from __future__ import annotations
@@ -35,22 +35,22 @@ def member_plan(doc: dict[str, Any], index: int) -> dict[str, Any]:
     if index == selection.get("index"):
         return doc
     member = front[index]
+    from raptor.plan import plan_from_json
+
     bed, cam = doc["bed"], doc["camera"]
     if doc.get("model") == "true":
         plan = _true_member(doc, member)
         zigzag = {**plan.meta.get("zigzag", {}), "search": member.get("zigzag")}
     else:
-        from raptor.footprint import paper_model, zigzag_paper
+        from raptor.footprint.service import plan_request
 
-        design = tuple(float(member["design"][k]) for k in paper_model.DESIGN_KEYS)
-        camera = paper_model.Camera(float(cam["height_m"]), float(cam["fov_rad"]))
-        rows = doc.get("rows_rule", "floor")
-        plan = zigzag_paper.build_plan(design, length_m=bed["length_m"],
-                                       width_m=bed["width_m"], camera=camera, rows=rows)
-        z = zigzag_paper.figures(design, length_m=bed["length_m"], width_m=bed["width_m"],
-                                 camera=camera, rows=rows)
-        zigzag = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
-                  "driven_path_length_m": plan.path_length_m}
+        # the planner's own entry point, for exactly this design (a paper design is cheap)
+        given = plan_request({"bed": bed, "camera": cam, "model": "paper",
+                              "bounds": doc.get("bounds") or {}, "robot": doc.get("robot") or {},
+                              "rows": doc.get("rows_rule", "floor"),
+                              "design": member["design"]})
+        plan = plan_from_json(given)
+        zigzag = given["zigzag"]
     out = {k: v for k, v in doc.items() if k not in ("true_coverage", "wall_s")}
     out.update(plan.to_json())
     out.update(design=member["design"], objectives=member["objectives"], zigzag=zigzag,
@@ -78,14 +78,17 @@ def _true_member(doc: dict[str, Any], member: dict[str, Any]):
     return true_model.build_plan([float(search[k]) for k in true_model.VARIABLES], cfg)
 
 
-def predicted_coverage(doc: dict[str, Any], resolution_m: float = 0.02) -> dict[str, Any]:
-    """The true-coverage raster of plan ``doc`` (packed bits) and its coverage fraction."""
+def predicted_coverage(doc: dict[str, Any], resolution_m: float = 0.02) -> dict[str, Any] | None:
+    """The true-coverage raster of plan ``doc`` (packed bits) and its coverage fraction, or
+    None for a plan that does not say which camera it was made for."""
     from raptor.console.coverage import pack_bits
     from raptor.footprint import true_model
     from raptor.footprint.camera import CameraModel
     from raptor.plan import plan_from_json
 
     plan = plan_from_json(doc)
+    if not (isinstance(doc.get("camera"), dict) and isinstance(doc.get("design"), dict)):
+        return None
     cam = CameraModel(height_m=doc["camera"]["height_m"], fov_rad=doc["camera"]["fov_rad"])
     d = doc["design"]
     mount = (d["x_m"], d["y_m"], d["alpha_rad"], d["beta_rad"])

@@ -114,3 +114,14 @@ def test_planner_request_fields_are_type_checked():
 
 def test_dumps_never_writes_nan():
     assert protocol.dumps({"a": [float("inf"), 1.0]}) == '{"a":[null,1.0]}'
+
+
+def test_true_model_members_are_rebuilt_from_their_zigzag_variables():
+    doc = plan_request({"bed": {"length_m": 2, "width_m": 1}, "model": "true", "pop": 6,
+                        "gens": 2, "seed": 3, "workers": 1})
+    front = designs.front_of(doc)
+    chosen = doc["selection"]["index"]
+    again = designs.member_plan({**doc, "selection": {"index": None}}, chosen)
+    assert again["motions"] == doc["motions"], "the selected member, rebuilt, is the plan"
+    for i in range(len(front)):
+        plan_from_json(designs.member_plan(doc, i))

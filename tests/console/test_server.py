@@ -221,3 +221,43 @@ def test_bind_helpers():
     assert url_of("127.0.0.1", 8080, None) == "http://127.0.0.1:8080/"
     assert url_of("::", 9, "t") == "http://[::]:9/?token=t"
     assert Console.__doc__
+
+
+async def test_planning_requests_without_a_planner_or_a_plan_are_answered(robot, console):
+    ws = await console.http.ws_connect("/ws")
+    await ws.send_str(json.dumps({"type": "design", "id": 1, "index": 0}))
+    err = await recv(ws, "error")
+    assert err["id"] == 1 and err["error"]["code"] == "not-found"
+    await ws.send_str(json.dumps({"type": "upload", "id": 2, "robot": "r1", "index": 3}))
+    reply = await recv(ws, "reply")
+    assert reply["id"] == 2 and reply["error"]["code"] == "not-found"
+    await ws.send_str(json.dumps({"type": "plan", "id": 3, "request": {"pop": 4}}))
+    await ws.send_str(json.dumps({"type": "plan", "id": 4, "request": {"pop": 4}}))
+    busy = await recv(ws, lambda m: m.get("id") == 4)
+    assert busy["error"]["code"] == "busy"
+    err = await recv(ws, lambda m: m.get("id") == 3, timeout_s=10)
+    assert err["error"]["code"] == "unreachable" and "planner" in err["error"]["reason"]
+    assert robot.runtime.log == []
+    await ws.close()
+
+
+async def test_the_planner_service_is_asked_with_progress_and_its_refusals_shown():
+    from tests.link.test_planner_service import service
+
+    async with service("tests.console.fake_planner:plan_request", workers=1) as (
+            _svc, _session, locator), running_console(locator) as c:
+        ws = await c.http.ws_connect("/ws")
+        await ws.send_str(json.dumps({"type": "plan", "id": 1, "request": {"gens": 12}}))
+        seen: list = []
+        result = await recv(ws, "plan-result", timeout_s=20, seen=seen)
+        progress = [m["fraction"] for m in seen if m["type"] == "progress"]
+        assert progress and progress == sorted(progress)
+        assert result["id"] == 1 and result["front"] == [] and result["index"] == 0
+        assert result["plan"]["motions"][0]["row"] == 0
+        assert result["coverage"] is None, "the fake planner's plan names no camera"
+        await ws.send_str(json.dumps({"type": "plan", "id": 2, "request": {"pop": 0}}))
+        err = await recv(ws, "error", timeout_s=20)
+        assert err["id"] == 2 and err["error"]["code"] == "bad-request"
+        assert err["error"]["reason"] == ("planner refused: pop: must be an integer in "
+                                          "[1, 100000], got 0")
+        await ws.close()

@@ -357,7 +357,8 @@ function onDesign(m) {
   $("design-info").textContent = `design ${m.index}: x ${num(d.x_m, 3)} m, y ${num(d.y_m, 3)} m, ` +
     `α ${num(d.alpha_rad, 3)}, β ${num(d.beta_rad, 3)} rad — path ${num(o.path_length_m, 2, " m")}, ` +
     `${z.n_rows ?? "?"} rows, model area missed ${num(o.area_missed_m2, 4, " m²")}, ` +
-    `predicted true coverage ${num(100 * m.coverage.fraction, 2, " %")}`;
+    (m.coverage ? `predicted true coverage ${num(100 * m.coverage.fraction, 2, " %")}`
+      : "no camera in this plan: no predicted coverage");
   $("upload").disabled = false;
   drawFront();
   drawPlanCanvas();
