@@ -5,7 +5,8 @@ The simulated robot is the real system minus the hardware: :class:`raptor.sim.wo
 look at the simulated controllers; ``raptor router``, ``raptor planner serve``, ``raptor run``
 (the runtime, with the ``raptor sim`` configuration for that world) and ``raptor console`` run
 as their own processes, connected as ``raptor demo`` connects them. The page must show the pose
-moving and the covered area growing, its E-STOP button must stop the simulated motors, and its
+moving and the covered area growing, its E-STOP button must stop the simulated motors, a lost
+console must grey the page out until it is back (the page reconnects by itself), and its
 planning panel must get a Pareto front from the planner service, show a clicked design and
 upload it. Screenshots go to ``out/artifacts/``. (Playwright evaluates its predicates with
 ``eval``, which the page's Content-Security-Policy forbids, so the test's browser context
@@ -114,8 +115,9 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
         procs.start("router", "router", "--listen", endpoint)
         procs.start("planner", "planner", "serve", "--connect", endpoint, "--workers", "1")
         procs.start("run", "run", "--config", str(config), "--speed", "1")
+        port = free_port()
         console = procs.start("console", "console", "--connect", endpoint, "--port",
-                              str(free_port()), "--plan", str(plan_path), stdout_pipe=True)
+                              str(port), "--plan", str(plan_path), stdout_pipe=True)
         url = (await asyncio.to_thread(procs.wait_line, console, "console", 30.0))["console"]
 
         async def robot_answers() -> bool:
@@ -140,12 +142,14 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
                 assert not await page.locator("body.lost").count()
 
                 async def started() -> bool:
-                    await page.click("button[data-verb=start]", force=True)
+                    await page.wait_for_selector("button[data-verb=start]:not([disabled])",
+                                                 timeout=30_000)
+                    await page.evaluate("document.getElementById('reply').textContent = ''")
+                    await page.click("button[data-verb=start]")
                     await page.wait_for_function(
-                        "document.getElementById('reply').textContent.includes(': ')",
-                        timeout=5_000)
-                    text = await page.text_content("#reply")
-                    return "start: ok" in text
+                        "/start(: ok| refused)/.test(document.getElementById('reply')"
+                        ".textContent)", timeout=10_000)
+                    return "start: ok" in await page.text_content("#reply")
 
                 await _until(started, 30.0, "start accepted (first pose)", 0.5)
                 pose = "window.raptor.lastPose"
@@ -174,17 +178,24 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
                            for m in sim.motors) or world.plant.omega_rad_s != 0 \
                     or world.plant.v_m_s != 0, "the robot was moving before the E-STOP"
 
+                motors = [m for sim in (world.front, world.back) for m in sim.motors]
+                loop = asyncio.get_running_loop()
+                clicked = loop.time()
                 await page.click("#estop")
+                await _until(lambda: _async(all(m.commanded_qpps == 0 for m in motors)),
+                             1.0, "zero speed commanded to the simulated RoboClaws", 0.002)
+                cut_s = loop.time() - clicked
                 await page.wait_for_function(
                     "document.getElementById('reply').textContent.includes('estop: ok')",
                     timeout=5_000)
-                motors = [m for sim in (world.front, world.back) for m in sim.motors]
-                assert all(m.commanded_qpps == 0 for m in motors), \
-                    [m.commanded_qpps for m in motors]
                 await _until(lambda: _async(all(abs(m.speed_qpps) < 1 for m in motors)),
                              3.0, "the simulated motors at rest")
+                print(f"E-STOP click to zero speed on the simulated RoboClaws {cut_s * 1e3:.0f} ms")
                 await page.wait_for_function(
                     "document.getElementById('state').textContent === 'estop'", timeout=5_000)
+                figures = json.loads((ARTIFACTS / "console-e2e.json").read_text())
+                figures["estop_click_to_zero_command_s"] = cut_s
+                (ARTIFACTS / "console-e2e.json").write_text(json.dumps(figures, indent=1))
                 await page.screenshot(path=str(ARTIFACTS / "console-e2e-estop.png"))
                 await page.set_viewport_size({"width": 390, "height": 844})
                 await page.screenshot(path=str(ARTIFACTS / "console-e2e-phone.png"),
@@ -216,6 +227,14 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
                 await page.wait_for_function(
                     "document.body.classList.contains('lost')", timeout=5_000)
                 assert "link lost since" in await page.text_content("#banner")
+                console = procs.start("console", "console", "--connect", endpoint, "--port",
+                                      str(port), "--plan", str(plan_path), stdout_pipe=True)
+                await asyncio.to_thread(procs.wait_line, console, "console", 30.0)
+                await page.wait_for_function(
+                    "!document.body.classList.contains('lost') && "
+                    f"document.getElementById('presence').textContent === '{ROBOT} online'",
+                    timeout=20_000)
+                assert await page.text_content("#state") == "estop"
             finally:
                 await context.close()
     finally:
