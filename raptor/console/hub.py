@@ -262,6 +262,12 @@ class Hub:
              "state": v.latest.get("state", {}).get("state")}
             for v in sorted(self.views.values(), key=lambda v: v.name)]}
 
+    def snapshot(self, name: str, now: float) -> dict[str, Any]:
+        """A page's view of ``name``; a robot not seen yet gets an empty one (not kept, so a
+        page cannot fill the robot list with names)."""
+        view = self.views.get(name) or RobotView(name, self.resolution_m)
+        return view.snapshot(now)
+
     def view(self, name: str) -> RobotView:
         v = self.views.get(name)
         if v is None:

@@ -162,6 +162,7 @@ class Console:
     async def _ws(self, request: web.Request) -> web.StreamResponse:
         from aiohttp import WSMsgType, web
 
+        from raptor.console import protocol
         from raptor.console.protocol import MAX_MESSAGE_BYTES
 
         refusal = self.check_access(request)
@@ -179,7 +180,12 @@ class Console:
                 self._greet(client)
                 async for msg in ws:
                     if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
-                        self.handle(client, msg.data, tg)
+                        try:
+                            self.handle(client, msg.data, tg)
+                        except Exception as exc:  # a bug here must not drop the operator
+                            log.exception("console: message not handled")
+                            self.send(client, protocol.error(f"{type(exc).__name__}: {exc}",
+                                                             None, "internal"))
                     elif msg.type == WSMsgType.ERROR:
                         break
                 sender.cancel()
@@ -217,7 +223,7 @@ class Console:
         self.send(client, self.hub.link_message(now))
         self.send(client, self.hub.robots_message(now))
         if client.robot is not None:
-            self.send(client, self.hub.view(client.robot).snapshot(now))
+            self.send(client, self.hub.snapshot(client.robot, now))
 
     def deliver(self, robot: str | None, msg: dict[str, Any]) -> None:
         """From the hub: to every page (robot None) or to those following ``robot``."""
@@ -249,7 +255,7 @@ class Console:
             self.send(client, {"type": "pong", "id": req.id})
         elif req.type == "select":
             client.robot = req.robot
-            self.send(client, self.hub.view(req.robot).snapshot(self._now()))
+            self.send(client, self.hub.snapshot(req.robot, self._now()))
         elif req.type == "command":
             tg.create_task(self._command(client, req.id, req.robot, req.verb, req.args))
         elif req.type == "plan":

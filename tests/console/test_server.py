@@ -49,6 +49,10 @@ async def test_bad_messages_get_an_error_and_change_nothing(robot, console):
     assert "limit" in (await recv(ws, "error"))["error"]["reason"]
     assert robot.runtime.log == []
     assert console.console.bad_messages == len(BAD_MESSAGES) + 2
+    for i in range(50):
+        await ws.send_str(json.dumps({"type": "select", "robot": f"nobody-{i}"}))
+        assert (await recv(ws, "snapshot"))["online"] is None
+    assert set(console.hub.views) <= {"r1"}, "selecting names does not invent robots"
     await ws.send_str('{"type": "ping", "id": 99}')
     assert (await recv(ws, "pong"))["id"] == 99
     await ws.send_str('{"type": "command", "id": 100, "robot": "r1", "verb": "status"}')
@@ -261,3 +265,23 @@ async def test_the_planner_service_is_asked_with_progress_and_its_refusals_shown
         assert err["error"]["reason"] == ("planner refused: pop: must be an integer in "
                                           "[1, 100000], got 0")
         await ws.close()
+
+
+async def test_a_failure_inside_the_handler_is_answered_and_the_page_stays_connected(console):
+    ws = await console.http.ws_connect("/ws")
+    real = console.console.handle
+    calls = []
+
+    def broken(client, data, tg):
+        calls.append(data)
+        if len(calls) == 1:
+            raise RuntimeError("boom")
+        return real(client, data, tg)
+
+    console.console.handle = broken
+    await ws.send_str('{"type": "ping", "id": 1}')
+    err = await recv(ws, "error")
+    assert err["error"] == {"code": "internal", "reason": "RuntimeError: boom"}
+    await ws.send_str('{"type": "ping", "id": 2}')
+    assert (await recv(ws, "pong"))["id"] == 2
+    await ws.close()
