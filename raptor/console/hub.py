@@ -48,6 +48,8 @@ OPEN_RETRY_S = 1.0
 TRAIL_MAX_POINTS = 20_000
 TRAIL_STEP_M = 0.01
 COMMAND_TIMEOUT_S = 3.0
+#: Mission states from which a start at motion 0 is a new run (coverage starts again).
+RESTING = frozenset({"idle", "done"})
 PLANNER_TIMEOUT_S = 600.0
 
 
@@ -120,12 +122,15 @@ class RobotView:
         self.plan: dict[str, Any] | None = None
         self.coverage: LiveCoverage | None = None
         self.coverage_note = "no plan yet"
+        self.mission_state: str | None = None
 
-    def set_plan(self, pid: str | None, doc: dict[str, Any] | None) -> None:
-        """A new plan: the trail and the coverage start again."""
+    def set_plan(self, pid: str | None, doc: dict[str, Any] | None,
+                 restart: bool = False) -> None:
+        """A new plan, or a plan started again from its first motion: the trail and the
+        coverage start again (a mission resumed from its journal keeps them)."""
         from raptor.console.designs import summary
 
-        if pid != self.plan_id and self.plan_id is not None:
+        if restart or (pid != self.plan_id and self.plan_id is not None):
             self.trail.clear()
         self.plan_id = pid
         self.plan = summary(doc) if doc is not None else None
@@ -310,9 +315,13 @@ class Hub:
         if kind == "state":
             pid = msg.fields.get("plan_id")
             pid = pid if isinstance(pid, str) else None
-            if pid != view.plan_id or (pid is not None and view.plan is None
-                                       and self.plans.get(pid) is not None):
-                view.set_plan(pid, self.plans.get(pid) if pid else None)
+            state, before = msg.fields.get("state"), view.mission_state
+            view.mission_state = state
+            fresh = (before in RESTING and state not in RESTING and state is not None
+                     and msg.fields.get("motion_index") == 0)
+            if fresh or pid != view.plan_id or (pid is not None and view.plan is None
+                                                and self.plans.get(pid) is not None):
+                view.set_plan(pid, self.plans.get(pid) if pid else None, restart=fresh)
                 self.emit(robot, view.snapshot(now))
                 self.emit(None, self.robots_message(now))
                 return

@@ -165,6 +165,15 @@ async def test_poses_reach_the_page_with_trail_and_growing_coverage(robot, conso
     snap = await recv(ws, "snapshot")
     assert len(snap["trail"]) == 20
     assert snap["coverage"]["fraction"] == pytest.approx(fractions[-1])
+    for state, index in (("paused", 3), ("row", 3)):  # a pause and resume keep the picture
+        robot.link.publish_state({"state": state, "reason": "", "plan_id": pid,
+                                  "motion_index": index})
+        assert (await recv(ws, "state"))["state"]["state"] == state
+    for state in ("done", "aligning"):  # the same plan started again: a new picture
+        robot.link.publish_state({"state": state, "reason": "", "plan_id": pid,
+                                  "motion_index": 0})
+    snap = await recv(ws, "snapshot")
+    assert snap["trail"] == [] and snap["coverage"]["fraction"] == 0.0
     await ws.close()
 
 
