@@ -43,8 +43,9 @@ How a plan is built from it (:func:`build_plan`):
 
 Objectives (both minimised): true missed area [m²] at ``resolution_m`` (with ``robust`` the
 worst of the nominal plan and the two alternating ±``tracking_m`` row offsets, which together
-open every gap between neighbouring rows and both walls once), and path length [m] (the
-straights; in-place turns have no length).
+open every gap between neighbouring rows and both walls once — for designs whose nominal
+coverage reaches ``robust_from_fraction``), and path length [m] (the straights; in-place turns
+have no length).
 
 Public API: :func:`evaluate_plan_coverage` (any Plan, e.g. the paper's), :func:`build_plan`,
 :func:`objectives`, :func:`tracking_robustness`, :func:`true_problem` (the pymoo problem),
@@ -59,12 +60,14 @@ import itertools
 import math
 import multiprocessing
 import resource
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from raptor.errors import PlanError
 from raptor.footprint.camera import CameraModel, Mount
 from raptor.footprint.camera import footprint_robot as _footprint_robot
 from raptor.footprint.coverage_raster import (
@@ -106,8 +109,22 @@ class TrueConfig:
     occlusion: bool = False
     robust: bool = True
     tracking_m: float = 0.02
+    robust_from_fraction: float = 0.9
     mount_bounds: tuple[tuple[float, float], ...] = PAPER_BOUNDS
     max_rows: int = 0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "length_m": self.length_m > 0, "width_m": self.width_m > 0,
+            "clearance_m": self.clearance_m >= 0, "resolution_m": self.resolution_m > 0,
+            "tracking_m": self.tracking_m >= 0, "max_rows": self.max_rows >= 0,
+            "robust_from_fraction": 0.0 <= self.robust_from_fraction <= 1.0,
+            "mount_bounds": len(self.mount_bounds) == 4
+            and all(lo <= hi for lo, hi in self.mount_bounds),
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"TrueConfig.{name}: out of range, got {getattr(self, name)!r}")
 
     @property
     def turn_radius_m(self) -> float:
@@ -148,6 +165,11 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[9:13])
     dir0 = -1.0 if v[13] >= 0.5 else 1.0
     L, B, r = cfg.length_m, cfg.width_m, cfg.turn_radius_m
+    if min(L, B) < 2 * r:
+        raise PlanError(
+            f"bed: {L} x {B} m is too small for the robot to turn in place inside it "
+            f"(needs at least {2 * r:.3f} m each way for a {cfg.body.length_m} x "
+            f"{cfg.body.width_m} m body)")
     fp = _footprint_robot(cfg.camera, mount)
     if len(fp) == 0:
         w_lo, w_hi, reach = 0.0, 0.0, 0.0
@@ -207,12 +229,14 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
             motions.append(Rotate((x, ys[k]), h + inside * d * _limit(end_scan)))
     if not motions:
         motions.append(Rotate((x, ys[0]), h0))
-    doc = dict(meta or {})
-    doc.setdefault("zigzag", {
+    plan = Plan(L, B, Pose2D(x_start, ys[0], start_yaw), tuple(motions), dict(meta or {}))
+    plan.meta.setdefault("zigzag", {
         "n_rows": n, "row_length_m": x_far - x_near,
         "transition_length_m": abs(ys[1] - ys[0]) if n > 1 else 0.0,
-        "transition_lengths_m": [abs(b - a) for a, b in itertools.pairwise(ys)]})
-    return Plan(L, B, Pose2D(x_start, ys[0], start_yaw), tuple(motions), doc)
+        "transition_lengths_m": [abs(b - a) for a, b in itertools.pairwise(ys)],
+        # in-place turns cost no path length but take time: say how much turning the plan has
+        "rotation_total_rad": sum(abs(m.delta_rad) for m in plan_moves(plan))})
+    return plan
 
 
 def _coverage(plan: Plan, pieces: Sequence[np.ndarray], cfg: TrueConfig) -> float:
@@ -221,13 +245,17 @@ def _coverage(plan: Plan, pieces: Sequence[np.ndarray], cfg: TrueConfig) -> floa
 
 
 def objectives(design: Sequence[float], cfg: TrueConfig) -> tuple[float, float]:
-    """(true missed area m², path length m) of one design vector (the worst of the nominal
-    and the two alternating ±tracking offsets when ``cfg.robust``)."""
+    """(true missed area m², path length m) of one design vector.
+
+    With ``cfg.robust`` the area is the worst of the nominal plan and the two alternating
+    ±tracking offsets — for designs whose nominal coverage reaches ``robust_from_fraction``;
+    below that (most of a population, far from any useful plan) the nominal area is kept, which
+    saves ~40 % of the work and never makes such a design look better than it is nominally."""
     plan = build_plan(design, cfg)
     bed = cfg.length_m * cfg.width_m
     pieces = visible_pieces(cfg.camera, design[:4], cfg.body, cfg.occlusion)
     cov = _coverage(plan, pieces, cfg)
-    if cfg.robust and plan.n_rows > 0:
+    if cfg.robust and plan.n_rows > 0 and cov >= cfg.robust_from_fraction:
         n = plan.n_rows
         for s in (0, 1):
             off = [cfg.tracking_m * (1 if (k + s) % 2 else -1) for k in range(n)]
@@ -281,11 +309,16 @@ def _eval_chunk(args: tuple[np.ndarray, TrueConfig]) -> np.ndarray:
 
 
 class _Pool:
-    """A process pool (or none for one worker) that evaluates design batches in chunks."""
+    """A process pool (or none for one worker) that evaluates design batches in chunks.
+
+    Workers are forked (cheap, and works from any script) unless the process already runs
+    other threads — a Zenoh session in the planner service, say — whose locks a fork could
+    copy mid-use; then they come from a fresh fork server."""
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, workers)
-        self._pool = (multiprocessing.get_context("fork").Pool(self.workers)
+        method = "fork" if threading.active_count() == 1 else "forkserver"
+        self._pool = (multiprocessing.get_context(method).Pool(self.workers)
                       if self.workers > 1 else None)
 
     def evaluate(self, designs: np.ndarray, cfg: TrueConfig) -> np.ndarray:
@@ -388,6 +421,7 @@ def optimise_true(cfg: TrueConfig | None = None, *, pop: int = 100, gens: int = 
     from pymoo.optimize import minimize
 
     cfg = cfg or TrueConfig()
+    build_plan(seed_designs(cfg)[0], cfg)          # a bed the robot cannot use fails here
     t0 = time.perf_counter()
     cpu0 = _cpu_s()
     pool = _Pool(workers)

@@ -24,23 +24,39 @@ from raptor.errors import PlanError, UsageError
 from raptor.link.cli_common import DEFAULT_ENDPOINT, add_link_arguments, settings_from_args
 from raptor.link.config import Mode
 
+COMMAND_TIMEOUT_S = 3.0
+PLAN_TIMEOUT_S = 600.0
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE, EXIT_DENIED = 0, 1, 2, 3, 4
 ROBOT_VERBS = ("status", "watch", "start", "pause", "resume", "stop", "estop", "upload",
                "set-pose")
 
 
+def _common(p: argparse.ArgumentParser, default: object) -> None:
+    p.add_argument("--robot", metavar="NAME", default=default,
+                   help="the robot's name (all verbs except plan)")
+    p.add_argument("--timeout", type=float, default=default, metavar="S",
+                   help="seconds to wait for an answer (default 3; plan and start "
+                        "--plan-request: 600)")
+    p.add_argument("--json", action="store_true", default=default,
+                   help="print replies and updates as JSON")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", metavar="NAME", help="the robot's name (all verbs except plan)")
-    p.add_argument("--timeout", type=float, default=3.0, metavar="S",
-                   help="seconds to wait for an answer (default 3; plan: 600)")
-    p.add_argument("--json", action="store_true", help="print replies and updates as JSON")
+    _common(p, None)
     add_link_arguments(p, listen=False, connect=True)
-    verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
-    verbs.add_parser("status", help="print the robot's state, pose and health")
-    w = verbs.add_parser("watch", help="live view of state, pose and health")
+    # the same options are accepted after the verb too (``raptor ctl status --robot r1``)
+    after = argparse.ArgumentParser(add_help=False)
+    _common(after, argparse.SUPPRESS)
+    sub = p.add_subparsers(dest="verb", metavar="VERB", required=True)
+
+    def verb(name: str, **kw: object) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[after], **kw)
+
+    verb("status", help="print the robot's state, pose and health")
+    w = verb("watch", help="live view of state, pose and health")
     w.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     w.add_argument("--count", type=int, metavar="N", help="stop after N updates")
-    s = verbs.add_parser("start", help="start a mission")
+    s = verb("start", help="start a mission")
     src = s.add_mutually_exclusive_group()
     src.add_argument("--plan", metavar="FILE", help="a plan file (raptor plan --out)")
     src.add_argument("--plan-id", metavar="ID", help="a plan uploaded before")
@@ -48,19 +64,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      help="a planner request (JSON): the robot asks the planner service")
     s.add_argument("--no-resume", action="store_true",
                    help="start from the first motion even if a journal exists")
-    for verb, text in (("pause", "pause the mission (holds position)"),
+    for name, text in (("pause", "pause the mission (holds position)"),
                        ("estop", "emergency stop: cut the motors (latched)")):
-        v = verbs.add_parser(verb, help=text)
+        v = verb(name, help=text)
         v.add_argument("--reason", help="recorded with the state")
-    verbs.add_parser("resume", help="resume a paused mission")
-    verbs.add_parser("stop", help="bring the robot to rest; releases an e-stop")
-    u = verbs.add_parser("upload", help="upload a plan file as the robot's current plan")
+    verb("resume", help="resume a paused mission")
+    verb("stop", help="bring the robot to rest; releases an e-stop")
+    u = verb("upload", help="upload a plan file as the robot's current plan")
     u.add_argument("file", metavar="FILE")
-    sp = verbs.add_parser("set-pose", help="reset the estimator's pose (robot at rest)")
+    sp = verb("set-pose", help="reset the estimator's pose (robot at rest)")
     sp.add_argument("x_m", type=float)
     sp.add_argument("y_m", type=float)
     sp.add_argument("yaw_rad", type=float)
-    pl = verbs.add_parser("plan", help="ask the planner service for a plan")
+    pl = verb("plan", help="ask the planner service for a plan")
     pl.add_argument("--request", metavar="FILE", help="request fields as JSON (see docs/link.md)")
     pl.add_argument("--bed", metavar="LxB", help="bed size in metres, e.g. 4x2")
     pl.add_argument("--model", choices=("paper", "true"))
@@ -75,6 +91,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if (args.verb in ROBOT_VERBS or (args.verb == "plan" and args.upload)) and not args.robot:
         raise UsageError("--robot", f"needed for {args.verb}")
+    if args.timeout is None:
+        planning = args.verb == "plan" or (args.verb == "start" and args.plan_request)
+        args.timeout = PLAN_TIMEOUT_S if planning else COMMAND_TIMEOUT_S
     if not (0 < args.timeout <= 3600):
         raise UsageError("--timeout", f"must be in (0, 3600] seconds, got {args.timeout:g}")
     from raptor.link.keys import RobotKeys
@@ -229,7 +248,7 @@ async def _plan(session, prefix: str, keys, args: argparse.Namespace) -> int:
     from raptor.link.errors import RemoteError
     from raptor.link.keys import planner_plan
 
-    timeout_s = args.timeout if args.timeout != 3.0 else 600.0
+    timeout_s = args.timeout
     show = sys.stderr.isatty() and not args.json
 
     def on_progress(fraction: float) -> None:
@@ -253,13 +272,15 @@ async def _plan(session, prefix: str, keys, args: argparse.Namespace) -> int:
         with open(tmp, "w") as f:
             json.dump(plan, f, indent=1)
         os.replace(tmp, args.out)
-    if args.json and not args.out:
-        print(json.dumps(plan))
+    obj = plan.get("objectives") if isinstance(plan.get("objectives"), dict) else {}
+    if args.json:
+        print(json.dumps({"out": args.out, "n_motions": len(plan.get("motions", [])),
+                          "objectives": obj} if args.out else plan))
     else:
-        obj = plan.get("objectives", {})
+        from raptor.link.watch import fmt_number
         print(f"plan: {len(plan.get('motions', []))} motions, path "
-              f"{obj.get('path_length_m', float('nan')):.3f} m, area missed "
-              f"{obj.get('area_missed_m2', float('nan')):.4f} m²"
+              f"{fmt_number(obj.get('path_length_m'), '.3f', ' m')}, area missed "
+              f"{fmt_number(obj.get('area_missed_m2'), '.4f', ' m²')}"
               + (f" -> {args.out}" if args.out else ""))
     if args.upload:
         return await _command(session, keys, "plan", {"plan": plan}, args)
