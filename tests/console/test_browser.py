@@ -92,7 +92,6 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
     from raptor.sim.config import dumps_toml, runtime_config
     from raptor.sim.procs import ProcessGroup, free_port
     from raptor.sim.world import SimWorld, WorldConfig
-    from tests.runtime.harness import _bounded_accel
 
     plan = _plan()
     plan_path = tmp_path / "plan.json"
@@ -101,7 +100,6 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
     world_cfg = WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
                             start=(s["x_m"], s["y_m"], s["yaw_rad"]))
     world = SimWorld(world_cfg, tmp_path / "dev", tmp_path / "truth.jsonl")
-    world.hedgehog.pose_source = _bounded_accel(world.beacon_truth)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     config = tmp_path / "raptor.toml"
     config.write_text(dumps_toml(runtime_config(world_cfg, world.device_paths,
