@@ -91,6 +91,13 @@ class Client:
         self.members: dict[int, dict[str, Any]] = {}
         self.planning = False
         self.dropped = 0
+        #: this page's requests in flight; cancelled when the page goes
+        self.tasks: set[asyncio.Task] = set()
+
+    def spawn(self, tg: asyncio.TaskGroup, coro) -> None:
+        task = tg.create_task(coro)
+        self.tasks.add(task)
+        task.add_done_callback(self.tasks.discard)
 
     def offer(self, text: str) -> None:
         if self.queue.qsize() >= QUEUE_MAX:
@@ -189,6 +196,8 @@ class Console:
                     elif msg.type == WSMsgType.ERROR:
                         break
                 sender.cancel()
+                for task in list(client.tasks):  # nobody is left to read their answers
+                    task.cancel()
         finally:
             self.clients.discard(client)
             self._operator_presence()
@@ -257,18 +266,18 @@ class Console:
             client.robot = req.robot
             self.send(client, self.hub.snapshot(req.robot, self._now()))
         elif req.type == "command":
-            tg.create_task(self._command(client, req.id, req.robot, req.verb, req.args))
+            client.spawn(tg, self._command(client, req.id, req.robot, req.verb, req.args))
         elif req.type == "plan":
             if client.planning:
                 self.send(client, protocol.error("a plan is already being computed for this "
                                                  "page; wait for it", req.id, "busy"))
                 return
             client.planning = True
-            tg.create_task(self._plan(client, req.id, req.args))
+            client.spawn(tg, self._plan(client, req.id, req.args))
         elif req.type == "design":
-            tg.create_task(self._design(client, req.id, req.index))
+            client.spawn(tg, self._design(client, req.id, req.index))
         elif req.type == "upload":
-            tg.create_task(self._upload(client, req.id, req.robot, req.index))
+            client.spawn(tg, self._upload(client, req.id, req.robot, req.index))
 
     async def _command(self, client: Client, msg_id: int | None, robot: str, verb: str,
                        args: dict[str, Any]) -> None:

@@ -294,3 +294,17 @@ async def test_a_failure_inside_the_handler_is_answered_and_the_page_stays_conne
     await ws.send_str('{"type": "ping", "id": 2}')
     assert (await recv(ws, "pong"))["id"] == 2
     await ws.close()
+
+
+async def test_a_page_that_goes_takes_its_requests_with_it():
+    from tests.link.test_planner_service import service
+
+    async with service("tests.console.fake_planner:plan_request", workers=1) as (
+            _svc, _session, locator), running_console(locator) as c:
+        ws = await c.http.ws_connect("/ws")
+        await ws.send_str(json.dumps({"type": "plan", "id": 1, "request": {"gens": 200}}))
+        await recv(ws, "progress", timeout_s=10)
+        await ws.close()
+        async with asyncio.timeout(2):  # not the 10 s the planner still needs
+            while c.console.clients:
+                await asyncio.sleep(0.02)
