@@ -11,7 +11,8 @@ from dataclasses import asdict
 
 from tools.bench import Result
 
-BENCHES = ["footprint", "roboclaw", "marvelmind", "estimator", "runtime", "link", "capture"]
+BENCHES = ["footprint", "roboclaw", "marvelmind", "estimator", "runtime", "link", "capture",
+           "console"]
 
 
 def _fmt(v: float | None) -> str:
