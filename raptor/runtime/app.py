@@ -60,21 +60,24 @@ class Runtime:
 
     ``plan``: the current plan at start-up (else the last uploaded one from the state
     directory); ``start``: start it as soon as the first pose exists. ``recorder`` (optional):
-    a capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj, t_s)``.
+    a started capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj,
+    t_s)`` and ``set_device_info`` (``request_flush`` is used when it has one); its owner
+    closes it.
     ``link``: a :class:`raptor.runtime.api.RobotLink`, or ``None`` to build one from the
     config (none when ``[link] enabled = false``).
 
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
-    ``tick_times`` are the nominal tick times to run (the recorded ``/tick`` ``nominal_s``);
-    the runtime shuts down after the last one.
+    ``tick_times`` are the ticks to run (the recorded ``/tick`` ``nominal_s``, or
+    ``(nominal_s, late_s)`` pairs to replay overruns too); the runtime shuts down after the
+    last one.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
                  plan: Plan | None = None, start: bool = False, recorder: Any = None,
                  link: Any = None, journal_fsync: bool = True,
                  transport_factory: Callable[[str, str, int], Any] | None = None,
-                 tick_times: Sequence[float] | None = None) -> None:
+                 tick_times: Sequence[float | tuple[float, float]] | None = None) -> None:
         self.cfg = config
         self.transport_factory = transport_factory
         self.tick_times = tick_times
@@ -117,6 +120,7 @@ class Runtime:
         self._published: dict[str, float] = {}
         self._state_dirty = True
         self._last_wheel_t = -math.inf
+        self._last_fix_rx_s = -math.inf
         self._now = 0.0
         self._tick_no = 0
 
@@ -155,14 +159,21 @@ class Runtime:
             client = RoboclawClient(self._transport(rc.path, rc.baudrate, rc.name),
                                     address=rc.address, baudrate=rc.baudrate,
                                     retries=rc.retries, margin_s=rc.reply_margin_s, name=rc.name)
-            self.roboclaws.append(RoboclawDevice(rc, client, self.mixer,
-                                                 self.cfg.control.status_period_s,
-                                                 self.cfg.limits.device_timeout_s))
+            dev = RoboclawDevice(rc, client, self.mixer, self.cfg.control.status_period_s,
+                                 self.cfg.limits.device_timeout_s, self.period_s)
+            if self.recorder is not None:
+                dev.on_configured = self._record_device_info
+            self.roboclaws.append(dev)
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
         return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
                               DeviceClockAligner(latency_s=0.0))
+
+    def _record_device_info(self, dev: RoboclawDevice) -> None:
+        self.recorder.set_device_info(dev.name, firmware=dev.firmware,
+                                      serial_timeout_s=dev.serial_timeout_set_s,
+                                      battery_v=dev.battery_v)
 
     def _build_link(self) -> None:
         if self.link is None and self.cfg.link.enabled:
@@ -179,8 +190,9 @@ class Runtime:
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
-        if self.recorder is not None:
-            self.recorder.start()
+        if self.recorder is not None and self.plan is not None:
+            self.recorder.log_json("/plan", {"plan": self.plan.to_json(),
+                                             "start": self.start_at_first_pose}, loop.time())
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
@@ -209,8 +221,6 @@ class Runtime:
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
             self.notifier.close()
-            if self.recorder is not None:
-                self.recorder.close()
         log.info("exit %d (%s)", code, self.exit_reason)
         return code
 
@@ -218,6 +228,9 @@ class Runtime:
         if not self._shutdown.is_set():
             self.exit_reason = reason
             self._shutdown.set()
+            if self.recorder is not None:
+                self.recorder.log_json("/shutdown", {"reason": reason},
+                                       asyncio.get_running_loop().time())
 
     async def _until_shutdown(self) -> None:
         await self._shutdown.wait()
@@ -309,13 +322,16 @@ class Runtime:
             self._tick(t_nom, late, period * (missed + 1), now)
             t_next = t_nom + period
 
-    async def _replay_ticks(self, times: Sequence[float]) -> None:
+    async def _replay_ticks(self, times: Sequence[float | tuple[float, float]]) -> None:
+        """Ticks on a recorded schedule: each item a nominal time, or (nominal time, how late
+        the recorded tick ran) — then it runs that late again, so overruns replay too."""
         loop = asyncio.get_running_loop()
         last: float | None = None
-        for t_nom in times:
+        for item in times:
+            t_nom, late = item if isinstance(item, tuple) else (item, 0.0)
             now = loop.time()
-            if now < t_nom:
-                await asyncio.sleep(t_nom - now)
+            if now < t_nom + late:
+                await asyncio.sleep(t_nom + late - now)
                 now = loop.time()
             dt = self.period_s if last is None else t_nom - last
             missed = max(0, round(dt / self.period_s) - 1)
@@ -351,20 +367,24 @@ class Runtime:
         self._journal_progress(t)
         if self.recorder is not None:
             self.recorder.log_json("/tick", {
-                "n": self._tick_no, "nominal_s": t, "start_s": wake_s,
+                "n": self._tick_no, "nominal_s": t, "t_s": t, "start_s": wake_s, "late_s": late_s,
+                "pose": None if est is None else [est.x_m, est.y_m, est.yaw_rad],
                 "end_s": asyncio.get_running_loop().time(), "overrun": late_s > self.period_s,
                 "state": self.mission.state.value, "v_m_s": out.v_m_s,
                 "omega_rad_s": out.omega_rad_s, "cut": cut}, t)
 
     def _answering(self, dev: RoboclawDevice, t: float) -> bool:
-        return dev.ready and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
+        return dev.ready_at(t) and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
 
     def _feed(self, t: float) -> None:
         """Every measurement stamped at or before ``t``, in time order, to the estimator."""
-        items: list[tuple[float, str, tuple]] = [
-            (m.t_s, m.kind, m.values) for m in self.hedgehog.take(t)]
-        readings = [d.latest for d in self.roboclaws]
-        if all(r is not None for r in readings) and all(d.ready for d in self.roboclaws):
+        taken = self.hedgehog.take(t)
+        items: list[tuple[float, str, tuple]] = [(m.t_s, m.kind, m.values) for m in taken]
+        fixes = [m.rx_t_s for m in taken if m.kind == "beacon"]
+        if fixes:
+            self._last_fix_rx_s = max(self._last_fix_rx_s, *fixes)
+        readings = [d.reading_at(t) for d in self.roboclaws]
+        if all(r is not None for r in readings) and all(d.ready_at(t) for d in self.roboclaws):
             t_w = max(r.t_s for r in readings)  # type: ignore[union-attr]
             if self._last_wheel_t < t_w <= t:
                 front, back = readings
@@ -387,7 +407,8 @@ class Runtime:
         """Once both controllers answered and a beacon fix exists: start the estimator there,
         tell systemd we are ready, and resume or start the mission if asked to."""
         fix = self.hedgehog.first_fix
-        if fix is None or not all(d.ready for d in self.roboclaws):
+        if (fix is None or fix.rx_t_s > t or fix.t_s > t
+                or not all(d.ready_at(t) for d in self.roboclaws)):
             return
         from raptor.estimation import PoseEstimator
 
@@ -399,10 +420,6 @@ class Runtime:
         y = fix.values[1] - (math.sin(yaw) * lx + math.cos(yaw) * ly)
         self.estimator = PoseEstimator(self.cfg.estimator, t, (x, y, yaw))
         log.info("first pose (%.3f, %.3f, %.3f rad); ready", x, y, yaw)
-        if self.recorder is not None:
-            for dev in self.roboclaws:
-                self.recorder.set_device_info(dev.name, firmware=dev.firmware,
-                                              battery_v=dev.battery_v)
         self.ready_sent = True
         self.notifier.ready(self._status_text())
         self._auto_start(t)
@@ -444,7 +461,7 @@ class Runtime:
             lost = est.health.value == "lost"
             m.set_hold("estimator", f"estimator lost (position sigma {est.position_sigma_m:.2f}"
                        " m)" if lost else None, t)
-        age = self.hedgehog.beacon_age_s(t)
+        age = t - self._last_fix_rx_s
         m.set_hold("beacon", f"no beacon fix for {age:.1f} s"
                    if age > self.cfg.mission.beacon_timeout_s else None, t)
         for dev in self.roboclaws:
@@ -457,9 +474,10 @@ class Runtime:
         if (r := self.overrun.update(wake_s, late_s)) is not None:
             reasons.append(r)
         for dev in self.roboclaws:
-            if dev.status is not None and (r := status_fault(dev.name, dev.status)):
+            if (dev.status is not None and dev.status_t_s <= t
+                    and (r := status_fault(dev.name, dev.status))):
                 reasons.append(r)
-            if dev.battery_t_s is not None and dev.battery_v is not None:
+            if dev.battery_t_s is not None and dev.battery_v is not None and dev.battery_t_s <= t:
                 r = self.batteries[dev.name].update(dev.battery_t_s, dev.battery_v)
                 if r is not None:
                     reasons.append(f"{dev.name}: {r}")
@@ -487,7 +505,9 @@ class Runtime:
             self.recorder.log_json("/mission/state", {
                 "state": tr.state.value, "previous": tr.previous.value, "reason": tr.reason,
                 "row": self.mission.progress().row}, tr.t_s)
-            self.recorder.request_flush()
+            flush = getattr(self.recorder, "request_flush", None)
+            if flush is not None:
+                flush()  # a mission event is worth writing out now
 
     def _status_text(self) -> str:
         p = self.mission.progress()
@@ -533,7 +553,7 @@ class Runtime:
         e = self.estimate
         estimator = {"health": None if e is None else e.health.value,
                      "position_sigma_m": None if e is None else e.position_sigma_m,
-                     "beacon_age_s": _finite(self.hedgehog.beacon_age_s(t))}
+                     "beacon_age_s": _finite(t - self._last_fix_rx_s)}
         if self.estimator is not None:
             estimator["counters"] = self.estimator.stats
         devices = {d.name: d.snapshot(t) for d in self.roboclaws}

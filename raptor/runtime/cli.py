@@ -46,21 +46,14 @@ def run(args: argparse.Namespace) -> int:
         plan = load_plan(args.plan)
         m = cfg.mission
         check_fits_bed(plan, m.bed_length_m, m.bed_width_m, m.bed_margin_m)
-    runtime = Runtime(cfg, plan=plan, start=args.start, recorder=_recorder(cfg))
-    return run_on_clock(runtime.run(), ClockSpec.from_speed(args.speed))
+    recorder = None
+    if cfg.capture.enabled:
+        from raptor.capture.recorder import open_recorder
 
-
-def _recorder(cfg):
-    """The capture recorder when capture is enabled, else ``None``."""
-    if not cfg.capture.enabled:
-        return None
-    import dataclasses
-    from pathlib import Path
-
-    from raptor.capture.recorder import Recorder, RecorderConfig
-
-    c = cfg.capture
-    rc = RecorderConfig(directory=Path(c.directory), prefix=cfg.robot_name,
-                        max_file_bytes=int(c.max_file_mb * 2**20), max_file_s=c.max_file_s,
-                        max_total_bytes=int(c.retention_mb * 2**20))
-    return Recorder(rc, runtime_config=dataclasses.asdict(cfg))
+        recorder = open_recorder(cfg)
+    try:
+        runtime = Runtime(cfg, plan=plan, start=args.start, recorder=recorder)
+        return run_on_clock(runtime.run(), ClockSpec.from_speed(args.speed))
+    finally:
+        if recorder is not None:
+            recorder.close()

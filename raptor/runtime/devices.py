@@ -7,7 +7,8 @@ next set-point; the task does the I/O:
   timeout (command 14, so the controller stops its motors by itself if we stall), read the
   firmware, the main battery and the status word. Then one cycle per control tick: send the
   set-point (or ``stop`` when the motors are cut), read both encoders, and every
-  ``status_period_s`` one of status / battery / currents / temperature in turn. A driver error
+  ``status_period_s`` (counted in cycles) one of status / battery / currents / temperature in
+  turn. A driver error
   is counted and retried next cycle; a lost port is reopened (and reconfigured) until it comes
   back. ``heartbeat_s`` moves with every cycle *attempt*, so a controller that does not answer
   still shows a live task — only a task that hangs stops it (that is what the systemd watchdog
@@ -24,6 +25,7 @@ import asyncio
 import logging
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +35,11 @@ from raptor.runtime.mixing import Mixer
 log = logging.getLogger("raptor.runtime.devices")
 
 RECONNECT_DELAY_S = 0.25
+
+
+def _wrap32(delta: int) -> int:
+    """A count difference modulo 2**32, as the nearest signed value (counter wrap-around)."""
+    return (delta + (1 << 31)) % (1 << 32) - (1 << 31)
 
 
 @dataclass(frozen=True)
@@ -46,24 +53,27 @@ class WheelReading:
 
 class RoboclawDevice:
     def __init__(self, cfg: RoboclawConfig, client: Any, mixer: Mixer, status_period_s: float,
-                 device_timeout_s: float) -> None:
+                 device_timeout_s: float, control_period_s: float) -> None:
         self.cfg = cfg
         self.device_timeout_s = device_timeout_s
         self.name = cfg.name
         self.client = client
         self.mixer = mixer
         self.status_period_s = status_period_s
+        # counted in cycles, not read off the clock: a replay then polls on the same cycles
+        self._status_every = max(1, round(status_period_s / 4 / control_period_s))
         self.ready = False
-        self.configured_once = False
+        self.ready_at_s = math.inf  # rx time of the reply that completed the configuration
         self.firmware: str | None = None
         self.battery_v: float | None = None
         self.battery_t_s: float | None = None
         self.currents_a: tuple[float, float] | None = None
         self.temperature_c: float | None = None
         self.status: Any = None
+        self.status_t_s = math.inf
         self.last_ok_s: float | None = None
         self.heartbeat_s: float | None = None
-        self.latest: WheelReading | None = None
+        self._readings: deque[WheelReading] = deque(maxlen=8)
         self.errors = 0
         self.last_error = ""
         self.cycles = 0
@@ -72,11 +82,12 @@ class RoboclawDevice:
         self._setpoint: tuple[int, int] = (0, 0)
         self._cut = True
         self._finish = False
+        self.on_configured: Callable[[RoboclawDevice], None] | None = None
         self._wake = asyncio.Event()
         self._offset = (0, 0)
         self._raw_prev: tuple[int, int] | None = None
         self._cont = (0, 0)
-        self._next_status_s = -math.inf
+        self._status_countdown = 0
         self._status_turn = 0
 
     # ---- the control loop's side (never blocks) -------------------------------------------
@@ -94,6 +105,18 @@ class RoboclawDevice:
         """Send a last stop and end the task cleanly (not cancelled mid-transaction)."""
         self._finish = True
         self.cut()
+
+    def reading_at(self, t_s: float) -> WheelReading | None:
+        """The newest encoder reading received at or before ``t_s``."""
+        for r in reversed(self._readings):
+            if r.t_s <= t_s:
+                return r
+        return None
+
+    def ready_at(self, t_s: float) -> bool:
+        """Configured by a reply received at or before ``t_s`` (a tick decides only on what
+        it could have known at its nominal time, so that a replay decides the same)."""
+        return self.ready and self.ready_at_s <= t_s
 
     def silent_for(self, now_s: float) -> float:
         return math.inf if self.last_ok_s is None else now_s - self.last_ok_s
@@ -138,6 +161,7 @@ class RoboclawDevice:
                     log.warning("%s: silent for %.2f s; will reconfigure when it answers",
                                 self.name, self.silent_for(loop.time()))
                     self.ready = False
+                    self.ready_at_s = math.inf
 
     async def _wake_or_timeout(self) -> None:
         """Wait for the next set-point, but never longer than half the serial timeout (the
@@ -156,6 +180,7 @@ class RoboclawDevice:
             log.warning("%s: port lost (%s); reconnecting", self.name, exc)
         if lost:
             self.ready = False
+            self.ready_at_s = math.inf
 
     async def _configure(self) -> None:
         """Everything that must happen before a connected controller may move a motor."""
@@ -166,26 +191,36 @@ class RoboclawDevice:
         await c.stop()
         self.firmware = await c.read_firmware()
         self.battery_v = await c.read_main_battery_v()
-        self.battery_t_s = loop.time()
+        self.battery_t_s = self._rx_time(loop)
         self.status = await c.read_status()
+        self.status_t_s = self._rx_time(loop)
         enc = await c.read_encoders()
         self._raw_prev = None
-        self._accumulate(enc.m1_counts, enc.m2_counts, loop.time())
-        self.last_ok_s = loop.time()
+        self._accumulate(enc.m1_counts, enc.m2_counts, self._rx_time(loop))
+        self.last_ok_s = self.ready_at_s = self._rx_time(loop)
         self.ready = True
         self.connects += 1
-        self._next_status_s = loop.time() + self.status_period_s
+        self._status_countdown = 4 * self._status_every
         log.info("%s: %s, serial timeout %.1f s, battery %.2f V, status 0x%08x", self.name,
                  self.firmware, self.serial_timeout_set_s, self.battery_v, self.status.raw)
+        if self.on_configured is not None:
+            self.on_configured(self)
+
+    def _rx_time(self, loop: asyncio.AbstractEventLoop) -> float:
+        """When the reply's last bytes were read: exactly what a capture records and a
+        replay reproduces (a later ``loop.time()`` would not be)."""
+        t = getattr(self.client.transport, "last_rx_t_s", None)
+        return loop.time() if t is None else t
 
     def _accumulate(self, m1: int, m2: int, t_s: float) -> None:
         left, right = self.mixer.wheel_counts(self.cfg, m1, m2)
         if self._raw_prev is None:
             self._raw_prev = (left, right)
-        dl, dr = left - self._raw_prev[0], right - self._raw_prev[1]
+        dl = _wrap32(left - self._raw_prev[0])
+        dr = _wrap32(right - self._raw_prev[1])
         self._raw_prev = (left, right)
         self._cont = (self._cont[0] + dl, self._cont[1] + dr)
-        self.latest = WheelReading(t_s, *self._cont)
+        self._readings.append(WheelReading(t_s, *self._cont))
 
     async def _cycle(self) -> None:
         loop = asyncio.get_running_loop()
@@ -195,18 +230,20 @@ class RoboclawDevice:
         else:
             await c.set_speeds(*self._setpoint, accel_qpps2=self.mixer.accel_qpps2())
         enc = await c.read_encoders()
-        now = loop.time()
+        now = self._rx_time(loop)
         self._accumulate(enc.m1_counts, enc.m2_counts, now)
         self.last_ok_s = now
         self.cycles += 1
-        if now >= self._next_status_s:
-            self._next_status_s = now + self.status_period_s / 4
+        self._status_countdown -= 1
+        if self._status_countdown <= 0:
+            self._status_countdown = self._status_every
             turn, self._status_turn = self._status_turn, (self._status_turn + 1) % 4
             if turn == 0:
                 self.status = await c.read_status()
+                self.status_t_s = self._rx_time(loop)
             elif turn == 1:
                 self.battery_v = await c.read_main_battery_v()
-                self.battery_t_s = loop.time()
+                self.battery_t_s = self._rx_time(loop)
             elif turn == 2:
                 cur = await c.read_currents()
                 self.currents_a = (cur.m1_a, cur.m2_a)
@@ -216,11 +253,13 @@ class RoboclawDevice:
 
 @dataclass(frozen=True)
 class Measurement:
-    """A sensor value in host time: ``kind`` "beacon" (x_m, y_m) or "imu" (yaw rate)."""
+    """A sensor value taken at host time ``t_s`` and received at ``rx_t_s``: ``kind``
+    "beacon" (x_m, y_m) or "imu" (yaw rate)."""
 
     t_s: float
     kind: str
     values: tuple[float, ...]
+    rx_t_s: float
 
 
 class HedgehogDevice:
@@ -251,6 +290,10 @@ class HedgehogDevice:
             self.alive = False
 
     def _on_frame(self, frame: Any, rx_t_s: float) -> None:
+        # the reader calls back right after the read that completed the frame: the transport's
+        # own stamp of that read is what a capture records (and a replay reproduces exactly)
+        stamped = getattr(self.reader.transport, "last_rx_t_s", None)
+        rx_t_s = rx_t_s if stamped is None else stamped
         position_type, raw_imu_type = self._types
         if isinstance(frame, position_type):
             if frame.relayed:
@@ -259,7 +302,7 @@ class HedgehogDevice:
                 self.invalid_fixes += 1
                 return
             t = self.beacon_aligner.to_host(frame.device_time_s, rx_t_s)
-            m = Measurement(t, "beacon", (frame.x_m, frame.y_m))
+            m = Measurement(t, "beacon", (frame.x_m, frame.y_m), rx_t_s)
             self.fixes += 1
             self.last_fix_rx_s = rx_t_s
             if self.first_fix is None:
@@ -268,20 +311,18 @@ class HedgehogDevice:
         elif isinstance(frame, raw_imu_type):
             t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
             self.imu_samples += 1
-            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s,)))
+            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s,), rx_t_s))
 
     def take(self, t_s: float) -> list[Measurement]:
-        """The queued measurements stamped at or before ``t_s``, oldest first."""
-        ready = [m for m in self.queue if m.t_s <= t_s]
+        """The queued measurements taken *and received* at or before ``t_s``, oldest first
+        (so a replay, whose ticks are never late, uses exactly the same ones)."""
+        ready = [m for m in self.queue if m.t_s <= t_s and m.rx_t_s <= t_s]
         if ready:
-            keep = [m for m in self.queue if m.t_s > t_s]
+            keep = [m for m in self.queue if not (m.t_s <= t_s and m.rx_t_s <= t_s)]
             self.queue.clear()
             self.queue.extend(keep)
             ready.sort(key=lambda m: m.t_s)
         return ready
-
-    def beacon_age_s(self, now_s: float) -> float:
-        return math.inf if self.last_fix_rx_s is None else now_s - self.last_fix_rx_s
 
     def snapshot(self, now_s: float) -> dict[str, Any]:
         return {"connected": bool(getattr(self.reader, "connected", self.alive)),

@@ -109,13 +109,16 @@ def _bounded_accel(source: Callable[[float], Any]) -> Callable[[float], Any]:
     return bounded
 
 
-async def wait_until(cond: Callable[[], bool], timeout_s: float, what: str = "") -> None:
-    """Poll ``cond`` on loop time (scaled) until true; AssertionError after ``timeout_s``."""
+async def wait_until(cond: Callable[[], bool], timeout_s: float,
+                     what: str | Callable[[], str] = "") -> None:
+    """Poll ``cond`` on loop time (scaled) until true; AssertionError after ``timeout_s``
+    (``what`` may be a callable, evaluated then, to show the state at the timeout)."""
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout_s
     while not cond():
         if loop.time() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s (loop time) waiting for {what}")
+            text = what() if callable(what) else what
+            raise AssertionError(f"timed out after {timeout_s} s (loop time) waiting for {text}")
         await asyncio.sleep(0.02)
 
 

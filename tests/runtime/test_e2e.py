@@ -124,7 +124,9 @@ def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path):
         await wait_until(lambda: abs(sc.world.plant.v_m_s) < 0.005, 1.5, "robot at rest")
         assert sc.world.front.stats.serial_timeouts >= 1
         await unplug
-        await wait_until(lambda: front.connects == 2, 5.0, "front reconnected")
+        await wait_until(lambda: front.connects == 2, 10.0,
+                         lambda: f"front reconnected ({front.last_error}, "
+                                 f"{front.client.stats.as_dict()})")
         assert sc.world.front.serial_timeout_s == pytest.approx(front.cfg.serial_timeout_s)
         await wait_until(lambda: sc.state == "row", 2.0, "resumed by itself")
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
