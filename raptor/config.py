@@ -388,8 +388,19 @@ def _link(t: _Table | None, robot_name: str) -> LinkConfig:
         return LinkConfig(robot_name=robot_name, enabled=False)
     auth = tls = None
     if (a := t.table("auth", required=False)) is not None:
-        auth = LinkAuth(user=a.string("user"), password_file=a.string("password_file"))
+        auth = LinkAuth(user=a.string("user", None) if "user" in a.doc else None,
+                        password_file=a.string("password_file") if "password_file" in a.doc
+                        else None,
+                        dictionary_file=a.string("dictionary_file")
+                        if "dictionary_file" in a.doc else None)
+        a.used.update(("user", "password_file", "dictionary_file"))
         a.finish()
+        if (auth.user is None) != (auth.password_file is None):
+            raise a.error("password_file" if auth.user else "user",
+                          "user and password_file go together (to connect with a password)")
+        if auth.user is None and auth.dictionary_file is None:
+            raise a.error("dictionary_file", "give user + password_file (to connect) and/or "
+                                             "dictionary_file (to accept connections)")
     if (s := t.table("tls", required=False)) is not None:
         tls = LinkTls(ca_path=s.string("ca_path"), cert_path=s.string("cert_path"),
                       key_path=s.string("key_path"), mutual=s.boolean("mutual", False))
@@ -408,6 +419,8 @@ def _link(t: _Table | None, robot_name: str) -> LinkConfig:
         auth=auth, tls=tls,
         operators=t.strings("operators", []),
         viewers=t.strings("viewers", []),
+        robots=t.strings("robots", []),
+        planners=t.strings("planners", []),
     )
     t.finish()
     for name in ("listen", "connect"):

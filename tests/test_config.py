@@ -247,3 +247,24 @@ def test_example_config_checks_with_the_real_estimator():
                           str(EXAMPLE)], capture_output=True, text=True,
                          env=os.environ | {"PYTHONPATH": str(EXAMPLE.parents[1])})
     assert out.returncode == 0, out.stderr
+
+
+def test_link_auth_forms():
+    doc = _example_doc()
+    doc["link"]["auth"] = {"user": "r1", "password_file": "/etc/raptor/pw"}
+    cfg = parse_config(doc, "cfg.toml", FakeEkf)
+    assert cfg.link.auth.user == "r1" and cfg.link.auth.dictionary_file is None
+    doc["link"]["auth"] = {"dictionary_file": "/etc/raptor/users"}
+    assert parse_config(doc, "cfg.toml", FakeEkf).link.auth.user is None
+    doc["link"]["auth"] = {"user": "r1"}
+    assert "link.auth.password_file: user and password_file go together" in _error(doc)
+    doc["link"]["auth"] = {}
+    assert "link.auth.dictionary_file" in _error(doc)
+    doc["link"]["auth"] = {"usr": "r1"}
+    assert "link.auth.usr: unknown key" in _error(doc)
+    doc["link"].pop("auth")
+    doc["link"]["tls"] = {"ca_path": "ca.pem", "cert_path": "c.pem", "key_path": "k.pem",
+                          "mutual": True}
+    doc["link"]["robots"] = ["r2"]
+    cfg = parse_config(doc, "cfg.toml", FakeEkf)
+    assert cfg.link.tls.mutual and cfg.link.robots == ("r2",)

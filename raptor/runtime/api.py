@@ -153,10 +153,13 @@ class LinkTls:
 
 @dataclass(frozen=True)
 class LinkAuth:
-    """User/password authentication; the password lives in its own file (mode 0600)."""
+    """User/password authentication. Connecting: ``user`` and ``password_file`` (a file holding
+    only the password, mode 0600). Listening: ``dictionary_file`` (one ``user:password`` per
+    line) names who may connect. A node may do both."""
 
-    user: str
-    password_file: str
+    user: str | None = None
+    password_file: str | None = None
+    dictionary_file: str | None = None
 
 
 @dataclass(frozen=True)
@@ -167,6 +170,8 @@ class LinkConfig:
     multicast and gossip scouting are always off. ``operators`` / ``viewers`` are the
     identities (user names or certificate common names) allowed to command / only to watch;
     empty ``operators`` means every authenticated peer may command (only sensible on loopback).
+    ``robots`` / ``planners``: identities that may serve their own robot keys / the planner
+    (for a robot that other robots or a planner service connect to directly).
     """
 
     robot_name: str
@@ -183,3 +188,5 @@ class LinkConfig:
     tls: LinkTls | None = None
     operators: tuple[str, ...] = ()
     viewers: tuple[str, ...] = ()
+    robots: tuple[str, ...] = ()
+    planners: tuple[str, ...] = ()
