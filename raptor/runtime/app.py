@@ -315,6 +315,8 @@ class Runtime:
             if now < t_next:
                 await asyncio.sleep(t_next - now)
                 now = loop.time()
+            if self._shutdown.is_set():
+                return  # no tick after a shutdown request: the device tasks stop the motors
             late = now - t_next
             missed = math.floor(late / period) if late > period else 0
             t_nom = t_next + missed * period
@@ -333,6 +335,8 @@ class Runtime:
             if now < t_nom + late:
                 await asyncio.sleep(t_nom + late - now)
                 now = loop.time()
+            if self._shutdown.is_set():
+                return
             dt = self.period_s if last is None else t_nom - last
             missed = max(0, round(dt / self.period_s) - 1)
             self.timing.record(now - t_nom, missed, now)
