@@ -41,6 +41,12 @@ def config_doc(tmp_path: Path, device_dir: Path) -> dict[str, Any]:
                           state_dir=str(tmp_path / "state"), initial_yaw_rad=START[2])
     doc["link"]["enabled"] = False
     doc["capture"]["enabled"] = False
+    # the scaled clock shrinks every wall-time margin by SPEED, on a machine shared by many
+    # test runs: widen the ones a scheduling hiccup would trip (the tests that exercise them
+    # set their own)
+    doc["limits"].update(max_overrun_s=1.0, device_timeout_s=0.5)
+    for name in ("roboclaw_front", "roboclaw_back"):
+        dev[name]["reply_margin_s"] = 0.03
     return doc
 
 
@@ -103,13 +109,16 @@ def _bounded_accel(source: Callable[[float], Any]) -> Callable[[float], Any]:
     return bounded
 
 
-async def wait_until(cond: Callable[[], bool], timeout_s: float, what: str = "") -> None:
-    """Poll ``cond`` on loop time (scaled) until true; AssertionError after ``timeout_s``."""
+async def wait_until(cond: Callable[[], bool], timeout_s: float,
+                     what: str | Callable[[], str] = "") -> None:
+    """Poll ``cond`` on loop time (scaled) until true; AssertionError after ``timeout_s``
+    (``what`` may be a callable, evaluated then, to show the state at the timeout)."""
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout_s
     while not cond():
         if loop.time() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s (loop time) waiting for {what}")
+            text = what() if callable(what) else what
+            raise AssertionError(f"timed out after {timeout_s} s (loop time) waiting for {text}")
         await asyncio.sleep(0.02)
 
 

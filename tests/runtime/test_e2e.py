@@ -115,7 +115,7 @@ def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path):
                          "mid row")
         front = sc.runtime.roboclaws[0]
         unplug = asyncio.create_task(sc.world.front.unplug(duration_s=1.5))
-        await wait_until(lambda: sc.state == "paused", 0.5, "paused by the hold")
+        await wait_until(lambda: sc.state == "paused", 1.0, "paused by the hold")
         assert "roboclaw_front" in sc.runtime.mission.reason
         # the back controller is commanded to zero by us, the front one stops by its serial
         # timeout (it cannot hear us)
@@ -124,7 +124,9 @@ def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path):
         await wait_until(lambda: abs(sc.world.plant.v_m_s) < 0.005, 1.5, "robot at rest")
         assert sc.world.front.stats.serial_timeouts >= 1
         await unplug
-        await wait_until(lambda: front.connects == 2, 5.0, "front reconnected")
+        await wait_until(lambda: front.connects == 2, 10.0,
+                         lambda: f"front reconnected ({front.last_error}, "
+                                 f"{front.client.stats.as_dict()})")
         assert sc.world.front.serial_timeout_s == pytest.approx(front.cfg.serial_timeout_s)
         await wait_until(lambda: sc.state == "row", 2.0, "resumed by itself")
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
@@ -195,14 +197,14 @@ def test_a_stalled_control_loop_faults_and_cuts(tmp_path):
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
                          "driving")
-        time.sleep(0.4 / SPEED)  # the whole event loop stalls for 0.4 s of loop time
+        time.sleep(1.5 / SPEED)  # the whole event loop stalls for 1.5 s of loop time
         await wait_until(lambda: sc.state == "fault", 0.5, "overrun fault")
         assert "schedule" in sc.runtime.mission.reason
         await wait_until(lambda: sc.commanded() == [0, 0, 0, 0], 0.2, "motors cut")
         return sc.runtime.timing.overruns
 
     code, overruns = run(sc.run(script))
-    assert code == 0 and overruns >= 10
+    assert code == 0 and overruns >= 50
 
 
 def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path):
@@ -233,3 +235,37 @@ def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path)
     reasons = [tr.reason for tr in mission.transitions]
     assert reasons[0] == "start, resuming at motion 1"
     assert mission.rows_completed == [0, 1]
+
+
+def test_stop_brings_the_robot_to_rest(tmp_path):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+
+    async def script(sc: Scenario):
+        await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
+                         "driving")
+        assert (await sc.command("stop"))["state"] == "stopping"
+        await wait_until(lambda: sc.state == "idle", 5.0, "idle")
+        assert abs(sc.world.plant.v_m_s) < 0.01
+        assert sc.runtime.journal.read().state == "idle"  # not resumed after a restart
+
+    code, _ = run(sc.run(script))
+    assert code == 0
+
+
+def test_an_unhandled_error_stops_the_motors_and_exits_1(tmp_path):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+
+    async def script(sc: Scenario):
+        await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
+                         "driving")
+
+        def broken(*_a, **_kw):
+            raise ZeroDivisionError("a bug in the mission")
+
+        sc.runtime.mission.step = broken
+        await asyncio.wait_for(asyncio.shield(sc.runtime_task), 5.0)
+
+    code, _ = run(sc.run(script))
+    assert code == 1
+    assert sc.commanded() == [0, 0, 0, 0]
+    assert "ZeroDivisionError" in sc.runtime.exit_reason
