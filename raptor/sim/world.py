@@ -29,6 +29,12 @@ from drivers.transport import PtyDevice
 from raptor.sim.plant import BatteryConfig, BodyConfig, SkidSteerPlant
 
 DEVICE_NAMES = ("roboclaw-front", "roboclaw-back", "hedgehog")
+#: the accelerometer's range (±2 g, the hedgehog IMU's default): a wall hit saturates it
+ACCEL_RANGE_M_S2 = 2 * 9.80665
+
+
+def _saturate(a_m_s2: float) -> float:
+    return max(-ACCEL_RANGE_M_S2, min(ACCEL_RANGE_M_S2, a_m_s2))
 
 
 @dataclass(frozen=True)
@@ -125,8 +131,8 @@ class SimWorld:
         ox, oy = h.lever_arm_m
         bx, by = p.x_m + c * ox - s * oy, p.y_m + s * ox + c * oy
         st = p.state()
-        ax = c * st.accel_x_m_s2 - s * st.accel_y_m_s2
-        ay = s * st.accel_x_m_s2 + c * st.accel_y_m_s2
+        ax = _saturate(c * st.accel_x_m_s2 - s * st.accel_y_m_s2)
+        ay = _saturate(s * st.accel_x_m_s2 + c * st.accel_y_m_s2)
         return TruePose(bx, by, h.height_m, p.yaw_rad, p.v_m_s * c, p.v_m_s * s,
                         p.omega_rad_s, ax, ay)
 
@@ -162,10 +168,11 @@ class SimWorld:
             now = loop.time()
             dt = min(now - last, 10 * cfg.tick_s)
             last = now
-            while dt > 0:
-                step = min(dt, cfg.tick_s)
-                self._physics(step)
-                dt -= step
+            # equal sub-steps: a µs-long remainder step would turn slip noise into a huge
+            # acceleration (the IMU truth)
+            n = max(1, math.ceil(dt / cfg.tick_s - 1e-9))
+            for _ in range(n):
+                self._physics(dt / n)
             if now >= next_truth:
                 self._write_truth(now)
                 next_truth += cfg.truth_period_s
