@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import get_chunk_data_stream
@@ -105,7 +106,7 @@ class _Walker:
             try:
                 yield from self.record(opcode, body, pos)
             except (ValueError, KeyError, struct.error, UnicodeDecodeError,
-                    binascii.Error, zlib.error) as exc:
+                    binascii.Error, zlib.error, McapError) as exc:
                 self.problem(pos, f"corrupt {Opcode(opcode).name} record skipped: {exc}")
             pos = end
             if opcode == Opcode.FOOTER:
@@ -238,7 +239,10 @@ def _apply_metadata(cap: Capture, item: MetadataItem) -> None:
     cap.metadata[item.name] = item.data
     if item.name == fmt.HEADER_NAME:
         if cap.header is None:
-            cap.header = fmt.Header.from_metadata(item.data)
+            try:
+                cap.header = fmt.Header.from_metadata(item.data)
+            except (ValueError, KeyError) as exc:
+                cap.problems.append(Problem(str(cap.files[0]), 0, f"corrupt header: {exc!r:.99}"))
     elif item.name == fmt.CONFIG_NAME:
         cap.config_text = item.data.get("text")
         try:
