@@ -564,6 +564,8 @@ def load_config(path: str | os.PathLike[str], *, check_devices: bool = False,
         text = Path(path).read_text()
     except OSError as exc:
         raise ConfigError(path, "(file)", f"cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(path, "(file)", f"not UTF-8 text (byte {exc.start})") from exc
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

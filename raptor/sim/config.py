@@ -81,6 +81,8 @@ def load_world_config(path: str | Path) -> WorldConfig:
         doc = tomllib.loads(Path(path).read_text())
     except OSError as exc:
         raise ConfigError(str(path), "(file)", f"cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), "(file)", f"not UTF-8 text (byte {exc.start})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "(file)", f"not valid TOML: {exc}") from exc
     return parse_world_config(doc, str(path))
