@@ -181,6 +181,8 @@ def load_plan(path: str | Path) -> Plan:
         doc = json.loads(Path(path).read_text())
     except OSError as exc:
         raise PlanError(f"{path}: cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise PlanError(f"{path}: not UTF-8 text (byte {exc.start})") from exc
     except json.JSONDecodeError as exc:
         raise PlanError(f"{path}: not JSON: {exc}") from exc
     try:
