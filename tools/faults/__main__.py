@@ -1,0 +1,5 @@
+import sys
+
+from tools.faults.campaign import main
+
+sys.exit(main())
