@@ -106,7 +106,7 @@ class _Walker:
             try:
                 yield from self.record(opcode, body, pos)
             except (ValueError, KeyError, struct.error, UnicodeDecodeError,
-                    binascii.Error, zlib.error, McapError) as exc:
+                    binascii.Error, zlib.error, McapError, OverflowError) as exc:
                 self.problem(pos, f"corrupt {Opcode(opcode).name} record skipped: {exc}")
             pos = end
             if opcode == Opcode.FOOTER:
