@@ -43,6 +43,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         "out/faults)")
     p.add_argument("--speed", type=float, default=2.0, metavar="K",
                    help="scaled clock of simulator and runtime (default 2)")
+    p.add_argument("--retries", type=int, default=1, metavar="N",
+                   help="attempts more for a scenario that failed only because the machine "
+                        "starved the control loop (reported in the table; default 1)")
     p.add_argument("--only", action="append", default=[], metavar="ID",
                    help="run only scenarios whose id contains this (repeatable)")
     args = p.parse_args(argv)
@@ -58,17 +61,37 @@ def selected(args: argparse.Namespace) -> list:
     return chosen
 
 
-async def _run_all(chosen: list, ctx, results: list[Result], progress) -> None:
+#: the runtime's answer to being starved of CPU; on a shared machine the scaled clock makes it
+#: K times more likely, so such a failure (and only such) gets another attempt, reported
+STARVED = "off its 20 ms schedule"
+
+
+async def _attempt(sc, ctx) -> Result:
+    res = Result(sc.id, sc.group, sc.fault)
+    t0 = time.monotonic()
+    try:
+        await sc.fn(ctx, res)
+    except Exception as exc:  # a broken scenario is a failing row, never a lost table
+        res.error = f"scenario error: {exc!r}"
+        res.metrics["traceback"] = traceback.format_exc()
+    res.wall_s = time.monotonic() - t0
+    res.metrics.setdefault("load_avg", round(os.getloadavg()[0], 2))
+    return res
+
+
+async def _run_all(chosen: list, ctx, results: list[Result], progress, retries: int) -> None:
     for sc in chosen:
-        res = Result(sc.id, sc.group, sc.fault)
-        t0 = time.monotonic()
-        try:
-            await sc.fn(ctx, res)
-        except Exception as exc:  # a broken scenario is a failing row, never a lost table
-            res.error = f"scenario error: {exc!r}"
-            res.metrics["traceback"] = traceback.format_exc()
-        res.wall_s = time.monotonic() - t0
-        res.metrics.setdefault("load_avg", round(os.getloadavg()[0], 2))
+        res = await _attempt(sc, ctx)
+        earlier: list[str] = []
+        while (not res.passed and len(earlier) < retries and sc.id != "cpu-hog"
+               and any(STARVED in f for f in res.failures())):
+            earlier.append(f"attempt {len(earlier) + 1} (load {res.metrics['load_avg']}): "
+                           + "; ".join(res.failures())[:160])
+            progress(res, retry=True)
+            res = await _attempt(sc, ctx)
+        if earlier:
+            res.metrics["earlier_attempts"] = earlier
+            res.figure += f" [attempt {len(earlier) + 1}: starved before]"
         results.append(res)
         progress(res)
 
@@ -119,13 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     results: list[Result] = []
     t0 = time.monotonic()
 
-    def progress(r: Result) -> None:
-        mark = "pass" if r.passed else "FAIL"
+    def progress(r: Result, retry: bool = False) -> None:
+        mark = "RETRY" if retry else "pass" if r.passed else "FAIL"
         print(f"[{time.monotonic() - t0:6.1f} s] {mark} {r.id}: {r.outcome} | {r.figure}"
               + ("" if r.passed else "\n        " + "\n        ".join(r.failures())),
               flush=True)
 
-    run_on_clock(_run_all(chosen, ctx, results, progress), ClockSpec.from_speed(args.speed))
+    run_on_clock(_run_all(chosen, ctx, results, progress, args.retries),
+                 ClockSpec.from_speed(args.speed))
     meta = {"size": "long" if args.long else "short", "commit": commit(),
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
             "speed": args.speed, "wall_s": time.monotonic() - t0,
