@@ -13,6 +13,7 @@ import argparse
 import datetime
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -67,6 +68,7 @@ STARVED = "off its 20 ms schedule"
 
 
 async def _attempt(sc, ctx) -> Result:
+    shutil.rmtree(ctx.out / "runs" / sc.id, ignore_errors=True)
     res = Result(sc.id, sc.group, sc.fault)
     t0 = time.monotonic()
     try:
