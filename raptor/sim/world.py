@@ -29,12 +29,6 @@ from drivers.transport import PtyDevice
 from raptor.sim.plant import BatteryConfig, BodyConfig, SkidSteerPlant
 
 DEVICE_NAMES = ("roboclaw-front", "roboclaw-back", "hedgehog")
-#: the accelerometer's range (±2 g, the hedgehog IMU's default): a wall hit saturates it
-ACCEL_RANGE_M_S2 = 2 * 9.80665
-
-
-def _saturate(a_m_s2: float) -> float:
-    return max(-ACCEL_RANGE_M_S2, min(ACCEL_RANGE_M_S2, a_m_s2))
 
 
 @dataclass(frozen=True)
@@ -131,8 +125,8 @@ class SimWorld:
         ox, oy = h.lever_arm_m
         bx, by = p.x_m + c * ox - s * oy, p.y_m + s * ox + c * oy
         st = p.state()
-        ax = _saturate(c * st.accel_x_m_s2 - s * st.accel_y_m_s2)
-        ay = _saturate(s * st.accel_x_m_s2 + c * st.accel_y_m_s2)
+        ax = c * st.accel_x_m_s2 - s * st.accel_y_m_s2
+        ay = s * st.accel_x_m_s2 + c * st.accel_y_m_s2
         return TruePose(bx, by, h.height_m, p.yaw_rad, p.v_m_s * c, p.v_m_s * s,
                         p.omega_rad_s, ax, ay)
 
@@ -159,23 +153,21 @@ class SimWorld:
             "collisions": self.plant.collisions}) + "\n")
 
     async def _physics_loop(self) -> None:
+        """Fixed ``tick_s`` steps of loop time (catching up after a late wake-up, at most ten
+        at once), so the physics does not depend on how the host schedules this task."""
         loop = asyncio.get_running_loop()
         cfg = self.config
-        last = loop.time()
-        next_truth = next_flush = last
+        sim_t = next_truth = next_flush = loop.time()
         while True:
             await asyncio.sleep(cfg.tick_s)
             now = loop.time()
-            dt = min(now - last, 10 * cfg.tick_s)
-            last = now
-            # equal sub-steps: a µs-long remainder step would turn slip noise into a huge
-            # acceleration (the IMU truth)
-            n = max(1, math.ceil(dt / cfg.tick_s - 1e-9))
-            for _ in range(n):
-                self._physics(dt / n)
+            sim_t = max(sim_t, now - 10 * cfg.tick_s)
+            while sim_t + cfg.tick_s <= now:
+                self._physics(cfg.tick_s)
+                sim_t += cfg.tick_s
             if now >= next_truth:
                 self._write_truth(now)
-                next_truth += cfg.truth_period_s
+                next_truth = max(next_truth + cfg.truth_period_s, now)
             if now >= next_flush and self._truth_file is not None:
                 self._truth_file.flush()
                 next_flush = now + 0.5
