@@ -47,7 +47,9 @@ log = logging.getLogger("raptor.runtime")
 #: a device task that has not gone round its loop for this long (loop seconds) is wedged
 DEVICE_STALL_S = 2.0
 SHUTDOWN_STOP_TIMEOUT_S = 0.5
-#: a first beacon fix this close to the journal's last pose means "the robot did not move"
+#: a first beacon fix this close to the journal's last pose — beyond the distance the robot can
+#: have coasted after the journal was written (until its controllers' serial timeout stopped
+#: it) — means "the robot did not move"
 RESTART_POSE_TOLERANCE_M = 0.15
 
 
@@ -417,7 +419,9 @@ class Runtime:
             return None
         if entry is None or entry.pose is None or entry.complete:
             return None
-        if math.dist(entry.pose[:2], fix_xy[:2]) > RESTART_POSE_TOLERANCE_M:
+        coast_m = self.cfg.limits.max_speed_m_s * (self.cfg.mission.journal_period_s + max(
+            rc.serial_timeout_s for rc in self.cfg.devices.roboclaws))
+        if math.dist(entry.pose[:2], fix_xy[:2]) > RESTART_POSE_TOLERANCE_M + coast_m:
             return None
         log.info("heading %.3f rad from the journal (robot where it was left)", entry.pose[2])
         return entry.pose[2]
