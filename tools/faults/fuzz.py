@@ -498,7 +498,10 @@ def broken_files_scenario():
         with tempfile.TemporaryDirectory(prefix="raptor-broken-") as tmp:
             d = Path(tmp)
             fx = _fixtures(d)
-            good = fx["doc"]
+            good = copy.deepcopy(fx["doc"])
+            for dev, path in zip(good["devices"].values(), ("/dev/null", "/dev/zero",
+                                                            "/dev/full"), strict=True):
+                dev["path"] = path  # distinct character devices that exist everywhere
             cases: list[tuple[str, list[str], str]] = []
 
             def config(name: str, mutate_fn: Callable[[dict], Any] | None = None,
