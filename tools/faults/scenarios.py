@@ -259,7 +259,7 @@ async def kill_restart(ctx: Context, res: Result) -> None:
         resumed = next(text for _, s, text in bed.states[n_states:] if s != "idle")
         res.metrics["resume_status"] = resumed
         res.check("resumed", "resuming at motion" in resumed, resumed)
-        await _to_the_end(bed, res, MISSION_S / 2)
+        await _to_the_end(bed, res)
 
     bed = await run_bed(ctx, res, ctx.spec(), body, allow_capture_problems=True)
     m = res.metrics
