@@ -291,9 +291,8 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
             offset = session.anchor(asyncio.get_running_loop())
             if rec_ticks:
                 # the recorded tick grid, each tick run when the recorded one woke up
-                runtime.tick_times = [t + offset for t in tick_nominal]
-                runtime.tick_wakes = [(t["start_s"] + offset, bool(t.get("waited", True)))
-                                      for t in rec_ticks]
+                runtime.tick_times = [(t["nominal_s"] + offset, t["start_s"] - t["nominal_s"],
+                                       bool(t.get("waited", True))) for t in rec_ticks]
             async with asyncio.TaskGroup() as tg:
                 rt = tg.create_task(runtime.run())
                 tg.create_task(issue_commands())

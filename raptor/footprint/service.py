@@ -197,6 +197,15 @@ def plan_request(request: dict, progress: Callable[[float], None] | None = None)
     return _plan_paper(req, progress)
 
 
+#: the robot's body stays this far from the walls at the start of the paper's zig-zag
+START_CLEARANCE_M = 0.03
+
+
+def paper_start_x_m(req: PlanRequest) -> float:
+    """Row 0 of the paper's zig-zag starts with the robot's back this far from the wall."""
+    return req.robot_length_m / 2.0 + START_CLEARANCE_M
+
+
 def _common_meta(req: PlanRequest) -> dict[str, Any]:
     return {
         "model": req.model,
@@ -248,7 +257,8 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
     plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
-                                   camera=req.camera, rows=req.rows)
+                                   camera=req.camera, rows=req.rows,
+                                   start_x_m=paper_start_x_m(req))
     meta["design"] = design_json(design)
     meta["objectives"] = objectives_json(F[chosen])
     meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
@@ -292,7 +302,8 @@ def _max_true_coverage(X, F, req: PlanRequest) -> int:
             continue
         try:
             plan = zigzag_paper.build_plan(tuple(x), length_m=req.length_m, width_m=req.width_m,
-                                           camera=req.camera, rows=req.rows)
+                                           camera=req.camera, rows=req.rows,
+                                           start_x_m=paper_start_x_m(req))
         except PlanError:
             continue
         cov = true_model.evaluate_plan_coverage(plan, camera, tuple(x)).coverage_fraction
@@ -350,14 +361,14 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
                          "use --model paper --design ... --evaluate for its true coverage")
     t0 = time.perf_counter()
     body = _body(req)
-    turn_m = 2.0 * body.half_diagonal_m
+    cfg = true_model.TrueConfig(
+        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=body,
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
+    turn_m = 2.0 * cfg.turn_radius_m
     if turn_m > min(req.length_m, req.width_m):
         raise UsageError("bed", f"must be at least {turn_m:.3f} m each way for the "
                          f"{req.robot_length_m:g} x {req.robot_width_m:g} m robot to turn in "
                          f"place, got {req.length_m:g} x {req.width_m:g} m")
-    cfg = true_model.TrueConfig(
-        length_m=req.length_m, width_m=req.width_m, camera=_camera_model(req), body=body,
-        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
     workers = req.workers or min(2, os.cpu_count() or 1)
     report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
     front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
@@ -388,7 +399,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m, "index": chosen}
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
-                         "wall_s": front.wall_s,
+                         "wall_s": front.wall_s, "cpu_s": front.cpu_s,
                          "hypervolume": optimise.hypervolume(np.asarray(F), ref),
                          "hv_reference": {"area_missed_m2": ref[0], "path_length_m": ref[1]}}
     if req.evaluate:

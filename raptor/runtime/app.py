@@ -47,7 +47,9 @@ log = logging.getLogger("raptor.runtime")
 #: a device task that has not gone round its loop for this long (loop seconds) is wedged
 DEVICE_STALL_S = 2.0
 SHUTDOWN_STOP_TIMEOUT_S = 0.5
-#: a first beacon fix this close to the journal's last pose means "the robot did not move"
+#: a first beacon fix this close to the journal's last pose — beyond the distance the robot can
+#: have coasted after the journal was written (until its controllers' serial timeout stopped
+#: it) — means "the robot did not move"
 RESTART_POSE_TOLERANCE_M = 0.15
 
 
@@ -60,31 +62,27 @@ class Runtime:
 
     ``plan``: the current plan at start-up (else the last uploaded one from the state
     directory); ``start``: start it as soon as the first pose exists. ``recorder`` (optional):
-    a capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj, t_s)``.
+    a started capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj,
+    t_s)`` and ``set_device_info`` (``request_flush`` is used when it has one); its owner
+    closes it.
     ``link``: a :class:`raptor.runtime.api.RobotLink`, or ``None`` to build one from the
     config (none when ``[link] enabled = false``).
 
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
-    ``tick_times`` are the nominal tick times to run (the recorded ``/tick`` ``nominal_s``);
-    the runtime shuts down when the tick after the last one would be due. ``tick_wakes`` —
-    ``(start_s, waited)`` of each recorded tick — makes each tick run when the recorded one
-    woke up (right after the previous one, without yielding, when it had not ``waited``) rather
-    than at its nominal time: it then sees the devices' state exactly as the recorded tick did
-    (a controller that became ready, a fix that arrived while the tick was late, a set-point a
-    device task had not yet taken) and has the recorded lateness.
+    ``tick_times`` are the ticks to run (the recorded ``/tick`` ``nominal_s``, or
+    ``(nominal_s, start_s - nominal_s[, waited])`` to replay when each ran, overruns too); the
+    runtime shuts down when the tick after the last one would be due.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
                  plan: Plan | None = None, start: bool = False, recorder: Any = None,
                  link: Any = None, journal_fsync: bool = True,
                  transport_factory: Callable[[str, str, int], Any] | None = None,
-                 tick_times: Sequence[float] | None = None,
-                 tick_wakes: Sequence[float] | None = None) -> None:
+                 tick_times: Sequence[float | tuple[float, float]] | None = None) -> None:
         self.cfg = config
         self.transport_factory = transport_factory
         self.tick_times = tick_times
-        self.tick_wakes = tick_wakes
         self.notifier = notifier or Notifier()
         self.recorder = recorder
         self.link = link
@@ -124,6 +122,7 @@ class Runtime:
         self._published: dict[str, float] = {}
         self._state_dirty = True
         self._last_wheel_t = -math.inf
+        self._last_fix_rx_s = -math.inf
         self._now = 0.0
         self._tick_no = 0
         self._tick_waited = True
@@ -163,14 +162,21 @@ class Runtime:
             client = RoboclawClient(self._transport(rc.path, rc.baudrate, rc.name),
                                     address=rc.address, baudrate=rc.baudrate,
                                     retries=rc.retries, margin_s=rc.reply_margin_s, name=rc.name)
-            self.roboclaws.append(RoboclawDevice(rc, client, self.mixer,
-                                                 self.cfg.control.status_period_s,
-                                                 self.cfg.limits.device_timeout_s))
+            dev = RoboclawDevice(rc, client, self.mixer, self.cfg.control.status_period_s,
+                                 self.cfg.limits.device_timeout_s, self.period_s)
+            if self.recorder is not None:
+                dev.on_configured = self._record_device_info
+            self.roboclaws.append(dev)
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
         return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
                               DeviceClockAligner(latency_s=0.0))
+
+    def _record_device_info(self, dev: RoboclawDevice) -> None:
+        self.recorder.set_device_info(dev.name, firmware=dev.firmware,
+                                      serial_timeout_s=dev.serial_timeout_set_s,
+                                      battery_v=dev.battery_v)
 
     def _build_link(self) -> None:
         if self.link is None and self.cfg.link.enabled:
@@ -187,12 +193,9 @@ class Runtime:
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
-        if self.recorder is not None:
-            self.recorder.start()
-            if self.plan is not None:
-                self.recorder.log_json("/plan", {"plan": self.plan.to_json(),
-                                                 "start": self.start_at_first_pose},
-                                       loop.time())
+        if self.recorder is not None and self.plan is not None:
+            self.recorder.log_json("/plan", {"plan": self.plan.to_json(),
+                                             "start": self.start_at_first_pose}, loop.time())
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
@@ -221,8 +224,6 @@ class Runtime:
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
             self.notifier.close()
-            if self.recorder is not None:
-                self.recorder.close()
         log.info("exit %d (%s)", code, self.exit_reason)
         return code
 
@@ -314,12 +315,15 @@ class Runtime:
         t_next = loop.time()
         while True:
             now = loop.time()
-            # a tick that is already due runs at once, without letting the device tasks in
-            # between: the capture's /tick says which did (``waited``), so replay does the same
+            # a tick already due runs at once, letting no device task in between (one that
+            # was to take the previous set-point takes this one): /tick logs whether the loop
+            # ``waited``, and replay does the same
             self._tick_waited = now < t_next
             if self._tick_waited:
                 await asyncio.sleep(t_next - now)
                 now = loop.time()
+            if self._shutdown.is_set():
+                return  # no tick after a shutdown request: the device tasks stop the motors
             late = now - t_next
             missed = math.floor(late / period) if late > period else 0
             t_nom = t_next + missed * period
@@ -327,28 +331,32 @@ class Runtime:
             self._tick(t_nom, late, period * (missed + 1), now)
             t_next = t_nom + period
 
-    async def _replay_ticks(self, times: Sequence[float]) -> None:
+    async def _replay_ticks(self, times: Sequence[float | tuple]) -> None:
+        """Ticks on a recorded schedule: each item a nominal time, or (nominal time, how late
+        the recorded tick ran[, whether the loop waited for it]) — then it runs that late
+        again, so overruns replay too, and a tick that did not wait runs right after the
+        previous one without yielding, as it did."""
         loop = asyncio.get_running_loop()
         period = self.period_s
         last: float | None = None
-        for i, t_nom in enumerate(times):
+        for item in times:
+            t_nom, late, waited = (item, 0.0, True) if not isinstance(item, tuple) else (
+                (*item, True) if len(item) == 2 else item)
             now = loop.time()
-            if self.tick_wakes is None:
-                if now < t_nom:
-                    await asyncio.sleep(t_nom - now)
-                    now = loop.time()
-                wake = now
-            else:
-                wake, waited = self.tick_wakes[i]
-                if waited:
-                    await asyncio.sleep(max(0.0, wake - now))
+            if waited:
+                await asyncio.sleep(max(0.0, t_nom + late - now))
+            if self._shutdown.is_set():
+                return
+            wake = t_nom + late
             gap = period if last is None else t_nom - last
             missed = max(0, round(gap / period) - 1)
-            # computed as the live loop computes them: t_nom - last is off by float rounding
-            # (1e-12 s), which the rate limiters turn into commands that differ in the last bit
-            late = wake - (t_nom if last is None else last + period)
+            # computed as the live loop computes them: dt = t_nom - last is off by float
+            # rounding (1e-12 s), which the rate limiters turn into commands that differ in the
+            # last bit; late is measured from the tick that was scheduled
+            self._tick_waited = waited
             self.timing.record(wake - t_nom, missed, wake)
-            self._tick(t_nom, late, period * (missed + 1), wake)
+            self._tick(t_nom, wake - (t_nom if last is None else last + period),
+                       period * (missed + 1), wake)
             last = t_nom
         if last is not None:  # the recorded run was stopped before its next tick was due
             await asyncio.sleep(max(0.0, last + period - loop.time()))
@@ -381,20 +389,24 @@ class Runtime:
         self._journal_progress(t)
         if self.recorder is not None:
             self.recorder.log_json("/tick", {
-                "n": self._tick_no, "nominal_s": t, "start_s": wake_s,
+                "n": self._tick_no, "nominal_s": t, "t_s": t, "start_s": wake_s, "late_s": late_s,
+                "pose": None if est is None else [est.x_m, est.y_m, est.yaw_rad],
                 "end_s": asyncio.get_running_loop().time(), "overrun": late_s > self.period_s,
                 "state": self.mission.state.value, "v_m_s": out.v_m_s,
                 "omega_rad_s": out.omega_rad_s, "cut": cut, "waited": self._tick_waited}, t)
 
     def _answering(self, dev: RoboclawDevice, t: float) -> bool:
-        return dev.ready and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
+        return dev.ready_at(t) and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
 
     def _feed(self, t: float) -> None:
         """Every measurement stamped at or before ``t``, in time order, to the estimator."""
-        items: list[tuple[float, str, tuple]] = [
-            (m.t_s, m.kind, m.values) for m in self.hedgehog.take(t)]
-        readings = [d.latest for d in self.roboclaws]
-        if all(r is not None for r in readings) and all(d.ready for d in self.roboclaws):
+        taken = self.hedgehog.take(t)
+        items: list[tuple[float, str, tuple]] = [(m.t_s, m.kind, m.values) for m in taken]
+        fixes = [m.rx_t_s for m in taken if m.kind == "beacon"]
+        if fixes:
+            self._last_fix_rx_s = max(self._last_fix_rx_s, *fixes)
+        readings = [d.reading_at(t) for d in self.roboclaws]
+        if all(r is not None for r in readings) and all(d.ready_at(t) for d in self.roboclaws):
             t_w = max(r.t_s for r in readings)  # type: ignore[union-attr]
             if self._last_wheel_t < t_w <= t:
                 front, back = readings
@@ -417,7 +429,8 @@ class Runtime:
         """Once both controllers answered and a beacon fix exists: start the estimator there,
         tell systemd we are ready, and resume or start the mission if asked to."""
         fix = self.hedgehog.first_fix
-        if fix is None or not all(d.ready for d in self.roboclaws):
+        if (fix is None or fix.rx_t_s > t or fix.t_s > t
+                or not all(d.ready_at(t) for d in self.roboclaws)):
             return
         from raptor.estimation import PoseEstimator
 
@@ -429,10 +442,6 @@ class Runtime:
         y = fix.values[1] - (math.sin(yaw) * lx + math.cos(yaw) * ly)
         self.estimator = PoseEstimator(self.cfg.estimator, t, (x, y, yaw))
         log.info("first pose (%.3f, %.3f, %.3f rad); ready", x, y, yaw)
-        if self.recorder is not None:
-            for dev in self.roboclaws:
-                self.recorder.set_device_info(dev.name, firmware=dev.firmware,
-                                              battery_v=dev.battery_v)
         self.ready_sent = True
         self.notifier.ready(self._status_text())
         self._auto_start(t)
@@ -446,7 +455,9 @@ class Runtime:
             return None
         if entry is None or entry.pose is None or entry.complete:
             return None
-        if math.dist(entry.pose[:2], fix_xy[:2]) > RESTART_POSE_TOLERANCE_M:
+        coast_m = self.cfg.limits.max_speed_m_s * (self.cfg.mission.journal_period_s + max(
+            rc.serial_timeout_s for rc in self.cfg.devices.roboclaws))
+        if math.dist(entry.pose[:2], fix_xy[:2]) > RESTART_POSE_TOLERANCE_M + coast_m:
             return None
         log.info("heading %.3f rad from the journal (robot where it was left)", entry.pose[2])
         return entry.pose[2]
@@ -474,7 +485,7 @@ class Runtime:
             lost = est.health.value == "lost"
             m.set_hold("estimator", f"estimator lost (position sigma {est.position_sigma_m:.2f}"
                        " m)" if lost else None, t)
-        age = self.hedgehog.beacon_age_s(t)
+        age = t - self._last_fix_rx_s
         m.set_hold("beacon", f"no beacon fix for {age:.1f} s"
                    if age > self.cfg.mission.beacon_timeout_s else None, t)
         for dev in self.roboclaws:
@@ -487,9 +498,10 @@ class Runtime:
         if (r := self.overrun.update(wake_s, late_s)) is not None:
             reasons.append(r)
         for dev in self.roboclaws:
-            if dev.status is not None and (r := status_fault(dev.name, dev.status)):
+            if (dev.status is not None and dev.status_t_s <= t
+                    and (r := status_fault(dev.name, dev.status))):
                 reasons.append(r)
-            if dev.battery_t_s is not None and dev.battery_v is not None:
+            if dev.battery_t_s is not None and dev.battery_v is not None and dev.battery_t_s <= t:
                 r = self.batteries[dev.name].update(dev.battery_t_s, dev.battery_v)
                 if r is not None:
                     reasons.append(f"{dev.name}: {r}")
@@ -517,7 +529,9 @@ class Runtime:
             self.recorder.log_json("/mission/state", {
                 "state": tr.state.value, "previous": tr.previous.value, "reason": tr.reason,
                 "row": self.mission.progress().row}, tr.t_s)
-            self.recorder.request_flush()
+            flush = getattr(self.recorder, "request_flush", None)
+            if flush is not None:
+                flush()  # a mission event is worth writing out now
 
     def _status_text(self) -> str:
         p = self.mission.progress()
@@ -563,7 +577,7 @@ class Runtime:
         e = self.estimate
         estimator = {"health": None if e is None else e.health.value,
                      "position_sigma_m": None if e is None else e.position_sigma_m,
-                     "beacon_age_s": _finite(self.hedgehog.beacon_age_s(t))}
+                     "beacon_age_s": _finite(t - self._last_fix_rx_s)}
         if self.estimator is not None:
             estimator["counters"] = self.estimator.stats
         devices = {d.name: d.snapshot(t) for d in self.roboclaws}

@@ -81,6 +81,8 @@ def load_world_config(path: str | Path) -> WorldConfig:
         doc = tomllib.loads(Path(path).read_text())
     except OSError as exc:
         raise ConfigError(str(path), "(file)", f"cannot read: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), "(file)", f"not UTF-8 text (byte {exc.start})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "(file)", f"not valid TOML: {exc}") from exc
     return parse_world_config(doc, str(path))
@@ -131,7 +133,7 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
             "bed_length_m": world.bed_length_m, "bed_width_m": world.bed_width_m,
             "state_dir": str(state_dir), "initial_yaw_rad": world.start[2],
         },
-        "estimator": {},
+        "estimator": {"track_slip_factor": 1.0 + world.body.turn_slip},
         "link": {"enabled": link_enabled, "mode": mode, "listen": list(listen),
                  "connect": list(connect)},
         "capture": {"enabled": capture_dir is not None,
