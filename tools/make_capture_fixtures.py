@@ -57,12 +57,15 @@ class Fixture:
     #: beacon outages (loop seconds after the mission started, duration, silent): scheduled
     #: from the mission's start, not the world's, so they fall on a row whatever the start-up
     outages: tuple[tuple[float, float, bool], ...] = ()
+    imu_rate_hz: float = 100.0
+    #: the hedgehog streams its raw IMU only, not also the fused one (the runtime reads the raw
+    #: gyro; the fused stream would be a fifth of a capture, and the fixtures must stay small)
+    fused_imu: bool = False
+    #: keep the robot running (at rest) after the mission until the capture is this long
+    min_duration_s: float = 0.0
     seed: int = 7
 
 
-#: The hedgehog's IMU streams at 25 Hz instead of 100 Hz (raw and fused): at 100 Hz it is
-#: 40 % of a capture, and the fixtures must stay small.
-IMU_RATE_HZ = 25.0
 #: zstd level of the repacked fixture (the recorder uses the library's default, 3)
 ZSTD_LEVEL = 19
 
@@ -70,10 +73,10 @@ FIXTURES = {f.name: f for f in (
     Fixture("mission-2x2", "the first two rows of a 2x2 m true-coverage plan (row, turns, "
             "transition, row) driven to the end, no fault"),
     Fixture("beacon-faults", "the same two rows with two beacon outages during the first row "
-            "(1 s silent, then 2.5 s of 'no fix' frames: longer than the 2 s beacon timeout, so "
-            "the mission pauses and resumes), 5 % outliers and 2 garbage bursts a second",
+            "(1 s silent, then 1.5 s of 'no fix' frames: shorter than the 2 s beacon timeout, so "
+            "the robot drives on odometry and gyro), 5 % outliers and 2 garbage bursts a second",
             hedgehog={"outlier_rate": 0.05, "garbage_rate_hz": 2.0},
-            outages=((4.5, 1.0, True), (7.0, 2.5, False))),
+            outages=((4.5, 1.0, True), (6.5, 1.5, False))),
     Fixture("roboclaw-replug", "the first row of the same plan; the front RoboClaw is "
             "unplugged for 1 s during the row and plugged back in", rows=1,
             unplug=("front", 5.0, 1.0)),
@@ -105,7 +108,7 @@ def world_config(fx: Fixture, plan: dict[str, Any]):
     s = plan["start"]
     return WorldConfig(bed_length_m=length_m, bed_width_m=width_m,
                        start=(s["x_m"], s["y_m"], math.remainder(s["yaw_rad"], math.tau)),
-                       hedgehog=HedgehogConfig(imu_rate_hz=IMU_RATE_HZ, **fx.hedgehog),
+                       hedgehog=HedgehogConfig(imu_rate_hz=fx.imu_rate_hz, **fx.hedgehog),
                        seed=fx.seed)
 
 
@@ -125,6 +128,7 @@ async def record(fx: Fixture, work: Path, speed: float, timeout_s: float) -> dic
     plan = make_plan(fx.bed, fx.rows, work / "plan.json")
     cfg = world_config(fx, plan)
     world = SimWorld(cfg, work / "dev", work / "truth.jsonl")
+    world.hedgehog.fused_imu = fx.fused_imu
     await world.open()
     state_dir = work / "state"
     doc = runtime_config(cfg, world.device_paths, state_dir, link_enabled=False,
@@ -140,6 +144,7 @@ async def record(fx: Fixture, work: Path, speed: float, timeout_s: float) -> dic
             sys.executable, "-m", "raptor", "run", "--config", str(work / "raptor.toml"),
             "--plan", str(work / "plan.json"), "--start", "--speed", str(speed),
             "--log-level", "warning", cwd=ROOT, stderr=(work / "run.log").open("w"))
+        run_started_s = loop.time()
         started_s: float | None = None
         unplugged = False
         deadline = time.monotonic() + timeout_s
@@ -169,7 +174,9 @@ async def record(fx: Fixture, work: Path, speed: float, timeout_s: float) -> dic
                     events.append({"replug": fx.unplug[0], "t_s": loop.time()})
                 if j["state"] in ("done", "fault", "estop"):
                     final = j
-                    await asyncio.sleep(0.2 * speed)  # a few ticks at rest after the end
+                    # a few ticks at rest after the end
+                    await asyncio.sleep(max(0.2 * speed, fx.min_duration_s
+                                            - (loop.time() - run_started_s)))
                     break
         finally:
             if run.returncode is None:
@@ -206,7 +213,7 @@ async def record(fx: Fixture, work: Path, speed: float, timeout_s: float) -> dic
                   "path_m": path_m, "collisions": last["collisions"],
                   "track": [[round(r["t_s"] - t0, 2), r["x_m"], r["y_m"], r["yaw_rad"]]
                             for r in truth[::25]]},
-        "hedgehog_imu_rate_hz": IMU_RATE_HZ,
+        "hedgehog_imu": {"rate_hz": fx.imu_rate_hz, "fused": fx.fused_imu},
         "faults": {"hedgehog": dict(fx.hedgehog), "events": events},
         "sim_stats": {"front": dataclasses.asdict(world.front.stats),
                       "back": dataclasses.asdict(world.back.stats)},
@@ -265,6 +272,8 @@ def _as_meant(fx: Fixture, facts: dict[str, Any]) -> str | None:
         return f"mission ended {j and j['state']!r}: {facts['transitions'][-1:]}"
     if fx.unplug and not any("unplug" in e for e in facts["faults"]["events"]):
         return "the mission ended before the unplug"
+    if facts["truth"]["collisions"]:
+        return f"the body hit a wall {facts['truth']['collisions']} times"
     return None
 
 

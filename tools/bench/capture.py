@@ -13,6 +13,15 @@
   target is ≤ 5 s for a 120 s mission (this measures reading, transports and drivers; the
   runtime's own work comes on top). CPU time is the figure judged, because the wall time on a
   machine shared by several jobs mostly measures the others.
+* **Recording overhead of ``raptor run``** (:func:`bench_run_overhead`): the real runtime at
+  50 Hz against ``raptor sim`` (real time, driving a zig-zag), its process CPU (every thread)
+  from ``/proc/<pid>/stat`` over a window after READY=1, with the capture on and off — the same
+  config otherwise — in alternating runs (on, off, on, off…) so that a change of the machine's
+  load hits both. The figure is the difference of the medians, in % of one core.
+* **Mission replay** (:func:`bench_mission_replay`): ``raptor replay`` — the real runtime on the
+  virtual clock, every byte checked — of a 120 s mission recorded for the purpose (the 5-row
+  2x2 m plan, hedgehog raw and fused IMU at 100 Hz, by ``tools.make_capture_fixtures``), and of each
+  fixture in ``tests/captures/``: wall and CPU time.
 """
 
 from __future__ import annotations
@@ -189,8 +198,171 @@ def bench_replay(duration_s: float) -> list[Result]:
     ]
 
 
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _proc_cpu_s(pid: int) -> float:
+    """utime + stime of a process (all threads), in seconds."""
+    import os
+
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_cpu_percent(capture: bool, window_s: float, warmup_s: float = 2.0) -> float:
+    """CPU of ``raptor run`` (% of one core) driving a zig-zag on ``raptor sim`` in real time,
+    measured from READY=1 + ``warmup_s`` for ``window_s``; the capture on or off."""
+    import json
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+
+    from tools.bench.runtime import _zigzag
+
+    py = sys.executable
+    env = os.environ | {"PYTHONPATH": str(ROOT)}
+    with tempfile.TemporaryDirectory(prefix="raptor-bench-capture-") as tmp:
+        out = Path(tmp)
+        sim = subprocess.Popen([py, "-m", "raptor", "sim", "--out", str(out), "--bed", "4x2",
+                                "--start", "0.3,0.3,0", "--no-link", "--capture"],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                               env=env, cwd=ROOT)
+        runtime = None
+        try:
+            config = None
+            for line in sim.stdout:  # type: ignore[union-attr]
+                if line.startswith("config "):
+                    config = Path(line.split(" ", 1)[1].strip())
+                if line.strip() == "ready":
+                    break
+            if config is None:
+                raise RuntimeError("raptor sim did not start")
+            text = config.read_text()
+            if not capture:  # the same config with the [capture] table switched off
+                head, _, tail = text.partition("[capture]")
+                text = head + "[capture]" + tail.replace("enabled = true", "enabled = false", 1)
+            config.write_text(text)
+            plan = out / "plan.json"
+            plan.write_text(json.dumps(_zigzag(4.0, 2.0, 0.3, 0.35)))
+            notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+            notify.bind(str(out / "notify"))
+            notify.settimeout(60.0)
+            runtime = subprocess.Popen(
+                [py, "-m", "raptor", "run", "--config", str(config), "--plan", str(plan),
+                 "--start", "--log-level", "warning"], stderr=subprocess.DEVNULL, cwd=ROOT,
+                env=env | {"NOTIFY_SOCKET": str(out / "notify")})
+            while not notify.recv(4096).startswith(b"READY=1"):
+                pass
+            time.sleep(warmup_s)
+            c0, w0 = _proc_cpu_s(runtime.pid), time.monotonic()
+            time.sleep(window_s)
+            c1, w1 = _proc_cpu_s(runtime.pid), time.monotonic()
+            if runtime.poll() is not None:
+                raise RuntimeError(f"raptor run exited ({runtime.returncode}) in the window")
+            recorded = any((out / "captures").glob("*.mcap"))
+            if recorded != capture:
+                raise RuntimeError(f"capture {'on' if capture else 'off'} but files: {recorded}")
+        finally:
+            for proc in (runtime, sim):
+                if proc is not None and proc.poll() is None:
+                    proc.send_signal(signal.SIGTERM)
+                    try:
+                        proc.wait(15)
+                    except subprocess.TimeoutExpired:
+                        proc.kill()
+    return 100.0 * (c1 - c0) / (w1 - w0)
+
+
+def bench_run_overhead(pairs: int, window_s: float) -> list[Result]:
+    import os
+    import statistics
+
+    on, off = [], []
+    for _ in range(pairs):
+        on.append(run_cpu_percent(True, window_s))
+        off.append(run_cpu_percent(False, window_s))
+    m_on, m_off = statistics.median(on), statistics.median(off)
+    overhead = m_on - m_off
+    load = os.getloadavg()[0]
+    return [
+        Result("capture", f"raptor run CPU, capture on (median of {pairs}, {window_s:g} s)",
+               m_on, "%", "capture off", m_off),
+        Result("capture", f"recording overhead of raptor run at 50 Hz (load {load:.1f})",
+               overhead, "% of a core", target="<= 2 %", ok=overhead <= 2.0),
+    ]
+
+
+def _replay_timed(path: Path) -> tuple[float, float, dict]:
+    """(wall s, CPU s, report) of ``raptor replay PATH`` run in this process."""
+    import contextlib
+    import io
+    import json
+
+    from raptor.cli import main
+
+    out = io.StringIO()
+    w0, c0 = time.perf_counter(), time.process_time()
+    with contextlib.redirect_stdout(out):
+        code = main(["replay", str(path), "--json"])
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    report = json.loads(out.getvalue())
+    if code != 0 or report["divergence"] is not None:
+        raise RuntimeError(f"replay of {path} did not reproduce it: {report['divergence']}")
+    return wall, cpu, report
+
+
+def record_mission(directory: Path, duration_s: float = 120.0, speed: float = 4.0) -> Path:
+    """A ``duration_s`` capture of the whole 5-row 2x2 m mission (then at rest), with the
+    hedgehog's raw and fused IMU at 100 Hz."""
+    from raptor import clock
+    from tools import make_capture_fixtures as mcf
+
+    fx = mcf.Fixture("bench-mission", "bench", rows=None, fused_imu=True,
+                     min_duration_s=duration_s)
+    for _ in range(3):
+        with tempfile.TemporaryDirectory(prefix="raptor-bench-mission-") as tmp:
+            facts = clock.run(mcf.record(fx, Path(tmp), speed, 300.0),
+                              clock.ClockSpec.from_speed(speed))
+            if mcf._as_meant(fx, facts) is None:
+                dst = directory / "mission-120s.mcap"
+                mcf.repack(Path(tmp) / "captures", dst)
+                return dst
+    raise RuntimeError("could not record a complete 120 s mission in 3 attempts")
+
+
+def bench_mission_replay(quick: bool) -> list[Result]:
+    from raptor.capture.reader import read_capture
+
+    results = []
+    if not quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = record_mission(Path(tmp))
+            cap = read_capture(path)
+            span_s = (cap.end_ns - cap.start_ns) / 1e9
+            wall, cpu, _ = _replay_timed(path)
+        results += [
+            Result("capture", f"raptor replay of a {span_s:.0f} s mission, wall (loaded)",
+                   wall, "s", "recorded", span_s, "<= 5 s", wall <= 5.0),
+            Result("capture", f"raptor replay of a {span_s:.0f} s mission, CPU", cpu, "s",
+                   "recorded", span_s, "<= 5 s", cpu <= 5.0),
+        ]
+    for path in sorted((ROOT / "tests" / "captures").glob("*.mcap")):
+        cap = read_capture(path)
+        if not any(j.topic == "/tick" for j in cap.json):
+            continue  # not a runtime recording (the imported hedgehog stream)
+        span_s = (cap.end_ns - cap.start_ns) / 1e9
+        wall, cpu, _ = _replay_timed(path)
+        results.append(Result("capture", f"raptor replay {path.stem}, wall / CPU {cpu:.2f} s",
+                              wall, "s", "recorded", span_s))
+    return results
+
+
 def run(quick: bool) -> list[Result]:
-    return bench_recording(500 if quick else 3000) + bench_replay(10.0 if quick else 120.0)
+    return (bench_recording(500 if quick else 3000) + bench_replay(10.0 if quick else 120.0)
+            + bench_mission_replay(quick)
+            + bench_run_overhead(1 if quick else 3, 10.0 if quick else 30.0))
 
 
 if __name__ == "__main__":
