@@ -52,6 +52,8 @@ from raptor.errors import RaptorError
 #: An error recorded this soon after a tx was raised by that write (the tap stamps both within
 #: one call); a later one was raised by a read.
 _WRITE_FAILURE_S = 50e-6
+#: how a failed open() reads in a capture (drivers.transport.SerialTransport.open)
+_OPEN_FAILED = ": cannot open "
 
 
 class ReplayError(RaptorError):
@@ -167,6 +169,15 @@ class _Script:
             elif r.kind is fmt.Kind.ERROR and not is_open:
                 last_error_s = t
                 lost_reason = lost_reason or r.detail or "port absent"
+            elif r.kind is fmt.Kind.ERROR and _OPEN_FAILED in r.detail:
+                # A reopen failing while the port looked open: the loss itself was seen by the
+                # driver through ``is_open`` (a hang-up noticed by the event loop, no read or
+                # write failing), which the tap does not see. It came after the port's last
+                # record, and before the driver's next transaction, which it made fail.
+                t_lost = prev.t_s if prev is not None else t
+                self.incoming.append(_Incoming(t_lost, b"", r.detail, last_action))
+                last_error_s = t
+                is_open, lost_reason = False, r.detail
             elif r.kind is fmt.Kind.ERROR:
                 last_error_s = t
                 is_open, lost_reason = False, r.detail or "port lost"
