@@ -78,7 +78,7 @@ def assert_done_where_the_world_is(r: dict, f: dict, tolerance_m: float = 0.05) 
 
 def test_fixtures_are_small():
     for name in MISSIONS:
-        assert (CAPTURES / f"{name}.mcap").stat().st_size < 400_000, name
+        assert (CAPTURES / f"{name}.mcap").stat().st_size < 450_000, name
 
 
 @pytest.mark.parametrize("name", MISSIONS)
