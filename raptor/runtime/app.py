@@ -231,13 +231,15 @@ class Runtime:
         if not self._shutdown.is_set():
             self.exit_reason = reason
             self._shutdown.set()
-            if self.recorder is not None:
-                self.recorder.log_json("/shutdown", {"reason": reason},
-                                       asyncio.get_running_loop().time())
 
     async def _until_shutdown(self) -> None:
         await self._shutdown.wait()
+        # the moment the shutdown acts (a loop iteration after the request): the device tasks
+        # and the control loop key off it, so a replay that requests it then does the same
         self.shutting_down = True
+        if self.recorder is not None:
+            self.recorder.log_json("/shutdown", {"reason": self.exit_reason},
+                                   asyncio.get_running_loop().time())
         log.info("%s: stopping the motors", self.exit_reason)
         self.notifier.stopping(f"stopping: {self.exit_reason}")
         for dev in self.roboclaws:
@@ -322,7 +324,7 @@ class Runtime:
             if self._tick_waited:
                 await asyncio.sleep(t_next - now)
                 now = loop.time()
-            if self._shutdown.is_set():
+            if self.shutting_down:
                 return  # no tick after a shutdown request: the device tasks stop the motors
             late = now - t_next
             missed = math.floor(late / period) if late > period else 0
@@ -345,7 +347,7 @@ class Runtime:
             now = loop.time()
             if waited:
                 await asyncio.sleep(max(0.0, t_nom + late - now))
-            if self._shutdown.is_set():
+            if self.shutting_down:
                 return
             wake = t_nom + late
             gap = period if last is None else t_nom - last
