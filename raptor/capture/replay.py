@@ -91,10 +91,12 @@ class PortReport:
     max_tx_lag_s: float
     #: reads cancelled (timed out) in the replay that the recording completed; see read()
     timeouts_overridden: int = 0
+    #: rx recorded after the recorded shutdown began, still unread when the replay closed
+    rx_bytes_after_shutdown: int = 0
 
     @property
     def complete(self) -> bool:
-        return (self.rx_bytes_served == self.rx_bytes_recorded
+        return (self.rx_bytes_served + self.rx_bytes_after_shutdown == self.rx_bytes_recorded
                 and self.tx_bytes_matched == self.tx_bytes_recorded)
 
 
@@ -211,6 +213,9 @@ class ReplaySession:
         self.capture = capture if isinstance(capture, Capture) else read_capture(capture)
         self.start_s = self.capture.start_ns / 1e9
         self.end_s = self.capture.end_ns / 1e9
+        #: when the recorded run's shutdown acted (its first ``/shutdown`` record), if known
+        self.shutdown_s: float | None = next(
+            (j.t_s for j in self.capture.json if j.topic == "/shutdown"), None)
         self.offset_s = offset_s
         self.divergence: Divergence | None = None
         self.diverged = asyncio.Event()
@@ -304,6 +309,7 @@ class ReplayTransport(Transport):
         self._opens = 0
         self._max_lag_s = 0.0
         self._absorbed = 0
+        self._after_shutdown = 0
 
     # -- Transport ---------------------------------------------------------------------------
 
@@ -337,6 +343,14 @@ class ReplayTransport(Transport):
     async def close(self) -> None:
         self._open = False
         self._readable.set()
+        shutdown_s = self.session.shutdown_s
+        if self._next_open >= len(self._script.opens) and shutdown_s is not None:
+            # The final close. What the recording read after its shutdown began, until its
+            # reader was cancelled, arrived in the µs the stopping took; on the virtual loop
+            # the stopping takes no time, so it is never read (and could change nothing).
+            rest = self._script.incoming[self._next_in:]
+            self._after_shutdown = len(self._rx) + sum(
+                len(i.data) for i in rest if i.t_s >= shutdown_s)
 
     async def write(self, data: bytes) -> None:
         loop = self._bind()
@@ -434,6 +448,7 @@ class ReplayTransport(Transport):
             opens=self._opens,
             max_tx_lag_s=self._max_lag_s,
             timeouts_overridden=self._absorbed,
+            rx_bytes_after_shutdown=self._after_shutdown,
         )
 
     def _bind(self) -> asyncio.AbstractEventLoop:

@@ -204,7 +204,9 @@ def _print(s: dict[str, Any]) -> None:
         print(f"command:    {m}")
     for port, r in sorted(s["ports"].items()):
         print(f"port {port}: tx {r['tx_bytes_matched']}/{r['tx_bytes_recorded']} bytes "
-              f"reproduced, rx {r['rx_bytes_served']}/{r['rx_bytes_recorded']} served, "
+              f"reproduced, rx {r['rx_bytes_served']}/{r['rx_bytes_recorded']} served"
+              + (f" (+{r['rx_bytes_after_shutdown']} arrived while stopping)"
+                 if r.get("rx_bytes_after_shutdown") else "") + ", "
               f"{r['losses_replayed']} losses, {r['opens']} opens")
 
 

@@ -52,7 +52,11 @@ def assert_reproduced(code: int, r: dict) -> None:
     assert r["divergence"] is None, r["divergence"]
     for port, p in r["ports"].items():
         assert p["tx_bytes_matched"] == p["tx_bytes_recorded"], port
-        assert p["rx_bytes_served"] == p["rx_bytes_recorded"], port
+        # what arrived while the recorded run was stopping, after its last tick and command,
+        # is not read by the replay (the stopping takes no time on the virtual loop)
+        assert p["rx_bytes_served"] + p["rx_bytes_after_shutdown"] == p["rx_bytes_recorded"]
+        assert p["rx_bytes_after_shutdown"] <= 200, port
+        assert p["complete"], port
     assert r["ticks"]["replayed"] == r["ticks"]["recorded"] > 500
     assert r["ticks"]["differing"] == 0, r["ticks"]["first_differing"]
     tr = r["trajectory"]
