@@ -52,5 +52,6 @@ def test_a_recorded_runtime_run_replays_byte_exact(tmp_path):
     assert report["ticks"]["replayed"] == report["ticks"]["recorded"] > 100
     for port, r in report["ports"].items():
         assert r["tx_bytes_matched"] == r["tx_bytes_recorded"], port
-        assert r["rx_bytes_served"] == r["rx_bytes_recorded"], port
+        assert r["complete"], port  # every rx byte served, but what came while stopping
+    assert report["ticks"]["differing"] == 0, report["ticks"]["first_differing"]
     assert out.returncode == 0, out.stderr
