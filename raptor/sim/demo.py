@@ -125,6 +125,21 @@ class Demo:
 
         raise ProcessError(f"the mission did not finish within {self.args.timeout} s")
 
+    def telemetry(self, duration_s: float = 3.0) -> dict:
+        """The robot's latest telemetry message (driver and estimator counters)."""
+        cmd = [sys.executable, "-m", "raptor", "ctl", "--connect", self.endpoint, "--json",
+               "--robot", ROBOT, "watch", "--duration", str(duration_s)]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=duration_s + 30)
+        latest: dict = {}
+        for line in proc.stdout.splitlines():
+            try:
+                msg = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if msg.get("kind") == "telemetry":
+                latest = msg
+        return latest
+
     def run(self) -> int:
         from raptor.capture.reader import read_capture
         from raptor.sim import report as rep
@@ -159,9 +174,10 @@ class Demo:
             self.ctl("--robot", ROBOT, "upload", str(self.out / "plan.json"))
             self.ctl("--robot", ROBOT, "start")
             self.say("mission started")
-            final = self.follow(plan_doc)
-            telemetry = final.get("telemetry") or {}
-            counters = telemetry.get("drivers") or {}
+            self.follow(plan_doc)
+            telemetry = self.telemetry()
+            counters = {**(telemetry.get("drivers") or {}),
+                        "estimator": telemetry.get("estimator") or {}}
             code = procs.stop("run")
             procs.stop("sim")
             self.say(f"runtime exited with code {code}")

@@ -248,6 +248,17 @@ def format_report(r: dict[str, Any]) -> str:
     lines = [f"{'':<{width}}  {'Raptor':>14}  {'paper Table 3':>14}"]
     lines += [f"{a:<{width}}  {b:>14}  {c:>14}" for a, b, c in rows]
     for dev, counters in (r.get("driver_counters") or {}).items():
-        nonzero = {k: v for k, v in counters.items() if isinstance(v, int | float) and v}
-        lines.append(f"driver {dev}: " + ", ".join(f"{k}={v}" for k, v in nonzero.items()))
+        flat = _flatten(counters)
+        nonzero = {k: v for k, v in flat.items() if isinstance(v, int) and v}
+        lines.append(f"counters {dev}: " + ", ".join(f"{k}={v}" for k, v in nonzero.items()))
     return "\n".join(lines)
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        elif not isinstance(v, bool):
+            out[f"{prefix}{k}"] = v
+    return out
