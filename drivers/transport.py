@@ -129,7 +129,8 @@ class FdTransport(Transport):
             self._mark_lost(f"{errno.errorcode.get(exc.errno or 0, exc.errno)}: {exc.strerror}")
             return
         if not chunk:
-            self._mark_lost("end of file")
+            if self._hung_up():
+                self._mark_lost("end of file")
             return
         self._rx += chunk
         excess = len(self._rx) - self._rx_limit
@@ -137,6 +138,19 @@ class FdTransport(Transport):
             del self._rx[:excess]
             self.rx_overflow_bytes += excess
         self._readable.set()
+
+    def _hung_up(self) -> bool:
+        """Whether an empty read means the device is gone. A serial port in raw mode with
+        VMIN = 0 also reads empty when there is simply nothing to read (a wake-up whose bytes
+        ``discard_input`` took first), so a terminal counts as gone only when the kernel
+        refuses its attributes too (EIO after a hang-up or an unplug)."""
+        if not os.isatty(self._fd):  # type: ignore[arg-type]
+            return True
+        try:
+            termios.tcgetattr(self._fd)
+        except termios.error:
+            return True
+        return False
 
     def _mark_lost(self, reason: str) -> None:
         self._lost = reason

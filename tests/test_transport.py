@@ -86,3 +86,24 @@ async def test_discard_input_drops_pending_bytes():
     assert await asyncio.wait_for(client.read(), 1.0) == b"new"
     await client.close()
     await dev.close()
+
+
+
+async def test_an_empty_wakeup_is_not_a_lost_port():
+    """discard_input can take the bytes a pending wake-up was for; the empty read that
+    follows must not look like an unplug — but a real hang-up still does."""
+    dev = PtyDevice("sim")
+    await dev.open()
+    client = SerialTransport(dev.path)
+    await client.open()
+    await dev.write(b"stale")
+    await asyncio.sleep(0.02)
+    assert client.discard_input() == 5
+    client._on_readable()
+    assert client.is_open
+    await dev.write(b"ok")
+    assert await asyncio.wait_for(client.read(), 1.0) == b"ok"
+    await dev.unplug()
+    client._on_readable()
+    assert not client.is_open
+    await client.close()
