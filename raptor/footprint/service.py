@@ -206,6 +206,11 @@ def paper_start_x_m(req: PlanRequest) -> float:
     return req.robot_length_m / 2.0 + START_CLEARANCE_M
 
 
+def paper_turn_radius_m(req: PlanRequest) -> float:
+    """How far every in-place turn of the paper's zig-zag stays from the walls."""
+    return math.hypot(req.robot_length_m, req.robot_width_m) / 2.0 + START_CLEARANCE_M
+
+
 def _common_meta(req: PlanRequest) -> dict[str, Any]:
     return {
         "model": req.model,
@@ -258,7 +263,8 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
                              camera=req.camera, rows=req.rows)
     plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
                                    camera=req.camera, rows=req.rows,
-                                   start_x_m=paper_start_x_m(req))
+                                   start_x_m=paper_start_x_m(req),
+                                   turn_radius_m=paper_turn_radius_m(req))
     meta["design"] = design_json(design)
     meta["objectives"] = objectives_json(F[chosen])
     meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
@@ -303,7 +309,8 @@ def _max_true_coverage(X, F, req: PlanRequest) -> int:
         try:
             plan = zigzag_paper.build_plan(tuple(x), length_m=req.length_m, width_m=req.width_m,
                                            camera=req.camera, rows=req.rows,
-                                           start_x_m=paper_start_x_m(req))
+                                           start_x_m=paper_start_x_m(req),
+                                           turn_radius_m=paper_turn_radius_m(req))
         except PlanError:
             continue
         cov = true_model.evaluate_plan_coverage(plan, camera, tuple(x)).coverage_fraction

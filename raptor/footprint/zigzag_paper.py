@@ -57,22 +57,29 @@ def figures(design: tuple[float, float, float, float], *, length_m: float, width
 
 def build_plan(design: tuple[float, float, float, float], *, length_m: float, width_m: float,
                camera: paper_model.Camera = paper_model.PAPER_CAMERA, rows: str = "floor",
-               meta: dict | None = None, start_x_m: float = 0.0) -> Plan:
+               meta: dict | None = None, start_x_m: float = 0.0,
+               turn_radius_m: float = 0.0) -> Plan:
     """The plan motions of the paper's zig-zag for ``design`` (see the module docstring).
 
     ``start_x_m`` is where row 0 starts: the paper starts the reference point at the wall,
-    a robot that must keep its body inside the bed starts half its length from it."""
+    a robot that must keep its body inside the bed starts half its length from it.
+    ``turn_radius_m`` (the body's half-diagonal plus a clearance) keeps every point where the
+    robot turns in place that far from the walls, so its corners never touch them: the rows
+    move in from the walls (and closer together) where the paper's b/2 is smaller."""
     z = figures(design, length_m=length_m, width_m=width_m, camera=camera, rows=rows)
     reach = z.reach_m
     if not 2.0 * reach < length_m:
         raise PlanError(
             f"bed: the paper's zig-zag needs a bed longer than twice the view's reach "
             f"(2 x {reach:.3f} m); got length {length_m} m")
-    y0 = min(z.b_m / 2.0, width_m / 2.0)
+    if not 2.0 * turn_radius_m < min(length_m, width_m):
+        raise PlanError(f"bed: too small for the robot to turn in (needs more than "
+                        f"{2 * turn_radius_m:.3f} m each way)")
+    y0 = min(max(z.b_m / 2.0, turn_radius_m), width_m / 2.0)
     spacing = z.transition_length_m
     if z.n_rows > 1:
-        spacing = min(spacing, (width_m - y0 - y0) / (z.n_rows - 1))
-    near, far = reach, length_m - reach
+        spacing = min(spacing, (width_m - y0 - max(y0, turn_radius_m)) / (z.n_rows - 1))
+    near, far = max(reach, turn_radius_m), min(length_m - reach, length_m - turn_radius_m)
     motions: list[Straight | Rotate] = []
     x, y_prev = start_x_m, y0
     for k in range(z.n_rows):

@@ -116,3 +116,16 @@ def test_reproduce_paper_prints_table2_digits(capsys):
         assert ours["path_m"] == pytest.approx(paper["path_m"], abs=0.01)
         assert 0 < ours["true_coverage"] < 0.9
         assert row["hypervolume"] > 0
+
+
+@pytest.mark.parametrize("bed", ["2x2", "3x2", "4x2"])
+@pytest.mark.parametrize("beta", [0.685, 0.6, 0.45])
+def test_the_paper_plan_the_robot_drives_keeps_its_body_inside_the_bed(bed, beta):
+    from raptor.footprint.service import plan_request
+    from raptor.footprint.sweep import RobotBody, body_violations
+    from raptor.plan import plan_from_json
+
+    length_m, width_m = (float(v) for v in bed.split("x"))
+    doc = plan_request({"bed": {"length_m": length_m, "width_m": width_m}, "model": "paper",
+                        "design": [-0.1499, -0.0999, 0.0002, beta]})
+    assert body_violations(plan_from_json(doc), RobotBody(), margin_m=0.02) == []
