@@ -319,8 +319,9 @@ def record_mission(directory: Path, duration_s: float = 120.0, speed: float = 4.
     from raptor import clock
     from tools import make_capture_fixtures as mcf
 
+    # the runtime's start-up (≈1 s of wall time, K loop seconds) comes before its capture
     fx = mcf.Fixture("bench-mission", "bench", rows=None, fused_imu=True,
-                     min_duration_s=duration_s)
+                     min_duration_s=duration_s + 2.5 * speed)
     for _ in range(3):
         with tempfile.TemporaryDirectory(prefix="raptor-bench-mission-") as tmp:
             facts = clock.run(mcf.record(fx, Path(tmp), speed, 300.0),
