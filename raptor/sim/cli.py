@@ -94,8 +94,11 @@ async def serve(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    import logging
+
     from raptor import clock
 
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if not 0 < args.speed <= 1000:
         raise UsageError("--speed", f"must be in (0, 1000], got {args.speed}")
     return clock.run(serve(args), clock.ClockSpec.from_speed(args.speed))

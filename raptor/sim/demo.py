@@ -183,10 +183,12 @@ class Demo:
             self.say(f"runtime exited with code {code}")
         capture_dir = self.out / "sim" / "captures"
         capture = read_capture(capture_dir)
+        truth_path = self.out / "sim" / "truth.jsonl"
         report = rep.build_report(
-            plan_doc, rep.load_truth(self.out / "sim" / "truth.jsonl"), capture, bed=a.bed,
+            plan_doc, rep.load_truth(truth_path), capture, bed=a.bed,
             speed=a.speed, wall_s=time.monotonic() - self.t0, driver_counters=counters,
-            out_dir=self.out, capture_path=str(capture_dir))
+            out_dir=self.out, capture_path=str(capture_dir),
+            collisions=rep.truth_collisions(truth_path))
         (self.out / "report.json").write_text(json.dumps(report, indent=2))
         print(rep.format_report(report), flush=True)
         self.say(f"report, plots, capture and ground truth in {self.out}/")

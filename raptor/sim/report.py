@@ -54,6 +54,18 @@ def _trajectory(rows: list[tuple[float, float, float, float]]) -> Trajectory:
     return Trajectory(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3])
 
 
+def truth_collisions(path: str | Path) -> int:
+    """How many times the body touched a wall (the truth log's last complete line)."""
+    last = 0
+    with open(path) as f:
+        for line in f:
+            try:
+                last = json.loads(line)["collisions"]
+            except (json.JSONDecodeError, KeyError):
+                continue
+    return last
+
+
 def load_truth(path: str | Path) -> Trajectory:
     rows = []
     with open(path) as f:
@@ -169,7 +181,7 @@ def plot_trajectories(plan_doc: dict[str, Any], truth: Trajectory, fused: Trajec
 
 def build_report(plan_doc: dict[str, Any], truth: Trajectory, capture: Any, *,
                  bed: str, speed: float, wall_s: float, driver_counters: dict[str, Any],
-                 out_dir: Path, capture_path: str) -> dict[str, Any]:
+                 out_dir: Path, capture_path: str, collisions: int = 0) -> dict[str, Any]:
     """The report's figures (``report.json``) and its plots in ``out_dir``."""
     from raptor.footprint import plots
 
@@ -204,6 +216,7 @@ def build_report(plan_doc: dict[str, Any], truth: Trajectory, capture: Any, *,
         "ekf_rms_m": float(np.sqrt(np.mean(errors**2))) if len(errors) else None,
         "ekf_max_m": float(errors.max()) if len(errors) else None,
         "final_pose_error_m": final_error,
+        "collisions": collisions,
         "driver_counters": driver_counters,
         "speed": speed,
         "wall_s": wall_s,
@@ -242,6 +255,7 @@ def format_report(r: dict[str, Any]) -> str:
         ("EKF position error RMS / max [m]",
          f"{f(r['ekf_rms_m'], '.4f')} / {f(r['ekf_max_m'], '.4f')}", ""),
         ("final pose error [m]", f(r["final_pose_error_m"], ".4f"), ""),
+        ("wall collisions", str(r.get("collisions", 0)), ""),
         ("wall time [s]", f(r["wall_s"], ".1f"), ""),
     ]
     width = max(len(a) for a, _, _ in rows)

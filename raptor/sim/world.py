@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,7 @@ from drivers.transport import PtyDevice
 from raptor.sim.plant import BatteryConfig, BodyConfig, SkidSteerPlant
 
 DEVICE_NAMES = ("roboclaw-front", "roboclaw-back", "hedgehog")
+log = logging.getLogger("raptor.sim")
 
 
 @dataclass(frozen=True)
@@ -135,7 +137,12 @@ class SimWorld:
         self.back.step(dt_s)
         motors = (*self.front.motors, *self.back.motors)
         current_a = sum(abs(m.current_a) for m in motors)
+        collisions = self.plant.collisions
         moved = self.plant.step(dt_s, self.wheel_speeds_m_s(), current_a)
+        if self.plant.collisions != collisions:
+            p = self.plant
+            log.warning("collision: the body touches a wall at (%.3f, %.3f) m, yaw %.3f rad",
+                        p.x_m, p.y_m, p.yaw_rad)
         for m in motors:
             m.set_load(0.0 if moved else 0.9)
         battery_v = self.plant.battery_v

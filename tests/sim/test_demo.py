@@ -18,13 +18,18 @@ def test_short_demo_completes_with_coverage_and_path_in_bounds(tmp_path):
         [sys.executable, "-m", "raptor", "demo", "--bed", "2x2", "--speed", "5",
          "--model", "true", "--pop", "24", "--gens", "8", "--out", str(out), "--timeout", "240"],
         capture_output=True, text=True, timeout=400)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    if proc.returncode != 0:
+        logs = "".join(f"\n--- {p.name}\n" + p.read_text()[-2500:]
+                       for p in sorted((out / "logs").glob("*.log")))
+        pytest.fail(f"demo exited {proc.returncode}\n{proc.stdout[-3000:]}{proc.stderr[-2000:]}"
+                    f"{logs}")
     report = json.loads((out / "report.json").read_text())
     assert report["mission_state"] == "done"
     assert abs(report["executed_path_m"] / report["planned_path_m"] - 1) < 0.05
     assert report["true_coverage_fraction"] >= report["predicted_coverage_fraction"] - 0.03
     assert report["ekf_rms_m"] < 0.05
     assert report["final_pose_error_m"] < 0.08
+    assert report["collisions"] == 0
     for png in report["plots"]:
         assert mpimg.imread(png).shape[0] > 100
     load_plan(out / "plan.json")
