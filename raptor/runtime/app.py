@@ -115,6 +115,8 @@ class Runtime:
         self._shutdown = asyncio.Event()
         self._journal_wake = asyncio.Event()
         self._journal_pending: JournalEntry | None = None
+        self.journal_errors = 0
+        self._journal_lock = asyncio.Lock()
         self._journal_key: tuple | None = None
         self._journal_t = -math.inf
         self._published: dict[str, float] = {}
@@ -239,7 +241,7 @@ class Runtime:
         self.notifier.stopping(f"stopping: {self.exit_reason}")
         for dev in self.roboclaws:
             dev.finish()
-        self._journal_final()
+        await self._journal_final()
         # each device task sends its last stop and returns, rather than being cancelled
         # mid-transaction; a wedged one is cancelled after the timeout
         try:
@@ -249,13 +251,16 @@ class Runtime:
             log.warning("device tasks did not finish within %.1f s", SHUTDOWN_STOP_TIMEOUT_S)
         raise _Shutdown(self.exit_reason)
 
-    def _journal_final(self) -> None:
-        """The last progress and pose, so a restart resumes from exactly here."""
+    async def _journal_final(self) -> None:
+        """The last progress and pose, so a restart resumes from exactly here (after any
+        write in flight, so nothing older lands on top of it)."""
         p = self.mission.progress()
         if p.plan_id is not None:
             e = self.estimate
             pose = None if e is None else (e.x_m, e.y_m, e.yaw_rad)
-            self.journal.write(JournalEntry.from_progress(p, self._now, pose))
+            self._journal_pending = None
+            async with self._journal_lock:
+                await self._write_journal(JournalEntry.from_progress(p, self._now, pose))
 
     async def _stop_motors(self) -> None:
         """Zero speed on every controller directly (their tasks are gone by now); a port that
@@ -293,13 +298,24 @@ class Runtime:
                 await asyncio.sleep(1.0)
 
     async def _journal_task(self) -> None:
-        """Writes the latest progress; the control loop never touches the disk."""
+        """Writes the latest progress. The write and its fsyncs run in a worker thread: files
+        have no non-blocking I/O, and an SD card's fsync can take tens of milliseconds, which
+        must not delay a control tick. Only one write is in flight; newer progress replaces
+        older progress that was not written yet."""
         while True:
             await self._journal_wake.wait()
             self._journal_wake.clear()
             entry, self._journal_pending = self._journal_pending, None
             if entry is not None:
-                self.journal.write(entry)
+                async with self._journal_lock:
+                    await self._write_journal(entry)
+
+    async def _write_journal(self, entry: JournalEntry) -> None:
+        try:
+            await asyncio.to_thread(self.journal.write, entry)
+        except OSError as exc:
+            self.journal_errors += 1
+            log.error("journal write failed: %s", exc)
 
     # ---- the control loop -----------------------------------------------------------------
 

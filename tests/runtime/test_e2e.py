@@ -246,7 +246,8 @@ def test_stop_brings_the_robot_to_rest(tmp_path):
         assert (await sc.command("stop"))["state"] == "stopping"
         await wait_until(lambda: sc.state == "idle", 5.0, "idle")
         assert abs(sc.world.plant.v_m_s) < 0.01
-        assert sc.runtime.journal.read().state == "idle"  # not resumed after a restart
+        await wait_until(lambda: sc.runtime.journal.read().state == "idle", 1.0,
+                         "journal: idle (not resumed after a restart)")
 
     code, _ = run(sc.run(script))
     assert code == 0
