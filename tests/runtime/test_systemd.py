@@ -94,3 +94,11 @@ def test_installer_refuses_bad_input(tmp_path):
     assert out.returncode == 2 and "serial number" in out.stderr
     out = subprocess.run(["bash", str(INSTALL), "--bogus"], capture_output=True, text=True)
     assert out.returncode == 2 and "--bogus" in out.stderr
+
+
+def test_unit_waits_for_the_udev_names_without_binding_to_them():
+    k = _unit_keys()
+    wants = " ".join(k["Wants"])
+    for dev in ("roboclaw\\x2dfront", "roboclaw\\x2dback", "hedgehog"):
+        assert f"dev-raptor-{dev}.device" in wants and f"dev-raptor-{dev}.device" in k["After"][0]
+    assert "BindsTo" not in k and "Requires" not in k
