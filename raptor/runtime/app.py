@@ -169,8 +169,10 @@ class Runtime:
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
+        heading_mode = getattr(self.cfg.estimator, "heading_mode", None)
         return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
-                              DeviceClockAligner(latency_s=0.0))
+                              DeviceClockAligner(latency_s=0.0),
+                              use_heading=getattr(heading_mode, "value", "off") != "off")
 
     def _record_device_info(self, dev: RoboclawDevice) -> None:
         self.recorder.set_device_info(dev.name, firmware=dev.firmware,
@@ -415,12 +417,14 @@ class Runtime:
         if self.estimator is None:
             return
         items.sort(key=lambda i: i[0])
+        headings = {values[1]: values[0] for _, kind, values in items if kind == "heading"}
         for t_m, kind, values in items:
             if kind == "wheels":
                 self.estimator.on_wheels(t_m, values)
             elif kind == "imu":
-                self.estimator.on_imu(t_m, values[0])
-            else:
+                # the fused heading of the same IMU sample (same device time), when used
+                self.estimator.on_imu(t_m, values[0], headings.get(values[1]))
+            elif kind == "beacon":
                 self.estimator.on_beacon(t_m, values[0], values[1])
 
     def _maybe_first_pose(self, t: float) -> None:

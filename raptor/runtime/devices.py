@@ -14,8 +14,9 @@ next set-point; the task does the I/O:
   still shows a live task — only a task that hangs stops it (that is what the systemd watchdog
   is for). Encoder counts are kept continuous across reconnections (a power-cycled controller
   restarts from 0; the estimator sees no jump).
-* :class:`HedgehogDevice` — runs the Marvelmind reader; position and IMU frames become
-  measurements stamped in host time (device timestamps through a clock aligner), queued until
+* :class:`HedgehogDevice` — runs the Marvelmind reader; position and IMU frames (and the
+  fused heading when the estimator uses one) become measurements stamped in host time (device
+  timestamps through a clock aligner), queued until
   the control loop takes those stamped at or before its tick.
 """
 
@@ -254,7 +255,8 @@ class RoboclawDevice:
 @dataclass(frozen=True)
 class Measurement:
     """A sensor value taken at host time ``t_s`` and received at ``rx_t_s``: ``kind``
-    "beacon" (x_m, y_m) or "imu" (yaw rate)."""
+    "beacon" (x_m, y_m), "imu" (yaw rate, device time) or "heading" (the device's fused yaw,
+    device time; queued only when the estimator uses it)."""
 
     t_s: float
     kind: str
@@ -266,8 +268,9 @@ class HedgehogDevice:
     MAX_QUEUE = 1024
 
     def __init__(self, cfg: HedgehogConfig, reader: Any, beacon_aligner: Any,
-                 imu_aligner: Any) -> None:
+                 imu_aligner: Any, use_heading: bool = False) -> None:
         self.cfg = cfg
+        self.use_heading = use_heading
         self.reader = reader
         self.beacon_aligner = beacon_aligner
         self.imu_aligner = imu_aligner
@@ -280,9 +283,9 @@ class HedgehogDevice:
         self.alive = False
 
     async def run(self) -> None:
-        from drivers.marvelmind import HedgehogPosition, RawImu
+        from drivers.marvelmind import FusedImu, HedgehogPosition, RawImu
 
-        self._types = (HedgehogPosition, RawImu)
+        self._types = (HedgehogPosition, RawImu, FusedImu)
         self.alive = True
         try:
             await self.reader.run(self._on_frame)
@@ -294,7 +297,7 @@ class HedgehogDevice:
         # own stamp of that read is what a capture records (and a replay reproduces exactly)
         stamped = getattr(self.reader.transport, "last_rx_t_s", None)
         rx_t_s = rx_t_s if stamped is None else stamped
-        position_type, raw_imu_type = self._types
+        position_type, raw_imu_type, fused_imu_type = self._types
         if isinstance(frame, position_type):
             if frame.relayed:
                 return
@@ -311,7 +314,12 @@ class HedgehogDevice:
         elif isinstance(frame, raw_imu_type):
             t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
             self.imu_samples += 1
-            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s,), rx_t_s))
+            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s, frame.device_time_s),
+                                          rx_t_s))
+        elif self.use_heading and isinstance(frame, fused_imu_type):
+            t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
+            self.queue.append(Measurement(t, "heading", (frame.yaw_rad, frame.device_time_s),
+                                          rx_t_s))
 
     def take(self, t_s: float) -> list[Measurement]:
         """The queued measurements taken *and received* at or before ``t_s``, oldest first

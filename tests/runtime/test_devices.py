@@ -49,7 +49,7 @@ def test_status_polls_are_counted_in_cycles():
 def test_hedgehog_take_needs_measured_and_received_by_the_tick():
     hh = HedgehogDevice(CFG.devices.hedgehog, SimpleNamespace(stats={}), None, None)
     hh.queue.extend([Measurement(0.90, "beacon", (1.0, 2.0), 0.96),
-                     Measurement(0.97, "imu", (0.1,), 0.975),
+                     Measurement(0.97, "imu", (0.1, 12.0), 0.975),
                      Measurement(0.94, "beacon", (1.1, 2.0), 1.01)])  # arrives after 1.0
     taken = hh.take(1.0)
     assert [m.t_s for m in taken] == [0.90, 0.97]

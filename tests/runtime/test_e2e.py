@@ -270,3 +270,16 @@ def test_an_unhandled_error_stops_the_motors_and_exits_1(tmp_path):
     assert code == 1
     assert sc.commanded() == [0, 0, 0, 0]
     assert "ZeroDivisionError" in sc.runtime.exit_reason
+
+
+def test_fused_heading_is_fed_when_the_estimator_uses_it(tmp_path):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True,
+                  overrides={"estimator": {"heading_mode": "relative"}})
+
+    async def script(sc: Scenario):
+        await wait_until(lambda: sc.state == "done", 60.0, "mission done")
+        return sc.runtime.estimator.stats
+
+    code, stats = run(sc.run(script))
+    assert code == 0 and sc.runtime.mission.rows_completed == [0, 1]
+    assert stats["heading"]["accepted"] > 100
