@@ -28,6 +28,7 @@ import asyncio
 import enum
 import errno
 import os
+import select
 import termios
 import tty
 from collections.abc import Callable
@@ -129,7 +130,10 @@ class FdTransport(Transport):
             self._mark_lost(f"{errno.errorcode.get(exc.errno or 0, exc.errno)}: {exc.strerror}")
             return
         if not chunk:
-            self._mark_lost("end of file")
+            if _hung_up(self._fd):  # type: ignore[arg-type]
+                self._mark_lost("end of file")
+            # else: a tty opened with VMIN=0 reads b"" when nothing is there, e.g. when
+            # discard_input() drained the bytes this callback was queued for
             return
         self._rx += chunk
         excess = len(self._rx) - self._rx_limit
@@ -289,6 +293,14 @@ class TappedTransport(Transport):
 
     def discard_input(self) -> int:
         return self.inner.discard_input()
+
+
+def _hung_up(fd: int) -> bool:
+    """Whether the other side is gone (hang-up or error on the descriptor)."""
+    poller = select.poll()
+    poller.register(fd, select.POLLIN)
+    return any(ev & (select.POLLHUP | select.POLLERR | select.POLLNVAL)
+               for _, ev in poller.poll(0))
 
 
 def _make_pty() -> tuple[int, int, str]:
