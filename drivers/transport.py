@@ -28,7 +28,6 @@ import asyncio
 import enum
 import errno
 import os
-import select
 import termios
 import tty
 from collections.abc import Callable
@@ -130,10 +129,8 @@ class FdTransport(Transport):
             self._mark_lost(f"{errno.errorcode.get(exc.errno or 0, exc.errno)}: {exc.strerror}")
             return
         if not chunk:
-            if _hung_up(self._fd):  # type: ignore[arg-type]
+            if self._hung_up():
                 self._mark_lost("end of file")
-            # else: a tty opened with VMIN=0 reads b"" when nothing is there, e.g. when
-            # discard_input() drained the bytes this callback was queued for
             return
         self._rx += chunk
         excess = len(self._rx) - self._rx_limit
@@ -141,6 +138,19 @@ class FdTransport(Transport):
             del self._rx[:excess]
             self.rx_overflow_bytes += excess
         self._readable.set()
+
+    def _hung_up(self) -> bool:
+        """Whether an empty read means the device is gone. A serial port in raw mode with
+        VMIN = 0 also reads empty when there is simply nothing to read (a wake-up whose bytes
+        ``discard_input`` took first), so a terminal counts as gone only when the kernel
+        refuses its attributes too (EIO after a hang-up or an unplug)."""
+        if not os.isatty(self._fd):  # type: ignore[arg-type]
+            return True
+        try:
+            termios.tcgetattr(self._fd)
+        except termios.error:
+            return True
+        return False
 
     def _mark_lost(self, reason: str) -> None:
         self._lost = reason
@@ -293,14 +303,6 @@ class TappedTransport(Transport):
 
     def discard_input(self) -> int:
         return self.inner.discard_input()
-
-
-def _hung_up(fd: int) -> bool:
-    """Whether the other side is gone (hang-up or error on the descriptor)."""
-    poller = select.poll()
-    poller.register(fd, select.POLLIN)
-    return any(ev & (select.POLLHUP | select.POLLERR | select.POLLNVAL)
-               for _, ev in poller.poll(0))
 
 
 def _make_pty() -> tuple[int, int, str]:
