@@ -22,6 +22,7 @@ without that, the controllers' serial timeout (set at connection) stops them.
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 import math
@@ -202,6 +203,10 @@ class Runtime:
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
+        # everything built so far (modules, numpy, the estimator's tables) lives for the whole
+        # run: keep it out of the collector's full passes, which would otherwise stall ticks
+        gc.collect()
+        gc.freeze()
         code = 0
         try:
             async with asyncio.TaskGroup() as tg:
