@@ -232,6 +232,7 @@ class Runtime:
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
             self.notifier.close()
+            gc.unfreeze()
         log.info("exit %d (%s)", code, self.exit_reason)
         return code
 
