@@ -22,6 +22,7 @@ without that, the controllers' serial timeout (set at connection) stops them.
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 import math
@@ -117,6 +118,8 @@ class Runtime:
         self._shutdown = asyncio.Event()
         self._journal_wake = asyncio.Event()
         self._journal_pending: JournalEntry | None = None
+        self.journal_errors = 0
+        self._journal_lock = asyncio.Lock()
         self._journal_key: tuple | None = None
         self._journal_t = -math.inf
         self._published: dict[str, float] = {}
@@ -170,8 +173,10 @@ class Runtime:
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
+        heading_mode = getattr(self.cfg.estimator, "heading_mode", None)
         return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
-                              DeviceClockAligner(latency_s=0.0))
+                              DeviceClockAligner(latency_s=0.0),
+                              use_heading=getattr(heading_mode, "value", "off") != "off")
 
     def _record_device_info(self, dev: RoboclawDevice) -> None:
         self.recorder.set_device_info(dev.name, firmware=dev.firmware,
@@ -199,6 +204,10 @@ class Runtime:
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
+        # everything built so far (modules, numpy, the estimator's tables) lives for the whole
+        # run: keep it out of the collector's full passes, which would otherwise stall ticks
+        gc.collect()
+        gc.freeze()
         code = 0
         try:
             async with asyncio.TaskGroup() as tg:
@@ -224,6 +233,7 @@ class Runtime:
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
             self.notifier.close()
+            gc.unfreeze()
         log.info("exit %d (%s)", code, self.exit_reason)
         return code
 
@@ -244,7 +254,7 @@ class Runtime:
         self.notifier.stopping(f"stopping: {self.exit_reason}")
         for dev in self.roboclaws:
             dev.finish()
-        self._journal_final()
+        await self._journal_final()
         # each device task sends its last stop and returns, rather than being cancelled
         # mid-transaction; a wedged one is cancelled after the timeout
         try:
@@ -254,13 +264,16 @@ class Runtime:
             log.warning("device tasks did not finish within %.1f s", SHUTDOWN_STOP_TIMEOUT_S)
         raise _Shutdown(self.exit_reason)
 
-    def _journal_final(self) -> None:
-        """The last progress and pose, so a restart resumes from exactly here."""
+    async def _journal_final(self) -> None:
+        """The last progress and pose, so a restart resumes from exactly here (after any
+        write in flight, so nothing older lands on top of it)."""
         p = self.mission.progress()
         if p.plan_id is not None:
             e = self.estimate
             pose = None if e is None else (e.x_m, e.y_m, e.yaw_rad)
-            self.journal.write(JournalEntry.from_progress(p, self._now, pose))
+            self._journal_pending = None
+            async with self._journal_lock:
+                await self._write_journal(JournalEntry.from_progress(p, self._now, pose))
 
     async def _stop_motors(self) -> None:
         """Zero speed on every controller directly (their tasks are gone by now); a port that
@@ -298,13 +311,24 @@ class Runtime:
                 await asyncio.sleep(1.0)
 
     async def _journal_task(self) -> None:
-        """Writes the latest progress; the control loop never touches the disk."""
+        """Writes the latest progress. The write and its fsyncs run in a worker thread: files
+        have no non-blocking I/O, and an SD card's fsync can take tens of milliseconds, which
+        must not delay a control tick. Only one write is in flight; newer progress replaces
+        older progress that was not written yet."""
         while True:
             await self._journal_wake.wait()
             self._journal_wake.clear()
             entry, self._journal_pending = self._journal_pending, None
             if entry is not None:
-                self.journal.write(entry)
+                async with self._journal_lock:
+                    await self._write_journal(entry)
+
+    async def _write_journal(self, entry: JournalEntry) -> None:
+        try:
+            await asyncio.to_thread(self.journal.write, entry)
+        except OSError as exc:
+            self.journal_errors += 1
+            log.error("journal write failed: %s", exc)
 
     # ---- the control loop -----------------------------------------------------------------
 
@@ -419,12 +443,14 @@ class Runtime:
         if self.estimator is None:
             return
         items.sort(key=lambda i: i[0])
+        headings = {values[1]: values[0] for _, kind, values in items if kind == "heading"}
         for t_m, kind, values in items:
             if kind == "wheels":
                 self.estimator.on_wheels(t_m, values)
             elif kind == "imu":
-                self.estimator.on_imu(t_m, values[0])
-            else:
+                # the fused heading of the same IMU sample (same device time), when used
+                self.estimator.on_imu(t_m, values[0], headings.get(values[1]))
+            elif kind == "beacon":
                 self.estimator.on_beacon(t_m, values[0], values[1])
 
     def _maybe_first_pose(self, t: float) -> None:
