@@ -14,7 +14,9 @@ through its constructors:
 * ``virtual``: loop time only moves when every task is waiting; it then jumps straight to the next
   timer. Replay runs on it, deterministically and as fast as the CPU allows. Real file
   descriptors still work (they are polled without blocking first), but a virtual loop is meant
-  for in-memory transports.
+  for in-memory transports. Work handed to a thread (``asyncio.to_thread``,
+  ``run_in_executor``) takes no virtual time: while any is in flight the clock stands still and
+  the loop waits for it, so the result never depends on how fast the thread was.
 
 ``run(main, clock)`` runs a coroutine on the chosen loop.
 """
@@ -85,13 +87,14 @@ class _VirtualSelector(selectors.DefaultSelector):
     def __init__(self) -> None:
         super().__init__()
         self.now = 0.0
+        self.threads_busy = 0
 
     def select(self, timeout: float | None = None):  # type: ignore[override]
         ready = super().select(0)
         if ready or timeout == 0:
             return ready
-        if timeout is None:
-            return super().select(None)
+        if timeout is None or self.threads_busy:
+            return super().select(None)  # a thread's result wakes the loop (its self-pipe)
         self.now += timeout
         return []
 
@@ -106,6 +109,15 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
 
     def time(self) -> float:
         return self._virtual.now
+
+    def run_in_executor(self, executor, func, *args):  # type: ignore[override]
+        fut = super().run_in_executor(executor, func, *args)
+        self._virtual.threads_busy += 1
+        fut.add_done_callback(self._thread_done)
+        return fut
+
+    def _thread_done(self, _fut: asyncio.Future) -> None:
+        self._virtual.threads_busy -= 1
 
 
 def new_event_loop(spec: ClockSpec) -> asyncio.AbstractEventLoop:
