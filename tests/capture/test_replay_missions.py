@@ -198,3 +198,23 @@ def test_the_real_hedgehog_capture_replays_through_the_runtimes_hedgehog_and_the
     assert session.report().ok
     assert ekf.stats["beacon"]["accepted"] > 100 and ekf.stats["health"] != "lost"
     assert math.isfinite(est.x_m) and math.isfinite(est.y_m)
+
+
+def test_virtual_time_stands_still_while_a_thread_works():
+    """The runtime writes its journal in a worker thread; on the replay's virtual loop that
+    must take no virtual time, or the replay's timing would depend on the thread's speed."""
+    import time
+
+    from raptor import clock
+
+    async def main_() -> tuple[float, bool]:
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        timer = asyncio.create_task(asyncio.sleep(10.0))  # a timer the clock could jump to
+        await asyncio.to_thread(time.sleep, 0.05)
+        elapsed = loop.time() - t0
+        done = timer.done()
+        timer.cancel()
+        return elapsed, done
+
+    assert clock.run(main_(), clock.ClockSpec(clock.ClockKind.VIRTUAL)) == (0.0, False)
