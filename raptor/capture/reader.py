@@ -22,7 +22,7 @@ from typing import Any
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, Message, Metadata
 from mcap.stream_reader import get_chunk_data_stream
 
 from raptor.capture import format as fmt
@@ -31,6 +31,8 @@ from raptor.errors import RaptorError
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 _KNOWN_OPCODES = {int(op) for op in Opcode}
 _FAST_KINDS = {b"rx": fmt.Kind.RX, b"tx": fmt.Kind.TX}
+_RECORD_HEADER = struct.Struct("<BQ")
+_MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 
 
 class CaptureError(RaptorError):
@@ -126,7 +128,8 @@ class _Walker:
             ch = Channel.read(stream)
             self.channels[ch.id] = ch
         elif opcode == Opcode.MESSAGE:
-            item = self.message(Message.read(stream, len(body)))
+            msg = Message.read(stream, len(body))
+            item = self.message(msg.channel_id, msg.sequence, msg.publish_time, msg.data)
             if item is not None:
                 yield item
 
@@ -136,39 +139,44 @@ class _Walker:
         except Exception as exc:  # CRC and every decompressor's own error type
             self.problem(offset, f"corrupt chunk skipped ({type(exc).__name__}: {exc})")
             return
-        while stream.count < length:
-            opcode = stream.read1()
-            rec_len = stream.read8()
-            if opcode == Opcode.CHANNEL:
-                ch = Channel.read(stream)
-                self.channels[ch.id] = ch
-            elif opcode == Opcode.SCHEMA:
-                Schema.read(stream)
-            elif opcode == Opcode.MESSAGE:
-                item = self.message(Message.read(stream, rec_len))
+        # The records are unpacked straight from the chunk's bytes: through the mcap
+        # library's stream, reading a capture took as long as replaying it.
+        data = stream.read(length)
+        pos = 0
+        while pos < length:
+            opcode, rec_len = _RECORD_HEADER.unpack_from(data, pos)
+            pos += 9
+            end = pos + rec_len
+            if end > length:
+                raise ValueError(f"record of {rec_len} bytes overruns its chunk")
+            if opcode == Opcode.MESSAGE:
+                channel_id, sequence, _, publish_time = _MESSAGE_HEADER.unpack_from(data, pos)
+                item = self.message(channel_id, sequence, publish_time, data[pos + 22 : end])
                 if item is not None:
                     yield item
-            else:
-                stream.read(rec_len)
+            elif opcode == Opcode.CHANNEL:
+                ch = Channel.read(ReadDataStream(io.BytesIO(data[pos:end])))
+                self.channels[ch.id] = ch
+            pos = end
 
-    def message(self, msg: Message) -> Item | None:
-        ch = self.channels.get(msg.channel_id)
+    def message(self, channel_id: int, sequence: int, publish_time: int,
+                d: bytes) -> Item | None:
+        ch = self.channels.get(channel_id)
         if ch is None:
             self.unknown_channel_messages += 1
             return None
         port = fmt.port_of_topic(ch.topic)
-        d = msg.data
         if port is not None and d[9:11] in _FAST_KINDS and d[:9] == b'{"kind":"' and \
                 d[11:21] == b'","data":"' and d[-2:] == b'"}':
             # The recorder's own rx/tx layout: skip the JSON parser, 3× faster to read.
-            return fmt.SerialRecord(port, _FAST_KINDS[d[9:11]], msg.publish_time, msg.sequence,
+            return fmt.SerialRecord(port, _FAST_KINDS[d[9:11]], publish_time, sequence,
                                     base64.b64decode(d[21:-2], validate=True))
         obj = json.loads(d)
         if port is None:
-            return fmt.JsonRecord(ch.topic, msg.publish_time, msg.sequence, obj)
+            return fmt.JsonRecord(ch.topic, publish_time, sequence, obj)
         kind = fmt.Kind(obj["kind"])
         data = base64.b64decode(obj["data"], validate=True) if "data" in obj else b""
-        return fmt.SerialRecord(port, kind, msg.publish_time, msg.sequence, data,
+        return fmt.SerialRecord(port, kind, publish_time, sequence, data,
                                 obj.get("detail", ""))
 
 
