@@ -32,7 +32,9 @@ command, and ``reason``):
                operator (a hold for a health reason resumes by itself when it clears).
 ``stop``       ``{}`` → brings the robot to rest (``stopping`` then ``idle``); from ``estop``
                or ``fault`` it resets to ``idle`` (the latch is released, nothing moves).
-``estop``      ``{}`` → cuts the motors at once (before the reply is sent) → ``estop``, latched.
+``estop``      ``{}`` → cuts the motors at once → ``estop``, latched. The reply waits until
+               every connected controller acknowledged the stop (at most
+               ``device_timeout_s``) and says so in ``motors_stopped`` (bool).
 ``set-pose``   ``{"x_m": float, "y_m": float, "yaw_rad": float}`` → resets the estimator.
                Only while nothing moves (``idle``, ``paused``, ``done``, ``estop``, ``fault``).
 =============  ==============================================================================

@@ -634,6 +634,11 @@ class Runtime:
         from raptor.runtime.commands import dispatch
 
         reply = dispatch(self, verb, args)
+        if verb == "estop":
+            timeout_s = self.cfg.limits.device_timeout_s
+            acked = await asyncio.gather(*(d.wait_stopped(timeout_s) if d.ready
+                                           else _false() for d in self.roboclaws))
+            reply = {**reply, "motors_stopped": all(acked)}
         if self.recorder is not None:
             self.recorder.log_json("/cmd", {"verb": verb, "args": args, "reply": reply},
                                    asyncio.get_running_loop().time())
@@ -652,3 +657,9 @@ class Runtime:
 
 def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
+
+
+async def _false() -> bool:
+    """A controller that is not connected cannot acknowledge a stop (its own serial timeout
+    stops its motors)."""
+    return False

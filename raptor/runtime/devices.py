@@ -82,6 +82,9 @@ class RoboclawDevice:
         self.serial_timeout_set_s: float | None = None
         self._setpoint: tuple[int, int] = (0, 0)
         self._cut = True
+        self._cut_seq = 0
+        self._stopped_seq = 0
+        self._stop_acked = asyncio.Event()
         self._finish = False
         self.on_configured: Callable[[RoboclawDevice], None] | None = None
         self._wake = asyncio.Event()
@@ -100,7 +103,21 @@ class RoboclawDevice:
     def cut(self) -> None:
         """Stop both motors at the next transaction (an e-stop does not wait for a tick)."""
         self._setpoint, self._cut = (0, 0), True
+        self._cut_seq += 1
         self._wake.set()
+
+    async def wait_stopped(self, timeout_s: float) -> bool:
+        """Whether the controller acknowledged a stop sent after the latest :meth:`cut`
+        within ``timeout_s`` (an e-stop's reply waits for this)."""
+        target = self._cut_seq
+        try:
+            async with asyncio.timeout(timeout_s):
+                while self._stopped_seq < target:
+                    self._stop_acked.clear()
+                    await self._stop_acked.wait()
+        except TimeoutError:
+            return False
+        return True
 
     def finish(self) -> None:
         """Send a last stop and end the task cleanly (not cancelled mid-transaction)."""
@@ -227,7 +244,10 @@ class RoboclawDevice:
         loop = asyncio.get_running_loop()
         c = self.client
         if self._cut:
+            seq = self._cut_seq
             await c.stop()
+            self._stopped_seq = seq
+            self._stop_acked.set()
         else:
             await c.set_speeds(*self._setpoint, accel_qpps2=self.mixer.accel_qpps2())
         enc = await c.read_encoders()

@@ -76,7 +76,7 @@ def test_commands_and_errors_against_the_runtime(runtime, capsys, tmp_path):
 
 def test_watch_sees_the_runtime_publish(runtime, capsys):
     capsys.readouterr()
-    assert ctl(runtime[0], "--json", "watch", "--count", "12", "--duration", "15") == 0
+    assert ctl(runtime[0], "--json", "watch", "--count", "40", "--duration", "15") == 0
     kinds = [json.loads(x).get("kind") for x in capsys.readouterr().out.splitlines()]
     assert "pose" in kinds and "state" in kinds
 

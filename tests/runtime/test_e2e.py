@@ -91,8 +91,8 @@ def test_estop_cuts_the_motors_at_once_and_latches(tmp_path):
         loop = asyncio.get_running_loop()
         t0 = loop.time()
         reply = await sc.command("estop")
-        assert reply["state"] == "estop"
-        await wait_until(lambda: sc.commanded() == [0, 0, 0, 0], 0.2, "zero set-points")
+        assert reply["state"] == "estop" and reply["motors_stopped"] is True
+        assert sc.commanded() == [0, 0, 0, 0]  # already when the reply comes
         latency = loop.time() - t0
         await wait_until(lambda: abs(sc.world.plant.v_m_s) < 0.005, 2.0, "at rest")
         with pytest.raises(CommandError) as info:
