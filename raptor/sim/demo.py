@@ -50,6 +50,15 @@ def _bed(text: str) -> tuple[float, float]:
     return length_m, width_m
 
 
+def paper_path_m(length_m: float, width_m: float) -> float:
+    """The path of the paper's reported optimum on this bed (15.089 m on 4 x 2): the true-
+    coverage plan must see more of the bed without driving further."""
+    from raptor.footprint import paper_model
+
+    terms = paper_model.evaluate(*paper_model.PAPER_DESIGN, length_m=length_m, width_m=width_m)
+    return float(terms.path_length_m)
+
+
 class Demo:
     def __init__(self, args: argparse.Namespace) -> None:
         from raptor.sim.procs import ProcessGroup, free_port
@@ -87,6 +96,8 @@ class Demo:
                          "seed": a.seed, "evaluate": True}
         defaults = {"true": (48, 30), "paper": (2000, 10)}[a.model]
         request["pop"], request["gens"] = a.pop or defaults[0], a.gens or defaults[1]
+        if a.model == "true":
+            request["max_path_m"] = paper_path_m(length_m, width_m)
         request_path = self.out / "plan_request.json"
         request_path.write_text(json.dumps(request, indent=2))
         self.ctl("plan", "--request", str(request_path), "--out", str(self.out / "plan.json"),
