@@ -62,21 +62,24 @@ class Runtime:
 
     ``plan``: the current plan at start-up (else the last uploaded one from the state
     directory); ``start``: start it as soon as the first pose exists. ``recorder`` (optional):
-    a capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj, t_s)``.
+    a started capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj,
+    t_s)`` and ``set_device_info`` (``request_flush`` is used when it has one); its owner
+    closes it.
     ``link``: a :class:`raptor.runtime.api.RobotLink`, or ``None`` to build one from the
     config (none when ``[link] enabled = false``).
 
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
-    ``tick_times`` are the nominal tick times to run (the recorded ``/tick`` ``nominal_s``);
-    the runtime shuts down after the last one.
+    ``tick_times`` are the ticks to run (the recorded ``/tick`` ``nominal_s``, or
+    ``(nominal_s, late_s)`` pairs to replay overruns too); the runtime shuts down after the
+    last one.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
                  plan: Plan | None = None, start: bool = False, recorder: Any = None,
                  link: Any = None, journal_fsync: bool = True,
                  transport_factory: Callable[[str, str, int], Any] | None = None,
-                 tick_times: Sequence[float] | None = None) -> None:
+                 tick_times: Sequence[float | tuple[float, float]] | None = None) -> None:
         self.cfg = config
         self.transport_factory = transport_factory
         self.tick_times = tick_times
@@ -104,7 +107,8 @@ class Runtime:
         self.estimator: Any = None
         self.estimate: Any = None
         self.roboclaws: list[RoboclawDevice] = []
-        self.hedgehog: HedgehogDevice | None = None
+        self._device_tasks: list[asyncio.Task] = []
+        self.hedgehog: HedgehogDevice = self._build_devices()
         self.ready_sent = False
         self.shutting_down = False
         self.exit_reason = ""
@@ -118,6 +122,7 @@ class Runtime:
         self._published: dict[str, float] = {}
         self._state_dirty = True
         self._last_wheel_t = -math.inf
+        self._last_fix_rx_s = -math.inf
         self._now = 0.0
         self._tick_no = 0
 
@@ -147,7 +152,7 @@ class Runtime:
             transport = TappedTransport(transport, self.recorder, port=name)
         return transport
 
-    def _build_devices(self) -> None:
+    def _build_devices(self) -> HedgehogDevice:
         from drivers.marvelmind import MarvelmindReader
         from drivers.roboclaw import RoboclawClient
         from raptor.estimation import DeviceClockAligner
@@ -156,14 +161,21 @@ class Runtime:
             client = RoboclawClient(self._transport(rc.path, rc.baudrate, rc.name),
                                     address=rc.address, baudrate=rc.baudrate,
                                     retries=rc.retries, margin_s=rc.reply_margin_s, name=rc.name)
-            self.roboclaws.append(RoboclawDevice(rc, client, self.mixer,
-                                                 self.cfg.control.status_period_s,
-                                                 self.cfg.limits.device_timeout_s))
+            dev = RoboclawDevice(rc, client, self.mixer, self.cfg.control.status_period_s,
+                                 self.cfg.limits.device_timeout_s, self.period_s)
+            if self.recorder is not None:
+                dev.on_configured = self._record_device_info
+            self.roboclaws.append(dev)
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
-        self.hedgehog = HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
-                                       DeviceClockAligner(latency_s=0.0))
+        return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
+                              DeviceClockAligner(latency_s=0.0))
+
+    def _record_device_info(self, dev: RoboclawDevice) -> None:
+        self.recorder.set_device_info(dev.name, firmware=dev.firmware,
+                                      serial_timeout_s=dev.serial_timeout_set_s,
+                                      battery_v=dev.battery_v)
 
     def _build_link(self) -> None:
         if self.link is None and self.cfg.link.enabled:
@@ -180,18 +192,17 @@ class Runtime:
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
-        if self.recorder is not None:
-            self.recorder.start()
-        self._build_devices()
+        if self.recorder is not None and self.plan is not None:
+            self.recorder.log_json("/plan", {"plan": self.plan.to_json(),
+                                             "start": self.start_at_first_pose}, loop.time())
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
         code = 0
         try:
             async with asyncio.TaskGroup() as tg:
-                for dev in self.roboclaws:
-                    tg.create_task(dev.run(), name=dev.name)
-                assert self.hedgehog is not None
+                self._device_tasks = [tg.create_task(dev.run(), name=dev.name)
+                                      for dev in self.roboclaws]
                 tg.create_task(self.hedgehog.run(), name="hedgehog")
                 tg.create_task(self._journal_task(), name="journal")
                 if self.link is not None:
@@ -204,14 +215,14 @@ class Runtime:
             for exc in group.exceptions:
                 log.critical("unhandled error, stopping the motors: %r", exc, exc_info=exc)
             self.exit_reason = f"unhandled error: {group.exceptions[0]!r}"
+            self._shutdown.set()
+            self.notifier.stopping(f"stopping: {self.exit_reason}")
             code = 1
         finally:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
             self.notifier.close()
-            if self.recorder is not None:
-                self.recorder.close()
         log.info("exit %d (%s)", code, self.exit_reason)
         return code
 
@@ -219,23 +230,25 @@ class Runtime:
         if not self._shutdown.is_set():
             self.exit_reason = reason
             self._shutdown.set()
+            if self.recorder is not None:
+                self.recorder.log_json("/shutdown", {"reason": reason},
+                                       asyncio.get_running_loop().time())
 
     async def _until_shutdown(self) -> None:
         await self._shutdown.wait()
         self.shutting_down = True
         log.info("%s: stopping the motors", self.exit_reason)
         self.notifier.stopping(f"stopping: {self.exit_reason}")
-        before = [dev.cycles for dev in self.roboclaws]
         for dev in self.roboclaws:
-            dev.cut()
+            dev.finish()
         self._journal_final()
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + SHUTDOWN_STOP_TIMEOUT_S
-        # let each device task send its stop itself rather than cancel it mid-transaction
-        while loop.time() < deadline and any(
-                dev.ready and dev.cycles <= n for dev, n in zip(self.roboclaws, before,
-                                                                strict=True)):
-            await asyncio.sleep(0.005)
+        # each device task sends its last stop and returns, rather than being cancelled
+        # mid-transaction; a wedged one is cancelled after the timeout
+        try:
+            async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
+                await asyncio.gather(*self._device_tasks, return_exceptions=True)
+        except TimeoutError:
+            log.warning("device tasks did not finish within %.1f s", SHUTDOWN_STOP_TIMEOUT_S)
         raise _Shutdown(self.exit_reason)
 
     def _journal_final(self) -> None:
@@ -256,6 +269,7 @@ class Runtime:
                 try:
                     async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
                         if attempt:
+                            await asyncio.sleep(dev.client.reconnect_interval_s)
                             await dev.client.reconnect()
                         await dev.client.stop()
                     break
@@ -303,6 +317,8 @@ class Runtime:
             if now < t_next:
                 await asyncio.sleep(t_next - now)
                 now = loop.time()
+            if self._shutdown.is_set():
+                return  # no tick after a shutdown request: the device tasks stop the motors
             late = now - t_next
             missed = math.floor(late / period) if late > period else 0
             t_nom = t_next + missed * period
@@ -310,14 +326,19 @@ class Runtime:
             self._tick(t_nom, late, period * (missed + 1), now)
             t_next = t_nom + period
 
-    async def _replay_ticks(self, times: Sequence[float]) -> None:
+    async def _replay_ticks(self, times: Sequence[float | tuple[float, float]]) -> None:
+        """Ticks on a recorded schedule: each item a nominal time, or (nominal time, how late
+        the recorded tick ran) — then it runs that late again, so overruns replay too."""
         loop = asyncio.get_running_loop()
         last: float | None = None
-        for t_nom in times:
+        for item in times:
+            t_nom, late = item if isinstance(item, tuple) else (item, 0.0)
             now = loop.time()
-            if now < t_nom:
-                await asyncio.sleep(t_nom - now)
+            if now < t_nom + late:
+                await asyncio.sleep(t_nom + late - now)
                 now = loop.time()
+            if self._shutdown.is_set():
+                return
             dt = self.period_s if last is None else t_nom - last
             missed = max(0, round(dt / self.period_s) - 1)
             self.timing.record(now - t_nom, missed, now)
@@ -352,21 +373,24 @@ class Runtime:
         self._journal_progress(t)
         if self.recorder is not None:
             self.recorder.log_json("/tick", {
-                "n": self._tick_no, "nominal_s": t, "start_s": wake_s,
+                "n": self._tick_no, "nominal_s": t, "t_s": t, "start_s": wake_s, "late_s": late_s,
+                "pose": None if est is None else [est.x_m, est.y_m, est.yaw_rad],
                 "end_s": asyncio.get_running_loop().time(), "overrun": late_s > self.period_s,
                 "state": self.mission.state.value, "v_m_s": out.v_m_s,
                 "omega_rad_s": out.omega_rad_s, "cut": cut}, t)
 
     def _answering(self, dev: RoboclawDevice, t: float) -> bool:
-        return dev.ready and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
+        return dev.ready_at(t) and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
 
     def _feed(self, t: float) -> None:
         """Every measurement stamped at or before ``t``, in time order, to the estimator."""
-        assert self.hedgehog is not None
-        items: list[tuple[float, str, tuple]] = [
-            (m.t_s, m.kind, m.values) for m in self.hedgehog.take(t)]
-        readings = [d.latest for d in self.roboclaws]
-        if all(r is not None for r in readings) and all(d.ready for d in self.roboclaws):
+        taken = self.hedgehog.take(t)
+        items: list[tuple[float, str, tuple]] = [(m.t_s, m.kind, m.values) for m in taken]
+        fixes = [m.rx_t_s for m in taken if m.kind == "beacon"]
+        if fixes:
+            self._last_fix_rx_s = max(self._last_fix_rx_s, *fixes)
+        readings = [d.reading_at(t) for d in self.roboclaws]
+        if all(r is not None for r in readings) and all(d.ready_at(t) for d in self.roboclaws):
             t_w = max(r.t_s for r in readings)  # type: ignore[union-attr]
             if self._last_wheel_t < t_w <= t:
                 front, back = readings
@@ -388,9 +412,9 @@ class Runtime:
     def _maybe_first_pose(self, t: float) -> None:
         """Once both controllers answered and a beacon fix exists: start the estimator there,
         tell systemd we are ready, and resume or start the mission if asked to."""
-        assert self.hedgehog is not None
         fix = self.hedgehog.first_fix
-        if fix is None or not all(d.ready for d in self.roboclaws):
+        if (fix is None or fix.rx_t_s > t or fix.t_s > t
+                or not all(d.ready_at(t) for d in self.roboclaws)):
             return
         from raptor.estimation import PoseEstimator
 
@@ -402,10 +426,6 @@ class Runtime:
         y = fix.values[1] - (math.sin(yaw) * lx + math.cos(yaw) * ly)
         self.estimator = PoseEstimator(self.cfg.estimator, t, (x, y, yaw))
         log.info("first pose (%.3f, %.3f, %.3f rad); ready", x, y, yaw)
-        if self.recorder is not None:
-            for dev in self.roboclaws:
-                self.recorder.set_device_info(dev.name, firmware=dev.firmware,
-                                              battery_v=dev.battery_v)
         self.ready_sent = True
         self.notifier.ready(self._status_text())
         self._auto_start(t)
@@ -449,8 +469,7 @@ class Runtime:
             lost = est.health.value == "lost"
             m.set_hold("estimator", f"estimator lost (position sigma {est.position_sigma_m:.2f}"
                        " m)" if lost else None, t)
-        assert self.hedgehog is not None
-        age = self.hedgehog.beacon_age_s(t)
+        age = t - self._last_fix_rx_s
         m.set_hold("beacon", f"no beacon fix for {age:.1f} s"
                    if age > self.cfg.mission.beacon_timeout_s else None, t)
         for dev in self.roboclaws:
@@ -463,9 +482,10 @@ class Runtime:
         if (r := self.overrun.update(wake_s, late_s)) is not None:
             reasons.append(r)
         for dev in self.roboclaws:
-            if dev.status is not None and (r := status_fault(dev.name, dev.status)):
+            if (dev.status is not None and dev.status_t_s <= t
+                    and (r := status_fault(dev.name, dev.status))):
                 reasons.append(r)
-            if dev.battery_t_s is not None and dev.battery_v is not None:
+            if dev.battery_t_s is not None and dev.battery_v is not None and dev.battery_t_s <= t:
                 r = self.batteries[dev.name].update(dev.battery_t_s, dev.battery_v)
                 if r is not None:
                     reasons.append(f"{dev.name}: {r}")
@@ -478,7 +498,7 @@ class Runtime:
             return
         progressing = all(d.heartbeat_s is not None and t - d.heartbeat_s < DEVICE_STALL_S
                           for d in self.roboclaws)
-        progressing = progressing and self.hedgehog is not None and self.hedgehog.alive
+        progressing = progressing and self.hedgehog.alive
         if progressing and self.ready_sent:
             self.notifier.watchdog()
             self.watchdog_pings += 1
@@ -493,7 +513,9 @@ class Runtime:
             self.recorder.log_json("/mission/state", {
                 "state": tr.state.value, "previous": tr.previous.value, "reason": tr.reason,
                 "row": self.mission.progress().row}, tr.t_s)
-            self.recorder.request_flush()
+            flush = getattr(self.recorder, "request_flush", None)
+            if flush is not None:
+                flush()  # a mission event is worth writing out now
 
     def _status_text(self) -> str:
         p = self.mission.progress()
@@ -536,11 +558,10 @@ class Runtime:
                 "rows_completed": list(p.rows_completed)}
 
     def health_dict(self, t: float) -> dict[str, Any]:
-        assert self.hedgehog is not None
         e = self.estimate
         estimator = {"health": None if e is None else e.health.value,
                      "position_sigma_m": None if e is None else e.position_sigma_m,
-                     "beacon_age_s": _finite(self.hedgehog.beacon_age_s(t))}
+                     "beacon_age_s": _finite(t - self._last_fix_rx_s)}
         if self.estimator is not None:
             estimator["counters"] = self.estimator.stats
         devices = {d.name: d.snapshot(t) for d in self.roboclaws}
@@ -550,7 +571,6 @@ class Runtime:
                 "holds": list(self.mission.holds.values()), "fault": fault}
 
     def telemetry_dict(self, t: float) -> dict[str, Any]:
-        assert self.hedgehog is not None
         return {
             "t_s": t,
             "battery_v": {d.name: d.battery_v for d in self.roboclaws},
