@@ -442,17 +442,16 @@ def _fixtures(workdir: Path) -> dict[str, Any]:
 
 def targets(n: int, workdir: Path) -> list[tuple[str, int, Callable, tuple, Any]]:
     fx = _fixtures(workdir)
-    small = max(200, n // 10)
     return [
         ("RoboClaw reply decoder", n, *roboclaw_case(), None),
         ("Marvelmind stream parser", n, *marvelmind_case(), None),
         ("capture reader", n, *capture_case(workdir), None),
         ("link codec (command payloads)", n, *link_codec_case(), None),
         ("runtime command handler", n, *command_case(fx["runtime"], fx["plan"]), None),
-        ("runtime config (documents)", small, *config_case(fx["doc"], workdir), _key_named),
-        ("runtime config (TOML text)", small, *config_text_case(fx["text"], workdir),
+        ("runtime config (documents)", n, *config_case(fx["doc"], workdir), _key_named),
+        ("runtime config (TOML text)", n, *config_text_case(fx["text"], workdir),
          _key_named),
-        ("simulator config", small, *sim_config_case(fx["sim"], workdir), _key_named),
+        ("simulator config", n, *sim_config_case(fx["sim"], workdir), _key_named),
         ("plans", n, *plan_case(fx["plan"], workdir), None),
     ]
 
@@ -474,7 +473,8 @@ def fuzz_scenario(long_n: int, short_n: int):
                           "; ".join(out.crashes[:2] + out.hangs[:1]))
         res.metrics["targets"] = per
         res.outcome = (f"{len(per)} targets, {total} cases: {crashes} crashes, {hangs} hangs")
-        res.figure = f"≥ {min(v['cases'] for v in per.values())} cases per target"
+        res.figure = (f"{min(v['cases'] for v in per.values())} cases per target, "
+                      f"{sum(v['wall_s'] for v in per.values()):.0f} s")
     return fn
 
 
