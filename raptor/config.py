@@ -230,6 +230,8 @@ class _Table:
             raise self.error(name, f"must be a string, got {_kind(value)} {value!r}")
         if nonempty and not value:
             raise self.error(name, "must not be empty")
+        if "\0" in value:  # no path, name or endpoint can hold one; os.path raises on it
+            raise self.error(name, "must not contain a NUL character")
         return value
 
     def choice(self, name: str, enum_type: type[enum.StrEnum], default: Any = _MISSING):
