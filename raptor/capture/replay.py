@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+import collections
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,6 +52,8 @@ from raptor.errors import RaptorError
 #: An error recorded this soon after a tx was raised by that write (the tap stamps both within
 #: one call); a later one was raised by a read.
 _WRITE_FAILURE_S = 50e-6
+#: how a failed open() reads in a capture (drivers.transport.SerialTransport.open)
+_OPEN_FAILED = ": cannot open "
 
 
 class ReplayError(RaptorError):
@@ -86,10 +89,14 @@ class PortReport:
     losses_replayed: int
     opens: int
     max_tx_lag_s: float
+    #: reads cancelled (timed out) in the replay that the recording completed; see read()
+    timeouts_overridden: int = 0
+    #: rx recorded after the recorded shutdown began, still unread when the replay closed
+    rx_bytes_after_shutdown: int = 0
 
     @property
     def complete(self) -> bool:
-        return (self.rx_bytes_served == self.rx_bytes_recorded
+        return (self.rx_bytes_served + self.rx_bytes_after_shutdown == self.rx_bytes_recorded
                 and self.tx_bytes_matched == self.tx_bytes_recorded)
 
 
@@ -164,6 +171,15 @@ class _Script:
             elif r.kind is fmt.Kind.ERROR and not is_open:
                 last_error_s = t
                 lost_reason = lost_reason or r.detail or "port absent"
+            elif r.kind is fmt.Kind.ERROR and _OPEN_FAILED in r.detail:
+                # A reopen failing while the port looked open: the loss itself was seen by the
+                # driver through ``is_open`` (a hang-up noticed by the event loop, no read or
+                # write failing), which the tap does not see. It came after the port's last
+                # record, and before the driver's next transaction, which it made fail.
+                t_lost = prev.t_s if prev is not None else t
+                self.incoming.append(_Incoming(t_lost, b"", r.detail, last_action))
+                last_error_s = t
+                is_open, lost_reason = False, r.detail
             elif r.kind is fmt.Kind.ERROR:
                 last_error_s = t
                 is_open, lost_reason = False, r.detail or "port lost"
@@ -197,6 +213,9 @@ class ReplaySession:
         self.capture = capture if isinstance(capture, Capture) else read_capture(capture)
         self.start_s = self.capture.start_ns / 1e9
         self.end_s = self.capture.end_ns / 1e9
+        #: when the recorded run's shutdown acted (its first ``/shutdown`` record), if known
+        self.shutdown_s: float | None = next(
+            (j.t_s for j in self.capture.json if j.topic == "/shutdown"), None)
         self.offset_s = offset_s
         self.divergence: Divergence | None = None
         self.diverged = asyncio.Event()
@@ -278,6 +297,8 @@ class ReplayTransport(Transport):
         self._tx_pos = 0
         self._tx_done = 0
         self._rx = bytearray()
+        self._rx_times: collections.deque[tuple[int, float]] = collections.deque()
+        self._rx_pos = 0
         self._readable = asyncio.Event()
         self._open = False
         self._lost: str | None = None
@@ -287,6 +308,8 @@ class ReplayTransport(Transport):
         self._losses = 0
         self._opens = 0
         self._max_lag_s = 0.0
+        self._absorbed = 0
+        self._after_shutdown = 0
 
     # -- Transport ---------------------------------------------------------------------------
 
@@ -311,13 +334,23 @@ class ReplayTransport(Transport):
         self._next_open += 1
         self._opens += 1
         self._open, self._lost = True, None
+        self._rx_pos += len(self._rx)
         self._rx.clear()
+        self._rx_times.clear()
         self._readable = asyncio.Event()
         self._reproduced(o.action, now)
 
     async def close(self) -> None:
         self._open = False
         self._readable.set()
+        shutdown_s = self.session.shutdown_s
+        if self._next_open >= len(self._script.opens) and shutdown_s is not None:
+            # The final close. What the recording read after its shutdown began, until its
+            # reader was cancelled, arrived in the µs the stopping took; on the virtual loop
+            # the stopping takes no time, so it is never read (and could change nothing).
+            rest = self._script.incoming[self._next_in:]
+            self._after_shutdown = len(self._rx) + sum(
+                len(i.data) for i in rest if i.t_s >= shutdown_s)
 
     async def write(self, data: bytes) -> None:
         loop = self._bind()
@@ -359,16 +392,43 @@ class ReplayTransport(Transport):
 
     async def read(self, max_bytes: int = 4096) -> bytes:
         self._bind()
+        absorbed = False
         while not self._rx:
             if not self._open or self._lost is not None:
                 raise PortLost(f"{self.name}: {self._lost or 'not open'}")
             self._readable.clear()
-            await self._readable.wait()
+            try:
+                await self._readable.wait()
+            except asyncio.CancelledError:
+                if absorbed or not self._reply_pending():
+                    raise
+                # The recording's read got this reply (it is recorded, before any further
+                # write): its loop, stalled, ran the I/O before the timer that cancels us here.
+                absorbed = True
+                self._absorbed += 1
         data = bytes(self._rx[:max_bytes])
         del self._rx[:max_bytes]
-        self.last_rx_t_s = asyncio.get_running_loop().time()
+        self._rx_pos += len(data)
+        last = None
+        while self._rx_times and self._rx_times[0][0] <= self._rx_pos:
+            last = self._rx_times.popleft()
+        if last is not None and last[0] == self._rx_pos:
+            self.last_rx_t_s = last[1]
+        elif self._rx_times:  # the last byte returned is in a chunk not read to its end
+            self.last_rx_t_s = self._rx_times[0][1]
         self._rx_served += len(data)
         return data
+
+    def _reply_pending(self) -> bool:
+        """The next recorded item is a reply to a write already reproduced: the recorded read
+        that was waiting for it got it (a timed-out request is retried, and what arrives
+        before the retry is discarded, never recorded as read)."""
+        s = self._script
+        if self._next_in >= len(s.incoming):
+            return False
+        item = s.incoming[self._next_in]
+        return (item.lost is None and item.dep >= 0 and not s.action_is_open[item.dep]
+                and self._done_at[item.dep] is not None)
 
     def discard_input(self) -> int:
         return 0
@@ -387,6 +447,8 @@ class ReplayTransport(Transport):
             losses_replayed=self._losses,
             opens=self._opens,
             max_tx_lag_s=self._max_lag_s,
+            timeouts_overridden=self._absorbed,
+            rx_bytes_after_shutdown=self._after_shutdown,
         )
 
     def _bind(self) -> asyncio.AbstractEventLoop:
@@ -435,6 +497,9 @@ class ReplayTransport(Transport):
             self._next_in += 1
             if item.lost is None:
                 self._rx += item.data
+                # the recorded time of the bytes, for last_rx_t_s (a reply may be released
+                # later than recorded, when its request was reproduced late)
+                self._rx_times.append((self._rx_pos + len(self._rx), item.t_s + self._offset))
             else:
                 self._mark_lost(item.lost)
             self._readable.set()

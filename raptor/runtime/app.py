@@ -22,6 +22,7 @@ without that, the controllers' serial timeout (set at connection) stops them.
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 import math
@@ -71,8 +72,8 @@ class Runtime:
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
     ``tick_times`` are the ticks to run (the recorded ``/tick`` ``nominal_s``, or
-    ``(nominal_s, late_s)`` pairs to replay overruns too); the runtime shuts down after the
-    last one.
+    ``(nominal_s, start_s - nominal_s[, waited])`` to replay when each ran, overruns too); the
+    runtime shuts down when the tick after the last one would be due.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
@@ -117,6 +118,8 @@ class Runtime:
         self._shutdown = asyncio.Event()
         self._journal_wake = asyncio.Event()
         self._journal_pending: JournalEntry | None = None
+        self.journal_errors = 0
+        self._journal_lock = asyncio.Lock()
         self._journal_key: tuple | None = None
         self._journal_t = -math.inf
         self._published: dict[str, float] = {}
@@ -125,6 +128,7 @@ class Runtime:
         self._last_fix_rx_s = -math.inf
         self._now = 0.0
         self._tick_no = 0
+        self._tick_waited = True
 
     # ---- building -------------------------------------------------------------------------
 
@@ -169,8 +173,10 @@ class Runtime:
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
+        heading_mode = getattr(self.cfg.estimator, "heading_mode", None)
         return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
-                              DeviceClockAligner(latency_s=0.0))
+                              DeviceClockAligner(latency_s=0.0),
+                              use_heading=getattr(heading_mode, "value", "off") != "off")
 
     def _record_device_info(self, dev: RoboclawDevice) -> None:
         self.recorder.set_device_info(dev.name, firmware=dev.firmware,
@@ -198,6 +204,10 @@ class Runtime:
         self._build_link()
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
+        # everything built so far (modules, numpy, the estimator's tables) lives for the whole
+        # run: keep it out of the collector's full passes, which would otherwise stall ticks
+        gc.collect()
+        gc.freeze()
         code = 0
         try:
             async with asyncio.TaskGroup() as tg:
@@ -223,6 +233,7 @@ class Runtime:
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
             self.notifier.close()
+            gc.unfreeze()
         log.info("exit %d (%s)", code, self.exit_reason)
         return code
 
@@ -230,18 +241,20 @@ class Runtime:
         if not self._shutdown.is_set():
             self.exit_reason = reason
             self._shutdown.set()
-            if self.recorder is not None:
-                self.recorder.log_json("/shutdown", {"reason": reason},
-                                       asyncio.get_running_loop().time())
 
     async def _until_shutdown(self) -> None:
         await self._shutdown.wait()
+        # the moment the shutdown acts (a loop iteration after the request): the device tasks
+        # and the control loop key off it, so a replay that requests it then does the same
         self.shutting_down = True
+        if self.recorder is not None:
+            self.recorder.log_json("/shutdown", {"reason": self.exit_reason},
+                                   asyncio.get_running_loop().time())
         log.info("%s: stopping the motors", self.exit_reason)
         self.notifier.stopping(f"stopping: {self.exit_reason}")
         for dev in self.roboclaws:
             dev.finish()
-        self._journal_final()
+        await self._journal_final()
         # each device task sends its last stop and returns, rather than being cancelled
         # mid-transaction; a wedged one is cancelled after the timeout
         try:
@@ -251,13 +264,16 @@ class Runtime:
             log.warning("device tasks did not finish within %.1f s", SHUTDOWN_STOP_TIMEOUT_S)
         raise _Shutdown(self.exit_reason)
 
-    def _journal_final(self) -> None:
-        """The last progress and pose, so a restart resumes from exactly here."""
+    async def _journal_final(self) -> None:
+        """The last progress and pose, so a restart resumes from exactly here (after any
+        write in flight, so nothing older lands on top of it)."""
         p = self.mission.progress()
         if p.plan_id is not None:
             e = self.estimate
             pose = None if e is None else (e.x_m, e.y_m, e.yaw_rad)
-            self.journal.write(JournalEntry.from_progress(p, self._now, pose))
+            self._journal_pending = None
+            async with self._journal_lock:
+                await self._write_journal(JournalEntry.from_progress(p, self._now, pose))
 
     async def _stop_motors(self) -> None:
         """Zero speed on every controller directly (their tasks are gone by now); a port that
@@ -295,13 +311,24 @@ class Runtime:
                 await asyncio.sleep(1.0)
 
     async def _journal_task(self) -> None:
-        """Writes the latest progress; the control loop never touches the disk."""
+        """Writes the latest progress. The write and its fsyncs run in a worker thread: files
+        have no non-blocking I/O, and an SD card's fsync can take tens of milliseconds, which
+        must not delay a control tick. Only one write is in flight; newer progress replaces
+        older progress that was not written yet."""
         while True:
             await self._journal_wake.wait()
             self._journal_wake.clear()
             entry, self._journal_pending = self._journal_pending, None
             if entry is not None:
-                self.journal.write(entry)
+                async with self._journal_lock:
+                    await self._write_journal(entry)
+
+    async def _write_journal(self, entry: JournalEntry) -> None:
+        try:
+            await asyncio.to_thread(self.journal.write, entry)
+        except OSError as exc:
+            self.journal_errors += 1
+            log.error("journal write failed: %s", exc)
 
     # ---- the control loop -----------------------------------------------------------------
 
@@ -314,10 +341,14 @@ class Runtime:
         t_next = loop.time()
         while True:
             now = loop.time()
-            if now < t_next:
+            # a tick already due runs at once, letting no device task in between (one that
+            # was to take the previous set-point takes this one): /tick logs whether the loop
+            # ``waited``, and replay does the same
+            self._tick_waited = now < t_next
+            if self._tick_waited:
                 await asyncio.sleep(t_next - now)
                 now = loop.time()
-            if self._shutdown.is_set():
+            if self.shutting_down:
                 return  # no tick after a shutdown request: the device tasks stop the motors
             late = now - t_next
             missed = math.floor(late / period) if late > period else 0
@@ -326,24 +357,35 @@ class Runtime:
             self._tick(t_nom, late, period * (missed + 1), now)
             t_next = t_nom + period
 
-    async def _replay_ticks(self, times: Sequence[float | tuple[float, float]]) -> None:
+    async def _replay_ticks(self, times: Sequence[float | tuple]) -> None:
         """Ticks on a recorded schedule: each item a nominal time, or (nominal time, how late
-        the recorded tick ran) — then it runs that late again, so overruns replay too."""
+        the recorded tick ran[, whether the loop waited for it]) — then it runs that late
+        again, so overruns replay too, and a tick that did not wait runs right after the
+        previous one without yielding, as it did."""
         loop = asyncio.get_running_loop()
+        period = self.period_s
         last: float | None = None
         for item in times:
-            t_nom, late = item if isinstance(item, tuple) else (item, 0.0)
+            t_nom, late, waited = (item, 0.0, True) if not isinstance(item, tuple) else (
+                (*item, True) if len(item) == 2 else item)
             now = loop.time()
-            if now < t_nom + late:
-                await asyncio.sleep(t_nom + late - now)
-                now = loop.time()
-            if self._shutdown.is_set():
+            if waited:
+                await asyncio.sleep(max(0.0, t_nom + late - now))
+            if self.shutting_down:
                 return
-            dt = self.period_s if last is None else t_nom - last
-            missed = max(0, round(dt / self.period_s) - 1)
-            self.timing.record(now - t_nom, missed, now)
-            self._tick(t_nom, now - t_nom, dt, now)
+            wake = t_nom + late
+            gap = period if last is None else t_nom - last
+            missed = max(0, round(gap / period) - 1)
+            # computed as the live loop computes them: dt = t_nom - last is off by float
+            # rounding (1e-12 s), which the rate limiters turn into commands that differ in the
+            # last bit; late is measured from the tick that was scheduled
+            self._tick_waited = waited
+            self.timing.record(wake - t_nom, missed, wake)
+            self._tick(t_nom, wake - (t_nom if last is None else last + period),
+                       period * (missed + 1), wake)
             last = t_nom
+        if last is not None:  # the recorded run was stopped before its next tick was due
+            await asyncio.sleep(max(0.0, last + period - loop.time()))
         self.request_shutdown("replay finished")
 
     def _tick(self, t: float, late_s: float, dt_s: float, wake_s: float) -> None:
@@ -377,7 +419,7 @@ class Runtime:
                 "pose": None if est is None else [est.x_m, est.y_m, est.yaw_rad],
                 "end_s": asyncio.get_running_loop().time(), "overrun": late_s > self.period_s,
                 "state": self.mission.state.value, "v_m_s": out.v_m_s,
-                "omega_rad_s": out.omega_rad_s, "cut": cut}, t)
+                "omega_rad_s": out.omega_rad_s, "cut": cut, "waited": self._tick_waited}, t)
 
     def _answering(self, dev: RoboclawDevice, t: float) -> bool:
         return dev.ready_at(t) and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
@@ -401,12 +443,14 @@ class Runtime:
         if self.estimator is None:
             return
         items.sort(key=lambda i: i[0])
+        headings = {values[1]: values[0] for _, kind, values in items if kind == "heading"}
         for t_m, kind, values in items:
             if kind == "wheels":
                 self.estimator.on_wheels(t_m, values)
             elif kind == "imu":
-                self.estimator.on_imu(t_m, values[0])
-            else:
+                # the fused heading of the same IMU sample (same device time), when used
+                self.estimator.on_imu(t_m, values[0], headings.get(values[1]))
+            elif kind == "beacon":
                 self.estimator.on_beacon(t_m, values[0], values[1])
 
     def _maybe_first_pose(self, t: float) -> None:
@@ -608,6 +652,11 @@ class Runtime:
         from raptor.runtime.commands import dispatch
 
         reply = dispatch(self, verb, args)
+        if verb == "estop":
+            timeout_s = self.cfg.limits.device_timeout_s
+            acked = await asyncio.gather(*(d.wait_stopped(timeout_s) if d.ready
+                                           else _false() for d in self.roboclaws))
+            reply = {**reply, "motors_stopped": all(acked)}
         if self.recorder is not None:
             self.recorder.log_json("/cmd", {"verb": verb, "args": args, "reply": reply},
                                    asyncio.get_running_loop().time())
@@ -626,3 +675,9 @@ class Runtime:
 
 def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
+
+
+async def _false() -> bool:
+    """A controller that is not connected cannot acknowledge a stop (its own serial timeout
+    stops its motors)."""
+    return False

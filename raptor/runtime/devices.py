@@ -14,8 +14,9 @@ next set-point; the task does the I/O:
   still shows a live task — only a task that hangs stops it (that is what the systemd watchdog
   is for). Encoder counts are kept continuous across reconnections (a power-cycled controller
   restarts from 0; the estimator sees no jump).
-* :class:`HedgehogDevice` — runs the Marvelmind reader; position and IMU frames become
-  measurements stamped in host time (device timestamps through a clock aligner), queued until
+* :class:`HedgehogDevice` — runs the Marvelmind reader; position and IMU frames (and the
+  fused heading when the estimator uses one) become measurements stamped in host time (device
+  timestamps through a clock aligner), queued until
   the control loop takes those stamped at or before its tick.
 """
 
@@ -81,6 +82,9 @@ class RoboclawDevice:
         self.serial_timeout_set_s: float | None = None
         self._setpoint: tuple[int, int] = (0, 0)
         self._cut = True
+        self._cut_seq = 0
+        self._stopped_seq = 0
+        self._stop_acked = asyncio.Event()
         self._finish = False
         self.on_configured: Callable[[RoboclawDevice], None] | None = None
         self._wake = asyncio.Event()
@@ -99,7 +103,21 @@ class RoboclawDevice:
     def cut(self) -> None:
         """Stop both motors at the next transaction (an e-stop does not wait for a tick)."""
         self._setpoint, self._cut = (0, 0), True
+        self._cut_seq += 1
         self._wake.set()
+
+    async def wait_stopped(self, timeout_s: float) -> bool:
+        """Whether the controller acknowledged a stop sent after the latest :meth:`cut`
+        within ``timeout_s`` (an e-stop's reply waits for this)."""
+        target = self._cut_seq
+        try:
+            async with asyncio.timeout(timeout_s):
+                while self._stopped_seq < target:
+                    self._stop_acked.clear()
+                    await self._stop_acked.wait()
+        except TimeoutError:
+            return False
+        return True
 
     def finish(self) -> None:
         """Send a last stop and end the task cleanly (not cancelled mid-transaction)."""
@@ -226,7 +244,10 @@ class RoboclawDevice:
         loop = asyncio.get_running_loop()
         c = self.client
         if self._cut:
+            seq = self._cut_seq
             await c.stop()
+            self._stopped_seq = seq
+            self._stop_acked.set()
         else:
             await c.set_speeds(*self._setpoint, accel_qpps2=self.mixer.accel_qpps2())
         enc = await c.read_encoders()
@@ -254,7 +275,8 @@ class RoboclawDevice:
 @dataclass(frozen=True)
 class Measurement:
     """A sensor value taken at host time ``t_s`` and received at ``rx_t_s``: ``kind``
-    "beacon" (x_m, y_m) or "imu" (yaw rate)."""
+    "beacon" (x_m, y_m), "imu" (yaw rate, device time) or "heading" (the device's fused yaw,
+    device time; queued only when the estimator uses it)."""
 
     t_s: float
     kind: str
@@ -266,8 +288,9 @@ class HedgehogDevice:
     MAX_QUEUE = 1024
 
     def __init__(self, cfg: HedgehogConfig, reader: Any, beacon_aligner: Any,
-                 imu_aligner: Any) -> None:
+                 imu_aligner: Any, use_heading: bool = False) -> None:
         self.cfg = cfg
+        self.use_heading = use_heading
         self.reader = reader
         self.beacon_aligner = beacon_aligner
         self.imu_aligner = imu_aligner
@@ -280,9 +303,9 @@ class HedgehogDevice:
         self.alive = False
 
     async def run(self) -> None:
-        from drivers.marvelmind import HedgehogPosition, RawImu
+        from drivers.marvelmind import FusedImu, HedgehogPosition, RawImu
 
-        self._types = (HedgehogPosition, RawImu)
+        self._types = (HedgehogPosition, RawImu, FusedImu)
         self.alive = True
         try:
             await self.reader.run(self._on_frame)
@@ -294,7 +317,7 @@ class HedgehogDevice:
         # own stamp of that read is what a capture records (and a replay reproduces exactly)
         stamped = getattr(self.reader.transport, "last_rx_t_s", None)
         rx_t_s = rx_t_s if stamped is None else stamped
-        position_type, raw_imu_type = self._types
+        position_type, raw_imu_type, fused_imu_type = self._types
         if isinstance(frame, position_type):
             if frame.relayed:
                 return
@@ -311,7 +334,12 @@ class HedgehogDevice:
         elif isinstance(frame, raw_imu_type):
             t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
             self.imu_samples += 1
-            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s,), rx_t_s))
+            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s, frame.device_time_s),
+                                          rx_t_s))
+        elif self.use_heading and isinstance(frame, fused_imu_type):
+            t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
+            self.queue.append(Measurement(t, "heading", (frame.yaw_rad, frame.device_time_s),
+                                          rx_t_s))
 
     def take(self, t_s: float) -> list[Measurement]:
         """The queued measurements taken *and received* at or before ``t_s``, oldest first
