@@ -237,11 +237,6 @@ class SerialTransport(FdTransport):
         except (serial.SerialException, OSError) as exc:
             raise PortLost(f"{self.name}: cannot open {self.path}: {exc}") from exc
         self._serial = ser
-        # pyserial leaves VMIN = VTIME = 0: a tty read with no data then returns 0 bytes, not
-        # EAGAIN, and a readiness event that discard_input() already drained looked like EOF
-        attrs = termios.tcgetattr(ser.fileno())
-        attrs[6][termios.VMIN], attrs[6][termios.VTIME] = 1, 0
-        termios.tcsetattr(ser.fileno(), termios.TCSANOW, attrs)
         self._attach(ser.fileno())
 
     async def close(self) -> None:
