@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import threading
 from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -49,6 +50,32 @@ DROP_WAIT_US = 50
 #: A command the handler has not answered after this long is answered ``internal``.
 HANDLER_TIMEOUT_S = 10.0
 PLANNER_TIMEOUT_S = 300.0
+#: Commands per second (and burst) the link hands to the runtime; beyond that it answers
+#: ``busy`` from the Zenoh thread without touching the control loop. E-stop is never limited.
+COMMAND_RATE_PER_S = 50.0
+COMMAND_BURST = 50.0
+
+
+class CommandBudget:
+    """A token bucket, safe to use from Zenoh's threads (``now_s`` is the caller's clock)."""
+
+    def __init__(self, rate_per_s: float = COMMAND_RATE_PER_S,
+                 burst: float = COMMAND_BURST) -> None:
+        self.rate_per_s, self.burst = rate_per_s, burst
+        self._tokens = burst
+        self._t_s: float | None = None
+        self._lock = threading.Lock()
+
+    def take(self, now_s: float) -> bool:
+        with self._lock:
+            if self._t_s is not None:
+                self._tokens = min(self.burst,
+                                   self._tokens + (now_s - self._t_s) * self.rate_per_s)
+            self._t_s = now_s
+            if self._tokens < 1.0:
+                return False
+            self._tokens -= 1.0
+            return True
 
 
 @dataclass
@@ -59,6 +86,7 @@ class LinkStats:
     commands: int = 0
     command_errors: int = 0
     bad_requests: int = 0
+    busy: int = 0
     operators: int = 0
     link_losses: int = 0
 
@@ -75,6 +103,7 @@ class ZenohRobotLink:
         self.link_loss = LinkLossPolicy(str(getattr(link_loss, "value", link_loss)))
         self.planner_timeout_s = planner_timeout_s
         self.stats = LinkStats()
+        self.budget = CommandBudget()
         self.session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._seq = dict.fromkeys(("pose", "state", "health", "telemetry"), 0)
@@ -156,9 +185,22 @@ class ZenohRobotLink:
     # ---- commands ----------------------------------------------------------------------------
 
     def _on_query(self, loop: asyncio.AbstractEventLoop, query: zenoh.Query) -> None:
-        """Zenoh thread: copy what the loop needs and hand the query over."""
+        """Zenoh thread: copy what the loop needs and hand the query over — unless commands
+        arrive faster than :data:`COMMAND_RATE_PER_S`, then answer ``busy`` right here, so a
+        flood costs the control loop nothing (an e-stop always goes through)."""
+        key = str(query.key_expr)
+        if self.keys.verb_of(key) != "estop" and not self.budget.take(loop.time()):
+            self.stats.busy += 1
+            try:
+                query.reply(key, codec.encode_error(
+                    "busy", f"more than {self.budget.rate_per_s:g} commands/s; try again"))
+            except Exception as exc:
+                log.debug("busy reply not sent: %r", exc)
+            finally:
+                query.drop()
+            return
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        hand_over(loop, self._accept, query, str(query.key_expr), payload)
+        hand_over(loop, self._accept, query, key, payload)
 
     def _accept(self, query: zenoh.Query, key: str, payload: bytes) -> None:
         try:

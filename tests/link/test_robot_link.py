@@ -258,3 +258,25 @@ async def test_runtime_failures_become_internal_errors(monkeypatch):
             assert r.link.stats.command_errors == 4
         finally:
             session.close()
+
+
+def test_command_budget_refills_at_its_rate():
+    from raptor.link.robot import CommandBudget
+
+    budget = CommandBudget(rate_per_s=10.0, burst=3.0)
+    assert [budget.take(0.0) for _ in range(4)] == [True, True, True, False]
+    assert not budget.take(0.05)
+    assert budget.take(0.15)
+
+
+async def test_a_command_flood_is_answered_busy_but_estop_goes_through(robot, client):
+    from raptor.link.robot import CommandBudget
+
+    robot.link.budget = CommandBudget(rate_per_s=5.0, burst=5.0)
+    results = await asyncio.gather(*(command(client, "status") for _ in range(30)),
+                                   return_exceptions=True)
+    busy = [r for r in results if isinstance(r, RemoteError) and r.code == "busy"]
+    ok = [r for r in results if isinstance(r, dict)]
+    assert len(busy) >= 20 and 5 <= len(ok) <= 10
+    assert robot.link.stats.busy == len(busy)
+    assert (await command(client, "estop"))["state"] == "estop"
