@@ -103,7 +103,7 @@ async def robot_side(sim_path: str | None) -> None:
     from raptor.link.client import hand_over
     from raptor.link.config import Mode, ZenohSettings, listening_locators
     from raptor.link.keys import RobotKeys
-    from raptor.link.robot import ZenohRobotLink
+    from raptor.link.robot import CommandBudget, ZenohRobotLink
 
     client = None
     if sim_path:
@@ -113,6 +113,8 @@ async def robot_side(sim_path: str | None) -> None:
         await client.open()
     link = ZenohRobotLink(RobotKeys("bench"), ZenohSettings(
         mode=Mode.PEER, listen=("tcp/127.0.0.1:0",), adminspace=True))
+    # back-to-back round trips measure latency, not the flood policy (50 commands/s)
+    link.budget = CommandBudget(rate_per_s=1e9, burst=1e9)
     loop = asyncio.get_running_loop()
     task = asyncio.create_task(link.run(_BenchHandler(client)))
     for sig in (signal.SIGTERM, signal.SIGINT):
