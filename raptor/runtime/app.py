@@ -523,7 +523,10 @@ class Runtime:
 
     def _update_faults(self, t: float, late_s: float, wake_s: float) -> None:
         reasons = []
-        if (r := self.overrun.update(wake_s, late_s)) is not None:
+        # a late loop loses control only of a mission under way: before it starts and after
+        # it is done the motors are commanded to zero (overruns are still counted)
+        if ((r := self.overrun.update(wake_s, late_s)) is not None
+                and self.mission.state not in (State.IDLE, State.DONE)):
             reasons.append(r)
         for dev in self.roboclaws:
             if (dev.status is not None and dev.status_t_s <= t

@@ -207,6 +207,20 @@ def test_a_stalled_control_loop_faults_and_cuts(tmp_path):
     assert code == 0 and overruns >= 50
 
 
+def test_a_stalled_loop_at_rest_is_counted_but_not_a_fault(tmp_path):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=False)
+
+    async def script(sc: Scenario):
+        await wait_until(lambda: sc.runtime.estimator is not None, 30.0, "first pose")
+        time.sleep(1.5 / SPEED)  # nothing moves: the motors are commanded to zero already
+        await asyncio.sleep(0.5)
+        assert sc.state == "idle"
+        return sc.runtime.timing.overruns
+
+    code, overruns = run(sc.run(script))
+    assert code == 0 and overruns >= 50
+
+
 def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path):
     sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
 
