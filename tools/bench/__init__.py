@@ -8,9 +8,13 @@ machine.
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -41,3 +45,21 @@ def rate_per_s(fn: Callable[[], object], min_time_s: float = 0.5, min_calls: int
         elapsed = time.perf_counter() - t0
         if n >= min_calls and elapsed >= min_time_s:
             return n / elapsed
+
+
+def proc_cpu_s(pid: int) -> tuple[float, float]:
+    """(utime, stime) of a process, all threads, in seconds, from ``/proc/<pid>/stat``."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[11]) / tick, int(fields[12]) / tick
+
+
+def stop_process(proc: subprocess.Popen | None, grace_s: float) -> None:
+    """SIGTERM (the runtime stops its motors and exits), SIGKILL after ``grace_s``."""
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()

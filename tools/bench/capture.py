@@ -39,7 +39,7 @@ from drivers.roboclaw.codec import Cmd, encode_reply, encode_request
 from drivers.transport import TapEvent
 from raptor.capture.recorder import Recorder, RecorderConfig
 from raptor.capture.replay import ReplaySession
-from tools.bench import Result
+from tools.bench import Result, proc_cpu_s, stop_process
 
 TICK_S = 0.02
 _RAW_IMU = struct.Struct("<9hB5xIB3x")  # 0x0003, 32 bytes
@@ -201,20 +201,11 @@ def bench_replay(duration_s: float) -> list[Result]:
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _proc_cpu_s(pid: int) -> float:
-    """utime + stime of a process (all threads), in seconds."""
-    import os
-
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def run_cpu_percent(capture: bool, window_s: float, warmup_s: float = 2.0) -> float:
     """CPU of ``raptor run`` (% of one core) driving a zig-zag on ``raptor sim`` in real time,
     measured from READY=1 + ``warmup_s`` for ``window_s``; the capture on or off."""
     import json
     import os
-    import signal
     import socket
     import subprocess
     import sys
@@ -256,9 +247,9 @@ def run_cpu_percent(capture: bool, window_s: float, warmup_s: float = 2.0) -> fl
             while not notify.recv(4096).startswith(b"READY=1"):
                 pass
             time.sleep(warmup_s)
-            c0, w0 = _proc_cpu_s(runtime.pid), time.monotonic()
+            c0, w0 = sum(proc_cpu_s(runtime.pid)), time.monotonic()
             time.sleep(window_s)
-            c1, w1 = _proc_cpu_s(runtime.pid), time.monotonic()
+            c1, w1 = sum(proc_cpu_s(runtime.pid)), time.monotonic()
             if runtime.poll() is not None:
                 raise RuntimeError(f"raptor run exited ({runtime.returncode}) in the window")
             recorded = any((out / "captures").glob("*.mcap"))
@@ -266,12 +257,7 @@ def run_cpu_percent(capture: bool, window_s: float, warmup_s: float = 2.0) -> fl
                 raise RuntimeError(f"capture {'on' if capture else 'off'} but files: {recorded}")
         finally:
             for proc in (runtime, sim):
-                if proc is not None and proc.poll() is None:
-                    proc.send_signal(signal.SIGTERM)
-                    try:
-                        proc.wait(15)
-                    except subprocess.TimeoutExpired:
-                        proc.kill()
+                stop_process(proc, 15)
     return 100.0 * (c1 - c0) / (w1 - w0)
 
 

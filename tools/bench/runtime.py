@@ -32,17 +32,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from tools.bench import Result
+from tools.bench import Result, proc_cpu_s, stop_process
 
 ROOT = Path(__file__).resolve().parents[2]
 PERIOD_S = 0.02
-
-
-def _cpu_s(pid: int) -> tuple[float, float]:
-    """(utime, stime) of a process (all threads), in seconds."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    tick = os.sysconf("SC_CLK_TCK")
-    return int(fields[11]) / tick, int(fields[12]) / tick
 
 
 def _zigzag(length_m: float, width_m: float, margin_m: float, spacing_m: float) -> dict:
@@ -133,19 +126,14 @@ def measure(window_s: float, warmup_s: float = 2.0) -> dict:
             time.sleep(warmup_s)
             if runtime.poll() is not None:
                 raise RuntimeError(f"raptor run exited: {runtime.stderr.read()[-2000:]}")
-            cpu0, sim_cpu0, wall0 = _cpu_s(runtime.pid), _cpu_s(sim.pid), time.monotonic()
+            cpu0, sim_cpu0, wall0 = proc_cpu_s(runtime.pid), proc_cpu_s(sim.pid), time.monotonic()
             time.sleep(window_s)
-            cpu1, sim_cpu1, wall1 = _cpu_s(runtime.pid), _cpu_s(sim.pid), time.monotonic()
+            cpu1, sim_cpu1, wall1 = proc_cpu_s(runtime.pid), proc_cpu_s(sim.pid), time.monotonic()
             runtime.send_signal(signal.SIGTERM)
             runtime.wait(30)
         finally:
             for proc in (runtime, sim):
-                if proc is not None and proc.poll() is None:
-                    proc.send_signal(signal.SIGTERM)
-                    try:
-                        proc.wait(10)
-                    except subprocess.TimeoutExpired:
-                        proc.kill()
+                stop_process(proc, 10)
         ticks = _ticks(out / "captures", wall0, wall1)
     if len(ticks) < 10:
         raise RuntimeError("the capture holds no control ticks for the window")
