@@ -19,20 +19,56 @@ The first motion starts at ``start`` (``x_m``, ``y_m``, ``yaw_rad``). Other top-
 ``true_coverage`` — written by the planner and carried along unchanged by the robot.
 :func:`plan_hash` covers only what the robot drives (start and motions), so a journal written
 for one plan is never resumed on another.
+
+Real ceilings (``raptor.bed/1``, :mod:`raptor.bed`) extend this compatibly:
+
+* every motion may carry ``"cell": k`` (the decomposition cell it belongs to) and ``"role"``
+  (:class:`MotionRole`: ``row``, ``transition``, ``connector`` for straights, ``turn``, ``scan``
+  for rotations). Absent, the role is what it always was: a straight with a ``row`` is a row,
+  one without a transition, a rotation a turn. Both keys are written only when they say more
+  than that, so an old plan's JSON — and its :func:`plan_hash` — stays byte for byte the same.
+  Row numbers stay global and unique across cells.
+* ``bed`` may add ``"name"`` and ``"hash"`` (sha256, :attr:`raptor.bed.Bed.hash`) of the bed
+  the plan was made for, and ``"bed_file"`` carries that bed's whole canonical document; ``bed``'s
+  ``length_m`` × ``width_m`` stays its bounding box for old readers. :attr:`Plan.bed_ref`.
 """
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raptor.errors import PlanError
 
+if TYPE_CHECKING:
+    from raptor.bed import Bed
+    from raptor.geofence import BodyGeometry
+
 SCHEMA = "raptor.plan/1"
+
+
+class MotionRole(enum.Enum):
+    """What a motion is for (progress, time and energy are counted by role)."""
+
+    ROW = "row"                 # a coverage row (has a row number)
+    TRANSITION = "transition"   # the straight between two rows of a cell
+    CONNECTOR = "connector"     # a straight between cells, or to and from a hatch
+    SCAN = "scan"               # an in-place turn made to sweep the view (end/start scans)
+    TURN = "turn"               # an in-place turn onto the next straight
+
+
+_STRAIGHT_ROLES = frozenset({MotionRole.ROW, MotionRole.TRANSITION, MotionRole.CONNECTOR})
+_ROTATE_ROLES = frozenset({MotionRole.SCAN, MotionRole.TURN})
+
+
+def _check_cell(cell: int | None) -> None:
+    if cell is not None and (isinstance(cell, bool) or not isinstance(cell, int) or cell < 0):
+        raise ValueError(f"cell must be a non-negative integer or None, got {cell!r}")
 
 
 @dataclass(frozen=True)
@@ -44,9 +80,26 @@ class Pose2D:
 
 @dataclass(frozen=True)
 class Straight:
+    """Drive forwards from ``from_m`` to ``to_m``. ``role`` left out (None) is derived: ROW
+    when ``row`` is set, else TRANSITION; a ROW must have its row number and only a ROW may."""
+
     from_m: tuple[float, float]
     to_m: tuple[float, float]
     row: int | None = None
+    cell: int | None = None
+    role: MotionRole = None  # type: ignore[assignment]  # None → derived in __post_init__
+
+    def __post_init__(self) -> None:
+        _check_cell(self.cell)
+        derived = MotionRole.ROW if self.row is not None else MotionRole.TRANSITION
+        if self.role is None:
+            object.__setattr__(self, "role", derived)
+        elif self.role not in _STRAIGHT_ROLES:
+            raise ValueError(f"a straight's role must be row, transition or connector, "
+                             f"got {self.role.value}")
+        elif (self.role is MotionRole.ROW) != (self.row is not None):
+            raise ValueError(f"role {self.role.value} with row {self.row!r}: a row, and only "
+                             f"a row, has a row number")
 
     @property
     def length_m(self) -> float:
@@ -57,20 +110,61 @@ class Straight:
         return math.atan2(self.to_m[1] - self.from_m[1], self.to_m[0] - self.from_m[0])
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": "straight", "from_m": list(self.from_m), "to_m": list(self.to_m),
-                "row": self.row}
+        doc: dict[str, Any] = {"kind": "straight", "from_m": list(self.from_m),
+                               "to_m": list(self.to_m), "row": self.row}
+        if self.cell is not None:
+            doc["cell"] = self.cell
+        if self.role is MotionRole.CONNECTOR:
+            doc["role"] = self.role.value
+        return doc
 
 
 @dataclass(frozen=True)
 class Rotate:
+    """Turn in place at ``at_m`` to the absolute ``heading_rad``; ``role`` TURN or SCAN."""
+
     at_m: tuple[float, float]
     heading_rad: float
+    cell: int | None = None
+    role: MotionRole = MotionRole.TURN
+
+    def __post_init__(self) -> None:
+        _check_cell(self.cell)
+        if self.role not in _ROTATE_ROLES:
+            raise ValueError(f"a rotation's role must be turn or scan, got {self.role.value}")
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": "rotate", "at_m": list(self.at_m), "heading_rad": self.heading_rad}
+        doc: dict[str, Any] = {"kind": "rotate", "at_m": list(self.at_m),
+                               "heading_rad": self.heading_rad}
+        if self.cell is not None:
+            doc["cell"] = self.cell
+        if self.role is not MotionRole.TURN:
+            doc["role"] = self.role.value
+        return doc
 
 
 Motion = Straight | Rotate
+
+
+@dataclass(frozen=True)
+class BedRef:
+    """The bed a plan was made for: its name, its :attr:`raptor.bed.Bed.hash` and (when the
+    plan carries it) its canonical document."""
+
+    name: str
+    hash: str
+    doc: dict[str, Any] | None = field(default=None, compare=False, hash=False)
+
+    @classmethod
+    def of(cls, bed: Bed, with_file: bool = True) -> BedRef:
+        return cls(bed.name, bed.hash, bed.to_json() if with_file else None)
+
+    def bed(self) -> Bed:
+        """The carried bed (PlanError if the plan carries only its hash)."""
+        from raptor.bed import bed_from_json
+        if self.doc is None:
+            raise PlanError(f"bed_file: the plan carries only the hash of bed {self.name!r}")
+        return bed_from_json(self.doc, "bed_file")
 
 
 @dataclass(frozen=True)
@@ -80,6 +174,7 @@ class Plan:
     start: Pose2D
     motions: tuple[Motion, ...]
     meta: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+    bed_ref: BedRef | None = None
 
     @property
     def path_length_m(self) -> float:
@@ -92,13 +187,18 @@ class Plan:
 
     def to_json(self) -> dict[str, Any]:
         doc = dict(self.meta)
+        bed: dict[str, Any] = {"length_m": self.bed_length_m, "width_m": self.bed_width_m}
+        if self.bed_ref is not None:
+            bed.update({"name": self.bed_ref.name, "hash": self.bed_ref.hash})
         doc.update({
             "schema": SCHEMA,
-            "bed": {"length_m": self.bed_length_m, "width_m": self.bed_width_m},
+            "bed": bed,
             "start": {"x_m": self.start.x_m, "y_m": self.start.y_m,
                       "yaw_rad": self.start.yaw_rad},
             "motions": [m.to_json() for m in self.motions],
         })
+        if self.bed_ref is not None and self.bed_ref.doc is not None:
+            doc["bed_file"] = self.bed_ref.doc
         return doc
 
 
@@ -123,16 +223,63 @@ def _motion(doc: Any, where: str) -> Motion:
     if not isinstance(doc, dict):
         raise PlanError(f"{where}: must be an object")
     kind = doc.get("kind")
+    if kind not in ("straight", "rotate"):
+        raise PlanError(f"{where}.kind: must be 'straight' or 'rotate', got {kind!r}")
+    cell = doc.get("cell")
+    if cell is not None and (isinstance(cell, bool) or not isinstance(cell, int) or cell < 0):
+        raise PlanError(f"{where}.cell: must be a non-negative integer or null")
+    role = _role(doc, where, _STRAIGHT_ROLES if kind == "straight" else _ROTATE_ROLES)
     if kind == "straight":
         row = doc.get("row")
         if row is not None and (isinstance(row, bool) or not isinstance(row, int) or row < 0):
             raise PlanError(f"{where}.row: must be a non-negative integer or null")
+        if role is not None and (role is MotionRole.ROW) != (row is not None):
+            raise PlanError(f"{where}.role: {role.value} with row {row!r} (a row, and only a "
+                            f"row, has a row number)")
         return Straight(_point(doc.get("from_m"), f"{where}.from_m"),
-                        _point(doc.get("to_m"), f"{where}.to_m"), row)
-    if kind == "rotate":
-        return Rotate(_point(doc.get("at_m"), f"{where}.at_m"),
-                      _num(doc, "heading_rad", where))
-    raise PlanError(f"{where}.kind: must be 'straight' or 'rotate', got {kind!r}")
+                        _point(doc.get("to_m"), f"{where}.to_m"), row, cell,
+                        role)  # type: ignore[arg-type]  # None → derived
+    return Rotate(_point(doc.get("at_m"), f"{where}.at_m"), _num(doc, "heading_rad", where),
+                  cell, role or MotionRole.TURN)
+
+
+def _role(doc: dict[str, Any], where: str, allowed: frozenset[MotionRole]) -> MotionRole | None:
+    if "role" not in doc or doc["role"] is None:
+        return None
+    names = sorted(r.value for r in allowed)
+    try:
+        role = MotionRole(doc["role"])
+    except ValueError:
+        role = None
+    if role not in allowed:
+        raise PlanError(f"{where}.role: must be one of {', '.join(names)} for a "
+                        f"{doc['kind']}, got {doc['role']!r}")
+    return role
+
+
+def _bed_ref(bed: dict[str, Any], doc: dict[str, Any], length_m: float,
+             width_m: float) -> BedRef | None:
+    name, digest, bed_file = bed.get("name"), bed.get("hash"), doc.get("bed_file")
+    if name is None and digest is None and bed_file is None:
+        return None
+    if not isinstance(name, str) or not name:
+        raise PlanError(f"bed.name: must be the bed's name, got {name!r}")
+    if not isinstance(digest, str) or len(digest) != 64:
+        raise PlanError(f"bed.hash: must be the bed's sha256 (64 hex digits), got {digest!r}")
+    if bed_file is None:
+        return BedRef(name, digest)
+    from raptor.bed import BedError, bed_from_json
+    try:
+        carried = bed_from_json(bed_file, "bed_file")
+    except BedError as exc:
+        raise PlanError(str(exc)) from None
+    if carried.hash != digest:
+        raise PlanError(f"bed_file: its hash {carried.hash[:16]}… does not match bed.hash "
+                        f"{digest[:16]}…")
+    if abs(carried.length_m - length_m) > 1e-9 or abs(carried.width_m - width_m) > 1e-9:
+        raise PlanError(f"bed: {length_m:g} x {width_m:g} m is not bed_file's bounding box "
+                        f"{carried.length_m:g} x {carried.width_m:g} m")
+    return BedRef(name, digest, carried.to_json())
 
 
 def plan_from_json(doc: Any) -> Plan:
@@ -156,8 +303,10 @@ def plan_from_json(doc: Any) -> Plan:
     if not isinstance(motions_doc, list) or not motions_doc:
         raise PlanError("motions: must be a non-empty list")
     motions = tuple(_motion(m, f"motions[{i}]") for i, m in enumerate(motions_doc))
-    meta = {k: v for k, v in doc.items() if k not in ("schema", "bed", "start", "motions")}
-    return Plan(length_m, width_m, start, motions, meta)
+    bed_ref = _bed_ref(bed, doc, length_m, width_m)
+    meta = {k: v for k, v in doc.items()
+            if k not in ("schema", "bed", "start", "motions", "bed_file")}
+    return Plan(length_m, width_m, start, motions, meta, bed_ref)
 
 
 def check_fits_bed(plan: Plan, length_m: float, width_m: float, margin_m: float = 0.0) -> None:
@@ -174,6 +323,26 @@ def check_fits_bed(plan: Plan, length_m: float, width_m: float, margin_m: float 
             raise PlanError(
                 f"plan: point ({p[0]:.3f}, {p[1]:.3f}) m lies outside the configured "
                 f"{length_m} x {width_m} m bed")
+
+
+def check_fits_bed_exact(plan: Plan, bed: Bed, body: BodyGeometry | None = None,
+                         clearance_m: float | None = None, margin_m: float = 0.0) -> None:
+    """Raise PlanError unless the plan was made for ``bed`` (when it names one) and the body,
+    with clearance (default :data:`raptor.geofence.DEFAULT_CLEARANCE_M`) plus ``margin_m``,
+    keeps clear of everything the bed forbids at every pose, straight and turn — the exact
+    polygon check of :func:`raptor.geofence.check_plan`. The message gives the first violation
+    and how many there are."""
+    from raptor import geofence
+
+    if plan.bed_ref is not None and plan.bed_ref.hash != bed.hash:
+        raise PlanError(f"plan: made for bed {plan.bed_ref.name!r} ({plan.bed_ref.hash[:12]}…), "
+                        f"not for bed {bed.name!r} ({bed.hash[:12]}…)")
+    bad = geofence.check_plan(
+        plan, bed, body or geofence.DEFAULT_BODY,
+        geofence.DEFAULT_CLEARANCE_M if clearance_m is None else clearance_m, margin_m)
+    if bad:
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        raise PlanError(f"plan: does not fit bed {bed.name!r}: {bad[0]}{more}")
 
 
 def load_plan(path: str | Path) -> Plan:
