@@ -23,10 +23,13 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raptor.errors import ConfigError
 from raptor.runtime.api import LinkAuth, LinkConfig, LinkLossPolicy, LinkTls, ZenohMode
+
+if TYPE_CHECKING:
+    from raptor.energy import EnergyModel
 
 BAUD_RATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
 
@@ -160,6 +163,7 @@ class Config:
     estimator: Any  # raptor.estimation's EkfConfig
     link: LinkConfig
     capture: CaptureConfig
+    energy: EnergyModel = dataclasses.field(default_factory=lambda: _energy(None))
 
 
 _MISSING = object()
@@ -532,6 +536,13 @@ def _estimator(t: _Table, cls: type, geometry: GeometryConfig) -> Any:
         raise ConfigError(t.path, "geometry", str(exc)) from exc
 
 
+def _energy(t: _Table | None) -> EnergyModel:
+    """``[energy]``: the parameters of :class:`raptor.energy.EnergyModel` (each optional; the
+    defaults are assumptions until fitted on the robot)."""
+    from raptor.energy import EnergyModel
+    return build_dataclass(t, EnergyModel) if t is not None else EnergyModel()
+
+
 def _check_device(path: str, key: str, device_path: str) -> None:
     try:
         st = os.stat(device_path)
@@ -566,6 +577,7 @@ def parse_config(doc: dict[str, Any], path: str = "<config>",
         estimator=_estimator(cfg_estimator, ekf_config_class or _ekf_config_class(), geometry),
         link=_link(root.table("link", required=False), robot_name),
         capture=_capture(root.table("capture", required=False) or _Table(path, "capture", {})),
+        energy=_energy(root.table("energy", required=False)),
     )
     root.finish()
     return cfg
