@@ -346,9 +346,10 @@ def _feature(doc: Any, index: int, outline: Polygon) -> tuple[Feature, dict[str,
     if kind is FeatureKind.OBSTACLE:
         out_props["target_below"] = target_below
     feature = Feature(index, kind, geometry, radius_m, target_below, beacon_shadow, name)
-    outside = feature.footprint.difference(outline).area
-    if outside > _AREA_TOL_M2:
-        raise BedError(f"{where}: lies outside the outline ({outside:.4g} m² of it)")
+    if not outline.covers(feature.footprint):
+        outside = feature.footprint.difference(outline).area
+        if outside > _AREA_TOL_M2:
+            raise BedError(f"{where}: lies outside the outline ({outside:.4g} m² of it)")
     return feature, {"type": "Feature", "geometry": geom_doc, "properties": out_props}
 
 
@@ -385,6 +386,7 @@ def _bed_from_json(doc: Any, source: str, body: BodyGeometry, clearance_m: float
     feats_doc = doc.get("features", [])
     if not isinstance(feats_doc, list):
         raise BedError("features: must be a list")
+    shapely.prepare(outline)   # many covers() tests follow
     pairs = [_feature(f, i, outline) for i, f in enumerate(feats_doc)]
     canonical = {"schema": SCHEMA, "units": "m", "name": name, "outline": _poly_doc(outline),
                  "features": [d for _, d in pairs]}
