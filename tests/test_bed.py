@@ -5,10 +5,12 @@ from __future__ import annotations
 import copy
 import json
 import math
+import pickle
 import subprocess
 import sys
 
 import pytest
+import shapely
 
 from raptor.bed import (
     HATCH_REACH_M,
@@ -245,3 +247,28 @@ def test_bed_check_process_exit_code(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "raptor", "bed", "check", "nope"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_target_below_shadows_and_names():
+    d = doc()
+    d["features"][1]["properties"]["target_below"] = True      # a high duct: look under it
+    d["features"].append({"geometry": square(7, 1, 8, 3),
+                          "properties": {"kind": "keepout", "beacon_shadow": True,
+                                         "name": "troffer"}})
+    bed = bed_from_json(d)
+    assert bed.target.area == pytest.approx(64.0 - 0.36)       # duct and keep-out stay target
+    assert bed.shadows.area == pytest.approx(2.0)
+    assert bed.features[3].name == "troffer" and bed.features[3].label == "feature 3 (keepout)"
+    assert bed.forbidden.contains(shapely.Point(7.5, 2.0))
+    assert not bed.free.contains(shapely.Point(4.0, 3.0))      # still no body on the duct
+    bad = doc()
+    bad["features"][0]["properties"]["beacon_shadow"] = "yes"
+    assert "feature 0 (rod): beacon_shadow must be true or false" in refused(bad)
+
+
+def test_a_bed_pickles_with_its_cache():
+    """Planner worker processes receive beds by pickle."""
+    bed = load_bed("b3-l-shape")
+    free = bed.free.area
+    again = pickle.loads(pickle.dumps(bed))
+    assert again == bed and again.free.area == free and again.hash == bed.hash

@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
+import shapely
 
 from raptor.bed import bed_from_json, load_bed, rectangle
 from raptor.footprint.sweep import RobotBody
@@ -142,3 +144,20 @@ def test_b4_check_of_a_500_motion_plan_is_fast():
     wall = time.perf_counter() - t0
     assert len(p.motions) == 500 and bad
     assert wall < 1.0, f"{wall:.3f} s"
+
+
+def test_swept_shapes_are_exact_and_turns_conservative():
+    """A straight's hull is the union of the rectangles along it; the turning circle holds the
+    rectangle at every heading and touches it at its corners."""
+    a, b = (1.0, 1.0), (2.2, 1.9)
+    yaw = math.atan2(b[1] - a[1], b[0] - a[0])
+    union = shapely.union_all([body_at(Pose2D(a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]),
+                                              yaw)) for s in np.linspace(0, 1, 401)])
+    hull = swept_straight(a, b)
+    assert hull.symmetric_difference(union).area < 1e-4 * hull.area
+    centre = shapely.Point(1.0, 1.0)
+    r = DEFAULT_BODY.turn_radius_m
+    for h in np.linspace(0, math.pi, 37):
+        rect = body_at(Pose2D(1.0, 1.0, float(h)))
+        far = max(centre.distance(shapely.Point(c)) for c in rect.exterior.coords)
+        assert far == pytest.approx(r, abs=1e-12)
