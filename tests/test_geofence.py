@@ -161,3 +161,21 @@ def test_swept_shapes_are_exact_and_turns_conservative():
         rect = body_at(Pose2D(1.0, 1.0, float(h)))
         far = max(centre.distance(shapely.Point(c)) for c in rect.exterior.coords)
         assert far == pytest.approx(r, abs=1e-12)
+
+
+@pytest.mark.parametrize(("length_m", "width_m"), [(4.0, 2.0), (2.0, 2.0)])
+def test_true_model_plans_agree_with_the_old_rectangle_check(length_m, width_m):
+    """The true model keeps the body its clearance inside an empty bed (its own
+    ``body_violations`` says so); the geofence, on the same bed as a bed file, agrees."""
+    from raptor.footprint.sweep import body_violations
+    from raptor.footprint.true_model import bounds, build_plan
+
+    cfg = TrueConfig(length_m=length_m, width_m=width_m)
+    bed = rectangle(length_m, width_m)
+    lo, hi = bounds(cfg)
+    designs = lo + np.random.default_rng(7).random((25, len(lo))) * (hi - lo)
+    for v in designs:
+        p = build_plan(v, cfg)
+        assert body_violations(p, cfg.body, margin_m=cfg.clearance_m - 1e-9) == []
+        assert check_plan(p, bed, clearance_m=cfg.clearance_m - 1e-9) == [], v
+        assert min_clearance(p, bed) >= cfg.clearance_m - 1e-9
