@@ -97,8 +97,8 @@ def swept_straight(a_m: tuple[float, float], b_m: tuple[float, float],
     (or ``heading_rad``): the hull of its two end rectangles, exact for a translation."""
     yaw = (math.atan2(b_m[1] - a_m[1], b_m[0] - a_m[0]) if heading_rad is None
            else heading_rad)
-    hull = shapely.convex_hull(shapely.MultiPoint(
-        _rect(body, a_m[0], a_m[1], yaw) + _rect(body, b_m[0], b_m[1], yaw)))
+    hull = shapely.convex_hull(shapely.multipoints(np.array(
+        _rect(body, a_m[0], a_m[1], yaw) + _rect(body, b_m[0], b_m[1], yaw))))
     if not isinstance(hull, Polygon):
         raise ValueError("swept_straight: degenerate body")
     return hull.buffer(clearance_m, quad_segs=8) if clearance_m > 0 else hull
