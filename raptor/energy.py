@@ -310,3 +310,41 @@ def predict(plan: Plan, limits: MotionLimits = MotionLimits(),
         costs.append(MotionCost(i, m.role, t_s, e_j, sum(d for d, _ in drives), turned))
     return Prediction(sum(c.time_s for c in costs), sum(c.energy_j for c in costs),
                       tuple(costs))
+
+
+# --- lower bounds --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LowerBound:
+    """What any plan of straights and in-place turns needs to see an area (reference §3)."""
+
+    path_m: float        # the tube bound on the path
+    energy_j: float      # the least energy over (path, turning) under both bounds
+    turn_rad: float      # the turning of that least-energy point
+
+
+def lower_bound(area_m2: float, footprint_area_m2: float, footprint_width_m: float,
+                reach_m: float, pieces: int = 1, limits: MotionLimits = MotionLimits(),
+                model: EnergyModel = EnergyModel()) -> LowerBound:
+    """Bounds for seeing ``area_m2`` with a footprint of area A_F, widest extent w across the
+    row and farthest point r_max (``reach_m``) from the rotation centre, on ``pieces``
+    connected admissible pieces.
+
+    Everything seen lies within r_max of the path: ``L ≥ (A − k·π·r_max²) / (2·r_max)``. A
+    straight sweeps at most w per metre and a turn ½·r_max² per radian: ``A − A_F ≤ w·L +
+    ½·r_max²·Θ``. The energy bound is the least ``e_L·L + e_Θ·Θ`` under both (a two-variable
+    LP, solved at its vertices), with e_L, e_Θ the steady costs per metre at the row speed and
+    per radian at the yaw rate (ramps only add)."""
+    if min(area_m2, footprint_width_m, reach_m) <= 0 or footprint_area_m2 < 0 or pieces < 1:
+        raise ValueError("lower_bound: areas, width and reach must be positive, pieces ≥ 1")
+    tube = max(0.0, (area_m2 - pieces * math.pi * reach_m ** 2) / (2.0 * reach_m))
+    need = max(0.0, area_m2 - footprint_area_m2)
+    per_rad = 0.5 * reach_m ** 2
+    e_len = model.straight_j_per_m + model.p0_w / limits.row_speed_m_s
+    yaw_rate = limits.yaw_rate_rad_s / limits.track_slip_factor
+    e_rad = model.turn_j_per_rad + model.p0_w / yaw_rate
+    vertices = [(tube, max(0.0, need - footprint_width_m * tube) / per_rad),
+                (max(tube, need / footprint_width_m), 0.0)]
+    length, theta = min(vertices, key=lambda lt: e_len * lt[0] + e_rad * lt[1])
+    return LowerBound(tube, e_len * length + e_rad * theta, theta)

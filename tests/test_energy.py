@@ -188,3 +188,20 @@ def test_predicted_time_matches_the_recorded_missions(name):
     assert len(recorded) == len(plan.motions)
     np.testing.assert_allclose([c.time_s for c in pr.motions], recorded, atol=0.15)
     assert pr.time_s == pytest.approx(times[-1] - times[0], rel=0.01)
+
+
+def test_lower_bounds_of_the_reference():
+    """Reference §3 on 4 × 2 (w 0.569 m, r_max 0.593 m, A_F 0.157 m²): L ≥ 5.8 m, E ≥ ≈325 J."""
+    from raptor.energy import lower_bound
+
+    lb = lower_bound(8.0, 0.157, 0.569, 0.593)
+    assert lb.path_m == pytest.approx((8.0 - math.pi * 0.593 ** 2) / (2 * 0.593))
+    assert lb.path_m == pytest.approx(5.8, abs=0.05)
+    assert lb.energy_j == pytest.approx(325, abs=2)
+    assert lb.turn_rad == pytest.approx((8.0 - 0.157 - 0.569 * lb.path_m) / (0.5 * 0.593 ** 2))
+    # turning dearer than driving: the bound drives the whole strip instead
+    dear = lower_bound(8.0, 0.157, 0.569, 0.593, model=EnergyModel(p0_w=0.0, mu_lat=100.0))
+    assert dear.turn_rad == 0.0
+    assert dear.energy_j == pytest.approx(EnergyModel().straight_j_per_m * (8.0 - 0.157) / 0.569)
+    with pytest.raises(ValueError):
+        lower_bound(8.0, 0.157, 0.0, 0.593)
