@@ -43,6 +43,9 @@ class MarvelmindReader:
         self.bytes_read = 0
         self.last_rx_time_s: float | None = None
         self.connected = False
+        self.last_error = ""
+        #: called with the reason whenever opening or reading the port fails
+        self.on_error: Callable[[str], None] | None = None
 
     @property
     def stats(self) -> dict[str, Any]:
@@ -77,7 +80,10 @@ class MarvelmindReader:
                         self.last_rx_time_s = t
                         for frame in self.parser.feed(data):
                             on_frame(frame, t)
-                except PortLost:
+                except PortLost as exc:
+                    self.last_error = str(exc)
+                    if self.on_error is not None:
+                        self.on_error(self.last_error)
                     if self.connected:
                         self.port_lost += 1
                     else:

@@ -204,7 +204,9 @@ class RoboclawClient:
         except TransportError as exc:
             if counted:
                 self.stats.reconnect_failures += 1
-            raise RoboclawPortLost(f"{self.name}: {exc}") from exc
+            reason = str(exc)  # a transport's errors usually name the port already
+            raise RoboclawPortLost(reason if reason.startswith(f"{self.name}: ")
+                                   else f"{self.name}: {reason}") from exc
         self._port_ok = True
         if counted:
             self.stats.reconnects += 1

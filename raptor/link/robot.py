@@ -166,8 +166,7 @@ class ZenohRobotLink:
                     self.keys.operators, lambda s: self._on_operator_sample(loop, s),
                     history=True))
                 declared.append(session.liveliness().declare_token(self.keys.alive))
-                log.info("%s: link up (%s)", self.keys.robot,
-                         ", ".join(self.settings.listen + self.settings.connect))
+                self._log_reachability()
                 self.ready.set()
                 await loop.create_future()
         finally:
@@ -181,6 +180,19 @@ class ZenohRobotLink:
                     log.debug("undeclare: %r", exc)
             session.close()
             self.session = None
+
+    def _log_reachability(self) -> None:
+        """Say where operators can reach this robot — or, loudly, that nothing can."""
+        s = self.settings
+        if not (s.listen or s.connect):
+            log.warning("%s: link up but unreachable: [link] has no listen or connect "
+                        "endpoint, so no operator, planner or router can reach this robot "
+                        "(add e.g. listen = [\"tcp/127.0.0.1:7447\"])", self.keys.robot)
+            return
+        where = [f"listening on {', '.join(s.listen)}"] if s.listen else []
+        where += [f"connecting to {', '.join(s.connect)}"] if s.connect else []
+        log.info("%s: link up (%s, %s); commands on %s", self.keys.robot, s.mode.value,
+                 "; ".join(where), self.keys.cmd_all)
 
     # ---- commands ----------------------------------------------------------------------------
 

@@ -78,7 +78,19 @@ def render_status(robot: str, status: dict[str, Any]) -> str:
         lines.append(f"pose    {_pose_line(status['pose'])}")
     if isinstance(status.get("health"), dict):
         lines.append(f"health  {_health_line(status['health'])}")
+        lines += _down_lines(status["health"])
     return "\n".join(lines)
+
+
+def _down_lines(health: dict[str, Any]) -> list[str]:
+    """One line per device that is not up, with its last error (why it does not come up)."""
+    devices = health.get("devices") if isinstance(health.get("devices"), dict) else {}
+    lines = []
+    for name, d in devices.items():
+        if isinstance(d, dict) and not d.get("connected"):
+            why = d.get("last_error") or "not connected yet"
+            lines.append(f"device  {name} {str(d.get('state') or 'down').upper()}: {why}")
+    return lines
 
 
 def _render_view(robot: str, online: bool | None, latest: dict[str, dict[str, Any]],

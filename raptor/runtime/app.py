@@ -129,6 +129,7 @@ class Runtime:
         self._now = 0.0
         self._tick_no = 0
         self._tick_waited = True
+        self._waiting_text = ""
 
     # ---- building -------------------------------------------------------------------------
 
@@ -198,6 +199,7 @@ class Runtime:
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
+        log.info("robot %s starting (config %s)", self.cfg.robot_name, self.cfg.path)
         if self.recorder is not None and self.plan is not None:
             self.recorder.log_json("/plan", {"plan": self.plan.to_json(),
                                              "start": self.start_at_first_pose}, loop.time())
@@ -459,6 +461,7 @@ class Runtime:
         fix = self.hedgehog.first_fix
         if (fix is None or fix.rx_t_s > t or fix.t_s > t
                 or not all(d.ready_at(t) for d in self.roboclaws)):
+            self._say_waiting(t)
             return
         from raptor.estimation import PoseEstimator
 
@@ -473,6 +476,20 @@ class Runtime:
         self.ready_sent = True
         self.notifier.ready(self._status_text())
         self._auto_start(t)
+
+    def _say_waiting(self, t: float) -> None:
+        """Before READY=1, what the start-up waits for goes to systemd's STATUS= (shown by
+        ``systemctl status``) whenever it changes; the device tasks log the reasons."""
+        waiting = [f"{d.name} ({d.outage.reason or 'not configured yet'})"
+                   for d in self.roboclaws if not d.ready_at(t)]
+        if self.hedgehog.outage.down:
+            waiting.append(f"hedgehog ({self.hedgehog.outage.reason})")
+        elif self.hedgehog.first_fix is None:
+            waiting.append("hedgehog (no valid fix yet)")
+        text = "waiting for " + ", ".join(waiting) if waiting else "waiting for a first pose"
+        if text != self._waiting_text:
+            self._waiting_text = text
+            self.notifier.status(text)
 
     def _restart_yaw(self, fix_xy: tuple[float, ...]) -> float | None:
         """The journal's heading when the robot is still where the journal saw it (a restart

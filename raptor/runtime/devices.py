@@ -14,6 +14,11 @@ next set-point; the task does the I/O:
   still shows a live task — only a task that hangs stops it (that is what the systemd watchdog
   is for). Encoder counts are kept continuous across reconnections (a power-cycled controller
   restarts from 0; the estimator sees no jump).
+* A device that does not come up (a path that does not exist, is not a serial port, is held by
+  another process or may not be opened; a controller that does not answer) is *said*: its
+  :class:`Outage` logs the reason at once, again every :data:`OUTAGE_LOG_PERIOD_S` while it
+  lasts and once when the device comes up, and the reason is in the health snapshot
+  (``state``, ``last_error``). The retries themselves stay quiet.
 * :class:`HedgehogDevice` — runs the Marvelmind reader; position and IMU frames (and the
   fused heading when the estimator uses one) become measurements stamped in host time (device
   timestamps through a clock aligner), queued until
@@ -23,6 +28,7 @@ next set-point; the task does the I/O:
 from __future__ import annotations
 
 import asyncio
+import enum
 import logging
 import math
 from collections import deque
@@ -36,6 +42,51 @@ from raptor.runtime.mixing import Mixer
 log = logging.getLogger("raptor.runtime.devices")
 
 RECONNECT_DELAY_S = 0.25
+#: while a device stays down its reason is logged again this often (loop seconds)
+OUTAGE_LOG_PERIOD_S = 30.0
+
+
+class DeviceState(enum.Enum):
+    """What health says of a device: not tried yet, working, or failing (see ``last_error``)."""
+
+    STARTING = "starting"
+    UP = "up"
+    DOWN = "down"
+
+
+class Outage:
+    """Says why a device is down without flooding the log: the first failure (or a new
+    reason) at once, the same reason again every ``period_s`` while it persists, and the
+    recovery once. ``now_s`` is the caller's loop time."""
+
+    def __init__(self, name: str, path: str, period_s: float = OUTAGE_LOG_PERIOD_S) -> None:
+        self.name, self.path, self.period_s = name, path, period_s
+        self.since_s: float | None = None
+        self.reason = ""
+        self._logged_s = -math.inf
+
+    @property
+    def down(self) -> bool:
+        return self.since_s is not None
+
+    def failed(self, reason: str, now_s: float) -> None:
+        while reason.startswith(f"{self.name}: "):  # the driver's messages name the port too
+            reason = reason[len(self.name) + 2:]
+        if self.since_s is None:
+            self.since_s = now_s
+        if reason != self.reason:
+            self.reason = reason
+            self._logged_s = now_s
+            log.error("%s (%s): not up: %s; retrying", self.name, self.path, reason)
+        elif now_s - self._logged_s >= self.period_s:
+            self._logged_s = now_s
+            log.error("%s (%s): still not up after %.0f s: %s", self.name, self.path,
+                      now_s - self.since_s, reason)
+
+    def recovered(self, now_s: float) -> None:
+        if self.since_s is not None:
+            log.info("%s (%s): up after %.1f s down", self.name, self.path, now_s - self.since_s)
+        self.since_s, self.reason, self._logged_s = None, "", -math.inf
 
 
 def _wrap32(delta: int) -> int:
@@ -79,6 +130,7 @@ class RoboclawDevice:
         self.last_error = ""
         self.cycles = 0
         self.connects = 0
+        self.outage = Outage(cfg.name, cfg.path)
         self.serial_timeout_set_s: float | None = None
         self._setpoint: tuple[int, int] = (0, 0)
         self._cut = True
@@ -140,7 +192,9 @@ class RoboclawDevice:
         return math.inf if self.last_ok_s is None else now_s - self.last_ok_s
 
     def snapshot(self, now_s: float) -> dict[str, Any]:
-        return {"connected": self.ready, "firmware": self.firmware,
+        state = DeviceState.UP if self.ready else (
+            DeviceState.DOWN if self.outage.down else DeviceState.STARTING)
+        return {"connected": self.ready, "state": state.value, "firmware": self.firmware,
                 "last_ok_age_s": None if self.last_ok_s is None else now_s - self.last_ok_s,
                 "errors": self.errors, "last_error": self.last_error, "connects": self.connects}
 
@@ -194,6 +248,8 @@ class RoboclawDevice:
     def _error(self, exc: Exception, lost: bool) -> None:
         self.errors += 1
         self.last_error = f"{type(exc).__name__}: {exc}"
+        if not self.ready:
+            self.outage.failed(str(exc), asyncio.get_running_loop().time())
         if lost and self.ready:
             log.warning("%s: port lost (%s); reconnecting", self.name, exc)
         if lost:
@@ -218,6 +274,7 @@ class RoboclawDevice:
         self.last_ok_s = self.ready_at_s = self._rx_time(loop)
         self.ready = True
         self.connects += 1
+        self.outage.recovered(self.ready_at_s)
         self._status_countdown = 4 * self._status_every
         log.info("%s: %s, serial timeout %.1f s, battery %.2f V, status 0x%08x", self.name,
                  self.firmware, self.serial_timeout_set_s, self.battery_v, self.status.raw)
@@ -301,22 +358,29 @@ class HedgehogDevice:
         self.invalid_fixes = 0
         self.imu_samples = 0
         self.alive = False
+        self.outage = Outage("hedgehog", cfg.path)
 
     async def run(self) -> None:
         from drivers.marvelmind import FusedImu, HedgehogPosition, RawImu
 
         self._types = (HedgehogPosition, RawImu, FusedImu)
+        self.reader.on_error = self._on_port_error
         self.alive = True
         try:
             await self.reader.run(self._on_frame)
         finally:
             self.alive = False
 
+    def _on_port_error(self, reason: str) -> None:
+        self.outage.failed(reason, asyncio.get_running_loop().time())
+
     def _on_frame(self, frame: Any, rx_t_s: float) -> None:
         # the reader calls back right after the read that completed the frame: the transport's
         # own stamp of that read is what a capture records (and a replay reproduces exactly)
         stamped = getattr(self.reader.transport, "last_rx_t_s", None)
         rx_t_s = rx_t_s if stamped is None else stamped
+        if self.outage.down:
+            self.outage.recovered(rx_t_s)
         position_type, raw_imu_type, fused_imu_type = self._types
         if isinstance(frame, position_type):
             if frame.relayed:
@@ -353,7 +417,11 @@ class HedgehogDevice:
         return ready
 
     def snapshot(self, now_s: float) -> dict[str, Any]:
-        return {"connected": bool(getattr(self.reader, "connected", self.alive)),
+        connected = bool(getattr(self.reader, "connected", self.alive))
+        state = DeviceState.DOWN if self.outage.down else (
+            DeviceState.UP if connected else DeviceState.STARTING)
+        return {"connected": connected, "state": state.value,
+                "last_error": self.reader.last_error,
                 "last_ok_age_s": None if self.last_fix_rx_s is None
                 else now_s - self.last_fix_rx_s,
                 "fixes": self.fixes, "invalid_fixes": self.invalid_fixes,
