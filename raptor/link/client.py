@@ -28,7 +28,13 @@ def hand_over(loop: asyncio.AbstractEventLoop, fn: Callable[..., object], *args:
 
 
 class NoReply(LinkUnreachable):
-    """The query ended (timeout, or nobody matched or was allowed to answer) without a result."""
+    """The query ended (timeout, or nobody matched or was allowed to answer) without a result.
+    ``served`` is False when it ended well before its timeout: nothing serves the key (or an
+    access-control list dropped the query)."""
+
+    def __init__(self, message: str, served: bool = True) -> None:
+        super().__init__(message)
+        self.served = served
 
 
 async def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float,
@@ -46,6 +52,7 @@ async def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float
     def on_done() -> None:
         hand_over(loop, replies.put_nowait, None)
 
+    t0_s = loop.time()
     session.get(key, zenoh.handlers.Callback(on_reply, on_done), payload=payload,
                 timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE)
     while (data := await replies.get()) is not None:
@@ -54,4 +61,8 @@ async def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float
             return reply.result
         if on_progress is not None and reply.progress is not None:
             on_progress(reply.progress)
+    waited_s = loop.time() - t0_s
+    if waited_s < 0.9 * timeout_s:  # Zenoh ends a query at once when nothing serves its key
+        raise NoReply(f"{key}: nothing answered (the query ended after {waited_s * 1e3:.0f} ms "
+                      "without a reply)", served=False)
     raise NoReply(f"{key}: no reply within {timeout_s:g} s")

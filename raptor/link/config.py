@@ -244,9 +244,23 @@ def open_session(s: ZenohSettings) -> zenoh.Session:
     try:
         return zenoh.open(zenoh_config(s))
     except zenoh.ZError as exc:
-        where = ", ".join(s.connect or s.listen) or "nowhere"
-        raise LinkUnreachable(f"cannot open a Zenoh session ({s.mode.value}, {where}): "
-                              f"{exc}") from exc
+        raise LinkUnreachable(session_error_text(s, str(exc))) from exc
+
+
+def session_error_text(s: ZenohSettings, zenoh_error: str) -> str:
+    """One line for a session that did not open: the endpoints tried and Zenoh's reason, without
+    its Rust source location (``… at /root/.cargo/…/orchestrator.rs:447.``)."""
+    reason = re.sub(r"\s+at \S+\.rs:\d+\.?", "", zenoh_error.strip()).rstrip("!. ")
+    if reason.startswith("Unable to connect to any of"):
+        reason = "nothing accepted the connection (not running, wrong address or port, or " \
+                 "refused by its authentication or TLS)"
+    elif "Address already in use" in reason:
+        reason = "address already in use (another process listens there)"
+    if s.connect:
+        return f"cannot connect to {', '.join(s.connect)}: {reason}"
+    if s.listen:
+        return f"cannot listen on {', '.join(s.listen)}: {reason}"
+    return f"cannot open a Zenoh session: {reason}"
 
 
 async def open_session_async(s: ZenohSettings) -> zenoh.Session:

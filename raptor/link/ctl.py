@@ -52,7 +52,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     def verb(name: str, **kw: object) -> argparse.ArgumentParser:
         return sub.add_parser(name, parents=[after], **kw)
 
-    verb("status", help="print the robot's state, pose and health")
+    verb("status", help="print the robot's state, pose and health (without --robot: list "
+                        "the robots online)")
     w = verb("watch", help="live view of state, pose and health")
     w.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     w.add_argument("--count", type=int, metavar="N", help="stop after N updates")
@@ -89,7 +90,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if (args.verb in ROBOT_VERBS or (args.verb == "plan" and args.upload)) and not args.robot:
+    listing = args.verb == "status" and not args.robot
+    if ((args.verb in ROBOT_VERBS and not listing) or (args.verb == "plan" and args.upload)) \
+            and not args.robot:
         raise UsageError("--robot", f"needed for {args.verb}")
     if args.timeout is None:
         planning = args.verb == "plan" or (args.verb == "start" and args.plan_request)
@@ -184,9 +187,12 @@ async def _main(args: argparse.Namespace, settings, prefix: str, keys, request) 
     try:
         session = await open_session_async(settings)
     except LinkUnreachable as exc:
-        print(f"raptor ctl: not reachable: {exc}", file=sys.stderr)
+        who = f"robot {keys.robot!r}" if keys is not None else "the link"
+        print(f"raptor ctl: {who} is not reachable: {exc}", file=sys.stderr)
         return EXIT_UNREACHABLE
     try:
+        if keys is None and args.verb == "status":
+            return await _list_robots(session, settings, prefix, args)
         if args.verb == "watch":
             from raptor.link.watch import watch
             return await watch(session, keys, args)
@@ -226,6 +232,32 @@ async def _command(session, keys, verb: str, cmd_args: dict[str, Any],
                         if result.get(k) is not None)
         reason = f" ({result['reason']})" if result.get("reason") else ""
         print(f"{keys.robot} {verb}: ok -> {result.get('state', '?')}{reason}{extra}")
+    return EXIT_OK
+
+
+async def _list_robots(session, settings, prefix: str, args: argparse.Namespace) -> int:
+    """``status`` without ``--robot``: the robots (and whether a planner) this session sees,
+    by their liveliness tokens."""
+    from raptor.link.keys import all_alive
+
+    def names() -> list[str]:
+        replies = session.liveliness().get(all_alive(prefix), timeout=min(args.timeout, 2.0))
+        keys = [str(r.ok.key_expr) for r in replies if r.ok is not None]
+        return sorted({k[len(prefix) + 1:].rsplit("/", 1)[0] for k in keys})
+
+    seen = await asyncio.to_thread(names)
+    robots = [n for n in seen if n != "planner"]
+    where = ", ".join(settings.connect or settings.listen)
+    if args.json:
+        print(json.dumps({"robots": robots, "planner": "planner" in seen, "via": where}))
+    elif robots:
+        print(f"robots seen via {where}: {', '.join(robots)}"
+              f"{' (and a planner)' if 'planner' in seen else ''}; "
+              f"`raptor ctl --robot NAME status` for one")
+    if not robots:
+        print(f"raptor ctl: no robot seen via {where} (is one running, and is --connect "
+              "right?); give --robot NAME to ask one directly", file=sys.stderr)
+        return EXIT_UNREACHABLE
     return EXIT_OK
 
 

@@ -105,9 +105,20 @@ class RobotKeys:
         return f"{self.base}/operator/*"
 
     def verb_of(self, key: str) -> str | None:
-        """The verb of a ``cmd/<verb>`` key of this robot, or None."""
-        head = f"{self.base}/cmd/"
-        return key[len(head):] if key.startswith(head) and "/" not in key[len(head):] else None
+        """The verb a query on ``key`` names for this robot, or None: the last chunk of a
+        ``<prefix>/<robot>/cmd/<verb>`` key, also when the rest is a wildcard that covers this
+        robot (``raptor/*/cmd/status``); None when the verb itself is a wildcard or the key
+        does not reach this robot's ``cmd/`` keys."""
+        import zenoh
+
+        verb = key.rsplit("/", 1)[-1]
+        if not verb or "*" in verb or "$" in verb:
+            return None
+        try:
+            mine = zenoh.KeyExpr(f"{self.base}/cmd/{verb}")
+            return verb if zenoh.KeyExpr(key).intersects(mine) else None
+        except zenoh.ZError:
+            return None
 
 
 def planner_plan(prefix: str = "raptor") -> str:

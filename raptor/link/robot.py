@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from raptor.link import codec
-from raptor.link.client import ask, hand_over
+from raptor.link.client import NoReply, ask, hand_over
 from raptor.link.config import ZenohSettings, open_session_async, settings_from_link_config
 from raptor.link.errors import CodecError, LinkError, RemoteError
 from raptor.link.keys import VERBS, RobotKeys, planner_plan
@@ -245,13 +245,17 @@ class ZenohRobotLink:
             body = codec.encode_error(ErrorCode.INTERNAL.value, f"{type(exc).__name__}: {exc}")
             log.warning("%s: %s failed: %r", self.keys.robot, verb, exc)
         try:
-            query.reply(key if verb in VERBS else query.key_expr, body)
+            # a wildcard query (raptor/*/cmd/status) is answered on this robot's own key
+            query.reply(self.keys.cmd(verb) if verb in VERBS else query.key_expr, body)
         except Exception as exc:
             log.info("%s: reply to %s not sent: %r", self.keys.robot, key, exc)
         finally:
             query.drop()
 
     async def _command(self, verb: str | None, payload: bytes) -> dict[str, Any]:
+        if verb is None:
+            raise CommandError(ErrorCode.NOT_FOUND, "the query's key names no single command "
+                               f"(end it with one of: {', '.join(VERBS)})")
         if verb not in VERBS:
             raise CommandError(ErrorCode.NOT_FOUND,
                                f"unknown command {verb!r:.40} (known: {', '.join(VERBS)})")
@@ -276,6 +280,12 @@ class ZenohRobotLink:
         except RemoteError as exc:
             code = ErrorCode.BAD_REQUEST if exc.code == "bad-request" else ErrorCode.INTERNAL
             raise CommandError(code, f"planner: {exc.reason}") from exc
+        except NoReply as exc:
+            key = planner_plan(self.keys.prefix)
+            raise CommandError(ErrorCode.INTERNAL, (
+                f"planner: no planner answered on {key} (is `raptor planner serve` running "
+                "and connected to this robot or its router?)" if not exc.served else
+                f"planner: no plan from {key} within {self.planner_timeout_s:g} s")) from exc
         except LinkError as exc:
             raise CommandError(ErrorCode.INTERNAL, f"planner: {exc}") from exc
         return {**args, "plan": plan}

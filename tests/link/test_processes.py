@@ -83,13 +83,25 @@ def test_not_a_plan_file_is_a_usage_error(capsys, tmp_path):
 
 
 def test_robot_verbs_need_a_robot(capsys):
-    assert main(["ctl", "status"]) == 2
-    assert "--robot: needed for status" in capsys.readouterr().err
+    assert main(["ctl", "--connect", "tcp/127.0.0.1:9", "estop"]) == 2
+    assert "--robot: needed for estop" in capsys.readouterr().err
 
 
-def test_nothing_listening_is_unreachable(capsys):
+def test_status_without_a_robot_lists_the_robots_online(robot, capsys):
+    assert main(["ctl", "--connect", robot[1], "status"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"robots seen via {robot[1]}: r1;")
+    assert main(["ctl", "--connect", robot[1], "--json", "status"]) == 0
+    assert json.loads(capsys.readouterr().out)["robots"] == ["r1"]
+
+
+def test_nothing_listening_is_unreachable_in_one_line(capsys):
     assert main(["ctl", "--connect", "tcp/127.0.0.1:9", "--robot", "r1", "status"]) == 3
-    assert "not reachable" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert err.startswith("raptor ctl: robot 'r1' is not reachable: cannot connect to "
+                          "tcp/127.0.0.1:9: nothing accepted the connection")
+    assert ".rs:" not in err and "Single(" not in err
 
 
 def test_unknown_robot_is_unreachable_within_the_timeout(robot, capsys):

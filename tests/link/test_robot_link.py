@@ -280,3 +280,24 @@ async def test_a_command_flood_is_answered_busy_but_estop_goes_through(robot, cl
     assert len(busy) >= 20 and 5 <= len(ok) <= 10
     assert robot.link.stats.busy == len(busy)
     assert (await command(client, "estop"))["state"] == "estop"
+
+
+async def test_a_wildcard_query_keeps_its_verb(robot, client):
+    result = await command(client, "status", key="raptor/*/cmd/status")
+    assert result["state"] == "idle"
+    with pytest.raises(RemoteError) as info:
+        await command(client, "status", key="raptor/r1/cmd/*")
+    assert info.value.code == "not-found"
+    assert "names no single command" in info.value.reason and "None" not in info.value.reason
+
+
+async def test_start_with_a_plan_request_and_no_planner_says_so(robot, client):
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    with pytest.raises(RemoteError) as info:
+        await command(client, "start", {"plan_request": {"bed": {"length_m": 2, "width_m": 1}}})
+    assert loop.time() - t0 < 5
+    assert info.value.code == "internal"
+    assert "no planner answered on raptor/planner/plan" in info.value.reason
+    assert "300 s" not in info.value.reason
+    assert robot.link.stats.command_errors == 1 and robot.link.stats.bad_requests == 0
