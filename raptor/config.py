@@ -568,7 +568,25 @@ def parse_config(doc: dict[str, Any], path: str = "<config>",
         capture=_capture(root.table("capture", required=False) or _Table(path, "capture", {})),
     )
     root.finish()
+    _check_beacon_history(cfg)
     return cfg
+
+
+def _check_beacon_history(cfg: Config) -> None:
+    """A fix reaches the estimator ``latency_s`` after it was taken, plus up to one control
+    period until the tick that feeds it; the estimator places it only within ``history_s``."""
+    from raptor.estimation.config import EkfConfig
+
+    if not isinstance(cfg.estimator, EkfConfig):  # another estimator: its own rules
+        return
+    latency_s, history_s = cfg.devices.hedgehog.latency_s, cfg.estimator.history_s
+    period_s = 1.0 / cfg.control.rate_hz
+    if latency_s + period_s > history_s:
+        raise ConfigError(cfg.path, "devices.hedgehog.latency_s", (
+            f"{latency_s:g} s plus one control period ({period_s:g} s) exceeds "
+            f"estimator.history_s ({history_s:g} s): every beacon fix would reach the "
+            "estimator older than its history and be refused as out of order; raise "
+            f"estimator.history_s to at least {latency_s + period_s:g} s or check the latency"))
 
 
 def load_config(path: str | os.PathLike[str], *, check_devices: bool = False,

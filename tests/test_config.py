@@ -268,3 +268,17 @@ def test_link_auth_forms():
     doc["link"]["robots"] = ["r2"]
     cfg = parse_config(doc, "cfg.toml", FakeEkf)
     assert cfg.link.tls.mutual and cfg.link.robots == ("r2",)
+
+
+def test_a_beacon_latency_beyond_the_estimator_history_is_refused():
+    from raptor.estimation import EkfConfig
+
+    doc = _example_doc()
+    doc["devices"]["hedgehog"]["latency_s"] = 0.6
+    with pytest.raises(ConfigError) as info:
+        parse_config(doc, "cfg.toml", EkfConfig)
+    msg = str(info.value)
+    assert msg.startswith("cfg.toml: devices.hedgehog.latency_s: 0.6 s plus one control period")
+    assert "estimator.history_s (0.5 s)" in msg and "at least 0.62 s" in msg
+    doc["estimator"] = {"history_s": 0.7}
+    assert parse_config(doc, "cfg.toml", EkfConfig).estimator.history_s == 0.7

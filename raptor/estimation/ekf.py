@@ -13,7 +13,12 @@ intervals are closed by the IMU or beacon instead and predicted with a constant-
 Every measurement is accounted for in :attr:`PoseEstimator.stats`: accepted, gated (Mahalanobis
 distance above the sensor's gate, tested *before* the update is committed), duplicates, out of
 order (older than that sensor's previous one, older than the last ``set_pose``, or older than the
-history), timeouts (fresh → stale transitions). Nothing is dropped silently.
+history), before start (taken before the time the estimator was created at — a start from a fix
+is followed by fixes taken before that moment and delivered after it: expected, not a fault),
+timeouts (fresh → stale transitions). Nothing is dropped silently.
+
+:meth:`PoseEstimator.estimate` is pure; the measurement calls and :meth:`PoseEstimator.advance`
+move the filter's notion of now (which timeouts are counted against).
 
 All times are floats in seconds from the caller (event-loop time), so replays are deterministic.
 """
@@ -65,6 +70,9 @@ class SensorStats:
     duplicates: int = 0
     out_of_order: int = 0
     timeouts: int = 0
+    before_start: int = 0
+    """Taken before the estimator's start time (not after a ``set_pose``: that is out of
+    order); refused like out-of-order ones, but expected right after a start."""
     ignored: int = 0
     """Read but not used by design: IMU headings with ``heading_mode`` off, or all but the
     latest heading of an encoder interval."""
@@ -170,6 +178,7 @@ class PoseEstimator:
         self._last_seen = {"wheels": -math.inf, "imu": -math.inf, "beacon": -math.inf}
         self._stale = {"wheels": False, "imu": False, "beacon": False}
         self._now_s = t0_s
+        self._t_start_s = t0_s
         self._reset_pose(t0_s, *pose)
 
     # ---- public API ----
@@ -263,8 +272,9 @@ class PoseEstimator:
         return False
 
     def estimate(self, t_s: float) -> Estimate:
-        """The pose predicted from the filter's latest interval to ``t_s`` (no state change)."""
-        self._touch(t_s)
+        """The pose predicted from the filter's latest interval to ``t_s``. Pure: nothing
+        changes, not even the filter's notion of now or the timeout counts (``health`` is
+        judged at ``t_s``); see :meth:`advance` for that."""
         x, P = self._kf.x, self._kf.P
         dt = t_s - self._t1_s
         if dt != 0.0:
@@ -280,6 +290,14 @@ class PoseEstimator:
                         health=self._health(t_s, sigma), position_sigma_m=sigma,
                         gyro_bias_rad_s=float(x[m.IB, 0]),
                         odometry_scale=float(x[m.IK, 0]))
+
+    def advance(self, t_s: float) -> None:
+        """The caller's clock reached ``t_s`` with nothing more to feed: sensors silent beyond
+        their timeout are counted as timed out (once per fresh → stale), and :attr:`stats`
+        speaks of ``t_s``. Every measurement call does this for its own time; a caller whose
+        sensors may all fall silent calls it once per tick. Never moves now backwards."""
+        if math.isfinite(t_s):
+            self._touch(t_s)
 
     def set_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
         """Reset the pose (and its uncertainty) at ``t_s``; older measurements are then refused."""
@@ -332,6 +350,9 @@ class PoseEstimator:
             return False
         if t_s == last:
             st.duplicates += 1
+            return False
+        if t_s < self._t_start_s and self._t_reset_s == self._t_start_s:
+            st.before_start += 1
             return False
         if t_s < last or t_s < self._t_reset_s:
             st.out_of_order += 1

@@ -454,6 +454,7 @@ class Runtime:
                 self.estimator.on_imu(t_m, values[0], headings.get(values[1]))
             elif kind == "beacon":
                 self.estimator.on_beacon(t_m, values[0], values[1])
+        self.estimator.advance(t)  # timeouts are counted at the tick, also with all sensors silent
 
     def _maybe_first_pose(self, t: float) -> None:
         """Once both controllers answered and a beacon fix exists: start the estimator there,

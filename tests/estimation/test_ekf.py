@@ -183,6 +183,8 @@ def test_timeouts_drive_health_ok_degraded_lost_and_back():
     robot.run(3.0, wheels=False, imu=False)  # everything silent: pure extrapolation
     e = est.estimate(robot.t)
     assert e.health is Health.LOST and e.position_sigma_m > 0.08
+    assert est.stats["wheels"]["timeouts"] == 0  # estimate() is pure: nothing counted yet
+    est.advance(robot.t)  # the caller's tick: the silence is counted
     s = est.stats
     assert s["health"] == "lost" and s["wheels"]["timeouts"] == 1 and s["imu"]["timeouts"] == 1
     robot.run(3.0, beacon_every=6)
@@ -349,3 +351,31 @@ def test_odometry_scale_is_learned_from_the_beacon_and_helps_dead_reckoning():
         robot.travel[1] += 0.25 * 0.01 * (robot.travel_scale - 1.0)
         robot.step()
     assert robot.error()[0] < 0.01  # unscaled it would be 0.75 m × 3 % ≈ 2.3 cm
+
+
+def test_estimate_is_pure():
+    est = PoseEstimator(config(), 0.0)
+    robot = Robot(est, v=0.2)
+    robot.run(0.2, beacon_every=6)
+    before = est.stats
+    far = est.estimate(1.5)  # well past every timeout
+    assert far.health is not Health.OK
+    assert est.stats == before  # no timeouts counted, health still judged at 0.2 s
+    assert est.estimate(robot.t).health is Health.OK
+    robot.run(0.02)  # fresh wheel data
+    assert est.stats["health"] == "ok"
+    assert all(est.stats[s]["timeouts"] == 0 for s in ("wheels", "imu", "beacon"))
+
+
+def test_a_start_from_a_fix_does_not_count_the_fixes_taken_before_it_as_out_of_order():
+    est = PoseEstimator(config(), 1.0)
+    robot = Robot(est, v=0.0, t=1.0)
+    assert not est.on_beacon(0.96, robot.x, robot.y)  # taken before the start, arrives after
+    est.on_imu(0.99, 0.0)
+    robot.run(0.5, beacon_every=6)
+    s = est.stats
+    assert (s["beacon"]["out_of_order"], s["beacon"]["before_start"]) == (0, 1)
+    assert (s["imu"]["out_of_order"], s["imu"]["before_start"]) == (0, 1)
+    est.set_pose(robot.t, robot.x, robot.y, robot.yaw)  # after a set_pose: out of order
+    assert not est.on_beacon(robot.t - 0.05, robot.x, robot.y)
+    assert est.stats["beacon"]["out_of_order"] == 1
