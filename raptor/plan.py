@@ -161,7 +161,14 @@ def plan_from_json(doc: Any) -> Plan:
 
 
 def check_fits_bed(plan: Plan, length_m: float, width_m: float, margin_m: float = 0.0) -> None:
-    """Raise PlanError unless every point of the plan lies inside the given bed (± margin)."""
+    """Raise PlanError unless the plan was made for a bed no larger than the given one (± margin)
+    and every point of it lies inside the given bed (± margin). A plan for a smaller bed is
+    accepted: it covers part of this one."""
+    if plan.bed_length_m > length_m + margin_m or plan.bed_width_m > width_m + margin_m:
+        raise PlanError(
+            f"made for a {plan.bed_length_m:g} x {plan.bed_width_m:g} m bed, larger than "
+            f"the configured {length_m:g} x {width_m:g} m bed")
+
     def inside(p: tuple[float, float]) -> bool:
         return (-margin_m <= p[0] <= length_m + margin_m
                 and -margin_m <= p[1] <= width_m + margin_m)

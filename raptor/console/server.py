@@ -411,6 +411,39 @@ def _settings(args: argparse.Namespace):
     return settings, prefix
 
 
+def _check_plan_files(paths: list[str]) -> list[str]:
+    """A ``--plan`` file that exists must be a plan (refused before serving, one line); one
+    that does not exist yet is allowed — it is read when it appears (a demo writes it later).
+    Returns those."""
+    import json
+    from pathlib import Path
+
+    from raptor.errors import PlanError
+    from raptor.plan import plan_from_json
+
+    missing = []
+    for path in paths:
+        try:
+            text = Path(path).read_text()
+        except FileNotFoundError:
+            missing.append(path)
+            continue
+        except OSError as exc:
+            raise UsageError("--plan", f"cannot read {path}: {exc.strerror}") from exc
+        except UnicodeDecodeError as exc:
+            raise UsageError("--plan", f"{path} is not a plan: not UTF-8 text") from exc
+        try:
+            doc = json.loads(text)
+        except ValueError as exc:
+            raise UsageError("--plan", f"{path} is not JSON ({exc}); give a plan written by "
+                             "raptor plan --out") from exc
+        try:
+            plan_from_json(doc)
+        except PlanError as exc:
+            raise UsageError("--plan", f"{path} is not a plan: {exc}") from exc
+    return missing
+
+
 def run(args: argparse.Namespace) -> int:
     if not 0 <= args.port <= 65535:
         raise UsageError("--port", f"must be in [0, 65535], got {args.port}")
@@ -422,11 +455,14 @@ def run(args: argparse.Namespace) -> int:
     except ValueError:
         if args.bind != "localhost":
             raise UsageError("--bind", f"must be an IP address, got {args.bind!r}") from None
+    missing_plans = _check_plan_files(args.plan)
     settings, prefix = _settings(args)
     token = _token(args)
     if not is_loopback(args.bind) and token is None:
         raise UsageError("--token-file", "needed beyond loopback")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    for path in missing_plans:
+        log.info("console: plan %s does not exist yet; it is read when it appears", path)
     from raptor.console.hub import Hub, PlanLibrary
 
     hub = Hub(settings, prefix, PlanLibrary(tuple(args.plan)), args.coverage_resolution)

@@ -43,3 +43,17 @@ def test_a_token_only_beyond_loopback(tmp_path):
     good.write_text("0123456789abcdefXYZ\n")
     args.token_file = str(good)
     assert server._token(args) == "0123456789abcdefXYZ"
+
+
+def test_a_plan_file_that_is_not_a_plan_is_refused_before_serving(tmp_path, capsys):
+    notjson = tmp_path / "notjson.txt"
+    notjson.write_text("hello, I am not a plan\n")
+    assert main(["console", "--plan", str(notjson)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--plan" in err and "notjson.txt is not JSON" in err
+    other = tmp_path / "other.json"
+    other.write_text('{"schema": "something else"}')
+    assert main(["console", "--plan", str(other)]) == 2
+    assert "other.json is not a plan" in capsys.readouterr().err
+    assert server._check_plan_files([str(tmp_path / "later.json")]) == [
+        str(tmp_path / "later.json")]  # not there yet: read when it appears

@@ -51,6 +51,9 @@ async def test_plan_upload_validates_and_stores(rt, tmp_path):
     assert (await _err(rt, "plan", {"plan": "x"})).code is ErrorCode.BAD_REQUEST
     too_big = two_row_plan(length_m=5.0).to_json()
     err = await _err(rt, "plan", {"plan": too_big})
+    assert err.code is ErrorCode.BAD_REQUEST and "5 x 1 m bed" in err.reason
+    outside = {**two_row_plan(length_m=5.0).to_json(), "bed": {"length_m": 2, "width_m": 1}}
+    err = await _err(rt, "plan", {"plan": outside})
     assert err.code is ErrorCode.BAD_REQUEST and "outside" in err.reason
     reply = await rt.handle_command("plan", {"plan": two_row_plan().to_json()})
     assert reply["n_rows"] == 2 and len(reply["plan_id"]) == 16
@@ -94,3 +97,13 @@ async def test_status_is_json(rt):
     status = await rt.handle_command("status", {})
     assert status["state"] == "idle" and status["pose"] is None
     json.dumps(status)
+
+
+async def test_a_plan_made_for_a_larger_bed_is_refused_with_both_sizes(rt):
+    doc = {**two_row_plan().to_json(), "bed": {"length_m": 10.0, "width_m": 10.0}}
+    err = await _err(rt, "plan", {"plan": doc})  # every point inside the 2 x 1 m bed
+    assert err.code is ErrorCode.BAD_REQUEST
+    assert err.reason == ("plan: made for a 10 x 10 m bed, larger than the configured "
+                          "2 x 1 m bed")
+    smaller = {**two_row_plan().to_json(), "bed": {"length_m": 1.9, "width_m": 1.0}}
+    assert (await rt.handle_command("plan", {"plan": smaller}))["n_rows"] == 2
