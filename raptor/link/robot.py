@@ -28,6 +28,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import threading
+from collections import deque
 from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -110,6 +111,7 @@ class ZenohRobotLink:
         self._operators: set[str] = set()
         self._tg: asyncio.TaskGroup | None = None
         self._handler: CommandHandler | None = None
+        self._waiting: deque[tuple[zenoh.Query, str, bytes]] = deque()
         #: Set once everything is declared (tests and benchmarks wait on it).
         self.ready = asyncio.Event()
 
@@ -173,6 +175,8 @@ class ZenohRobotLink:
             self.ready.clear()
             self._publishers = {}
             self._tg = self._handler = None
+            while self._waiting:
+                self._waiting.popleft()[0].drop()
             for entity in reversed(declared):
                 try:
                     entity.undeclare()
@@ -215,6 +219,25 @@ class ZenohRobotLink:
         hand_over(loop, self._accept, query, key, payload)
 
     def _accept(self, query: zenoh.Query, key: str, payload: bytes) -> None:
+        """On the loop: queue the command; :meth:`_pump` starts one per loop iteration, so a
+        burst never runs many handlers back to back in front of a due control tick. An e-stop
+        does not queue."""
+        if self._tg is None:
+            query.drop()
+        elif self.keys.verb_of(key) == "estop":
+            self._start(query, key, payload)
+        else:
+            self._waiting.append((query, key, payload))
+            if len(self._waiting) == 1:
+                asyncio.get_running_loop().call_soon(self._pump)
+
+    def _pump(self) -> None:
+        if self._waiting:
+            self._start(*self._waiting.popleft())
+        if self._waiting:
+            asyncio.get_running_loop().call_soon(self._pump)
+
+    def _start(self, query: zenoh.Query, key: str, payload: bytes) -> None:
         try:
             if self._tg is None:
                 raise RuntimeError("link stopped")

@@ -329,6 +329,17 @@ class RoboclawDevice:
                 self.temperature_c = await c.read_temperature_c()
 
 
+def hedgehog_firmware(code: int, timestamp_kind: str) -> str:
+    """What the stream says of the hedgehog's firmware. The reader never writes to the device
+    (a request pauses its streaming for 5 s), so the version itself is never read; the
+    position frames' format bounds it (docs/marvelmind.md)."""
+    if code == 0x0081:
+        return "7.200 or later (real-time position 0x0081, Unix ms timestamps)"
+    if timestamp_kind == "local_ms":
+        return f"5.20 or later (position 0x{code:04x}, ms timestamps)"
+    return f"before 5.20 (position 0x{code:04x}, 1/64 s timestamps)"
+
+
 @dataclass(frozen=True)
 class Measurement:
     """A sensor value taken at host time ``t_s`` and received at ``rx_t_s``: ``kind``
@@ -359,6 +370,7 @@ class HedgehogDevice:
         self.imu_samples = 0
         self.alive = False
         self.outage = Outage("hedgehog", cfg.path)
+        self.firmware: str | None = None
 
     async def run(self) -> None:
         from drivers.marvelmind import FusedImu, HedgehogPosition, RawImu
@@ -385,6 +397,8 @@ class HedgehogDevice:
         if isinstance(frame, position_type):
             if frame.relayed:
                 return
+            if self.firmware is None:
+                self.firmware = hedgehog_firmware(frame.code, frame.timestamp_kind.value)
             if not frame.position_valid:
                 self.invalid_fixes += 1
                 return
@@ -420,7 +434,7 @@ class HedgehogDevice:
         connected = bool(getattr(self.reader, "connected", self.alive))
         state = DeviceState.DOWN if self.outage.down else (
             DeviceState.UP if connected else DeviceState.STARTING)
-        return {"connected": connected, "state": state.value,
+        return {"connected": connected, "state": state.value, "firmware": self.firmware,
                 "last_error": self.reader.last_error,
                 "last_ok_age_s": None if self.last_fix_rx_s is None
                 else now_s - self.last_fix_rx_s,

@@ -134,8 +134,8 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
             "state_dir": str(state_dir), "initial_yaw_rad": world.start[2],
         },
         "estimator": {"track_slip_factor": 1.0 + world.body.turn_slip},
-        "link": {"enabled": link_enabled, "mode": mode, "listen": list(listen),
-                 "connect": list(connect)},
+        "link": {"enabled": link_enabled, "mode": "client" if connect and not listen else mode,
+                 "listen": list(listen), "connect": list(connect)},
         "capture": {"enabled": capture_dir is not None,
                     "directory": str(capture_dir or state_dir / "captures")},
     }

@@ -270,3 +270,33 @@ def test_planner_serve_usage_error(capsys):
     from raptor.cli import main
     assert main(["planner", "serve", "--workers", "0"]) == 2
     assert "--workers: must be in [1, 64]" in capsys.readouterr().err
+
+
+def test_a_simulated_robot_that_only_connects_is_a_client_as_docs_link_md_says():
+    from pathlib import Path
+
+    from raptor.sim.config import runtime_config
+    from raptor.sim.world import WorldConfig
+
+    paths = {n: f"/dev/{n}" for n in ("roboclaw-front", "roboclaw-back", "hedgehog")}
+    doc = runtime_config(WorldConfig(), paths, Path("state"), connect=("tcp/127.0.0.1:7447",))
+    assert doc["link"]["mode"] == "client"
+    doc = runtime_config(WorldConfig(), paths, Path("state"), listen=("tcp/127.0.0.1:7447",))
+    assert doc["link"]["mode"] == "peer"
+
+
+def test_a_session_error_is_one_line_without_rust_paths():
+    from raptor.link.config import Mode, ZenohSettings, session_error_text
+
+    s = ZenohSettings(mode=Mode.CLIENT, connect=("tcp/127.0.0.1:9",))
+    raw = ("Unable to connect to any of [Single(tcp/127.0.0.1:9)]!  at /root/.cargo/git/"
+           "checkouts/zenoh-9c599d5ef3e0480e/cc83980/zenoh/src/net/runtime/orchestrator.rs:447.")
+    assert session_error_text(s, raw) == (
+        "cannot connect to tcp/127.0.0.1:9: nothing accepted the connection (not running, "
+        "wrong address or port, or refused by its authentication or TLS)")
+    listen = ZenohSettings(mode=Mode.PEER, listen=("tcp/127.0.0.1:5",))
+    raw = ("Can not create a new TCP listener bound to tcp/127.0.0.1:5: [127.0.0.1:5: Address "
+           "already in use (os error 98) at /root/.cargo/x/tcp.rs:61.]")
+    assert session_error_text(listen, raw) == (
+        "cannot listen on tcp/127.0.0.1:5: address already in use (another process listens "
+        "there)")

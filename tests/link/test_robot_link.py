@@ -301,3 +301,30 @@ async def test_start_with_a_plan_request_and_no_planner_says_so(robot, client):
     assert "no planner answered on raptor/planner/plan" in info.value.reason
     assert "300 s" not in info.value.reason
     assert robot.link.stats.command_errors == 1 and robot.link.stats.bad_requests == 0
+
+
+async def test_a_burst_reaches_the_runtime_one_command_per_loop_iteration(robot, client):
+    """So a due control tick waits behind one command at most, not behind a whole burst."""
+    loop = asyncio.get_running_loop()
+    iteration, counting = [0], [True]
+
+    def count() -> None:
+        iteration[0] += 1
+        if counting[0]:
+            loop.call_soon(count)
+
+    seen: list[int] = []
+    handle = robot.runtime.handle_command
+
+    async def recording(verb, args):
+        seen.append(iteration[0])
+        return await handle(verb, args)
+
+    robot.runtime.handle_command = recording
+    loop.call_soon(count)
+    try:
+        results = await asyncio.gather(*(command(client, "status") for _ in range(40)))
+    finally:
+        counting[0] = False
+    assert len(results) == 40 and len(seen) == 40
+    assert len(set(seen)) == 40, f"{40 - len(set(seen))} commands shared a loop iteration"

@@ -55,3 +55,19 @@ def test_hedgehog_take_needs_measured_and_received_by_the_tick():
     assert [m.t_s for m in taken] == [0.90, 0.97]
     assert [m.t_s for m in hh.take(1.02)] == [0.94]
     assert not hh.queue
+
+
+def test_hedgehog_firmware_is_inferred_from_the_position_stream():
+    from drivers.marvelmind.frames import HedgehogPosition
+
+    reader = SimpleNamespace(stats={}, transport=SimpleNamespace(last_rx_t_s=None),
+                             last_error="", connected=True)
+    hh = HedgehogDevice(CFG.devices.hedgehog, reader,
+                        SimpleNamespace(to_host=lambda d, rx: rx), None)
+    hh._types = (HedgehogPosition, type(None), type(None))
+    assert hh.snapshot(0.0)["firmware"] is None
+    hh._on_frame(HedgehogPosition(code=0x0011, timestamp_raw=1000, x_m=1.0, y_m=2.0, z_m=0.0,
+                                  flags=0x02, address=5), 1.0)
+    snap = hh.snapshot(1.0)
+    assert snap["firmware"] == "5.20 or later (position 0x0011, ms timestamps)"
+    assert snap["state"] == "up" and snap["fixes"] == 1
