@@ -84,7 +84,9 @@ def render_status(robot: str, status: dict[str, Any]) -> str:
 
 def _down_lines(health: dict[str, Any]) -> list[str]:
     """One line per device that is not up, with its last error (why it does not come up)."""
-    devices = health.get("devices") if isinstance(health.get("devices"), dict) else {}
+    devices = health.get("devices")
+    if not isinstance(devices, dict):
+        return []
     lines = []
     for name, d in devices.items():
         if isinstance(d, dict) and not d.get("connected"):
