@@ -235,7 +235,7 @@ class SerialTransport(FdTransport):
         try:
             ser = serial.Serial(self.path, baudrate=self.baudrate, timeout=0, exclusive=True)
         except (serial.SerialException, OSError) as exc:
-            raise PortLost(f"{self.name}: cannot open {self.path}: {exc}") from exc
+            raise PortLost(f"{self.name}: cannot open {self.path}: {_open_reason(exc)}") from exc
         self._serial = ser
         self._attach(ser.fileno())
 
@@ -247,6 +247,15 @@ class SerialTransport(FdTransport):
                 ser.close()
             except OSError:
                 pass
+
+
+def _open_reason(exc: Exception) -> str:
+    """pyserial's reason, plus what it means when the path is no serial port at all (its
+    termios calls fail with ENOTTY: ``/dev/null``, a regular file)."""
+    cause = exc.__context__
+    if isinstance(cause, termios.error) and cause.args and cause.args[0] == errno.ENOTTY:
+        return f"not a serial port ({exc})"
+    return str(exc)
 
 
 class TappedTransport(Transport):

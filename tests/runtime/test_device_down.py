@@ -78,7 +78,7 @@ def test_run_logs_publishes_and_shows_why_devices_do_not_come_up(tmp_path):
             time.sleep(0.3)
         assert status is not None, "ctl status never showed the devices down"
         assert "roboclaw_front DOWN: " in status and "/dev/null" in status
-        assert "Inappropriate ioctl" in status
+        assert "not a serial port" in status and "Inappropriate ioctl" in status
         assert "roboclaw_back DOWN: " in status and "exclusively lock" in status
         assert "hedgehog DOWN: " in status and "/dev/zero" in status
         time.sleep(1.0)  # retries every 0.25-0.5 s meanwhile: they must not flood the log
