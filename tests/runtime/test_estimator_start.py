@@ -26,3 +26,5 @@ def test_a_healthy_run_counts_nothing_out_of_order(tmp_path):
     for sensor in ("wheels", "imu", "beacon"):
         assert stats[sensor]["out_of_order"] == 0, stats
     assert stats["beacon"]["accepted"] >= 20 and stats["health"] == "ok"
+    # the fix taken just before the start tick and delivered after it, maybe an IMU sample
+    assert 1 <= sum(stats[s]["before_start"] for s in ("wheels", "imu", "beacon")) <= 3, stats
