@@ -258,7 +258,8 @@ function renderDevices() {
     const drv = (t.drivers || {})[name] || {};
     const errors = Object.entries(drv).filter(([k, v]) => /err|timeout|crc|bad|drop/i.test(k) && v)
       .map(([k, v]) => `${k} ${v}`).join(", ") || "0";
-    const cells = [name, d.connected ? "up" : "DOWN", num(d.last_ok_age_s, 2, " s"),
+    const down = d.last_error ? `DOWN: ${d.last_error}` : "DOWN";  // why it does not come up
+    const cells = [name, d.connected ? "up" : down, num(d.last_ok_age_s, 2, " s"),
       num((t.battery_v || {})[name], 1, " V"), errors];
     cells.forEach((c, i) => {
       const td = document.createElement("td");
