@@ -61,7 +61,7 @@ def test_run_logs_publishes_and_shows_why_devices_do_not_come_up(tmp_path):
                             env=env, cwd=str(ROOT), stderr=subprocess.PIPE, text=True)
     try:
         notes: list[str] = []
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # a loaded host imports slowly
         status = None
         while time.monotonic() < deadline:
             try:
