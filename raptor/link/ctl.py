@@ -293,9 +293,10 @@ async def _plan(session, prefix: str, keys, args: argparse.Namespace) -> int:
     except RemoteError as exc:
         print(f"\nraptor ctl: planner refused: {exc.code}: {exc.reason}", file=sys.stderr)
         return EXIT_REFUSED
-    except NoReply:
-        print(f"\nraptor ctl: no planner answered on {planner_plan(prefix)} within "
-              f"{timeout_s:g} s (is `raptor planner serve` running?)", file=sys.stderr)
+    except NoReply as exc:
+        within = "" if not exc.served else f" within {timeout_s:g} s"
+        print(f"\nraptor ctl: no planner answered on {planner_plan(prefix)}{within} "
+              "(is `raptor planner serve` running?)", file=sys.stderr)
         return EXIT_UNREACHABLE
     if show:
         print(file=sys.stderr)

@@ -87,7 +87,10 @@ def test_ctl_plan_without_a_planner_is_unreachable(capsys):
     with robot_process("r1", {"mode": "peer", "listen": ["tcp/127.0.0.1:0"],
                               "adminspace": True}) as (_, locator):
         assert main(["ctl", "--connect", locator, "--timeout", "0.5", "plan"]) == 3
-    assert "no planner answered on raptor/planner/plan" in capsys.readouterr().err
+        assert "no planner answered on raptor/planner/plan" in capsys.readouterr().err
+        assert main(["ctl", "--connect", locator, "plan"]) == 3  # at once, not after 600 s
+        err = capsys.readouterr().err
+        assert "no planner answered on raptor/planner/plan (is" in err and "600" not in err
 
 
 @pytest.mark.skipif(importlib.util.find_spec("raptor.footprint.service") is None,
