@@ -28,11 +28,12 @@ from __future__ import annotations
 import asyncio
 import logging
 import threading
+from collections import deque
 from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from raptor.link import codec
-from raptor.link.client import ask, hand_over
+from raptor.link.client import NoReply, ask, hand_over
 from raptor.link.config import ZenohSettings, open_session_async, settings_from_link_config
 from raptor.link.errors import CodecError, LinkError, RemoteError
 from raptor.link.keys import VERBS, RobotKeys, planner_plan
@@ -110,6 +111,7 @@ class ZenohRobotLink:
         self._operators: set[str] = set()
         self._tg: asyncio.TaskGroup | None = None
         self._handler: CommandHandler | None = None
+        self._waiting: deque[tuple[zenoh.Query, str, bytes]] = deque()
         #: Set once everything is declared (tests and benchmarks wait on it).
         self.ready = asyncio.Event()
 
@@ -166,14 +168,15 @@ class ZenohRobotLink:
                     self.keys.operators, lambda s: self._on_operator_sample(loop, s),
                     history=True))
                 declared.append(session.liveliness().declare_token(self.keys.alive))
-                log.info("%s: link up (%s)", self.keys.robot,
-                         ", ".join(self.settings.listen + self.settings.connect))
+                self._log_reachability()
                 self.ready.set()
                 await loop.create_future()
         finally:
             self.ready.clear()
             self._publishers = {}
             self._tg = self._handler = None
+            while self._waiting:
+                self._waiting.popleft()[0].drop()
             for entity in reversed(declared):
                 try:
                     entity.undeclare()
@@ -181,6 +184,19 @@ class ZenohRobotLink:
                     log.debug("undeclare: %r", exc)
             session.close()
             self.session = None
+
+    def _log_reachability(self) -> None:
+        """Say where operators can reach this robot — or, loudly, that nothing can."""
+        s = self.settings
+        if not (s.listen or s.connect):
+            log.warning("%s: link up but unreachable: [link] has no listen or connect "
+                        "endpoint, so no operator, planner or router can reach this robot "
+                        "(add e.g. listen = [\"tcp/127.0.0.1:7447\"])", self.keys.robot)
+            return
+        where = [f"listening on {', '.join(s.listen)}"] if s.listen else []
+        where += [f"connecting to {', '.join(s.connect)}"] if s.connect else []
+        log.info("%s: link up (%s, %s); commands on %s", self.keys.robot, s.mode.value,
+                 "; ".join(where), self.keys.cmd_all)
 
     # ---- commands ----------------------------------------------------------------------------
 
@@ -203,6 +219,25 @@ class ZenohRobotLink:
         hand_over(loop, self._accept, query, key, payload)
 
     def _accept(self, query: zenoh.Query, key: str, payload: bytes) -> None:
+        """On the loop: queue the command; :meth:`_pump` starts one per loop iteration, so a
+        burst never runs many handlers back to back in front of a due control tick. An e-stop
+        does not queue."""
+        if self._tg is None:
+            query.drop()
+        elif self.keys.verb_of(key) == "estop":
+            self._start(query, key, payload)
+        else:
+            self._waiting.append((query, key, payload))
+            if len(self._waiting) == 1:
+                asyncio.get_running_loop().call_soon(self._pump)
+
+    def _pump(self) -> None:
+        if self._waiting:
+            self._start(*self._waiting.popleft())
+        if self._waiting:
+            asyncio.get_running_loop().call_soon(self._pump)
+
+    def _start(self, query: zenoh.Query, key: str, payload: bytes) -> None:
         try:
             if self._tg is None:
                 raise RuntimeError("link stopped")
@@ -233,13 +268,17 @@ class ZenohRobotLink:
             body = codec.encode_error(ErrorCode.INTERNAL.value, f"{type(exc).__name__}: {exc}")
             log.warning("%s: %s failed: %r", self.keys.robot, verb, exc)
         try:
-            query.reply(key if verb in VERBS else query.key_expr, body)
+            # a wildcard query (raptor/*/cmd/status) is answered on this robot's own key
+            query.reply(self.keys.cmd(verb) if verb in VERBS else query.key_expr, body)
         except Exception as exc:
             log.info("%s: reply to %s not sent: %r", self.keys.robot, key, exc)
         finally:
             query.drop()
 
     async def _command(self, verb: str | None, payload: bytes) -> dict[str, Any]:
+        if verb is None:
+            raise CommandError(ErrorCode.NOT_FOUND, "the query's key names no single command "
+                               f"(end it with one of: {', '.join(VERBS)})")
         if verb not in VERBS:
             raise CommandError(ErrorCode.NOT_FOUND,
                                f"unknown command {verb!r:.40} (known: {', '.join(VERBS)})")
@@ -264,6 +303,12 @@ class ZenohRobotLink:
         except RemoteError as exc:
             code = ErrorCode.BAD_REQUEST if exc.code == "bad-request" else ErrorCode.INTERNAL
             raise CommandError(code, f"planner: {exc.reason}") from exc
+        except NoReply as exc:
+            key = planner_plan(self.keys.prefix)
+            raise CommandError(ErrorCode.INTERNAL, (
+                f"planner: no planner answered on {key} (is `raptor planner serve` running "
+                "and connected to this robot or its router?)" if not exc.served else
+                f"planner: no plan from {key} within {self.planner_timeout_s:g} s")) from exc
         except LinkError as exc:
             raise CommandError(ErrorCode.INTERNAL, f"planner: {exc}") from exc
         return {**args, "plan": plan}
