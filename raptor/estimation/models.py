@@ -129,6 +129,23 @@ def beacon_h(x: np.ndarray, lever_x_m: float, lever_y_m: float, back_s: float) -
     ])
 
 
+def centre_from_beacon(beacon_x_m: float, beacon_y_m: float, yaw_rad: float,
+                       lever_x_m: float, lever_y_m: float) -> tuple[float, float]:
+    """The robot's centre under a beacon fix at heading ``yaw_rad``: the inverse of the lever
+    arm of :func:`beacon_h` (standing still). A fix gives no heading, so the caller says which."""
+    x = beacon_x_m - (math.cos(yaw_rad) * lever_x_m - math.sin(yaw_rad) * lever_y_m)
+    y = beacon_y_m - (math.sin(yaw_rad) * lever_x_m + math.cos(yaw_rad) * lever_y_m)
+    return x, y
+
+
+def beacon_of_centre(x_m: float, y_m: float, yaw_rad: float,
+                     lever_x_m: float, lever_y_m: float) -> tuple[float, float]:
+    """Where the beacon antenna is when the centre is at (``x_m``, ``y_m``), heading
+    ``yaw_rad`` (standing still)."""
+    return (x_m + math.cos(yaw_rad) * lever_x_m - math.sin(yaw_rad) * lever_y_m,
+            y_m + math.sin(yaw_rad) * lever_x_m + math.cos(yaw_rad) * lever_y_m)
+
+
 def beacon_jacobian(x: np.ndarray, lever_x_m: float, lever_y_m: float, back_s: float) -> np.ndarray:
     """∂ beacon_h / ∂ x (2×6)."""
     yaw, v, w = (float(x[i, 0]) for i in (IYAW, IV, IW))

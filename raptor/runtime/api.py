@@ -10,8 +10,9 @@ The runtime owns the robot; a link only translates. It gives the link two things
   control loop calls; they must return at once (queue or drop, never block, never raise), so a
   slow or absent subscriber costs the loop nothing.
 * a :class:`RobotLink` — the link's own task: ``await link.run(handler)`` until cancelled.
-  The runtime builds it with ``raptor.link.robot.make_robot_link(config: LinkConfig)`` (a
-  module the link owns) and runs it under its TaskGroup. A link that fails is reported and
+  The program that builds the runtime (``raptor run``: :mod:`raptor.programs.run`) builds
+  it with ``raptor.link.robot.make_robot_link(config: LinkConfig)`` and hands it in; the
+  runtime runs it under its TaskGroup. A link that fails is reported and
   restarted by the runtime; it never takes the motors with it.
 
 Verbs and their ``args`` (every reply has at least ``state``: the mission state after the
@@ -63,10 +64,13 @@ Published dicts (the link adds its schema version and robot name; units are in t
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
 from typing import Any, Protocol
 
+from raptor.config import LinkAuth, LinkConfig, LinkLossPolicy, LinkTls, ZenohMode
 from raptor.errors import RaptorError
+
+__all__ = ["VERBS", "CommandError", "CommandHandler", "ErrorCode", "LinkAuth", "LinkConfig",
+           "LinkLossPolicy", "LinkTls", "NullSink", "RobotLink", "TelemetrySink", "ZenohMode"]
 
 VERBS = ("status", "plan", "start", "pause", "resume", "stop", "estop", "set-pose")
 
@@ -131,64 +135,3 @@ class NullSink:
 
     def publish_telemetry(self, telemetry: dict[str, Any]) -> None:
         pass
-
-
-class LinkLossPolicy(enum.StrEnum):
-    CONTINUE = "continue"
-    PAUSE = "pause"
-
-
-class ZenohMode(enum.StrEnum):
-    PEER = "peer"
-    CLIENT = "client"
-
-
-@dataclass(frozen=True)
-class LinkTls:
-    """TLS for the Zenoh link; ``mutual`` asks peers for a certificate signed by ``ca_path``."""
-
-    ca_path: str
-    cert_path: str
-    key_path: str
-    mutual: bool = False
-
-
-@dataclass(frozen=True)
-class LinkAuth:
-    """User/password authentication. Connecting: ``user`` and ``password_file`` (a file holding
-    only the password, mode 0600). Listening: ``dictionary_file`` (one ``user:password`` per
-    line) names who may connect. A node may do both."""
-
-    user: str | None = None
-    password_file: str | None = None
-    dictionary_file: str | None = None
-
-
-@dataclass(frozen=True)
-class LinkConfig:
-    """The ``[link]`` section of the runtime config (validated by :mod:`raptor.config`).
-
-    ``listen`` / ``connect`` are Zenoh endpoints (``tcp/127.0.0.1:7447``, ``tls/…``);
-    multicast and gossip scouting are always off. ``operators`` / ``viewers`` are the
-    identities (user names or certificate common names) allowed to command / only to watch;
-    empty ``operators`` means every authenticated peer may command (only sensible on loopback).
-    ``robots`` / ``planners``: identities that may serve their own robot keys / the planner
-    (for a robot that other robots or a planner service connect to directly).
-    """
-
-    robot_name: str
-    enabled: bool = True
-    prefix: str = "raptor"
-    mode: ZenohMode = ZenohMode.PEER
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    connect: tuple[str, ...] = ()
-    pose_rate_hz: float = 10.0
-    state_rate_hz: float = 1.0
-    telemetry_rate_hz: float = 1.0
-    on_link_loss: LinkLossPolicy = LinkLossPolicy.CONTINUE
-    auth: LinkAuth | None = None
-    tls: LinkTls | None = None
-    operators: tuple[str, ...] = ()
-    viewers: tuple[str, ...] = ()
-    robots: tuple[str, ...] = ()
-    planners: tuple[str, ...] = ()

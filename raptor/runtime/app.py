@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import gc
-import json
 import logging
 import math
 import os
@@ -32,26 +31,32 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from drivers.transport import TappedTransport, Transport, open_transport
 from raptor.config import Config
-from raptor.mission.controller import STILL
+from raptor.estimation import PoseEstimator
 from raptor.mission.journal import Journal, JournalEntry
-from raptor.mission.machine import ACTIVE, MissionMachine, State, Transition
-from raptor.plan import Plan, plan_hash
-from raptor.runtime.api import NullSink, TelemetrySink
+from raptor.mission.machine import MissionMachine
+from raptor.plan import Plan
+from raptor.runtime.api import NullSink, RobotLink, TelemetrySink
+from raptor.runtime.commands import dispatch
+from raptor.runtime.core import ControlCore, ControllerInput, TickOutput, TransitionEvent
 from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
-from raptor.runtime.mixing import Mixer
 from raptor.runtime.notify import Notifier, WatchdogPacer
-from raptor.runtime.safety import BatteryMonitor, LoopTiming, OverrunMonitor, status_fault
+from raptor.runtime.recorder import NullRecorder, Recorder
+from raptor.runtime.safety import LoopTiming
+from raptor.runtime.telemetry import Devices, Publisher, status_dict
 
 log = logging.getLogger("raptor.runtime")
 
 #: a device task that has not gone round its loop for this long (loop seconds) is wedged
 DEVICE_STALL_S = 2.0
 SHUTDOWN_STOP_TIMEOUT_S = 0.5
-#: a first beacon fix this close to the journal's last pose — beyond the distance the robot can
-#: have coasted after the journal was written (until its controllers' serial timeout stopped
-#: it) — means "the robot did not move"
-RESTART_POSE_TOLERANCE_M = 0.15
+
+#: ``transport_factory(port, path, baudrate)``: each device's transport, for replay
+TransportFactory = Callable[[str, str, int], Transport]
+#: a tick of a recorded schedule: its nominal time, or (nominal time, how late it ran[,
+#: whether the loop waited for it])
+TickTime = float | tuple[float, float] | tuple[float, float, bool]
 
 
 class _Shutdown(Exception):
@@ -59,15 +64,15 @@ class _Shutdown(Exception):
 
 
 class Runtime:
-    """``await Runtime(config, ...).run()`` → exit code. See the module docstring.
+    """``await Runtime(config, ...).run()`` → exit code. See the module docstring; what the
+    robot decides is :attr:`core`'s (:class:`raptor.runtime.core.ControlCore`), the I/O is this
+    shell's.
 
     ``plan``: the current plan at start-up (else the last uploaded one from the state
     directory); ``start``: start it as soon as the first pose exists. ``recorder`` (optional):
-    a started capture recorder, a :class:`drivers.transport.Tap` with ``log_json(topic, obj,
-    t_s)`` and ``set_device_info`` (``request_flush`` is used when it has one); its owner
-    closes it.
-    ``link``: a :class:`raptor.runtime.api.RobotLink`, or ``None`` to build one from the
-    config (none when ``[link] enabled = false``).
+    a started :class:`raptor.runtime.recorder.Recorder`; its owner closes it. ``link``: a
+    :class:`raptor.runtime.api.RobotLink` its owner built (``raptor.programs.run`` builds the
+    Zenoh one from ``[link]``), or ``None`` for none.
 
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
@@ -77,39 +82,28 @@ class Runtime:
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
-                 plan: Plan | None = None, start: bool = False, recorder: Any = None,
-                 link: Any = None, journal_fsync: bool = True,
-                 transport_factory: Callable[[str, str, int], Any] | None = None,
-                 tick_times: Sequence[float | tuple[float, float]] | None = None) -> None:
+                 plan: Plan | None = None, start: bool = False,
+                 recorder: Recorder | None = None, link: RobotLink | None = None,
+                 journal_fsync: bool = True, transport_factory: TransportFactory | None = None,
+                 tick_times: Sequence[TickTime] | None = None) -> None:
         self.cfg = config
         self.transport_factory = transport_factory
         self.tick_times = tick_times
         self.notifier = notifier or Notifier()
-        self.recorder = recorder
+        self.recording = recorder is not None
+        self.recorder: Recorder = recorder if recorder is not None else NullRecorder()
         self.link = link
-        self.sink: TelemetrySink = NullSink()
-        self.start_at_first_pose = start
+        self.sink: TelemetrySink = link if link is not None else NullSink()
         self.state_dir = Path(config.mission.state_dir)
         self.journal = Journal(self.state_dir / "journal.json", fsync=journal_fsync)
-        self.plans: dict[str, Plan] = {}
-        self.plan: Plan | None = plan or self._stored_plan()
-        if self.plan is not None:
-            self.plans[plan_hash(self.plan)] = self.plan
-        self.mixer = Mixer(config.geometry, config.limits)
-        self.period_s = 1.0 / config.control.rate_hz
-        self.timing = LoopTiming(self.period_s)
-        self.overrun = OverrunMonitor(self.period_s, config.limits.max_overrun_s)
-        self.batteries = {rc.name: BatteryMonitor(config.limits.battery_cutoff_v,
-                                                  config.limits.battery_cutoff_delay_s)
-                          for rc in config.devices.roboclaws}
-        self.mission = MissionMachine(config.control, config.limits,
-                                      auto_resume=config.mission.auto_resume,
-                                      on_transition=self._on_transition)
-        self.estimator: Any = None
-        self.estimate: Any = None
+        self.core = ControlCore(config, self.journal, plan=plan or self._stored_plan(),
+                                start_at_first_pose=start)
+        self.period_s = self.core.period_s
+        self.publisher = Publisher(config.link, self.sink, self.recorder)
         self.roboclaws: list[RoboclawDevice] = []
-        self._device_tasks: list[asyncio.Task] = []
+        self._device_tasks: list[asyncio.Task[None]] = []
         self.hedgehog: HedgehogDevice = self._build_devices()
+        self.devices = Devices(self.roboclaws, self.hedgehog)
         self.ready_sent = False
         self.shutting_down = False
         self.exit_reason = ""
@@ -120,15 +114,24 @@ class Runtime:
         self._journal_pending: JournalEntry | None = None
         self.journal_errors = 0
         self._journal_lock = asyncio.Lock()
-        self._journal_key: tuple | None = None
-        self._journal_t = -math.inf
-        self._published: dict[str, float] = {}
-        self._state_dirty = True
-        self._last_wheel_t = -math.inf
-        self._last_fix_rx_s = -math.inf
-        self._now = 0.0
-        self._tick_no = 0
         self._tick_waited = True
+
+    # the core's parts that tests and the benches read
+    @property
+    def mission(self) -> MissionMachine:
+        return self.core.mission
+
+    @property
+    def estimator(self) -> PoseEstimator | None:
+        return self.core.estimator
+
+    @property
+    def timing(self) -> LoopTiming:
+        return self.core.timing
+
+    @property
+    def plans(self) -> dict[str, Plan]:
+        return self.core.plans
 
     # ---- building -------------------------------------------------------------------------
 
@@ -145,63 +148,49 @@ class Runtime:
             log.warning("ignoring the stored plan: %s", exc)
             return None
 
-    def _transport(self, path: str, baudrate: int, name: str) -> Any:
-        from drivers.transport import TappedTransport, open_transport
-
+    def _transport(self, path: str, baudrate: int, name: str) -> Transport:
         if self.transport_factory is not None:
             transport = self.transport_factory(name, path, baudrate)
         else:
             transport = open_transport(path, baudrate, name=name)
-        if self.recorder is not None:
+        if self.recording:
             transport = TappedTransport(transport, self.recorder, port=name)
         return transport
 
     def _build_devices(self) -> HedgehogDevice:
         from drivers.marvelmind import MarvelmindReader
         from drivers.roboclaw import RoboclawClient
-        from raptor.estimation import DeviceClockAligner
+        from raptor.estimation import DeviceClockAligner, HeadingMode
 
         for rc in self.cfg.devices.roboclaws:
             client = RoboclawClient(self._transport(rc.path, rc.baudrate, rc.name),
                                     address=rc.address, baudrate=rc.baudrate,
                                     retries=rc.retries, margin_s=rc.reply_margin_s, name=rc.name)
-            dev = RoboclawDevice(rc, client, self.mixer, self.cfg.control.status_period_s,
+            dev = RoboclawDevice(rc, client, self.core.mixer, self.cfg.control.status_period_s,
                                  self.cfg.limits.device_timeout_s, self.period_s)
-            if self.recorder is not None:
+            if self.recording:
                 dev.on_configured = self._record_device_info
             self.roboclaws.append(dev)
         hh = self.cfg.devices.hedgehog
         reader = MarvelmindReader(self._transport(hh.path, hh.baudrate, "hedgehog"),
                                   name="hedgehog")
-        heading_mode = getattr(self.cfg.estimator, "heading_mode", None)
         return HedgehogDevice(hh, reader, DeviceClockAligner(latency_s=hh.latency_s),
                               DeviceClockAligner(latency_s=0.0),
-                              use_heading=getattr(heading_mode, "value", "off") != "off")
+                              use_heading=self.cfg.estimator.heading_mode is not HeadingMode.OFF)
 
     def _record_device_info(self, dev: RoboclawDevice) -> None:
         self.recorder.set_device_info(dev.name, firmware=dev.firmware,
                                       serial_timeout_s=dev.serial_timeout_set_s,
                                       battery_v=dev.battery_v)
 
-    def _build_link(self) -> None:
-        if self.link is None and self.cfg.link.enabled:
-            try:
-                from raptor.link.robot import make_robot_link
-            except ModuleNotFoundError as exc:
-                log.warning("link disabled: %s", exc)
-                return
-            self.link = make_robot_link(self.cfg.link)
-        if self.link is not None:
-            self.sink = self.link
-
     # ---- the supervisor -------------------------------------------------------------------
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
-        if self.recorder is not None and self.plan is not None:
-            self.recorder.log_json("/plan", {"plan": self.plan.to_json(),
-                                             "start": self.start_at_first_pose}, loop.time())
-        self._build_link()
+        if self.core.plan is not None:
+            self.recorder.log_json("/plan", {"plan": self.core.plan.to_json(),
+                                             "start": self.core.start_at_first_pose},
+                                   loop.time())
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_shutdown, sig.name)
         # everything built so far (modules, numpy, the estimator's tables) lives for the whole
@@ -216,7 +205,7 @@ class Runtime:
                 tg.create_task(self.hedgehog.run(), name="hedgehog")
                 tg.create_task(self._journal_task(), name="journal")
                 if self.link is not None:
-                    tg.create_task(self._link_task(), name="link")
+                    tg.create_task(self._link_task(self.link), name="link")
                 tg.create_task(self._control_loop(), name="control")
                 tg.create_task(self._until_shutdown(), name="shutdown")
         except* _Shutdown:
@@ -247,9 +236,8 @@ class Runtime:
         # the moment the shutdown acts (a loop iteration after the request): the device tasks
         # and the control loop key off it, so a replay that requests it then does the same
         self.shutting_down = True
-        if self.recorder is not None:
-            self.recorder.log_json("/shutdown", {"reason": self.exit_reason},
-                                   asyncio.get_running_loop().time())
+        self.recorder.log_json("/shutdown", {"reason": self.exit_reason},
+                               asyncio.get_running_loop().time())
         log.info("%s: stopping the motors", self.exit_reason)
         self.notifier.stopping(f"stopping: {self.exit_reason}")
         for dev in self.roboclaws:
@@ -267,13 +255,11 @@ class Runtime:
     async def _journal_final(self) -> None:
         """The last progress and pose, so a restart resumes from exactly here (after any
         write in flight, so nothing older lands on top of it)."""
-        p = self.mission.progress()
-        if p.plan_id is not None:
-            e = self.estimate
-            pose = None if e is None else (e.x_m, e.y_m, e.yaw_rad)
+        entry = self.core.final_journal_entry()
+        if entry is not None:
             self._journal_pending = None
             async with self._journal_lock:
-                await self._write_journal(JournalEntry.from_progress(p, self._now, pose))
+                await self._write_journal(entry)
 
     async def _stop_motors(self) -> None:
         """Zero speed on every controller directly (their tasks are gone by now); a port that
@@ -300,11 +286,11 @@ class Runtime:
             except Exception as exc:
                 log.warning("%s: close: %r", dev.name, exc)
 
-    async def _link_task(self) -> None:
+    async def _link_task(self, link: RobotLink) -> None:
         """The link never takes the robot down: it is restarted after a failure."""
         while True:
             try:
-                await self.link.run(self)
+                await link.run(self)
                 return
             except Exception as exc:
                 log.error("link failed, restarting in 1 s: %r", exc, exc_info=exc)
@@ -357,7 +343,7 @@ class Runtime:
             self._tick(t_nom, late, period * (missed + 1), now)
             t_next = t_nom + period
 
-    async def _replay_ticks(self, times: Sequence[float | tuple]) -> None:
+    async def _replay_ticks(self, times: Sequence[TickTime]) -> None:
         """Ticks on a recorded schedule: each item a nominal time, or (nominal time, how late
         the recorded tick ran[, whether the loop waited for it]) — then it runs that late
         again, so overruns replay too, and a tick that did not wait runs right after the
@@ -389,156 +375,51 @@ class Runtime:
         self.request_shutdown("replay finished")
 
     def _tick(self, t: float, late_s: float, dt_s: float, wake_s: float) -> None:
-        self._now = t
-        self._tick_no += 1
-        self._feed(t)
-        if self.estimator is None:
-            self._maybe_first_pose(t)
-        est = self.estimate = self.estimator.estimate(t) if self.estimator else None
-        self._update_holds(t, est)
-        self._update_faults(t, late_s, wake_s)
-        cmd = self.mission.step(t, est) if est is not None else STILL
-        silent = [d for d in self.roboclaws if not self._answering(d, t)]
-        cut = self.mission.motors_cut or self.shutting_down or bool(silent)
-        if cut:
-            self.mixer.reset()
+        """Read what the devices know at ``t``, run the core's tick, carry out its output."""
+        inputs = [self._controller_input(d, t) for d in self.roboclaws]
+        out = self.core.tick(t, late_s=late_s, dt_s=dt_s, wake_s=wake_s,
+                             measurements=self.hedgehog.take(t),
+                             first_fix=self.hedgehog.first_fix, controllers=inputs,
+                             waited=self._tick_waited, shutting_down=self.shutting_down)
+        if out.ready_status is not None:
+            self.ready_sent = True
+            self.notifier.ready(out.ready_status)
+        self._report(out.events)
+        if out.setpoints is None:
             for dev in self.roboclaws:
                 dev.cut()
-            out = STILL
         else:
-            out = self.mixer.limit(cmd, dt_s)
-            wheels = self.mixer.wheels(out)
-            for dev in self.roboclaws:
-                dev.command(*self.mixer.qpps(wheels, dev.cfg))
+            for dev, (m1, m2) in zip(self.roboclaws, out.setpoints, strict=True):
+                dev.command(m1, m2)
         self._watchdog(t)
-        self._publish(t, est)
-        self._journal_progress(t)
-        if self.recorder is not None:
-            self.recorder.log_json("/tick", {
-                "n": self._tick_no, "nominal_s": t, "t_s": t, "start_s": wake_s, "late_s": late_s,
-                "pose": None if est is None else [est.x_m, est.y_m, est.yaw_rad],
-                "end_s": asyncio.get_running_loop().time(), "overrun": late_s > self.period_s,
-                "state": self.mission.state.value, "v_m_s": out.v_m_s,
-                "omega_rad_s": out.omega_rad_s, "cut": cut, "waited": self._tick_waited}, t)
+        self.publisher.publish(self.core, self.devices, self.notifier, self.watchdog_pings, t)
+        self._hand_to_journal(out)
+        if self.recording:
+            self.recorder.log_json("/tick", out.record.to_json(
+                asyncio.get_running_loop().time()), t)
 
-    def _answering(self, dev: RoboclawDevice, t: float) -> bool:
-        return dev.ready_at(t) and dev.silent_for(t) <= self.cfg.limits.device_timeout_s
+    @staticmethod
+    def _controller_input(dev: RoboclawDevice, t: float) -> ControllerInput:
+        return ControllerInput(dev.name, dev.ready_at(t), dev.reading_at(t), dev.silent_for(t),
+                               dev.last_error, dev.status, dev.status_t_s, dev.battery_v,
+                               dev.battery_t_s)
 
-    def _feed(self, t: float) -> None:
-        """Every measurement stamped at or before ``t``, in time order, to the estimator."""
-        taken = self.hedgehog.take(t)
-        items: list[tuple[float, str, tuple]] = [(m.t_s, m.kind, m.values) for m in taken]
-        fixes = [m.rx_t_s for m in taken if m.kind == "beacon"]
-        if fixes:
-            self._last_fix_rx_s = max(self._last_fix_rx_s, *fixes)
-        readings = [d.reading_at(t) for d in self.roboclaws]
-        if all(r is not None for r in readings) and all(d.ready_at(t) for d in self.roboclaws):
-            t_w = max(r.t_s for r in readings)  # type: ignore[union-attr]
-            if self._last_wheel_t < t_w <= t:
-                front, back = readings
-                counts = (front.left_counts, front.right_counts,  # type: ignore[union-attr]
-                          back.left_counts, back.right_counts)  # type: ignore[union-attr]
-                items.append((t_w, "wheels", counts))
-                self._last_wheel_t = t_w
-        if self.estimator is None:
-            return
-        items.sort(key=lambda i: i[0])
-        headings = {values[1]: values[0] for _, kind, values in items if kind == "heading"}
-        for t_m, kind, values in items:
-            if kind == "wheels":
-                self.estimator.on_wheels(t_m, values)
-            elif kind == "imu":
-                # the fused heading of the same IMU sample (same device time), when used
-                self.estimator.on_imu(t_m, values[0], headings.get(values[1]))
-            elif kind == "beacon":
-                self.estimator.on_beacon(t_m, values[0], values[1])
+    def _hand_to_journal(self, out: TickOutput) -> None:
+        if out.journal is not None:
+            self._journal_pending = out.journal
+            self._journal_wake.set()
 
-    def _maybe_first_pose(self, t: float) -> None:
-        """Once both controllers answered and a beacon fix exists: start the estimator there,
-        tell systemd we are ready, and resume or start the mission if asked to."""
-        fix = self.hedgehog.first_fix
-        if (fix is None or fix.rx_t_s > t or fix.t_s > t
-                or not all(d.ready_at(t) for d in self.roboclaws)):
-            return
-        from raptor.estimation import PoseEstimator
-
-        yaw = self._restart_yaw(fix.values)
-        if yaw is None:
-            yaw = self.cfg.mission.initial_yaw_rad
-        lx, ly = self.cfg.estimator.beacon_lever_arm_m
-        x = fix.values[0] - (math.cos(yaw) * lx - math.sin(yaw) * ly)
-        y = fix.values[1] - (math.sin(yaw) * lx + math.cos(yaw) * ly)
-        self.estimator = PoseEstimator(self.cfg.estimator, t, (x, y, yaw))
-        log.info("first pose (%.3f, %.3f, %.3f rad); ready", x, y, yaw)
-        self.ready_sent = True
-        self.notifier.ready(self._status_text())
-        self._auto_start(t)
-
-    def _restart_yaw(self, fix_xy: tuple[float, ...]) -> float | None:
-        """The journal's heading when the robot is still where the journal saw it (a restart
-        of the process, not a robot carried elsewhere)."""
-        try:
-            entry = self.journal.read()
-        except ValueError:
-            return None
-        if entry is None or entry.pose is None or entry.complete:
-            return None
-        coast_m = self.cfg.limits.max_speed_m_s * (self.cfg.mission.journal_period_s + max(
-            rc.serial_timeout_s for rc in self.cfg.devices.roboclaws))
-        if math.dist(entry.pose[:2], fix_xy[:2]) > RESTART_POSE_TOLERANCE_M + coast_m:
-            return None
-        log.info("heading %.3f rad from the journal (robot where it was left)", entry.pose[2])
-        return entry.pose[2]
-
-    def _auto_start(self, t: float) -> None:
-        if self.plan is None:
-            return
-        pid = plan_hash(self.plan)
-        entry = self.journal.load(pid) if self.cfg.mission.resume_after_restart else None
-        resumable = entry is not None and entry.state in (
-            {s.value for s in ACTIVE} | {State.PAUSED.value})
-        if resumable:
-            assert entry is not None
-            log.info("resuming plan %s after a restart at motion %d (rows done: %s)", pid,
-                     entry.resume_index, list(entry.rows_completed))
-            self.mission.start(self.plan, t, resume_index=entry.resume_index,
-                               rows_completed=entry.rows_completed)
-        elif self.start_at_first_pose:
-            self.journal.discard()
-            self.mission.start(self.plan, t)
-
-    def _update_holds(self, t: float, est: Any) -> None:
-        m = self.mission
-        if est is not None:
-            lost = est.health.value == "lost"
-            m.set_hold("estimator", f"estimator lost (position sigma {est.position_sigma_m:.2f}"
-                       " m)" if lost else None, t)
-        age = t - self._last_fix_rx_s
-        m.set_hold("beacon", f"no beacon fix for {age:.1f} s"
-                   if age > self.cfg.mission.beacon_timeout_s else None, t)
-        for dev in self.roboclaws:
-            reason = None if self._answering(dev, t) else \
-                f"{dev.name} not answering ({dev.last_error or 'not connected'})"
-            m.set_hold(f"device:{dev.name}", reason, t)
-
-    def _update_faults(self, t: float, late_s: float, wake_s: float) -> None:
-        reasons = []
-        # a late loop loses control only of a mission under way: before it starts and after
-        # it is done the motors are commanded to zero (overruns are still counted)
-        if ((r := self.overrun.update(wake_s, late_s)) is not None
-                and self.mission.state not in (State.IDLE, State.DONE)):
-            reasons.append(r)
-        for dev in self.roboclaws:
-            if (dev.status is not None and dev.status_t_s <= t
-                    and (r := status_fault(dev.name, dev.status))):
-                reasons.append(r)
-            if dev.battery_t_s is not None and dev.battery_v is not None and dev.battery_t_s <= t:
-                r = self.batteries[dev.name].update(dev.battery_t_s, dev.battery_v)
-                if r is not None:
-                    reasons.append(f"{dev.name}: {r}")
-        if reasons and self.mission.state not in (State.FAULT, State.ESTOP):
-            log.error("fault: %s", "; ".join(reasons))
-            self.mission.fault(t, reasons[0])
+    def _report(self, events: Sequence[TransitionEvent]) -> None:
+        """Mission transitions: to systemd's status line, the capture, the state topic."""
+        for ev in events:
+            tr = ev.transition
+            self.publisher.state_dirty = True
+            self.notifier.status(ev.status_text)
+            if self.recording:
+                self.recorder.log_json("/mission/state", {
+                    "state": tr.state.value, "previous": tr.previous.value, "reason": tr.reason,
+                    "row": ev.row}, tr.t_s)
+                self.recorder.request_flush()  # a mission event is worth writing out now
 
     def _watchdog(self, t: float) -> None:
         if not self.watchdog.due(t):
@@ -551,133 +432,32 @@ class Runtime:
             self.watchdog_pings += 1
             self.watchdog.pinged(t)
 
-    # ---- mission events, journal, publishing ----------------------------------------------
-
-    def _on_transition(self, tr: Transition) -> None:
-        self._state_dirty = True
-        self.notifier.status(self._status_text())
-        if self.recorder is not None:
-            self.recorder.log_json("/mission/state", {
-                "state": tr.state.value, "previous": tr.previous.value, "reason": tr.reason,
-                "row": self.mission.progress().row}, tr.t_s)
-            flush = getattr(self.recorder, "request_flush", None)
-            if flush is not None:
-                flush()  # a mission event is worth writing out now
-
-    def _status_text(self) -> str:
-        p = self.mission.progress()
-        row = f", row {p.row}/{p.n_rows}" if p.row is not None else ""
-        return f"{p.state.value}{row}: {p.reason}"
-
-    def _journal_progress(self, t: float) -> None:
-        p = self.mission.progress()
-        if p.plan_id is None:
-            return
-        key = (p.state, p.motion_index, p.rows_completed, p.resume_index)
-        moving = self.mission.state in ACTIVE
-        if key != self._journal_key or (
-                moving and t - self._journal_t >= self.cfg.mission.journal_period_s):
-            self._journal_key, self._journal_t = key, t
-            e = self.estimate
-            pose = None if e is None else (e.x_m, e.y_m, e.yaw_rad)
-            self._journal_pending = JournalEntry.from_progress(p, t, pose)
-            self._journal_wake.set()
-
-    def _due(self, name: str, t: float, rate_hz: float) -> bool:
-        if t - self._published.get(name, -math.inf) >= 1.0 / rate_hz - 1e-9:
-            self._published[name] = t
-            return True
-        return False
-
-    def pose_dict(self, t: float) -> dict[str, Any] | None:
-        e = self.estimate
-        if e is None:
-            return None
-        return {"t_s": t, "x_m": e.x_m, "y_m": e.y_m, "yaw_rad": e.yaw_rad, "v_m_s": e.v_m_s,
-                "omega_rad_s": e.omega_rad_s, "position_sigma_m": e.position_sigma_m,
-                "health": e.health.value}
-
-    def state_dict(self, t: float) -> dict[str, Any]:
-        p = self.mission.progress()
-        return {"t_s": t, "state": p.state.value, "reason": p.reason, "plan_id": p.plan_id,
-                "motion_index": p.motion_index, "n_motions": p.n_motions, "row": p.row,
-                "n_rows": p.n_rows, "distance_along_row_m": p.distance_along_row_m,
-                "rows_completed": list(p.rows_completed)}
-
-    def health_dict(self, t: float) -> dict[str, Any]:
-        e = self.estimate
-        estimator = {"health": None if e is None else e.health.value,
-                     "position_sigma_m": None if e is None else e.position_sigma_m,
-                     "beacon_age_s": _finite(t - self._last_fix_rx_s)}
-        if self.estimator is not None:
-            estimator["counters"] = self.estimator.stats
-        devices = {d.name: d.snapshot(t) for d in self.roboclaws}
-        devices["hedgehog"] = self.hedgehog.snapshot(t)
-        fault = self.mission.reason if self.mission.state is State.FAULT else None
-        return {"t_s": t, "estimator": estimator, "devices": devices,
-                "holds": list(self.mission.holds.values()), "fault": fault}
-
-    def telemetry_dict(self, t: float) -> dict[str, Any]:
-        return {
-            "t_s": t,
-            "battery_v": {d.name: d.battery_v for d in self.roboclaws},
-            "currents_a": {d.name: d.currents_a and list(d.currents_a) for d in self.roboclaws},
-            "temperature_c": {d.name: d.temperature_c for d in self.roboclaws},
-            "drivers": {**{d.name: d.client.stats.as_dict() for d in self.roboclaws},
-                        "hedgehog": dict(self.hedgehog.reader.stats)},
-            "estimator": None if self.estimator is None else self.estimator.stats,
-            "loop": self.timing.as_dict(),
-            "notify": {"sent": self.notifier.sent, "errors": self.notifier.errors,
-                       "watchdog_pings": self.watchdog_pings},
-        }
-
-    def status_dict(self) -> dict[str, Any]:
-        t = self._now
-        return self.state_dict(t) | {"pose": self.pose_dict(t), "health": self.health_dict(t)}
-
-    def _publish(self, t: float, est: Any) -> None:
-        link = self.cfg.link
-        if est is not None and self._due("pose", t, link.pose_rate_hz):
-            pose = self.pose_dict(t)
-            self.sink.publish_pose(pose)  # type: ignore[arg-type]
-            if self.recorder is not None:
-                self.recorder.log_json("/pose", pose, t)
-        if self._state_dirty or self._due("state", t, link.state_rate_hz):
-            self._state_dirty = False
-            self.sink.publish_state(self.state_dict(t))
-        if self._due("telemetry", t, link.telemetry_rate_hz):
-            self.sink.publish_health(self.health_dict(t))
-            self.sink.publish_telemetry(self.telemetry_dict(t))
-
     # ---- commands (the link's seam) -------------------------------------------------------
 
-    async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
-        from raptor.runtime.commands import dispatch
+    def status_dict(self) -> dict[str, Any]:
+        return status_dict(self.core, self.devices)
 
-        reply = dispatch(self, verb, args)
+    def state_dict(self, t: float) -> dict[str, Any]:
+        from raptor.runtime.telemetry import state_dict
+
+        return state_dict(self.core, t)
+
+    async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
+        loop = asyncio.get_running_loop()
+        try:
+            reply = dispatch(self.core, verb, args, loop.time(), self.status_dict)
+        finally:
+            self._report(self.core.take_events())
         if verb == "estop":
+            for dev in self.roboclaws:
+                dev.cut()
             timeout_s = self.cfg.limits.device_timeout_s
             acked = await asyncio.gather(*(d.wait_stopped(timeout_s) if d.ready
                                            else _false() for d in self.roboclaws))
             reply = {**reply, "motors_stopped": all(acked)}
-        if self.recorder is not None:
-            self.recorder.log_json("/cmd", {"verb": verb, "args": args, "reply": reply},
-                                   asyncio.get_running_loop().time())
+        self.recorder.log_json("/cmd", {"verb": verb, "args": args, "reply": reply},
+                               loop.time())
         return reply
-
-    def store_plan(self, plan: Plan) -> str:
-        """Keep ``plan`` as the current one, also on disk for a restart; returns its id."""
-        pid = plan_hash(plan)
-        self.plans[pid] = self.plan = plan
-        self.state_dir.mkdir(parents=True, exist_ok=True)
-        tmp = self.state_dir / "plan.json.tmp"
-        tmp.write_text(json.dumps(plan.to_json()))
-        tmp.replace(self.state_dir / "plan.json")
-        return pid
-
-
-def _finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None
 
 
 async def _false() -> bool:

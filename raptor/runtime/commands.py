@@ -1,27 +1,35 @@
-"""Operator commands on the runtime: argument checking and the mission calls behind each verb.
+"""Operator commands on the control core: argument checking and the core calls behind each verb.
 
 The verbs and their arguments are documented in :mod:`raptor.runtime.api`. Every bad input is a
 :class:`CommandError` (``bad-request`` for malformed arguments — unknown fields, wrong types, a
 plan that does not parse or does not fit the bed; ``invalid-state`` when the mission state does
-not allow it; ``not-found`` for an unknown verb or plan id). Nothing here blocks: each command
-changes state and returns; the control loop acts on it at its next tick — except ``estop``,
-which cuts the motors before replying.
+not allow it; ``not-found`` for an unknown verb or plan id). Nothing here blocks or reads a
+clock: each command changes the core's state at ``now_s`` (the caller's loop time) and returns;
+the control loop acts on it at its next tick — except ``estop``, whose reply the shell holds
+until the controllers acknowledged the cut (:meth:`raptor.runtime.app.Runtime.handle_command`).
 """
 
 from __future__ import annotations
 
-import asyncio
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any
 
 from raptor.errors import PlanError
-from raptor.mission.machine import AT_REST, MissionStateError
+from raptor.mission.machine import AT_REST, MissionStateError, State
 from raptor.plan import Plan, check_fits_bed, plan_from_json
 from raptor.runtime.api import VERBS, CommandError, ErrorCode
+from raptor.runtime.core import ControlCore
 
-if TYPE_CHECKING:
-    from raptor.runtime.app import Runtime
+
+@dataclass(frozen=True)
+class _Call:
+    """One command being served: the core, the loop time it arrived, the status reader."""
+
+    core: ControlCore
+    now_s: float
+    status: Callable[[], dict[str, Any]]
 
 _NUMBER = "number"
 
@@ -48,7 +56,7 @@ def _check_args(verb: str, args: Any, allowed: dict[str, str]) -> dict[str, Any]
     return args
 
 
-def _parse_plan(rt: Runtime, doc: dict[str, Any]) -> Plan:
+def _parse_plan(rt: ControlCore, doc: dict[str, Any]) -> Plan:
     m = rt.cfg.mission
     try:
         plan = plan_from_json(doc)
@@ -58,20 +66,17 @@ def _parse_plan(rt: Runtime, doc: dict[str, Any]) -> Plan:
     return plan
 
 
-def _now() -> float:
-    return asyncio.get_running_loop().time()
-
-
-def _reply(rt: Runtime, **extra: Any) -> dict[str, Any]:
+def _reply(rt: ControlCore, **extra: Any) -> dict[str, Any]:
     return {"state": rt.mission.state.value, "reason": rt.mission.reason, **extra}
 
 
-def _status(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _status(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     _check_args("status", args, {})
-    return rt.status_dict()
+    return call.status()
 
 
-def _plan(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _plan(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
+    rt = call.core
     _check_args("plan", args, {"plan": "object"})
     if "plan" not in args:
         raise CommandError(ErrorCode.BAD_REQUEST, "plan: missing field 'plan'")
@@ -80,36 +85,32 @@ def _plan(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
     return _reply(rt, plan_id=pid, n_rows=plan.n_rows, path_length_m=plan.path_length_m)
 
 
-def _start(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _start(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
+    rt = call.core
     _check_args("start", args, {"plan": "object", "plan_id": "string", "resume": "boolean"})
     if "plan" in args and "plan_id" in args:
         raise CommandError(ErrorCode.BAD_REQUEST, "start: give 'plan' or 'plan_id', not both")
     if rt.estimator is None:
         raise CommandError(ErrorCode.INVALID_STATE,
                            "start: no pose yet (waiting for the controllers and a beacon fix)")
+    plan: Plan | None
     if "plan" in args:
         plan = _parse_plan(rt, args["plan"])
     elif "plan_id" in args:
-        plan = rt.plans.get(args["plan_id"])  # type: ignore[assignment]
+        plan = rt.plans.get(args["plan_id"])
         if plan is None:
             raise CommandError(ErrorCode.NOT_FOUND, f"start: no plan {args['plan_id']!r}")
     elif rt.plan is not None:
         plan = rt.plan
     else:
         raise CommandError(ErrorCode.NOT_FOUND, "start: no plan loaded (upload one first)")
-    if rt.mission.state.value not in ("idle", "done"):
+    if rt.mission.state not in (State.IDLE, State.DONE):
         raise CommandError(ErrorCode.INVALID_STATE,
                            f"start: not allowed in state {rt.mission.state.value} (stop first)")
     pid = rt.store_plan(plan)
-    entry = rt.journal.load(pid) if args.get("resume", True) else None
-    if entry is None:
-        rt.journal.discard()
+    entry = rt.resumable_entry(plan) if args.get("resume", True) else None
     try:
-        if entry is not None:
-            rt.mission.start(plan, _now(), resume_index=entry.resume_index,
-                             rows_completed=entry.rows_completed)
-        else:
-            rt.mission.start(plan, _now())
+        rt.start_plan(plan, call.now_s, resume_from=entry)
     except MissionStateError as exc:
         raise CommandError(ErrorCode.INVALID_STATE, f"start: {exc}") from exc
     return _reply(rt, plan_id=pid, resumed_at=None if entry is None else entry.resume_index)
@@ -122,39 +123,39 @@ def _mission_call(verb: str, call: Callable[[], None]) -> None:
         raise CommandError(ErrorCode.INVALID_STATE, f"{verb}: {exc}") from exc
 
 
-def _pause(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _pause(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
+    rt = call.core
     _check_args("pause", args, {"reason": "string"})
     reason = args.get("reason") or "operator pause"
-    _mission_call("pause", lambda: rt.mission.pause(_now(), reason[:200]))
+    _mission_call("pause", lambda: rt.mission.pause(call.now_s, reason[:200]))
     return _reply(rt)
 
 
-def _resume(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _resume(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
+    rt = call.core
     _check_args("resume", args, {})
-    if rt.mission.state.value == "estop":
+    if rt.mission.state is State.ESTOP:
         raise CommandError(ErrorCode.INVALID_STATE,
                            "resume: e-stop is latched; send stop to release it, then start "
                            "(the journal resumes after the last completed row)")
-    _mission_call("resume", lambda: rt.mission.resume(_now()))
+    _mission_call("resume", lambda: rt.mission.resume(call.now_s))
     return _reply(rt)
 
 
-def _stop(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _stop(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     _check_args("stop", args, {})
-    rt.mission.stop(_now())
-    return _reply(rt)
+    call.core.mission.stop(call.now_s)
+    return _reply(call.core)
 
 
-def _estop(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _estop(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     _check_args("estop", args, {"reason": "string"})
-    for dev in rt.roboclaws:
-        dev.cut()
-    rt.mixer.reset()
-    rt.mission.estop(_now(), (args.get("reason") or "operator e-stop")[:200])
-    return _reply(rt)
+    call.core.estop(call.now_s, (args.get("reason") or "operator e-stop")[:200])
+    return _reply(call.core)
 
 
-def _set_pose(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
+def _set_pose(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
+    rt = call.core
     _check_args("set-pose", args, {"x_m": _NUMBER, "y_m": _NUMBER, "yaw_rad": _NUMBER})
     missing = [k for k in ("x_m", "y_m", "yaw_rad") if k not in args]
     if missing:
@@ -171,17 +172,24 @@ def _set_pose(rt: Runtime, args: dict[str, Any]) -> dict[str, Any]:
         raise CommandError(ErrorCode.BAD_REQUEST,
                            f"set-pose: ({x:g}, {y:g}) m is outside the {m.bed_length_m:g} x "
                            f"{m.bed_width_m:g} m bed")
-    rt.estimator.set_pose(_now(), x, y, float(args["yaw_rad"]))
+    yaw = float(args["yaw_rad"])
+    refusal = rt.set_pose_refusal(x, y, yaw)
+    if refusal is not None:
+        raise CommandError(ErrorCode.BAD_REQUEST, f"set-pose: {refusal}")
+    rt.set_pose(call.now_s, x, y, yaw)
     return _reply(rt)
 
 
-HANDLERS: dict[str, Callable[[Runtime, dict[str, Any]], dict[str, Any]]] = {
+HANDLERS: dict[str, Callable[[_Call, dict[str, Any]], dict[str, Any]]] = {
     "status": _status, "plan": _plan, "start": _start, "pause": _pause, "resume": _resume,
     "stop": _stop, "estop": _estop, "set-pose": _set_pose,
 }
 
 
-def dispatch(rt: Runtime, verb: str, args: Any) -> dict[str, Any]:
+def dispatch(core: ControlCore, verb: str, args: Any, now_s: float,
+             status: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """Run ``verb`` on ``core`` at loop time ``now_s``; ``status`` builds the status reply
+    (it reads the device tasks, which the core does not know)."""
     handler = HANDLERS.get(verb)
     if handler is None:
         raise CommandError(ErrorCode.NOT_FOUND,
@@ -190,4 +198,4 @@ def dispatch(rt: Runtime, verb: str, args: Any) -> dict[str, Any]:
         args = {}
     if not isinstance(args, dict):
         raise CommandError(ErrorCode.BAD_REQUEST, f"{verb}: arguments must be an object")
-    return handler(rt, args)
+    return handler(_Call(core, now_s, status), args)

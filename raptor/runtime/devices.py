@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from raptor.config import HedgehogConfig, RoboclawConfig
+from raptor.runtime.measurements import BeaconFix, ImuHeading, ImuRate, Measurement
 from raptor.runtime.mixing import Mixer
 
 log = logging.getLogger("raptor.runtime.devices")
@@ -272,18 +273,6 @@ class RoboclawDevice:
                 self.temperature_c = await c.read_temperature_c()
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """A sensor value taken at host time ``t_s`` and received at ``rx_t_s``: ``kind``
-    "beacon" (x_m, y_m), "imu" (yaw rate, device time) or "heading" (the device's fused yaw,
-    device time; queued only when the estimator uses it)."""
-
-    t_s: float
-    kind: str
-    values: tuple[float, ...]
-    rx_t_s: float
-
-
 class HedgehogDevice:
     MAX_QUEUE = 1024
 
@@ -295,7 +284,7 @@ class HedgehogDevice:
         self.beacon_aligner = beacon_aligner
         self.imu_aligner = imu_aligner
         self.queue: deque[Measurement] = deque(maxlen=self.MAX_QUEUE)
-        self.first_fix: Measurement | None = None
+        self.first_fix: BeaconFix | None = None
         self.last_fix_rx_s: float | None = None
         self.fixes = 0
         self.invalid_fixes = 0
@@ -325,7 +314,7 @@ class HedgehogDevice:
                 self.invalid_fixes += 1
                 return
             t = self.beacon_aligner.to_host(frame.device_time_s, rx_t_s)
-            m = Measurement(t, "beacon", (frame.x_m, frame.y_m), rx_t_s)
+            m = BeaconFix(t, frame.x_m, frame.y_m, rx_t_s)
             self.fixes += 1
             self.last_fix_rx_s = rx_t_s
             if self.first_fix is None:
@@ -334,12 +323,10 @@ class HedgehogDevice:
         elif isinstance(frame, raw_imu_type):
             t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
             self.imu_samples += 1
-            self.queue.append(Measurement(t, "imu", (frame.gyro_z_rad_s, frame.device_time_s),
-                                          rx_t_s))
+            self.queue.append(ImuRate(t, frame.gyro_z_rad_s, frame.device_time_s, rx_t_s))
         elif self.use_heading and isinstance(frame, fused_imu_type):
             t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)
-            self.queue.append(Measurement(t, "heading", (frame.yaw_rad, frame.device_time_s),
-                                          rx_t_s))
+            self.queue.append(ImuHeading(t, frame.yaw_rad, frame.device_time_s, rx_t_s))
 
     def take(self, t_s: float) -> list[Measurement]:
         """The queued measurements taken *and received* at or before ``t_s``, oldest first

@@ -8,6 +8,9 @@ Each turns a stream of observations into a reason to stop (a one-line string) or
   than ``max_overrun_s``: the control loop has lost its rate, so the robot is not controlled.
 * :class:`LoopTiming` — period, jitter and overrun statistics for telemetry and the benchmark
   (a bounded window of recent jitters for percentiles).
+* :class:`HeadingCheck` — the beacon's track, while the robot drives straight, against the
+  estimated heading: a robot told it faces east while it faces west drives into walls, and the
+  estimator alone cannot tell (it trusts the heading it was given).
 * :func:`status_fault` — the reason a RoboClaw status word means "stop".
 
 The runtime decides what each reason does (fault the mission, cut the motors).
@@ -16,8 +19,11 @@ The runtime decides what each reason does (fault the mission, cut the motors).
 from __future__ import annotations
 
 import itertools
+import math
 from collections import deque
 from typing import Any
+
+from drivers.roboclaw.codec import Status
 
 
 class BatteryMonitor:
@@ -102,10 +108,64 @@ class LoopTiming:
         }
 
 
-def status_fault(name: str, status: Any) -> str | None:
+def status_fault(name: str, status: Status) -> str | None:
     """A stop reason for a RoboClaw status word with an error or E-stop bit, else ``None``."""
     if status.estop:
         return f"{name}: E-stop input active (status 0x{status.raw:08x})"
     if status.fault:
         return f"{name}: controller fault {status.flags!r} (status 0x{status.raw:08x})"
     return None
+
+
+class HeadingCheck:
+    """Compares the estimated heading with the direction the beacon antenna moves in.
+
+    Fed the estimate every tick (:meth:`on_estimate`) and every beacon fix (:meth:`on_fix`):
+    while the robot drives straight (``|v| >= min_speed_m_s``, ``|ω| <= max_omega_rad_s``) the
+    antenna moves along the heading (backwards: against it), whatever the lever arm. Once it
+    has moved ``track_m`` since the straight run began (or since the last comparison), the
+    bearing of that track is compared with the heading; beyond ``tolerance_rad``,
+    :attr:`disagreement` holds the reason until :meth:`reset` (a new pose). A turn restarts the
+    track. ``checks`` counts the comparisons made.
+    """
+
+    def __init__(self, *, track_m: float = 0.30, tolerance_rad: float = math.radians(45),
+                 min_speed_m_s: float = 0.03, max_omega_rad_s: float = 0.15) -> None:
+        self.track_m, self.tolerance_rad = track_m, tolerance_rad
+        self.min_speed_m_s, self.max_omega_rad_s = min_speed_m_s, max_omega_rad_s
+        self.disagreement: str | None = None
+        self.checks = 0
+        self._yaw_rad: float | None = None
+        self._forward = True
+        self._anchor: tuple[float, float] | None = None
+
+    def reset(self) -> None:
+        self.disagreement = None
+        self._yaw_rad = None
+        self._anchor = None
+
+    def on_estimate(self, yaw_rad: float, v_m_s: float, omega_rad_s: float) -> None:
+        if abs(v_m_s) >= self.min_speed_m_s and abs(omega_rad_s) <= self.max_omega_rad_s:
+            self._yaw_rad, self._forward = yaw_rad, v_m_s > 0
+        else:
+            self._yaw_rad = self._anchor = None
+
+    def on_fix(self, x_m: float, y_m: float) -> None:
+        if self._yaw_rad is None:
+            return
+        if self._anchor is None:
+            self._anchor = (x_m, y_m)
+            return
+        dx, dy = x_m - self._anchor[0], y_m - self._anchor[1]
+        moved_m = math.hypot(dx, dy)
+        if moved_m < self.track_m:
+            return
+        self._anchor = (x_m, y_m)
+        self.checks += 1
+        bearing = math.atan2(dy, dx) + (0.0 if self._forward else math.pi)
+        error = math.remainder(bearing - self._yaw_rad, math.tau)
+        if abs(error) > self.tolerance_rad and self.disagreement is None:
+            self.disagreement = (
+                f"heading {self._yaw_rad:.2f} rad disagrees with the beacon's track "
+                f"{math.remainder(bearing, math.tau):.2f} rad over {moved_m:.2f} m "
+                "(set the pose again)")

@@ -165,6 +165,7 @@ def test_the_real_hedgehog_capture_replays_through_the_runtimes_hedgehog_and_the
     from raptor.config import HedgehogConfig
     from raptor.estimation import DeviceClockAligner, EkfConfig, PoseEstimator
     from raptor.runtime.devices import HedgehogDevice
+    from raptor.runtime.measurements import BeaconFix
 
     session = ReplaySession(CAPTURES / "hedgehog-2016-stationary.mcap")
     device = HedgehogDevice(HedgehogConfig(path="hedgehog", baudrate=115200, latency_s=0.0),
@@ -180,12 +181,12 @@ def test_the_real_hedgehog_capture_replays_through_the_runtimes_hedgehog_and_the
             t += 0.02
             await asyncio.sleep(t - loop.time())
             for m in device.take(t):
-                if m.kind != "beacon":
+                if not isinstance(m, BeaconFix):
                     continue
                 if ekf is None:
-                    ekf = PoseEstimator(EkfConfig(), m.t_s, (*m.values, 0.0))
+                    ekf = PoseEstimator(EkfConfig(), m.t_s, (m.x_m, m.y_m, 0.0))
                 else:
-                    ekf.on_beacon(m.t_s, *m.values)
+                    ekf.on_beacon(m.t_s, m.x_m, m.y_m)
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
         return ekf, ekf.estimate(t)

@@ -23,7 +23,7 @@ def rt(tmp_path):
 
 
 def _with_pose(rt: Runtime) -> Runtime:
-    rt.estimator = PoseEstimator(rt.cfg.estimator, 0.0, (0.3, 0.3, 0.0))
+    rt.core.estimator = PoseEstimator(rt.cfg.estimator, 0.0, (0.3, 0.3, 0.0))
     return rt
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from raptor.runtime.devices import HedgehogDevice, Measurement, RoboclawDevice
+from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
+from raptor.runtime.measurements import BeaconFix, ImuRate
 from raptor.runtime.mixing import Mixer
 from tests.mission.util import example_config
 
@@ -48,9 +49,9 @@ def test_status_polls_are_counted_in_cycles():
 
 def test_hedgehog_take_needs_measured_and_received_by_the_tick():
     hh = HedgehogDevice(CFG.devices.hedgehog, SimpleNamespace(stats={}), None, None)
-    hh.queue.extend([Measurement(0.90, "beacon", (1.0, 2.0), 0.96),
-                     Measurement(0.97, "imu", (0.1, 12.0), 0.975),
-                     Measurement(0.94, "beacon", (1.1, 2.0), 1.01)])  # arrives after 1.0
+    hh.queue.extend([BeaconFix(0.90, 1.0, 2.0, 0.96),
+                     ImuRate(0.97, 0.1, 12.0, 0.975),
+                     BeaconFix(0.94, 1.1, 2.0, 1.01)])  # arrives after 1.0
     taken = hh.take(1.0)
     assert [m.t_s for m in taken] == [0.90, 0.97]
     assert [m.t_s for m in hh.take(1.02)] == [0.94]

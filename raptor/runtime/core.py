@@ -1,0 +1,435 @@
+"""The control core: everything the robot decides, with no I/O and no clock of its own.
+
+:class:`ControlCore` owns the estimator, the mission machine, the mixer, the safety monitors,
+the plans and the journal's bookkeeping. The shell (:mod:`raptor.runtime.app`) owns the devices,
+the event loop, the signals and the journal writer; at every nominal tick it reads what the
+devices know (:class:`ControllerInput`, the hedgehog's :mod:`measurements
+<raptor.runtime.measurements>`) and calls :meth:`ControlCore.tick`, which returns a
+:class:`TickOutput`: the controllers' set-points or a cut, the tick's record, the journal entry
+to write (if any), and the events the shell reports (mission transitions, "ready"). A replay
+feeds the same core the same inputs and so gets the same outputs, bit for bit.
+
+The tick computes with the nominal tick time ``t`` it is given, never a time it reads. The one
+file the core touches is the journal (:class:`raptor.mission.journal.Journal`): it reads it to
+start a plan (fresh or resumed, :meth:`ControlCore.start_plan` — the one way a plan starts) and
+discards it on a fresh start; writing it is the shell's (a thread, off the loop). Plans the
+operator uploads are kept on disk by :meth:`ControlCore.store_plan` (a command, not a tick).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from drivers.roboclaw.codec import Status
+from raptor.config import Config
+from raptor.estimation import Estimate, Health, PoseEstimator
+from raptor.estimation.models import beacon_of_centre, centre_from_beacon
+from raptor.mission.controller import STILL, Command
+from raptor.mission.journal import Journal, JournalEntry
+from raptor.mission.machine import ACTIVE, AT_REST, MissionMachine, State, Transition
+from raptor.plan import Plan, plan_hash
+from raptor.runtime.devices import WheelReading
+from raptor.runtime.measurements import BeaconFix, ImuHeading, ImuRate, Measurement
+from raptor.runtime.mixing import Mixer
+from raptor.runtime.safety import (
+    BatteryMonitor,
+    HeadingCheck,
+    LoopTiming,
+    OverrunMonitor,
+    status_fault,
+)
+
+log = logging.getLogger("raptor.runtime")
+
+#: a first beacon fix this close to the journal's last pose — beyond the distance the robot can
+#: have coasted after the journal was written (until its controllers' serial timeout stopped
+#: it) — means "the robot did not move"
+RESTART_POSE_TOLERANCE_M = 0.15
+#: a set-pose that puts the antenna farther than this many beacon sigmas from the latest fix
+#: (the robot is at rest) is contradicted by the beacon
+SET_POSE_BEACON_SIGMAS = 4.0
+#: ... and never refused for less than this (the beacon's own systematic error on a real bed)
+SET_POSE_MIN_TOLERANCE_M = 0.10
+
+
+@dataclass(frozen=True)
+class ControllerInput:
+    """What one controller's task knows at the tick's nominal time ``t`` (read by the shell).
+
+    ``ready``: configured by a reply received at or before ``t``; ``reading``: the newest
+    encoder reading received at or before ``t``; ``silent_s``: since its last good reply."""
+
+    name: str
+    ready: bool
+    reading: WheelReading | None
+    silent_s: float
+    last_error: str
+    status: Status | None
+    status_t_s: float
+    battery_v: float | None
+    battery_t_s: float | None
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """The ``/tick`` record of a capture (``end_s``, when the tick ended, is the shell's)."""
+
+    n: int
+    t_s: float
+    start_s: float
+    late_s: float
+    pose: tuple[float, float, float] | None
+    overrun: bool
+    state: State
+    v_m_s: float
+    omega_rad_s: float
+    cut: bool
+    waited: bool
+
+    def to_json(self, end_s: float) -> dict[str, Any]:
+        return {"n": self.n, "nominal_s": self.t_s, "t_s": self.t_s, "start_s": self.start_s,
+                "late_s": self.late_s, "pose": None if self.pose is None else list(self.pose),
+                "end_s": end_s, "overrun": self.overrun, "state": self.state.value,
+                "v_m_s": self.v_m_s, "omega_rad_s": self.omega_rad_s, "cut": self.cut,
+                "waited": self.waited}
+
+
+@dataclass(frozen=True)
+class TransitionEvent:
+    """A mission transition, with the status text and row as they were at that moment."""
+
+    transition: Transition
+    status_text: str
+    row: int | None
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    """``setpoints``: (m1, m2) QPPS per controller in config order, or ``None`` when the motors
+    are cut; ``command``: the body command after limiting (``STILL`` when cut); ``journal``: an
+    entry to write, when the progress changed or is due; ``ready_status``: set on the tick the
+    first pose exists (the status text for systemd's READY=1)."""
+
+    setpoints: tuple[tuple[int, int], ...] | None
+    command: Command
+    estimate: Estimate | None
+    record: TickRecord
+    journal: JournalEntry | None
+    ready_status: str | None
+    events: tuple[TransitionEvent, ...]
+
+    @property
+    def cut(self) -> bool:
+        return self.setpoints is None
+
+
+class ControlCore:
+    """See the module docstring. ``plan``: the current plan (else none until one is stored);
+    ``start_at_first_pose``: start it as soon as the first pose exists (a plan interrupted
+    under way resumes by itself when ``resume_after_restart``)."""
+
+    def __init__(self, config: Config, journal: Journal, *, plan: Plan | None = None,
+                 start_at_first_pose: bool = False) -> None:
+        self.cfg = config
+        self.journal = journal
+        self.state_dir = Path(config.mission.state_dir)
+        self.start_at_first_pose = start_at_first_pose
+        self.plans: dict[str, Plan] = {}
+        self.plan: Plan | None = plan
+        if plan is not None:
+            self.plans[plan_hash(plan)] = plan
+        self.period_s = 1.0 / config.control.rate_hz
+        self.mixer = Mixer(config.geometry, config.limits)
+        self.timing = LoopTiming(self.period_s)
+        self.overrun = OverrunMonitor(self.period_s, config.limits.max_overrun_s)
+        self.batteries = {rc.name: BatteryMonitor(config.limits.battery_cutoff_v,
+                                                  config.limits.battery_cutoff_delay_s)
+                          for rc in config.devices.roboclaws}
+        self.heading_check = HeadingCheck()
+        self._events: list[TransitionEvent] = []
+        self.mission = MissionMachine(config.control, config.limits,
+                                      auto_resume=config.mission.auto_resume,
+                                      on_transition=self._on_transition)
+        self.estimator: PoseEstimator | None = None
+        self.estimate: Estimate | None = None
+        self.now_s = 0.0
+        self.tick_no = 0
+        self.last_fix_rx_s = -math.inf
+        self.last_fix: BeaconFix | None = None
+        self._last_wheel_t = -math.inf
+        self._journal_key: tuple[object, ...] | None = None
+        self._journal_t = -math.inf
+
+    # ---- the tick -------------------------------------------------------------------------
+
+    def tick(self, t: float, *, late_s: float, dt_s: float, wake_s: float,
+             measurements: Sequence[Measurement], first_fix: BeaconFix | None,
+             controllers: Sequence[ControllerInput], waited: bool = True,
+             shutting_down: bool = False) -> TickOutput:
+        """One control tick at nominal time ``t``: ``late_s`` behind its schedule, ``dt_s``
+        since the previous one (for the rate limiters), woken at ``wake_s`` (``waited``: the
+        loop slept for it, as recorded); ``measurements``: the hedgehog's, taken and received at
+        or before ``t``; ``first_fix``: the first beacon fix ever (it starts the estimator);
+        ``shutting_down``: cut the motors whatever the mission says."""
+        self.now_s = t
+        self.tick_no += 1
+        self._feed(t, measurements, controllers)
+        ready_status = None
+        if self.estimator is None:
+            ready_status = self._maybe_first_pose(t, first_fix, controllers)
+        est = self.estimate = self.estimator.estimate(t) if self.estimator else None
+        self._update_holds(t, est, controllers)
+        self._update_faults(t, late_s, wake_s, controllers)
+        cmd = self.mission.step(t, est) if est is not None else STILL
+        silent = [c for c in controllers if not self._answering(c)]
+        cut = self.mission.motors_cut or shutting_down or bool(silent)
+        return self._output(t, late_s, wake_s, waited, dt_s, cmd, est, cut, ready_status)
+
+    def _output(self, t: float, late_s: float, wake_s: float, waited: bool, dt_s: float,
+                cmd: Command, est: Estimate | None, cut: bool,
+                ready_status: str | None) -> TickOutput:
+        setpoints: tuple[tuple[int, int], ...] | None
+        if cut:
+            self.mixer.reset()
+            setpoints, out = None, STILL
+        else:
+            out = self.mixer.limit(cmd, dt_s)
+            wheels = self.mixer.wheels(out)
+            setpoints = tuple(self.mixer.qpps(wheels, rc) for rc in self.cfg.devices.roboclaws)
+        journal = self._journal_progress(t)
+        record = TickRecord(
+            self.tick_no, t, wake_s, late_s,
+            None if est is None else (est.x_m, est.y_m, est.yaw_rad), late_s > self.period_s,
+            self.mission.state, out.v_m_s, out.omega_rad_s, cut, waited)
+        return TickOutput(setpoints, out, est, record, journal, ready_status, self.take_events())
+
+    def take_events(self) -> tuple[TransitionEvent, ...]:
+        """The transitions since the last call (a tick's, or a command's)."""
+        events, self._events = tuple(self._events), []
+        return events
+
+    def _answering(self, c: ControllerInput) -> bool:
+        return c.ready and c.silent_s <= self.cfg.limits.device_timeout_s
+
+    def _feed(self, t: float, taken: Sequence[Measurement],
+              controllers: Sequence[ControllerInput]) -> None:
+        """Every measurement stamped at or before ``t``, in time order, to the estimator."""
+        items: list[Measurement | _Wheels] = list(taken)
+        fixes = [m for m in taken if isinstance(m, BeaconFix)]
+        if fixes:
+            self.last_fix_rx_s = max(self.last_fix_rx_s, *(m.rx_t_s for m in fixes))
+            self.last_fix = fixes[-1]
+        readings = [c.reading for c in controllers]
+        if all(r is not None for r in readings) and all(c.ready for c in controllers):
+            front, back = (r for r in readings if r is not None)
+            t_w = max(front.t_s, back.t_s)
+            if self._last_wheel_t < t_w <= t:
+                items.append(_Wheels(t_w, (front.left_counts, front.right_counts,
+                                           back.left_counts, back.right_counts)))
+                self._last_wheel_t = t_w
+        if self.estimator is None:
+            return
+        items.sort(key=lambda i: i.t_s)
+        headings = {m.device_time_s: m.yaw_rad for m in items if isinstance(m, ImuHeading)}
+        for m in items:
+            if isinstance(m, _Wheels):
+                self.estimator.on_wheels(m.t_s, m.counts)
+            elif isinstance(m, ImuRate):
+                # the fused heading of the same IMU sample (same device time), when used
+                self.estimator.on_imu(m.t_s, m.yaw_rate_rad_s, headings.get(m.device_time_s))
+            elif isinstance(m, BeaconFix) and self.estimator.on_beacon(m.t_s, m.x_m, m.y_m):
+                self.heading_check.on_fix(m.x_m, m.y_m)  # fused: not an outlier
+
+    def _maybe_first_pose(self, t: float, fix: BeaconFix | None,
+                          controllers: Sequence[ControllerInput]) -> str | None:
+        """Once both controllers answered and a beacon fix exists: start the estimator there
+        and resume or start the mission if asked to. Returns the status text when it did."""
+        if (fix is None or fix.rx_t_s > t or fix.t_s > t
+                or not all(c.ready for c in controllers)):
+            return None
+        yaw = self._restart_yaw(fix)
+        if yaw is None:
+            yaw = self.cfg.mission.initial_yaw_rad
+        lx, ly = self.cfg.estimator.beacon_lever_arm_m
+        x, y = centre_from_beacon(fix.x_m, fix.y_m, yaw, lx, ly)
+        self.estimator = PoseEstimator(self.cfg.estimator, t, (x, y, yaw))
+        log.info("first pose (%.3f, %.3f, %.3f rad); ready", x, y, yaw)
+        status = self.status_text()
+        self._auto_start(t)
+        return status
+
+    def _restart_yaw(self, fix: BeaconFix) -> float | None:
+        """The journal's heading when the robot is still where the journal saw it (a restart
+        of the process, not a robot carried elsewhere)."""
+        try:
+            entry = self.journal.read()
+        except ValueError:
+            return None
+        if entry is None or entry.pose is None or entry.complete:
+            return None
+        coast_m = self.cfg.limits.max_speed_m_s * (self.cfg.mission.journal_period_s + max(
+            rc.serial_timeout_s for rc in self.cfg.devices.roboclaws))
+        if math.dist(entry.pose[:2], (fix.x_m, fix.y_m)) > RESTART_POSE_TOLERANCE_M + coast_m:
+            return None
+        log.info("heading %.3f rad from the journal (robot where it was left)", entry.pose[2])
+        return entry.pose[2]
+
+    def _auto_start(self, t: float) -> None:
+        if self.plan is None:
+            return
+        if self.cfg.mission.resume_after_restart:
+            entry = self.journal.load(plan_hash(self.plan))
+            if entry is not None and entry.state in {s.value for s in ACTIVE | {State.PAUSED}}:
+                self.start_plan(self.plan, t, resume_from=entry)
+                return
+        if self.start_at_first_pose:
+            self.start_plan(self.plan, t, resume_from=None)
+
+    def _update_holds(self, t: float, est: Estimate | None,
+                      controllers: Sequence[ControllerInput]) -> None:
+        m = self.mission
+        if est is not None:
+            lost = est.health is Health.LOST
+            m.set_hold("estimator", f"estimator lost (position sigma {est.position_sigma_m:.2f}"
+                       " m)" if lost else None, t)
+            if not lost:
+                self.heading_check.on_estimate(est.yaw_rad, est.v_m_s, est.omega_rad_s)
+            if (reason := self.heading_check.disagreement) is not None:
+                m.set_hold("heading", reason, t)
+        age = t - self.last_fix_rx_s
+        m.set_hold("beacon", f"no beacon fix for {age:.1f} s"
+                   if age > self.cfg.mission.beacon_timeout_s else None, t)
+        for c in controllers:
+            reason = None if self._answering(c) else \
+                f"{c.name} not answering ({c.last_error or 'not connected'})"
+            m.set_hold(f"device:{c.name}", reason, t)
+
+    def _update_faults(self, t: float, late_s: float, wake_s: float,
+                       controllers: Sequence[ControllerInput]) -> None:
+        reasons = []
+        # a late loop loses control only of a mission under way: before it starts and after
+        # it is done the motors are commanded to zero (overruns are still counted)
+        if ((r := self.overrun.update(wake_s, late_s)) is not None
+                and self.mission.state not in (State.IDLE, State.DONE)):
+            reasons.append(r)
+        for c in controllers:
+            if (c.status is not None and c.status_t_s <= t
+                    and (r := status_fault(c.name, c.status))):
+                reasons.append(r)
+            if c.battery_t_s is not None and c.battery_v is not None and c.battery_t_s <= t:
+                r = self.batteries[c.name].update(c.battery_t_s, c.battery_v)
+                if r is not None:
+                    reasons.append(f"{c.name}: {r}")
+        if reasons and self.mission.state not in (State.FAULT, State.ESTOP):
+            log.error("fault: %s", "; ".join(reasons))
+            self.mission.fault(t, reasons[0])
+
+    # ---- mission events and the journal ---------------------------------------------------
+
+    def _on_transition(self, tr: Transition) -> None:
+        self._events.append(TransitionEvent(tr, self.status_text(), self.mission.progress().row))
+
+    def status_text(self) -> str:
+        p = self.mission.progress()
+        row = f", row {p.row}/{p.n_rows}" if p.row is not None else ""
+        return f"{p.state.value}{row}: {p.reason}"
+
+    def _pose(self) -> tuple[float, float, float] | None:
+        e = self.estimate
+        return None if e is None else (e.x_m, e.y_m, e.yaw_rad)
+
+    def _journal_progress(self, t: float) -> JournalEntry | None:
+        p = self.mission.progress()
+        if p.plan_id is None:
+            return None
+        key = (p.state, p.motion_index, p.rows_completed, p.resume_index)
+        moving = self.mission.state in ACTIVE
+        if key != self._journal_key or (
+                moving and t - self._journal_t >= self.cfg.mission.journal_period_s):
+            self._journal_key, self._journal_t = key, t
+            return JournalEntry.from_progress(p, t, self._pose())
+        return None
+
+    def final_journal_entry(self) -> JournalEntry | None:
+        """The last progress and pose (at shutdown), so a restart resumes from exactly here."""
+        p = self.mission.progress()
+        if p.plan_id is None:
+            return None
+        return JournalEntry.from_progress(p, self.now_s, self._pose())
+
+    # ---- plans, the pose --------------------------------------------------------------------
+
+    def store_plan(self, plan: Plan) -> str:
+        """Keep ``plan`` as the current one, also on disk for a restart; returns its id."""
+        pid = plan_hash(plan)
+        self.plans[pid] = self.plan = plan
+        self.state_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.state_dir / "plan.json.tmp"
+        tmp.write_text(json.dumps(plan.to_json()))
+        tmp.replace(self.state_dir / "plan.json")
+        return pid
+
+    def resumable_entry(self, plan: Plan) -> JournalEntry | None:
+        """The journal's progress on ``plan`` when it has some not yet complete."""
+        return self.journal.load(plan_hash(plan))
+
+    def start_plan(self, plan: Plan, t_s: float, *, resume_from: JournalEntry | None) -> None:
+        """The one way a plan starts: resumed after ``resume_from``'s last completed row, or
+        fresh (``None``: the journal is discarded). Raises
+        :class:`raptor.mission.machine.MissionStateError` when the mission cannot start."""
+        if resume_from is not None:
+            log.info("resuming plan %s at motion %d (rows done: %s)", plan_hash(plan),
+                     resume_from.resume_index, list(resume_from.rows_completed))
+            self.mission.start(plan, t_s, resume_index=resume_from.resume_index,
+                               rows_completed=resume_from.rows_completed)
+        else:
+            self.journal.discard()
+            self.mission.start(plan, t_s)
+
+    def estop(self, t_s: float, reason: str) -> None:
+        """Cut at once (the shell tells the controllers, without waiting for a tick)."""
+        self.mixer.reset()
+        self.mission.estop(t_s, reason)
+
+    def set_pose_refusal(self, x_m: float, y_m: float, yaw_rad: float) -> str | None:
+        """Why the beacon contradicts the pose (x, y, yaw), or ``None``: the antenna there would
+        be farther from the latest fix than the beacon's uncertainty allows."""
+        fix = self.last_fix
+        if fix is None or self.now_s - fix.rx_t_s > self.cfg.mission.beacon_timeout_s:
+            return None
+        lx, ly = self.cfg.estimator.beacon_lever_arm_m
+        bx, by = beacon_of_centre(x_m, y_m, yaw_rad, lx, ly)
+        off_m = math.dist((bx, by), (fix.x_m, fix.y_m))
+        tol_m = max(SET_POSE_MIN_TOLERANCE_M,
+                    SET_POSE_BEACON_SIGMAS * self.cfg.estimator.beacon_sigma_m)
+        if off_m <= tol_m:
+            return None
+        return (f"the beacon sees the robot at ({fix.x_m - (bx - x_m):.2f}, "
+                f"{fix.y_m - (by - y_m):.2f}) m, {off_m:.2f} m from ({x_m:g}, {y_m:g}) "
+                f"(tolerance {tol_m:.2f} m)")
+
+    def set_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
+        """Reset the estimator to the pose (the caller checked it); the heading check starts
+        over and its hold clears."""
+        assert self.estimator is not None
+        self.estimator.set_pose(t_s, x_m, y_m, yaw_rad)
+        self.heading_check.reset()
+        self.mission.set_hold("heading", None, t_s)
+
+    @property
+    def at_rest(self) -> bool:
+        return self.mission.state in AT_REST
+
+
+@dataclass(frozen=True)
+class _Wheels:
+    """Both controllers' continuous counts (front left, front right, back left, back right)."""
+
+    t_s: float
+    counts: tuple[int, int, int, int]
