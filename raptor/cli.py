@@ -17,8 +17,8 @@ from raptor.errors import RaptorError
 #: subcommand -> (module, one-line help). Modules are imported only to build their parser.
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("raptor.footprint.cli", "find the camera mounting and zig-zag plan for a bed"),
-    "run": ("raptor.runtime.cli", "run the robot (the systemd service)"),
-    "config": ("raptor.config_cli", "check a runtime configuration file"),
+    "run": ("raptor.programs.run", "run the robot (the systemd service)"),
+    "config": ("raptor.programs.config", "check a runtime configuration file"),
     "sim": ("raptor.sim.cli", "serve the simulated robot's devices on pseudo-terminals"),
     "demo": ("raptor.sim.demo", "plan, simulate and drive a whole mission on this machine"),
     "capture": ("raptor.capture.cli", "inspect, dump, extract and import serial captures"),

@@ -18,15 +18,11 @@ import enum
 import math
 import os
 import stat
-import tomllib
-import types
-import typing
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from raptor.errors import ConfigError
-from raptor.runtime.api import LinkAuth, LinkConfig, LinkLossPolicy, LinkTls, ZenohMode
+from raptor.tomlcheck import Table, build_dataclass, read_toml
 
 BAUD_RATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
 
@@ -148,6 +144,68 @@ class CaptureConfig:
     retention_mb: float
 
 
+class LinkLossPolicy(enum.StrEnum):
+    CONTINUE = "continue"
+    PAUSE = "pause"
+
+
+class ZenohMode(enum.StrEnum):
+    PEER = "peer"
+    CLIENT = "client"
+
+
+@dataclass(frozen=True)
+class LinkTls:
+    """TLS for the Zenoh link; ``mutual`` asks peers for a certificate signed by ``ca_path``."""
+
+    ca_path: str
+    cert_path: str
+    key_path: str
+    mutual: bool = False
+
+
+@dataclass(frozen=True)
+class LinkAuth:
+    """User/password authentication. Connecting: ``user`` and ``password_file`` (a file holding
+    only the password, mode 0600). Listening: ``dictionary_file`` (one ``user:password`` per
+    line) names who may connect. A node may do both."""
+
+    user: str | None = None
+    password_file: str | None = None
+    dictionary_file: str | None = None
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The ``[link]`` section of the runtime config, the one model of it (the robot link,
+    :mod:`raptor.link.config` adapts it to Zenoh).
+
+    ``listen`` / ``connect`` are Zenoh endpoints (``tcp/127.0.0.1:7447``, ``tls/…``);
+    multicast and gossip scouting are always off. ``operators`` / ``viewers`` are the
+    identities (user names or certificate common names) allowed to command / only to watch;
+    empty ``operators`` means every authenticated peer may command (only sensible on loopback).
+    ``robots`` / ``planners``: identities that may serve their own robot keys / the planner
+    (for a robot that other robots or a planner service connect to directly).
+    """
+
+    robot_name: str
+    enabled: bool = True
+    prefix: str = "raptor"
+    mode: ZenohMode = ZenohMode.PEER
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    pose_rate_hz: float = 10.0
+    state_rate_hz: float = 1.0
+    telemetry_rate_hz: float = 1.0
+    on_link_loss: LinkLossPolicy = LinkLossPolicy.CONTINUE
+    auth: LinkAuth | None = None
+    tls: LinkTls | None = None
+    operators: tuple[str, ...] = ()
+    viewers: tuple[str, ...] = ()
+    robots: tuple[str, ...] = ()
+    planners: tuple[str, ...] = ()
+
+
 @dataclass(frozen=True)
 class Config:
     path: str
@@ -162,107 +220,7 @@ class Config:
     capture: CaptureConfig
 
 
-_MISSING = object()
-
-
-class _Table:
-    """One TOML table being read: typed getters that name the dotted key, and a check that
-    nothing was left unread (unknown keys)."""
-
-    def __init__(self, path: str, where: str, doc: Any) -> None:
-        self.path, self.where = path, where
-        if not isinstance(doc, dict):
-            raise ConfigError(path, where, f"must be a table, got {_kind(doc)}")
-        self.doc = doc
-        self.used: set[str] = set()
-
-    def key(self, name: str) -> str:
-        return f"{self.where}.{name}" if self.where else name
-
-    def error(self, name: str, message: str) -> ConfigError:
-        return ConfigError(self.path, self.key(name), message)
-
-    def _raw(self, name: str, default: Any) -> Any:
-        self.used.add(name)
-        if name in self.doc:
-            return self.doc[name]
-        if default is _MISSING:
-            raise self.error(name, "missing (required)")
-        return default
-
-    def table(self, name: str, required: bool = True) -> _Table | None:
-        self.used.add(name)
-        if name not in self.doc:
-            if required:
-                raise self.error(name, "missing table (required)")
-            return None
-        return _Table(self.path, self.key(name), self.doc[name])
-
-    def number(self, name: str, default: Any = _MISSING, *, lo: float = -math.inf,
-               hi: float = math.inf, lo_open: bool = False) -> float:
-        value = self._raw(name, default)
-        rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(name, f"must be a number in {rng}, got {_kind(value)} {value!r}")
-        value = float(value)
-        if not math.isfinite(value) or value < lo or value > hi or (lo_open and value == lo):
-            raise self.error(name, f"must be in {rng}, got {value:g}")
-        return value
-
-    def integer(self, name: str, default: Any = _MISSING, *, lo: int, hi: int) -> int:
-        value = self._raw(name, default)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(name, f"must be an integer in [{lo}, {hi}], got "
-                                   f"{_kind(value)} {value!r}")
-        if not lo <= value <= hi:
-            raise self.error(name, f"must be in [{lo}, {hi}], got {value}")
-        return value
-
-    def boolean(self, name: str, default: Any = _MISSING) -> bool:
-        value = self._raw(name, default)
-        if not isinstance(value, bool):
-            raise self.error(name, f"must be true or false, got {_kind(value)} {value!r}")
-        return value
-
-    def string(self, name: str, default: Any = _MISSING, *, nonempty: bool = True) -> str:
-        value = self._raw(name, default)
-        if not isinstance(value, str):
-            raise self.error(name, f"must be a string, got {_kind(value)} {value!r}")
-        if nonempty and not value:
-            raise self.error(name, "must not be empty")
-        if "\0" in value:  # no path, name or endpoint can hold one; os.path raises on it
-            raise self.error(name, "must not contain a NUL character")
-        return value
-
-    def choice(self, name: str, enum_type: type[enum.StrEnum], default: Any = _MISSING):
-        value = self._raw(name, default)
-        allowed = [e.value for e in enum_type]
-        if isinstance(value, enum_type):
-            return value
-        if not isinstance(value, str) or value not in allowed:
-            raise self.error(name, f"must be one of {', '.join(map(repr, allowed))}, "
-                                   f"got {value!r}")
-        return enum_type(value)
-
-    def strings(self, name: str, default: Any = _MISSING) -> tuple[str, ...]:
-        value = self._raw(name, default)
-        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
-            raise self.error(name, f"must be a list of strings, got {value!r}")
-        return tuple(value)
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.doc) - self.used)
-        if unknown:
-            allowed = ", ".join(sorted(self.used)) or "none"
-            raise self.error(unknown[0], f"unknown key (allowed here: {allowed})")
-
-
-def _kind(value: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "array",
-            dict: "table"}.get(type(value), type(value).__name__)
-
-
-def _motor(t: _Table) -> MotorConfig:
+def _motor(t: Table) -> MotorConfig:
     side = t.choice("side", Side)
     sign = t.integer("sign", lo=-1, hi=1)
     if sign == 0:
@@ -271,7 +229,7 @@ def _motor(t: _Table) -> MotorConfig:
     return MotorConfig(side, sign)
 
 
-def _roboclaw(t: _Table, name: str, axle: Axle, default_path: str) -> RoboclawConfig:
+def _roboclaw(t: Table, name: str, axle: Axle, default_path: str) -> RoboclawConfig:
     path = t.string("path", default_path)
     baudrate = t.integer("baudrate", 38400, lo=2400, hi=460800)
     if baudrate not in BAUD_RATES:
@@ -292,7 +250,7 @@ def _roboclaw(t: _Table, name: str, axle: Axle, default_path: str) -> RoboclawCo
     return cfg
 
 
-def _devices(t: _Table) -> DevicesConfig:
+def _devices(t: Table) -> DevicesConfig:
     hh = t.table("hedgehog")
     hedgehog = HedgehogConfig(path=hh.string("path", "/dev/raptor/hedgehog"),
                               baudrate=hh.integer("baudrate", 115200, lo=2400, hi=460800),
@@ -311,7 +269,7 @@ def _devices(t: _Table) -> DevicesConfig:
     return cfg
 
 
-def _geometry(t: _Table) -> GeometryConfig:
+def _geometry(t: Table) -> GeometryConfig:
     cfg = GeometryConfig(
         wheel_diameter_m=t.number("wheel_diameter_m", lo=0.01, hi=1.0),
         track_m=t.number("track_m", lo=0.05, hi=2.0),
@@ -323,7 +281,7 @@ def _geometry(t: _Table) -> GeometryConfig:
     return cfg
 
 
-def _limits(t: _Table) -> LimitsConfig:
+def _limits(t: Table) -> LimitsConfig:
     cfg = LimitsConfig(
         max_speed_m_s=t.number("max_speed_m_s", 0.3, lo=0.0, hi=5.0, lo_open=True),
         max_accel_m_s2=t.number("max_accel_m_s2", 0.5, lo=0.0, hi=20.0, lo_open=True),
@@ -339,7 +297,7 @@ def _limits(t: _Table) -> LimitsConfig:
     return cfg
 
 
-def _control(t: _Table, limits: LimitsConfig) -> ControlConfig:
+def _control(t: Table, limits: LimitsConfig) -> ControlConfig:
     cfg = ControlConfig(
         rate_hz=t.number("rate_hz", 50.0, lo=1.0, hi=500.0),
         row_speed_m_s=t.number("row_speed_m_s", 0.2, lo=0.0, hi=5.0, lo_open=True),
@@ -368,7 +326,7 @@ def _control(t: _Table, limits: LimitsConfig) -> ControlConfig:
     return cfg
 
 
-def _mission(t: _Table) -> MissionConfig:
+def _mission(t: Table) -> MissionConfig:
     cfg = MissionConfig(
         bed_length_m=t.number("bed_length_m", lo=0.0, hi=100.0, lo_open=True),
         bed_width_m=t.number("bed_width_m", lo=0.0, hi=100.0, lo_open=True),
@@ -385,7 +343,7 @@ def _mission(t: _Table) -> MissionConfig:
     return cfg
 
 
-def _link(t: _Table | None, robot_name: str) -> LinkConfig:
+def _link(t: Table | None, robot_name: str) -> LinkConfig:
     if t is None:
         return LinkConfig(robot_name=robot_name, enabled=False)
     auth = tls = None
@@ -436,7 +394,7 @@ def _link(t: _Table | None, robot_name: str) -> LinkConfig:
     return cfg
 
 
-def _capture(t: _Table) -> CaptureConfig:
+def _capture(t: Table) -> CaptureConfig:
     cfg = CaptureConfig(
         enabled=t.boolean("enabled", True),
         directory=t.string("directory", "/var/lib/raptor/captures"),
@@ -454,63 +412,12 @@ def _ekf_config_class() -> type:
     return EkfConfig
 
 
-def _field_value(t: _Table, name: str, hint: Any) -> Any:
-    origin = typing.get_origin(hint)
-    if hint is bool:
-        return t.boolean(name)
-    if hint is int:
-        return t.integer(name, lo=-(2**63), hi=2**63 - 1)
-    if hint is float:
-        return t.number(name)
-    if hint is str:
-        return t.string(name, nonempty=False)
-    if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        value = t._raw(name, _MISSING)
-        allowed = [e.value for e in hint]
-        if value not in allowed:
-            raise t.error(name, f"must be one of {', '.join(map(repr, allowed))}, "
-                                f"got {value!r}")
-        return hint(value)
-    if origin is tuple:
-        value = t._raw(name, _MISSING)
-        if (not isinstance(value, list)
-                or not all(isinstance(v, int | float) and not isinstance(v, bool)
-                           for v in value)):
-            raise t.error(name, f"must be an array of numbers, got {value!r}")
-        return tuple(float(v) for v in value)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(hint) if a is not type(None)]
-        if t.doc.get(name) is None:
-            t.used.add(name)
-            return None
-        return _field_value(t, name, args[0])
-    raise t.error(name, f"cannot be set from TOML (type {hint})")
-
-
-def build_dataclass(t: _Table, cls: type, overrides: dict[str, Any] | None = None) -> Any:
-    """Build a frozen dataclass from a table: keys are its fields, typed as annotated; fields
-    not in the table keep their defaults; the dataclass's own validation becomes a
-    ConfigError for the table's key."""
-    hints = typing.get_type_hints(cls)
-    kwargs: dict[str, Any] = dict(overrides or {})
-    for f in dataclasses.fields(cls):
-        if f.name in t.doc and f.init:
-            kwargs[f.name] = _field_value(t, f.name, hints[f.name])
-        else:
-            t.used.add(f.name)
-    t.finish()
-    try:
-        return cls(**kwargs)
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(t.path, t.where, str(exc)) from exc
-
-
 #: EkfConfig fields that follow from [geometry] (one source of truth for the wheels)
 _DERIVED_FROM_GEOMETRY = {"metres_per_count": "wheel_diameter_m and encoder_counts_per_rev",
                           "track_width_m": "track_m"}
 
 
-def _estimator(t: _Table, cls: type, geometry: GeometryConfig) -> Any:
+def _estimator(t: Table, cls: type, geometry: GeometryConfig) -> Any:
     """The estimator's config: its own keys from ``[estimator]`` (through its
     ``from_mapping`` when it has one), its wheel geometry from ``[geometry]``."""
     for name, source in _DERIVED_FROM_GEOMETRY.items():
@@ -542,10 +449,14 @@ def _check_device(path: str, key: str, device_path: str) -> None:
         raise ConfigError(path, key, f"{device_path!r} is not a character device")
 
 
+_TABLES = ("robot", "devices", "geometry", "limits", "control", "mission", "estimator", "link",
+           "capture")
+
+
 def parse_config(doc: dict[str, Any], path: str = "<config>",
                  ekf_config_class: type | None = None) -> Config:
     """Validate a decoded TOML document; see :func:`load_config`."""
-    root = _Table(path, "", doc)
+    root = Table(path, "", doc).only(*_TABLES)
     robot = root.table("robot")
     robot_name = robot.string("name")
     if not all(c.isalnum() or c in "-_" for c in robot_name):
@@ -554,7 +465,7 @@ def parse_config(doc: dict[str, Any], path: str = "<config>",
     robot.finish()
     limits = _limits(root.table("limits"))
     geometry = _geometry(root.table("geometry"))
-    cfg_estimator = root.table("estimator", required=False) or _Table(path, "estimator", {})
+    cfg_estimator = root.table("estimator", required=False) or Table(path, "estimator", {})
     cfg = Config(
         path=path,
         robot_name=robot_name,
@@ -565,7 +476,7 @@ def parse_config(doc: dict[str, Any], path: str = "<config>",
         mission=_mission(root.table("mission")),
         estimator=_estimator(cfg_estimator, ekf_config_class or _ekf_config_class(), geometry),
         link=_link(root.table("link", required=False), robot_name),
-        capture=_capture(root.table("capture", required=False) or _Table(path, "capture", {})),
+        capture=_capture(root.table("capture", required=False) or Table(path, "capture", {})),
     )
     root.finish()
     return cfg
@@ -575,16 +486,7 @@ def load_config(path: str | os.PathLike[str], *, check_devices: bool = False,
                 ekf_config_class: type | None = None) -> Config:
     """Read and validate a runtime config file; raise ConfigError naming file and key."""
     path = str(path)
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ConfigError(path, "(file)", f"cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(path, "(file)", f"not UTF-8 text (byte {exc.start})") from exc
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, "(file)", f"not valid TOML: {exc}") from exc
+    doc = read_toml(path)
     cfg = parse_config(doc, path, ekf_config_class)
     if check_devices:
         for rc in cfg.devices.roboclaws:

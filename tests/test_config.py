@@ -133,7 +133,25 @@ def test_unknown_key_is_rejected_with_the_allowed_keys():
 def test_unknown_top_level_table_is_rejected():
     doc = _example_doc()
     doc["controll"] = {}
-    assert "cfg.toml: controll: unknown key" in _error(doc)
+    assert "cfg.toml: controll: unknown table [controll]" in _error(doc)
+
+
+def test_a_misspelt_required_table_is_named_as_unknown_not_as_the_missing_one(tmp_path):
+    text = EXAMPLE.read_text().replace("[control]", "[controll]")
+    assert "[controll]" in text
+    path = tmp_path / "raptor.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: controll: unknown table [controll]"), msg
+    assert "control" in msg.split("allowed here:")[1] and "missing" not in msg
+
+
+def test_an_unknown_nested_table_is_named_as_a_table():
+    doc = _example_doc()
+    doc["devices"]["roboclaw_middle"] = {"path": "/dev/x"}
+    assert "devices.roboclaw_middle: unknown table [devices.roboclaw_middle]" in _error(doc)
 
 
 def test_enum_and_sign_and_side_checks():

@@ -34,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("raptor.runtime",),
     ("raptor.link", "raptor.capture"),
     ("raptor.console", "raptor.sim"),
-    ("raptor.programs", "raptor.cli", "raptor.config_cli", "raptor.__main__"),
+    ("raptor.programs", "raptor.cli", "raptor.__main__"),
 )
 
 

@@ -1,5 +1,9 @@
 """`raptor run --config FILE`: the robot's process (the systemd service).
 
+Builds what the runtime is handed: the Zenoh link (unless ``[link] enabled = false``) and the
+capture recorder (when ``[capture] enabled``), then runs :class:`raptor.runtime.app.Runtime` on
+the event loop's clock and closes the recorder.
+
 Exit codes: 0 after SIGTERM/SIGINT (motors stopped), 1 after an unhandled error (motors
 stopped; systemd restarts it), 2 for a bad config, plan or option (one line on stderr).
 """
@@ -11,6 +15,8 @@ import logging
 import sys
 
 from raptor.errors import UsageError
+
+log = logging.getLogger("raptor.runtime")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,13 +52,21 @@ def run(args: argparse.Namespace) -> int:
         plan = load_plan(args.plan)
         m = cfg.mission
         check_fits_bed(plan, m.bed_length_m, m.bed_width_m, m.bed_margin_m)
+    link = None
+    if cfg.link.enabled:
+        try:
+            from raptor.link.robot import make_robot_link
+        except ModuleNotFoundError as exc:
+            log.warning("link disabled: %s", exc)
+        else:
+            link = make_robot_link(cfg.link)
     recorder = None
     if cfg.capture.enabled:
         from raptor.capture.recorder import open_recorder
 
         recorder = open_recorder(cfg)
     try:
-        runtime = Runtime(cfg, plan=plan, start=args.start, recorder=recorder)
+        runtime = Runtime(cfg, plan=plan, start=args.start, recorder=recorder, link=link)
         return run_on_clock(runtime.run(), ClockSpec.from_speed(args.speed))
     finally:
         if recorder is not None:

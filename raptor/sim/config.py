@@ -19,17 +19,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from drivers.marvelmind.sim import Outage
 from drivers.roboclaw.sim import SimFaults
-from raptor.config import _Table as Table
-from raptor.config import build_dataclass
 from raptor.errors import ConfigError
 from raptor.sim.plant import BatteryConfig, BodyConfig
 from raptor.sim.world import HedgehogConfig, WorldConfig
+from raptor.tomlcheck import Table, build_dataclass, read_toml
 
 _NESTED = ("body", "battery", "hedgehog", "front_faults", "back_faults", "front_map",
            "back_map")
@@ -77,14 +75,7 @@ def parse_world_config(doc: dict[str, Any], path: str = "<sim config>") -> World
 
 
 def load_world_config(path: str | Path) -> WorldConfig:
-    try:
-        doc = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(str(path), "(file)", f"cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(str(path), "(file)", f"not UTF-8 text (byte {exc.start})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), "(file)", f"not valid TOML: {exc}") from exc
+    doc = read_toml(path)
     return parse_world_config(doc, str(path))
 
 
