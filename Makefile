@@ -22,6 +22,7 @@ plan: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check raptor drivers tests tools
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -m "not browser" -q
 
 test-all: $(STAMP)
@@ -29,6 +30,7 @@ test-all: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check raptor drivers tests tools
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python -m tools.bench

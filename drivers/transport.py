@@ -144,10 +144,11 @@ class FdTransport(Transport):
         VMIN = 0 also reads empty when there is simply nothing to read (a wake-up whose bytes
         ``discard_input`` took first), so a terminal counts as gone only when the kernel
         refuses its attributes too (EIO after a hang-up or an unplug)."""
-        if not os.isatty(self._fd):  # type: ignore[arg-type]
+        fd = self._fd
+        if fd is None or not os.isatty(fd):
             return True
         try:
-            termios.tcgetattr(self._fd)
+            termios.tcgetattr(fd)
         except termios.error:
             return True
         return False
@@ -186,9 +187,15 @@ class FdTransport(Transport):
 
     async def _wait_writable(self) -> None:
         loop = asyncio.get_running_loop()
-        ready = loop.create_future()
+        ready: asyncio.Future[None] = loop.create_future()
         fd = self._fd
-        loop.add_writer(fd, lambda: ready.done() or ready.set_result(None))
+        assert fd is not None  # write() checked it
+
+        def writable() -> None:
+            if not ready.done():
+                ready.set_result(None)
+
+        loop.add_writer(fd, writable)
         try:
             await ready
         finally:

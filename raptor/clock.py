@@ -64,7 +64,7 @@ class _ScaledSelector(selectors.DefaultSelector):
         super().__init__()
         self._speed = speed
 
-    def select(self, timeout: float | None = None):  # type: ignore[override]
+    def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
         if timeout is not None and timeout > 0:
             timeout = timeout / self._speed
         return super().select(timeout)
@@ -89,7 +89,7 @@ class _VirtualSelector(selectors.DefaultSelector):
         self.now = 0.0
         self.threads_busy = 0
 
-    def select(self, timeout: float | None = None):  # type: ignore[override]
+    def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
         ready = super().select(0)
         if ready or timeout == 0:
             return ready

@@ -25,7 +25,6 @@ from typing import Any, TypeVar
 from raptor.errors import ConfigError
 
 E = TypeVar("E", bound=enum.StrEnum)
-D = TypeVar("D")
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
@@ -72,7 +71,14 @@ class Table:
             raise self.error(name, "missing (required)")
         return default
 
+    @typing.overload
+    def table(self, name: str, required: typing.Literal[True] = True) -> Table: ...
+
+    @typing.overload
+    def table(self, name: str, required: bool) -> Table | None: ...
+
     def table(self, name: str, required: bool = True) -> Table | None:
+        """The sub-table ``name``; a missing one is an error when ``required``, else None."""
         self.used.add(name)
         if name not in self.doc:
             if required:
@@ -116,7 +122,14 @@ class Table:
             raise self.error(name, "must not contain a NUL character")
         return value
 
-    def choice(self, name: str, enum_type: type[enum.StrEnum], default: Any = MISSING):
+    def optional_string(self, name: str) -> str | None:
+        """A non-empty string when the key is given, else ``None``."""
+        if name not in self.doc:
+            self.used.add(name)
+            return None
+        return self.string(name)
+
+    def choice(self, name: str, enum_type: type[E], default: Any = MISSING) -> E:
         value = self._raw(name, default)
         allowed = [e.value for e in enum_type]
         if isinstance(value, enum_type):

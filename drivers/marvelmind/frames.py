@@ -754,7 +754,7 @@ def as_dict(frame: Frame) -> dict[str, Any]:
         "type": type(frame).__name__,
         "packet_type": f"0x{packet_type_of(frame):02x}",
     }
-    for f in fields(frame):  # type: ignore[arg-type]
+    for f in fields(frame):
         if f.name not in ("code", "packet_type"):
             out[f.name] = _jsonable(getattr(frame, f.name))
     for prop in ("timestamp_kind", "device_time_s", "position_valid", "heading_rad", "yaw_rad"):

@@ -258,7 +258,8 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         if req.select == "max-coverage":
             meta["selection"]["note"] = ("paper model: the front member whose zig-zag has the "
                                          "highest true coverage (1 cm raster)")
-    design = tuple(float(v) for v in X[chosen])
+    d0, d1, d2, d3 = (float(v) for v in X[chosen])
+    design = (d0, d1, d2, d3)
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
     plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,

@@ -159,7 +159,7 @@ def build_plan(design: Sequence[float], cfg: TrueConfig, meta: dict | None = Non
     model of :func:`raptor.footprint.sweep.offset_rows`, built in directly for speed); such
     a plan is for measuring coverage only — its body clearance is not guaranteed."""
     v = np.asarray(design, dtype=float)
-    mount = Mount.of(v[:4])
+    mount = Mount.of([float(t) for t in v[:4]])
     n = max(1, round(float(v[4])))
     side_lo, side_hi, end_far, end_near = (float(t) for t in v[5:9])
     scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[9:13])

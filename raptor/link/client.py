@@ -41,7 +41,8 @@ async def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float
 
     def on_reply(reply: zenoh.Reply) -> None:
         sample = reply.ok if reply.ok is not None else reply.err
-        hand_over(loop, replies.put_nowait, sample.payload.to_bytes())
+        if sample is not None:
+            hand_over(loop, replies.put_nowait, sample.payload.to_bytes())
 
     def on_done() -> None:
         hand_over(loop, replies.put_nowait, None)

@@ -336,76 +336,49 @@ def settings_from_link_config(cfg: Any, source: str = "[link]",
         raise ConfigError(source, f"link.{key}", str(exc).split(": ", 1)[-1]) from exc
 
 
-_TOOL_KEYS = {"mode": str, "listen": list, "connect": list, "prefix": str, "lease_ms": int,
-              "operators": list, "viewers": list, "robots": list, "planners": list,
-              "auth": dict, "tls": dict}
-_AUTH_KEYS = {"user": str, "password_file": str, "dictionary_file": str}
-_TLS_KEYS = {"ca_path": str, "cert_path": str, "key_path": str, "mutual": bool}
-
-
-def _table(doc: dict[str, Any], spec: dict[str, type], where: str, path: str) -> dict[str, Any]:
-    for key, value in doc.items():
-        if key not in spec:
-            raise ConfigError(path, f"{where}.{key}",
-                              f"unknown key (allowed: {', '.join(sorted(spec))})")
-        want = spec[key]
-        if not isinstance(value, want) or (want is int and isinstance(value, bool)):
-            raise ConfigError(path, f"{where}.{key}", f"must be a {want.__name__}")
-        if want is list and not all(isinstance(v, str) for v in value):
-            raise ConfigError(path, f"{where}.{key}", "must be a list of strings")
-    return doc
-
-
 def load_tool_settings(path: str, mode: Mode, listen: tuple[str, ...] = (),
                        connect: tuple[str, ...] = ()) -> tuple[ZenohSettings, str]:
     """Settings and prefix for a laptop tool (ctl, planner, router) from a TOML ``[link]`` table.
 
     The table has the runtime's ``[link]`` shape (``listen``, ``connect``, ``prefix``,
     ``operators``, ``viewers``, ``[link.auth]``, ``[link.tls]``) plus ``lease_ms`` and
-    ``auth.dictionary_file``. Relative file names are relative to the config file. Endpoints
-    given on the command line replace the file's.
+    ``auth.dictionary_file``; it is read with the checked-TOML reader (:mod:`raptor.tomlcheck`:
+    unknown keys and wrong types are errors naming the key). Relative file names are relative
+    to the config file. Endpoints given on the command line replace the file's.
     """
-    import tomllib
+    from raptor.tomlcheck import Table, read_toml
 
     base = Path(path).parent
-    try:
-        doc = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(path, "-", f"cannot read: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, "-", f"not TOML: {exc}") from exc
-    link = doc.get("link")
-    if not isinstance(link, dict):
-        raise ConfigError(path, "link", "missing [link] table")
-    _table(link, _TOOL_KEYS, "link", path)
+    link = Table(path, "", read_toml(path)).table("link")
+    auth_t, tls_t = link.table("auth", required=False), link.table("tls", required=False)
+
+    file_mode = link.choice("mode", Mode, mode)
+    cfg = SimpleNamespace(
+        mode=file_mode, listen=link.strings("listen", ()), connect=link.strings("connect", ()),
+        prefix=link.string("prefix", "raptor"),
+        lease_ms=link.integer("lease_ms", 2000, lo=1, hi=3_600_000),
+        operators=link.strings("operators", ()), viewers=link.strings("viewers", ()),
+        robots=link.strings("robots", ()), planners=link.strings("planners", ()),
+        auth=None, tls=None)
+    link.finish()
+    cfg.listen, cfg.connect = tuple(listen or cfg.listen), tuple(connect or cfg.connect)
 
     def rel(p: str) -> str:
         return str(base / p) if not Path(p).is_absolute() else p
 
-    auth = tls = None
-    if "auth" in link:
-        a = _table(link["auth"], _AUTH_KEYS, "link.auth", path)
-        auth = SimpleNamespace(user=a.get("user"),
-                               password_file=rel(a["password_file"]) if "password_file" in a
-                               else None,
-                               dictionary_file=rel(a["dictionary_file"])
-                               if "dictionary_file" in a else None)
-    if "tls" in link:
-        t = _table(link["tls"], _TLS_KEYS, "link.tls", path)
-        if "ca_path" not in t:
-            raise ConfigError(path, "link.tls.ca_path", "missing")
-        tls = SimpleNamespace(ca_path=rel(t["ca_path"]),
-                              cert_path=rel(t["cert_path"]) if "cert_path" in t else None,
-                              key_path=rel(t["key_path"]) if "key_path" in t else None,
-                              mutual=t.get("mutual", False))
-    try:
-        file_mode = Mode(link.get("mode", mode.value))
-    except ValueError as exc:
-        raise ConfigError(path, "link.mode", "must be peer, client or router") from exc
-    cfg = SimpleNamespace(
-        mode=file_mode, listen=tuple(listen or link.get("listen", ())),
-        connect=tuple(connect or link.get("connect", ())), prefix=link.get("prefix", "raptor"),
-        lease_ms=link.get("lease_ms", 2000), auth=auth, tls=tls,
-        operators=tuple(link.get("operators", ())), viewers=tuple(link.get("viewers", ())),
-        robots=tuple(link.get("robots", ())), planners=tuple(link.get("planners", ())))
+    if auth_t is not None:
+        pw, dictionary = auth_t.optional_string("password_file"), auth_t.optional_string(
+            "dictionary_file")
+        cfg.auth = SimpleNamespace(user=auth_t.optional_string("user"),
+                                   password_file=None if pw is None else rel(pw),
+                                   dictionary_file=None if dictionary is None
+                                   else rel(dictionary))
+        auth_t.finish()
+    if tls_t is not None:
+        cert, key = tls_t.optional_string("cert_path"), tls_t.optional_string("key_path")
+        cfg.tls = SimpleNamespace(ca_path=rel(tls_t.string("ca_path")),
+                                  cert_path=None if cert is None else rel(cert),
+                                  key_path=None if key is None else rel(key),
+                                  mutual=tls_t.boolean("mutual", False))
+        tls_t.finish()
     return settings_from_link_config(cfg, path), cfg.prefix

@@ -78,11 +78,22 @@ class MissionStateError(RaptorError):
 
 
 class Pose(Protocol):
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    v_m_s: float
-    omega_rad_s: float
+    """What the mission reads of an estimate (read-only: an estimate is a frozen record)."""
+
+    @property
+    def x_m(self) -> float: ...
+
+    @property
+    def y_m(self) -> float: ...
+
+    @property
+    def yaw_rad(self) -> float: ...
+
+    @property
+    def v_m_s(self) -> float: ...
+
+    @property
+    def omega_rad_s(self) -> float: ...
 
 
 @dataclass(frozen=True)

@@ -225,7 +225,7 @@ def test_runtime_link_config_errors_name_file_and_key(tmp_path):
      "link.tls.ca_path"),
     ("[link]\nconnect = [\"tcp/127.0.0.1:7447\"]\n[link.auth]\nuser = \"op\"\n"
      "password_file = \"missing.pw\"\n", "link.auth.password_file"),
-    ("[link\n", "-"),
+    ("[link\n", "(file)"),
 ])
 def test_tool_config_errors_name_file_and_key(tmp_path, text, key):
     from raptor.link.config import load_tool_settings

@@ -1,0 +1,127 @@
+"""The control core on its own: ticks fed by hand, no devices, no event loop, no clock.
+
+The robot here is a bookkeeping one: its wheels (forward counts at ``speed_m_s``) and its beacon
+fixes (16 Hz, moving along ``true_yaw``) are written by the test, so the core's decisions are
+deterministic whatever the machine's load.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from raptor.mission.journal import Journal
+from raptor.mission.machine import State
+from raptor.runtime.api import CommandError, ErrorCode
+from raptor.runtime.commands import dispatch
+from raptor.runtime.core import ControlCore, ControllerInput
+from raptor.runtime.devices import WheelReading
+from raptor.runtime.measurements import BeaconFix, ImuRate
+from tests.mission.util import two_row_plan
+from tests.runtime.harness import make_config
+
+PERIOD_S = 0.02
+START_XY = (0.3, 0.3)
+
+
+class Bench:
+    """A core and the robot it thinks it drives; ``run(seconds)`` ticks it."""
+
+    def __init__(self, tmp_path: Path, *, true_yaw: float, speed_m_s: float = 0.2,
+                 start_xy: tuple[float, float] = START_XY) -> None:
+        self.cfg = make_config(tmp_path, tmp_path / "dev")
+        self.core = ControlCore(self.cfg, Journal(tmp_path / "journal.json", fsync=False),
+                                plan=two_row_plan())
+        self.true_yaw, self.speed_m_s, self.start_xy = true_yaw, speed_m_s, start_xy
+        self.moving = False
+        self.t = 100.0
+        self.travelled_m = 0.0
+        self.counts = 0
+        self.first_fix: BeaconFix | None = None
+        self._next_fix_t = self.t
+
+    def beacon_xy(self) -> tuple[float, float]:
+        return (self.start_xy[0] + self.travelled_m * math.cos(self.true_yaw),
+                self.start_xy[1] + self.travelled_m * math.sin(self.true_yaw))
+
+    def tick(self) -> None:
+        self.t += PERIOD_S
+        if self.moving:
+            self.travelled_m += self.speed_m_s * PERIOD_S
+            self.counts = round(self.travelled_m * self.cfg.geometry.counts_per_m)
+        taken: list[BeaconFix | ImuRate] = [ImuRate(self.t - 0.005, 0.0, self.t, self.t)]
+        if self.t >= self._next_fix_t:
+            fix = BeaconFix(self.t - 0.01, *self.beacon_xy(), self.t - 0.001)
+            self.first_fix = self.first_fix or fix
+            taken.insert(0, fix)
+            self._next_fix_t += 1 / 16
+        reading = WheelReading(self.t - 0.002, self.counts, self.counts)
+        controllers = [ControllerInput(rc.name, True, reading, 0.0, "", None, math.inf, None,
+                                       None) for rc in self.cfg.devices.roboclaws]
+        self.core.tick(self.t, late_s=0.0, dt_s=PERIOD_S, wake_s=self.t, measurements=taken,
+                       first_fix=self.first_fix, controllers=controllers)
+
+    def run(self, seconds: float) -> None:
+        for _ in range(round(seconds / PERIOD_S)):
+            self.tick()
+
+    def command(self, verb: str, args: dict) -> dict:
+        return dispatch(self.core, verb, args, self.t, lambda: {})
+
+
+def test_the_first_pose_puts_the_centre_under_the_beacon_through_the_lever_arm(tmp_path):
+    import dataclasses
+
+    b = Bench(tmp_path, true_yaw=0.0)
+    est = dataclasses.replace(b.cfg.estimator, beacon_lever_arm_m=(0.10, 0.05))
+    b.core.cfg = dataclasses.replace(b.cfg, estimator=est)
+    b.run(0.2)
+    e = b.core.estimate
+    assert e is not None
+    assert (e.x_m, e.y_m) == pytest.approx((START_XY[0] - 0.10, START_XY[1] - 0.05), abs=1e-3)
+
+
+def test_a_set_pose_the_beacon_contradicts_is_refused_with_the_reason(tmp_path):
+    b = Bench(tmp_path, true_yaw=0.0)
+    b.run(0.5)
+    with pytest.raises(CommandError) as info:
+        b.command("set-pose", {"x_m": 1.5, "y_m": 0.7, "yaw_rad": 0.0})
+    err = info.value
+    assert err.code is ErrorCode.BAD_REQUEST
+    assert "the beacon sees the robot at (0.30, 0.30) m" in err.reason, err.reason
+    assert "1.26 m from (1.5, 0.7)" in err.reason
+    e = b.core.estimator.estimate(b.t)
+    assert (e.x_m, e.y_m) == pytest.approx(START_XY, abs=0.01)  # unchanged
+    b.command("set-pose", {"x_m": 0.33, "y_m": 0.31, "yaw_rad": 0.0})  # within its noise
+    assert b.core.estimator.estimate(b.t).x_m == pytest.approx(0.33, abs=1e-3)
+
+
+def test_a_heading_the_beacon_track_contradicts_holds_the_mission_until_a_new_pose(tmp_path):
+    # told it faces east (the initial yaw, 0), it faces west
+    b = Bench(tmp_path, true_yaw=math.pi, start_xy=(1.7, 0.3))
+    b.run(0.5)
+    assert b.command("start", {})["state"] in ("row", "aligning")
+    b.moving = True
+    b.run(6.0)
+    m = b.core.mission
+    assert m.state is State.PAUSED
+    reason = m.holds.get("heading")
+    assert reason is not None and "disagrees with the beacon's track" in reason, m.holds
+    assert m.reason == reason  # the state says why
+    b.moving = False
+    b.run(1.0)
+    x, y = b.beacon_xy()
+    b.command("set-pose", {"x_m": x, "y_m": y, "yaw_rad": math.pi})
+    assert "heading" not in m.holds
+
+
+def test_a_heading_the_beacon_track_confirms_raises_no_hold(tmp_path):
+    b = Bench(tmp_path, true_yaw=0.0)
+    b.run(0.5)
+    b.command("start", {})
+    b.moving = True
+    b.run(6.0)
+    assert "heading" not in b.core.mission.holds
+    assert b.core.heading_check.checks >= 3  # it did compare
