@@ -29,22 +29,18 @@ from raptor.link.errors import (
     UnknownField,
     WrongType,
 )
+from raptor.runtime.api import COMMANDS
 
 SCHEMA = "raptor.link/1"
 ENVELOPE = ("schema", "kind", "robot", "seq")
 
-#: verb -> {field: (type, required)}; types are JSON types ("number" means finite).
+#: verb -> {field: (type, required)}; types are JSON types ("number" means finite). The
+#: runtime's command table (:data:`raptor.runtime.api.COMMANDS`) plus what the link resolves
+#: itself: ``start``'s ``plan_request`` (sent to the planner service first).
 COMMAND_ARGS: dict[str, dict[str, tuple[str, bool]]] = {
-    "status": {},
-    "plan": {"plan": ("object", True)},
-    "start": {"plan": ("object", False), "plan_id": ("string", False),
-              "plan_request": ("object", False), "resume": ("boolean", False)},
-    "pause": {"reason": ("string", False)},
-    "resume": {},
-    "stop": {},
-    "estop": {"reason": ("string", False)},
-    "set-pose": {"x_m": ("number", True), "y_m": ("number", True), "yaw_rad": ("number", True)},
-}
+    verb: {name: (arg.kind.value, arg.required) for name, arg in args.items()}
+    for verb, args in COMMANDS.items()}
+COMMAND_ARGS["start"]["plan_request"] = ("object", False)
 _PLAN_SOURCES = ("plan", "plan_id", "plan_request")
 MAX_STRING = 200
 

@@ -64,15 +64,47 @@ Published dicts (the link adds its schema version and robot name; units are in t
 from __future__ import annotations
 
 import enum
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from raptor.config import LinkAuth, LinkConfig, LinkLossPolicy, LinkTls, ZenohMode
 from raptor.errors import RaptorError
 
-__all__ = ["VERBS", "CommandError", "CommandHandler", "ErrorCode", "LinkAuth", "LinkConfig",
-           "LinkLossPolicy", "LinkTls", "NullSink", "RobotLink", "TelemetrySink", "ZenohMode"]
+__all__ = ["COMMANDS", "VERBS", "Arg", "ArgKind", "CommandError", "CommandHandler", "ErrorCode",
+           "LinkAuth", "LinkConfig", "LinkLossPolicy", "LinkTls", "NullSink", "RobotLink",
+           "TelemetrySink", "ZenohMode"]
 
-VERBS = ("status", "plan", "start", "pause", "resume", "stop", "estop", "set-pose")
+class ArgKind(enum.StrEnum):
+    """A command argument's JSON type (``number``: finite, not a boolean)."""
+
+    NUMBER = "number"
+    STRING = "string"
+    BOOLEAN = "boolean"
+    OBJECT = "object"
+
+
+@dataclass(frozen=True)
+class Arg:
+    kind: ArgKind
+    required: bool = False
+
+
+#: The command table, declared once: verb -> {argument: Arg}. The runtime checks commands
+#: against it (:mod:`raptor.runtime.commands`); the link's codec decodes requests with it, plus
+#: the arguments the link resolves itself (``start``'s ``plan_request``).
+COMMANDS: dict[str, dict[str, Arg]] = {
+    "status": {},
+    "plan": {"plan": Arg(ArgKind.OBJECT, required=True)},
+    "start": {"plan": Arg(ArgKind.OBJECT), "plan_id": Arg(ArgKind.STRING),
+              "resume": Arg(ArgKind.BOOLEAN)},
+    "pause": {"reason": Arg(ArgKind.STRING)},
+    "resume": {},
+    "stop": {},
+    "estop": {"reason": Arg(ArgKind.STRING)},
+    "set-pose": {name: Arg(ArgKind.NUMBER, required=True)
+                 for name in ("x_m", "y_m", "yaw_rad")},
+}
+VERBS = tuple(COMMANDS)
 
 
 class ErrorCode(enum.StrEnum):

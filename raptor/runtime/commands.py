@@ -19,7 +19,7 @@ from typing import Any
 from raptor.errors import PlanError
 from raptor.mission.machine import AT_REST, MissionStateError, State
 from raptor.plan import Plan, check_fits_bed, plan_from_json
-from raptor.runtime.api import VERBS, CommandError, ErrorCode
+from raptor.runtime.api import COMMANDS, VERBS, ArgKind, CommandError, ErrorCode
 from raptor.runtime.core import ControlCore
 
 
@@ -31,28 +31,28 @@ class _Call:
     now_s: float
     status: Callable[[], dict[str, Any]]
 
-_NUMBER = "number"
-
-
-def _check_args(verb: str, args: Any, allowed: dict[str, str]) -> dict[str, Any]:
-    if not isinstance(args, dict):
-        raise CommandError(ErrorCode.BAD_REQUEST, f"{verb}: arguments must be an object")
+def _check_args(verb: str, args: dict[str, Any]) -> dict[str, Any]:
+    """``args`` against the verb's row of :data:`raptor.runtime.api.COMMANDS`."""
+    allowed = COMMANDS[verb]
     for key, value in args.items():
-        kind = allowed.get(key)
-        if kind is None:
+        arg = allowed.get(key)
+        if arg is None:
             names = ", ".join(sorted(allowed)) or "none"
             raise CommandError(ErrorCode.BAD_REQUEST,
                                f"{verb}: unknown field {key!r} (allowed: {names})")
         ok = {
-            _NUMBER: isinstance(value, int | float) and not isinstance(value, bool)
+            ArgKind.NUMBER: isinstance(value, int | float) and not isinstance(value, bool)
             and math.isfinite(value),
-            "string": isinstance(value, str),
-            "boolean": isinstance(value, bool),
-            "object": isinstance(value, dict),
-        }[kind]
+            ArgKind.STRING: isinstance(value, str),
+            ArgKind.BOOLEAN: isinstance(value, bool),
+            ArgKind.OBJECT: isinstance(value, dict),
+        }[arg.kind]
         if not ok:
-            raise CommandError(ErrorCode.BAD_REQUEST,
-                               f"{verb}: field {key!r} must be a {kind}, got {value!r:.60}")
+            raise CommandError(ErrorCode.BAD_REQUEST, f"{verb}: field {key!r} must be a "
+                                                      f"{arg.kind.value}, got {value!r:.60}")
+    missing = [k for k, arg in allowed.items() if arg.required and k not in args]
+    if missing:
+        raise CommandError(ErrorCode.BAD_REQUEST, f"{verb}: missing {', '.join(missing)}")
     return args
 
 
@@ -71,15 +71,13 @@ def _reply(rt: ControlCore, **extra: Any) -> dict[str, Any]:
 
 
 def _status(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
-    _check_args("status", args, {})
+    _check_args("status", args)
     return call.status()
 
 
 def _plan(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     rt = call.core
-    _check_args("plan", args, {"plan": "object"})
-    if "plan" not in args:
-        raise CommandError(ErrorCode.BAD_REQUEST, "plan: missing field 'plan'")
+    _check_args("plan", args)
     plan = _parse_plan(rt, args["plan"])
     pid = rt.store_plan(plan)
     return _reply(rt, plan_id=pid, n_rows=plan.n_rows, path_length_m=plan.path_length_m)
@@ -87,7 +85,7 @@ def _plan(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
 
 def _start(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     rt = call.core
-    _check_args("start", args, {"plan": "object", "plan_id": "string", "resume": "boolean"})
+    _check_args("start", args)
     if "plan" in args and "plan_id" in args:
         raise CommandError(ErrorCode.BAD_REQUEST, "start: give 'plan' or 'plan_id', not both")
     if rt.estimator is None:
@@ -125,7 +123,7 @@ def _mission_call(verb: str, call: Callable[[], None]) -> None:
 
 def _pause(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     rt = call.core
-    _check_args("pause", args, {"reason": "string"})
+    _check_args("pause", args)
     reason = args.get("reason") or "operator pause"
     _mission_call("pause", lambda: rt.mission.pause(call.now_s, reason[:200]))
     return _reply(rt)
@@ -133,7 +131,7 @@ def _pause(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
 
 def _resume(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     rt = call.core
-    _check_args("resume", args, {})
+    _check_args("resume", args)
     if rt.mission.state is State.ESTOP:
         raise CommandError(ErrorCode.INVALID_STATE,
                            "resume: e-stop is latched; send stop to release it, then start "
@@ -143,23 +141,20 @@ def _resume(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
 
 
 def _stop(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
-    _check_args("stop", args, {})
+    _check_args("stop", args)
     call.core.mission.stop(call.now_s)
     return _reply(call.core)
 
 
 def _estop(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
-    _check_args("estop", args, {"reason": "string"})
+    _check_args("estop", args)
     call.core.estop(call.now_s, (args.get("reason") or "operator e-stop")[:200])
     return _reply(call.core)
 
 
 def _set_pose(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     rt = call.core
-    _check_args("set-pose", args, {"x_m": _NUMBER, "y_m": _NUMBER, "yaw_rad": _NUMBER})
-    missing = [k for k in ("x_m", "y_m", "yaw_rad") if k not in args]
-    if missing:
-        raise CommandError(ErrorCode.BAD_REQUEST, f"set-pose: missing {', '.join(missing)}")
+    _check_args("set-pose", args)
     if rt.mission.state not in AT_REST:
         raise CommandError(ErrorCode.INVALID_STATE,
                            f"set-pose: only while nothing moves, not in {rt.mission.state.value}")
