@@ -159,8 +159,8 @@ class LinkTls:
     """TLS for the Zenoh link; ``mutual`` asks peers for a certificate signed by ``ca_path``."""
 
     ca_path: str
-    cert_path: str
-    key_path: str
+    cert_path: str | None  # a laptop tool may connect with the CA only (the runtime needs all)
+    key_path: str | None
     mutual: bool = False
 
 

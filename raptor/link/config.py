@@ -14,7 +14,7 @@ rules applied to every config:
   when configured.
 
 :class:`ZenohSettings` is Zenoh-level and complete; :func:`settings_from_link_config` adapts the
-runtime's ``[link]`` section (:class:`raptor.runtime.api.LinkConfig`) to it.
+``[link]`` table (:class:`raptor.config.LinkConfig`: the runtime's, or a laptop tool's) to it.
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
+from raptor.config import LinkAuth, LinkConfig, LinkTls
 from raptor.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -290,31 +290,32 @@ def _existing(path: str, key: str, source: str) -> str:
     return path
 
 
-def settings_from_link_config(cfg: Any, source: str = "[link]",
-                              adminspace: bool = False) -> ZenohSettings:
-    """Adapt the runtime's ``[link]`` config (:class:`raptor.runtime.api.LinkConfig`).
+def settings_from_link_config(cfg: LinkConfig, source: str = "[link]",
+                              adminspace: bool = False, *, mode: Mode | None = None,
+                              lease_ms: int = 2000) -> ZenohSettings:
+    """Adapt a ``[link]`` table (:class:`raptor.config.LinkConfig`, the one model of it: the
+    runtime's, and the laptop tools' with ``mode`` — a router too — and ``lease_ms``).
 
     Reads ``auth.password_file``; an ``auth.dictionary_file`` (users allowed to connect to this
     node) is used when the config carries one. A non-empty ``operators`` switches access control
-    on (with ``viewers``, and ``robots``/``planners`` where the config has them). Errors name
-    ``source`` and the key.
+    on (with ``viewers``, ``robots`` and ``planners``). Errors name ``source`` and the key.
     """
     auth = tls = acl = None
-    if (a := getattr(cfg, "auth", None)) is not None:
+    if (a := cfg.auth) is not None:
         password = user = None
-        if getattr(a, "password_file", None):
+        if a.password_file:
             password = _read_secret(a.password_file, "link.auth.password_file", source)
             user = a.user
             if not user:
                 raise ConfigError(source, "link.auth.user", "needed with password_file")
-        dictionary = getattr(a, "dictionary_file", None)
+        dictionary = a.dictionary_file
         if dictionary:
             _existing(dictionary, "link.auth.dictionary_file", source)
         try:
             auth = Auth(user=user, password=password, dictionary_file=dictionary or None)
         except ValueError as exc:
             raise ConfigError(source, "link.auth", str(exc)) from exc
-    if (t := getattr(cfg, "tls", None)) is not None:
+    if (t := cfg.tls) is not None:
         try:
             tls = Tls(ca=_existing(t.ca_path, "link.tls.ca_path", source),
                       cert=t.cert_path and _existing(t.cert_path, "link.tls.cert_path", source),
@@ -322,14 +323,12 @@ def settings_from_link_config(cfg: Any, source: str = "[link]",
                       mutual=bool(t.mutual))
         except ValueError as exc:
             raise ConfigError(source, "link.tls", str(exc).split(": ", 1)[-1]) from exc
-    if tuple(getattr(cfg, "operators", ())):
-        acl = Acl(operators=tuple(cfg.operators), viewers=tuple(getattr(cfg, "viewers", ())),
-                  robots=tuple(getattr(cfg, "robots", ())),
-                  planners=tuple(getattr(cfg, "planners", ())))
-    mode = Mode(str(getattr(cfg.mode, "value", cfg.mode)))
+    if cfg.operators:
+        acl = Acl(operators=cfg.operators, viewers=cfg.viewers, robots=cfg.robots,
+                  planners=cfg.planners)
     try:
-        return ZenohSettings(mode=mode, listen=tuple(cfg.listen), connect=tuple(cfg.connect),
-                             lease_ms=int(getattr(cfg, "lease_ms", 2000)), auth=auth, tls=tls,
+        return ZenohSettings(mode=mode or Mode(cfg.mode.value), listen=cfg.listen,
+                             connect=cfg.connect, lease_ms=lease_ms, auth=auth, tls=tls,
                              acl=acl, prefix=cfg.prefix, adminspace=adminspace)
     except ValueError as exc:
         key = str(exc).split(":", 1)[0]
@@ -353,32 +352,32 @@ def load_tool_settings(path: str, mode: Mode, listen: tuple[str, ...] = (),
     auth_t, tls_t = link.table("auth", required=False), link.table("tls", required=False)
 
     file_mode = link.choice("mode", Mode, mode)
-    cfg = SimpleNamespace(
-        mode=file_mode, listen=link.strings("listen", ()), connect=link.strings("connect", ()),
-        prefix=link.string("prefix", "raptor"),
-        lease_ms=link.integer("lease_ms", 2000, lo=1, hi=3_600_000),
-        operators=link.strings("operators", ()), viewers=link.strings("viewers", ()),
-        robots=link.strings("robots", ()), planners=link.strings("planners", ()),
-        auth=None, tls=None)
-    link.finish()
-    cfg.listen, cfg.connect = tuple(listen or cfg.listen), tuple(connect or cfg.connect)
+    lease_ms = link.integer("lease_ms", 2000, lo=1, hi=3_600_000)
 
     def rel(p: str) -> str:
         return str(base / p) if not Path(p).is_absolute() else p
 
+    def rel_or_none(p: str | None) -> str | None:
+        return None if p is None else rel(p)
+
+    auth = tls = None
     if auth_t is not None:
-        pw, dictionary = auth_t.optional_string("password_file"), auth_t.optional_string(
-            "dictionary_file")
-        cfg.auth = SimpleNamespace(user=auth_t.optional_string("user"),
-                                   password_file=None if pw is None else rel(pw),
-                                   dictionary_file=None if dictionary is None
-                                   else rel(dictionary))
+        auth = LinkAuth(user=auth_t.optional_string("user"),
+                        password_file=rel_or_none(auth_t.optional_string("password_file")),
+                        dictionary_file=rel_or_none(auth_t.optional_string("dictionary_file")))
         auth_t.finish()
     if tls_t is not None:
-        cert, key = tls_t.optional_string("cert_path"), tls_t.optional_string("key_path")
-        cfg.tls = SimpleNamespace(ca_path=rel(tls_t.string("ca_path")),
-                                  cert_path=None if cert is None else rel(cert),
-                                  key_path=None if key is None else rel(key),
-                                  mutual=tls_t.boolean("mutual", False))
+        tls = LinkTls(ca_path=rel(tls_t.string("ca_path")),
+                      cert_path=rel_or_none(tls_t.optional_string("cert_path")),
+                      key_path=rel_or_none(tls_t.optional_string("key_path")),
+                      mutual=tls_t.boolean("mutual", False))
         tls_t.finish()
-    return settings_from_link_config(cfg, path), cfg.prefix
+    file_listen, file_connect = link.strings("listen", ()), link.strings("connect", ())
+    cfg = LinkConfig(  # a tool has no robot name
+        robot_name="", listen=tuple(listen) or file_listen,
+        connect=tuple(connect) or file_connect, prefix=link.string("prefix", "raptor"),
+        auth=auth, tls=tls,
+        operators=link.strings("operators", ()), viewers=link.strings("viewers", ()),
+        robots=link.strings("robots", ()), planners=link.strings("planners", ()))
+    link.finish()
+    return settings_from_link_config(cfg, path, mode=file_mode, lease_ms=lease_ms), cfg.prefix
