@@ -31,7 +31,7 @@ log = logging.getLogger("raptor.mission.journal")
 @dataclass(frozen=True)
 class JournalEntry:
     plan_id: str
-    state: str
+    state: State
     resume_index: int
     rows_completed: tuple[int, ...]
     motion_index: int
@@ -42,10 +42,10 @@ class JournalEntry:
 
     @property
     def complete(self) -> bool:
-        return self.state == State.DONE.value
+        return self.state is State.DONE
 
     def to_json(self) -> dict[str, Any]:
-        return {"schema": SCHEMA, "plan_id": self.plan_id, "state": self.state,
+        return {"schema": SCHEMA, "plan_id": self.plan_id, "state": self.state.value,
                 "resume_index": self.resume_index, "rows_completed": list(self.rows_completed),
                 "motion_index": self.motion_index, "row": self.row,
                 "distance_along_row_m": self.distance_along_row_m, "t_s": self.t_s,
@@ -55,7 +55,7 @@ class JournalEntry:
     def from_progress(cls, progress: Progress, t_s: float,
                       pose: tuple[float, float, float] | None = None) -> JournalEntry:
         assert progress.plan_id is not None
-        return cls(progress.plan_id, progress.state.value, progress.resume_index,
+        return cls(progress.plan_id, progress.state, progress.resume_index,
                    progress.rows_completed, progress.motion_index, progress.row,
                    progress.distance_along_row_m, t_s, pose)
 
@@ -74,7 +74,7 @@ def _parse(doc: Any) -> JournalEntry:
         raise JournalCorrupt(f"schema is not {SCHEMA!r}")
     try:
         entry = JournalEntry(
-            plan_id=str(doc["plan_id"]), state=str(doc["state"]),
+            plan_id=str(doc["plan_id"]), state=State(doc["state"]),
             resume_index=int(doc["resume_index"]),
             rows_completed=tuple(int(r) for r in doc["rows_completed"]),
             motion_index=int(doc["motion_index"]),

@@ -285,7 +285,7 @@ class ControlCore:
             return
         if self.cfg.mission.resume_after_restart:
             entry = self.journal.load(plan_hash(self.plan))
-            if entry is not None and entry.state in {s.value for s in ACTIVE | {State.PAUSED}}:
+            if entry is not None and entry.state in ACTIVE | {State.PAUSED}:
                 self.start_plan(self.plan, t, resume_from=entry)
                 return
         if self.start_at_first_pose:

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from raptor.config import LinkConfig
+from raptor.mission.machine import State
 from raptor.runtime.api import TelemetrySink
 from raptor.runtime.core import ControlCore
 from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
@@ -59,7 +60,7 @@ def health_dict(core: ControlCore, devices: Devices, t: float) -> dict[str, Any]
         estimator["counters"] = core.estimator.stats
     devs = {d.name: d.snapshot(t) for d in devices.roboclaws}
     devs["hedgehog"] = devices.hedgehog.snapshot(t)
-    fault = core.mission.reason if core.mission.state.value == "fault" else None
+    fault = core.mission.reason if core.mission.state is State.FAULT else None
     return {"t_s": t, "estimator": estimator, "devices": devs,
             "holds": list(core.mission.holds.values()), "fault": fault}
 

@@ -8,7 +8,7 @@ from tests.mission.util import KinematicPose, example_config, two_row_plan
 CFG = example_config()
 
 
-def _entry(plan_id: str, state: str = "row", resume_index: int = 1) -> JournalEntry:
+def _entry(plan_id: str, state: State = State.ROW, resume_index: int = 1) -> JournalEntry:
     return JournalEntry(plan_id, state, resume_index, (0,), 2, None, 0.0, 12.5)
 
 
@@ -37,11 +37,15 @@ def test_load_discards_a_corrupt_journal(tmp_path):
     assert not j.path.exists()
     j.path.write_text('{"schema": "raptor.journal/1", "plan_id": "x"}')
     assert j.load("x") is None
+    good = _entry("x").to_json()
+    j.path.write_text(json.dumps(good | {"state": "rowing"}))  # no such state
+    assert j.load("x") is None
+    assert not j.path.exists()
 
 
 def test_a_completed_run_is_not_resumed(tmp_path):
     j = Journal(tmp_path / "journal.json", fsync=False)
-    j.write(_entry("p", state="done", resume_index=5))
+    j.write(_entry("p", state=State.DONE, resume_index=5))
     assert j.load("p") is None
 
 
