@@ -19,10 +19,13 @@ import math
 import os
 import stat
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raptor.errors import ConfigError
 from raptor.tomlcheck import Table, build_dataclass, read_toml
+
+if TYPE_CHECKING:  # imported when read (the estimator pulls in numpy and filterpy)
+    from raptor.estimation.config import EkfConfig
 
 BAUD_RATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
 
@@ -215,7 +218,7 @@ class Config:
     limits: LimitsConfig
     control: ControlConfig
     mission: MissionConfig
-    estimator: Any  # raptor.estimation's EkfConfig
+    estimator: EkfConfig
     link: LinkConfig
     capture: CaptureConfig
 

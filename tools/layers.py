@@ -28,6 +28,8 @@ ROOTS = ("raptor", "drivers")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("drivers",),
     ("=raptor", "raptor.errors", "raptor.clock", "raptor.tomlcheck"),
+    # the estimator is an algorithm library (it imports raptor.errors only); the runtime config
+    # reads its settings model, as it reads each room's
     ("raptor.estimation", "raptor.plan"),
     ("raptor.config",),
     ("raptor.mission", "raptor.footprint"),
