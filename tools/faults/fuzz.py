@@ -330,7 +330,7 @@ def command_case(runtime: Any, plan_doc: dict) -> tuple[Callable[[random.Random]
             args = mutate_doc(rng, {"plan": plan_doc, "resume": True})
         else:
             args = mutate_doc(rng, {"x_m": 1.0, "y_m": 0.5, "yaw_rad": 0.0})
-        reply = dispatch(runtime, verb, args)
+        reply = dispatch(runtime.core, verb, args, 0.0, runtime.status_dict)
         if not isinstance(reply, dict) or "state" not in reply:
             raise AssertionError(f"{verb}: reply {reply!r:.80}")
         json.dumps(reply, allow_nan=False)
