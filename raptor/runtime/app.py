@@ -24,7 +24,6 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
-import math
 import os
 import signal
 from collections.abc import Callable, Sequence
@@ -44,6 +43,7 @@ from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
 from raptor.runtime.notify import Notifier, WatchdogPacer
 from raptor.runtime.recorder import NullRecorder, Recorder
 from raptor.runtime.safety import LoopTiming
+from raptor.runtime.schedule import Tick, TickTime, live_ticks, recorded_ticks
 from raptor.runtime.telemetry import Devices, Publisher, status_dict
 
 log = logging.getLogger("raptor.runtime")
@@ -54,9 +54,6 @@ SHUTDOWN_STOP_TIMEOUT_S = 0.5
 
 #: ``transport_factory(port, path, baudrate)``: each device's transport, for replay
 TransportFactory = Callable[[str, str, int], Transport]
-#: a tick of a recorded schedule: its nominal time, or (nominal time, how late it ran[,
-#: whether the loop waited for it])
-TickTime = float | tuple[float, float] | tuple[float, float, bool]
 
 
 class _Shutdown(Exception):
@@ -114,7 +111,6 @@ class Runtime:
         self._journal_pending: JournalEntry | None = None
         self.journal_errors = 0
         self._journal_lock = asyncio.Lock()
-        self._tick_waited = True
 
     # the core's parts that tests and the benches read
     @property
@@ -319,68 +315,25 @@ class Runtime:
     # ---- the control loop -----------------------------------------------------------------
 
     async def _control_loop(self) -> None:
-        if self.tick_times is not None:
-            await self._replay_ticks(self.tick_times)
-            return
-        loop = asyncio.get_running_loop()
-        period = self.period_s
-        t_next = loop.time()
-        while True:
-            now = loop.time()
-            # a tick already due runs at once, letting no device task in between (one that
-            # was to take the previous set-point takes this one): /tick logs whether the loop
-            # ``waited``, and replay does the same
-            self._tick_waited = now < t_next
-            if self._tick_waited:
-                await asyncio.sleep(t_next - now)
-                now = loop.time()
-            if self.shutting_down:
-                return  # no tick after a shutdown request: the device tasks stop the motors
-            late = now - t_next
-            missed = math.floor(late / period) if late > period else 0
-            t_nom = t_next + missed * period
-            self.timing.record(now - t_nom, missed, now)
-            self._tick(t_nom, late, period * (missed + 1), now)
-            t_next = t_nom + period
+        def stopping() -> bool:
+            return self.shutting_down
 
-    async def _replay_ticks(self, times: Sequence[TickTime]) -> None:
-        """Ticks on a recorded schedule: each item a nominal time, or (nominal time, how late
-        the recorded tick ran[, whether the loop waited for it]) — then it runs that late
-        again, so overruns replay too, and a tick that did not wait runs right after the
-        previous one without yielding, as it did."""
-        loop = asyncio.get_running_loop()
-        period = self.period_s
-        last: float | None = None
-        for item in times:
-            t_nom, late, waited = (item, 0.0, True) if not isinstance(item, tuple) else (
-                (*item, True) if len(item) == 2 else item)
-            now = loop.time()
-            if waited:
-                await asyncio.sleep(max(0.0, t_nom + late - now))
-            if self.shutting_down:
-                return
-            wake = t_nom + late
-            gap = period if last is None else t_nom - last
-            missed = max(0, round(gap / period) - 1)
-            # computed as the live loop computes them: dt = t_nom - last is off by float
-            # rounding (1e-12 s), which the rate limiters turn into commands that differ in the
-            # last bit; late is measured from the tick that was scheduled
-            self._tick_waited = waited
-            self.timing.record(wake - t_nom, missed, wake)
-            self._tick(t_nom, wake - (t_nom if last is None else last + period),
-                       period * (missed + 1), wake)
-            last = t_nom
-        if last is not None:  # the recorded run was stopped before its next tick was due
-            await asyncio.sleep(max(0.0, last + period - loop.time()))
-        self.request_shutdown("replay finished")
+        ticks = (live_ticks(self.period_s, stopping) if self.tick_times is None
+                 else recorded_ticks(self.tick_times, self.period_s, stopping))
+        async for tick in ticks:
+            self.timing.record(tick.wake_s - tick.t_s, tick.missed, tick.wake_s)
+            self._tick(tick)
+        if self.tick_times is not None and not self.shutting_down:
+            self.request_shutdown("replay finished")
 
-    def _tick(self, t: float, late_s: float, dt_s: float, wake_s: float) -> None:
-        """Read what the devices know at ``t``, run the core's tick, carry out its output."""
+    def _tick(self, tick: Tick) -> None:
+        """Read what the devices know at the tick, run the core's tick, carry out its output."""
+        t = tick.t_s
         inputs = [self._controller_input(d, t) for d in self.roboclaws]
-        out = self.core.tick(t, late_s=late_s, dt_s=dt_s, wake_s=wake_s,
+        out = self.core.tick(t, late_s=tick.late_s, dt_s=tick.dt_s, wake_s=tick.wake_s,
                              measurements=self.hedgehog.take(t),
                              first_fix=self.hedgehog.first_fix, controllers=inputs,
-                             waited=self._tick_waited, shutting_down=self.shutting_down)
+                             waited=tick.waited, shutting_down=self.shutting_down)
         if out.ready_status is not None:
             self.ready_sent = True
             self.notifier.ready(out.ready_status)
