@@ -1,8 +1,9 @@
-"""The supervisor: one asyncio process that owns the robot.
+"""The supervisor: one asyncio process that owns the robot — the shell around the control core.
 
 Under one TaskGroup: an owner task per device (front and back RoboClaw, the hedgehog), the
-fixed-rate control loop, the journal writer and the link. The control loop, at every nominal
-tick ``t`` (``rate_hz``):
+fixed-rate control loop, the journal writer and the link it was handed. At every nominal tick
+``t`` (``rate_hz``, :mod:`raptor.runtime.schedule`) the shell reads what the devices know and
+the control core (:class:`raptor.runtime.core.ControlCore`, no I/O) does steps 1–3:
 
 1. feeds the estimator every measurement stamped at or before ``t`` (encoders of both
    controllers, IMU, beacon fixes), in time order, and takes the estimate at ``t``;
@@ -10,8 +11,10 @@ tick ``t`` (``rate_hz``):
    its faults (controller status, low battery, the loop itself losing its rate);
 3. steps the mission, limits and mixes (v, ω) to QPPS and hands each controller its set-point
    — or cuts the motors (e-stop, fault, a controller gone, shutting down);
-4. pings the systemd watchdog (only while every device task makes progress), publishes to the
-   link's sink, hands progress to the journal, and logs the tick to the capture.
+4. the shell carries it out: set-points or cuts to the device tasks, pings the systemd watchdog
+   (only while every device task makes progress), publishes to the link's sink
+   (:mod:`raptor.runtime.telemetry`), hands progress to the journal writer, and logs the tick
+   to the recorder.
 
 It computes with the nominal tick time, never the time it woke up, so a replay on a virtual
 clock reproduces every command. Whatever ends the process — SIGTERM/SIGINT (exit 0), an
