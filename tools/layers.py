@@ -36,7 +36,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("raptor.runtime",),
     ("raptor.link", "raptor.capture"),
     ("raptor.console", "raptor.sim"),
-    ("raptor.programs", "raptor.cli", "raptor.__main__"),
+    # the programs, and any module not ranked above (a new room ranks lowest by being named)
+    ("raptor.programs", "raptor.cli", "raptor.__main__", "raptor"),
 )
 
 
