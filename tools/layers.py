@@ -36,7 +36,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("raptor.runtime",),
     ("raptor.link", "raptor.capture"),
     ("raptor.console", "raptor.sim"),
-    # the programs, and any module not ranked above (a new room ranks lowest by being named)
+    # the programs; a module not ranked above ranks here (the top) until it is named
     ("raptor.programs", "raptor.cli", "raptor.__main__", "raptor"),
 )
 
