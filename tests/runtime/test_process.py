@@ -88,9 +88,12 @@ def test_raptor_run_notifies_stops_on_sigterm_and_records(tmp_path):
     assert code == 0, err.decode()[-2000:]
     assert commanded == [0, 0, 0, 0]
     assert abs(world.plant.v_m_s) < 0.01
-    # READY=1 first (never a watchdog ping before it), then STATUS= and WATCHDOG=1, STOPPING=1
-    assert messages[0].startswith("READY=1\nSTATUS=")
+    # before READY=1 only what start-up waits for; never a watchdog ping before it; then
+    # STATUS= and WATCHDOG=1, STOPPING=1
     kinds = [m.split("=")[0] for m in messages]
+    ready = kinds.index("READY")
+    assert all(m.startswith("STATUS=waiting for ") for m in messages[:ready])
+    assert messages[ready].startswith("READY=1\nSTATUS=")
     assert "WATCHDOG" in kinds and "STATUS" in kinds[1:]
     assert any(m.startswith("STATUS=row") for m in messages)
     assert messages[-1].startswith("STOPPING=1")
