@@ -6,11 +6,14 @@ the clock is injected by choosing the event loop, and nothing has to thread a cl
 through its constructors:
 
 * ``real``: the ordinary loop; ``loop.time()`` is ``time.monotonic()``.
-* ``scaled`` (factor K): loop time is K × ``time.monotonic()``, so it runs K times faster than
+* ``scaled`` (factor K): loop time is K × the monotonic clock, so it runs K times faster than
   the wall clock and — because the monotonic clock is system-wide — every process on the same K
   reads the same time: the simulator's ground truth and the runtime's capture line up without
   any offset. A two-minute mission runs in seconds with every timeout, serial timeout and
-  control period scaled alike. Implemented by a selector whose waits are divided by K.
+  control period scaled alike. Implemented by a selector whose waits are divided by K. Like the
+  real clock, it reads in whole nanoseconds (K × ``monotonic_ns()``, rounded): a capture stores
+  loop time in ns, and only a time that is a whole ns comes back from it as the very float the
+  drivers stamped — so a run recorded at any K replays bit for bit.
 * ``virtual``: loop time only moves when every task is waiting; it then jumps straight to the next
   timer. Replay runs on it, deterministically and as fast as the CPU allows. Real file
   descriptors still work (they are polled without blocking first), but a virtual loop is meant
@@ -71,14 +74,15 @@ class _ScaledSelector(selectors.DefaultSelector):
 
 
 class ScaledEventLoop(asyncio.SelectorEventLoop):
-    """An event loop whose ``time()`` is ``speed × time.monotonic()`` (shared by processes)."""
+    """An event loop whose ``time()`` is ``speed × time.monotonic()`` (shared by processes), in
+    whole nanoseconds as ``time.monotonic()`` itself is (see the module docstring)."""
 
     def __init__(self, speed: float) -> None:
         super().__init__(_ScaledSelector(speed))
         self.speed = speed
 
     def time(self) -> float:
-        return time.monotonic() * self.speed
+        return round(time.monotonic_ns() * self.speed) / 1e9
 
 
 class _VirtualSelector(selectors.DefaultSelector):
