@@ -72,8 +72,8 @@ class Runtime:
     For replay: ``transport_factory(port, path, baudrate)`` gives each device's transport
     (ports ``roboclaw_front``, ``roboclaw_back``, ``hedgehog``) instead of opening ``path``, and
     ``tick_times`` are the ticks to run (the recorded ``/tick`` ``nominal_s``, or
-    ``(nominal_s, start_s - nominal_s[, waited])`` to replay when each ran, overruns too); the
-    runtime shuts down when the tick after the last one would be due.
+    ``(nominal_s, start_s - nominal_s[, waited])`` to replay when each ran, overruns too); after
+    the last one no tick runs, and the caller requests the shutdown when the recorded one acted.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
@@ -254,14 +254,16 @@ class Runtime:
         self.notifier.stopping(f"stopping: {self.exit_reason}")
         for dev in self.roboclaws:
             dev.finish()
-        await self._journal_final()
         # each device task sends its last stop and returns, rather than being cancelled
-        # mid-transaction; a wedged one is cancelled after the timeout
+        # mid-transaction; a wedged one is cancelled after the timeout, counted from this
+        # moment — not from after the journal write, whose thread and fsync take a time no
+        # capture holds (a replay could not cancel at the recorded moment)
         try:
             async with asyncio.timeout(SHUTDOWN_STOP_TIMEOUT_S):
                 await asyncio.gather(*self._device_tasks, return_exceptions=True)
         except TimeoutError:
             log.warning("device tasks did not finish within %.1f s", SHUTDOWN_STOP_TIMEOUT_S)
+        await self._journal_final()
         raise _Shutdown(self.exit_reason)
 
     async def _journal_final(self) -> None:
@@ -384,9 +386,8 @@ class Runtime:
             self._tick(t_nom, wake - (t_nom if last is None else last + period),
                        period * (missed + 1), wake)
             last = t_nom
-        if last is not None:  # the recorded run was stopped before its next tick was due
-            await asyncio.sleep(max(0.0, last + period - loop.time()))
-        self.request_shutdown("replay finished")
+        # no tick after the recorded ones: the replay requests the shutdown at the recorded
+        # moment, which a stalled recording reached later than the next tick was due
 
     def _tick(self, t: float, late_s: float, dt_s: float, wake_s: float) -> None:
         self._now = t

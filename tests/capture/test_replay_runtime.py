@@ -2,7 +2,9 @@
 
 import importlib.util
 import json
+import math
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -55,3 +57,65 @@ def test_a_recorded_runtime_run_replays_byte_exact(tmp_path):
         assert r["complete"], port  # every rx byte served, but what came while stopping
     assert report["ticks"]["differing"] == 0, report["ticks"]["first_differing"]
     assert out.returncode == 0, out.stderr
+
+
+def _wait_for_line(proc: subprocess.Popen, text: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    seen = []
+    while not any(text in line for line in seen):
+        left = deadline - time.monotonic()
+        assert left > 0 and proc.poll() is None, seen
+        if select.select([proc.stderr], [], [], left)[0]:
+            seen.append(proc.stderr.readline())
+
+
+def _recorded_plan(tmp_path: Path) -> tuple[Path, str]:
+    """The plan of the mission-2x2 fixture and its start pose, for ``raptor sim --start``."""
+    from raptor.capture.reader import read_capture
+
+    cap = read_capture([str(ROOT / "tests" / "captures" / "mission-2x2.mcap")])
+    plan = next(j.obj["plan"] for j in cap.json if j.topic == "/plan")
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(plan))
+    s = plan["start"]
+    return path, f"{s['x_m']},{s['y_m']},{math.remainder(s['yaw_rad'], math.tau)}"
+
+
+def test_a_mission_recorded_at_speed_3_replays_bit_for_bit(tmp_path):
+    """At a speed that is not a power of two the scaled clock's times were not whole ns, so
+    the stamps a replay served differed from the recorded ones in their last bits (poses and
+    commands 1e-13 apart); and a run stopped while its loop was late shut down early in the
+    replay. Recorded by the real sim and runtime while driving, replayed exactly: every tick,
+    every pose, every tx byte, exit 0."""
+    plan, start = _recorded_plan(tmp_path)
+    sim = _start(["sim", "--out", str(tmp_path), "--no-link", "--capture", "--speed", "3",
+                  "--bed", "2x2", "--start", start],
+                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        lines = []
+        while "ready" not in lines:
+            assert time.monotonic() < deadline, lines
+            line = sim.stdout.readline()
+            assert line, f"raptor sim ended early: {lines}"
+            lines.append(line.strip())
+        run = _start(["run", "--config", str(tmp_path / "raptor.toml"), "--plan", str(plan),
+                      "--start", "--speed", "3"], stderr=subprocess.PIPE)
+        _wait_for_line(run, "-> turning", timeout_s=60)  # the mission started
+        time.sleep(5.0)
+        run.send_signal(signal.SIGTERM)
+        _, err = run.communicate(timeout=20)
+        assert run.returncode == 0, err
+    finally:
+        os.kill(sim.pid, signal.SIGTERM)
+        sim.communicate(timeout=20)
+    out = subprocess.run([sys.executable, "-m", "raptor", "replay", str(tmp_path / "captures"),
+                          "--json"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    report = json.loads(out.stdout)
+    assert report["divergence"] is None, report["divergence"]
+    assert report["ticks"]["differing"] == 0, report["ticks"]["first_differing"]
+    traj = report["trajectory"]
+    assert traj["path_m"] > 0.3, traj  # it drove
+    assert traj["compared"] == traj["recorded_poses"] > 50
+    assert traj["max_diff_from_recorded_m"] == 0.0, traj
+    assert out.returncode == 0, out.stdout[-2000:]
