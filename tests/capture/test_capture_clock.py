@@ -1,7 +1,6 @@
 """A capture stores loop time in whole nanoseconds; a replay is bit-exact only if every time the
 drivers stamped comes back from those nanoseconds as the very same float."""
 
-import asyncio
 
 import pytest
 

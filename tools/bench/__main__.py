@@ -29,6 +29,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="shorter runs, noisier figures")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = parser.parse_args(argv)
+    unknown = [n for n in args.only or [] if n not in BENCHES]
+    if unknown:
+        parser.error(f"--only: unknown benchmark {', '.join(map(repr, unknown))}; "
+                     f"the benchmarks are {', '.join(BENCHES)}")
     results: list[Result] = []
     failed = []
     for name in args.only or BENCHES:

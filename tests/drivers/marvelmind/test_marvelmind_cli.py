@@ -53,3 +53,13 @@ def test_sim_cli_bad_option_is_one_line_exit_2():
                           capture_output=True, timeout=60, text=True)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "--rate" in proc.stderr and "(0, 100]" in proc.stderr
+
+
+def test_an_mcap_capture_is_named_as_the_wrong_kind_of_file():
+    """A Raptor capture handed to decode was read as bytes: a page of CRC errors, exit 0."""
+    mcap = Path(__file__).parents[2] / "captures" / "hedgehog-2016-stationary.mcap"
+    for proc in (decode(str(mcap)), decode("-", stdin=mcap.read_bytes())):
+        err = proc.stderr.decode()
+        assert proc.returncode == 2, err
+        assert err.count("\n") == 1 and "MCAP" in err and "raptor capture extract" in err, err
+        assert proc.stdout == b""
