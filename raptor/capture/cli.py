@@ -2,12 +2,17 @@
 
 * ``info FILE...``: ports, duration, bytes and chunks per direction, events and errors, frames
   (via the device codecs when present), decoded topics, and any damage found.
-* ``dump FILE... [--port P] [--from S] [--to S] [--decode]``: one line per record, time in seconds
-  since the capture's start, hex bytes, and decoded frames with ``--decode``.
+* ``dump FILE... [--port P] [--topic T] [--from S] [--to S] [--decode] [--csv]``: one line per
+  record, time in seconds since the capture's start, hex bytes, and decoded frames with
+  ``--decode`` (hedgehog frames; RoboClaw requests and, paired with them, their replies);
+  ``--topic /pose`` (``/tick``, ``/cmd``, ``/mission/state``, …) prints a decoded channel as
+  ``key=value`` lines, or with ``--csv`` as a table with one column per (flattened) field.
 * ``extract FILE... --port P [--direction rx|tx] -o OUT``: one port's raw byte stream.
 * ``import --marvelmind FILE.bin -o OUT.mcap [--rate-hz R]``: a raw hedgehog dump as a capture.
+* ``plot FILE... -o DIR``: PNG figures of the run (``raptor.capture.plot``).
 
-FILE may be several files of a rotated run or a directory of them.
+FILE may be several files of a rotated run or a directory of them. Port names are the capture's
+(``roboclaw_front``); the device-file spelling ``roboclaw-front`` is accepted for them.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from raptor.errors import UsageError
+from raptor.errors import RaptorError, UsageError
 
 MAX_RATE_HZ = 10_000.0
 
@@ -34,6 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("dump", help="hex (and decoded) records, filtered by port and time")
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--port", action="append", help="only this port (repeatable)")
+    p.add_argument("--topic", action="append",
+                   help="only this decoded channel, e.g. /pose, /tick, /cmd (repeatable)")
+    p.add_argument("--csv", action="store_true",
+                   help="with one --topic: CSV, one column per field, time first")
     p.add_argument("--from", dest="from_s", type=float, default=None, metavar="S",
                    help="from S seconds after the start")
     p.add_argument("--to", dest="to_s", type=float, default=None, metavar="S",
@@ -54,10 +63,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="synthetic frame rate: frame k is stamped k/rate s (default 16)")
     p.add_argument("--port", default="hedgehog", help="port name in the capture")
 
+    p = sub.add_parser("plot", help="PNG figures: trajectory, speeds, estimator health")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
+                   help="folder for the PNG files (created if missing, its parent must exist)")
+
 
 def run(args: argparse.Namespace) -> int:
-    return {"info": _info, "dump": _dump, "extract": _extract, "import": _import}[
-        args.capture_command](args)
+    command = {"info": _info, "dump": _dump, "extract": _extract, "import": _import,
+               "plot": _plot}[args.capture_command]
+    try:
+        return command(args)
+    except BrokenPipeError:
+        # the reader went away (``| head``): not an error; stdout must not be flushed again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 def _load(files: list[str]):
@@ -69,10 +89,27 @@ def _load(files: list[str]):
     return cap
 
 
-def _check_port(cap, port: str) -> None:
-    if port not in cap.ports:
-        raise UsageError("--port", f"no port {port!r} in the capture; it has "
-                                   f"{', '.join(cap.ports) or 'none'}")
+def resolve_port(ports: list[str], port: str) -> str:
+    """The capture's name for ``port``: as given, or with ``-`` and ``_`` swapped (the
+    simulator and the device files spell ``roboclaw-front``, the capture ``roboclaw_front``)."""
+    if port in ports:
+        return port
+    for alias in (port.replace("-", "_"), port.replace("_", "-")):
+        if alias in ports:
+            return alias
+    raise UsageError("--port", f"no port {port!r} in the capture; it has "
+                               f"{', '.join(ports) or 'none'}")
+
+
+def _output_file(path: Path) -> None:
+    """Refuse, before any work, an output path that cannot be written as a file."""
+    if path.is_dir():
+        raise UsageError("-o", f"{path} is a folder; give a file name")
+    parent = path.parent
+    if not parent.is_dir():
+        raise UsageError("-o", f"folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise UsageError("-o", f"folder {parent} is not writable")
 
 
 def summarise(cap) -> dict:
@@ -174,20 +211,37 @@ def _dump(args: argparse.Namespace) -> int:
     from raptor.capture.frames import decoder_factory
 
     lo, hi = _time_window(args)
+    if args.csv and len(args.topic or []) != 1:
+        raise UsageError("--csv", "needs exactly one --topic (each channel has its own columns)")
+    if args.csv and args.port:
+        raise UsageError("--csv", "is for a decoded channel (--topic), not --port")
     cap = _load(args.files)
-    for port in args.port or []:
-        _check_port(cap, port)
-    wanted = set(args.port) if args.port else None
+    wanted = {resolve_port(cap.ports, p) for p in args.port} if args.port else None
+    topics = None
+    if args.topic:
+        have = sorted({j.topic for j in cap.json})
+        for t in args.topic:
+            if t not in have:
+                raise UsageError("--topic", f"no channel {t!r} in the capture; it has "
+                                            f"{', '.join(have) or 'none'}")
+        topics = set(args.topic)
+    if args.csv:
+        return _dump_csv(cap, args.topic[0], lo, hi)
     make_decoder = decoder_factory(cap.devices)
     decoders = {}
-    items = sorted([*cap.serial, *([] if wanted else cap.json)], key=lambda r: r.t_ns)
-    w = max([14, *(len(p) + 1 for p in cap.ports)])
+    show_json = topics is not None or wanted is None
+    show_serial = wanted is not None or topics is None
+    items = sorted([*(cap.serial if show_serial else []),
+                    *(cap.json if show_json else [])], key=lambda r: r.t_ns)
+    w = max([14, *(len(p) + 1 for p in cap.ports), *(len(t) + 1 for t in topics or ())])
     out = sys.stdout
     for r in items:
         t = (r.t_ns - cap.start_ns) / 1e9
         if isinstance(r, fmt.JsonRecord):
-            if lo <= t <= hi:
-                out.write(f"{t:12.6f}  {r.topic:<{w}}json {json.dumps(r.obj)}\n")
+            if lo <= t <= hi and (topics is None or r.topic in topics):
+                body = (" ".join(f"{k}={_cell(v)}" for k, v in _flatten(r.obj).items())
+                        if topics is not None else f"json {json.dumps(r.obj)}")
+                out.write(f"{t:12.6f}  {r.topic:<{w}}{body}\n")
             continue
         if wanted is not None and r.port not in wanted:
             continue
@@ -204,19 +258,66 @@ def _dump(args: argparse.Namespace) -> int:
         if args.decode:
             for f in frames:
                 out.write(f"{'':14}{'':<{w}}= {f}\n")
+    out.flush()
+    return 0
+
+
+def _flatten(obj: object, prefix: str = "") -> dict[str, object]:
+    """``{"pose": [x, y, yaw]}`` → ``{"pose.0": x, ...}``; nested dicts as ``a.b``."""
+    if isinstance(obj, dict):
+        out: dict[str, object] = {}
+        for k, v in obj.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out if out or not prefix else {prefix[:-1]: ""}
+    if isinstance(obj, list) and obj and all(not isinstance(v, dict | list) for v in obj) \
+            and len(obj) <= 8:
+        return {f"{prefix}{i}": v for i, v in enumerate(obj)}
+    if isinstance(obj, list):
+        return {prefix[:-1] or "value": json.dumps(obj)}
+    return {prefix[:-1] or "value": obj}
+
+
+def _cell(v: object) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def _dump_csv(cap, topic: str, lo: float, hi: float) -> int:
+    import csv
+
+    rows = []
+    for j in cap.json:
+        t = (j.t_ns - cap.start_ns) / 1e9
+        if j.topic == topic and lo <= t <= hi:
+            rows.append({"time_s": f"{t:.6f}", **_flatten(j.obj)})
+    columns: dict[str, None] = {"time_s": None}
+    for r in rows:
+        columns.update(dict.fromkeys(r))
+    writer = csv.DictWriter(sys.stdout, fieldnames=list(columns), lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: _cell(v) for k, v in r.items()})
+    sys.stdout.flush()
     return 0
 
 
 def _extract(args: argparse.Namespace) -> int:
     from raptor.capture import format as fmt
 
+    _output_file(args.output)
     cap = _load(args.files)
-    _check_port(cap, args.port)
+    port = resolve_port(cap.ports, args.port)
     kind = fmt.Kind(args.direction)
-    chunks = [r.data for r in cap.port_records(args.port) if r.kind is kind]
+    chunks = [r.data for r in cap.port_records(port) if r.kind is kind]
     data = b"".join(chunks)
-    args.output.write_bytes(data)
-    print(f"wrote {len(data)} bytes ({len(chunks)} {args.direction} chunks of {args.port}) "
+    try:
+        args.output.write_bytes(data)
+    except OSError as exc:
+        raise RaptorError(f"cannot write {args.output}: {exc.strerror or exc}") from exc
+    print(f"wrote {len(data)} bytes ({len(chunks)} {args.direction} chunks of {port}) "
           f"to {args.output}")
     return 0
 
@@ -246,13 +347,13 @@ def _import(args: argparse.Namespace) -> int:
 
     if not 0.0 < args.rate_hz <= MAX_RATE_HZ:
         raise UsageError("--rate-hz", f"must be in (0, {MAX_RATE_HZ:g}], got {args.rate_hz:g}")
+    _output_file(args.output)
     try:
         raw = args.marvelmind.read_bytes()
     except OSError as exc:
         raise UsageError("--marvelmind", f"cannot read {args.marvelmind}: {exc.strerror}") from exc
     chunks = split_marvelmind(raw)
     out = args.output
-    out.parent.mkdir(parents=True, exist_ok=True)
     source = {"source": str(args.marvelmind), "sha256": hashlib.sha256(raw).hexdigest(),
               "bytes": len(raw), "rate_hz": args.rate_hz, "port": args.port}
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".import-") as tmp:
@@ -272,4 +373,19 @@ def _import(args: argparse.Namespace) -> int:
         os.replace(written, out)
     print(f"imported {len(raw)} bytes as {len(chunks)} rx chunks on port {args.port!r} "
           f"at {args.rate_hz:g}/s ({(len(chunks) - 1) / args.rate_hz:.3f} s) into {out}")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from raptor.capture.plot import plot_capture
+
+    out: Path = args.output
+    if out.exists() and not out.is_dir():
+        raise UsageError("-o", f"{out} is a file; give a folder")
+    if not out.parent.is_dir():
+        raise UsageError("-o", f"folder {out.parent} does not exist")
+    cap = _load(args.files)
+    out.mkdir(exist_ok=True)
+    for path in plot_capture(cap, out):
+        print(f"wrote {path}")
     return 0
