@@ -10,10 +10,12 @@ record, else the end of the capture or just before the tick after the last recor
 first divergence with ``--stop-on-divergence``);
 ``--paced`` runs on an ordinary loop at recorded speed (``--speed K``: K times faster).
 
-It prints the mission outcome, the trajectory (from the replayed ``/tick`` poses, compared with
-the recorded ones), the first divergence if the runtime sent anything other than what was
-recorded (time, port and bytes), and the per-port byte counts. Exit code 0 when the replay
-reproduced the recording, 1 when it diverged, 2 for a bad option or capture.
+It prints, in at most a screen, whether the replay reproduced the recording — every tx byte,
+every tick's state, command and pose (:data:`TICK_KEYS`), every ``/pose`` estimate
+(:data:`POSE_KEYS`) and every command reply, all compared exactly — then the mission outcome,
+the counts, and the first difference of each kind with its values; ``--json`` gives the same
+as data with the drivers' counters. Exit code 0 when the replay reproduced the recording, 1
+when anything differs, 2 for a bad option or capture.
 
 The call into ``raptor.runtime`` is :func:`run_runtime`, the only place that knows its API.
 """
@@ -21,6 +23,7 @@ The call into ``raptor.runtime`` is :func:`run_runtime`, the only place that kno
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import math
@@ -41,9 +44,11 @@ class RuntimeOutcome:
     exit_reason: str
     mission_state: str
     logged: dict[str, list[Any]] = field(default_factory=dict)
-    command_mismatches: list[str] = field(default_factory=list)
+    command_mismatches: list[dict[str, Any]] = field(default_factory=list)
     progress: dict[str, Any] = field(default_factory=dict)
     counters: dict[str, Any] = field(default_factory=dict)
+    #: how many recorded /cmd commands were issued again
+    commands: int = 0
 
     @property
     def ticks(self) -> list[dict[str, Any]]:
@@ -121,46 +126,114 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2, default=str))
     else:
         _print(summary)
-    return 0 if report.ok and not outcome.command_mismatches else 1
+    return 0 if summary["reproduced"] else 1
 
 
-#: what a replayed tick must reproduce of the recorded one (its timing is the replay's own)
-TICK_KEYS = ("n", "nominal_s", "state", "v_m_s", "omega_rad_s", "cut")
+#: what a replayed tick must reproduce of the recorded one, exactly. Not compared: ``start_s``,
+#: ``late_s`` and ``waited`` (the replay's inputs: it runs each tick when the recorded one
+#: woke up), ``end_s`` and ``overrun`` (how long the tick took on the recording machine)
+TICK_KEYS = ("n", "nominal_s", "state", "v_m_s", "omega_rad_s", "cut", "pose")
+#: a recorded tick this late shows a starved process (see the note printed after a difference)
+STALL_S = 0.05
+#: the /pose fields compared exactly
+POSE_KEYS = ("x_m", "y_m", "yaw_rad", "v_m_s", "omega_rad_s", "position_sigma_m", "health")
+
+
+def _differences(a: dict, b: dict, keys: tuple[str, ...] | None = None) -> dict[str, list]:
+    """``{key: [replayed, recorded]}`` for the keys whose values differ (nested dicts by
+    ``a.b`` keys)."""
+    out: dict[str, list] = {}
+    for k in keys if keys is not None else sorted({*a, *b}):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out |= {f"{k}.{kk}": v for kk, v in _differences(x, y).items()}
+        elif x != y:
+            out[k] = [x, y]
+    return out
 
 
 def summarise(cap: Any, outcome: RuntimeOutcome, report: Any) -> dict[str, Any]:
     """The replay's report as plain data (what ``--json`` prints)."""
-    recorded = {}
+    recorded: dict[str, list] = {}
     for j in cap.json:
         recorded.setdefault(j.topic, []).append(j.obj)
     ticks, rec_ticks = outcome.ticks, recorded.get("/tick", [])
-    differing = [(a, b) for a, b in zip(ticks, rec_ticks, strict=False)
-                 if any(a.get(k) != b.get(k) for k in TICK_KEYS)]
+    differing = [(i, d) for i, (a, b) in enumerate(zip(ticks, rec_ticks, strict=False))
+                 if (d := _differences(a, b, TICK_KEYS))]
+    first_tick = None
+    if differing:
+        i, d = differing[0]
+        first_tick = {"index": i, "n": rec_ticks[i].get("n"),
+                      "t_s": rec_ticks[i].get("nominal_s"),
+                      "since_start_s": rec_ticks[i].get("nominal_s", 0.0) - cap.start_ns / 1e9,
+                      "differences": d,
+                      # the tick before it (which matched), for context
+                      "previous": None if i == 0 else {
+                          k: rec_ticks[i - 1].get(k) for k in TICK_KEYS}}
     states = [j.get("state") for j in outcome.logged.get("/mission/state", [])]
     rec_states = [j.get("state") for j in recorded.get("/mission/state", [])]
+    n_ticks_differing = len(differing) + abs(len(ticks) - len(rec_ticks))
+    traj = _trajectory(outcome.logged.get("/pose", []), recorded.get("/pose", []))
+    divergence = report.divergence
+    start_s = cap.start_ns / 1e9
+    # times in the text are seconds since the capture's start, as in `raptor capture dump`
+    shown = None if divergence is None else dataclasses.replace(
+        divergence, t_s=divergence.t_s - start_s,
+        recorded_t_s=None if divergence.recorded_t_s is None
+        else divergence.recorded_t_s - start_s)
+    reproduced = (report.ok and not outcome.command_mismatches and n_ticks_differing == 0
+                  and traj["differing"] == 0 and traj["poses"] == traj["recorded_poses"])
+    first_t = [t for t in (
+        None if divergence is None else (divergence.recorded_t_s or divergence.t_s),
+        None if first_tick is None else first_tick["t_s"],
+        None if traj["first_differing"] is None else traj["first_differing"]["t_s"],
+        *(m["t_s"] + start_s for m in outcome.command_mismatches[:1])) if t is not None]
+    until = min(first_t) if first_t else math.inf
+    stalled = [t.get("late_s", 0.0) for t in rec_ticks
+               if t.get("late_s", 0.0) > STALL_S and t.get("nominal_s", 0.0) <= until]
     return {
+        "reproduced": reproduced,
+        # ticks of the recording (before the first difference) that ran over STALL_S late
+        "stalls_before_first_difference": {"ticks": len(stalled),
+                                           "max_late_s": max(stalled, default=0.0)},
         "exit_code": outcome.exit_code,
         "exit_reason": outcome.exit_reason,
         "mission_state": outcome.mission_state,
         "progress": outcome.progress,
         "mission_states": {"replayed": states, "recorded": rec_states},
         "ticks": {"replayed": len(ticks), "recorded": len(rec_ticks),
-                  "differing": len(differing) + abs(len(ticks) - len(rec_ticks)),
-                  "first_differing": None if not differing else
-                  {"replayed": differing[0][0], "recorded": differing[0][1]}},
-        "trajectory": _trajectory(outcome.logged.get("/pose", []), recorded.get("/pose", [])),
-        "divergence": None if report.divergence is None else str(report.divergence),
-        "command_mismatches": outcome.command_mismatches,
+                  "differing": n_ticks_differing, "compared_keys": list(TICK_KEYS),
+                  "first_differing": first_tick},
+        "trajectory": traj,
+        "divergence": None if shown is None else str(shown),
+        "divergence_detail": None if divergence is None else {
+            "port": divergence.port, "t_s": divergence.t_s,
+            "recorded_t_s": divergence.recorded_t_s, "tx_offset": divergence.tx_offset,
+            "expected": divergence.expected.hex(" "), "got": divergence.got.hex(" "),
+            "expected_decoded": _requests(divergence.port, cap, divergence.expected),
+            "got_decoded": _requests(divergence.port, cap, divergence.got),
+            "reason": divergence.reason},
+        "commands": {"replayed": outcome.commands, "differing": len(outcome.command_mismatches),
+                     "mismatches": outcome.command_mismatches},
         "counters": outcome.counters,
         "ports": {p: vars(r) | {"complete": r.complete} for p, r in report.ports.items()},
     }
 
 
+def _requests(port: str, cap: Any, data: bytes) -> list[str]:
+    """The RoboClaw requests in ``data`` (empty for other ports, or bytes that start mid-frame)."""
+    from raptor.capture.frames import Decoder, device_of
+
+    dec = Decoder(device_of(port, cap.devices.get(port, {})))
+    return [str(f) for f in dec.tx(data) if str(f).startswith("-> ") and "not a" not in str(f)]
+
+
 def _trajectory(replayed: list[dict], recorded: list[dict]) -> dict[str, Any]:
     """The replayed ``/pose`` estimates, compared with the recorded ones at the same times."""
     rec = {p.get("t_s"): p for p in recorded}
-    diffs = [math.hypot(p["x_m"] - r["x_m"], p["y_m"] - r["y_m"]) for p in replayed
-             if (r := rec.get(p.get("t_s"))) is not None]
+    pairs = [(p, r) for p in replayed if (r := rec.get(p.get("t_s"))) is not None]
+    diffs = [math.hypot(p["x_m"] - r["x_m"], p["y_m"] - r["y_m"]) for p, r in pairs]
+    differing = [(p, d) for p, r in pairs if (d := _differences(p, r, POSE_KEYS))]
     xs = [p["x_m"] for p in replayed]
     ys = [p["y_m"] for p in replayed]
     path_m = sum(math.dist(a, b) for a, b in itertools.pairwise(zip(xs, ys, strict=True)))
@@ -172,6 +245,9 @@ def _trajectory(replayed: list[dict], recorded: list[dict]) -> dict[str, Any]:
         "poses": len(replayed),
         "recorded_poses": len(recorded),
         "compared": len(diffs),
+        "differing": len(differing) + len(replayed) - len(pairs),
+        "first_differing": None if not differing else
+        {"t_s": differing[0][0].get("t_s"), "differences": differing[0][1]},
         "first": pose(replayed[0] if replayed else None),
         "last": pose(replayed[-1] if replayed else None),
         "recorded_last": pose(recorded[-1] if recorded else None),
@@ -182,32 +258,85 @@ def _trajectory(replayed: list[dict], recorded: list[dict]) -> dict[str, Any]:
 
 
 def _print(s: dict[str, Any]) -> None:
+    """At most a screen: the verdict, the outcome, the counts, the first difference."""
+    t, tr, c = s["ticks"], s["trajectory"], s["commands"]
+    if s["reproduced"]:
+        print(f"replay:     reproduced: every tx byte, {t['recorded']} ticks, "
+              f"{tr['recorded_poses']} poses and {c['replayed']} command replies as recorded")
+    else:
+        what = [w for w, bad in (("tx bytes", s["divergence"] is not None),
+                                 ("ticks", t["differing"] > 0),
+                                 ("poses", tr["differing"] > 0
+                                  or tr["poses"] != tr["recorded_poses"]),
+                                 ("command replies", c["differing"] > 0),
+                                 ("bytes served", not all(p["complete"]
+                                                          for p in s["ports"].values())))
+                if bad]
+        print(f"replay:     NOT reproduced: {', '.join(what)} differ (details: --json)")
     print(f"mission:    {s['mission_state']} (runtime exit {s['exit_code']}: {s['exit_reason']})")
     p = s["progress"]
     if p:
         print(f"progress:   rows {p.get('rows_completed')} of {p.get('n_rows')}, "
               f"motion {p.get('motion_index')}/{p.get('n_motions')}")
-    t = s["ticks"]
     print(f"ticks:      {t['replayed']} replayed, {t['recorded']} recorded, "
           f"{t['differing']} differing")
-    tr = s["trajectory"]
 
     def fmt_pose(pose: list[float] | None) -> str:
         return "-" if pose is None else "({:.3f}, {:.3f}, {:.3f})".format(*pose)
 
     diff = tr["max_diff_from_recorded_m"]
-    print(f"trajectory: {tr['poses']} poses, {tr['path_m']:.3f} m, first "
-          f"{fmt_pose(tr['first'])}, last {fmt_pose(tr['last'])}; max difference from the "
-          f"recorded poses {'-' if diff is None else f'{diff:.6f}'} m over {tr['compared']}")
+    print(f"trajectory: {tr['poses']} poses ({tr['recorded_poses']} recorded, "
+          f"{tr['differing']} differing), {tr['path_m']:.3f} m, first {fmt_pose(tr['first'])}, "
+          f"last {fmt_pose(tr['last'])}; max distance from the recorded "
+          f"{'-' if diff is None else f'{diff:.3g}'} m")
+    print(f"commands:   {c['replayed']} issued again, {c['differing']} replies differing")
     print(f"divergence: {s['divergence'] or 'none: every transmitted byte as recorded'}")
-    for m in s["command_mismatches"]:
-        print(f"command:    {m}")
+    d = s["divergence_detail"]
+    if d and (d["expected_decoded"] or d["got_decoded"]):
+        print(f"            expected {'; '.join(d['expected_decoded']) or '?'}, "
+              f"got {'; '.join(d['got_decoded']) or '?'}")
     for port, r in sorted(s["ports"].items()):
         print(f"port {port}: tx {r['tx_bytes_matched']}/{r['tx_bytes_recorded']} bytes "
               f"reproduced, rx {r['rx_bytes_served']}/{r['rx_bytes_recorded']} served"
               + (f" (+{r['rx_bytes_after_shutdown']} arrived while stopping)"
                  if r.get("rx_bytes_after_shutdown") else "") + ", "
               f"{r['losses_replayed']} losses, {r['opens']} opens")
+    st = s["stalls_before_first_difference"]
+    if not s["reproduced"] and st["ticks"]:
+        print(f"note:       before its first difference the recorded process was starved "
+              f"({st['ticks']} ticks over {STALL_S * 1000:.0f} ms late, up to "
+              f"{st['max_late_s']:.2f} s): what a driver decides on waking from such a stall "
+              "depends on how late it woke, which no capture holds (docs/capture.md, Known "
+              "limits)")
+    first = t["first_differing"]
+    if first:
+        print(f"first differing tick: n={first['n']} at {first['since_start_s']:.6f} s "
+              f"(tick {first['index'] + 1} of {t['recorded']}):")
+        _print_differences(first["differences"])
+        prev = first["previous"]
+        if prev:
+            print(f"    the tick before (as recorded and replayed): state {prev['state']}, "
+                  f"v {_short(prev['v_m_s'])} m/s, ω {_short(prev['omega_rad_s'])} rad/s")
+    if tr["first_differing"]:
+        print(f"first differing pose: at t_s={tr['first_differing']['t_s']:.6f}:")
+        _print_differences(tr["first_differing"]["differences"])
+    if c["mismatches"]:
+        m = c["mismatches"][0]
+        print(f"first differing reply: {m['verb']} at {m['t_s']:.6f} s"
+              f" ({c['differing']} in all):")
+        _print_differences(m["differences"])
+
+
+def _print_differences(d: dict[str, list], limit: int = 6) -> None:
+    for k, (a, b) in list(d.items())[:limit]:
+        print(f"    {k}: replayed {_short(a)}, recorded {_short(b)}")
+    if len(d) > limit:
+        print(f"    … and {len(d) - limit} more (--json)")
+
+
+def _short(v: Any) -> str:
+    text = json.dumps(v)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
@@ -253,16 +382,20 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
         runtime = Runtime(cfg, plan=plan, start=start, recorder=collector, journal_fsync=False,
                           transport_factory=lambda port, path, baudrate: session.transport(port))
         commands = [j for j in cap.json if j.topic == "/cmd"]
-        mismatches: list[str] = []
+        mismatches: list[dict[str, Any]] = []
 
         async def issue_commands() -> None:
             loop = asyncio.get_running_loop()
             for j in commands:
                 await asyncio.sleep(max(0.0, j.t_s + session.offset_s - loop.time()))
                 reply = await runtime.handle_command(j.obj["verb"], j.obj.get("args", {}))
-                if reply != j.obj.get("reply"):
-                    mismatches.append(f"{j.obj['verb']} at {j.t_s:.3f} s: replied {reply}, "
-                                      f"recorded {j.obj.get('reply')}")
+                recorded_reply = j.obj.get("reply")
+                if reply != recorded_reply:
+                    diff = (_differences(reply, recorded_reply) if isinstance(reply, dict)
+                            and isinstance(recorded_reply, dict)
+                            else {"reply": [reply, recorded_reply]})
+                    mismatches.append({"verb": j.obj["verb"], "t_s": j.t_s - session.start_s,
+                                       "differences": diff})
 
         # Shut down when the recorded run was asked to: at its /shutdown record; without one,
         # at the end of the capture but before the tick after the last recorded one (the
@@ -321,4 +454,4 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
         if runtime.estimator is not None:
             counters["estimator"] = dict(runtime.estimator.stats)
         return RuntimeOutcome(code, runtime.exit_reason, str(getattr(state, "value", state)),
-                              collector.json, mismatches, progress, counters)
+                              collector.json, mismatches, progress, counters, len(commands))

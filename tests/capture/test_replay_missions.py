@@ -63,7 +63,8 @@ def assert_reproduced(code: int, r: dict) -> None:
     assert tr["compared"] == tr["recorded_poses"] == tr["poses"] > 100
     assert tr["max_diff_from_recorded_m"] == 0.0
     assert r["mission_states"]["replayed"] == r["mission_states"]["recorded"]
-    assert r["command_mismatches"] == []
+    assert r["commands"]["mismatches"] == []
+    assert r["reproduced"] is True
     assert code == 0
 
 
@@ -154,6 +155,34 @@ def test_a_changed_gain_is_reported_as_a_divergence(capsys, monkeypatch):
     d = r["divergence"]
     assert d is not None and d.startswith("roboclaw_") and "tx bytes differ at t=" in d
     assert "expected [80 28" in d  # the first set-point command with the new gain
+
+
+def test_the_text_report_fits_a_screen_and_names_the_first_difference(capsys, tmp_path):
+    """The text report printed every command reply twice in full (94 KB for a demo); now a
+    verdict, counts and the first difference of each kind with its values, details in --json."""
+    from raptor.capture.reader import read_capture
+
+    capture = CAPTURES / "mission-2x2.mcap"
+    assert main(["replay", str(capture)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("replay:     reproduced: every tx byte, 1454 ticks")
+    assert len(out) <= 12
+    # 2 % less acceleration: every set-point's acceleration field, and later the rate limiter
+    text = read_capture([str(capture)]).config_text
+    changed = tmp_path / "changed.toml"
+    changed.write_text(text.replace("max_accel_m_s2 = 0.5", "max_accel_m_s2 = 0.49"))
+    assert main(["replay", str(capture), "--config", str(changed)]) == 1
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert lines[0].startswith("replay:     NOT reproduced: tx bytes, ticks differ")
+    assert len(lines) <= 25 and len(out) < 3000, out
+    assert ("expected -> SPEED_ACCEL_M1M2 (40) 13398, 0, 0, "
+            "got -> SPEED_ACCEL_M1M2 (40) 13257") in out
+    assert "first differing tick: n=237 at 4.729454 s" in out and "v_m_s: replayed" in out
+    assert main(["replay", str(capture), "--config", str(changed), "--json"]) == 1
+    r = json.loads(capsys.readouterr().out)
+    assert r["ticks"]["first_differing"]["differences"]["v_m_s"][1] == 0.01
+    assert r["divergence_detail"]["expected_decoded"][0].startswith("-> SPEED_ACCEL_M1M2")
 
 
 def test_the_real_hedgehog_capture_replays_through_the_runtimes_hedgehog_and_the_ekf():
