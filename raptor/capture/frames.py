@@ -163,7 +163,8 @@ class MarvelmindFrame:
         d = as_dict(self.frame)
         kind = d.pop("type")
         d.pop("packet_type", None)
-        return f"{kind} " + " ".join(f"{k}={_render(v)}" for k, v in d.items())
+        return f"{kind} " + " ".join(f"{k}={_render(v)}" for k, v in d.items()
+                                     if v is not None and v != "")
 
 
 def _cmd_name(cmd: int) -> str:
