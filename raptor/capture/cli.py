@@ -115,11 +115,11 @@ def _output_file(path: Path) -> None:
 def summarise(cap) -> dict:
     """The figures ``info`` prints, as a JSON-able dict."""
     from raptor.capture import format as fmt
-    from raptor.capture.frames import decoder_factory
+    from raptor.capture.frames import Decoder, decoder_factory
 
     make_decoder = decoder_factory(cap.devices)
     ports: dict[str, dict] = {}
-    decoders = {}
+    decoders: dict[str, Decoder] = {}
     for r in cap.serial:
         s = ports.setdefault(r.port, {"rx_chunks": 0, "rx_bytes": 0, "tx_chunks": 0,
                                       "tx_bytes": 0, "events": {}, "errors": []})
@@ -208,7 +208,7 @@ def _time_window(args: argparse.Namespace) -> tuple[float, float]:
 
 def _dump(args: argparse.Namespace) -> int:
     from raptor.capture import format as fmt
-    from raptor.capture.frames import decoder_factory
+    from raptor.capture.frames import Decoder, decoder_factory
 
     lo, hi = _time_window(args)
     if args.csv and len(args.topic or []) != 1:
@@ -228,7 +228,7 @@ def _dump(args: argparse.Namespace) -> int:
     if args.csv:
         return _dump_csv(cap, args.topic[0], lo, hi)
     make_decoder = decoder_factory(cap.devices)
-    decoders = {}
+    decoders: dict[str, Decoder] = {}
     show_json = topics is not None or wanted is None
     show_serial = wanted is not None or topics is None
     items = sorted([*(cap.serial if show_serial else []),

@@ -91,7 +91,8 @@ def plot_capture(cap: Any, out_dir: Path) -> list[Path]:
         tp = [t for t, _ in poses]
         asig.plot(tp, [p.get("position_sigma_m") for _, p in poses], lw=0.8)
         levels = {h: i for i, h in enumerate(HEALTH)}
-        ahl.step(tp, [levels.get(p.get("health"), -1) for _, p in poses], where="post", lw=0.8)
+        ahl.step(tp, [levels.get(str(p.get("health")), -1) for _, p in poses], where="post",
+                 lw=0.8)
         ahl.set_yticks(range(len(HEALTH)), HEALTH)
         ahl.set_ylim(-0.5, len(HEALTH) - 0.5)
     asig.set_ylabel("position σ [m]")

@@ -434,7 +434,8 @@ def open_recorder(cfg: Any) -> Recorder:
         text = Path(path).read_text() if path else None
     except OSError:
         text = None
-    values = dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else dict(cfg)
+    values = (dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg)
+              and not isinstance(cfg, type) else dict(cfg))
     rec = Recorder(rc, runtime_config=values, config_text=text,
                    header_extra={"config_path": str(path)} if path else None)
     rec.start()

@@ -40,7 +40,10 @@ def test_a_recorded_runtime_run_replays_byte_exact(tmp_path):
             lines.append(line.strip())
         run = _start(["run", "--config", str(tmp_path / "raptor.toml")],
                      stderr=subprocess.PIPE)
-        time.sleep(8.0)
+        # a loaded machine takes seconds to import and start: a SIGTERM before the runtime's
+        # handler is installed kills it (-15); wait for its first pose, then record a while
+        _wait_for_line(run, "; ready", timeout_s=60)
+        time.sleep(5.0)
         run.send_signal(signal.SIGTERM)
         _, err = run.communicate(timeout=20)
         assert run.returncode == 0, err
