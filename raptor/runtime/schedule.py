@@ -56,8 +56,8 @@ async def live_ticks(period_s: float, stopping: Callable[[], bool]) -> AsyncIter
 async def recorded_ticks(times: Sequence[TickTime], period_s: float,
                          stopping: Callable[[], bool]) -> AsyncIterator[Tick]:
     """A recorded schedule: each tick run as late as the recorded one ran (overruns replay
-    too); after the last, it waits until the next would have been due (the recorded run was
-    stopped before it)."""
+    too). No tick after the last: the caller requests the shutdown at the recorded moment,
+    which a stalled recording reached later than the next tick was due."""
     loop = asyncio.get_running_loop()
     last: float | None = None
     for item in times:
@@ -76,5 +76,3 @@ async def recorded_ticks(times: Sequence[TickTime], period_s: float,
         yield Tick(t_nom, wake - (t_nom if last is None else last + period_s),
                    period_s * (missed + 1), wake, missed, waited)
         last = t_nom
-    if last is not None:
-        await asyncio.sleep(max(0.0, last + period_s - loop.time()))
