@@ -1,10 +1,12 @@
 """First-order model of one RoboClaw channel: speed control, encoder, current draw, queue.
 
 It is the simulator's motor and the seam to a physical plant: a plant reads
-:attr:`MotorModel.commanded_qpps` / :attr:`MotorModel.speed_qpps` and feeds back
-:meth:`MotorModel.set_load` (a wheel pushing against something, or stalled against a wall).
-Slip between the wheel and the ceiling is the plant's business: the encoder sits on the motor,
-so it counts what the motor turns, not what the robot travels.
+:attr:`MotorModel.commanded_qpps` / :attr:`MotorModel.speed_qpps` and feeds back what the wheel
+must push — :meth:`MotorModel.set_traction` (the rim force the ground asks for: rolling
+resistance, the lateral scrub of a skid-steer turn) and :meth:`MotorModel.set_load` (a wheel
+pushing against something, or stalled against a wall) — and the supply voltage
+(:attr:`MotorModel.supply_v`). Slip between the wheel and the ceiling is the plant's business: the
+encoder sits on the motor, so it counts what the motor turns, not what the robot travels.
 """
 
 from __future__ import annotations
@@ -37,18 +39,33 @@ class MotorModel:
 
     Speed mode: the set-point ramps to :attr:`commanded_qpps` at :attr:`accel_qpps2`, the wheel
     follows it with time constant :attr:`time_constant_s`, limited to ``max_qpps × (1 − load)``.
-    Duty mode: the wheel tends to ``duty / 32767 × max_qpps × (1 − load)``. Current (A) is a
-    rough ``idle + free_run × |speed| / max + stall × load × effort`` with the speed's sign,
-    where effort is the set-point over the reachable speed (saturating at 1, as the velocity
-    loop does against a load); a stalled wheel draws ``stall × effort``.
+    Duty mode: the wheel tends to ``duty / 32767 × max_qpps × (1 − load)``.
+
+    Current (A, what command 49 reports) is the sum of
+    * the traction part: a motor of constant :attr:`efficiency` η delivering the rim force
+      ``F`` (:meth:`set_traction`) at wheel speed ``v`` takes ``F·v/η`` from the H-bridge; with
+      the duty ``v / v_full`` (``v_full = max_qpps × m_per_count``, the wheel's speed at full
+      duty) its current is ``F · v_full / (η · supply_v)``, proportional to torque, signed as F;
+    * the stall part ``stall × load × effort`` (``stall × effort`` when stalled), where effort
+      is the set-point over the reachable speed (saturating at 1, as the velocity loop does
+      against a load).
+
+    No-load losses (gearbox, bearings) are part of η: an unloaded wheel draws nothing.
+
+    Duty (command 48) in speed mode is what the velocity loop must apply: the back-EMF share
+    ``speed / max`` plus the stall current's resistive share ``I_stall_part / stall``; in duty
+    mode it is the commanded duty. The H-bridge draws :attr:`battery_current_a` = duty × current
+    from the battery, so the battery-side power of the traction part is exactly ``F·v/η``.
     """
 
     max_qpps: int = 44000
     max_accel_qpps2: int = 400_000
     time_constant_s: float = 0.03
-    idle_current_a: float = 0.05
-    free_run_current_a: float = 0.4
-    stall_current_a: float = 7.0
+    stall_current_a: float = 8.0
+    efficiency: float = 0.5
+    m_per_count: float = math.pi * 0.065 / 1920
+    supply_v: float = 12.0
+    traction_n: float = 0.0
     mode: MotorMode = MotorMode.SPEED
     commanded_qpps: int = 0
     accel_qpps2: int = 400_000
@@ -73,6 +90,12 @@ class MotorModel:
     _travelled: int = 0
     _frac: float = 0.0
     _duty_now: float = 0.0
+    _pwm: float = 0.0
+
+    def set_traction(self, force_n: float) -> None:
+        """Plant feedback: the force (N) the wheel must push on the ground at its rim, in the
+        motor's sign convention (positive drives ``speed_qpps`` positive)."""
+        self.traction_n = force_n
 
     def set_load(self, load: float, stalled: bool = False) -> None:
         """Plant feedback: ``load`` 0..1 of the motor's torque taken by resistance; ``stalled``
@@ -121,9 +144,14 @@ class MotorModel:
 
     @property
     def pwm_fraction(self) -> float:
-        if self.mode is MotorMode.DUTY:
-            return self._duty_now / DUTY_FULL
-        return max(-1.0, min(1.0, self.setpoint_qpps / max(1, self.max_qpps)))
+        """The H-bridge's duty, −1..1 (see the class docstring)."""
+        return self._pwm
+
+    @property
+    def battery_current_a(self) -> float:
+        """What this channel draws from the battery: duty × motor current (negative when
+        the motor regenerates)."""
+        return self._pwm * self.current_a
 
     def reset_encoder(self, counts: int = 0) -> None:
         self.encoder_counts = counts % U32
@@ -183,10 +211,18 @@ class MotorModel:
             self.underflow = True
         self.encoder_counts = counts % U32
         effort = min(1.0, abs(self.setpoint_qpps) / max(1.0, limit))
-        amps = self.idle_current_a + self.free_run_current_a * abs(self.speed_qpps) / max(
-            1, self.max_qpps)
-        amps += self.stall_current_a * (effort if self.stalled else self.load * effort)
-        self.current_a = math.copysign(amps, target if self.speed_qpps == 0 else self.speed_qpps)
+        full = max(1, self.max_qpps)
+        direction = self.speed_qpps or self.setpoint_qpps or self._duty_now
+        stall_a = self.stall_current_a * (effort if self.stalled else self.load * effort)
+        v_full_m_s = full * self.m_per_count
+        traction_a = self.traction_n * v_full_m_s / (self.efficiency * max(1.0, self.supply_v))
+        self.current_a = math.copysign(stall_a, direction) + traction_a
+        if self.mode is MotorMode.DUTY:
+            self._pwm = self._duty_now / DUTY_FULL
+        else:
+            resistive = stall_a / self.stall_current_a if self.stall_current_a > 0 else 0.0
+            pwm = self.speed_qpps / full + math.copysign(resistive, direction)
+            self._pwm = max(-1.0, min(1.0, pwm))
         if self.active is not None:
             self._travelled += abs(whole)
             if self._travelled >= self.active.distance_counts:
