@@ -15,6 +15,10 @@ It reuses the codec, so a client cannot tell it from a beacon on USB. What it mo
   single failed fixes (``fail_rate``); multipath outliers (``outlier_rate``, a jump of
   ``outlier_range_m`` in a random horizontal direction); garbage bursts between frames
   (``garbage_rate_hz``), half of them starting with a false ``FF 47`` header.
+* **Shadows.** Where ``shadowed(truth)`` says the ultrasound is blocked (a duct or tray between
+  the hedgehog and the stationary beacons), each fix is lost with probability
+  ``shadow_drop_rate``: flagged "coordinates unavailable" like an outage (counted in
+  ``shadowed_fixes``), so an estimator sees patchy coverage where a ceiling hides the beacons.
 * **The 5 s pause.** Any byte the host sends pauses streaming for 5 s, as on USB
   (``pause_on_request``).
 * **The plant's hook.** ``pose_source(t)`` gives the true pose and motion at loop time ``t``;
@@ -108,6 +112,7 @@ DEFAULT_BEACONS = (
 )
 
 PoseSource = Callable[[float], TruePose]
+ShadowTest = Callable[[TruePose], bool]
 FixObserver = Callable[[float, TruePose, HedgehogPosition], None]
 
 
@@ -151,6 +156,8 @@ class HedgehogSim:
         pause_on_request: bool = True,
         write_timeout_s: float = 0.02,
         on_fix: FixObserver | None = None,
+        shadowed: ShadowTest | None = None,
+        shadow_drop_rate: float = 0.8,
     ) -> None:
         if position_code not in (Code.POSITION_CM, Code.POSITION_MM, Code.POSITION_RT):
             raise ValueError(f"position_code must be 0x0001, 0x0011 or 0x0081, "
@@ -161,7 +168,8 @@ class HedgehogSim:
             raise ValueError(f"imu_rate_hz must be in [0, 1000], got {imu_rate_hz}")
         if noise_m < 0 or latency_s < 0 or jitter_s < 0:
             raise ValueError("noise_m, latency_s and jitter_s must be >= 0")
-        for name, rate in (("fail_rate", fail_rate), ("outlier_rate", outlier_rate)):
+        for name, rate in (("fail_rate", fail_rate), ("outlier_rate", outlier_rate),
+                           ("shadow_drop_rate", shadow_drop_rate)):
             if not 0.0 <= rate <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {rate}")
         self.device = device
@@ -193,6 +201,8 @@ class HedgehogSim:
         self.pause_on_request = pause_on_request
         self.write_timeout_s = write_timeout_s
         self.on_fix = on_fix
+        self.shadowed = shadowed
+        self.shadow_drop_rate = shadow_drop_rate
         self._rng = random.Random(seed)
         self._t0: float | None = None
         self._paused_until = -math.inf
@@ -201,7 +211,7 @@ class HedgehogSim:
         self._seq = 0
         self.counters = dict(frames_sent=0, positions_sent=0, imu_sent=0, failed_fixes=0,
                              outliers=0, garbage_bytes=0, dropped_frames=0, request_pauses=0,
-                             stalls=0)
+                             stalls=0, shadowed_fixes=0)
 
     @property
     def realtime(self) -> bool:
@@ -263,7 +273,11 @@ class HedgehogSim:
             return
         flags = 0 if self.position_code == Code.POSITION_CM else PositionFlags.TIMESTAMP_MS
         x, y, z = truth.x_m, truth.y_m, truth.z_m
-        if outage is not None or self._rng.random() < self.fail_rate:
+        shadow = (self.shadowed is not None and self.shadowed(truth)
+                  and self._rng.random() < self.shadow_drop_rate)
+        if shadow:
+            self.counters["shadowed_fixes"] += 1
+        if shadow or outage is not None or self._rng.random() < self.fail_rate:
             flags |= PositionFlags.COORDS_UNAVAILABLE
             x = y = z = 0.0
             self.counters["failed_fixes"] += 1

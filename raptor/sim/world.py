@@ -4,11 +4,25 @@ Each simulated device speaks its real byte protocol on a pty (through the driver
 under a stable symlink in ``device_dir`` — ``roboclaw-front``, ``roboclaw-back``, ``hedgehog`` —
 exactly as udev names the real devices, so ``raptor run`` drives it unchanged. A physics task
 owns time: every ``tick_s`` of loop time it advances the controllers' motor models, turns wheel
-speeds into body motion through :class:`~raptor.sim.plant.SkidSteerPlant` (slip, walls,
-battery), feeds the battery voltage and wall load back to the controllers, and appends the
+speeds into body motion through :class:`~raptor.sim.plant.SkidSteerPlant` on the bed (slip,
+walls, obstacles, openings, battery), feeds back to the controllers what the wheels must push
+(rolling resistance, turn scrub, a wall), the battery voltage under their draw, and appends the
 ground truth to a JSON-lines log (``t_s`` is loop time: on a scaled clock the same in every
 process, so it lines up with the runtime's capture). The hedgehog reads the true pose of its
-own mounting point (the lever arm from the robot centre) through its ``pose_source`` hook.
+own mounting point (the lever arm from the robot centre) through its ``pose_source`` hook, and
+loses most fixes (``shadow_drop_rate``) while that point is under a ``beacon_shadow`` feature.
+
+The world is the bed: ``WorldConfig.bed_file`` (a file or a shipped name, see
+:func:`raptor.bed.load_bed`), or the ``bed_length_m × bed_width_m`` rectangle. A contact is
+logged (``collision: ...``) and counted; a fall (a wheel over an opening) is logged
+(``fall: ...``), written to the truth log, and stops the world: :meth:`SimWorld.run` returns.
+
+Truth log lines: ``t_s, x_m, y_m, yaw_rad, v_m_s, omega_rad_s, battery_v, battery_a, soc,
+energy_j`` (energy delivered by the battery since the start), ``contact``, ``collisions``,
+``falls``, and, on the first line after one happened, ``events``: a list of
+``{"event": "collision"|"fall", "t_s", "x_m", "y_m", "yaw_rad", "feature", "kind"}`` (a fall
+adds ``wheel`` and the wheel's ``at``; ``feature`` is the bed feature's index, null for the
+outline).
 
 Time is the event loop's, so ``raptor sim --speed K`` on a scaled loop runs the whole world K
 times faster, and the runtime on the same K sees consistent time.
@@ -27,7 +41,9 @@ from typing import IO
 from drivers.marvelmind.sim import HedgehogSim, Outage, TruePose
 from drivers.roboclaw.sim import RoboclawSim, SimFaults
 from drivers.transport import PtyDevice
-from raptor.sim.plant import BatteryConfig, BodyConfig, SkidSteerPlant
+from raptor.bed import Bed, load_bed, rectangle
+from raptor.sim.ceiling import Fall
+from raptor.sim.plant import BatteryConfig, BodyConfig, PlantEvent, SkidSteerPlant
 
 DEVICE_NAMES = ("roboclaw-front", "roboclaw-back", "hedgehog")
 log = logging.getLogger("raptor.sim")
@@ -55,12 +71,17 @@ class HedgehogConfig:
     gyro_bias_rad_s: float = 0.002
     lever_arm_m: tuple[float, float] = (0.0, 0.0)
     height_m: float = 0.25
+    shadow_drop_rate: float = 0.8
 
 
 @dataclass(frozen=True)
 class WorldConfig:
+    """``bed_file``: a ``raptor.bed/1`` file or shipped name; empty = the L × B rectangle
+    (with a bed file, ``bed_length_m``/``bed_width_m`` are its bounding box)."""
+
     bed_length_m: float = 4.0
     bed_width_m: float = 2.0
+    bed_file: str = ""
     start: tuple[float, float, float] = (0.25, 0.25, 0.0)
     wheel_diameter_m: float = 0.065
     encoder_counts_per_rev: float = 1920.0
@@ -82,20 +103,28 @@ class SimWorld:
     """The simulated robot and its devices; see the module docstring."""
 
     def __init__(self, config: WorldConfig, device_dir: str | Path,
-                 truth_path: str | Path | None = None) -> None:
+                 truth_path: str | Path | None = None, bed: Bed | None = None) -> None:
         self.config = config
         self.device_dir = Path(device_dir)
         self.truth_path = Path(truth_path) if truth_path else None
-        self.plant = SkidSteerPlant(config.bed_length_m, config.bed_width_m, config.start,
-                                    config.body, config.battery, seed=config.seed)
+        if bed is None:
+            bed = (load_bed(config.bed_file) if config.bed_file
+                   else rectangle(config.bed_length_m, config.bed_width_m))
+        self.bed = bed
+        self.plant = SkidSteerPlant(bed, config.start, config.body, config.battery,
+                                    seed=config.seed)
         d = self.device_dir
         self.front = RoboclawSim(PtyDevice("roboclaw-front", link=d / "roboclaw-front"),
                                  config.front_address, seed=config.seed + 1)
         self.back = RoboclawSim(PtyDevice("roboclaw-back", link=d / "roboclaw-back"),
                                 config.back_address, seed=config.seed + 2)
+        self._m_per_count = math.pi * config.wheel_diameter_m / config.encoder_counts_per_rev
         for sim, faults in ((self.front, config.front_faults), (self.back, config.back_faults)):
             sim.external_clock = True
             sim.faults = faults
+            for motor in sim.motors:
+                motor.efficiency = config.body.motor_efficiency
+                motor.m_per_count = self._m_per_count
         h = config.hedgehog
         self.hedgehog = HedgehogSim(
             PtyDevice("hedgehog", link=d / "hedgehog"),
@@ -103,9 +132,11 @@ class SimWorld:
             latency_s=h.latency_s, position_code=h.position_code, outlier_rate=h.outlier_rate,
             dropout=h.outages, garbage_rate_hz=h.garbage_rate_hz,
             gyro_noise_rad_s=h.gyro_noise_rad_s, gyro_bias_rad_s=h.gyro_bias_rad_s,
-            pose_source=self.beacon_truth, seed=config.seed + 3)
-        self._m_per_count = math.pi * config.wheel_diameter_m / config.encoder_counts_per_rev
+            pose_source=self.beacon_truth, shadowed=self._shadowed,
+            shadow_drop_rate=h.shadow_drop_rate, seed=config.seed + 3)
         self._truth_file: IO[str] | None = None
+        self._pending: list[dict[str, object]] = []
+        self.fall_event: dict[str, object] | None = None
 
     @property
     def device_paths(self) -> dict[str, str]:
@@ -132,36 +163,78 @@ class SimWorld:
         return TruePose(bx, by, h.height_m, p.yaw_rad, p.v_m_s * c, p.v_m_s * s,
                         p.omega_rad_s, ax, ay)
 
-    def _physics(self, dt_s: float) -> None:
+    def _shadowed(self, pose: TruePose) -> bool:
+        return self.plant.ceiling.in_shadow(pose.x_m, pose.y_m)
+
+    @property
+    def fallen(self) -> bool:
+        return self.plant.fall is not None
+
+    def step(self, dt_s: float) -> None:
+        """One physics step of ``dt_s``: motors, plant, feedback (the physics loop calls it;
+        a test may drive the world with it without serving the devices)."""
         self.front.step(dt_s)
         self.back.step(dt_s)
         motors = (*self.front.motors, *self.back.motors)
-        current_a = sum(abs(m.current_a) for m in motors)
-        collisions = self.plant.collisions
-        moved = self.plant.step(dt_s, self.wheel_speeds_m_s(), current_a)
-        if self.plant.collisions != collisions:
-            p = self.plant
-            log.warning("collision: the body touches a wall at (%.3f, %.3f) m, yaw %.3f rad",
-                        p.x_m, p.y_m, p.yaw_rad)
-        for m in motors:
-            m.set_load(0.0 if moved else 0.9)
+        battery_a = sum(m.battery_current_a for m in motors)
+        moved = self.plant.step(dt_s, self.wheel_speeds_m_s(), battery_a)
+        for event in self.plant.events:
+            self._report(event)
+        self.plant.events.clear()
+        forces = dict(zip(("front-left", "front-right", "back-left", "back-right"),
+                          self.plant.wheel_forces_n, strict=True))
         battery_v = self.plant.battery_v
-        self.front.main_battery_v = self.back.main_battery_v = battery_v
+        for pos, sim, maps in (("front", self.front, self.config.front_map),
+                               ("back", self.back, self.config.back_map)):
+            sim.main_battery_v = battery_v
+            for motor, m in zip(sim.motors, maps, strict=True):
+                motor.set_traction(m.sign * forces[f"{pos}-{m.side}"])
+                motor.set_load(0.0 if moved or self.fallen else 0.9)
+                motor.supply_v = battery_v
+
+    def _report(self, event: PlantEvent) -> None:
+        """Log a contact or a fall (one line a person or a grep reads) and queue it for the
+        truth log (what the demo report reads)."""
+        what = event.what
+        name = "the outline" if what.feature is None else f"feature {what.feature}"
+        doc: dict[str, object] = {
+            "event": "fall" if isinstance(what, Fall) else "collision",
+            "t_s": round(event.t_s, 4), "x_m": round(event.x_m, 4), "y_m": round(event.y_m, 4),
+            "yaw_rad": round(event.yaw_rad, 4), "feature": what.feature, "kind": what.kind}
+        if isinstance(what, Fall):
+            doc.update(wheel=what.wheel, at=[round(what.x_m, 4), round(what.y_m, 4)])
+            self.fall_event = doc
+            log.error("fall: the %s wheel went over %s (%s) at (%.3f, %.3f) m; the body at "
+                      "(%.3f, %.3f) m, yaw %.3f rad; the world stops", what.wheel, name,
+                      what.kind, what.x_m, what.y_m, event.x_m, event.y_m, event.yaw_rad)
+        else:
+            log.warning("collision: the body touches %s (%s) near (%.3f, %.3f) m; the body at "
+                        "(%.3f, %.3f) m, yaw %.3f rad", name, what.kind, what.x_m, what.y_m,
+                        event.x_m, event.y_m, event.yaw_rad)
+        self._pending.append(doc)
 
     def _write_truth(self, t_s: float) -> None:
         if self._truth_file is None:
             return
         st = self.plant.state()
-        self._truth_file.write(json.dumps({
+        pack = self.plant.pack
+        line: dict[str, object] = {
             "t_s": round(t_s, 4), "x_m": round(st.x_m, 5),
             "y_m": round(st.y_m, 5), "yaw_rad": round(st.yaw_rad, 5),
             "v_m_s": round(st.v_m_s, 4), "omega_rad_s": round(st.omega_rad_s, 4),
-            "battery_v": round(st.battery_v, 3), "contact": st.in_contact,
-            "collisions": self.plant.collisions}) + "\n")
+            "battery_v": round(st.battery_v, 3), "battery_a": round(pack.current_a, 3),
+            "soc": round(pack.soc, 5), "energy_j": round(pack.energy_j, 2),
+            "contact": st.in_contact, "collisions": self.plant.collisions,
+            "falls": int(self.fallen)}
+        if self._pending:
+            line["events"] = self._pending
+            self._pending = []
+        self._truth_file.write(json.dumps(line) + "\n")
 
     async def _physics_loop(self) -> None:
         """Fixed ``tick_s`` steps of loop time (catching up after a late wake-up, at most ten
-        at once), so the physics does not depend on how the host schedules this task."""
+        at once), so the physics does not depend on how the host schedules this task. Returns
+        after a fall, with the truth log written up to it."""
         loop = asyncio.get_running_loop()
         cfg = self.config
         sim_t = next_truth = next_flush = loop.time()
@@ -169,9 +242,12 @@ class SimWorld:
             await asyncio.sleep(cfg.tick_s)
             now = loop.time()
             sim_t = max(sim_t, now - 10 * cfg.tick_s)
-            while sim_t + cfg.tick_s <= now:
-                self._physics(cfg.tick_s)
+            while sim_t + cfg.tick_s <= now and not self.fallen:
+                self.step(cfg.tick_s)
                 sim_t += cfg.tick_s
+            if self.fallen:
+                self._write_truth(now)
+                return
             if now >= next_truth:
                 self._write_truth(now)
                 next_truth = max(next_truth + cfg.truth_period_s, now)
@@ -187,7 +263,7 @@ class SimWorld:
         await self.hedgehog.device.open()
 
     async def run(self) -> None:
-        """Serve every device and run the physics until cancelled."""
+        """Serve every device and run the physics until cancelled or the robot falls."""
         if not self.front.device.is_open:
             await self.open()
         if self.truth_path is not None:
@@ -195,10 +271,11 @@ class SimWorld:
             self._truth_file = self.truth_path.open("w")
         try:
             async with asyncio.TaskGroup() as tg:
-                tg.create_task(self.front.serve())
-                tg.create_task(self.back.serve())
-                tg.create_task(self.hedgehog.serve())
-                tg.create_task(self._physics_loop())
+                servers = [tg.create_task(self.front.serve()), tg.create_task(self.back.serve()),
+                           tg.create_task(self.hedgehog.serve())]
+                await self._physics_loop()
+                for task in servers:
+                    task.cancel()
         finally:
             if self._truth_file is not None:
                 self._truth_file.close()

@@ -2,13 +2,14 @@ import math
 
 import pytest
 
+from raptor.bed import rectangle
 from raptor.sim.plant import BatteryConfig, BodyConfig, SkidSteerPlant
 
 EXACT = BodyConfig(turn_slip=0.0, rolling_slip=0.0, slip_noise=0.0)
 
 
 def test_straight_drive_integrates_speed():
-    plant = SkidSteerPlant(4.0, 2.0, (0.5, 1.0, 0.0), body=EXACT)
+    plant = SkidSteerPlant(rectangle(4.0, 2.0), (0.5, 1.0, 0.0), body=EXACT)
     for _ in range(100):
         plant.step(0.01, (0.2, 0.2, 0.2, 0.2))
     assert plant.x_m == pytest.approx(0.7)
@@ -16,8 +17,8 @@ def test_straight_drive_integrates_speed():
 
 
 def test_turn_slip_makes_the_robot_turn_less_than_its_wheels_say():
-    ideal = SkidSteerPlant(4.0, 2.0, (2.0, 1.0, 0.0), body=EXACT)
-    slipping = SkidSteerPlant(4.0, 2.0, (2.0, 1.0, 0.0),
+    ideal = SkidSteerPlant(rectangle(4.0, 2.0), (2.0, 1.0, 0.0), body=EXACT)
+    slipping = SkidSteerPlant(rectangle(4.0, 2.0), (2.0, 1.0, 0.0),
                               body=BodyConfig(turn_slip=0.25, slip_noise=0.0))
     for p in (ideal, slipping):
         for _ in range(100):
@@ -28,7 +29,7 @@ def test_turn_slip_makes_the_robot_turn_less_than_its_wheels_say():
 
 
 def test_wall_stops_the_body_and_counts_one_collision():
-    plant = SkidSteerPlant(1.0, 1.0, (0.5, 0.5, 0.0), body=EXACT)
+    plant = SkidSteerPlant(rectangle(1.0, 1.0), (0.5, 0.5, 0.0), body=EXACT)
     moved = [plant.step(0.01, (0.5, 0.5, 0.5, 0.5)) for _ in range(200)]
     assert not all(moved)
     assert plant.collisions == 1
@@ -38,11 +39,12 @@ def test_wall_stops_the_body_and_counts_one_collision():
 
 def test_start_outside_the_bed_is_refused():
     with pytest.raises(ValueError, match="outside"):
-        SkidSteerPlant(1.0, 1.0, (0.1, 0.5, 0.0))
+        SkidSteerPlant(rectangle(1.0, 1.0), (0.1, 0.5, 0.0))
 
 
 def test_battery_discharges_under_load():
-    plant = SkidSteerPlant(4.0, 2.0, (2.0, 1.0, 0.0), battery=BatteryConfig(capacity_mah=10.0))
+    plant = SkidSteerPlant(rectangle(4.0, 2.0), (2.0, 1.0, 0.0),
+                           battery=BatteryConfig(capacity_mah=10.0))
     v0 = plant.battery_v
     for _ in range(100):
         plant.step(0.1, (0.0, 0.0, 0.0, 0.0), motor_current_a=2.0)

@@ -73,11 +73,12 @@ def _beacon_errors(streams: Streams, sim: SimConfig) -> np.ndarray:
 def _plant_figures(sim: SimConfig) -> dict:
     """The same zig-zag driven open loop through the simulator's physical plant, if present."""
     try:
+        from raptor.bed import rectangle
         from raptor.sim.plant import SkidSteerPlant
     except ImportError:
         return {}
     plan = zigzag_truth(sim)
-    plant = SkidSteerPlant(*sim.bed_m, (float(plan.x_m[0]), float(plan.y_m[0]), 0.0),
+    plant = SkidSteerPlant(rectangle(*sim.bed_m), (float(plan.x_m[0]), float(plan.y_m[0]), 0.0),
                            seed=sim.seed)
     streams = generate(dataclasses.replace(
         sim, plant_track_factor=1.0 + plant.body.turn_slip), plant=plant)

@@ -1,0 +1,98 @@
+"""The simulator's plant on a real ceiling: cost of one physics step with the exact collision and
+fall checks, on the reference's B4 office (20 × 12 m, ~200 features) against the empty bed.
+
+The world steps every 5 ms of loop time, so at ``raptor sim --speed K`` it takes
+``200 · K`` steps per wall second; ``cpu_share_speed5`` is that load at K = 5.
+
+``python -m tools.bench.sim_ceiling`` prints the figures; ``python -m tools.bench --only
+sim_ceiling`` puts them in the table.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from shapely.geometry import Point, box
+
+from raptor.bed import Bed, Feature, FeatureKind, rectangle
+from raptor.sim.plant import SkidSteerPlant
+from tools.bench import Result
+
+TICK_S = 0.005
+ROD_RADIUS_M = 0.005
+
+
+def b4_office() -> Bed:
+    """B4 of the reference: 1.2 m hanger lattice from (0.6, 0.6) (170 rods), a duct
+    [2, 18] × [5.6, 6.4] with trapeze rods every 2.4 m on both sides (14), a cable tray along
+    x = 15 with rod pairs every 1.5 m (12, and its shadow), 8 troffers, 2 hatches."""
+    shapes: list[tuple[FeatureKind, object, bool]] = []
+    for i in range(17):
+        for j in range(10):
+            shapes.append((FeatureKind.ROD, Point(0.6 + 1.2 * i, 0.6 + 1.2 * j), False))
+    shapes.append((FeatureKind.OBSTACLE, box(2.0, 5.6, 18.0, 6.4), True))
+    for k in range(7):
+        for y in (5.55, 6.45):
+            shapes.append((FeatureKind.ROD, Point(2.4 + 2.4 * k, y), False))
+    for k in range(6):
+        for x in (14.8, 15.2):
+            shapes.append((FeatureKind.ROD, Point(x, 1.35 + 1.5 * k if k < 3 else
+                                                   2.85 + 1.5 * k), False))
+    shapes.append((FeatureKind.KEEPOUT, box(14.8, 0.0, 15.2, 12.0), True))
+    for k in range(8):
+        x0, y0 = 3.0 + 4.0 * (k % 4), 2.9 if k < 4 else 8.3
+        shapes.append((FeatureKind.OBSTACLE, box(x0, y0, x0 + 0.6, y0 + 1.2), False))
+    shapes.append((FeatureKind.HATCH, box(0.9, 0.9, 1.5, 1.5), False))
+    shapes.append((FeatureKind.HATCH, box(18.5, 10.5, 19.1, 11.1), False))
+    features = tuple(
+        Feature(index=i, kind=kind, geometry=geom,
+                radius_m=ROD_RADIUS_M if kind is FeatureKind.ROD else 0.0,
+                beacon_shadow=shadow)
+        for i, (kind, geom, shadow) in enumerate(shapes))
+    return Bed("b4-office-bench", box(0, 0, 20, 12), features, {})
+
+
+def _us_per_step(bed: Bed, y_m: float, steps: int) -> tuple[float, float]:
+    """Drive along a row at ``y_m`` (turning back at the ends); µs per step and the fraction
+    of steps that needed the polygon tests."""
+    plant = SkidSteerPlant(bed, (0.5, y_m, 0.0), seed=1)
+    forward = (0.2, 0.2, 0.2, 0.2)
+    checks0 = plant.ceiling.polygon_checks
+    t0 = time.process_time()
+    for i in range(steps):
+        plant.step(TICK_S, forward if (i // 3000) % 2 == 0 else (-0.2, -0.2, -0.2, -0.2))
+    cpu = time.process_time() - t0
+    if plant.collisions or plant.fall is not None:
+        raise RuntimeError(f"the bench row at y = {y_m} m touches the bed: fix the bench")
+    return cpu / steps * 1e6, (plant.ceiling.polygon_checks - checks0) / steps
+
+
+def measure(quick: bool = False) -> dict[str, float]:
+    steps = 6000 if quick else 24000
+    b4 = b4_office()
+    empty_us, _ = _us_per_step(rectangle(20.0, 12.0), 2.4, steps)
+    rows_us, rows_frac = _us_per_step(b4, 2.4, steps)
+    near_us, near_frac = _us_per_step(b4, 1.8 + 0.2, steps)
+    return {"features": len(b4.features), "empty_us": empty_us, "rows_us": rows_us,
+            "rows_polygon_fraction": rows_frac, "near_rods_us": near_us,
+            "near_polygon_fraction": near_frac,
+            "cpu_share_speed5": near_us * 1e-6 * 200 * 5}
+
+
+def run(quick: bool = False) -> list[Result]:
+    m = measure(quick)
+    return [
+        Result("sim_ceiling", "plant step, B4 rows between rods", m["rows_us"], "µs",
+               "empty 20x12 bed", m["empty_us"]),
+        Result("sim_ceiling", "plant step, B4 row along a rod line", m["near_us"], "µs",
+               "empty 20x12 bed", m["empty_us"]),
+        Result("sim_ceiling", "CPU share at --speed 5, worst row", m["cpu_share_speed5"],
+               "fraction of a core", target="< 0.1", ok=m["cpu_share_speed5"] < 0.1),
+    ]
+
+
+if __name__ == "__main__":
+    figures = measure("--quick" in sys.argv)
+    for k, v in figures.items():
+        print(f"{k}: {v:.4g}")
