@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import signal
 from pathlib import Path
 
@@ -24,6 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, metavar="K",
                    help="time scale: the world runs K times faster than real time (default 1)")
     p.add_argument("--bed", metavar="LxB", help="bed size in metres, overrides the config")
+    p.add_argument("--bed-file", metavar="FILE|NAME",
+                   help="the ceiling: a raptor.bed/1 file or a shipped bed name")
     p.add_argument("--start", metavar="X,Y,YAW", help="start pose (m, m, rad)")
     p.add_argument("--robot-name", default="raptor-sim", help="name in the runtime config")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
@@ -47,19 +50,25 @@ def _floats(option: str, text: str, n: int, sep: str = ",") -> tuple[float, ...]
 def build_world_config(args: argparse.Namespace):
     import dataclasses
 
-    from raptor.sim.config import load_world_config
+    from raptor.sim.config import load_world_config, with_bed_bounds
     from raptor.sim.world import WorldConfig
 
     cfg = load_world_config(args.config) if args.config else WorldConfig()
     changes = {}
+    if args.bed and args.bed_file:
+        raise UsageError("--bed-file", "give --bed or --bed-file, not both")
+    if args.bed_file:
+        changes["bed_file"] = args.bed_file
     if args.bed:
+        changes["bed_file"] = ""
         length_m, width_m = _floats("--bed", args.bed, 2, "x")
         if not (0 < length_m <= 100 and 0 < width_m <= 100):
             raise UsageError("--bed", f"sides must be in (0, 100] m, got {args.bed}")
         changes.update(bed_length_m=length_m, bed_width_m=width_m)
     if args.start:
         changes["start"] = _floats("--start", args.start, 3)
-    return dataclasses.replace(cfg, **changes)
+    cfg = dataclasses.replace(cfg, **changes)
+    return with_bed_bounds(cfg) if cfg.bed_file else cfg
 
 
 async def serve(args: argparse.Namespace) -> int:
@@ -90,6 +99,9 @@ async def serve(args: argparse.Namespace) -> int:
         loop.add_signal_handler(sig, task.cancel)
     with contextlib.suppress(asyncio.CancelledError):
         await world.run()
+    if world.fall_event is not None:
+        print("fall", json.dumps(world.fall_event), flush=True)
+        return 1
     return 0
 
 

@@ -2,8 +2,8 @@
 writes for ``raptor run``.
 
 ``sim.toml`` has the tables ``[world]`` (fields of :class:`~raptor.sim.world.WorldConfig`:
-``bed_length_m``, ``bed_width_m``, ``start = [x_m, y_m, yaw_rad]``, ``wheel_diameter_m``,
-``encoder_counts_per_rev``, ``tick_s``, ``seed``, …), ``[body]``
+``bed_length_m``, ``bed_width_m``, ``bed_file``, ``start = [x_m, y_m, yaw_rad]``,
+``wheel_diameter_m``, ``encoder_counts_per_rev``, ``tick_s``, ``seed``, …), ``[body]``
 (:class:`~raptor.sim.plant.BodyConfig`), ``[battery]`` (:class:`~raptor.sim.plant.BatteryConfig`),
 ``[hedgehog]`` (:class:`~raptor.sim.world.HedgehogConfig`, with ``outages = [[start_s,
 duration_s], …]``) and ``[faults.roboclaw_front]`` / ``[faults.roboclaw_back]``
@@ -74,6 +74,16 @@ def parse_world_config(doc: dict[str, Any], path: str = "<sim config>") -> World
     if len(cfg.start) != 3:
         raise ConfigError(path, "world.start", "must be [x_m, y_m, yaw_rad]")
     return cfg
+
+
+def with_bed_bounds(cfg: WorldConfig) -> WorldConfig:
+    """``cfg`` with ``bed_length_m``/``bed_width_m`` set to its bed file's bounding box (what
+    the runtime's rectangle settings and the shipped tools expect); the bed is loaded, so a bad
+    file fails here, before anything starts."""
+    from raptor.bed import load_bed
+
+    _, _, max_x, max_y = load_bed(cfg.bed_file).bounds
+    return dataclasses.replace(cfg, bed_length_m=float(max_x), bed_width_m=float(max_y))
 
 
 def load_world_config(path: str | Path) -> WorldConfig:

@@ -14,7 +14,8 @@ a real skid-steer robot's odometry wrong, what it bumps into and what it costs:
   body is a rectangle (default 390 × 350 mm). A step that would make it overlap a wall, an
   obstacle or a rod is not taken: the body slides along the contact instead (the component of
   the motion into it removed, no rotation) or, if that overlaps too, stays; the contact is
-  counted once per episode and named (feature index and kind). When a wheel's contact point
+  counted once per episode (contacts with the same thing less than 0.25 s apart are one) and
+  named (feature index and kind). When a wheel's contact point
   goes over an opening (hatch, void) the robot **falls**: :attr:`SkidSteerPlant.fall` is set
   and the body never moves again.
 * **What the wheels must push** (:attr:`SkidSteerPlant.wheel_forces_n`), the reference's
@@ -45,6 +46,9 @@ __all__ = ["BatteryConfig", "BodyConfig", "PlantEvent", "PlantState", "SkidSteer
 G_M_S2 = 9.81
 #: the speed over which Coulomb friction is smoothed (tanh), m/s
 FRICTION_SMOOTHING_M_S = 0.005
+#: a contact within this time of the last one is the same collision (a body pressed against
+#: something alternates between touching and sliding off it), s
+CONTACT_EPISODE_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -122,6 +126,7 @@ class SkidSteerPlant:
         self.collisions = 0
         self.in_contact = False
         self.last_hit: Hit | None = None
+        self._last_hit_t_s = -math.inf
         self.fall: Fall | None = None
         self.events: list[PlantEvent] = []
         self.wheel_forces_n = (0.0, 0.0, 0.0, 0.0)
@@ -191,10 +196,11 @@ class SkidSteerPlant:
 
     def _contact(self, hit: Hit, dx_m: float, dy_m: float, dt_s: float) -> None:
         """Slide along what ``hit`` names (no rotation), or stay; count a new contact."""
-        if not self.in_contact:
+        if self.t_s - self._last_hit_t_s > CONTACT_EPISODE_S or hit.feature != (
+                self.last_hit.feature if self.last_hit else None):
             self.collisions += 1
             self.events.append(PlantEvent(self.t_s, self.x_m, self.y_m, self.yaw_rad, hit))
-        self.last_hit = hit
+        self.last_hit, self._last_hit_t_s = hit, self.t_s
         n = self.ceiling.contact_normal(self.x_m, self.y_m, self.yaw_rad, hit)
         d = np.array([dx_m, dy_m])
         slide = d - min(0.0, float(d @ n)) * n

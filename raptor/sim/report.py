@@ -66,6 +66,24 @@ def truth_collisions(path: str | Path) -> int:
     return last
 
 
+def truth_falls(path: str | Path) -> int:
+    """How many times the robot fell into an opening (0 or 1: a fall stops the world)."""
+    return sum(e["event"] == "fall" for e in truth_events(path))
+
+
+def truth_events(path: str | Path) -> list[dict[str, Any]]:
+    """The collisions and falls of the truth log, in order: ``{"event": "collision"|"fall",
+    "t_s", "x_m", "y_m", "yaw_rad", "feature", "kind"}`` (falls add ``wheel``, ``at``)."""
+    events: list[dict[str, Any]] = []
+    with open(path) as f:
+        for line in f:
+            try:
+                events += json.loads(line).get("events", [])
+            except json.JSONDecodeError:
+                continue
+    return events
+
+
 def load_truth(path: str | Path) -> Trajectory:
     rows = []
     with open(path) as f:

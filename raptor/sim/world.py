@@ -73,6 +73,10 @@ class HedgehogConfig:
     height_m: float = 0.25
     shadow_drop_rate: float = 0.8
 
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.shadow_drop_rate <= 1.0:
+            raise ValueError(f"shadow_drop_rate must be in [0, 1], got {self.shadow_drop_rate}")
+
 
 @dataclass(frozen=True)
 class WorldConfig:

@@ -194,3 +194,31 @@ def test_the_hedgehog_shadow_rate_is_a_sim_config_key():
 
     cfg = parse_world_config({"hedgehog": {"shadow_drop_rate": 0.5}})
     assert cfg.hedgehog == HedgehogConfig(shadow_drop_rate=0.5)
+
+
+def test_the_demo_report_reads_falls_and_events_beside_collisions(tmp_path):
+    from raptor.sim.report import truth_collisions, truth_events, truth_falls
+
+    bed = _bed(box(0, 0, 4, 2), _rod(1.5, 1.1), ("hatch", box(0.3, 0.7, 0.85, 1.3), {}))
+    world = SimWorld(WorldConfig(start=(1.0, 1.0, 0.0), body=EXACT), tmp_path / "dev",
+                     tmp_path / "truth.jsonl", bed=bed)
+    world._truth_file = (tmp_path / "truth.jsonl").open("w")
+    for sim in (world.front, world.back):
+        sim.motors[0].command_speed(3000)
+        sim.motors[1].command_speed(-3000)
+    for i in range(400):
+        world.step(0.005)
+        world._write_truth(i * 0.005)
+    for sim in (world.front, world.back):
+        sim.motors[0].command_speed(-2000)
+        sim.motors[1].command_speed(2000)
+    for i in range(400, 2000):
+        if world.fallen:
+            break
+        world.step(0.005)
+        world._write_truth(i * 0.005)
+    world._truth_file.close()
+    truth = tmp_path / "truth.jsonl"
+    assert truth_collisions(truth) == 1 and truth_falls(truth) == 1
+    assert [(e["event"], e["kind"]) for e in truth_events(truth)] == [("collision", "rod"),
+                                                                       ("fall", "hatch")]

@@ -1,0 +1,32 @@
+"""`raptor sim --bed-file`: options and configuration checked before anything starts."""
+
+import subprocess
+import sys
+
+import pytest
+
+from raptor.errors import ConfigError
+from raptor.sim.config import parse_world_config
+
+
+def _sim(tmp_path, *args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "raptor", "sim", "--out", str(tmp_path / "o"),
+                           *args], capture_output=True, text=True, timeout=timeout_s)
+
+
+def test_bed_and_bed_file_together_is_a_usage_error(tmp_path):
+    r = _sim(tmp_path, "--bed", "2x2", "--bed-file", "b3-l-shape")
+    assert r.returncode == 2
+    assert "--bed-file" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_load_parameters_are_checked_like_any_config_key():
+    with pytest.raises(ConfigError, match=r"body.*motor_efficiency"):
+        parse_world_config({"body": {"motor_efficiency": 0.0}})
+    with pytest.raises(ConfigError, match=r"battery.*initial_soc"):
+        parse_world_config({"battery": {"initial_soc": 1.5}})
+    with pytest.raises(ConfigError, match=r"hedgehog.*shadow_drop_rate"):
+        parse_world_config({"hedgehog": {"shadow_drop_rate": 1.5}})
+    cfg = parse_world_config({"body": {"mu_lat": 0.5}, "battery": {"electronics_w": 4.0}})
+    assert cfg.body.mu_lat == 0.5 and cfg.battery.electronics_w == 4.0
