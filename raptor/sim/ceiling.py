@@ -105,8 +105,6 @@ class Ceiling:
     def __init__(self, bed: Bed, body: BodyShape) -> None:
         self.bed = bed
         self.body = body
-        if body.wheel_offset_m > body.length_m / 2 or body.track_m > body.width_m:
-            raise ValueError("the wheels must lie within the body rectangle")
         self._inside = Polygon(bed.outline.exterior)
         self._wall = LinearRing(bed.outline.exterior.coords)
         solids = [f for f in bed.features if f.kind in (FeatureKind.OBSTACLE, FeatureKind.ROD)]

@@ -72,6 +72,9 @@ class BodyConfig:
             raise ValueError("c_rr and mu_lat must be >= 0")
         if not 0 < self.motor_efficiency <= 1:
             raise ValueError(f"motor_efficiency must be in (0, 1], got {self.motor_efficiency}")
+        if self.wheel_offset_m > self.length_m / 2 or self.track_m > self.width_m:
+            raise ValueError("the wheels (wheel_offset_m, track_m) must lie within the body "
+                             "(length_m, width_m)")
 
     @property
     def shape(self) -> BodyShape:

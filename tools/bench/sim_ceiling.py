@@ -2,7 +2,8 @@
 fall checks, on the reference's B4 office (20 × 12 m, ~200 features) against the empty bed.
 
 The world steps every 5 ms of loop time, so at ``raptor sim --speed K`` it takes
-``200 · K`` steps per wall second; ``cpu_share_speed5`` is that load at K = 5.
+``200 · K`` steps per wall second; ``cpu_share_speed5`` is the whole world's physics (motors
+and plant) at K = 5 on the worst row.
 
 ``python -m tools.bench.sim_ceiling`` prints the figures; ``python -m tools.bench --only
 sim_ceiling`` puts them in the table.
@@ -11,12 +12,14 @@ sim_ceiling`` puts them in the table.
 from __future__ import annotations
 
 import sys
+import tempfile
 import time
 
 from shapely.geometry import Point, box
 
 from raptor.bed import Bed, Feature, FeatureKind, rectangle
 from raptor.sim.plant import SkidSteerPlant
+from raptor.sim.world import SimWorld, WorldConfig
 from tools.bench import Result
 
 TICK_S = 0.005
@@ -68,16 +71,32 @@ def _us_per_step(bed: Bed, y_m: float, steps: int) -> tuple[float, float]:
     return cpu / steps * 1e6, (plant.ceiling.polygon_checks - checks0) / steps
 
 
+def _world_step_us(steps: int) -> float:
+    """A whole physics step (four motor models and the plant) on the empty 20 × 12 bed."""
+    with tempfile.TemporaryDirectory() as tmp:
+        world = SimWorld(WorldConfig(bed_length_m=20.0, bed_width_m=12.0,
+                                     start=(1.0, 1.0, 0.0)), tmp)
+        for sim in (world.front, world.back):
+            sim.motors[0].command_speed(1000)
+            sim.motors[1].command_speed(-1000)
+        t0 = time.process_time()
+        for _ in range(steps):
+            world.step(TICK_S)
+        return (time.process_time() - t0) / steps * 1e6
+
+
 def measure(quick: bool = False) -> dict[str, float]:
     steps = 6000 if quick else 24000
     b4 = b4_office()
     empty_us, _ = _us_per_step(rectangle(20.0, 12.0), 2.4, steps)
     rows_us, rows_frac = _us_per_step(b4, 2.4, steps)
     near_us, near_frac = _us_per_step(b4, 1.8 + 0.2, steps)
-    return {"features": len(b4.features), "empty_us": empty_us, "rows_us": rows_us,
+    world_us = _world_step_us(steps // 4)
+    return {"features": len(b4.features), "world_step_us": world_us,
+            "empty_us": empty_us, "rows_us": rows_us,
             "rows_polygon_fraction": rows_frac, "near_rods_us": near_us,
             "near_polygon_fraction": near_frac,
-            "cpu_share_speed5": near_us * 1e-6 * 200 * 5}
+            "cpu_share_speed5": (world_us - empty_us + near_us) * 1e-6 * 200 * 5}
 
 
 def run(quick: bool = False) -> list[Result]:
@@ -87,6 +106,9 @@ def run(quick: bool = False) -> list[Result]:
                "empty 20x12 bed", m["empty_us"]),
         Result("sim_ceiling", "plant step, B4 row along a rod line", m["near_us"], "µs",
                "empty 20x12 bed", m["empty_us"]),
+        Result("sim_ceiling", "plant's share of a world step, worst row",
+               (m["near_us"] - m["empty_us"]) / m["world_step_us"], "fraction",
+               "world step µs", m["world_step_us"]),
         Result("sim_ceiling", "CPU share at --speed 5, worst row", m["cpu_share_speed5"],
                "fraction of a core", target="< 0.1", ok=m["cpu_share_speed5"] < 0.1),
     ]
