@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raptor.energy import EnergyModel
+
 #: LiPo cell open-circuit voltage against state of charge (fraction), from typical cell curves.
 CELL_SOC = np.array([0.0, 0.05, 0.10, 0.20, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80, 0.90, 1.0])
 CELL_OCV_V = np.array([3.27, 3.50, 3.61, 3.69, 3.73, 3.77, 3.80, 3.84, 3.89, 3.97, 4.08, 4.20])
@@ -25,12 +27,12 @@ CELL_OCV_V = np.array([3.27, 3.50, 3.61, 3.69, 3.73, 3.77, 3.80, 3.84, 3.89, 3.9
 @dataclass(frozen=True)
 class BatteryConfig:
     """``electronics_w``: the constant draw of everything but the motors (the energy model's
-    ``P0``; the reference's 5 W ≈ 0.45 A at 11.4 V)."""
+    ``p0_w``, 5 W ≈ 0.45 A at 11.4 V)."""
 
     capacity_mah: float = 2800.0
     cells: int = 3
     internal_resistance_ohm: float = 0.06
-    electronics_w: float = 5.0
+    electronics_w: float = EnergyModel().p0_w
     initial_soc: float = 1.0
 
     def __post_init__(self) -> None:

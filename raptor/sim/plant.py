@@ -38,12 +38,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from raptor.bed import Bed
+from raptor.energy import EnergyModel
+from raptor.geofence import DEFAULT_BODY
 from raptor.sim.battery import BatteryConfig, LipoBattery
 from raptor.sim.ceiling import BodyShape, Ceiling, Fall, Hit
 
 __all__ = ["BatteryConfig", "BodyConfig", "PlantEvent", "PlantState", "SkidSteerPlant"]
 
-G_M_S2 = 9.81
+#: the energy model's parameters are the simulated body's (one source of truth: a plan's
+#: predicted energy and the simulator's measured one differ only by what the model leaves out)
+_MODEL = EnergyModel()
 #: the speed over which Coulomb friction is smoothed (tanh), m/s
 FRICTION_SMOOTHING_M_S = 0.005
 #: a contact within this time of the last one is the same collision (a body pressed against
@@ -53,17 +57,22 @@ CONTACT_EPISODE_S = 0.25
 
 @dataclass(frozen=True)
 class BodyConfig:
-    length_m: float = 0.390
-    width_m: float = 0.350
-    track_m: float = 0.300
+    """The simulated body: its size (default :data:`raptor.geofence.DEFAULT_BODY`, centred on
+    the rotation centre), slip, and load — ``mass_kg``, ``c_rr``, ``mu_lat``,
+    ``wheel_offset_m`` (a), ``motor_efficiency`` and ``track_m`` (2c) default to
+    :class:`raptor.energy.EnergyModel`'s."""
+
+    length_m: float = DEFAULT_BODY.length_m
+    width_m: float = DEFAULT_BODY.width_m
+    track_m: float = 2 * _MODEL.c_m
     turn_slip: float = 0.25
     rolling_slip: float = 0.01
     slip_noise: float = 0.02
-    mass_kg: float = 2.5
-    wheel_offset_m: float = 0.12
-    c_rr: float = 0.03
-    mu_lat: float = 0.6
-    motor_efficiency: float = 0.5
+    mass_kg: float = _MODEL.mass_kg
+    wheel_offset_m: float = _MODEL.a_m
+    c_rr: float = _MODEL.c_rr
+    mu_lat: float = _MODEL.mu_lat
+    motor_efficiency: float = _MODEL.efficiency
 
     def __post_init__(self) -> None:
         if self.mass_kg <= 0 or self.track_m <= 0 or self.wheel_offset_m < 0:
@@ -222,7 +231,7 @@ class SkidSteerPlant:
                       omega_rad_s: float) -> tuple[float, float, float, float]:
         """Rim force each wheel must push, forward positive (see the module docstring)."""
         body = self.body
-        weight_n = body.mass_kg * G_M_S2
+        weight_n = body.mass_kg * _MODEL.g_m_s2
         rolling = body.c_rr * weight_n / 4
         a = body.wheel_offset_m
         scrub_nm = body.mu_lat * weight_n * a * math.tanh(omega_rad_s * a / FRICTION_SMOOTHING_M_S)

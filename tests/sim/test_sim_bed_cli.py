@@ -1,10 +1,12 @@
 """`raptor sim --bed-file`: options and configuration checked before anything starts."""
 
+import signal
 import subprocess
 import sys
 
 import pytest
 
+from raptor.config import load_config
 from raptor.errors import ConfigError
 from raptor.sim.config import parse_world_config
 
@@ -30,3 +32,36 @@ def test_the_load_parameters_are_checked_like_any_config_key():
         parse_world_config({"hedgehog": {"shadow_drop_rate": 1.5}})
     cfg = parse_world_config({"body": {"mu_lat": 0.5}, "battery": {"electronics_w": 4.0}})
     assert cfg.body.mu_lat == 0.5 and cfg.battery.electronics_w == 4.0
+
+
+def test_an_unknown_bed_is_a_one_line_error(tmp_path):
+    r = _sim(tmp_path, "--bed-file", "no-such-bed")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "no-such-bed" in r.stderr and "b3-l-shape" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_start_pose_against_a_rod_names_the_rod(tmp_path):
+    r = _sim(tmp_path, "--bed-file", "b1-rods-4x2", "--start", "1.3,1.0,0")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "--start" in r.stderr and "feature 0 (rod)" in r.stderr
+
+
+def test_raptor_sim_serves_a_shipped_bed_with_its_bounding_box(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "raptor", "sim", "--out", str(tmp_path), "--speed", "5",
+         "--bed-file", "b3-l-shape", "--start", "0.6,0.6,0", "--no-link"],
+        stdout=subprocess.PIPE, text=True)
+    lines = {}
+    try:
+        for line in proc.stdout:
+            name, _, value = line.strip().partition(" ")
+            lines[name] = value
+            if name == "ready":
+                break
+        cfg = load_config(lines["config"], check_devices=True)
+        assert (cfg.mission.bed_length_m, cfg.mission.bed_width_m) == (10.0, 8.0)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+    assert (tmp_path / "truth.jsonl").exists()

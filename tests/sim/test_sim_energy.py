@@ -6,12 +6,14 @@ import math
 
 import pytest
 
+from raptor.energy import EnergyModel
+from raptor.geofence import DEFAULT_BODY
+from raptor.sim.battery import BatteryConfig
 from raptor.sim.plant import BodyConfig
 from raptor.sim.world import SimWorld, WorldConfig
 
 DT_S = 0.005
 EXACT = BodyConfig(turn_slip=0.0, rolling_slip=0.0, slip_noise=0.0)
-G = 9.81
 
 
 def _world(tmp_path, body=EXACT) -> SimWorld:
@@ -32,11 +34,21 @@ def _drive(world: SimWorld, left_m_s: float, right_m_s: float, seconds: float) -
 
 def _model_j(body: BodyConfig, distance_m: float, turned_rad: float, time_s: float,
              p0_w: float) -> float:
-    weight = body.mass_kg * G
-    per_m = body.c_rr * weight / body.motor_efficiency
-    per_rad = weight * (body.mu_lat * body.wheel_offset_m
-                        + body.c_rr * body.track_m / 2) / body.motor_efficiency
-    return per_m * distance_m + per_rad * turned_rad + p0_w * time_s
+    """raptor.energy's model with the simulated body's parameters."""
+    model = EnergyModel(mass_kg=body.mass_kg, c_rr=body.c_rr, mu_lat=body.mu_lat,
+                        a_m=body.wheel_offset_m, c_m=body.track_m / 2,
+                        efficiency=body.motor_efficiency, p0_w=p0_w)
+    return (model.straight_j_per_m * distance_m + model.turn_j_per_rad * turned_rad
+            + model.p0_w * time_s)
+
+
+def test_the_simulated_body_is_the_energy_models_by_default():
+    body, model = BodyConfig(), EnergyModel()
+    assert (body.mass_kg, body.c_rr, body.mu_lat, body.wheel_offset_m, body.track_m / 2,
+            body.motor_efficiency) == (model.mass_kg, model.c_rr, model.mu_lat, model.a_m,
+                                       model.c_m, model.efficiency)
+    assert BatteryConfig().electronics_w == model.p0_w
+    assert (body.length_m, body.width_m) == (DEFAULT_BODY.length_m, DEFAULT_BODY.width_m)
 
 
 def test_a_drive_and_turn_profile_costs_what_the_energy_model_says(tmp_path):

@@ -6,11 +6,11 @@ import json
 import math
 
 import pytest
-from shapely.geometry import Point, Polygon, box
+from shapely.geometry import Point, Polygon, box, mapping
 
 from drivers.marvelmind.sim import HedgehogSim, TruePose
 from drivers.transport import PtyDevice
-from raptor.bed import Bed, Feature, FeatureKind
+from raptor.bed import Bed, bed_from_json
 from raptor.sim.plant import BodyConfig, SkidSteerPlant
 from raptor.sim.world import HedgehogConfig, SimWorld, WorldConfig
 
@@ -19,10 +19,12 @@ DT_S = 0.01
 
 
 def _bed(outline: Polygon, *features: tuple[str, object, dict]) -> Bed:
-    made = []
-    for i, (kind, geom, extra) in enumerate(features):
-        made.append(Feature(index=i, kind=FeatureKind(kind), geometry=geom, **extra))
-    return Bed("test", outline, tuple(made), {})
+    """A ``raptor.bed/1`` document of these shapes, through the real validation."""
+    doc = {"schema": "raptor.bed/1", "name": "test", "outline": mapping(outline),
+           "features": [{"type": "Feature", "geometry": mapping(geom),
+                         "properties": {"kind": kind, **extra}}
+                        for kind, geom, extra in features]}
+    return bed_from_json(json.loads(json.dumps(doc)), "test")
 
 
 def _rod(x: float, y: float, r: float = 0.01) -> tuple[str, object, dict]:
@@ -50,7 +52,7 @@ def test_the_outline_is_a_wall_even_where_it_turns_a_corner():
 
 
 def test_a_rod_stops_the_body_and_is_named():
-    bed = _bed(box(0, 0, 4, 2), _rod(3.0, 3.0), _rod(2.0, 1.05, 0.02))
+    bed = _bed(box(0, 0, 4, 2), _rod(3.0, 0.3), _rod(2.0, 1.05, 0.02))
     plant = SkidSteerPlant(bed, (1.0, 1.0, 0.0), body=EXACT)
     disc = Point(2.0, 1.05).buffer(0.02)
     for _ in range(300):

@@ -1,5 +1,6 @@
 """The simulator's plant on a real ceiling: cost of one physics step with the exact collision and
-fall checks, on the reference's B4 office (20 × 12 m, ~200 features) against the empty bed.
+fall checks, on the shipped B4 office (``b4-office-20x12``: 20 × 12 m, 207 features) against
+the empty bed.
 
 The world steps every 5 ms of loop time, so at ``raptor sim --speed K`` it takes
 ``200 · K`` steps per wall second; ``cpu_share_speed5`` is the whole world's physics (motors
@@ -15,45 +16,12 @@ import sys
 import tempfile
 import time
 
-from shapely.geometry import Point, box
-
-from raptor.bed import Bed, Feature, FeatureKind, rectangle
+from raptor.bed import Bed, load_bed, rectangle
 from raptor.sim.plant import SkidSteerPlant
 from raptor.sim.world import SimWorld, WorldConfig
 from tools.bench import Result
 
 TICK_S = 0.005
-ROD_RADIUS_M = 0.005
-
-
-def b4_office() -> Bed:
-    """B4 of the reference: 1.2 m hanger lattice from (0.6, 0.6) (170 rods), a duct
-    [2, 18] × [5.6, 6.4] with trapeze rods every 2.4 m on both sides (14), a cable tray along
-    x = 15 with rod pairs every 1.5 m (12, and its shadow), 8 troffers, 2 hatches."""
-    shapes: list[tuple[FeatureKind, object, bool]] = []
-    for i in range(17):
-        for j in range(10):
-            shapes.append((FeatureKind.ROD, Point(0.6 + 1.2 * i, 0.6 + 1.2 * j), False))
-    shapes.append((FeatureKind.OBSTACLE, box(2.0, 5.6, 18.0, 6.4), True))
-    for k in range(7):
-        for y in (5.55, 6.45):
-            shapes.append((FeatureKind.ROD, Point(2.4 + 2.4 * k, y), False))
-    for k in range(6):
-        for x in (14.8, 15.2):
-            shapes.append((FeatureKind.ROD, Point(x, 1.35 + 1.5 * k if k < 3 else
-                                                   2.85 + 1.5 * k), False))
-    shapes.append((FeatureKind.KEEPOUT, box(14.8, 0.0, 15.2, 12.0), True))
-    for k in range(8):
-        x0, y0 = 3.0 + 4.0 * (k % 4), 2.9 if k < 4 else 8.3
-        shapes.append((FeatureKind.OBSTACLE, box(x0, y0, x0 + 0.6, y0 + 1.2), False))
-    shapes.append((FeatureKind.HATCH, box(0.9, 0.9, 1.5, 1.5), False))
-    shapes.append((FeatureKind.HATCH, box(18.5, 10.5, 19.1, 11.1), False))
-    features = tuple(
-        Feature(index=i, kind=kind, geometry=geom,
-                radius_m=ROD_RADIUS_M if kind is FeatureKind.ROD else 0.0,
-                beacon_shadow=shadow)
-        for i, (kind, geom, shadow) in enumerate(shapes))
-    return Bed("b4-office-bench", box(0, 0, 20, 12), features, {})
 
 
 def _us_per_step(bed: Bed, y_m: float, steps: int) -> tuple[float, float]:
@@ -87,7 +55,7 @@ def _world_step_us(steps: int) -> float:
 
 def measure(quick: bool = False) -> dict[str, float]:
     steps = 6000 if quick else 24000
-    b4 = b4_office()
+    b4 = load_bed("b4-office-20x12")
     empty_us, _ = _us_per_step(rectangle(20.0, 12.0), 2.4, steps)
     rows_us, rows_frac = _us_per_step(b4, 2.4, steps)
     near_us, near_frac = _us_per_step(b4, 1.8 + 0.2, steps)
