@@ -126,9 +126,11 @@ class SimWorld:
         for sim, faults in ((self.front, config.front_faults), (self.back, config.back_faults)):
             sim.external_clock = True
             sim.faults = faults
+            sim.main_battery_v = self.plant.battery_v
             for motor in sim.motors:
                 motor.efficiency = config.body.motor_efficiency
                 motor.m_per_count = self._m_per_count
+                motor.supply_v = self.plant.battery_v
         h = config.hedgehog
         self.hedgehog = HedgehogSim(
             PtyDevice("hedgehog", link=d / "hedgehog"),

@@ -103,3 +103,10 @@ def test_turn_slip_costs_energy_the_rigid_model_does_not_see(tmp_path):
     motors_j = world.plant.pack.energy_j - 5.0 * world.plant.t_s
     rigid_j = _model_j(slipping, 0.0, turned, 0.0, 0.0)
     assert motors_j == pytest.approx(rigid_j * (1 + slipping.turn_slip), rel=0.03)
+
+
+def test_the_controllers_report_the_packs_voltage_from_the_start(tmp_path):
+    world = SimWorld(WorldConfig(battery=BatteryConfig(initial_soc=0.5)), tmp_path / "dev")
+    assert world.front.main_battery_v == world.back.main_battery_v == world.plant.battery_v
+    assert world.plant.battery_v == pytest.approx(11.4, abs=0.05)
+    assert all(m.supply_v == world.plant.battery_v for m in world.front.motors)
