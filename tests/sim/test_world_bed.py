@@ -224,3 +224,43 @@ def test_the_demo_report_reads_falls_and_events_beside_collisions(tmp_path):
     assert truth_collisions(truth) == 1 and truth_falls(truth) == 1
     assert [(e["event"], e["kind"]) for e in truth_events(truth)] == [("collision", "rod"),
                                                                        ("fall", "hatch")]
+
+
+async def test_a_client_reads_turn_currents_duty_and_the_sagging_voltage(tmp_path):
+    """Through the real client on the world's ptys: turning in place draws far more motor
+    current than driving straight, the duty follows the wheel speed, the voltage sags."""
+    from drivers.roboclaw.client import RoboclawClient
+    from drivers.transport import SerialTransport
+
+    world = SimWorld(WorldConfig(start=(2.0, 1.0, 0.0)), tmp_path / "dev")
+    await world.open()
+    qpps = round(0.15 / (math.pi * 0.065) * 1920)
+
+    async def drive():
+        clients = [RoboclawClient(SerialTransport(world.device_paths[n], 38400))
+                   for n in ("roboclaw-front", "roboclaw-back")]
+        for c in clients:
+            await c.open()
+        readings = {}
+        for name, left, right in (("straight", qpps, qpps), ("turn", -qpps, qpps)):
+            for c in clients:
+                await c.set_speeds(left, -right)
+            await asyncio.sleep(1.0)
+            readings[name] = (await clients[0].read_currents(), await clients[0].read_pwms(),
+                              await clients[0].read_main_battery_v())
+        for c in clients:
+            await c.stop()
+            await c.close()
+        return readings
+
+    async with asyncio.TaskGroup() as tg:
+        wt = tg.create_task(world.run())
+        readings = await drive()
+        wt.cancel()
+    (s_cur, s_pwm, s_v), (t_cur, t_pwm, t_v) = readings["straight"], readings["turn"]
+    assert min(abs(t_cur.m1_a), abs(t_cur.m2_a)) > 5 * max(abs(s_cur.m1_a), abs(s_cur.m2_a))
+    assert t_cur.m1_a * t_pwm.m1_fraction > 0 and t_cur.m2_a * t_pwm.m2_fraction > 0
+    assert s_cur.m1_a * s_pwm.m1_fraction > 0 and s_cur.m2_a * s_pwm.m2_fraction > 0
+    assert s_pwm.m1_fraction == pytest.approx(qpps / 44000, rel=0.1)
+    assert t_pwm.m1_fraction == pytest.approx(-qpps / 44000, rel=0.1)
+    assert 12.0 < t_v <= s_v <= 12.6
