@@ -264,3 +264,46 @@ async def test_a_client_reads_turn_currents_duty_and_the_sagging_voltage(tmp_pat
     assert s_pwm.m1_fraction == pytest.approx(qpps / 44000, rel=0.1)
     assert t_pwm.m1_fraction == pytest.approx(-qpps / 44000, rel=0.1)
     assert 12.0 < t_v <= s_v <= 12.6
+
+
+@pytest.mark.parametrize("name", ["b2-duct-8x6", "b3-l-shape", "b4-office-20x12"])
+def test_the_fast_checks_agree_with_brute_force_geometry(name):
+    """Random poses, each judged by the ceiling's cached and analytic checks and by plain
+    shapely on the true shapes (rods as exact circles: distance to the body < radius); falls
+    on the poses the walls allow."""
+    import numpy as np
+
+    from raptor.bed import FeatureKind, load_bed
+    from raptor.sim.ceiling import Ceiling
+
+    bed = load_bed(name)
+    ceiling = Ceiling(bed, BodyConfig().shape)
+    rods = bed.of_kind(FeatureKind.ROD)
+    obstacles = bed.of_kind(FeatureKind.OBSTACLE)
+    outline = Polygon(bed.outline.exterior)
+    rng = np.random.default_rng(7)
+    x0, y0, x1, y1 = bed.bounds
+    centres = [(f.footprint.centroid.x, f.footprint.centroid.y) for f in bed.features]
+    hits = falls = 0
+    for k in range(1000):
+        if k % 2:
+            cx, cy = centres[rng.integers(len(centres))]
+            x, y = cx + rng.uniform(-0.35, 0.35), cy + rng.uniform(-0.35, 0.35)
+        else:
+            x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
+        yaw = rng.uniform(-math.pi, math.pi)
+        body = Polygon(ceiling.body.corners(x, y, yaw))
+        if not outline.contains(Point(x, y)):
+            continue
+        expect_hit = (not outline.covers(body)
+                      or any(body.distance(f.geometry) < f.radius_m - 1e-12 for f in rods)
+                      or any(body.intersection(f.footprint).area > 1e-12 for f in obstacles))
+        assert (ceiling.hit(x, y, yaw) is not None) == expect_hit, (x, y, yaw)
+        hits += expect_hit
+        if expect_hit:
+            continue
+        wheels = ceiling.body.wheels(x, y, yaw)
+        expect_fall = not all(bed.floor.intersects(Point(w)) for w in wheels)
+        assert (ceiling.fall(x, y, yaw) is not None) == expect_fall, (x, y, yaw)
+        falls += expect_fall
+    assert hits > 50 and (falls > 5 or not bed.hatches)

@@ -4,7 +4,7 @@ the empty bed.
 
 The world steps every 5 ms of loop time, so at ``raptor sim --speed K`` it takes
 ``200 · K`` steps per wall second; ``cpu_share_speed5`` is the whole world's physics (motors
-and plant) at K = 5 on the worst row.
+and plant) at K = 5 on the worst of the rows measured.
 
 ``python -m tools.bench.sim_ceiling`` prints the figures; ``python -m tools.bench --only
 sim_ceiling`` puts them in the table.
@@ -56,15 +56,19 @@ def _world_step_us(steps: int) -> float:
 def measure(quick: bool = False) -> dict[str, float]:
     steps = 6000 if quick else 24000
     b4 = load_bed("b4-office-20x12")
+    _us_per_step(rectangle(20.0, 12.0), 2.4, steps // 4)
     empty_us, _ = _us_per_step(rectangle(20.0, 12.0), 2.4, steps)
     rows_us, rows_frac = _us_per_step(b4, 2.4, steps)
     near_us, near_frac = _us_per_step(b4, 1.8 + 0.2, steps)
+    wall_us, wall_frac = _us_per_step(b4, 0.175 + 0.025, steps)
     world_us = _world_step_us(steps // 4)
+    worst_us = world_us - empty_us + max(near_us, wall_us)
     return {"features": len(b4.features), "world_step_us": world_us,
             "empty_us": empty_us, "rows_us": rows_us,
             "rows_polygon_fraction": rows_frac, "near_rods_us": near_us,
-            "near_polygon_fraction": near_frac,
-            "cpu_share_speed5": (world_us - empty_us + near_us) * 1e-6 * 200 * 5}
+            "near_polygon_fraction": near_frac, "near_wall_us": wall_us,
+            "wall_polygon_fraction": wall_frac,
+            "worst_world_us": worst_us, "cpu_share_speed5": worst_us * 1e-6 * 200 * 5}
 
 
 def run(quick: bool = False) -> list[Result]:
@@ -72,13 +76,17 @@ def run(quick: bool = False) -> list[Result]:
     return [
         Result("sim_ceiling", "plant step, B4 rows between rods", m["rows_us"], "µs",
                "empty 20x12 bed", m["empty_us"]),
-        Result("sim_ceiling", "plant step, B4 row along a rod line", m["near_us"], "µs",
+        Result("sim_ceiling", "plant step, B4 row 2 cm from a rod line", m["near_rods_us"], "µs",
                "empty 20x12 bed", m["empty_us"]),
-        Result("sim_ceiling", "plant's share of a world step, worst row",
-               (m["near_us"] - m["empty_us"]) / m["world_step_us"], "fraction",
-               "world step µs", m["world_step_us"]),
+        Result("sim_ceiling", "plant step, B4 row 2.5 cm from a wall", m["near_wall_us"], "µs",
+               "empty 20x12 bed", m["empty_us"]),
+        Result("sim_ceiling", "whole world step (motors + plant), empty bed",
+               m["world_step_us"], "µs"),
+        Result("sim_ceiling", "world physics on B4's worst row / on the empty bed",
+               m["worst_world_us"] / m["world_step_us"], "ratio", target="<= 1.5",
+               ok=m["worst_world_us"] <= 1.5 * m["world_step_us"]),
         Result("sim_ceiling", "CPU share at --speed 5, worst row", m["cpu_share_speed5"],
-               "fraction of a core", target="< 0.1", ok=m["cpu_share_speed5"] < 0.1),
+               "fraction of a core"),
     ]
 
 
