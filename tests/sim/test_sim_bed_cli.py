@@ -65,3 +65,55 @@ def test_raptor_sim_serves_a_shipped_bed_with_its_bounding_box(tmp_path):
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0
     assert (tmp_path / "truth.jsonl").exists()
+
+
+def test_raptor_sim_reports_a_fall_and_exits_1(tmp_path):
+    """Drive the simulated robot (through the real client, as raptor run would) over a hatch:
+    the simulator prints the fall as JSON and ends with exit code 1."""
+    import asyncio
+    import json
+    import math
+
+    from drivers.roboclaw.client import RoboclawClient
+    from drivers.transport import SerialTransport
+
+    bed = {"schema": "raptor.bed/1", "name": "hatch-ahead",
+           "outline": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 2], [0, 2],
+                                                            [0, 0]]]},
+           "features": [{"type": "Feature", "properties": {"kind": "hatch"},
+                         "geometry": {"type": "Polygon", "coordinates": [[
+                             [1.6, 0.7], [2.2, 0.7], [2.2, 1.3], [1.6, 1.3], [1.6, 0.7]]]}}]}
+    bed_file = tmp_path / "hatch-ahead.json"
+    bed_file.write_text(json.dumps(bed))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "raptor", "sim", "--out", str(tmp_path / "o"), "--speed", "5",
+         "--bed-file", str(bed_file), "--start", "1.0,1.0,0", "--no-link"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = {}
+        for line in proc.stdout:
+            name, _, value = line.strip().partition(" ")
+            lines[name] = value
+            if name == "ready":
+                break
+
+        async def drive() -> None:
+            qpps = round(0.2 / (math.pi * 0.065) * 1920)
+            for name in ("roboclaw-front", "roboclaw-back"):
+                client = RoboclawClient(SerialTransport(lines[name], 38400))
+                await client.open()
+                await client.set_speeds(qpps, -qpps)
+                await client.close()
+
+        asyncio.run(drive())
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, err
+    fall_lines = [line for line in out.splitlines() if line.startswith("fall ")]
+    event = json.loads(fall_lines[0].removeprefix("fall "))
+    assert (event["event"], event["feature"], event["kind"]) == ("fall", 0, "hatch")
+    assert event["wheel"] in ("front-left", "front-right")
+    assert "fall: the front" in err and "feature 0 (hatch)" in err
