@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
+import shapely
 
 from raptor.bed import bed_from_json, load_bed, rectangle
 from raptor.footprint.sweep import RobotBody
@@ -142,3 +144,38 @@ def test_b4_check_of_a_500_motion_plan_is_fast():
     wall = time.perf_counter() - t0
     assert len(p.motions) == 500 and bad
     assert wall < 1.0, f"{wall:.3f} s"
+
+
+def test_swept_shapes_are_exact_and_turns_conservative():
+    """A straight's hull is the union of the rectangles along it; the turning circle holds the
+    rectangle at every heading and touches it at its corners."""
+    a, b = (1.0, 1.0), (2.2, 1.9)
+    yaw = math.atan2(b[1] - a[1], b[0] - a[0])
+    union = shapely.union_all([body_at(Pose2D(a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]),
+                                              yaw)) for s in np.linspace(0, 1, 401)])
+    hull = swept_straight(a, b)
+    assert hull.symmetric_difference(union).area < 1e-4 * hull.area
+    centre = shapely.Point(1.0, 1.0)
+    r = DEFAULT_BODY.turn_radius_m
+    for h in np.linspace(0, math.pi, 37):
+        rect = body_at(Pose2D(1.0, 1.0, float(h)))
+        far = max(centre.distance(shapely.Point(c)) for c in rect.exterior.coords)
+        assert far == pytest.approx(r, abs=1e-12)
+
+
+@pytest.mark.parametrize(("length_m", "width_m"), [(4.0, 2.0), (2.0, 2.0)])
+def test_true_model_plans_agree_with_the_old_rectangle_check(length_m, width_m):
+    """The true model keeps the body its clearance inside an empty bed (its own
+    ``body_violations`` says so); the geofence, on the same bed as a bed file, agrees."""
+    from raptor.footprint.sweep import body_violations
+    from raptor.footprint.true_model import bounds, build_plan
+
+    cfg = TrueConfig(length_m=length_m, width_m=width_m)
+    bed = rectangle(length_m, width_m)
+    lo, hi = bounds(cfg)
+    designs = lo + np.random.default_rng(7).random((25, len(lo))) * (hi - lo)
+    for v in designs:
+        p = build_plan(v, cfg)
+        assert body_violations(p, cfg.body, margin_m=cfg.clearance_m - 1e-9) == []
+        assert check_plan(p, bed, clearance_m=cfg.clearance_m - 1e-9) == [], v
+        assert min_clearance(p, bed) >= cfg.clearance_m - 1e-9
