@@ -113,8 +113,8 @@ def _place(local: tuple[tuple[float, float], ...], x_m: float, y_m: float,
 
 
 class _NearCache:
-    """The distance from a point to the nearest of some geometries (an STRtree query),
-    reused while the body stays within it (see :meth:`Ceiling._clear`)."""
+    """The distance from a point to the nearest of some geometries (an STRtree query), reused
+    while the body cannot have come within reach of them since."""
 
     def __init__(self, geoms: list[BaseGeometry]) -> None:
         self.tree = shapely.STRtree(geoms) if geoms else None
@@ -147,9 +147,9 @@ class Ceiling:
         self._inside = Polygon(bed.outline.exterior)
         self._wall = LinearRing(bed.outline.exterior.coords)
         self._convex = self._inside.convex_hull.area - self._inside.area < 1e-9
-        ring = orient(self._inside).exterior.coords
+        exterior = orient(self._inside).exterior.coords
         self._halfplanes = [(py - qy, qx - px, (py - qy) * px + (qx - px) * py)
-                            for (px, py), (qx, qy) in itertools.pairwise(ring)]
+                            for (px, py), (qx, qy) in itertools.pairwise(exterior)]
         self._obstacles = [(f.index, f.footprint) for f in bed.of_kind(FeatureKind.OBSTACLE)]
         rods = bed.of_kind(FeatureKind.ROD)
         self._rod_index = [f.index for f in rods]
