@@ -9,6 +9,12 @@ temporary file in the same directory, are fsynced, and replace the journal with 
 (then the directory is fsynced), so after ``kill -9`` or a power cut the journal is the old one
 or the new one, never a torn mix.
 
+Plans with cells add the cursor's cell bookkeeping — ``cell`` (the current motion's),
+``n_cells``, ``cells_completed``, ``resume_cell`` and ``next_row`` — written only when the plan
+has cells, so the journal of a plan without cells is byte for byte what it was. Both ways
+readable: an older runtime ignores the extra keys, and a journal without them reads as a plan
+without cells.
+
 :meth:`Journal.load` returns nothing for another plan (the journal is discarded: a plan that
 changed must start from its beginning) and reports a corrupt journal instead of trusting it.
 """
@@ -39,17 +45,28 @@ class JournalEntry:
     distance_along_row_m: float
     t_s: float
     pose: tuple[float, float, float] | None = None  # (x_m, y_m, yaw_rad) when written
+    cell: int | None = None
+    n_cells: int = 0
+    cells_completed: tuple[int, ...] = ()
+    resume_cell: int | None = None
+    next_row: int | None = None
 
     @property
     def complete(self) -> bool:
         return self.state == State.DONE.value
 
     def to_json(self) -> dict[str, Any]:
-        return {"schema": SCHEMA, "plan_id": self.plan_id, "state": self.state,
-                "resume_index": self.resume_index, "rows_completed": list(self.rows_completed),
-                "motion_index": self.motion_index, "row": self.row,
-                "distance_along_row_m": self.distance_along_row_m, "t_s": self.t_s,
-                "pose": None if self.pose is None else list(self.pose)}
+        doc: dict[str, Any] = {
+            "schema": SCHEMA, "plan_id": self.plan_id, "state": self.state,
+            "resume_index": self.resume_index, "rows_completed": list(self.rows_completed),
+            "motion_index": self.motion_index, "row": self.row,
+            "distance_along_row_m": self.distance_along_row_m, "t_s": self.t_s,
+            "pose": None if self.pose is None else list(self.pose)}
+        if self.n_cells:
+            doc.update({"cell": self.cell, "n_cells": self.n_cells,
+                        "cells_completed": list(self.cells_completed),
+                        "resume_cell": self.resume_cell, "next_row": self.next_row})
+        return doc
 
     @classmethod
     def from_progress(cls, progress: Progress, t_s: float,
@@ -57,7 +74,8 @@ class JournalEntry:
         assert progress.plan_id is not None
         return cls(progress.plan_id, progress.state.value, progress.resume_index,
                    progress.rows_completed, progress.motion_index, progress.row,
-                   progress.distance_along_row_m, t_s, pose)
+                   progress.distance_along_row_m, t_s, pose, progress.cell, progress.n_cells,
+                   progress.cells_completed, progress.resume_cell, progress.next_row)
 
 
 class JournalCorrupt(ValueError):
@@ -67,6 +85,10 @@ class JournalCorrupt(ValueError):
 def _pose(value: Any) -> tuple[float, float, float]:
     x, y, yaw = (float(v) for v in value)
     return x, y, yaw
+
+
+def _opt_int(value: Any) -> int | None:
+    return None if value is None else int(value)
 
 
 def _parse(doc: Any) -> JournalEntry:
@@ -80,7 +102,11 @@ def _parse(doc: Any) -> JournalEntry:
             motion_index=int(doc["motion_index"]),
             row=None if doc["row"] is None else int(doc["row"]),
             distance_along_row_m=float(doc["distance_along_row_m"]), t_s=float(doc["t_s"]),
-            pose=None if doc.get("pose") is None else _pose(doc["pose"]))
+            pose=None if doc.get("pose") is None else _pose(doc["pose"]),
+            cell=_opt_int(doc.get("cell")), n_cells=int(doc.get("n_cells", 0)),
+            cells_completed=tuple(int(c) for c in doc.get("cells_completed", ())),
+            resume_cell=_opt_int(doc.get("resume_cell")),
+            next_row=_opt_int(doc.get("next_row")))
     except (KeyError, TypeError, ValueError) as exc:
         raise JournalCorrupt(f"bad field: {exc}") from exc
     if entry.resume_index < 0:

@@ -18,6 +18,20 @@ controller not answering). While any is active an active mission is paused with 
 reason; when all clear it resumes by itself if ``auto_resume``, otherwise it waits for an
 operator's ``resume``.
 
+Multi-cell plans (motions carrying ``cell``, :class:`raptor.plan.MotionRole`) run in the plan's
+order like any other: rows and transitions as ``row`` / ``transition``, connectors as
+``transition``, scans and turns as ``turning``. Progress names the current cell, the cells whose
+motions all lie behind the resume cursor (``cells_completed``) and where the cursor points
+(``resume_cell``, ``next_row``). In a plan with cells the cursor advances past every motion
+completed after the last completed row — scans, transitions, connectors — until a row ends
+short (then it stays at that row, which a resume drives again), so a restart goes on from the
+exact motion, never back across a connector. A plan without cells keeps today's cursor: the
+motion after the last completed row.
+
+:meth:`MissionMachine.pause_after` asks the machine to pause (as an operator would: no
+automatic resume) once a given motion is complete — the battery policy's "end this row, stop at
+a safe pose and wait"; ``resume`` then goes on with the next motion.
+
 Coverage is honest: a row's progress grows only with the distance the estimate moved along it
 while the machine was driving that row, each tick capped by what the speed limit allows, so a
 jump of the estimate or a resume further along counts nothing. A row is *completed* only when
@@ -106,7 +120,12 @@ class Progress:
     n_rows: int
     distance_along_row_m: float
     rows_completed: tuple[int, ...]
-    resume_index: int  # the motion after the last completed row: where a restart resumes
+    resume_index: int  # where a restart resumes (see the module docstring)
+    cell: int | None = None          # the current motion's cell (None: a plan without cells)
+    n_cells: int = 0                 # distinct cells of the plan (0: a plan without cells)
+    cells_completed: tuple[int, ...] = ()
+    resume_cell: int | None = None   # the cell of the motion at resume_index
+    next_row: int | None = None      # the first row at or after resume_index
 
 
 class _Phase(enum.Enum):
@@ -142,6 +161,9 @@ class MissionMachine:
         self._phase = _Phase.FACE_POINT
         self._drive_from: tuple[float, float] = (0.0, 0.0)
         self._pose: Pose | None = None
+        self._cells: _CellIndex | None = None
+        self._short_row = False
+        self._pause_after: tuple[int, str] | None = None
 
     # ---- commands -------------------------------------------------------------------------
 
@@ -155,6 +177,9 @@ class MissionMachine:
         self.plan, self.plan_id = plan, plan_hash(plan)
         self.motion_index = self.resume_index = resume_index
         self.rows_completed = list(rows_completed)
+        self._cells = _CellIndex.of(plan)
+        self._short_row = False
+        self._pause_after = None
         reason = "start" if resume_index == 0 else f"start, resuming at motion {resume_index}"
         self._enter_motion(t_s, reason)
 
@@ -175,6 +200,21 @@ class MissionMachine:
             raise MissionStateError("cannot resume while held: " + "; ".join(self.holds.values()))
         self._paused_by_operator = False
         self._continue(t_s, "operator resume")
+
+    def pause_after(self, motion_index: int, reason: str) -> None:
+        """Pause, as an operator's pause (no automatic resume), as soon as motion
+        ``motion_index`` is complete; a later call replaces an earlier one."""
+        if self.plan is None or not 0 <= motion_index < len(self.plan.motions):
+            raise MissionStateError(f"pause_after: motion {motion_index} outside the plan")
+        if motion_index < self.motion_index:
+            raise MissionStateError(f"pause_after: motion {motion_index} is already behind "
+                                    f"the current motion {self.motion_index}")
+        self._pause_after = (motion_index, reason)
+
+    @property
+    def pause_requested(self) -> tuple[int, str] | None:
+        """The pending :meth:`pause_after` (motion index, reason), if any."""
+        return self._pause_after
 
     def stop(self, t_s: float, reason: str = "operator stop") -> None:
         if self.state in ACTIVE or self.state is State.PAUSED:
@@ -241,6 +281,7 @@ class MissionMachine:
         motion = self._motion() if self.plan is not None else None
         row = motion.row if isinstance(motion, Straight) and self.state in (
             State.ROW, State.PAUSED, State.ALIGNING, State.STOPPING) else None
+        cells = self._cells
         return Progress(
             plan_id=self.plan_id, state=self.state, reason=self.reason,
             motion_index=self.motion_index,
@@ -248,6 +289,11 @@ class MissionMachine:
             row=row, n_rows=self.plan.n_rows if self.plan else 0,
             distance_along_row_m=round(self._driven_m, 4) if row is not None else 0.0,
             rows_completed=tuple(self.rows_completed), resume_index=self.resume_index,
+            cell=None if motion is None else motion.cell,
+            n_cells=0 if cells is None else cells.n_cells,
+            cells_completed=() if cells is None else cells.completed(self.resume_index),
+            resume_cell=None if cells is None else cells.cell_at(self.resume_index),
+            next_row=None if cells is None else cells.next_row(self.resume_index),
         )
 
     # ---- internals ------------------------------------------------------------------------
@@ -372,13 +418,62 @@ class MissionMachine:
             if self._driven_m >= motion.length_m - self.control.position_tolerance_m:
                 self.rows_completed.append(motion.row)
                 self.resume_index = self.motion_index + 1
+                self._short_row = False
                 reason = f"row {motion.row} complete"
             else:
                 reason = (f"row {motion.row} ended with only {self._driven_m:.3f} of "
                           f"{motion.length_m:.3f} m driven (not counted)")
                 log.warning("mission: %s", reason)
+                self._short_row = True
+        elif self._cells is not None and not self._short_row:
+            self.resume_index = self.motion_index + 1
+        done = self.motion_index
         self.motion_index += 1
         self._driven_m = 0.0
         if self.motion_index >= len(self.plan.motions):  # type: ignore[union-attr]
             self.resume_index = self.motion_index
+        if self._pause_after is not None and self._pause_after[0] <= done:
+            why = self._pause_after[1]
+            self._pause_after = None
+            if self.motion_index < len(self.plan.motions):  # type: ignore[union-attr]
+                self._paused_by_operator = True
+                self._paused_from = State.IDLE   # the next motion is entered afresh
+                self._last_along_m = None
+                self._go(t_s, State.PAUSED, f"{reason}; {why}")
+                return
         self._enter_motion(t_s, reason)
+
+
+@dataclass(frozen=True)
+class _CellIndex:
+    """A plan's cells, for progress: each motion's cell, each cell's last motion, and the
+    first row at or after each motion. Built once per start (None for a plan without cells)."""
+
+    cells: tuple[int | None, ...]
+    last_motion: dict[int, int]
+    next_rows: tuple[int | None, ...]
+
+    @classmethod
+    def of(cls, plan: Plan) -> _CellIndex | None:
+        cells = tuple(m.cell for m in plan.motions)
+        if all(c is None for c in cells):
+            return None
+        last = {c: i for i, c in enumerate(cells) if c is not None}
+        nxt: list[int | None] = [None] * (len(cells) + 1)
+        for i in range(len(cells) - 1, -1, -1):
+            m = plan.motions[i]
+            nxt[i] = m.row if isinstance(m, Straight) and m.row is not None else nxt[i + 1]
+        return cls(cells, last, tuple(nxt))
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.last_motion)
+
+    def completed(self, resume_index: int) -> tuple[int, ...]:
+        return tuple(sorted(c for c, i in self.last_motion.items() if i < resume_index))
+
+    def cell_at(self, index: int) -> int | None:
+        return self.cells[index] if index < len(self.cells) else None
+
+    def next_row(self, index: int) -> int | None:
+        return self.next_rows[min(index, len(self.next_rows) - 1)]
