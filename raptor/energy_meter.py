@@ -211,6 +211,12 @@ class EnergyMeter:
     def samples(self, controller: str) -> int:
         return self._c(controller).samples
 
+    @property
+    def motor_power_w(self) -> float:
+        """Battery-side motor power now: the sum of each controller's last sample (for the
+        battery's current, :func:`raptor.estimation.battery.battery_current_a`)."""
+        return sum(c.last_w for c in self._ctl.values() if c.last_t_s is not None)
+
     # ---- internals ------------------------------------------------------------------------
 
     def _c(self, name: str) -> _Controller:

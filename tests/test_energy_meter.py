@@ -67,6 +67,7 @@ def test_regeneration_counts_negative_and_duty_scales_the_current():
     e = meter.motion(0)
     assert e is not None
     assert e.motor_j == pytest.approx(11.1 * 16384 / 32767 * (2.0 - 1.0), rel=1e-12)
+    assert meter.motor_power_w == pytest.approx(11.1 * 16384 / 32767, rel=1e-12)
 
 
 def test_readings_before_duty_and_voltage_are_not_guessed_and_gaps_are_not_bridged():
