@@ -2,7 +2,6 @@
 or the outline are refused before it gets there, naming the part; the rest pass, fast."""
 
 import math
-import time
 
 import pytest
 
@@ -11,6 +10,7 @@ from raptor.errors import PlanError
 from raptor.geofence import DEFAULT_BODY, body_at
 from raptor.mission.geofence_guard import GeofenceGuard, check_upload
 from raptor.plan import BedRef, Plan, Pose2D, Rotate, Straight, plan_from_json
+from tools.bench_geofence_guard import cost_us
 
 B3 = load_bed("b3-l-shape")     # hatch 'hatch' at x 9.0–9.6, y 2.1–2.7; rods every 2.4 m
 B4 = load_bed("b4-office-20x12")
@@ -138,19 +138,10 @@ def test_corridors_never_pass_what_the_bed_refuses():
     assert 300 < passed < 3000
 
 
-def guard_cost_us(guard: GeofenceGuard, poses, v_m_s: float, omega_rad_s: float,
-                  corridors=None) -> float:
-    guard.check_command(poses[0], v_m_s, omega_rad_s, corridors, 0)
-    t0 = time.process_time()
-    for p in poses:
-        guard.check_command(p, v_m_s, omega_rad_s, corridors, 0)
-    return (time.process_time() - t0) / len(poses) * 1e6
-
-
 def test_per_tick_cost_on_b4_is_far_below_a_millisecond():
     """Along B4's free lanes (the common case: one prepared test) and right beside its
     troffers (every call measures exact distances and names the part). Loose bounds: the
-    machine is shared; docs/runtime.md gives the measured figures."""
+    machine is shared; docs/runtime.md gives the figures of tools.bench_geofence_guard."""
     g = GeofenceGuard(B4)
     lane = [Pose2D(1.0 + 0.05 * k, 4.8, 0.0) for k in range(300)]    # between rod rows
     assert all(g.check_command(p, 0.2, 0.05).ok for p in lane)
@@ -158,6 +149,6 @@ def test_per_tick_cost_on_b4_is_far_below_a_millisecond():
     assert all(not g.check_command(p, 0.2, 0.0).ok for p in near)            # toward troffer 0
     plan = _plan_on(B4, [Straight((1.0, 4.8), (16.0, 4.8), row=0)])
     corridors = g.prepare(plan)
-    assert guard_cost_us(g, lane, 0.2, 0.05, corridors) < 300
-    assert guard_cost_us(g, lane, 0.2, 0.05) < 500
-    assert guard_cost_us(g, near, 0.2, 0.0) < 3000      # the refusal: once per stop
+    assert cost_us(g, lane, 0.2, 0.05, corridors) < 300
+    assert cost_us(g, lane, 0.2, 0.05) < 500
+    assert cost_us(g, near, 0.2, 0.0) < 3000      # the refusal: once per stop
