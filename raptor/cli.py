@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("raptor.runtime.cli", "run the robot (the systemd service)"),
     "config": ("raptor.config_cli", "check a runtime configuration file"),
     "bed": ("raptor.bed_cli", "check a raptor.bed/1 ceiling file"),
-    "energy": ("raptor.energy_fit", "fit the energy model to recorded missions"),
+    "energy": ("raptor.energy_cli", "fit the energy model to recorded missions"),
     "sim": ("raptor.sim.cli", "serve the simulated robot's devices on pseudo-terminals"),
     "demo": ("raptor.sim.demo", "plan, simulate and drive a whole mission on this machine"),
     "capture": ("raptor.capture.cli", "inspect, dump, extract and import serial captures"),

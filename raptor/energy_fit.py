@@ -1,4 +1,4 @@
-"""`raptor energy fit CAPTURE...`: the energy model's parameters from recorded missions.
+"""The energy model's parameters from recorded missions (`raptor energy fit`, energy_cli).
 
 Why: :class:`raptor.energy.EnergyModel`'s friction coefficients are assumptions until measured
 on the robot, and the plans' energy (and the battery policy) is only as good as they are.
@@ -28,10 +28,8 @@ needs), or without moving ticks, is a one-line error (exit 2).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
-import sys
 import tomllib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -261,7 +259,8 @@ def energy_table(result: Fit) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _base_model(path: str | None) -> EnergyModel:
+def base_model(path: str | None) -> EnergyModel:
+    """The fixed parameters: ``path``'s ``[energy]`` table (absent keys: the defaults)."""
     if path is None:
         return EnergyModel()
     try:
@@ -279,39 +278,3 @@ def _base_model(path: str | None) -> EnergyModel:
         return EnergyModel(**{k: float(v) for k, v in table.items()})
     except (TypeError, ValueError) as exc:
         raise EnergyFitError(f"{path}: [energy]: {exc}") from None
-
-
-# --- the command ------------------------------------------------------------------------------
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="energy_command", metavar="ACTION", required=True)
-    p = sub.add_parser("fit", help="fit the energy model to recorded missions",
-                       description="fit C_rr and mu_lat of the energy model to recorded "
-                                   "missions (RoboClaw commands 24/48/49 and /tick) and write "
-                                   "the [energy] table")
-    p.add_argument("captures", nargs="+", metavar="CAPTURE",
-                   help="capture files or directories of a rotated run")
-    p.add_argument("--config", metavar="FILE",
-                   help="a TOML file whose [energy] table gives the fixed parameters "
-                        "(efficiency, mass, a, c, p0)")
-    p.add_argument("--out", metavar="FILE", help="write the [energy] table here (else stdout)")
-    p.add_argument("--min-segment-s", type=float, default=0.5, metavar="S",
-                   help="fit only segments at least this long (default 0.5)")
-
-
-def run(args: argparse.Namespace) -> int:
-    if not args.min_segment_s >= 0:
-        raise EnergyFitError(f"--min-segment-s must be ≥ 0, got {args.min_segment_s}")
-    base = _base_model(args.config)
-    segments = [s for path in args.captures for s in measure(path)]
-    result = fit(segments, base, args.min_segment_s)
-    text = energy_table(result)
-    if args.out:
-        Path(args.out).write_text(text)
-        print(f"wrote {args.out}: c_rr {result.model.c_rr:.4g}, mu_lat "
-              f"{result.model.mu_lat:.4g}, residual rms {result.rms_j:.3g} J "
-              f"({result.relative:.1%})", file=sys.stderr)
-    else:
-        sys.stdout.write(text)
-    return 0
