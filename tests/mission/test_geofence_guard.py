@@ -10,7 +10,7 @@ from raptor.errors import PlanError
 from raptor.geofence import DEFAULT_BODY, body_at
 from raptor.mission.geofence_guard import GeofenceGuard, check_upload
 from raptor.plan import BedRef, Plan, Pose2D, Rotate, Straight, plan_from_json
-from tools.bench_geofence_guard import cost_us
+from tools.bench_mission_ticks import cost_us
 
 B3 = load_bed("b3-l-shape")     # hatch 'hatch' at x 9.0–9.6, y 2.1–2.7; rods every 2.4 m
 B4 = load_bed("b4-office-20x12")
@@ -141,7 +141,7 @@ def test_corridors_never_pass_what_the_bed_refuses():
 def test_per_tick_cost_on_b4_is_far_below_a_millisecond():
     """Along B4's free lanes (the common case: one prepared test) and right beside its
     troffers (every call measures exact distances and names the part). Loose bounds: the
-    machine is shared; docs/runtime.md gives the figures of tools.bench_geofence_guard."""
+    machine is shared; docs/runtime.md gives the figures of tools.bench_mission_ticks."""
     g = GeofenceGuard(B4)
     lane = [Pose2D(1.0 + 0.05 * k, 4.8, 0.0) for k in range(300)]    # between rod rows
     assert all(g.check_command(p, 0.2, 0.05).ok for p in lane)
