@@ -7,6 +7,8 @@ hatch it was parked beside. So the mission is held to what the battery has left
 
 Contract (pure; one :class:`BatteryPolicy` per plan, built at start):
 
+* :func:`energy_left_j` — what the battery has for the mission: its energy down to the
+  policy's ``cutoff_soc`` (the ``have_j`` below).
 * :func:`check_start` — before starting (or resuming at ``start_index``): the rest of the
   plan's predicted energy × (1 + ``margin``) against the battery's usable energy. Not enough:
   ``ok`` False and a one-line reason with both figures and how much of the plan would fit
@@ -41,6 +43,7 @@ import shapely
 
 from raptor.bed import HATCH_REACH_M, Bed
 from raptor.energy import EnergyModel, MotionLimits, predict, straight_cost, turn_cost
+from raptor.estimation.battery import LipoPack
 from raptor.geofence import DEFAULT_BODY, BodyGeometry
 from raptor.plan import MotionRole, Plan, Rotate, Straight
 
@@ -57,6 +60,16 @@ class BatteryPolicyConfig:
                 and self.detour_factor >= 1):
             raise ValueError(f"battery policy: margin ≥ 0, cutoff_soc in [0, 1), safe_gap_m "
                              f"≥ 0, detour_factor ≥ 1, got {self}")
+
+
+def energy_left_j(pack: LipoPack, soc: float, config: BatteryPolicyConfig | None = None,
+                  load_a: float = 0.0) -> float:
+    """What the policy may spend: the pack's energy from ``soc`` down to the policy's cutoff
+    (or the pack's, if higher) at ``load_a`` — the ``have_j`` of :func:`check_start` and
+    :meth:`BatteryPolicy.decide`, so a plan that passes the start check is not stopped by the
+    cutoff before its end."""
+    cutoff = max((config or BatteryPolicyConfig()).cutoff_soc, pack.cutoff_soc)
+    return pack.energy_j(soc, cutoff, load_a)
 
 
 @dataclass(frozen=True)

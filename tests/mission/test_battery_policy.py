@@ -5,7 +5,13 @@ import pytest
 
 from raptor.bed import bed_from_json
 from raptor.energy import predict
-from raptor.mission.battery_policy import BatteryPolicy, BatteryPolicyConfig, check_start
+from raptor.estimation.battery import DEFAULT_PACK
+from raptor.mission.battery_policy import (
+    BatteryPolicy,
+    BatteryPolicyConfig,
+    check_start,
+    energy_left_j,
+)
 from raptor.mission.journal import Journal, JournalEntry
 from raptor.mission.machine import MissionMachine, State
 from raptor.plan import plan_hash
@@ -108,6 +114,14 @@ def test_below_the_cutoff_the_row_is_ended_whatever_the_energy():
     d = policy.decide(0, 0.2, 1e9, soc=0.08)
     assert d is not None and d.stop_after == 0 and "below the cutoff 10%" in d.reason
     assert policy.decide(5, 0.0, 1e9, soc=0.9) is d      # latched until rearm
+
+
+def test_energy_left_stops_at_the_policy_cutoff():
+    cfg = BatteryPolicyConfig(cutoff_soc=0.10)
+    assert energy_left_j(DEFAULT_PACK, 0.10, cfg) == 0.0
+    assert energy_left_j(DEFAULT_PACK, 0.5, cfg) == pytest.approx(DEFAULT_PACK.energy_j(0.5, 0.1))
+    assert energy_left_j(DEFAULT_PACK, 0.5, BatteryPolicyConfig(cutoff_soc=0.0)) == \
+        pytest.approx(DEFAULT_PACK.remaining_j(0.5))          # never below the pack's own
 
 
 def test_bad_config_is_refused():
