@@ -2,7 +2,8 @@
 
 Drivers (RoboClaw client, Marvelmind reader) talk to a :class:`Transport` and cannot tell which
 one they have: a real serial device (:class:`SerialTransport`, also used for pseudo-terminals),
-the device side of a pty owned by a simulator (:class:`PtyDevice`), or a replay of a capture. A
+the device side of a pty owned by a simulator (:class:`PtyDevice`), an in-memory line
+(:mod:`drivers.nullmodem`, for simulations on a virtual clock), or a replay of a capture. A
 :class:`Tap` sees every byte that crosses the seam, with the loop's time, which is how captures
 are recorded (:class:`TappedTransport`).
 
@@ -32,7 +33,7 @@ import termios
 import tty
 from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 DEFAULT_RX_LIMIT = 1 << 20
 
@@ -87,6 +88,18 @@ class Transport(abc.ABC):
     @abc.abstractmethod
     def discard_input(self) -> int:
         """Drop every byte received and not yet read; return how many."""
+
+
+@runtime_checkable
+class PluggableDevice(Protocol):
+    """The device side of a line that a simulator can unplug and plug back, as a USB device
+    vanishes and re-enumerates: :class:`PtyDevice` and the null modem's device end."""
+
+    on_replug: Callable[[], None] | None
+
+    async def unplug(self) -> None: ...
+
+    async def replug(self) -> None: ...
 
 
 class FdTransport(Transport):

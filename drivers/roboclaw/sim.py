@@ -48,7 +48,7 @@ from drivers.roboclaw.codec import (
 )
 from drivers.roboclaw.errors import RoboclawError
 from drivers.roboclaw.motor import DUTY_FULL, QUEUE_MAX, BufferedMove, MotorModel
-from drivers.transport import PortLost, PtyDevice, Transport
+from drivers.transport import PluggableDevice, PortLost, PtyDevice, Transport
 
 DEFAULT_FIRMWARE = "USB Roboclaw 2x7a v4.2.8\n"
 _ACK = bytes([ACK])
@@ -212,8 +212,8 @@ class RoboclawSim:
         """The USB device vanishes (the pty closes); after ``duration_s`` it comes back. The
         motors keep their last command meanwhile, as a battery-powered controller does; only
         the serial timeout stops them."""
-        if not isinstance(self.device, PtyDevice):
-            raise RoboclawError("unplug needs a PtyDevice")
+        if not isinstance(self.device, PluggableDevice):
+            raise RoboclawError("unplug needs a pluggable device (a pty or a null modem)")
         self._plugged.clear()
         self.stats.unplugs += 1
         await self.device.unplug()
@@ -222,7 +222,7 @@ class RoboclawSim:
             await self.replug()
 
     async def replug(self) -> None:
-        assert isinstance(self.device, PtyDevice)
+        assert isinstance(self.device, PluggableDevice)
         await self.device.replug()
         self._parser = RequestParser(self._parser.packet_timeout_s)
         self._plugged.set()
