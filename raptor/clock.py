@@ -17,6 +17,15 @@ through its constructors:
   for in-memory transports. Work handed to a thread (``asyncio.to_thread``,
   ``run_in_executor``) takes no virtual time: while any is in flight the clock stands still and
   the loop waits for it, so the result never depends on how fast the thread was.
+* ``paced`` (factor K): virtual time that is also held back to at most K × the wall clock, so a
+  person (the console, ``raptor ctl``) can watch it live. Like ``virtual``, time stands still
+  while any task computes, so nothing in the process can be late on it however loaded the host
+  is: a simulated world and the real runtime on one paced loop advance in lockstep. Like
+  ``scaled``, it waits for the wall clock when it is ahead of K ×; when the host cannot keep up
+  it simply runs slower (it never catches up in a burst) and :class:`Pace` says by how much.
+  Other threads (Zenoh's callbacks) reach the loop with ``call_soon_threadsafe`` as on any loop;
+  what they hand over takes effect at the paced time it arrives. A timeout of T loop seconds
+  lasts at least T/K wall seconds, as on the scaled clock, and longer when the host is slow.
 
 ``run(main, clock)`` runs a coroutine on the chosen loop.
 """
@@ -38,6 +47,7 @@ class ClockKind(enum.Enum):
     REAL = "real"
     SCALED = "scaled"
     VIRTUAL = "virtual"
+    PACED = "paced"
 
 
 @dataclass(frozen=True)
@@ -99,11 +109,59 @@ class _VirtualSelector(selectors.DefaultSelector):
         return []
 
 
+@dataclass
+class Pace:
+    """How a paced loop kept up: ``behind_s`` is the wall time by which it fell short of
+    K × over ``waits`` waits for the next timer (``late_waits`` of them found the wall clock
+    already past the timer's paced time)."""
+
+    waits: int = 0
+    late_waits: int = 0
+    behind_s: float = 0.0
+
+
+class _PacedSelector(_VirtualSelector):
+    """A virtual selector that does not let virtual time run ahead of K × the wall clock."""
+
+    def __init__(self, speed: float) -> None:
+        super().__init__()
+        self.speed = speed
+        self.pace = Pace()
+        self._wall_at_now: float | None = None  # the wall time the current virtual time is due
+
+    def select(self, timeout: float | None = None):  # type: ignore[override]
+        ready = selectors.DefaultSelector.select(self, 0)
+        if ready or timeout == 0:
+            return ready
+        if timeout is None or self.threads_busy:
+            return selectors.DefaultSelector.select(self, None)
+        wall = time.monotonic()
+        if self._wall_at_now is None:
+            self._wall_at_now = wall
+        due = self._wall_at_now + timeout / self.speed
+        self.pace.waits += 1
+        if due <= wall:  # the host is slower than K x: run on, later than planned
+            self.pace.late_waits += 1
+            self.pace.behind_s += wall - due
+            self.now += timeout
+            self._wall_at_now = wall
+            return []
+        ready = selectors.DefaultSelector.select(self, due - wall)
+        if ready:  # woken early (a thread's hand-over): as far as the wall clock allows
+            step = min(timeout, max(0.0, (time.monotonic() - self._wall_at_now) * self.speed))
+            self.now += step
+            self._wall_at_now += step / self.speed
+            return ready
+        self.now += timeout
+        self._wall_at_now = due
+        return []
+
+
 class VirtualEventLoop(asyncio.SelectorEventLoop):
     """An event loop on virtual time, starting at ``start_s``; see the module docstring."""
 
-    def __init__(self, start_s: float = 0.0) -> None:
-        self._virtual = _VirtualSelector()
+    def __init__(self, start_s: float = 0.0, *, selector: _VirtualSelector | None = None) -> None:
+        self._virtual = selector or _VirtualSelector()
         self._virtual.now = start_s
         super().__init__(self._virtual)
 
@@ -120,7 +178,22 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
         self._virtual.threads_busy -= 1
 
 
+class PacedEventLoop(VirtualEventLoop):
+    """Virtual time paced to at most ``speed`` × the wall clock; see the module docstring."""
+
+    def __init__(self, speed: float, start_s: float = 0.0) -> None:
+        self._paced = _PacedSelector(speed)
+        super().__init__(start_s, selector=self._paced)
+        self.speed = speed
+
+    @property
+    def pace(self) -> Pace:
+        return self._paced.pace
+
+
 def new_event_loop(spec: ClockSpec) -> asyncio.AbstractEventLoop:
+    if spec.kind is ClockKind.PACED:
+        return PacedEventLoop(spec.speed)
     if spec.kind is ClockKind.VIRTUAL:
         return VirtualEventLoop()
     if spec.kind is ClockKind.SCALED:

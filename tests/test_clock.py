@@ -72,3 +72,53 @@ def test_scaled_clocks_agree_across_loops():
 def test_clock_spec_rejects_nonsense_speed():
     with pytest.raises(ValueError):
         clock.ClockSpec.from_speed(0.0)
+
+
+def test_paced_clock_is_held_to_k_times_the_wall_clock():
+    async def main():
+        loop = asyncio.get_running_loop()
+        t0, w0 = loop.time(), time.monotonic()
+        for _ in range(100):
+            await asyncio.sleep(0.02)
+        return loop.time() - t0, time.monotonic() - w0
+
+    virtual_s, wall_s = clock.run(main(), clock.ClockSpec(clock.ClockKind.PACED, 10.0))
+    assert virtual_s == pytest.approx(2.0)
+    assert 0.19 <= wall_s < 0.6
+
+
+def test_paced_clock_stands_still_while_a_task_computes_and_says_it_fell_behind():
+    async def main():
+        loop = asyncio.get_running_loop()
+        stalls = []
+        w0 = time.monotonic()
+        for _ in range(20):
+            t = loop.time()
+            end = time.monotonic() + 0.01  # 10 ms of CPU for 20 ms of virtual time at K=10
+            while time.monotonic() < end:
+                pass
+            stalls.append(loop.time() - t)
+            await asyncio.sleep(0.02)
+        return stalls, loop.time(), time.monotonic() - w0, loop.pace
+
+    stalls, t_end, wall_s, pace = clock.run(main(), clock.ClockSpec(clock.ClockKind.PACED, 10.0))
+    assert stalls == [0.0] * 20  # nothing is ever late on it
+    assert t_end == pytest.approx(0.4)
+    assert wall_s >= 0.2  # slower than the 0.04 s that K = 10 would take
+    assert pace.late_waits >= 15 and pace.behind_s > 0.1
+
+
+def test_paced_clock_takes_a_threads_hand_over_at_the_paced_time():
+    import threading
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        got = loop.create_future()
+        threading.Timer(0.1, lambda: loop.call_soon_threadsafe(got.set_result, loop.time())
+                        ).start()
+        async with asyncio.timeout(100.0):
+            await got
+        return loop.time()
+
+    t = clock.run(main(), clock.ClockSpec(clock.ClockKind.PACED, 10.0))
+    assert 0.9 <= t < 3.0  # 0.1 wall s at K = 10, not the 100 s timeout
