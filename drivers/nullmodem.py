@@ -18,6 +18,9 @@ What it adds over a pty, and why:
   takes it away (the host end's reads and writes raise ``PortLost``, its ``open()`` fails until
   ``replug()``). Bytes the device sends while no host has the port open are dropped (counted in
   ``dropped_bytes``), as a tty does; bytes the host writes to an unplugged device raise.
+* **Transfer latency.** ``latency_s`` delays every write by a fixed time, as a USB frame does
+  (≈ 1 ms at full speed): events then never share a timestamp, which keeps a capture's order
+  of requests and replies as unambiguous as a real one's.
 * **A fault hook on each direction.** ``faults_to_host`` / ``faults_to_device``, a
   :class:`LineFault` (or any callable with its signature), sees every write and returns what the
   line delivers and how late: drop bytes (deliver fewer), corrupt them, or delay them. Delivery
@@ -199,10 +202,13 @@ class NullModemDevice(_End):
 class NullModem:
     """A host end and a device end joined by an in-memory line; see the module docstring."""
 
-    def __init__(self, name: str, *, rx_limit: int = DEFAULT_RX_LIMIT,
+    def __init__(self, name: str, *, rx_limit: int = DEFAULT_RX_LIMIT, latency_s: float = 0.0,
                  faults_to_host: LineFault | None = None,
                  faults_to_device: LineFault | None = None) -> None:
+        if not latency_s >= 0.0:
+            raise ValueError(f"latency_s must be >= 0, got {latency_s!r}")
         self.name = name
+        self.latency_s = latency_s
         self.host = NullModemHost(self, name, rx_limit)
         self.device = NullModemDevice(self, name, rx_limit)
         self.faults_to_host = faults_to_host
@@ -215,9 +221,10 @@ class NullModem:
         """Put a write on the line (called by the ends' ``write``)."""
         fault = self.faults_to_device if to_device else self.faults_to_host
         target: _End = self.device if to_device else self.host
-        delay = 0.0
+        delay = self.latency_s
         if fault is not None:
-            data, delay = fault(data)
+            data, extra_s = fault(data)
+            delay += extra_s
         loop = asyncio.get_running_loop()
         now = loop.time()
         due = max(now + delay, self._busy_until[to_device])

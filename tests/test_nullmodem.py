@@ -241,3 +241,17 @@ def test_twin_and_client_on_the_virtual_loop_are_deterministic_and_fast():
     assert a == b
     assert len(a) > 1000 and a[-1][1] > a[0][1]
     assert wall_s < 15.0  # 30 s of a 50 Hz client, dropped replies included
+
+
+async def test_latency_delays_every_write_in_order():
+    loop = asyncio.get_running_loop()
+    modem = NullModem("dev", latency_s=0.03)
+    await modem.device.open()
+    await modem.host.open()
+    t0 = loop.time()
+    await modem.host.write(b"ab")
+    await modem.host.write(b"cd")
+    assert await read_exactly(modem.device, 4) == b"abcd"
+    assert loop.time() - t0 >= 0.03
+    with pytest.raises(ValueError):
+        NullModem("x", latency_s=-1.0)

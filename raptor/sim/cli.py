@@ -1,9 +1,13 @@
 """`raptor sim`: serve the simulated robot's devices on ptys until stopped.
 
-It prints one line per device (``<name> <path>``) and then ``config <path>`` — the ``raptor
-run`` configuration written for this simulated robot — and ``ready``, flushing each line, so a
-supervising process (``raptor demo``, the fault campaign, a person) can start the runtime
-against it. The ground truth goes to ``OUT/truth.jsonl``. SIGTERM or SIGINT ends it cleanly.
+It prints one line per device (``<name> <path>``), ``robot <name>`` (what ``raptor ctl --robot``
+needs) and then ``config <path>`` — the ``raptor run`` configuration written for this simulated
+robot — and ``ready``, flushing each line, so a supervising process (``raptor demo``, the fault
+campaign, a person) can start the runtime against it. Every path it prints or writes into the
+config is absolute, so ``raptor run --config`` works from any directory. The ground truth goes
+to ``OUT/truth.jsonl``. The folder is locked while it runs (a second ``raptor sim`` there is
+refused, naming the holder). The first SIGTERM or SIGINT ends it (exit 130) and removes its
+device links.
 """
 
 from __future__ import annotations
@@ -66,7 +70,7 @@ async def serve(args: argparse.Namespace) -> int:
     from raptor.sim.config import dumps_toml, runtime_config
     from raptor.sim.world import SimWorld
 
-    out = Path(args.out)
+    out = Path(args.out).resolve()
     cfg = build_world_config(args)
     try:
         world = SimWorld(cfg, out / "dev", out / "truth.jsonl")
@@ -80,25 +84,41 @@ async def serve(args: argparse.Namespace) -> int:
                          speed=args.speed)
     config_path = out / "raptor.toml"
     config_path.write_text(dumps_toml(doc))
-    for name, path in world.device_paths.items():
-        print(name, path, flush=True)
-    print("config", config_path, flush=True)
-    print("ready", flush=True)
     loop = asyncio.get_running_loop()
     task = asyncio.current_task()
+    assert task is not None
+    stopped_by: list[str] = []
+
+    def stop(sig: signal.Signals) -> None:
+        stopped_by.append(sig.name)
+        task.cancel()
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, task.cancel)
+        loop.add_signal_handler(sig, stop, sig)
+    for name, path in world.device_paths.items():
+        print(name, path, flush=True)
+    print("robot", args.robot_name, flush=True)
+    print("config", config_path, flush=True)
+    print("ready", flush=True)
     with contextlib.suppress(asyncio.CancelledError):
         await world.run()
-    return 0
+    return 130 if stopped_by else 0
 
 
 def run(args: argparse.Namespace) -> int:
     import logging
 
     from raptor import clock
+    from raptor.sim.lock import FolderLock, command_line
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if not 0 < args.speed <= 1000:
         raise UsageError("--speed", f"must be in (0, 1000], got {args.speed}")
-    return clock.run(serve(args), clock.ClockSpec.from_speed(args.speed))
+    build_world_config(args)  # every option checked before the folder is touched
+    signal.signal(signal.SIGTERM, _interrupt)  # until the loop takes over: like Ctrl-C
+    with FolderLock(args.out, command_line()):
+        return clock.run(serve(args), clock.ClockSpec.from_speed(args.speed))
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt

@@ -1,12 +1,25 @@
 """`raptor demo`: the whole system on one machine, end to end.
 
-The real processes, as on the real system, each in its own process: a Zenoh router, the
-planner service, the simulated world (``raptor sim``: two RoboClaws and a hedgehog on ptys over
-one physical plant) and the robot runtime (``raptor run``). The demo plans the bed through the
-planner service, starts the simulator at the plan's start pose, uploads the plan and starts the
-mission with ``raptor ctl``, follows the mission until it is done, stops everything (SIGTERM, so
-the runtime stops its motors) and writes a report comparing the executed run with the plan and
-with the paper's Table 3: ``DIR/report.json``, plots, the serial capture and the ground truth.
+A Zenoh router and the planner service run as their own processes, as on the real system; the
+demo plans the bed through the planner service. Then the mission runs in one of two ways:
+
+* **lockstep** (the default): the simulated world (two RoboClaws and a hedgehog over one
+  physical plant) and the real runtime — the ``Runtime`` that ``raptor run`` uses — share one
+  paced virtual event loop in the demo's process (:mod:`raptor.sim.lockstep`), joined by
+  in-memory null modems. Nothing can be late on that clock, so a loaded host (a console and a
+  browser watching, a build beside it) makes the run slower than ``--speed``, never faulty; the
+  summary says how fast it really ran. The runtime's link joins the router, so ``raptor ctl``
+  and the console follow it as usual.
+* **processes** (``--processes``): ``raptor sim`` (devices on ptys) and ``raptor run`` as
+  separate processes on a clock scaled by ``--speed``, driven with ``raptor ctl`` — the real
+  system's process layout, and exactly as sensitive to the host's scheduling as it.
+
+Either way it follows the mission until it ends, stops everything and writes a report comparing
+the executed run with the plan and with the paper's Table 3: ``DIR/report.json``, plots, the
+serial capture and the ground truth. Every option is checked before anything starts; the output
+folder is locked (a second demo in it is refused, naming the holder); the first Ctrl-C or
+SIGTERM ends the demo within a second or two with exit 130, stops every process it started and
+says what it left in the folder.
 """
 
 from __future__ import annotations
@@ -14,10 +27,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from raptor.errors import UsageError
 
@@ -33,11 +48,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", choices=("paper", "true"), default="true",
                    help="plan on the true coverage (default) or re-run the paper's experiment")
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder")
-    p.add_argument("--pop", type=int, default=None, help="planner population")
-    p.add_argument("--gens", type=int, default=None, help="planner generations")
+    p.add_argument("--pop", type=int, default=None,
+                   help="planner population (default 48 for the true model, 2000 for paper)")
+    p.add_argument("--gens", type=int, default=None,
+                   help="planner generations (default 30 for the true model, 10 for paper)")
     p.add_argument("--seed", type=int, default=1, help="planner seed")
     p.add_argument("--timeout", type=float, default=600.0, metavar="S",
                    help="give up when the mission has not finished after S wall seconds")
+    p.add_argument("--processes", action="store_true",
+                   help="run simulator and runtime as separate processes on a scaled clock "
+                        "(the real system's layout; sensitive to a loaded host) instead of in "
+                        "lockstep on a paced virtual clock")
 
 
 def _bed(text: str) -> tuple[float, float]:
@@ -59,6 +80,36 @@ def paper_path_m(length_m: float, width_m: float) -> float:
     return float(terms.path_length_m)
 
 
+DEFAULT_POP_GENS = {"true": (48, 30), "paper": (2000, 10)}
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Every option, before anything starts (a bad one is a one-line error, exit 2)."""
+    _bed(args.bed)
+    if not 0 < args.speed <= 50:
+        raise UsageError("--speed", f"must be in (0, 50], got {args.speed:g}")
+    if args.pop is not None and not 4 <= args.pop <= 100_000:
+        raise UsageError("--pop", f"must be in [4, 100000], got {args.pop}")
+    if args.gens is not None and not 1 <= args.gens <= 10_000:
+        raise UsageError("--gens", f"must be in [1, 10000], got {args.gens}")
+    if not (args.timeout > 0 and math.isfinite(args.timeout)):
+        raise UsageError("--timeout", f"must be a positive number of seconds, got "
+                                      f"{args.timeout:g}")
+
+
+def progress_line(status: dict[str, Any], n_rows: int) -> str:
+    """One line of mission progress (``row`` is the row being driven, absent between rows)."""
+    row = status.get("row")
+    where = f"row {row + 1} of {n_rows}" if isinstance(row, int) else "between rows"
+    return (f"mission {status.get('state')}  {where}  "
+            f"rows done {len(status.get('rows_completed') or [])}/{n_rows}  "
+            f"motion {status.get('motion_index')}/{status.get('n_motions')}")
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 class Demo:
     def __init__(self, args: argparse.Namespace) -> None:
         from raptor.sim.procs import ProcessGroup, free_port
@@ -68,6 +119,8 @@ class Demo:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.procs = ProcessGroup(self.out / "logs")
         self.t0 = time.monotonic()
+        self.phase = "starting"
+        self.last_status: dict[str, Any] = {}
 
     def say(self, text: str) -> None:
         print(f"[{time.monotonic() - self.t0:6.1f} s] {text}", flush=True)
@@ -94,8 +147,9 @@ class Demo:
         length_m, width_m = _bed(a.bed)
         request: dict = {"bed": {"length_m": length_m, "width_m": width_m}, "model": a.model,
                          "seed": a.seed, "evaluate": True}
-        defaults = {"true": (48, 30), "paper": (2000, 10)}[a.model]
-        request["pop"], request["gens"] = a.pop or defaults[0], a.gens or defaults[1]
+        pop, gens = DEFAULT_POP_GENS[a.model]
+        request["pop"] = a.pop if a.pop is not None else pop
+        request["gens"] = a.gens if a.gens is not None else gens
         if a.model == "true":
             request["max_path_m"] = paper_path_m(length_m, width_m)
         request_path = self.out / "plan_request.json"
@@ -122,19 +176,18 @@ class Demo:
         while time.monotonic() < deadline:
             self.procs.check_alive()
             status = self.ctl("--robot", ROBOT, "status", timeout_s=3.0, check=False)
-            state = status.get("state")
-            line = (f"mission {state}  row {status.get('row')}/{n_rows}  "
-                    f"done rows {len(status.get('rows_completed') or [])}  "
-                    f"motion {status.get('motion_index')}/{status.get('n_motions')}")
+            if status.get("state"):
+                self.last_status = status
+            line = progress_line(status, n_rows)
             if line != last:
                 self.say(line)
                 last = line
-            if state in ("done", "fault", "estop"):
+            if status.get("state") in ("done", "fault", "estop"):
                 return status
             time.sleep(0.5)
         from raptor.sim.procs import ProcessError
 
-        raise ProcessError(f"the mission did not finish within {self.args.timeout} s")
+        raise ProcessError(f"the mission did not finish within {self.args.timeout:g} s")
 
     def telemetry(self, duration_s: float = 3.0) -> dict:
         """The robot's latest telemetry message (driver and estimator counters)."""
@@ -151,47 +204,136 @@ class Demo:
                 latest = msg
         return latest
 
+    def start_services(self) -> None:
+        procs = self.procs
+        self.say(f"router on {self.endpoint}")
+        router = procs.start("router", "router", "--listen", self.endpoint, stdout_pipe=True)
+        procs.wait_line(router, "router: listening", 30.0)
+        planner = procs.start("planner", "planner", "serve", "--connect", self.endpoint,
+                              stdout_pipe=True)
+        procs.wait_line(planner, "planner: serving", 60.0)
+
+    def plan_bed(self) -> dict:
+        a = self.args
+        self.phase = "planning"
+        self.say(f"planning the {a.bed} m bed ({a.model} model) on the planner service")
+        plan_doc = self.plan()
+        tc = plan_doc.get("true_coverage") or {}
+        from raptor.plan import plan_from_json
+
+        drive_m = plan_from_json(plan_doc).path_length_m
+        self.say(f"plan: {plan_doc['zigzag']['n_rows']} rows, drive path {drive_m:.2f} m "
+                 f"(the model's path objective {plan_doc['objectives']['path_length_m']:.2f} "
+                 f"m), predicted true coverage "
+                 f"{100 * tc.get('coverage_fraction', float('nan')):.2f} %")
+        return plan_doc
+
+    def run_processes(self, plan_doc: dict) -> dict[str, Any]:
+        """The mission with ``raptor sim`` and ``raptor run`` as processes (``--processes``)."""
+        a, procs = self.args, self.procs
+        s = plan_doc["start"]
+        yaw_rad = math.remainder(s["yaw_rad"], math.tau)
+        sim = procs.start("sim", "sim", "--out", str(self.out / "sim"), "--speed",
+                          str(a.speed), "--bed", a.bed, "--robot-name", ROBOT,
+                          "--start", f"{s['x_m']},{s['y_m']},{yaw_rad}",
+                          "--connect", self.endpoint, "--capture", stdout_pipe=True)
+        lines = procs.wait_line(sim, "ready", 30.0)
+        procs.start("run", "run", "--config", lines["config"], "--speed", str(a.speed))
+        self.phase = "running the mission"
+        self.say("simulator and runtime started; waiting for the robot")
+        self.wait_robot()
+        self.ctl("--robot", ROBOT, "upload", str(self.out / "plan.json"))
+        self.ctl("--robot", ROBOT, "start")
+        self.say("mission started")
+        wall0 = time.monotonic()
+        self.follow(plan_doc)
+        wall_s = time.monotonic() - wall0
+        telemetry = self.telemetry()
+        code = procs.stop("run")
+        procs.stop("sim")
+        self.say(f"runtime exited with code {code}")
+        return {"clock": f"scaled x{a.speed:g} (processes)", "telemetry": telemetry,
+                "mission_wall_s": wall_s, "interrupted": False}
+
+    def run_lockstep(self, plan_doc: dict) -> dict[str, Any]:
+        """The mission with world and runtime in lockstep in this process (the default)."""
+        import dataclasses
+
+        from raptor.plan import plan_from_json
+        from raptor.sim.lockstep import LockstepSetup, run_lockstep
+        from raptor.sim.world import WorldConfig
+
+        a = self.args
+        length_m, width_m = _bed(a.bed)
+        s = plan_doc["start"]
+        world = dataclasses.replace(WorldConfig(), bed_length_m=length_m, bed_width_m=width_m,
+                                    start=(s["x_m"], s["y_m"],
+                                           math.remainder(s["yaw_rad"], math.tau)))
+        setup = LockstepSetup(world, self.out / "sim", robot_name=ROBOT,
+                              connect=(self.endpoint,), wall_timeout_s=a.timeout)
+        n_rows = plan_doc["zigzag"]["n_rows"]
+        self.phase = "running the mission"
+        self.say(f"simulator and runtime in lockstep on a paced virtual clock (at most "
+                 f"x{a.speed:g}); robot {ROBOT} on {self.endpoint}")
+
+        def on_state(status: dict[str, Any], t_s: float) -> None:
+            self.last_status = status
+            self.say(f"{progress_line(status, n_rows)}  (t {t_s:.1f} s)")
+
+        result = run_lockstep(setup, plan_from_json(plan_doc), a.speed, on_state=on_state)
+        signal.signal(signal.SIGTERM, _on_sigterm)  # the runtime's own handler is gone now
+        speed_note = (f"ran at x{result.achieved_speed:.2f} of the x{a.speed:g} asked: "
+                      f"the host was busy" if result.achieved_speed < 0.9 * a.speed
+                      else f"ran at x{result.achieved_speed:.2f}")
+        self.say(f"runtime exited with code {result.exit_code} ({result.stop_reason}); "
+                 f"{speed_note}")
+        if not result.interrupted and result.stop_reason.startswith("not finished"):
+            from raptor.sim.procs import ProcessError
+
+            raise ProcessError(f"the mission did not finish within {a.timeout:g} s")
+        return {"clock": f"lockstep, paced virtual x{a.speed:g}",
+                "telemetry": result.telemetry, "mission_wall_s": result.wall_s,
+                "achieved_speed": result.achieved_speed, "interrupted": result.interrupted,
+                "pace_behind_s": result.pace.behind_s}
+
+    def left_behind(self) -> str:
+        """What an interrupted demo leaves in its folder."""
+        have = [name for name, path in (
+            ("the plan", self.out / "plan.json"),
+            ("the runtime config", self.out / "sim" / "raptor.toml"),
+            ("a partial capture", self.out / "sim" / "captures"),
+            ("a partial ground truth", self.out / "sim" / "truth.jsonl"),
+            ("the logs", self.out / "logs")) if path.exists()]
+        where = f"; {self.out}/ holds " + ", ".join(have) if have else ""
+        st = self.last_status
+        progress = (f" at {progress_line(st, st.get('n_rows') or 0)}" if st else "")
+        return f"interrupted while {self.phase}{progress}: no report written{where}"
+
     def run(self) -> int:
         from raptor.capture.reader import read_capture
         from raptor.sim import report as rep
 
         a = self.args
         self.out.mkdir(parents=True, exist_ok=True)
-        procs = self.procs
-        with procs:
-            self.say(f"router on {self.endpoint}")
-            router = procs.start("router", "router", "--listen", self.endpoint,
-                                 stdout_pipe=True)
-            procs.wait_line(router, "router: listening", 30.0)
-            planner = procs.start("planner", "planner", "serve", "--connect", self.endpoint,
-                                  stdout_pipe=True)
-            procs.wait_line(planner, "planner: serving", 60.0)
-            self.say(f"planning the {a.bed} m bed ({a.model} model) on the planner service")
-            plan_doc = self.plan()
-            tc = plan_doc.get("true_coverage") or {}
-            self.say(f"plan: {plan_doc['zigzag']['n_rows']} rows, path "
-                     f"{plan_doc['objectives']['path_length_m']:.2f} m, predicted true coverage "
-                     f"{100 * tc.get('coverage_fraction', float('nan')):.2f} %")
-            s = plan_doc["start"]
-            yaw_rad = math.remainder(s["yaw_rad"], math.tau)
-            sim = procs.start("sim", "sim", "--out", str(self.out / "sim"), "--speed",
-                              str(a.speed), "--bed", a.bed, "--robot-name", ROBOT,
-                              "--start", f"{s['x_m']},{s['y_m']},{yaw_rad}",
-                              "--connect", self.endpoint, "--capture", stdout_pipe=True)
-            lines = procs.wait_line(sim, "ready", 30.0)
-            procs.start("run", "run", "--config", lines["config"], "--speed", str(a.speed))
-            self.say("simulator and runtime started; waiting for the robot")
-            self.wait_robot()
-            self.ctl("--robot", ROBOT, "upload", str(self.out / "plan.json"))
-            self.ctl("--robot", ROBOT, "start")
-            self.say("mission started")
-            self.follow(plan_doc)
-            telemetry = self.telemetry()
-            counters = {**(telemetry.get("drivers") or {}),
-                        "estimator": telemetry.get("estimator") or {}}
-            code = procs.stop("run")
-            procs.stop("sim")
-            self.say(f"runtime exited with code {code}")
+        try:
+            with self.procs:
+                self.start_services()
+                plan_doc = self.plan_bed()
+                if a.processes:
+                    outcome = self.run_processes(plan_doc)
+                else:
+                    self.procs.stop("planner")  # planned: its workers' memory is free again
+                    outcome = self.run_lockstep(plan_doc)
+                self.phase = "stopping"
+        except KeyboardInterrupt:
+            outcome = {"interrupted": True}
+        if outcome["interrupted"]:
+            print(self.left_behind(), file=sys.stderr, flush=True)
+            return 130
+        telemetry = outcome["telemetry"]
+        counters = {**(telemetry.get("drivers") or {}),
+                    "estimator": telemetry.get("estimator") or {}}
+        self.phase = "writing the report"
         capture_dir = self.out / "sim" / "captures"
         capture = read_capture(capture_dir)
         truth_path = self.out / "sim" / "truth.jsonl"
@@ -200,6 +342,10 @@ class Demo:
             speed=a.speed, wall_s=time.monotonic() - self.t0, driver_counters=counters,
             out_dir=self.out, capture_path=str(capture_dir),
             collisions=rep.truth_collisions(truth_path))
+        report["clock"] = outcome["clock"]
+        report["mission_wall_s"] = outcome["mission_wall_s"]
+        report["achieved_speed"] = outcome.get("achieved_speed")
+        report["advice"] = rep.advice(report, lockstep=not a.processes)
         (self.out / "report.json").write_text(json.dumps(report, indent=2))
         print(rep.format_report(report), flush=True)
         self.say(f"report, plots, capture and ground truth in {self.out}/")
@@ -207,7 +353,15 @@ class Demo:
 
 
 def run(args: argparse.Namespace) -> int:
-    _bed(args.bed)
-    if not 0 < args.speed <= 50:
-        raise UsageError("--speed", f"must be in (0, 50], got {args.speed}")
-    return Demo(args).run()
+    from raptor.sim.lock import FolderLock, command_line
+
+    check_args(args)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        with FolderLock(args.out, command_line()):
+            return Demo(args).run()
+    except KeyboardInterrupt:
+        print("raptor demo: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)

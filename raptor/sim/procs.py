@@ -6,6 +6,11 @@
 prints (the simulator's ``ready``), and on exit stops every process it started — SIGTERM first
 (so the runtime stops its motors and exits 0), SIGKILL after a grace period — even when the
 caller fails or is interrupted.
+
+Each child runs in a session (and process group) of its own, and is stopped as a group: the
+planner service's worker processes go with it (they were left running when only the service
+was signalled), and a Ctrl-C at the terminal reaches only the supervising command, which then
+stops its children in order instead of having them all interrupted at once.
 """
 
 from __future__ import annotations
@@ -61,7 +66,7 @@ class ProcessGroup:
         log.flush()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE if stdout_pipe else log,
                                 stderr=log, stdin=subprocess.DEVNULL, env=self.env,
-                                text=True)
+                                text=True, start_new_session=True)
         log.close()
         child = Child(name, proc, log_path)
         self.children[name] = child
@@ -94,28 +99,47 @@ class ProcessGroup:
                 raise ProcessError(f"{child.name} exited with code {code}:\n{child.tail()}")
 
     def stop(self, name: str, grace_s: float = 5.0) -> int | None:
-        """SIGTERM, then SIGKILL after ``grace_s``; returns the exit code."""
+        """SIGTERM to the child's process group, SIGKILL after ``grace_s``; returns the
+        child's exit code."""
         child = self.children.pop(name, None)
         if child is None:
             return None
-        proc = child.proc
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(grace_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()
-        return proc.returncode
+        _signal_group(child.proc, signal.SIGTERM)
+        return _reap(child, time.monotonic() + grace_s)
 
-    def stop_all(self) -> None:
-        for name in reversed(list(self.children)):
-            self.stop(name)
+    def stop_all(self, grace_s: float = 2.0) -> None:
+        """Every child at once (latest first), with one shared grace period."""
+        children = [self.children.pop(n) for n in reversed(list(self.children))]
+        for child in children:
+            _signal_group(child.proc, signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for child in children:
+            _reap(child, deadline)
 
     def __enter__(self) -> ProcessGroup:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.stop_all()
+
+
+def _signal_group(proc: subprocess.Popen, sig: signal.Signals) -> None:
+    try:
+        os.killpg(proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _reap(child: Child, deadline: float) -> int | None:
+    """Wait for the child until ``deadline``, then SIGKILL its group; whatever is left of
+    the group (workers of a child that exited) is killed too."""
+    proc = child.proc
+    try:
+        proc.wait(max(0.0, deadline - time.monotonic()))
+    except subprocess.TimeoutExpired:
+        _signal_group(proc, signal.SIGKILL)
+        proc.wait()
+    _signal_group(proc, signal.SIGKILL)
+    if proc.stdout is not None:
+        proc.stdout.close()
+    return proc.returncode

@@ -243,7 +243,7 @@ def format_report(r: dict[str, Any]) -> str:
     paper = r.get("paper_table3") or {}
     rows = [
         ("mission", r["mission_state"], ""),
-        ("planned path [m]", f(r["planned_path_m"], ".3f"), ""),
+        ("planned drive path [m]", f(r["planned_path_m"], ".3f"), ""),
         ("executed path [m]", f(r["executed_path_m"], ".3f"), f(paper.get("path_m"), ".3f")),
         ("mission time at real-time scale [s]", f(r["mission_time_s"], ".1f"),
          f(paper.get("time_s"), ".2f")),
@@ -258,14 +258,50 @@ def format_report(r: dict[str, Any]) -> str:
         ("wall collisions", str(r.get("collisions", 0)), ""),
         ("wall time [s]", f(r["wall_s"], ".1f"), ""),
     ]
+    if r.get("achieved_speed") is not None:
+        rows.append(("speed asked / achieved [x real time]",
+                     f"{r['speed']:g} / {r['achieved_speed']:.2f}", ""))
     width = max(len(a) for a, _, _ in rows)
     lines = [f"{'':<{width}}  {'Raptor':>14}  {'paper Table 3':>14}"]
     lines += [f"{a:<{width}}  {b:>14}  {c:>14}" for a, b, c in rows]
+    if r["mission_state"] != "done":
+        lines.append(f"mission ended {r['mission_state']}: "
+                     f"{r.get('mission_reason') or 'no reason recorded'}")
+    if r.get("clock"):
+        lines.append(f"clock: {r['clock']}")
+    for tip in r.get("advice") or []:
+        lines.append(f"note: {tip}")
     for dev, counters in (r.get("driver_counters") or {}).items():
         flat = _flatten(counters)
         nonzero = {k: v for k, v in flat.items() if isinstance(v, int) and v}
         lines.append(f"counters {dev}: " + ", ".join(f"{k}={v}" for k, v in nonzero.items()))
     return "\n".join(lines)
+
+
+def advice(r: dict[str, Any], *, lockstep: bool) -> list[str]:
+    """What to try after this run: why it faulted, or that the host slowed it down."""
+    tips: list[str] = []
+    state, reason = r["mission_state"], (r.get("mission_reason") or "").lower()
+    speed, achieved = r.get("speed"), r.get("achieved_speed")
+    if state != "done":
+        if "schedule" in reason:
+            tips.append("the host could not run the control loop on time (a busy CPU): "
+                        + ("lower --speed" if lockstep else
+                           "run without --processes (lockstep is immune to a busy host) or "
+                           "lower --speed"))
+        elif "battery" in reason:
+            tips.append("the simulated battery ran low: a smaller bed, or a larger battery "
+                        "in a sim config ([battery])")
+        elif "controller" in reason or "e-stop" in reason or "status" in reason:
+            tips.append("a controller reported a fault: see logs/ and the capture "
+                        "(raptor capture info)")
+        else:
+            tips.append(f"see {r.get('capture', 'the capture')} (raptor capture info, raptor "
+                        f"replay) and logs/")
+    if achieved is not None and speed and achieved < 0.9 * speed:
+        tips.append(f"the host was busy: the simulation ran at x{achieved:.2f} instead of "
+                    f"x{speed:g} (slower, not wrong: lockstep time waits for the CPU)")
+    return tips
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:

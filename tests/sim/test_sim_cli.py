@@ -29,7 +29,7 @@ def test_raptor_sim_serves_devices_writes_a_valid_runtime_config_and_stops_on_si
         assert cfg.devices.roboclaw_front.path == lines["roboclaw-front"]
     finally:
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(10) == 0
+        assert proc.wait(10) == 130
     assert (tmp_path / "truth.jsonl").exists()
     assert not os.path.exists(lines["hedgehog"])
 
