@@ -4,6 +4,11 @@
 real byte protocols) with a physical plant between them; the runtime opens the ptys by their
 stable symlinks exactly as it opens /dev/raptor/* on the robot. Both run in one event loop on a
 scaled clock (``SPEED`` times real time), so a 25 s mission takes a few seconds.
+
+``Scenario(..., line="nullmodem")`` joins them by in-memory null modems instead
+(:mod:`drivers.nullmodem`, the runtime's ``transport_factory``) and is run on the virtual loop
+(:data:`VIRTUAL`): deterministic, as fast as the CPU allows, immune to a loaded machine — and so
+with the real robot's timing limits, not the widened ones the scaled clock needs.
 """
 
 from __future__ import annotations
@@ -15,6 +20,9 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
+from drivers.nullmodem import NullModem
+from drivers.transport import Transport
+from raptor.clock import ClockKind, ClockSpec
 from raptor.config import Config, parse_config
 from raptor.plan import Plan
 from raptor.runtime.app import Runtime
@@ -26,9 +34,10 @@ EXAMPLE = ROOT / "systemd" / "raptor.toml"
 SPEED = 3.0
 BED = (2.0, 1.0)
 START = (0.3, 0.3, 0.0)
+VIRTUAL = ClockSpec(ClockKind.VIRTUAL)
 
 
-def config_doc(tmp_path: Path, device_dir: Path) -> dict[str, Any]:
+def config_doc(tmp_path: Path, device_dir: Path, *, widen: bool = True) -> dict[str, Any]:
     """The example config pointed at the simulated devices and a temporary state dir."""
     doc = tomllib.loads(EXAMPLE.read_text())
     dev = doc["devices"]
@@ -41,6 +50,8 @@ def config_doc(tmp_path: Path, device_dir: Path) -> dict[str, Any]:
                           state_dir=str(tmp_path / "state"), initial_yaw_rad=START[2])
     doc["link"]["enabled"] = False
     doc["capture"]["enabled"] = False
+    if not widen:
+        return doc
     # the scaled clock shrinks every wall-time margin by SPEED, on a machine shared by many
     # test runs: widen the ones a scheduling hiccup would trip (the tests that exercise them
     # set their own)
@@ -51,8 +62,9 @@ def config_doc(tmp_path: Path, device_dir: Path) -> dict[str, Any]:
 
 
 def make_config(tmp_path: Path, device_dir: Path,
-                overrides: dict[str, dict[str, Any]] | None = None) -> Config:
-    doc = config_doc(tmp_path, device_dir)
+                overrides: dict[str, dict[str, Any]] | None = None, *,
+                widen: bool = True) -> Config:
+    doc = config_doc(tmp_path, device_dir, widen=widen)
     for section, values in (overrides or {}).items():
         target = doc
         for part in section.split("."):
@@ -128,13 +140,22 @@ class Scenario:
 
     def __init__(self, tmp_path: Path, *, plan: Plan | None = None, start: bool = False,
                  overrides: dict[str, dict[str, Any]] | None = None,
-                 world: WorldConfig | None = None, notifier: Notifier | None = None) -> None:
+                 world: WorldConfig | None = None, notifier: Notifier | None = None,
+                 line: str = "pty") -> None:
         self.device_dir = tmp_path / "dev"
-        self.cfg = make_config(tmp_path, self.device_dir, overrides)
+        self.cfg = make_config(tmp_path, self.device_dir, overrides, widen=line == "pty")
         self.world = SimWorld(world or world_config(), self.device_dir)
         self.world.hedgehog.pose_source = _bounded_accel(self.world.beacon_truth)
+        factory = None
+        if line == "nullmodem":
+            self.modems = {port: NullModem(port, latency_s=0.001)
+                           for port in ("roboclaw_front", "roboclaw_back", "hedgehog")}
+            self.world.front.device = self.modems["roboclaw_front"].device
+            self.world.back.device = self.modems["roboclaw_back"].device
+            self.world.hedgehog.device = self.modems["hedgehog"].device
+            factory = self._host_end
         self.runtime = Runtime(self.cfg, plan=plan, start=start, notifier=notifier or
-                               Notifier({}), journal_fsync=False)
+                               Notifier({}), journal_fsync=False, transport_factory=factory)
         self.code: int | None = None
 
     async def run(self, script: Callable[[Scenario], Awaitable[Any]]) -> tuple[int, Any]:
@@ -151,6 +172,9 @@ class Scenario:
                 self.world_motor_speeds = self.motor_speeds()
                 world_task.cancel()
         return self.code, result
+
+    def _host_end(self, port: str, path: str, baudrate: int) -> Transport:
+        return self.modems[port].host
 
     async def ready(self, timeout_s: float = 10.0) -> None:
         await wait_until(lambda: self.runtime.ready_sent, timeout_s, "READY (first pose)")

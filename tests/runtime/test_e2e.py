@@ -17,17 +17,23 @@ from raptor.runtime.app import Runtime
 from raptor.runtime.notify import Notifier
 from raptor.sim.world import HedgehogConfig
 from tests.mission.util import two_row_plan
-from tests.runtime.harness import SPEED, Scenario, wait_until, world_config
+from tests.runtime.harness import SPEED, VIRTUAL, Scenario, wait_until, world_config
 
 pytestmark = pytest.mark.slow
 
 
-def run(coro):
-    return run_on_clock(coro, ClockSpec.from_speed(SPEED))
+def run(coro, line: str = "pty"):
+    """On the scaled clock over ptys; on the virtual loop over null modems."""
+    return run_on_clock(coro, VIRTUAL if line == "nullmodem" else ClockSpec.from_speed(SPEED))
 
 
-def test_short_plan_completes(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan())
+#: the tests that run on both lines: real ptys on a scaled clock, and null modems on virtual time
+LINES = pytest.mark.parametrize("line", ["pty", "nullmodem"])
+
+
+@LINES
+def test_short_plan_completes(tmp_path, line):
+    sc = Scenario(tmp_path, plan=two_row_plan(), line=line)
 
     async def script(sc: Scenario):
         await sc.ready()
@@ -39,7 +45,7 @@ def test_short_plan_completes(tmp_path):
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
         return sc.runtime.mission.progress()
 
-    code, progress = run(sc.run(script))
+    code, progress = run(sc.run(script), line)
     assert code == 0
     assert progress.rows_completed == (0, 1)
     states = [tr.state.value for tr in sc.runtime.mission.transitions]
@@ -55,8 +61,9 @@ def _truth(sc: Scenario) -> tuple[float, float]:
     return sc.world.plant.x_m, sc.world.plant.y_m
 
 
-def test_pause_holds_position_and_resume_continues_the_row(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan())
+@LINES
+def test_pause_holds_position_and_resume_continues_the_row(tmp_path, line):
+    sc = Scenario(tmp_path, plan=two_row_plan(), line=line)
 
     async def script(sc: Scenario):
         await sc.ready()
@@ -78,12 +85,13 @@ def test_pause_holds_position_and_resume_continues_the_row(tmp_path):
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
         return sc.runtime.mission.progress()
 
-    code, progress = run(sc.run(script))
+    code, progress = run(sc.run(script), line)
     assert code == 0 and progress.rows_completed == (0, 1)
 
 
-def test_estop_cuts_the_motors_at_once_and_latches(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+@LINES
+def test_estop_cuts_the_motors_at_once_and_latches(tmp_path, line):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True, line=line)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
@@ -103,12 +111,13 @@ def test_estop_cuts_the_motors_at_once_and_latches(tmp_path):
         assert (await sc.command("stop"))["state"] == "idle"
         return latency
 
-    code, latency = run(sc.run(script))
+    code, latency = run(sc.run(script), line)
     assert code == 0 and latency < 0.1
 
 
-def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+@LINES
+def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path, line):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True, line=line)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.x_m > 0.7, 30.0,
@@ -132,7 +141,7 @@ def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path):
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
         return front.client.stats.as_dict()
 
-    code, stats = run(sc.run(script))
+    code, stats = run(sc.run(script), line)
     assert code == 0
     assert stats["port_lost"] >= 1 and stats["reconnects"] >= 1
     assert sc.runtime.mission.rows_completed == [0, 1]
