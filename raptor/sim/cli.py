@@ -17,8 +17,12 @@ import asyncio
 import contextlib
 import signal
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from raptor.errors import UsageError
+
+if TYPE_CHECKING:
+    from raptor.sim.world import WorldConfig
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -48,22 +52,22 @@ def _floats(option: str, text: str, n: int, sep: str = ",") -> tuple[float, ...]
     return values
 
 
-def build_world_config(args: argparse.Namespace):
+def build_world_config(args: argparse.Namespace) -> WorldConfig:
     import dataclasses
 
     from raptor.sim.config import load_world_config
     from raptor.sim.world import WorldConfig
 
     cfg = load_world_config(args.config) if args.config else WorldConfig()
-    changes = {}
     if args.bed:
         length_m, width_m = _floats("--bed", args.bed, 2, "x")
         if not (0 < length_m <= 100 and 0 < width_m <= 100):
             raise UsageError("--bed", f"sides must be in (0, 100] m, got {args.bed}")
-        changes.update(bed_length_m=length_m, bed_width_m=width_m)
+        cfg = dataclasses.replace(cfg, bed_length_m=length_m, bed_width_m=width_m)
     if args.start:
-        changes["start"] = _floats("--start", args.start, 3)
-    return dataclasses.replace(cfg, **changes)
+        x_m, y_m, yaw_rad = _floats("--start", args.start, 3)
+        cfg = dataclasses.replace(cfg, start=(x_m, y_m, yaw_rad))
+    return cfg
 
 
 async def serve(args: argparse.Namespace) -> int:

@@ -1,4 +1,5 @@
-"""`raptor demo` end to end: router, planner service, simulator and runtime as processes."""
+"""`raptor demo` end to end: router and planner service as processes, world and runtime in
+lockstep on a paced virtual clock (the default)."""
 
 import json
 import subprocess
@@ -25,6 +26,9 @@ def test_short_demo_completes_with_coverage_and_path_in_bounds(tmp_path):
                     f"{logs}")
     report = json.loads((out / "report.json").read_text())
     assert report["mission_state"] == "done"
+    assert report["clock"].startswith("lockstep")
+    assert 0 < report["achieved_speed"] <= 5.0 * 1.05
+    assert "rows done" in proc.stdout and "row None" not in proc.stdout
     assert abs(report["executed_path_m"] / report["planned_path_m"] - 1) < 0.05
     assert report["true_coverage_fraction"] >= report["predicted_coverage_fraction"] - 0.03
     assert report["ekf_rms_m"] < 0.05
