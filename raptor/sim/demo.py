@@ -324,7 +324,8 @@ class Demo:
                 else:
                     self.procs.stop("planner")  # planned: its workers' memory is free again
                     outcome = self.run_lockstep(plan_doc)
-                self.phase = "stopping"
+                if not outcome["interrupted"]:
+                    self.phase = "stopping"
         except KeyboardInterrupt:
             outcome = {"interrupted": True}
         if outcome["interrupted"]:

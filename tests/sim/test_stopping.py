@@ -134,3 +134,33 @@ def test_demo_ctrl_c_while_planning_exits_130_and_leaves_no_process(tmp_path):
     finally:
         if demo.poll() is None:
             os.killpg(demo.pid, signal.SIGKILL)
+
+
+@pytest.mark.slow
+def test_demo_sigterm_mid_mission_stops_runtime_and_children_and_exits_130(tmp_path):
+    out = tmp_path / "demo"
+    demo = subprocess.Popen([*RAPTOR, "demo", "--out", str(out), "--bed", "2x2", "--pop", "8",
+                             "--gens", "2", "--speed", "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env(),
+                            start_new_session=True)
+    try:
+        assert demo.stdout is not None
+        for line in demo.stdout:
+            if "mission row" in line:
+                break
+        else:
+            pytest.fail(f"no mission: {demo.stderr.read() if demo.stderr else ''}")
+        below = descendants(demo.pid)
+        assert below  # the router at least
+        t0 = time.monotonic()
+        demo.send_signal(signal.SIGTERM)
+        _, err = demo.communicate(timeout=20)
+        assert demo.returncode == 130
+        assert time.monotonic() - t0 < 4.0
+        assert "interrupted while running the mission" in err and "Traceback" not in err
+        assert "a partial capture" in err
+        time.sleep(0.5)
+        assert alive(below) == set()
+    finally:
+        if demo.poll() is None:
+            os.killpg(demo.pid, signal.SIGKILL)
