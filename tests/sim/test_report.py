@@ -75,3 +75,37 @@ def test_truth_loader_skips_a_torn_last_line(tmp_path):
     p = tmp_path / "truth.jsonl"
     p.write_text('{"t_s": 1.0, "x_m": 1, "y_m": 2, "yaw_rad": 0}\n{"t_s": 1.02, "x_')
     assert len(load_truth(p)) == 1
+
+
+def _figures(**kw):
+    base = {"mission_state": "done", "mission_reason": "", "planned_path_m": 7.0,
+            "executed_path_m": 7.1, "mission_time_s": 93.0, "true_coverage_fraction": 0.99,
+            "predicted_coverage_fraction": 0.99, "area_missed_m2": 0.01, "ekf_rms_m": 0.003,
+            "ekf_max_m": 0.02, "final_pose_error_m": 0.001, "collisions": 0, "wall_s": 40.0,
+            "speed": 5.0, "capture": "out/demo/sim/captures", "paper_table3": None}
+    return {**base, **kw}
+
+
+def test_a_faulted_demo_says_why_and_what_to_try():
+    from raptor.sim.report import advice, format_report
+
+    r = _figures(mission_state="fault",
+                 mission_reason="control loop off its 20 ms schedule for 1.01 s")
+    r["advice"] = advice(r, lockstep=False)
+    text = format_report(r)
+    assert "mission ended fault: control loop off its 20 ms schedule for 1.01 s" in text
+    assert "without --processes" in text and "lower --speed" in text
+    r = _figures(mission_state="fault", mission_reason="main battery 10.20 V below the cut-off")
+    assert "battery" in advice(r, lockstep=True)[0]
+
+
+def test_a_slowed_lockstep_run_says_how_fast_it_ran_and_names_the_drive_path():
+    from raptor.sim.report import advice, format_report
+
+    r = _figures(achieved_speed=1.5, clock="lockstep, paced virtual x5")
+    r["advice"] = advice(r, lockstep=True)
+    text = format_report(r)
+    assert "speed asked / achieved [x real time]" in text and "5 / 1.50" in text
+    assert "ran at x1.50 instead of x5" in text
+    assert "planned drive path [m]" in text and "mission ended" not in text
+    assert advice(_figures(achieved_speed=4.8), lockstep=True) == []
