@@ -34,6 +34,8 @@ from typing import Any
 
 from drivers.nullmodem import NullModem
 from raptor.clock import Pace, PacedEventLoop
+from raptor.plan import Plan
+from raptor.runtime.api import CommandHandler, RobotLink
 from raptor.sim.config import dumps_toml, runtime_config
 from raptor.sim.world import SimWorld, WorldConfig
 
@@ -51,7 +53,7 @@ class FollowingLink:
     """A telemetry sink that keeps what the runtime published last and passes everything on to
     ``inner`` (the Zenoh link), when there is one."""
 
-    def __init__(self, inner: Any = None) -> None:
+    def __init__(self, inner: RobotLink | None = None) -> None:
         self.inner = inner
         self.state: dict[str, Any] = {}
         self.health: dict[str, Any] = {}
@@ -78,7 +80,7 @@ class FollowingLink:
         if self.inner is not None:
             self.inner.publish_telemetry(telemetry)
 
-    async def run(self, handler: Any) -> None:
+    async def run(self, handler: CommandHandler) -> None:
         if self.inner is not None:
             await self.inner.run(handler)
         else:
@@ -150,9 +152,9 @@ def build_world(setup: LockstepSetup) -> tuple[SimWorld, dict[str, NullModem]]:
     return world, modems
 
 
-def run_lockstep(setup: LockstepSetup, plan: Any, speed: float, *,
+def run_lockstep(setup: LockstepSetup, plan: Plan, speed: float, *,
                  on_state: Callable[[dict[str, Any], float], None] | None = None) -> LockstepResult:
-    """Run ``plan`` (a :class:`raptor.plan.Plan`, started at the first pose) on the simulated
+    """Run ``plan`` (started as soon as the first pose exists) on the simulated
     robot until the mission reaches a final state, ``wall_timeout_s`` passes or a signal
     arrives. ``on_state(state, loop_t)`` sees every published state change."""
     from raptor.config import load_config
