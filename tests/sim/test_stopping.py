@@ -91,7 +91,8 @@ def test_sim_paths_are_absolute_names_its_robot_locks_its_folder_and_stops_on_ct
 
 @pytest.mark.parametrize("option, value", [("--pop", "0"), ("--gens", "0"),
                                            ("--timeout", "0"), ("--speed", "0"),
-                                           ("--bed", "4by2")])
+                                           ("--bed", "4by2"),
+                                           ("--out", "/proc/raptor-demo")])
 def test_demo_checks_every_option_before_it_starts(tmp_path, option, value):
     out = tmp_path / "demo"
     proc = subprocess.run([*RAPTOR, "demo", "--out", str(out), option, value],
