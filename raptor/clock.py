@@ -96,12 +96,31 @@ class ScaledEventLoop(asyncio.SelectorEventLoop):
 
 
 class _VirtualSelector(selectors.DefaultSelector):
-    """Never blocks on a timeout: it advances the virtual clock by it instead."""
+    """Never blocks on a timeout: it advances the virtual clock by it instead.
+
+    The clock counts whole nanoseconds, as the real and scaled clocks read: a capture stores
+    loop time in ns, so only a whole-ns time comes back from it as the very float a run
+    stamped — and summing float timeouts would drift off the grid within a few steps."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.now = 0.0
+        self.now_ns = 0
         self.threads_busy = 0
+
+    @property
+    def now(self) -> float:
+        return self.now_ns / 1e9
+
+    @now.setter
+    def now(self, value_s: float) -> None:
+        self.now_ns = round(value_s * 1e9)
+
+    def advance(self, dt_s: float) -> None:
+        """Forward by ``dt_s`` to the nearest ns, and by at least 1 ns when ``dt_s`` > 0: a
+        timer due less than 0.5 ns ahead (one that re-arms itself because it fired early,
+        within the loop's clock resolution) must still come due, or the loop would spin."""
+        if dt_s > 0:
+            self.now_ns += max(1, round(dt_s * 1e9))
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
         ready = super().select(0)
@@ -109,7 +128,7 @@ class _VirtualSelector(selectors.DefaultSelector):
             return ready
         if timeout is None or self.threads_busy:
             return super().select(None)  # a thread's result wakes the loop (its self-pipe)
-        self.now += timeout
+        self.advance(timeout)
         return []
 
 
@@ -147,16 +166,16 @@ class _PacedSelector(_VirtualSelector):
         if due <= wall:  # the host is slower than K x: run on, later than planned
             self.pace.late_waits += 1
             self.pace.behind_s += wall - due
-            self.now += timeout
+            self.advance(timeout)
             self._wall_at_now = wall
             return []
         ready = selectors.DefaultSelector.select(self, due - wall)
         if ready:  # woken early (a thread's hand-over): as far as the wall clock allows
             step = min(timeout, max(0.0, (time.monotonic() - self._wall_at_now) * self.speed))
-            self.now += step
+            self.advance(step)
             self._wall_at_now += step / self.speed
             return ready
-        self.now += timeout
+        self.advance(timeout)
         self._wall_at_now = due
         return []
 

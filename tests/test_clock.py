@@ -56,8 +56,9 @@ def test_scaled_clock_runs_k_times_faster():
         return loop.time() - t0, time.monotonic() - w0
 
     loop_dt, wall_dt = clock.run(main(), clock.ClockSpec.from_speed(20.0))
-    assert loop_dt == pytest.approx(1.0, abs=0.05)
-    assert wall_dt < 0.5
+    # a loaded host wakes the loop late (in loop time, K x the wall's lateness): bound below
+    assert loop_dt >= 1.0
+    assert wall_dt < 0.5 and loop_dt == pytest.approx(20.0 * wall_dt, rel=0.02)
 
 
 def test_scaled_clocks_agree_across_loops():

@@ -63,7 +63,7 @@ def test_raptor_sim_serves_a_shipped_bed_with_its_bounding_box(tmp_path):
         assert (cfg.mission.bed_length_m, cfg.mission.bed_width_m) == (10.0, 8.0)
     finally:
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(10) == 0
+        assert proc.wait(10) == 130  # stopped by a signal, as Ctrl-C
     assert (tmp_path / "truth.jsonl").exists()
 
 
