@@ -11,10 +11,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import re
+import signal
 import sys
+import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TextIO
 
 from raptor.errors import UsageError
 
@@ -25,7 +31,9 @@ OPTION_OF = {
     "bounds.beta_rad": "--beta-bounds", "robot": "--robot-size", "model": "--model",
     "rows": "--rows", "design": "--design", "algorithm": "--algorithm", "pop": "--pop",
     "gens": "--gens", "seed": "--seed", "workers": "--workers", "select": "--select",
-    "max_path_m": "--max-path", "evaluate": "--evaluate",
+    "max_path_m": "--max-path", "evaluate": "--evaluate", "max_time_s": "--max-time",
+    "max_energy_wh": "--max-energy", "coverage_margin": "--coverage-margin", "dask": "--dask",
+    "bed_file": "--bed-file",
 }
 
 
@@ -45,9 +53,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
     p.add_argument("--workers", help="true model: processes evaluating each generation "
                    "(min(2, CPUs))")
-    p.add_argument("--select", help="knee | min-area | min-path | max-coverage "
-                   "(paper model: knee, true model: max-coverage)")
+    p.add_argument("--select", help="knee | min-area | min-path | max-coverage | quickest "
+                   "(paper model: knee, true model: quickest)")
     p.add_argument("--max-path", metavar="M", help="only select designs with a path <= M metres")
+    p.add_argument("--max-time", metavar="S", help="only select plans whose mission takes <= S s")
+    p.add_argument("--max-energy", metavar="WH", help="only select plans using <= WH watt-hours")
+    p.add_argument("--coverage-margin", metavar="SHARE",
+                   help="quickest: plans missing at most SHARE of the target more than the best "
+                   "(0.001 = 0.1 percentage points)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="evaluate populations on the Dask scheduler at ADDRESS "
+                   "(e.g. tcp://127.0.0.1:8786) instead of local processes")
     p.add_argument("--rows", default="floor", help="paper model's row count rule: floor | round")
     p.add_argument("--out", metavar="plan.json", help="write the plan document here")
     p.add_argument("--evaluate", action="store_true",
@@ -59,6 +75,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     for name, what in (("x", "m"), ("y", "m"), ("alpha", "rad"), ("beta", "rad")):
         p.add_argument(f"--{name}-bounds", metavar="MIN,MAX", help=f"bounds of {name} in {what}")
     p.add_argument("--robot-size", metavar="LxW", help="robot body length x width in m (0.39x0.35)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (the summary still goes to stdout)")
 
 
 def _floats(text: str, option: str, n: int, sep: str, what: str) -> list[float]:
@@ -93,6 +111,17 @@ def build_request(args: argparse.Namespace) -> dict:
     if args.max_path is not None:
         request["max_path_m"] = _floats(args.max_path, "--max-path", 1, ",",
                                         "a path length in metres (> 0)")[0]
+    if args.max_time is not None:
+        request["max_time_s"] = _floats(args.max_time, "--max-time", 1, ",",
+                                        "a mission time in seconds (> 0)")[0]
+    if args.max_energy is not None:
+        request["max_energy_wh"] = _floats(args.max_energy, "--max-energy", 1, ",",
+                                           "an energy in watt-hours (> 0)")[0]
+    if args.coverage_margin is not None:
+        request["coverage_margin"] = _floats(args.coverage_margin, "--coverage-margin", 1, ",",
+                                             "a share of the target area in [0, 1]")[0]
+    if args.dask is not None:
+        request["dask"] = args.dask
     camera = {}
     if args.camera_height is not None:
         camera["height_m"] = _floats(args.camera_height, "--camera-height", 1, ",",
@@ -118,29 +147,65 @@ def build_request(args: argparse.Namespace) -> dict:
     return request
 
 
-class ProgressBar:
-    """A one-line bar on a terminal's stderr; nothing at all when stderr is not a terminal."""
+class Progress:
+    """What a long planning run shows on stderr: generation, best coverage so far (with its
+    path), elapsed time and ETA. On a terminal one line redrawn in place; otherwise a plain line
+    every ``every_s`` (none for a run shorter than that) and one at the end; nothing with
+    ``quiet``."""
 
-    def __init__(self, stream=None, width: int = 40) -> None:
-        self.stream, self.width = stream or sys.stderr, width
-        self.active = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.shown = -1
+    def __init__(self, gens: int, stream: TextIO | None = None, quiet: bool = False,
+                 every_s: float = 5.0, clock: Callable[[], float] = time.monotonic) -> None:
+        self.stream = stream or sys.stderr
+        self.gens, self.quiet, self.every_s, self.clock = max(1, gens), quiet, every_s, clock
+        self.tty = self.stream.isatty()
+        self.t0 = clock()
+        self.last_line_t = -math.inf
+        self.best: dict[str, float] = {}
+        self.drawn = False
+        self.fraction = 0.0
+
+    def report(self, best: dict[str, float]) -> None:
+        self.best = best
 
     def __call__(self, fraction: float) -> None:
-        if not self.active:
+        if self.quiet:
             return
-        filled = round(fraction * self.width)
-        if filled == self.shown:
-            return
-        self.shown = filled
-        bar = "#" * filled + "." * (self.width - filled)
-        self.stream.write(f"\rplanning [{bar}] {100 * fraction:5.1f}%")
+        self.fraction = fraction
+        now = self.clock()
+        line = self.line(now)
+        if self.tty:
+            self.stream.write("\r" + line.ljust(78))
+            self.drawn = True
+        elif (now - max(self.last_line_t, self.t0) >= self.every_s
+              or (fraction >= 1.0 and self.last_line_t > -math.inf)):
+            self.stream.write(line + "\n")
+            self.last_line_t = now
         self.stream.flush()
 
+    def line(self, now: float) -> str:
+        elapsed = now - self.t0
+        gen = min(self.gens, round(self.fraction * self.gens))
+        parts = [f"planning: gen {gen}/{self.gens}"]
+        if "coverage_fraction" in self.best:
+            best = f"best coverage {100 * self.best['coverage_fraction']:.2f} %"
+            if "path_length_m" in self.best:
+                best += f" at {self.best['path_length_m']:.2f} m"
+            parts.append(best)
+        eta = (elapsed / self.fraction * (1.0 - self.fraction)) if self.fraction > 0 else None
+        parts.append(f"{_mmss(elapsed)} elapsed" + (f", ETA {_mmss(eta)}" if eta is not None
+                                                     and self.fraction < 1.0 else ""))
+        return "   ".join(parts)
+
     def close(self) -> None:
-        if self.active and self.shown >= 0:
+        if self.drawn:
             self.stream.write("\n")
             self.stream.flush()
+            self.drawn = False
+
+
+def _mmss(seconds: float) -> str:
+    s = max(0, round(seconds))
+    return f"{s // 60}:{s % 60:02d}"
 
 
 def summary(doc: dict) -> str:
@@ -183,33 +248,94 @@ def summary(doc: dict) -> str:
     return "\n".join(lines)
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM turned into the same unwinding as a Ctrl-C (pools are terminated on the way)."""
+
+
+def _raise_interrupted(signum: int, _frame: object) -> None:
+    raise Interrupted(signal.Signals(signum).name)
+
+
+def check_writable(option: str, path: Path, *, directory: bool) -> None:
+    """Refuse an output that cannot be written, before any work: an existing path of the wrong
+    kind, or a nearest existing ancestor that is not a writable directory. Nothing is created."""
+    if path.exists():
+        if directory != path.is_dir():
+            kind = "a directory" if path.is_dir() else "a file"
+            raise UsageError(option, f"cannot write {path}: it is {kind}")
+        if not os.access(path, os.W_OK | (os.X_OK if directory else 0)):
+            raise UsageError(option, f"cannot write {path}: permission denied")
+        return
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(option, f"cannot write {path}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(option, f"cannot write {path}: {parent} is not writable")
+
+
 def run(args: argparse.Namespace) -> int:
+    """Plan; on the first Ctrl-C or SIGTERM stop the search and its workers, say what was and
+    was not written, and exit 130 (SIGINT) or 143 (SIGTERM)."""
     from raptor.footprint import service
 
     request = build_request(args)
-    bar = ProgressBar()
+    outputs = [("--out", args.out, False), ("--plots", args.plots, True),
+               ("--coverage-plot", args.coverage_plot, False)]
+    for option, value, directory in outputs:
+        if value:
+            check_writable(option, Path(value), directory=directory)
+    written: list[str] = []
+    previous = signal.signal(signal.SIGTERM, _raise_interrupted)
+    t0 = time.monotonic()
     try:
-        doc = service.plan_request(request, progress=bar)
-    except UsageError as exc:
-        option = OPTION_OF.get(exc.option, exc.option)
-        raise UsageError(option, str(exc).split(": ", 1)[1]) from None
+        try:
+            progress = Progress(request.get("gens", 1) if isinstance(request.get("gens"), int)
+                                else 1, quiet=args.quiet)
+            try:
+                doc = service.plan_request(request, progress=progress, report=progress.report)
+            finally:
+                progress.close()
+        except UsageError as exc:
+            option = OPTION_OF.get(exc.option, exc.option)
+            raise UsageError(option, str(exc).split(": ", 1)[1]) from None
+        _write_outputs(args, doc, written)
+    except KeyboardInterrupt as exc:
+        name = str(exc) if isinstance(exc, Interrupted) else "SIGINT"
+        missing = [f"{option} {value}" for option, value, _ in outputs
+                   if value and value not in written]
+        left = (f"written: {', '.join(written)}" if written else "nothing written")
+        if missing:
+            left += f"; not written: {', '.join(missing)}"
+        print(f"raptor plan: interrupted ({name}) after {time.monotonic() - t0:.1f} s; "
+              f"{left}; no worker left running", file=sys.stderr)
+        return 143 if name == "SIGTERM" else 130
     finally:
-        bar.close()
+        signal.signal(signal.SIGTERM, previous)
+    print(summary(doc))
+    return 0
+
+
+def _write_outputs(args: argparse.Namespace, doc: dict, written: list[str]) -> None:
     if args.out:
         out = Path(args.out)
         with _writing("--out", out):
             out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps(doc, indent=1) + "\n")
+            tmp = out.with_name(out.name + ".part")
+            tmp.write_text(json.dumps(doc, indent=1) + "\n")
+            tmp.replace(out)
+        written.append(args.out)
     if args.plots or args.coverage_plot:
         from raptor.footprint import plots
         if args.plots:
             with _writing("--plots", Path(args.plots)):
                 plots.write_all(doc, Path(args.plots))
+            written.append(args.plots)
         if args.coverage_plot:
             with _writing("--coverage-plot", Path(args.coverage_plot)):
                 plots.coverage_map_for(doc, Path(args.coverage_plot))
-    print(summary(doc))
-    return 0
+            written.append(args.coverage_plot)
 
 
 @contextmanager

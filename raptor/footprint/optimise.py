@@ -32,7 +32,7 @@ from raptor.errors import PlanError, UsageError
 from raptor.footprint import paper_model
 
 ALGORITHMS = ("nsga2", "moead")
-RULES = ("knee", "min-area", "min-path", "max-coverage")
+RULES = ("knee", "min-area", "min-path", "max-coverage", "quickest")
 
 
 class PaperProblem(Problem):
@@ -135,20 +135,59 @@ def optimise(problem: Problem, *, algorithm: str = "nsga2", pop: int = 100, gens
                           algorithm, pop, gens, seed)
 
 
-def select(F: np.ndarray, rule: str = "knee", max_path_m: float | None = None) -> int:
-    """Index into ``F`` (columns: area missed, path) of the design chosen by ``rule``."""
+#: ``quickest`` keeps designs within this share of the target area of the best coverage found
+DEFAULT_COVERAGE_MARGIN = 0.001
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Selection limits; a member must meet every limit that is given to be selectable."""
+
+    max_path_m: float | None = None
+    max_time_s: float | None = None
+    max_energy_wh: float | None = None
+
+
+def _feasible(F: np.ndarray, limits: Limits, time_s: np.ndarray | None,
+              energy_wh: np.ndarray | None) -> np.ndarray:
+    ok = np.ones(len(F), bool)
+    checks = (("max_path_m", limits.max_path_m, F[:, 1], "a path", "m"),
+              ("max_time_s", limits.max_time_s, time_s, "a mission time", "s"),
+              ("max_energy_wh", limits.max_energy_wh, energy_wh, "an energy", "Wh"))
+    for key, limit, column, what, unit in checks:
+        if limit is None:
+            continue
+        if column is None:
+            raise UsageError(key, "this plan has no predicted time and energy to select on")
+        ok &= column <= limit + 1e-9
+        if not ok.any():
+            best = float(np.min(column))
+            raise UsageError(key, f"no design on the front has {what} <= {limit:g} {unit} "
+                             f"(the least is {best:.3f} {unit})")
+    return np.nonzero(ok)[0]
+
+
+def select(F: np.ndarray, rule: str = "knee", max_path_m: float | None = None, *,
+           limits: Limits | None = None, time_s: np.ndarray | None = None,
+           energy_wh: np.ndarray | None = None, target_area_m2: float = 1.0,
+           coverage_margin: float = DEFAULT_COVERAGE_MARGIN) -> int:
+    """Index into ``F`` (columns: area missed, path) of the design chosen by ``rule``.
+
+    ``quickest``: among the selectable designs whose missed area is within ``coverage_margin``
+    × ``target_area_m2`` of the least missed, the one with the least mission time (``time_s``
+    per member when known, else the least path); ties go to the better coverage."""
     F = np.asarray(F, dtype=float)
-    idx = np.arange(len(F))
-    if max_path_m is not None:
-        idx = idx[F[:, 1] <= max_path_m]
-        if not len(idx):
-            raise UsageError("max_path_m", f"no design on the front has a path <= "
-                             f"{max_path_m} m (the shortest is {F[:, 1].min():.3f} m)")
+    limits = limits or Limits(max_path_m=max_path_m)
+    idx = _feasible(F, limits, time_s, energy_wh)
     sub = F[idx]
     if rule in ("min-area", "max-coverage"):
         return int(idx[np.lexsort((sub[:, 1], sub[:, 0]))[0]])
     if rule == "min-path":
         return int(idx[np.lexsort((sub[:, 0], sub[:, 1]))[0]])
+    if rule == "quickest":
+        near = idx[sub[:, 0] <= sub[:, 0].min() + coverage_margin * target_area_m2 + 1e-12]
+        cost = (time_s if time_s is not None else F[:, 1])[near]
+        return int(near[np.lexsort((F[near, 0], cost))[0]])
     if rule != "knee":
         raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
     if len(sub) < 3:

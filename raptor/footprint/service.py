@@ -37,11 +37,12 @@ from typing import Any
 
 from raptor.errors import PlanError, UsageError
 from raptor.footprint import paper_model
+from raptor.footprint.optimise import DEFAULT_COVERAGE_MARGIN, Limits
 
 MODELS = ("paper", "true")
 ALGORITHMS = ("nsga2", "moead")
-RULES = ("knee", "min-area", "min-path", "max-coverage")
-DEFAULT_RULE = {"paper": "knee", "true": "max-coverage"}
+RULES = ("knee", "min-area", "min-path", "max-coverage", "quickest")
+DEFAULT_RULE = {"paper": "knee", "true": "quickest"}
 DEFAULT_ROBOT_M = (0.39, 0.35)
 MAX_POP = 100_000
 MAX_GENS = 100_000
@@ -68,6 +69,14 @@ class PlanRequest:
     select: str
     max_path_m: float | None
     evaluate: bool
+    max_time_s: float | None = None
+    max_energy_wh: float | None = None
+    coverage_margin: float = DEFAULT_COVERAGE_MARGIN
+    dask: str | None = None
+
+    @property
+    def limits(self) -> Limits:
+        return Limits(self.max_path_m, self.max_time_s, self.max_energy_wh)
 
 
 def _number(value: Any, key: str, low: float, high: float, *, open_low: bool = True,
@@ -106,7 +115,8 @@ def parse_request(request: Any) -> PlanRequest:
     if not isinstance(request, dict):
         raise UsageError("request", "must be a JSON object")
     known = {"bed", "camera", "bounds", "robot", "model", "rows", "design", "algorithm", "pop",
-             "gens", "seed", "workers", "select", "max_path_m", "evaluate"}
+             "gens", "seed", "workers", "select", "max_path_m", "evaluate", "max_time_s",
+             "max_energy_wh", "coverage_margin", "dask"}
     unknown = sorted(set(request) - known)
     if unknown:
         raise UsageError(unknown[0], f"unknown field; allowed: {', '.join(sorted(known))}")
@@ -157,6 +167,18 @@ def parse_request(request: Any) -> PlanRequest:
     max_path = request.get("max_path_m")
     if max_path is not None:
         max_path = _number(max_path, "max_path_m", 0, 10_000, unit=" m")
+    max_time = request.get("max_time_s")
+    if max_time is not None:
+        max_time = _number(max_time, "max_time_s", 0, 1e6, unit=" s")
+    max_energy = request.get("max_energy_wh")
+    if max_energy is not None:
+        max_energy = _number(max_energy, "max_energy_wh", 0, 1e5, unit=" Wh")
+    margin = _number(request.get("coverage_margin", DEFAULT_COVERAGE_MARGIN), "coverage_margin",
+                     0, 1, open_low=False, unit=" (a share of the target area)")
+    dask = request.get("dask")
+    if dask is not None and (not isinstance(dask, str) or not dask.strip()):
+        raise UsageError("dask", f"must be a scheduler address such as "
+                         f"tcp://127.0.0.1:8786, got {dask!r}")
     model = _choice(request.get("model", "paper"), "model", MODELS)
     evaluate = request.get("evaluate", False)
     if not isinstance(evaluate, bool):
@@ -173,7 +195,16 @@ def parse_request(request: Any) -> PlanRequest:
         None if request.get("workers") is None else _integer(request["workers"], "workers",
                                                              1, 64),
         _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
-        max_path, evaluate)
+        max_path, evaluate, max_time, max_energy, margin, dask)
+
+
+def selection_json(req: PlanRequest, chosen: int) -> dict[str, Any]:
+    out: dict[str, Any] = {"rule": req.select, "max_path_m": req.max_path_m,
+                           "max_time_s": req.max_time_s, "max_energy_wh": req.max_energy_wh,
+                           "index": chosen}
+    if req.select == "quickest":
+        out["coverage_margin"] = req.coverage_margin
+    return out
 
 
 def design_json(x) -> dict[str, float]:
@@ -189,11 +220,40 @@ def hv_reference(length_m: float, width_m: float) -> tuple[float, float]:
     return 0.25 * length_m * width_m, 2.5 * length_m * width_m
 
 
-def plan_request(request: dict, progress: Callable[[float], None] | None = None) -> dict:
-    """Plan from a request dict (module docstring) and return the plan document."""
+Report = Callable[[dict[str, float]], None]
+
+
+class BestSoFar:
+    """Observer of every evaluated objective matrix (columns: area missed m², path m, …): keeps
+    the highest coverage seen, with the path of that design, and hands it to ``report``."""
+
+    def __init__(self, target_area_m2: float, report: Report) -> None:
+        self.target_area_m2, self.report = target_area_m2, report
+        self.best: tuple[float, float] | None = None
+
+    def __call__(self, F) -> None:
+        import numpy as np
+
+        F = np.asarray(F, dtype=float)
+        if not len(F):
+            return
+        i = int(np.lexsort((F[:, 1], F[:, 0]))[0])
+        cand = (float(F[i, 0]), float(F[i, 1]))
+        if self.best is None or cand < self.best:
+            self.best = cand
+            self.report({"coverage_fraction": 1.0 - cand[0] / self.target_area_m2,
+                         "path_length_m": cand[1]})
+
+
+def plan_request(request: dict, progress: Callable[[float], None] | None = None,
+                 report: Report | None = None) -> dict:
+    """Plan from a request dict (module docstring) and return the plan document.
+
+    ``progress(fraction)`` after every generation; ``report(best)`` whenever the best coverage
+    found so far improves (``coverage_fraction``, ``path_length_m``)."""
     req = parse_request(request)
     if req.model == "true":
-        return _plan_true(req, progress)
+        return _plan_true(req, progress, report)
     return _plan_paper(req, progress)
 
 
@@ -246,15 +306,16 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         if req.select == "max-coverage":
             chosen = _max_true_coverage(X, F, req)
         else:
-            chosen = optimise.select(F, req.select, req.max_path_m)
+            chosen = optimise.select(F, req.select, limits=req.limits,
+                                     target_area_m2=req.length_m * req.width_m,
+                                     coverage_margin=req.coverage_margin)
         ref = hv_reference(req.length_m, req.width_m)
         meta["algorithm"] = {"name": req.algorithm, "pop": req.pop, "gens": req.gens,
                              "seed": req.seed, "n_eval": res.n_eval, "wall_s": res.wall_s,
                              "hypervolume": optimise.hypervolume(F, ref),
                              "hv_reference": {"area_missed_m2": ref[0],
                                               "path_length_m": ref[1]}}
-        meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m,
-                             "index": chosen}
+        meta["selection"] = selection_json(req, chosen)
         if req.select == "max-coverage":
             meta["selection"]["note"] = ("paper model: the front member whose zig-zag has the "
                                          "highest true coverage (1 cm raster)")
@@ -353,13 +414,15 @@ def true_coverage(plan, mount, req: PlanRequest) -> dict[str, Any]:
     }
 
 
-def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> dict:
+def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
+               report: Report | None) -> dict:
     import os
 
     import numpy as np
 
     from raptor.footprint import optimise, true_model
     from raptor.footprint.sweep import body_violations
+    from raptor.footprint.workers import evaluation
 
     if req.algorithm != "nsga2":
         raise UsageError("algorithm", "the true model is optimised with nsga2 only")
@@ -377,11 +440,15 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
                          f"{req.robot_length_m:g} x {req.robot_width_m:g} m robot to turn in "
                          f"place, got {req.length_m:g} x {req.width_m:g} m")
     workers = req.workers or min(2, os.cpu_count() or 1)
-    report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
-    front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
-                                     workers=workers, progress=report)
+    on_gen = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
+    observer = None if report is None else BestSoFar(req.length_m * req.width_m, report)
+    with evaluation(req.dask, observer):
+        front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
+                                         workers=workers, progress=on_gen)
     X, F = front.designs, front.objectives
-    chosen = optimise.select(F, req.select, req.max_path_m)
+    chosen = optimise.select(F, req.select, limits=req.limits,
+                             target_area_m2=req.length_m * req.width_m,
+                             coverage_margin=req.coverage_margin)
     plan = front.plan(chosen)
     bad = body_violations(plan, body)
     if bad:
@@ -403,7 +470,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     meta["front"] = [{"design": design_json(x[:4]), "zigzag": front.design_json(i),
                       "objectives": objectives_of(f)}
                      for i, (x, f) in enumerate(zip(X, F, strict=True))]
-    meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m, "index": chosen}
+    meta["selection"] = selection_json(req, chosen)
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
                          "wall_s": front.wall_s, "cpu_s": front.cpu_s,

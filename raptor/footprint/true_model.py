@@ -58,9 +58,7 @@ from __future__ import annotations
 
 import itertools
 import math
-import multiprocessing
 import resource
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -77,6 +75,7 @@ from raptor.footprint.coverage_raster import (
     coverage_of_moves,
 )
 from raptor.footprint.sweep import RobotBody, offset_rows, plan_moves, visible_pieces
+from raptor.footprint.workers import WorkerPool
 from raptor.plan import Plan, Pose2D, Rotate, Straight
 
 VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "n_rows", "side_lo_m", "side_hi_m",
@@ -308,30 +307,9 @@ def _eval_chunk(args: tuple[np.ndarray, TrueConfig]) -> np.ndarray:
     return np.array([objectives(d, cfg) for d in designs])
 
 
-class _Pool:
-    """A process pool (or none for one worker) that evaluates design batches in chunks.
-
-    Workers are forked (cheap, and works from any script) unless the process already runs
-    other threads — a Zenoh session in the planner service, say — whose locks a fork could
-    copy mid-use; then they come from a fresh fork server."""
-
-    def __init__(self, workers: int) -> None:
-        self.workers = max(1, workers)
-        method = "fork" if threading.active_count() == 1 else "forkserver"
-        self._pool = (multiprocessing.get_context(method).Pool(self.workers)
-                      if self.workers > 1 else None)
-
-    def evaluate(self, designs: np.ndarray, cfg: TrueConfig) -> np.ndarray:
-        if self._pool is None:
-            return _eval_chunk((designs, cfg))
-        chunks = np.array_split(designs, self.workers * 2)
-        parts = self._pool.map(_eval_chunk, [(c, cfg) for c in chunks if len(c)])
-        return np.concatenate(parts)
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.close()
-            self._pool.join()
+#: the pool that evaluates design batches (local processes, or Dask inside
+#: :func:`raptor.footprint.workers.evaluation`); see :mod:`raptor.footprint.workers`
+_Pool = WorkerPool
 
 
 def true_problem(cfg: TrueConfig, workers: int = 1):

@@ -118,7 +118,7 @@ def test_max_path_below_the_front_is_refused(capsys):
 
 def test_entry_point_is_quiet_when_piped(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "raptor", "plan", "--pop", "20", "--gens", "5"],
+        [sys.executable, "-m", "raptor", "plan", "--pop", "20", "--gens", "5", "--quiet"],
         capture_output=True, text=True, check=True)
     assert proc.stderr == ""
     assert "n_rows:" in proc.stdout
@@ -165,10 +165,14 @@ def test_true_model_plan_is_drivable(tmp_path, capsys):
     check_fits_bed(plan, 3.0, 2.0)
     assert not body_violations(plan, RobotBody())
     assert doc["model"] == "true" and doc["algorithm"]["name"] == "nsga2"
-    assert doc["selection"]["rule"] == "max-coverage"          # the true model's default
+    assert doc["selection"]["rule"] == "quickest"              # the true model's default
+    assert doc["selection"]["coverage_margin"] == 0.001
     assert 0 <= doc["objectives"]["coverage_fraction"] <= 1
     best = max(p["objectives"]["coverage_fraction"] for p in doc["front"])
-    assert doc["objectives"]["coverage_fraction"] == best
+    near = [p["objectives"]["path_length_m"] for p in doc["front"]
+            if p["objectives"]["coverage_fraction"] >= best - 0.001 - 1e-12]
+    assert doc["objectives"]["coverage_fraction"] >= best - 0.001 - 1e-12
+    assert doc["objectives"]["path_length_m"] == min(near)
     assert set(doc["design"]) == {"x_m", "y_m", "alpha_rad", "beta_rad"}
 
 
@@ -191,16 +195,40 @@ class _Tty:
         pass
 
 
-def test_progress_bar_only_on_a_terminal():
-    from raptor.footprint.cli import ProgressBar
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_progress_redraws_on_a_terminal_and_prints_lines_otherwise():
+    from raptor.footprint.cli import Progress
 
     for tty in (True, False):
-        stream = _Tty(tty)
-        bar = ProgressBar(stream)
-        for f in (0.1, 0.5, 1.0):
-            bar(f)
-        bar.close()
-        assert ("100.0%" in stream.text) is tty and (stream.text == "") is not tty
+        stream, clock = _Tty(tty), _Clock()
+        progress = Progress(10, stream, clock=clock)
+        for gen in range(1, 11):
+            clock.t = 3.0 * gen
+            progress.report({"coverage_fraction": 0.9 + 0.009 * gen, "path_length_m": 10 + gen})
+            progress(gen / 10)
+        progress.close()
+        if tty:
+            assert stream.text.count("\r") == 10 and stream.text.endswith("\n")
+            assert "gen 5/10   best coverage 94.50 % at 15.00 m   0:15 elapsed, ETA 0:15" \
+                in stream.text
+        else:
+            lines = stream.text.splitlines()
+            assert "\r" not in stream.text
+            assert [ln.split()[2] for ln in lines] == ["2/10", "4/10", "6/10", "8/10", "10/10"]
+            assert lines[-1] == "planning: gen 10/10   best coverage 99.00 % at 20.00 m   " \
+                "0:30 elapsed"
+    quiet = _Tty(True)
+    progress = Progress(10, quiet, quiet=True)
+    progress(0.5)
+    progress.close()
+    assert quiet.text == ""
 
 
 def test_paper_max_coverage_picks_the_best_true_coverage(tmp_path, capsys):

@@ -1,0 +1,87 @@
+"""`raptor plan --model true` stops on the first Ctrl-C or SIGTERM: exit 130 / 143 within
+2 s, one line saying what was not written, no traceback, no worker process left."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.footprint.proctree import alive, wait_for_descendants
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _start(tmp_path: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    argv = [sys.executable, "-m", "raptor", "plan", "--bed", "4x2", "--model", "true",
+            "--pop", "40", "--gens", "500", "--workers", "2",
+            "--out", str(tmp_path / "plan.json"), "--plots", str(tmp_path / "plots")]
+    # a session of its own, so that a signal to its group is what a terminal's Ctrl-C does
+    return subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+@pytest.mark.parametrize(("sig", "to_group", "code"), [
+    (signal.SIGINT, True, 130),       # Ctrl-C: the whole foreground group gets SIGINT
+    (signal.SIGTERM, False, 143),     # kill PID / systemd stop: the main process
+])
+def test_first_signal_stops_the_plan_and_its_workers(tmp_path, sig, to_group, code):
+    proc = _start(tmp_path)
+    try:
+        workers = wait_for_descendants(proc.pid, 2, 20.0)
+        assert len(workers) >= 2, proc.stderr.read() if proc.poll() is not None else workers
+        time.sleep(1.0)                 # inside the search, workers evaluating
+        t0 = time.monotonic()
+        if to_group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        out, err = proc.communicate(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == code, err
+    assert took < 2.0
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith(f"raptor plan: interrupted ({signal.Signals(sig).name}) after")
+    assert f"not written: --out {tmp_path / 'plan.json'}" in lines[-1]
+    assert out == ""
+    assert not (tmp_path / "plan.json").exists()
+    time.sleep(0.3)
+    assert alive(workers) == []
+
+
+def test_unwritable_outputs_are_refused_before_the_search(tmp_path, capsys):
+    from raptor.cli import main
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    cases = [
+        (["--out", str(blocker / "plan.json")], "--out", "is not a directory"),
+        (["--out", str(tmp_path)], "--out", "it is a directory"),
+        (["--plots", str(blocker)], "--plots", "it is a file"),
+        (["--coverage-plot", str(blocker / "x" / "map.png")], "--coverage-plot",
+         "is not a directory"),
+    ]
+    if os.geteuid() != 0:
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        cases.append((["--out", str(locked / "plan.json")], "--out", "is not writable"))
+    for extra, option, why in cases:
+        t0 = time.monotonic()
+        argv = ["plan", "--model", "true", "--pop", "200", "--gens", "500", *extra]
+        assert main(argv) == 2
+        assert time.monotonic() - t0 < 1.0         # refused at once, not after the search
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"raptor plan: error: {option}: cannot write")
+        assert why in err[0]
+    assert not any(tmp_path.glob("**/*.png"))
