@@ -40,11 +40,29 @@ PROGRESS_MIN_PERIOD_S = 0.2
 # ---- worker side (runs in the pool's processes) ----------------------------------------------
 
 _progress_queue: mp.Queue | None = None
+_planning = False
+
+
+def _on_sigterm(_signum: int, _frame: object) -> None:
+    """Mid-plan, unwind like a Ctrl-C (the plan's own worker pool is terminated on the way);
+    idle, just go."""
+    if _planning:
+        raise KeyboardInterrupt
+    os._exit(0)
 
 
 def _init_worker(queue: mp.Queue) -> None:
+    """Workers ignore SIGINT (the terminal's Ctrl-C reaches the whole group; the service
+    decides), stop on SIGTERM, and die with the service even when it is killed outright."""
+    import signal
+
+    from raptor.footprint.workers import die_with_parent
+
     global _progress_queue
     _progress_queue = queue
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    die_with_parent()
 
 
 def _load(spec: str) -> Callable[..., dict[str, Any]]:
@@ -58,8 +76,11 @@ def _warm(spec: str) -> int:
 
 
 def _work(spec: str, token: int, request: dict[str, Any]) -> tuple[str, Any, str]:
-    """Run one request: ("ok", plan, "") or ("error", code, reason). Never raises."""
+    """Run one request: ("ok", plan, "") or ("error", code, reason). Never raises; SIGTERM
+    ends the process once the plan's workers are stopped."""
     from raptor.errors import PlanError, UsageError
+
+    global _planning
 
     last = [-1.0, 0.0]
 
@@ -70,12 +91,17 @@ def _work(spec: str, token: int, request: dict[str, Any]) -> tuple[str, Any, str
             last[:] = [fraction, now]
             _progress_queue.put((token, float(fraction)))
 
+    _planning = True
     try:
         return "ok", _load(spec)(request, progress), ""
     except (UsageError, PlanError) as exc:
         return "error", "bad-request", str(exc)
     except Exception as exc:
         return "error", "internal", f"{type(exc).__name__}: {exc}"
+    except KeyboardInterrupt:
+        os._exit(143)
+    finally:
+        _planning = False
 
 
 # ---- service side ------------------------------------------------------------------------------
@@ -96,6 +122,7 @@ class PlannerService:
         self._tokens = itertools.count()
         self._queries: dict[int, zenoh.Query] = {}
         self._tg: asyncio.TaskGroup | None = None
+        self.abandoned = 0
 
     async def run(self) -> None:
         import multiprocessing
@@ -136,6 +163,7 @@ class PlannerService:
                 session.close()
             queue.put(None)
             pool.shutdown(wait=False, cancel_futures=True)
+            _stop_workers()
 
     def _accept(self, pool, query: zenoh.Query, payload: bytes) -> None:
         from raptor.link import codec
@@ -166,6 +194,9 @@ class PlannerService:
                     else codec.encode_error(value, reason))
         except CodecError as exc:
             body = codec.encode_error(exc.code, exc.reason)
+        except asyncio.CancelledError:
+            self.abandoned += 1
+            raise
         except Exception as exc:
             body = codec.encode_error("internal", f"{type(exc).__name__}: {exc}")
         finally:
@@ -192,6 +223,26 @@ class PlannerService:
                     log.debug("planner: progress not sent: %r", exc)
 
 
+#: how long stopped workers may take to finish their plan's cleanup before they are killed
+STOP_GRACE_S = 1.5
+
+
+def _stop_workers() -> None:
+    """SIGTERM every worker process (a plan under way stops its own pool first), then wait,
+    killing any that outlast the grace period: nothing is left running after the service."""
+    import multiprocessing
+
+    children = multiprocessing.active_children()
+    for child in children:
+        child.terminate()
+    deadline = time.monotonic() + STOP_GRACE_S
+    for child in children:
+        child.join(max(0.0, deadline - time.monotonic()))
+        if child.is_alive():
+            child.kill()
+            child.join(1.0)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from raptor.link.cli_common import add_link_arguments
 
@@ -213,10 +264,7 @@ def run(args: argparse.Namespace) -> int:
                                           default_connect=(DEFAULT_ENDPOINT,))
     service = PlannerService(settings, prefix, args.workers)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        return asyncio.run(_serve_until_signal(service))
-    except KeyboardInterrupt:
-        return 0
+    return asyncio.run(_serve_until_signal(service))
 
 
 async def _serve_until_signal(service: PlannerService) -> int:
@@ -228,7 +276,15 @@ async def _serve_until_signal(service: PlannerService) -> int:
     loop = asyncio.get_running_loop()
     task = asyncio.current_task()
     assert task is not None
-    loop.add_signal_handler(signal.SIGTERM, task.cancel)
+    stopped_by: list[signal.Signals] = []
+
+    def stop(sig: signal.Signals) -> None:
+        if not stopped_by:
+            stopped_by.append(sig)
+            task.cancel()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop, sig)
 
     from raptor.link.keys import planner_plan
 
@@ -251,5 +307,11 @@ async def _serve_until_signal(service: PlannerService) -> int:
               file=sys.stderr)
         return 1
     except asyncio.CancelledError:
-        pass
+        if not stopped_by:
+            raise
+        sig = stopped_by[0]
+        print(f"raptor planner: stopped ({sig.name}); {service.served} requests served, "
+              f"{service.abandoned} abandoned unanswered; no worker left running",
+              file=sys.stderr, flush=True)
+        return 128 + sig.value
     return 0

@@ -6,6 +6,10 @@ import asyncio
 import contextlib
 import importlib.util
 import json
+import os
+import signal
+import subprocess
+import time
 
 import pytest
 
@@ -125,3 +129,53 @@ async def test_too_many_pending_requests_are_refused_as_busy():
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
+
+
+@pytest.mark.parametrize(("sig", "to_group", "code"), [
+    (signal.SIGINT, True, 130), (signal.SIGTERM, False, 143)])
+def test_serve_stops_on_the_first_signal_mid_plan_and_leaves_nothing(tmp_path, sig, to_group,
+                                                                     code):
+    """A true-model plan under way (a service worker and its own 2-process pool): the first
+    Ctrl-C (to the group, as a terminal sends it) or SIGTERM (to the service) ends everything
+    within 2 s, exit 128 + signal, one line, no traceback, no process left."""
+    from tests.footprint.proctree import alive, descendants, wait_for_descendants
+    from tests.link.procs import PY, ROOT, _first_line, router_process
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    request = tmp_path / "req.json"
+    request.write_text(json.dumps({"model": "true", "pop": 40, "gens": 500, "workers": 2}))
+    with router_process() as (_router, endpoint):
+        serve = subprocess.Popen([PY, "-m", "raptor", "planner", "serve", "--connect", endpoint,
+                                  "--workers", "1"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True, start_new_session=True)
+        ctl = None
+        try:
+            assert _first_line(serve, 60).startswith("raptor planner: serving")
+            ctl = subprocess.Popen([PY, "-m", "raptor", "ctl", "--connect", endpoint, "plan",
+                                    "--request", str(request)], cwd=ROOT, env=env,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            # the service worker, its plan's fork server and 2 pool processes
+            kids = wait_for_descendants(serve.pid, 4, 60)
+            time.sleep(1.0)
+            kids = descendants(serve.pid)
+            assert len(kids) >= 4, kids
+            t0 = time.monotonic()
+            if to_group:
+                os.killpg(serve.pid, sig)
+            else:
+                serve.send_signal(sig)
+            _, err = serve.communicate(timeout=10)
+            took = time.monotonic() - t0
+        finally:
+            for p in (serve, ctl):
+                if p is not None and p.poll() is None:
+                    p.kill()
+                    p.wait()
+    assert serve.returncode == code, err
+    assert took < 2.0, took
+    assert "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].startswith(
+        f"raptor planner: stopped ({signal.Signals(sig).name}); 0 requests served, "
+        f"1 abandoned unanswered")
+    time.sleep(0.3)
+    assert alive(kids) == []
