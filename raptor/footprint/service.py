@@ -285,6 +285,10 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
 
     from raptor.footprint import optimise, zigzag_paper
 
+    if req.dask is not None:
+        raise UsageError("dask", "the paper model's closed form evaluates a population in one "
+                         "numpy call in-process; Dask is for --model true")
+
     t0 = time.perf_counter()
     meta = _common_meta(req)
     meta["rows_rule"] = req.rows
@@ -422,7 +426,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
 
     from raptor.footprint import optimise, true_model
     from raptor.footprint.sweep import body_violations
-    from raptor.footprint.workers import evaluation
+    from raptor.footprint.workers import check_dask_address, evaluation
 
     if req.algorithm != "nsga2":
         raise UsageError("algorithm", "the true model is optimised with nsga2 only")
@@ -440,6 +444,8 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
                          f"{req.robot_length_m:g} x {req.robot_width_m:g} m robot to turn in "
                          f"place, got {req.length_m:g} x {req.width_m:g} m")
     workers = req.workers or min(2, os.cpu_count() or 1)
+    if req.dask is not None:
+        check_dask_address(req.dask)
     on_gen = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
     observer = None if report is None else BestSoFar(req.length_m * req.width_m, report)
     with evaluation(req.dask, observer):

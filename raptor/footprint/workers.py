@@ -48,7 +48,7 @@ ChunkFn = Callable[[tuple[np.ndarray, Any]], np.ndarray]
 Observer = Callable[[np.ndarray], None]
 
 #: how long connecting to a Dask scheduler may take before the address is refused
-DASK_CONNECT_TIMEOUT_S = 10.0
+DASK_CONNECT_TIMEOUT_S = 5.0
 _PR_SET_PDEATHSIG = 1
 
 
@@ -189,3 +189,21 @@ def check_dask_address(address: str) -> None:
             raise UsageError("dask", f"the Dask scheduler at {address} has no workers")
     finally:
         client.close()
+
+
+@contextlib.contextmanager
+def loopback_cluster(n_workers: int) -> Iterator[str]:
+    """A ``distributed.LocalCluster`` of ``n_workers`` single-threaded worker processes bound
+    to 127.0.0.1 (scheduler, workers and their HTTP endpoints; no dashboard); yields the
+    scheduler address. For trying ``--dask`` on one machine, the tests and the benchmark."""
+    from distributed import LocalCluster
+
+    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None,
+                           scheduler_kwargs={"dashboard": False,
+                                             "dashboard_address": "127.0.0.1:0"},
+                           worker_dashboard_address=None)
+    try:
+        yield cluster.scheduler_address
+    finally:
+        cluster.close()

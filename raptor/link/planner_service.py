@@ -75,9 +75,12 @@ def _warm(spec: str) -> int:
     return os.getpid()
 
 
-def _work(spec: str, token: int, request: dict[str, Any]) -> tuple[str, Any, str]:
+def _work(spec: str, token: int, request: dict[str, Any],
+          dask: str | None = None) -> tuple[str, Any, str]:
     """Run one request: ("ok", plan, "") or ("error", code, reason). Never raises; SIGTERM
-    ends the process once the plan's workers are stopped."""
+    ends the process once the plan's workers are stopped. With ``dask`` (the service's
+    ``--dask``) the plan's populations are evaluated on that cluster; a request may not name
+    a cluster itself (a remote client must not point the planner at arbitrary addresses)."""
     from raptor.errors import PlanError, UsageError
 
     global _planning
@@ -91,6 +94,10 @@ def _work(spec: str, token: int, request: dict[str, Any]) -> tuple[str, Any, str
             last[:] = [fraction, now]
             _progress_queue.put((token, float(fraction)))
 
+    if isinstance(request, dict) and "dask" in request:
+        return "error", "bad-request", "dask: set by the planner service (--dask), not a request"
+    if dask is not None and isinstance(request, dict):
+        request = {**request, "dask": dask}
     _planning = True
     try:
         return "ok", _load(spec)(request, progress), ""
@@ -110,11 +117,13 @@ class PlannerService:
     """Serves plan queries until cancelled (``await service.run()``)."""
 
     def __init__(self, settings: ZenohSettings, prefix: str = "raptor", workers: int | None = None,
-                 plan_fn: str = PLAN_FN, max_pending: int | None = None) -> None:
+                 plan_fn: str = PLAN_FN, max_pending: int | None = None,
+                 dask: str | None = None) -> None:
         self.settings = settings
         self.prefix = prefix
         self.workers = workers or max(1, os.cpu_count() or 1)
         self.plan_fn = plan_fn
+        self.dask = dask
         self.max_pending = max_pending or 4 * self.workers
         self.ready = asyncio.Event()
         self.session: zenoh.Session | None = None
@@ -189,7 +198,7 @@ class PlannerService:
             request = codec.decode(payload, "request") if payload.strip() else {}
             self._queries[token] = query
             status, value, reason = await asyncio.get_running_loop().run_in_executor(
-                pool, _work, self.plan_fn, token, request)
+                pool, _work, self.plan_fn, token, request, self.dask)
             body = (codec.encode_ok(value) if status == "ok"
                     else codec.encode_error(value, reason))
         except CodecError as exc:
@@ -251,6 +260,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_link_arguments(serve, listen=True, connect=True)
     serve.add_argument("--workers", type=int, default=None,
                        help="planning processes (default: the number of CPUs)")
+    serve.add_argument("--dask", metavar="ADDRESS", default=None,
+                       help="evaluate the true model's populations on the Dask scheduler at "
+                       "ADDRESS (e.g. tcp://127.0.0.1:8786) instead of local processes")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -262,7 +274,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--workers", f"must be in [1, 64], got {args.workers}")
     settings, prefix = settings_from_args(args, Mode.CLIENT,
                                           default_connect=(DEFAULT_ENDPOINT,))
-    service = PlannerService(settings, prefix, args.workers)
+    if args.dask is not None:
+        from raptor.footprint.workers import check_dask_address
+        try:
+            check_dask_address(args.dask)
+        except UsageError as exc:
+            raise UsageError("--dask", str(exc).split(": ", 1)[1]) from None
+    service = PlannerService(settings, prefix, args.workers, dask=args.dask)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     return asyncio.run(_serve_until_signal(service))
 

@@ -179,3 +179,45 @@ def test_serve_stops_on_the_first_signal_mid_plan_and_leaves_nothing(tmp_path, s
         f"1 abandoned unanswered")
     time.sleep(0.3)
     assert alive(kids) == []
+
+
+async def test_serve_with_dask_evaluates_there_and_refuses_a_request_naming_one():
+    pytest.importorskip("distributed")
+    from raptor.footprint.workers import loopback_cluster
+
+    request = {"model": "true", "bed": {"length_m": 3.0, "width_m": 2.0}, "pop": 12,
+               "gens": 2, "seed": 3}
+    with loopback_cluster(1) as address:
+        svc = PlannerService(robot_settings(), "raptor", workers=1,
+                             plan_fn="raptor.footprint.service:plan_request", dask=address)
+        task = asyncio.create_task(svc.run())
+        try:
+            await asyncio.wait_for(svc.ready.wait(), 30)
+            locator = (await asyncio.to_thread(listening_locators, svc.session))[0]
+            session = await asyncio.to_thread(open_session, client_settings(locator))
+            try:
+                plan = await ask(session, planner_plan(), codec.encode(request), 120)
+                with pytest.raises(RemoteError) as info:
+                    await ask(session, planner_plan(),
+                              codec.encode({**request, "dask": "tcp://10.0.0.1:8786"}), 30)
+            finally:
+                session.close()
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        from distributed import Client
+        with Client(address) as client:
+            prefixes = client.run_on_scheduler(lambda dask_scheduler: list(
+                dask_scheduler.task_prefixes))
+    assert "eval_chunk" in prefixes                    # the population went to the cluster
+    assert info.value.code == "bad-request" and info.value.reason.startswith("dask: set by")
+    from raptor.footprint.service import plan_request
+    local = await asyncio.to_thread(plan_request, {**request, "workers": 1})
+    assert plan["front"] == local["front"]
+
+
+def test_serve_refuses_an_unreachable_dask_in_one_line(capsys):
+    assert main(["planner", "serve", "--dask", "tcp://127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("raptor planner: error: --dask: cannot reach")
