@@ -43,7 +43,10 @@ _NEGATIVE_VALUE = re.compile(r"^-\d*\.?\d+(e-?\d+)?([,x]-?\d*\.?\d+(e-?\d+)?)*$"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p._negative_number_matcher = _NEGATIVE_VALUE
-    p.add_argument("--bed", default="4x2", metavar="LxB", help="bed length x width in m (4x2)")
+    p.add_argument("--bed", metavar="LxB", help="bed length x width in m (4x2): an empty "
+                   "rectangle")
+    p.add_argument("--bed-file", metavar="FILE|NAME",
+                   help="a raptor.bed/1 file, or a shipped bed by name (b3-l-shape)")
     p.add_argument("--model", default="paper", help="paper (closed form) | true (geometry)")
     p.add_argument("--design", metavar="X,Y,ALPHA,BETA",
                    help="evaluate this design (m, m, rad, rad) instead of optimising")
@@ -98,14 +101,24 @@ def _int(text: str, option: str) -> int | str:
 
 
 def build_request(args: argparse.Namespace) -> dict:
-    bed = _floats(args.bed, "--bed", 2, "x", "LxB in metres, e.g. 4x2, each in (0, 100]")
     request: dict = {
-        "bed": {"length_m": bed[0], "width_m": bed[1]},
         "model": args.model, "algorithm": args.algorithm, "rows": args.rows,
         "pop": _int(args.pop, "--pop"), "gens": _int(args.gens, "--gens"),
         "seed": _int(args.seed, "--seed"),
         "select": args.select, "evaluate": bool(args.evaluate or args.coverage_plot),
     }
+    if args.bed_file is not None:
+        if args.bed is not None:
+            raise UsageError("--bed-file", "give --bed LxB or --bed-file, not both")
+        from raptor.bed import BedError, load_bed
+        try:
+            request["bed_file"] = load_bed(args.bed_file).to_json()
+        except BedError as exc:
+            raise UsageError("--bed-file", str(exc)) from None
+    else:
+        bed = _floats(args.bed or "4x2", "--bed", 2, "x",
+                      "LxB in metres, e.g. 4x2, each in (0, 100]")
+        request["bed"] = {"length_m": bed[0], "width_m": bed[1]}
     if args.workers is not None:
         request["workers"] = _int(args.workers, "--workers")
     if args.max_path is not None:

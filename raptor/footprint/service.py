@@ -33,11 +33,14 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raptor.errors import PlanError, UsageError
 from raptor.footprint import paper_model
 from raptor.footprint.optimise import DEFAULT_COVERAGE_MARGIN, Limits
+
+if TYPE_CHECKING:
+    from raptor.bed import Bed
 
 MODELS = ("paper", "true")
 ALGORITHMS = ("nsga2", "moead")
@@ -73,6 +76,7 @@ class PlanRequest:
     max_energy_wh: float | None = None
     coverage_margin: float = DEFAULT_COVERAGE_MARGIN
     dask: str | None = None
+    bed_file: Bed | None = None
 
     @property
     def limits(self) -> Limits:
@@ -116,11 +120,15 @@ def parse_request(request: Any) -> PlanRequest:
         raise UsageError("request", "must be a JSON object")
     known = {"bed", "camera", "bounds", "robot", "model", "rows", "design", "algorithm", "pop",
              "gens", "seed", "workers", "select", "max_path_m", "evaluate", "max_time_s",
-             "max_energy_wh", "coverage_margin", "dask"}
+             "max_energy_wh", "coverage_margin", "dask", "bed_file"}
     unknown = sorted(set(request) - known)
     if unknown:
         raise UsageError(unknown[0], f"unknown field; allowed: {', '.join(sorted(known))}")
+    bed_file = _bed_file(request)
     bed = _object(request, "bed")
+    if bed_file is not None:
+        _, _, x1, y1 = bed_file.bounds
+        bed = {"length_m": x1, "width_m": y1}
     length_m = _number(bed.get("length_m", 4.0), "bed", 0, 100, unit=" m (length)")
     width_m = _number(bed.get("width_m", 2.0), "bed", 0, 100, unit=" m (width)")
     cam = _object(request, "camera")
@@ -195,7 +203,7 @@ def parse_request(request: Any) -> PlanRequest:
         None if request.get("workers") is None else _integer(request["workers"], "workers",
                                                              1, 64),
         _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
-        max_path, evaluate, max_time, max_energy, margin, dask)
+        max_path, evaluate, max_time, max_energy, margin, dask, bed_file)
 
 
 def selection_json(req: PlanRequest, chosen: int) -> dict[str, Any]:
@@ -205,6 +213,31 @@ def selection_json(req: PlanRequest, chosen: int) -> dict[str, Any]:
     if req.select == "quickest":
         out["coverage_margin"] = req.coverage_margin
     return out
+
+
+def _bed_file(request: dict) -> Bed | None:
+    """The request's ``bed_file`` (a ``raptor.bed/1`` document), validated by
+    :func:`raptor.bed.bed_from_json`; its errors name the feature. Not with ``bed``."""
+    doc = request.get("bed_file")
+    if doc is None:
+        return None
+    if request.get("bed") is not None:
+        raise UsageError("bed_file", "give bed (L x B) or bed_file, not both")
+    from raptor.bed import BedError, bed_from_json
+    try:
+        return bed_from_json(doc, "bed_file")
+    except BedError as exc:
+        raise UsageError("bed_file", str(exc).removeprefix("bed_file: ")) from None
+
+
+def is_plain_rectangle(bed: Bed) -> bool:
+    """An empty axis-aligned rectangle with a corner at the origin: what ``--bed LxB`` means."""
+    from shapely.geometry import box
+
+    x0, y0, x1, y1 = bed.bounds
+    return (not bed.features and not bed.outline.interiors and abs(x0) < 1e-9
+            and abs(y0) < 1e-9 and bed.outline.symmetric_difference(box(0, 0, x1, y1)).area
+            < 1e-9)
 
 
 def design_json(x) -> dict[str, float]:
@@ -252,6 +285,10 @@ def plan_request(request: dict, progress: Callable[[float], None] | None = None,
     ``progress(fraction)`` after every generation; ``report(best)`` whenever the best coverage
     found so far improves (``coverage_fraction``, ``path_length_m``)."""
     req = parse_request(request)
+    if req.bed_file is not None and not is_plain_rectangle(req.bed_file):
+        raise UsageError("bed_file", f"bed {req.bed_file.name!r} has features or a "
+                         "non-rectangular outline: the multi-cell ceiling planner is not in "
+                         "this build; an empty rectangle plans as --bed LxB")
     if req.model == "true":
         return _plan_true(req, progress, report)
     return _plan_paper(req, progress)

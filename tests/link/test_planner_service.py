@@ -106,6 +106,17 @@ async def test_real_planner_answers_a_plan_query():
         with pytest.raises(RemoteError) as info:
             await ask(session, planner_plan(), codec.encode({"pop": 0}), 60)
         assert info.value.code == "bad-request" and "pop" in info.value.reason
+        from raptor.bed import load_bed
+        doc = load_bed("b1-rods-4x2").to_json()
+        doc["features"][1]["properties"]["radius_m"] = -0.01
+        with pytest.raises(RemoteError) as info:
+            await ask(session, planner_plan(), codec.encode({"bed_file": doc}), 60)
+        assert info.value.code == "bad-request"
+        assert info.value.reason == "bed_file: feature 1 (rod): negative radius_m -0.01"
+        empty = load_bed("b0-paper-4x2").to_json()
+        plan = await ask(session, planner_plan(),
+                         codec.encode({"bed_file": empty, "pop": 20, "gens": 3}), 120)
+        assert plan["bed"] == {"length_m": 4.0, "width_m": 2.0}
 
 
 async def test_too_many_pending_requests_are_refused_as_busy():

@@ -1,0 +1,64 @@
+"""`raptor plan --bed-file FILE|NAME` and bed documents in plan requests: a shipped name or a
+path; an invalid bed is one line naming the feature, exit 2, before any work."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from raptor.cli import main
+from raptor.errors import UsageError
+from raptor.footprint import service
+
+ROD = {"geometry": {"type": "Point", "coordinates": [1.4, 1.0]},
+       "properties": {"kind": "rod", "radius_m": -0.01}}
+
+
+def _bed(features=()):
+    return {"schema": "raptor.bed/1", "units": "m", "name": "t",
+            "outline": {"type": "Polygon",
+                        "coordinates": [[[0, 0], [4, 0], [4, 2], [0, 2], [0, 0]]]},
+            "features": list(features)}
+
+
+def test_shipped_empty_bed_plans_as_the_rectangle(tmp_path, capsys):
+    argv = ["plan", "--model", "paper", "--pop", "20", "--gens", "3", "--quiet"]
+    assert main([*argv, "--bed-file", "b0-paper-4x2", "--out", str(tmp_path / "a.json")]) == 0
+    assert main([*argv, "--bed", "4x2", "--out", str(tmp_path / "b.json")]) == 0
+    a, b = (json.loads((tmp_path / n).read_text()) for n in ("a.json", "b.json"))
+    assert a["bed"] == b["bed"] == {"length_m": 4.0, "width_m": 2.0}
+    assert a["front"] == b["front"] and a["motions"] == b["motions"]
+
+
+@pytest.mark.parametrize(("doc", "words"), [
+    (_bed([ROD]), "--bed-file: " + "{path}: feature 0 (rod): negative radius_m"),
+    ({**_bed(), "schema": "raptor.bed/9"}, "--bed-file: {path}: schema"),
+    ("not json", "--bed-file: {path}: not JSON"),
+])
+def test_invalid_bed_file_is_one_line_exit_2(tmp_path, capsys, doc, words):
+    path = tmp_path / "bed.json"
+    path.write_text(doc if isinstance(doc, str) else json.dumps(doc))
+    assert main(["plan", "--model", "true", "--bed-file", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("raptor plan: error: " + words.format(path=path))
+
+
+def test_unknown_bed_name_and_both_bed_options_are_refused(capsys):
+    assert main(["plan", "--bed-file", "b9-nowhere"]) == 2
+    err = capsys.readouterr().err
+    assert "--bed-file: b9-nowhere: no such file and no shipped bed" in err
+    assert "b3-l-shape" in err
+    assert main(["plan", "--bed", "4x2", "--bed-file", "b0-paper-4x2"]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_request_bed_file_is_validated_naming_the_feature():
+    with pytest.raises(UsageError) as info:
+        service.parse_request({"bed_file": _bed([ROD])})
+    assert info.value.option == "bed_file"
+    assert str(info.value).startswith("bed_file: feature 0 (rod): negative radius_m")
+    with pytest.raises(UsageError, match="not both"):
+        service.parse_request({"bed_file": _bed(), "bed": {"length_m": 4, "width_m": 2}})
+    req = service.parse_request({"bed_file": _bed()})
+    assert (req.length_m, req.width_m) == (4.0, 2.0) and req.bed_file is not None
