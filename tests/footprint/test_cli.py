@@ -131,7 +131,8 @@ def test_plots_are_written(tmp_path, capsys):
     argv = ["plan", "--pop", "20", "--gens", "5", "--plots", str(tmp_path / "plots"),
             "--out", str(tmp_path / "out" / "plan.json")]
     assert main(argv) == 0
-    for name in ("zigzag.png", "front_objectives.png", "front_design.png"):
+    for name in ("bed.png", "path.png", "coverage.png", "front_objectives.png",
+                 "front_design.png"):
         data = (tmp_path / "plots" / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     assert (tmp_path / "out" / "plan.json").exists()
