@@ -44,8 +44,9 @@ from raptor.errors import UsageError
 if TYPE_CHECKING:
     from multiprocessing.pool import Pool
 
-ChunkFn = Callable[[tuple[np.ndarray, Any]], np.ndarray]
+ChunkFn = Callable[..., np.ndarray]
 Observer = Callable[[np.ndarray], None]
+Init = Callable[[Any], None]
 
 #: how long connecting to a Dask scheduler may take before the address is refused
 DASK_CONNECT_TIMEOUT_S = 5.0
@@ -84,12 +85,26 @@ def die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def _init_local_worker(parent_pid: int) -> None:
+def _init_local_worker(parent_pid: int, init: Init | None, context: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent()
     if os.getppid() != parent_pid:          # the parent died before the request took hold
         os._exit(1)
+    if init is not None:
+        init(context)
+
+
+_installed_context: list[Any] = []
+
+
+def _with_context(chunk: np.ndarray, *, init: Init, context: Any, fn: ChunkFn) -> np.ndarray:
+    """On a Dask worker: install the (scattered, so sent once per worker) context the first
+    time this worker sees it, then evaluate the chunk."""
+    if not _installed_context or _installed_context[0] is not context:
+        init(context)
+        _installed_context[:] = [context]
+    return fn(chunk)
 
 
 def _default_chunk_fn() -> ChunkFn:
@@ -99,12 +114,20 @@ def _default_chunk_fn() -> ChunkFn:
 
 class WorkerPool:
     """Evaluates design batches in chunks (module docstring); use as a context manager or call
-    :meth:`close`."""
+    :meth:`close`.
 
-    def __init__(self, workers: int, fn: ChunkFn | None = None) -> None:
+    Two calling conventions: without ``init``, ``fn((chunk, cfg))`` with the ``cfg`` given to
+    :meth:`evaluate` (sent with every chunk; the true model's small config); with ``init``,
+    ``init(context)`` runs once in every worker (a large per-bed context sent once) and then
+    ``fn(chunk)`` evaluates against it."""
+
+    def __init__(self, workers: int, fn: ChunkFn | None = None, *, init: Init | None = None,
+                 context: Any = None) -> None:
         settings = _SETTINGS.get() or EvaluationSettings()
         self.workers = max(1, workers)
         self.fn = fn
+        self.init, self.context = init, context
+        self._context_ref: Any = None
         self.observer = settings.observer
         self.dask_address = settings.dask_address
         self._busy = False
@@ -113,10 +136,15 @@ class WorkerPool:
         self._futures: list[Any] = []
         if self.dask_address is not None:
             self._client = connect_dask(self.dask_address)
+            if init is not None:
+                self._context_ref = self._client.scatter(context, broadcast=True, hash=False)
         elif self.workers > 1:
             method = "fork" if threading.active_count() == 1 else "forkserver"
             self._pool = multiprocessing.get_context(method).Pool(
-                self.workers, initializer=_init_local_worker, initargs=(os.getpid(),))
+                self.workers, initializer=_init_local_worker,
+                initargs=(os.getpid(), init, context))
+        elif init is not None:
+            init(context)
 
     def __enter__(self) -> WorkerPool:
         return self
@@ -130,20 +158,26 @@ class WorkerPool:
             return f"dask {self.dask_address}"
         return f"{self.workers} local processes" if self._pool is not None else "in-process"
 
-    def evaluate(self, designs: np.ndarray, cfg: Any) -> np.ndarray:
+    def evaluate(self, designs: np.ndarray, cfg: Any = None) -> np.ndarray:
         fn = self.fn or _default_chunk_fn()
+        with_init = self.init is not None
         self._busy = True
         if self._client is not None:
             n = max(1, len(self._client.scheduler_info().get("workers", {})))
             chunks = [c for c in np.array_split(designs, 2 * n) if len(c)]
-            self._futures = self._client.map(fn, [(c, cfg) for c in chunks], pure=False)
+            if with_init:
+                self._futures = self._client.map(_with_context, chunks, init=self.init,
+                                                 context=self._context_ref, fn=fn, pure=False)
+            else:
+                self._futures = self._client.map(fn, [(c, cfg) for c in chunks], pure=False)
             F = np.concatenate(self._client.gather(self._futures))
             self._futures = []
         elif self._pool is not None:
             chunks = [c for c in np.array_split(designs, self.workers * 2) if len(c)]
-            F = np.concatenate(self._pool.map(fn, [(c, cfg) for c in chunks]))
+            F = np.concatenate(self._pool.map(fn, chunks if with_init else
+                                              [(c, cfg) for c in chunks]))
         else:
-            F = fn((designs, cfg))
+            F = fn(designs) if with_init else fn((designs, cfg))
         self._busy = False
         if self.observer is not None:
             self.observer(F)
