@@ -237,6 +237,10 @@ def summary(doc: dict) -> str:
         f"path: {o['path_length_m']:.4f} m",
         f"area missed: {o['area_missed_m2']:.4f} m2",
     ]
+    pred = doc.get("predicted")
+    if pred:
+        lines.append(f"predicted mission: {pred['time_s']:.1f} s, {pred['energy_wh']:.2f} Wh, "
+                     f"turning {pred['turn_rad']:.1f} rad")
     if "driven_path_length_m" in z:
         lines.append(f"driven path (return rows inside the bed): "
                      f"{z['driven_path_length_m']:.4f} m")

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -40,7 +40,10 @@ from raptor.footprint import paper_model
 from raptor.footprint.optimise import DEFAULT_COVERAGE_MARGIN, Limits
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from raptor.bed import Bed
+    from raptor.plan import Plan
 
 MODELS = ("paper", "true")
 ALGORITHMS = ("nsga2", "moead")
@@ -334,6 +337,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         F = paper_model.objectives(X, length_m=req.length_m, width_m=req.width_m,
                                    camera=req.camera, rows=req.rows)
         chosen = 0
+        times, energies = predictions([_paper_plan(X[0], req)])
         meta["algorithm"] = None
         meta["selection"] = {"rule": "given"}
         if progress is not None:
@@ -344,10 +348,12 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         res = optimise.optimise(problem, algorithm=req.algorithm, pop=req.pop, gens=req.gens,
                                 seed=req.seed, progress=progress)
         X, F = res.X, res.F
+        times, energies = predictions([_paper_plan(x, req) for x in X])
         if req.select == "max-coverage":
             chosen = _max_true_coverage(X, F, req)
         else:
-            chosen = optimise.select(F, req.select, limits=req.limits,
+            chosen = optimise.select(F, req.select, limits=req.limits, time_s=times,
+                                     energy_wh=energies,
                                      target_area_m2=req.length_m * req.width_m,
                                      coverage_margin=req.coverage_margin)
         ref = hv_reference(req.length_m, req.width_m)
@@ -371,19 +377,78 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     meta["objectives"] = objectives_json(F[chosen])
     meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
                       "driven_path_length_m": plan.path_length_m}
-    meta["front"] = [{"design": design_json(x), "objectives": objectives_json(f)}
-                     for x, f in zip(X, F, strict=True)]
+    meta["front"] = [{"design": design_json(x), "objectives": objectives_json(f),
+                      "predicted": predicted_json(t, e)}
+                     for x, f, t, e in zip(X, F, times, energies, strict=True)]
+    meta["predicted"] = prediction_json(plan)
     if req.evaluate:
         meta["true_coverage"] = true_coverage(plan, design, req)
     meta["wall_s"] = time.perf_counter() - t0
-    out = plan.to_json()
+    out = _with_bed(plan, req).to_json()
     out.update({k: v for k, v in meta.items() if k not in out})
     return _ordered(out)
 
 
+def _paper_plan(x, req: PlanRequest) -> Plan | None:
+    """A paper-model front member's driven zig-zag, or None when it does not fit the bed."""
+    from raptor.footprint import zigzag_paper
+    try:
+        return zigzag_paper.build_plan(tuple(float(v) for v in x), length_m=req.length_m,
+                                       width_m=req.width_m, camera=req.camera, rows=req.rows,
+                                       start_x_m=paper_start_x_m(req),
+                                       turn_radius_m=paper_turn_radius_m(req))
+    except PlanError:
+        return None
+
+
+def predictions(plans: Sequence[Plan | None]) -> tuple[np.ndarray, np.ndarray]:
+    """Mission time (s) and energy (Wh) of each plan (inf for None), from :mod:`raptor.energy`
+    with the runtime's default motion limits (``systemd/raptor.toml``) and energy model."""
+    import numpy as np
+
+    from raptor import energy
+
+    t, e = np.full(len(plans), np.inf), np.full(len(plans), np.inf)
+    for i, plan in enumerate(plans):
+        if plan is not None:
+            p = energy.predict(plan)
+            t[i], e[i] = p.time_s, p.energy_wh
+    return t, e
+
+
+def predicted_json(time_s: float, energy_wh: float) -> dict[str, float | None]:
+    ok = math.isfinite(time_s)
+    return {"time_s": float(time_s) if ok else None,
+            "energy_wh": float(energy_wh) if ok else None}
+
+
+def prediction_json(plan: Plan) -> dict[str, Any]:
+    """The selected plan's predicted mission: time, energy, and both per motion role."""
+    from raptor import energy
+
+    p = energy.predict(plan)
+    return {"time_s": p.time_s, "energy_j": p.energy_j, "energy_wh": p.energy_wh,
+            "turn_rad": p.turn_rad,
+            "by_role": {role.value: {"time_s": t, "energy_j": e}
+                        for role, (t, e) in p.by_role().items()},
+            "basis": "raptor.energy.predict, default motion limits (systemd/raptor.toml) and "
+                     "energy model"}
+
+
+def _with_bed(plan: Plan, req: PlanRequest) -> Plan:
+    """The plan carrying the bed file it was made for (name, hash, document)."""
+    import dataclasses
+
+    from raptor.plan import BedRef
+
+    if req.bed_file is None:
+        return plan
+    return dataclasses.replace(plan, bed_ref=BedRef.of(req.bed_file))
+
+
 def _ordered(doc: dict) -> dict:
-    first = ("schema", "bed", "start", "model", "design", "objectives", "zigzag", "selection",
-             "algorithm", "wall_s", "true_coverage", "camera", "robot", "bounds")
+    first = ("schema", "bed", "start", "model", "design", "objectives", "predicted", "zigzag",
+             "selection", "algorithm", "wall_s", "true_coverage", "camera", "robot", "bounds")
     keys = [k for k in first if k in doc] + [k for k in doc if k not in first]
     return {k: doc[k] for k in keys}
 
@@ -489,7 +554,8 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
         front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
                                          workers=workers, progress=on_gen)
     X, F = front.designs, front.objectives
-    chosen = optimise.select(F, req.select, limits=req.limits,
+    times, energies = predictions([front.plan(i) for i in range(len(X))])
+    chosen = optimise.select(F, req.select, limits=req.limits, time_s=times, energy_wh=energies,
                              target_area_m2=req.length_m * req.width_m,
                              coverage_margin=req.coverage_margin)
     plan = front.plan(chosen)
@@ -511,8 +577,10 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
                 "row offsets of +-tracking_m"}
     meta["zigzag"] = {**plan.meta.get("zigzag", {}), "search": front.design_json(chosen)}
     meta["front"] = [{"design": design_json(x[:4]), "zigzag": front.design_json(i),
-                      "objectives": objectives_of(f)}
+                      "objectives": objectives_of(f),
+                      "predicted": predicted_json(times[i], energies[i])}
                      for i, (x, f) in enumerate(zip(X, F, strict=True))]
+    meta["predicted"] = prediction_json(plan)
     meta["selection"] = selection_json(req, chosen)
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
@@ -522,6 +590,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
     if req.evaluate:
         meta["true_coverage"] = true_coverage(plan, X[chosen][:4], req)
     meta["wall_s"] = time.perf_counter() - t0
-    out = plan.to_json()
-    out.update({k: v for k, v in meta.items() if k not in ("schema", "bed", "start", "motions")})
+    out = _with_bed(plan, req).to_json()
+    out.update({k: v for k, v in meta.items()
+                if k not in ("schema", "bed", "start", "motions", "bed_file")})
     return _ordered(out)

@@ -85,11 +85,13 @@ def die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def _init_local_worker(parent_pid: int, init: Init | None, context: Any) -> None:
+def _init_local_worker(parent_pid: int | None, init: Init | None, context: Any) -> None:
+    """``parent_pid``: the forking process, to catch its death before the death signal was
+    armed (None for fork-server children, whose parent is the fork server)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     die_with_parent()
-    if os.getppid() != parent_pid:          # the parent died before the request took hold
+    if parent_pid is not None and os.getppid() != parent_pid:
         os._exit(1)
     if init is not None:
         init(context)
@@ -142,7 +144,7 @@ class WorkerPool:
             method = "fork" if threading.active_count() == 1 else "forkserver"
             self._pool = multiprocessing.get_context(method).Pool(
                 self.workers, initializer=_init_local_worker,
-                initargs=(os.getpid(), init, context))
+                initargs=(os.getpid() if method == "fork" else None, init, context))
         elif init is not None:
             init(context)
 

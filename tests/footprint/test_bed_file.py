@@ -7,9 +7,11 @@ import json
 
 import pytest
 
+from raptor.bed import load_bed
 from raptor.cli import main
 from raptor.errors import UsageError
 from raptor.footprint import service
+from raptor.plan import plan_from_json
 
 ROD = {"geometry": {"type": "Point", "coordinates": [1.4, 1.0]},
        "properties": {"kind": "rod", "radius_m": -0.01}}
@@ -27,8 +29,12 @@ def test_shipped_empty_bed_plans_as_the_rectangle(tmp_path, capsys):
     assert main([*argv, "--bed-file", "b0-paper-4x2", "--out", str(tmp_path / "a.json")]) == 0
     assert main([*argv, "--bed", "4x2", "--out", str(tmp_path / "b.json")]) == 0
     a, b = (json.loads((tmp_path / n).read_text()) for n in ("a.json", "b.json"))
-    assert a["bed"] == b["bed"] == {"length_m": 4.0, "width_m": 2.0}
+    assert b["bed"] == {"length_m": 4.0, "width_m": 2.0}
+    assert {k: a["bed"][k] for k in ("length_m", "width_m")} == b["bed"]
     assert a["front"] == b["front"] and a["motions"] == b["motions"]
+    ref = plan_from_json(a).bed_ref                 # the plan names the bed it was made for
+    assert ref is not None and ref.hash == load_bed("b0-paper-4x2").hash
+    assert ref.bed().name == "b0-paper-4x2" and "bed_file" not in b
 
 
 @pytest.mark.parametrize(("doc", "words"), [

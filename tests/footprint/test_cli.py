@@ -66,7 +66,8 @@ def test_optimisation_out_schema(tmp_path, capsys):
     assert doc["wall_s"] > 0
     front = doc["front"]
     assert len(front) >= 2
-    assert all(set(p) == {"design", "objectives"} for p in front)
+    assert all(set(p) == {"design", "objectives", "predicted"} for p in front)
+    assert all(p["predicted"]["time_s"] is None or p["predicted"]["time_s"] > 0 for p in front)
     assert doc["design"] in [p["design"] for p in front]
     for key in ("camera", "robot", "model"):
         assert key in doc

@@ -54,3 +54,20 @@ def test_dask_with_a_context_sent_once():
         b = pool.evaluate(X)
     assert a[:, 0].tolist() == b[:, 0].tolist() == (X[:, 0] * 2).tolist()
     assert os.getpid() not in a[:, 1]
+
+
+def test_pool_works_when_other_threads_run():
+    """With another thread alive the workers come from a fork server (their parent is the
+    server, not this process): they must still start and evaluate."""
+    import threading
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        with WorkerPool(2, _scaled, init=_install, context=1.0) as pool:
+            got = pool.evaluate(X)
+    finally:
+        stop.set()
+        other.join()
+    assert got[:, 0].tolist() == X[:, 0].tolist() and os.getpid() not in got[:, 1]
