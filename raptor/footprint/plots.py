@@ -46,18 +46,33 @@ def _title(doc: dict) -> str:
     return f"{doc.get('model', '')} model, {bed['length_m']:g} × {bed['width_m']:g} m, {what}"
 
 
+def _front_times(doc: dict) -> np.ndarray | None:
+    """Predicted mission time of each front member (NaN where unknown); None without any."""
+    front = doc.get("front") or []
+    t = [(p.get("predicted") or {}).get("time_s") for p in front]
+    if not any(v is not None for v in t):
+        return None
+    return np.array([np.nan if v is None else v for v in t], dtype=float)
+
+
 def front_objectives(doc: dict, path: Path) -> Path:
+    """The front against path and, when the plan predicts times, against mission time."""
     _, F = _front_arrays(doc)
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.scatter(F[:, 1], F[:, 0], s=12, label=f"Pareto front ({len(F)})")
+    times = _front_times(doc)
+    panels = [("path length [m]", F[:, 1], doc["objectives"]["path_length_m"])]
+    if times is not None and doc.get("predicted"):
+        panels.append(("predicted mission time [s]", times, doc["predicted"]["time_s"]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4.5), squeeze=False)
     o = doc["objectives"]
-    ax.scatter([o["path_length_m"]], [o["area_missed_m2"]], s=80, marker="*", color="crimson",
-               zorder=3, label=f"selected ({doc.get('selection', {}).get('rule', '')})")
-    ax.set_xlabel("path length [m]")
-    ax.set_ylabel("area missed [m²]")
-    ax.set_title(_title(doc), fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    for ax, (label, xs, x_sel) in zip(axes[0], panels, strict=True):
+        ax.scatter(xs, F[:, 0], s=12, label=f"Pareto front ({len(F)})")
+        ax.scatter([x_sel], [o["area_missed_m2"]], s=80, marker="*", color="crimson",
+                   zorder=3, label=f"selected ({doc.get('selection', {}).get('rule', '')})")
+        ax.set_xlabel(label)
+        ax.set_ylabel("area missed [m²]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(_title(doc), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
