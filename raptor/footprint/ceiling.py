@@ -1,0 +1,806 @@
+"""Planning a real ceiling: one mount, a sweep direction, cells, rows, order and connectors.
+
+A design vector (:data:`VARIABLES`) holds the camera mount (one for the whole mission: the
+functional footprint is a property of the robot), the sweep direction φ and the row parameters
+every cell uses; everything else is solved inside each evaluation (:func:`build`):
+
+1. the C-space (:mod:`raptor.footprint.cspace`, once per bed) and the decomposition for φ
+   (:mod:`raptor.footprint.cells`, cached per φ; φ is taken on a 0.5° grid so the cache hits);
+2. per cell and per *mode* (entered at its bottom or its top row), rows built the way the true
+   model builds them (:mod:`raptor.footprint.true_model`): the footprint's real band on each
+   side of the row for each heading, tiling the cell's span from ``side_lo`` beyond its lower
+   wall to ``side_hi`` beyond its upper one with equal overlaps (``overlap_m`` fixes the number
+   of rows), row ends ``end_near``/``end_far`` short of or beyond the reach of the view, the
+   end-of-row scans and the start/end scans — every turning point lies in the turning C-space,
+   so every scan fits; each row's real extent is computed on its own line, and a small obstacle
+   in it gets a bypass (a connector) instead of a new cell;
+3. transitions between rows: a straight when it stays in the turning C-space, else a connector;
+4. the cell order (:func:`raptor.footprint.order.solve_order`) from the start pose beside a
+   hatch (or, without hatches, the first row) to the end pose beside the nearest hatch, with
+   connectors that are shortest paths in the turning C-space;
+5. objectives (:func:`objectives`): missed **visible** target area (raster over the visible
+   target mask of :mod:`raptor.footprint.bounds`; with ``robust`` the worst of the nominal plan
+   and the two alternating ±tracking row offsets), path length, mission time and energy.
+
+:func:`plan_bed` runs NSGA-II (pymoo) on these four objectives and returns a
+:class:`CeilingResult` (front, selected plan with its figures).
+
+Design vector:
+
+====  ===============  =====================================================================
+ 0-3  x y α β          the mount, in the paper's coordinates and bounds (eq. 18)
+ 4    sweep_rad        row direction φ in [0, π) (rows run along φ and φ + π)
+ 5    overlap_m        wanted overlap of neighbouring bands; fixes each cell's row count
+ 6-7  side_lo/hi_m     how far the outer bands reach beyond a cell's lower / upper wall
+ 8-9  end_far/near_m   how far the view's reach goes beyond a row's far / near end wall
+10-11 scan_far/near    end-of-row scans before the turn towards the next row
+12-13 start/end_scan   scans at a cell's first row start and last row end
+14    first_dir        a cell's first row drives along +φ (< 0.5) or −φ in its entry frame
+====  ===============  =====================================================================
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import multiprocessing
+import resource
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+from raptor.bed import Bed
+from raptor.errors import PlanError
+from raptor.footprint import energy_standin as energy
+from raptor.footprint.bounds import (
+    Bounds,
+    FootprintSize,
+    VisibleTarget,
+    lower_bounds,
+    visible_target,
+)
+from raptor.footprint.camera import CameraModel
+from raptor.footprint.camera import footprint_robot as _footprint_robot
+from raptor.footprint.cells import Decomposition, decompose
+from raptor.footprint.coverage_raster import (
+    BedGrid,
+    rasterise_convex,
+    sweep_polygons,
+    turn_step_rad,
+)
+from raptor.footprint.cspace import CSpace
+from raptor.footprint.order import Roadmap, Tour, solve_order
+from raptor.footprint.sweep import RobotBody, plan_moves
+from raptor.footprint.true_model import PAPER_BOUNDS
+from raptor.plan import Plan, Pose2D, Rotate, Straight
+
+VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "sweep_rad", "overlap_m", "side_lo_m",
+             "side_hi_m", "end_far_m", "end_near_m", "scan_far_rad", "scan_near_rad",
+             "start_scan_rad", "end_scan_rad", "first_dir")
+OBJECTIVES = ("area_missed_m2", "path_m", "time_s", "energy_j")
+ANGLE_STEP_RAD = math.radians(0.5)
+#: the default selection: the quickest plan whose coverage is within this of the best found
+COVERAGE_MARGIN = 0.002
+
+
+class Role:
+    """Motion roles (the names of ``raptor.plan.MotionRole``)."""
+
+    ROW = "row"
+    TRANSITION = "transition"
+    CONNECTOR = "connector"
+    SCAN = "scan"
+    TURN = "turn"
+
+
+@dataclass(frozen=True)
+class CeilingConfig:
+    """Everything a ceiling evaluation depends on besides the bed and the design vector."""
+
+    camera: CameraModel = field(default_factory=CameraModel)
+    body: RobotBody = field(default_factory=RobotBody)
+    clearance_m: float = 0.03
+    tracking_m: float = 0.02
+    resolution_m: float = 0.0          # 0: 1 cm up to 20 m² of bed, else 2 cm
+    robust: bool = True
+    robust_from_fraction: float = 0.9
+    mount_bounds: tuple[tuple[float, float], ...] = PAPER_BOUNDS
+    pitch_m: float = 0.0              # row lattice; 0: the raster's resolution
+    limits: energy.MotionLimits = field(default_factory=energy.MotionLimits)
+    energy: energy.EnergyModel = field(default_factory=energy.EnergyModel)
+
+    def __post_init__(self) -> None:
+        checks = {"clearance_m": self.clearance_m >= 0, "tracking_m": self.tracking_m >= 0,
+                  "resolution_m": self.resolution_m >= 0, "pitch_m": self.pitch_m >= 0,
+                  "robust_from_fraction": 0.0 <= self.robust_from_fraction <= 1.0,
+                  "mount_bounds": len(self.mount_bounds) == 4
+                  and all(lo <= hi for lo, hi in self.mount_bounds)}
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"CeilingConfig.{name}: out of range")
+
+    def resolution_for(self, bed: Bed) -> float:
+        if self.resolution_m > 0:
+            return self.resolution_m
+        x0, y0, x1, y1 = bed.bounds
+        return 0.01 if (x1 - x0) * (y1 - y0) <= 20.0 else 0.02
+
+
+def bounds(cfg: CeilingConfig) -> tuple[np.ndarray, np.ndarray]:
+    lo = [b[0] for b in cfg.mount_bounds] + [0.0, -0.10, -0.05, -0.05, -0.40, -0.40,
+                                             0.0, 0.0, -3.0, -3.0, 0.0]
+    hi = [b[1] for b in cfg.mount_bounds] + [math.pi - 1e-9, 0.30, 0.10, 0.10, 0.10, 0.10,
+                                             1.5, 1.5, 3.0, 3.0, 1.0]
+    return np.array(lo, float), np.array(hi, float)
+
+
+class Context:
+    """What every evaluation of one bed shares: C-space, roadmap, visible-target raster, the
+    start and end positions, decompositions per sweep angle (filled lazily, per process)."""
+
+    def __init__(self, bed: Bed, cfg: CeilingConfig) -> None:
+        self.bed, self.cfg = bed, cfg
+        self.cs = CSpace.of(bed, cfg.body, cfg.clearance_m, cfg.tracking_m)
+        self.roadmap = Roadmap(self.cs.turn)
+        self.vt: VisibleTarget = visible_target(self.cs, cfg.camera, cfg.mount_bounds)
+        x0, y0, x1, y1 = bed.bounds
+        self.origin = (x0, y0)
+        self.grid = BedGrid(x1 - x0, y1 - y0, cfg.resolution_for(bed))
+        xs = x0 + (np.arange(self.grid.nx) + 0.5) * self.grid.dx
+        ys = y0 + (np.arange(self.grid.ny) + 0.5) * self.grid.dy
+        gx, gy = np.meshgrid(xs, ys)
+        self.mask = shapely.contains_xy(self.vt.visible, gx, gy)
+        self.cell_m2 = self.grid.dx * self.grid.dy
+        self.pitch_m = cfg.pitch_m or self.grid.resolution_m
+        self.visible_m2 = float(self.mask.sum()) * self.cell_m2
+        hatches = bed.hatches
+        self.hatch_points = [self.cs.nearest_turn_point(h.footprint) for h in hatches]
+        self._decomp: dict[float, Decomposition] = {}
+        self.paths: dict[tuple, list] = {}
+
+    def bridge_m(self) -> float:
+        return 0.57
+
+    def decomposition(self, phi: float) -> Decomposition:
+        hit = self._decomp.get(phi)
+        if hit is None:
+            if len(self._decomp) > 256:
+                self._decomp.clear()
+            hit = decompose(self.cs, phi, pitch_m=self.pitch_m, bridge_m=self.bridge_m())
+            self._decomp[phi] = hit
+        return hit
+
+    def seed_angles(self) -> list[float]:
+        """Sweep-angle seeds: the outline's edge directions and, for each, the hanger-lattice
+        diagonals atan(1/2), atan(2) off it."""
+        ring = np.asarray(self.bed.outline.exterior.coords)
+        out: list[float] = []
+        d = np.diff(ring, axis=0)
+        length = np.hypot(d[:, 0], d[:, 1])
+        for (dx, dy), _ln in sorted(zip(d, length, strict=True), key=lambda t: -t[1]):
+            a = math.atan2(dy, dx) % math.pi
+            for off in (0.0, math.pi / 2, math.atan(0.5), -math.atan(0.5), math.atan(2.0),
+                        -math.atan(2.0)):
+                v = _quantise((a + off) % math.pi)
+                if all(abs(v - o) > 1e-6 for o in out):
+                    out.append(v)
+        return out
+
+
+def _quantise(phi: float) -> float:
+    q = round((phi % math.pi) / ANGLE_STEP_RAD) * ANGLE_STEP_RAD
+    return 0.0 if q >= math.pi - 1e-9 else q
+
+
+def _limit(angle: float) -> float:
+    return max(-math.pi + 0.05, min(math.pi - 0.05, angle))
+
+
+@dataclass
+class _Mot:
+    """A motion in the bed frame before it becomes a ``raptor.plan`` motion."""
+
+    kind: str                      # "straight" | "rotate"
+    a: tuple[float, float]
+    b: tuple[float, float] = (0.0, 0.0)
+    heading: float = 0.0
+    role: str = Role.TURN
+    cell: int | None = None
+    row: int | None = None
+
+
+@dataclass
+class _CellPlan:
+    cell: int
+    mode: int
+    motions: list[_Mot]            # in the bed frame, row numbers local (0, 1, …)
+    entry: tuple[float, float]
+    entry_heading: float
+    exit: tuple[float, float]
+    exit_heading: float
+    time_s: float
+
+
+class _Frame:
+    """Mode frame → bed frame: x̃, ũ rotated by π for a top entry, then by φ."""
+
+    def __init__(self, phi: float, s: float) -> None:
+        self.phi, self.s = phi, s
+
+    def point(self, x: float, u: float) -> tuple[float, float]:
+        c, s = math.cos(self.phi), math.sin(self.phi)
+        xs, ys = self.s * x, self.s * u
+        return c * xs - s * ys, s * xs + c * ys
+
+    def heading(self, h: float) -> float:
+        return h + self.phi + (math.pi if self.s < 0 else 0.0)
+
+
+def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[float, float, float],
+               offsets: float) -> list[list[tuple[float, float, list[tuple[float, float]]]]]:
+    """Rows of every (cell, mode): per mode a list of (u, d, pieces[(x̃0, x̃1)]) in the mode
+    frame; ``offsets`` ±tracking alternating by row (0: nominal)."""
+    w_lo, w_hi, reach = band
+    overlap, side_lo, side_hi, end_far, end_near = (float(t) for t in v[5:10])
+    dir0 = -1.0 if v[14] >= 0.5 else 1.0
+    r = ctx.cs.turn_radius_m
+    width = max(w_hi - w_lo, 1e-3)
+    plans: list[tuple[int, int, float, list[float], list[float]]] = []
+    for c in dec.cells:
+        for mode, s in ((0, 1.0), (1, -1.0)):
+            us = s * c.ys
+            u_lo, u_hi = float(us.min()), float(us.max())
+            span = (u_hi + r + side_hi) - (u_lo - r - side_lo)
+            n = 1 if span <= width else math.ceil((span - width) / max(width - overlap, 0.05)) + 1
+            n = min(n, int(span / 0.1) + 1)
+            step = (span - width) / (n - 1) if n > 1 else 0.0
+            dirs = [dir0 * (1 if k % 2 == 0 else -1) for k in range(n)]
+            u_rows = []
+            for k, d in enumerate(dirs):
+                low = (u_lo - r - side_lo) + k * step if n > 1 else 0.5 * (u_lo + u_hi) - 0.5 * (
+                    w_lo + w_hi) * d
+                band_low = w_lo if d > 0 else -w_hi
+                u_rows.append(min(max(low - band_low, u_lo), u_hi))
+            plans.append((c.index, mode, s, u_rows, dirs))
+    out: list[list[tuple[float, float, list[tuple[float, float]]]]] = []
+    for ci, _mode, s, u_rows, dirs in plans:
+        cell = dec.cells[ci]
+        rows = []
+        for k, (u_want, d) in enumerate(zip(u_rows, dirs, strict=True)):
+            y, cand = dec.line_at(s * u_want)
+            u = s * y
+            ea, eb = cell.extent_at(y)
+            best = max(cand, key=lambda rn, ea=ea, eb=eb: min(rn.b, eb) - max(rn.a, ea),
+                       default=None)
+            if best is None or min(best.b, eb) - max(best.a, ea) <= 0:
+                continue
+            pts = sorted([s * best.a, s * best.b])
+            a, b = pts
+            brk = sorted(tuple(sorted((s * p, s * q))) for p, q in best.breaks)
+            x_far = min(max(b + r - reach - end_far, a), b)
+            x_near = min(max(a - r + reach + end_near, a), b)
+            x_far = max(x_far, x_near)
+            for lo_, hi_ in brk:
+                if lo_ < x_near < hi_:
+                    x_near = hi_
+                if lo_ < x_far < hi_:
+                    x_far = lo_
+            pieces = []
+            x = x_near
+            for lo_, hi_ in brk:
+                if lo_ >= x and hi_ <= x_far:
+                    pieces.append((x, lo_))
+                    x = hi_
+            pieces.append((x, max(x, x_far)))
+            off = offsets * (1 if k % 2 else -1) * d
+            rows.append((u + off, d, pieces))
+        out.append(rows)
+    return out
+
+
+def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndarray,
+                bypass: Callable[[tuple[float, float], tuple[float, float]], list]) -> _CellPlan:
+    s = 1.0 if mode == 0 else -1.0
+    F = _Frame(phi, s)
+    scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[10:14])
+    mot: list[_Mot] = []
+    r0u, r0d, r0p = rows[0]
+    h0 = 0.0 if r0d > 0 else math.pi
+    first = F.point(r0p[0][0] if r0d > 0 else r0p[-1][1], r0u)
+    entry_heading = F.heading(h0 + r0d * _limit(start_scan)) if abs(start_scan) > 1e-6 \
+        else F.heading(h0)
+    if abs(start_scan) > 1e-6:
+        mot.append(_Mot("rotate", first, heading=F.heading(h0), role=Role.SCAN, cell=cell))
+    for k, (u, d, pieces) in enumerate(rows):
+        h = 0.0 if d > 0 else math.pi
+        seq = pieces if d > 0 else [(b, a) for a, b in reversed(pieces)]
+        for j, (xa, xb) in enumerate(seq):
+            pa, pb = F.point(xa, u), F.point(xb, u)
+            if j > 0:
+                prev = mot[-1].b
+                _connect(mot, bypass(prev, pa), F.heading(h), Role.CONNECTOR, cell)
+            if math.dist(pa, pb) > 1e-9:
+                mot.append(_Mot("straight", pa, pb, role=Role.ROW, cell=cell, row=k))
+            elif not mot or mot[-1].kind != "straight":
+                mot.append(_Mot("rotate", pa, heading=F.heading(h), role=Role.TURN, cell=cell))
+        end_x = seq[-1][1]
+        here = F.point(end_x, u)
+        if k + 1 < len(rows):
+            nu, nd, npieces = rows[k + 1]
+            nh = 0.0 if nd > 0 else math.pi
+            nx = npieces[0][0] if nd > 0 else npieces[-1][1]
+            there = F.point(nx, nu)
+            up = 1.0 if nu > u else -1.0
+            h_t = up * math.pi / 2
+            turn = 1.0 if math.sin(h_t - h) > 0 else -1.0
+            scan = scan_far if d > 0 else scan_near
+            if scan > 1e-6:
+                mot.append(_Mot("rotate", here, heading=F.heading(h - turn * scan),
+                                role=Role.SCAN, cell=cell))
+            _connect(mot, bypass(here, there), F.heading(nh), Role.TRANSITION, cell)
+        elif abs(end_scan) > 1e-6:
+            inside = -1.0 if len(rows) > 1 else 1.0
+            mot.append(_Mot("rotate", here, heading=F.heading(h + inside * d * _limit(end_scan)),
+                            role=Role.SCAN, cell=cell))
+    last = mot[-1]
+    exit_pt = last.b if last.kind == "straight" else last.a
+    exit_heading = _heading_after(mot)
+    t, _ = _cost(mot, ctx, entry_heading)
+    return _CellPlan(cell, mode, mot, first, entry_heading, exit_pt, exit_heading, t)
+
+
+def _heading_after(mot: list[_Mot]) -> float:
+    m = mot[-1]
+    if m.kind == "rotate":
+        return m.heading
+    return math.atan2(m.b[1] - m.a[1], m.b[0] - m.a[0])
+
+
+def _connect(mot: list[_Mot], path: list[tuple[float, float]], final_heading: float | None,
+             role: str, cell: int | None) -> None:
+    """Append a polyline (turn onto each leg, drive it) and the turn onto ``final_heading``."""
+    for a, b in itertools.pairwise(path):
+        if math.dist(a, b) < 1e-9:
+            continue
+        mot.append(_Mot("rotate", a, heading=math.atan2(b[1] - a[1], b[0] - a[0]),
+                        role=Role.TURN, cell=cell))
+        mot.append(_Mot("straight", a, b, role=role, cell=cell))
+    if final_heading is not None:
+        mot.append(_Mot("rotate", path[-1], heading=final_heading, role=Role.TURN, cell=cell))
+
+
+def _cost(mot: Sequence[_Mot], ctx: Context, heading: float) -> tuple[float, float]:
+    """(time s, energy J) of a motion list starting at ``heading``."""
+    lim, mod = ctx.cfg.limits, ctx.cfg.energy
+    d_row, d_tr, th = [], [], []
+    h = heading
+    for m in mot:
+        if m.kind == "rotate":
+            delta = (m.heading - h + math.pi) % (2 * math.pi) - math.pi
+            if abs(delta) > 1e-6:
+                th.append(delta)
+            h = m.heading
+        else:
+            (d_row if m.role == Role.ROW else d_tr).append(math.dist(m.a, m.b))
+            hb = math.atan2(m.b[1] - m.a[1], m.b[0] - m.a[0])
+            delta = (hb - h + math.pi) % (2 * math.pi) - math.pi
+            if abs(delta) > 1e-6:
+                th.append(delta)
+            h = hb
+    t1, e1 = energy.straight_cost(np.array(d_row), lim, mod, lim.row_speed_m_s)
+    t2, e2 = energy.straight_cost(np.array(d_tr), lim, mod, lim.transition_speed_m_s)
+    t3, e3 = energy.turn_cost(np.array(th), lim, mod)
+    return (float(t1.sum() + t2.sum() + t3.sum()), float(e1.sum() + e2.sum() + e3.sum()))
+
+
+def _leg_cost(ctx: Context, dist: np.ndarray, turns_rad: np.ndarray) -> np.ndarray:
+    lim, mod = ctx.cfg.limits, ctx.cfg.energy
+    t, _ = energy.straight_cost(dist, lim, mod, lim.transition_speed_m_s)
+    tt, _ = energy.turn_cost(turns_rad, lim, mod)
+    return np.where(dist > 1e-9, t + tt, 0.0)
+
+
+@dataclass
+class Built:
+    """One evaluated design: its plan and what the evaluation found."""
+
+    plan: Plan
+    roles: list[str]
+    cells: list[int | None]
+    tour: Tour
+    decomposition: Decomposition
+    time_s: float
+    energy_j: float
+
+
+def build(design: Sequence[float], ctx: Context, *, offsets_m: float = 0.0,
+          tour: Tour | None = None, meta: dict | None = None) -> Built:
+    """The plan of one design vector (see the module docstring)."""
+    v = np.asarray(design, float)
+    phi = _quantise(float(v[4]))
+    dec = ctx.decomposition(phi)
+    if not dec.cells:
+        raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
+    fp = _footprint_robot(ctx.cfg.camera, v[:4])
+    band = (float(fp[:, 1].min()), float(fp[:, 1].max()), float(fp[:, 0].max())) if len(fp) \
+        else (0.0, 0.0, 0.0)
+    rows = _cell_rows(ctx, dec, v, band, offsets_m)
+    cache = ctx.paths
+
+    def bypass(p: tuple[float, float], q: tuple[float, float]) -> list:
+        if offsets_m:                  # a coverage-only copy: legs as the robot would stretch
+            return [p, q]
+        key = (round(p[0], 6), round(p[1], 6), round(q[0], 6), round(q[1], 6))
+        hit = cache.get(key)
+        if hit is None:
+            try:
+                hit = ctx.roadmap.path(p, q)
+            except ValueError:
+                hit = _unreachable(ctx, p, q)
+            if len(cache) > 20000:
+                cache.clear()
+            cache[key] = hit
+        return hit
+
+    cps: dict[tuple[int, int], _CellPlan] = {}
+    for idx, c in enumerate(dec.cells):
+        for mode in (0, 1):
+            r = rows[2 * idx + mode]
+            if r:
+                cps[(c.index, mode)] = _build_cell(ctx, c.index, mode, phi, r, v, bypass)
+    cell_ids = sorted({c for c, _ in cps})
+    if not cell_ids:
+        raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
+    if tour is None:
+        tour = _order(ctx, cps, cell_ids)
+    mot: list[_Mot] = []
+    first = cps[(cell_ids[tour.cells[0]], tour.modes[0])]
+    if ctx.hatch_points:
+        start_pt = _best_hatch(ctx, first.entry, to_entry=True, euclid=offsets_m != 0)
+        path = bypass(start_pt, first.entry)
+        yaw = (math.atan2(path[1][1] - path[0][1], path[1][0] - path[0][0])
+               if len(path) > 1 and math.dist(path[0], path[1]) > 1e-9 else first.entry_heading)
+        start = Pose2D(start_pt[0], start_pt[1], yaw)
+        _connect(mot, path, first.entry_heading, Role.CONNECTOR, None)
+    else:
+        start = Pose2D(first.entry[0], first.entry[1], first.entry_heading)
+    prev: _CellPlan | None = None
+    for ci, mode in zip(tour.cells, tour.modes, strict=True):
+        cp = cps[(cell_ids[ci], mode)]
+        if prev is not None:
+            _connect(mot, bypass(prev.exit, cp.entry), cp.entry_heading, Role.CONNECTOR, None)
+        mot.extend(cp.motions)
+        prev = cp
+    if ctx.hatch_points and prev is not None:
+        end_pt = _best_hatch(ctx, prev.exit, to_entry=False, euclid=offsets_m != 0)
+        _connect(mot, bypass(prev.exit, end_pt), None, Role.CONNECTOR, None)
+    plan, roles, cells = _to_plan(ctx, start, mot, meta)
+    t, e = _cost(mot, ctx, start.yaw_rad)
+    return Built(plan, roles, cells, tour, dec, t, e)
+
+
+def _unreachable(ctx: Context, p, q) -> list:
+    raise PlanError(f"bed {ctx.bed.name}: no connector from ({p[0]:.2f}, {p[1]:.2f}) to "
+                    f"({q[0]:.2f}, {q[1]:.2f}) inside the turning space")
+
+
+def _best_hatch(ctx: Context, p: tuple[float, float], *, to_entry: bool,
+                euclid: bool) -> tuple[float, float]:
+    """The hatch pose nearest (by connector) to ``p``; ``euclid`` for the offset copies of a
+    plan, whose row ends may lie a tracking error outside the turning space."""
+    pts = np.array(ctx.hatch_points)
+    if euclid:
+        d = np.hypot(*(pts - np.array(p)).T)[:, None]
+    elif to_entry:
+        d = ctx.roadmap.distances(pts, np.array([p]))
+    else:
+        d = ctx.roadmap.distances(np.array([p]), pts).T
+    i = int(np.argmin(d[:, 0]))
+    if not np.isfinite(d[i, 0]):
+        raise PlanError(f"bed {ctx.bed.name}: no hatch reachable from the rows")
+    return tuple(map(float, pts[i]))   # type: ignore[return-value]
+
+
+def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[int]) -> Tour:
+    n = len(cell_ids)
+    big = 1e6
+    inner = np.full((n, 2), big)
+    for i, c in enumerate(cell_ids):
+        for m in (0, 1):
+            if (c, m) in cps:
+                inner[i, m] = cps[(c, m)].time_s
+    nodes = [(i, m) for i in range(n) for m in (0, 1)]
+    entry = np.array([cps[(cell_ids[i], m)].entry if (cell_ids[i], m) in cps else (0.0, 0.0)
+                      for i, m in nodes])
+    exit_ = np.array([cps[(cell_ids[i], m)].exit if (cell_ids[i], m) in cps else (0.0, 0.0)
+                      for i, m in nodes])
+    start = np.zeros((n, 2))
+    end = np.zeros((n, 2))
+    trans = np.zeros((n, 2, n, 2))
+    if n > 1:
+        d = ctx.roadmap.distances(exit_, entry)
+        d = np.where(np.isfinite(d), d, big)
+        trans = _leg_cost(ctx, d, np.full_like(d, math.pi / 2)).reshape(n, 2, n, 2)
+    if ctx.hatch_points:
+        hp = np.array(ctx.hatch_points)
+        ds = ctx.roadmap.distances(hp, entry).min(axis=0)
+        de = ctx.roadmap.distances(exit_, hp).min(axis=1)
+        start = _leg_cost(ctx, np.where(np.isfinite(ds), ds, big), np.full(2 * n, math.pi / 2)
+                          ).reshape(n, 2)
+        end = _leg_cost(ctx, np.where(np.isfinite(de), de, big), np.full(2 * n, math.pi / 2)
+                        ).reshape(n, 2)
+    return solve_order(inner, trans, start, end)
+
+
+def _to_plan(ctx: Context, start: Pose2D, mot: list[_Mot], meta: dict | None
+             ) -> tuple[Plan, list[str], list[int | None]]:
+    """Plan motions (redundant turns dropped, rows numbered globally in driving order)."""
+    out: list[Straight | Rotate] = []
+    roles: list[str] = []
+    cells: list[int | None] = []
+    h = start.yaw_rad
+    pos = (start.x_m, start.y_m)
+    row_ids: dict[tuple[int | None, int], int] = {}
+    for m in mot:
+        if m.kind == "rotate":
+            delta = (m.heading - h + math.pi) % (2 * math.pi) - math.pi
+            if abs(delta) <= 1e-6:
+                continue
+            out.append(Rotate(m.a, m.heading))
+            h = m.heading
+        else:
+            if math.dist(m.a, m.b) <= 1e-9:
+                continue
+            row = None
+            if m.role == Role.ROW and m.row is not None:
+                row = len(row_ids)
+                row_ids[(m.cell, len(row_ids))] = row
+            out.append(Straight(m.a, m.b, row))
+            h = math.atan2(m.b[1] - m.a[1], m.b[0] - m.a[0])
+            pos = m.b
+        roles.append(m.role)
+        cells.append(m.cell)
+    if not out:
+        out.append(Rotate(pos, h))
+        roles.append(Role.TURN)
+        cells.append(None)
+    _x0, _y0, x1, y1 = ctx.bed.bounds
+    return Plan(x1, y1, start, tuple(out), dict(meta or {})), roles, cells
+
+
+def coverage_mask(plan: Plan, ctx: Context, mount: Sequence[float]) -> np.ndarray:
+    """The raster of what ``plan`` sees (bool, ``[iy, ix]`` over the bed's bounding box)."""
+    fp = _footprint_robot(ctx.cfg.camera, mount)
+    if len(fp) == 0:
+        return np.zeros(ctx.mask.shape, bool)
+    pieces = [fp]
+    step = turn_step_rad(pieces, min(ctx.grid.dx, ctx.grid.dy))
+    polys = sweep_polygons(plan_moves(plan), pieces, step)
+    ox, oy = ctx.origin
+    shifted = [p - np.array([ox, oy]) for p in polys]
+    return rasterise_convex(ctx.grid, shifted)
+
+
+def missed_m2(plan: Plan, ctx: Context, mount: Sequence[float]) -> float:
+    seen = coverage_mask(plan, ctx, mount)
+    return float((ctx.mask & ~seen).sum()) * ctx.cell_m2
+
+
+def objectives(design: Sequence[float], ctx: Context) -> np.ndarray:
+    """[missed visible target m², path m, time s, energy J] of one design (robust: the worst
+    missed area of the nominal plan and the two alternating ±tracking row offsets, computed
+    for designs whose nominal coverage reaches ``robust_from_fraction``)."""
+    try:
+        b = build(design, ctx)
+    except PlanError:
+        return np.array([ctx.visible_m2, 1e5, 1e6, 1e7])
+    v = np.asarray(design, float)
+    miss = missed_m2(b.plan, ctx, v[:4])
+    cfg = ctx.cfg
+    if cfg.robust and cfg.tracking_m > 0 and ctx.visible_m2 > 0 \
+            and 1.0 - miss / ctx.visible_m2 >= cfg.robust_from_fraction:
+        for sign in (1.0, -1.0):
+            off = build(design, ctx, offsets_m=sign * cfg.tracking_m, tour=b.tour)
+            miss = max(miss, missed_m2(off.plan, ctx, v[:4]))
+    return np.array([miss, b.plan.path_length_m, b.time_s, b.energy_j])
+
+
+# ---- the optimiser ------------------------------------------------------------------------
+
+_CTX: Context | None = None
+
+
+def _init_worker(ctx: Context) -> None:
+    global _CTX
+    _CTX = ctx
+
+
+def _eval_chunk(designs: np.ndarray) -> np.ndarray:
+    assert _CTX is not None
+    return np.array([objectives(d, _CTX) for d in designs]).reshape(-1, len(OBJECTIVES))
+
+
+class _Pool:
+    """Worker processes holding the context (sent once each, not with every batch)."""
+
+    def __init__(self, ctx: Context, workers: int) -> None:
+        self.ctx, self.workers = ctx, max(1, workers)
+        method = "fork" if threading.active_count() == 1 else "forkserver"
+        self._pool = (multiprocessing.get_context(method).Pool(
+            self.workers, initializer=_init_worker, initargs=(ctx,))
+            if self.workers > 1 else None)
+
+    def evaluate(self, designs: np.ndarray) -> np.ndarray:
+        if self._pool is None:
+            _init_worker(self.ctx)
+            return _eval_chunk(designs)
+        chunks = [c for c in np.array_split(designs, self.workers * 3) if len(c)]
+        return np.concatenate(self._pool.map(_eval_chunk, chunks))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+
+
+def seed_designs(ctx: Context, n: int) -> np.ndarray:
+    """Starting designs: the widest views (β at its bound, yawed or straight, the camera at
+    either side) along each seed sweep angle, a few row-end and scan settings."""
+    lo, hi = bounds(ctx.cfg)
+    mb = ctx.cfg.mount_bounds
+    rng = np.random.default_rng(12345)
+    rows = []
+    for phi in ctx.seed_angles():
+        for x in (mb[0][0], mb[0][1]):
+            for alpha in (0.0, 0.85):
+                for d in (0.0, 1.0):
+                    end = rng.choice([0.0, -0.25])
+                    scan = rng.uniform(0.0, 1.0, 2) * rng.choice([0.0, 1.0])
+                    rows.append([x, mb[1][0], alpha, mb[3][1], phi, 0.05, 0.02, 0.02, end, end,
+                                 scan[0], scan[1], 0.0, 0.0, d])
+    rows_a = np.clip(np.array(rows), lo, hi)
+    order = rng.permutation(len(rows_a))
+    # keep every angle's first seeds in front so a small population still sees each angle
+    return rows_a[np.sort(order[:n]) if n < len(rows_a) else order]
+
+
+@dataclass(frozen=True)
+class Progress:
+    generation: int
+    generations: int
+    best_coverage: float
+    best_time_s: float
+    evaluations: int
+    elapsed_s: float
+
+
+@dataclass
+class CeilingResult:
+    """A ceiling's Pareto front, the selected plan and its figures."""
+
+    bed: Bed
+    cfg: CeilingConfig
+    designs: np.ndarray             # (N, len(VARIABLES))
+    objectives: np.ndarray          # (N, 4), see OBJECTIVES
+    selected: int
+    plan: Plan
+    roles: list[str]
+    cells: list[int | None]
+    decomposition: Decomposition
+    visible: VisibleTarget
+    visible_m2: float
+    figures: dict
+    wall_s: float
+    cpu_s: float
+    evaluations: int
+
+    def coverage_fraction(self) -> np.ndarray:
+        return 1.0 - self.objectives[:, 0] / self.visible_m2
+
+    def design_json(self, i: int) -> dict[str, float]:
+        return {k: float(x) for k, x in zip(VARIABLES, self.designs[i], strict=True)}
+
+
+def select_default(objs: np.ndarray, visible_m2: float,
+                   margin: float = COVERAGE_MARGIN) -> int:
+    """The quickest member whose coverage is within ``margin`` of the best coverage found."""
+    cov = 1.0 - objs[:, 0] / visible_m2
+    ok = np.nonzero(cov >= cov.max() - margin - 1e-12)[0]
+    return int(ok[np.argmin(objs[ok, 2])])
+
+
+def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 60, gens: int = 40,
+             seed: int = 1, workers: int = 2,
+             progress: Callable[[Progress], None] | None = None,
+             select: Callable[[np.ndarray, float], int] | None = None) -> CeilingResult:
+    """NSGA-II over :data:`VARIABLES` on the four :data:`OBJECTIVES` of ``bed``. Same seed →
+    same front. ``progress`` after every generation; ``select(objectives, visible_m2)`` picks
+    the plan (default :func:`select_default`)."""
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.core.callback import Callback
+    from pymoo.core.problem import Problem
+    from pymoo.optimize import minimize
+
+    cfg = cfg or CeilingConfig()
+    t0 = time.perf_counter()
+    cpu0 = _cpu_s()
+    ctx = Context(bed, cfg)
+    lo, hi = bounds(cfg)
+    seeds = seed_designs(ctx, max(1, pop // 2))
+    build(seeds[0], ctx)                       # a bed the robot cannot plan fails here
+    pool = _Pool(ctx, workers)
+
+    class _Problem(Problem):
+        def __init__(self) -> None:
+            super().__init__(n_var=len(VARIABLES), n_obj=len(OBJECTIVES), xl=lo, xu=hi)
+
+        def _evaluate(self, x, out, *args, **kwargs):
+            out["F"] = pool.evaluate(np.asarray(x))
+
+    class _Cb(Callback):
+        def notify(self, algorithm):
+            if progress is None:
+                return
+            F = algorithm.opt.get("F")
+            cov = 1.0 - F[:, 0] / max(ctx.visible_m2, 1e-12)
+            good = cov >= cov.max() - COVERAGE_MARGIN
+            progress(Progress(int(algorithm.n_gen), gens, float(cov.max()),
+                              float(F[good, 2].min()), int(algorithm.evaluator.n_eval),
+                              time.perf_counter() - t0))
+
+    try:
+        rng = np.random.default_rng(seed)
+        init = np.vstack([seeds, lo + rng.random((pop - len(seeds), len(lo))) * (hi - lo)])
+        res = minimize(_Problem(), NSGA2(pop_size=pop, sampling=init, eliminate_duplicates=True),
+                       ("n_gen", gens), seed=seed, callback=_Cb(), verbose=False)
+        n_eval = int(res.algorithm.evaluator.n_eval)
+    finally:
+        pool.close()
+    X = np.atleast_2d(res.X)
+    F = np.atleast_2d(res.F)
+    order = np.argsort(F[:, 2])
+    X, F = X[order], F[order]
+    i = (select or select_default)(F, ctx.visible_m2)
+    meta = {"model": "ceiling", "design": {k: float(x) for k, x in zip(VARIABLES, X[i],
+                                                                     strict=True)}}
+    b = build(X[i], ctx, meta=meta)
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
+    figures = report(b, ctx, X[i])
+    b.plan.meta.update({"objectives": dict(zip(OBJECTIVES, map(float, F[i]), strict=True)),
+                        "ceiling": figures, "wall_s": wall})
+    return CeilingResult(bed, cfg, X, F, i, b.plan, b.roles, b.cells, b.decomposition, ctx.vt,
+                         ctx.visible_m2, figures, wall, cpu, n_eval)
+
+
+def report(b: Built, ctx: Context, design: Sequence[float]) -> dict:
+    """The figures of a built plan: coverage of the visible target (raster), unseeable area,
+    path, time, energy, cells and the lower bounds for its footprint."""
+    v = np.asarray(design, float)
+    miss = missed_m2(b.plan, ctx, v[:4])
+    fp = FootprintSize.of(_footprint_robot(ctx.cfg.camera, v[:4]))
+    lim, mod = ctx.cfg.limits, ctx.cfg.energy
+    t_m, e_m = energy.straight_cost(np.array([1000.0]), lim, mod)
+    t_r, e_r = energy.turn_cost(np.array([1000.0]), lim, mod)
+    bd: Bounds = lower_bounds(ctx.visible_m2, ctx.vt.pieces, fp,
+                              (float(t_m[0]) / 1000, float(e_m[0]) / 1000),
+                              (float(t_r[0]) / 1000, float(e_r[0]) / 1000))
+    turning = sum(abs(m.delta_rad) for m in plan_moves(b.plan) if m.kind == "rotate")
+    return {"coverage_visible": 1.0 - miss / ctx.visible_m2 if ctx.visible_m2 else 1.0,
+            "area_missed_m2": miss, "visible_m2": ctx.visible_m2,
+            "target_m2": float(ctx.vt.target.area), "unseeable_m2": float(ctx.vt.unseeable.area),
+            "path_m": b.plan.path_length_m, "time_s": b.time_s, "energy_j": b.energy_j,
+            "rotation_total_rad": turning, "cells": len(b.decomposition.cells),
+            "sweep_rad": b.decomposition.phi_rad, "resolution_m": ctx.grid.resolution_m,
+            "footprint": {"area_m2": fp.area_m2, "width_max_m": fp.width_max_m,
+                          "width_row_m": fp.width_row_m, "r_max_m": fp.r_max_m},
+            "bounds": bd.to_json()}
+
+
+def _cpu_s() -> float:
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime

@@ -1,0 +1,231 @@
+"""The configuration space of a real ceiling: where the robot's rotation centre may be.
+
+Two admissible sets, both computed from the bed's ``forbidden`` geometry (outside the outline,
+voids, hatches, obstacles, rods, keep-outs):
+
+* **turning** (:attr:`CSpace.turn`): the body's circle (half-diagonal + clearance) fits. It is
+  rotation-invariant, so one polygon serves every sweep direction. Every point where the robot
+  turns in place, and every connector (a straight between such points at any heading), lies in
+  it. Rods are discs, so their holes in it are discs of radius ``r_rod + r_turn``; they are
+  stored as the circumscribed regular octagon (conservative, and a path around a rod turns at
+  most four times instead of once per segment of a fine polygon). The rest is the exact
+  erosion (shapely's negative buffer) by ``r_turn + arc_margin``, the margin covering the
+  buffer's chord error.
+* **straight** along a row (:meth:`CSpace.row_blocked`): the body rectangle, widened by the
+  clearance and the tracking margin, fits at heading ±φ. For a row line at ``y`` in the sweep
+  frame (the bed rotated by −φ, rows along +x) the rectangle at ``x`` meets a component of
+  ``forbidden ∩ strip(y ± half_width)`` exactly when ``[x − half_length, x + half_length]``
+  meets that component's x-range, so the blocked set of a line is a union of intervals — exact,
+  batched over many lines in one shapely call. Rods are handled analytically (the box test of
+  their disc, conservative).
+
+Public API: :class:`CSpace` (``CSpace.of(bed, body, clearance_m, tracking_m)``), its
+:meth:`frame` (the geometry rotated into a sweep frame, cached per angle) and
+:func:`to_sweep` / :func:`to_bed` (point rotation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+import shapely.ops
+from shapely import affinity
+from shapely.geometry import MultiPolygon, Polygon, box
+from shapely.geometry.base import BaseGeometry
+
+from raptor.bed import Bed, FeatureKind
+from raptor.errors import PlanError
+from raptor.footprint.sweep import RobotBody
+
+ARC_MARGIN_M = 0.001      # floating-point slack on top of the conservative mitred erosion
+_OCTAGON = np.array([(math.cos(k * math.pi / 4 + math.pi / 8),
+                      math.sin(k * math.pi / 4 + math.pi / 8)) for k in range(8)])
+
+
+def octagon(cx: float, cy: float, inner_radius_m: float) -> Polygon:
+    """The regular octagon circumscribed about the circle of ``inner_radius_m``."""
+    r = inner_radius_m / math.cos(math.pi / 8)
+    return Polygon(np.array([cx, cy]) + r * _OCTAGON)
+
+
+def to_sweep(xy: np.ndarray, phi_rad: float) -> np.ndarray:
+    """Bed-frame points (N, 2) in the sweep frame (rotated by −φ about the origin)."""
+    c, s = math.cos(phi_rad), math.sin(phi_rad)
+    return np.column_stack([c * xy[:, 0] + s * xy[:, 1], -s * xy[:, 0] + c * xy[:, 1]])
+
+
+def to_bed(xy: np.ndarray, phi_rad: float) -> np.ndarray:
+    """Sweep-frame points (N, 2) back in the bed frame."""
+    return to_sweep(xy, -phi_rad)
+
+
+@dataclass(frozen=True)
+class SweepFrame:
+    """The bed's geometry rotated by −φ: rows run along +x, at constant y."""
+
+    phi_rad: float
+    blocked: BaseGeometry          # forbidden minus the rods, within a margin of the outline
+    rods_xy: np.ndarray            # (R, 2) rod centres
+    rods_r: np.ndarray             # (R,) rod radii
+    turn: BaseGeometry             # the turning C-space
+    x_range: tuple[float, float]
+
+
+@dataclass
+class CSpace:
+    bed: Bed
+    body: RobotBody
+    clearance_m: float
+    tracking_m: float
+    turn: BaseGeometry                     # bed frame
+    blocked: BaseGeometry                  # forbidden without rods, clipped near the outline
+    rods_xy: np.ndarray
+    rods_r: np.ndarray
+    _frames: dict[float, SweepFrame] = field(default_factory=dict, repr=False)
+
+    @property
+    def turn_radius_m(self) -> float:
+        return self.body.half_diagonal_m + self.clearance_m
+
+    @property
+    def row_half_length_m(self) -> float:
+        return self.body.length_m / 2 + self.clearance_m + self.tracking_m
+
+    @property
+    def row_half_width_m(self) -> float:
+        return self.body.width_m / 2 + self.clearance_m + self.tracking_m
+
+    @classmethod
+    def of(cls, bed: Bed, body: RobotBody, clearance_m: float, tracking_m: float) -> CSpace:
+        """Build the C-space; :class:`PlanError` if no turning pose exists at all."""
+        r_turn = body.half_diagonal_m + clearance_m
+        rods = [f for f in bed.features if f.kind is FeatureKind.ROD]
+        others = [f.footprint for f in bed.features
+                  if f.kind in (FeatureKind.OBSTACLE, FeatureKind.KEEPOUT)]
+        area = bed.outline.difference(bed.openings)
+        if others:
+            area = area.difference(shapely.unary_union(others))
+        turn = area.buffer(-(r_turn + ARC_MARGIN_M), join_style="mitre", mitre_limit=2.0)
+        if rods:
+            holes = [octagon(f.geometry.x, f.geometry.y, f.radius_m + r_turn) for f in rods]
+            turn = turn.difference(shapely.unary_union(holes))
+        turn = _polygons(turn)
+        if turn.is_empty:
+            raise PlanError(f"bed {bed.name}: no pose where the robot can turn in place "
+                            f"(needs a {2 * r_turn:.3f} m circle clear of every feature)")
+        outer = box(*bed.outline.buffer(1.0).bounds)
+        blocked = outer.difference(area)
+        rods_xy = np.array([(f.geometry.x, f.geometry.y) for f in rods]).reshape(-1, 2)
+        rods_r = np.array([f.radius_m for f in rods], dtype=float)
+        return cls(bed, body, clearance_m, tracking_m, turn, blocked, rods_xy, rods_r)
+
+    def frame(self, phi_rad: float) -> SweepFrame:
+        """The geometry in the sweep frame of ``phi_rad`` (cached)."""
+        hit = self._frames.get(phi_rad)
+        if hit is not None:
+            return hit
+        rot = -math.degrees(phi_rad)
+        blocked = affinity.rotate(self.blocked, rot, origin=(0, 0))
+        turn = affinity.rotate(self.turn, rot, origin=(0, 0))
+        shapely.prepare(blocked)
+        shapely.prepare(turn)
+        outline = affinity.rotate(self.bed.outline, rot, origin=(0, 0))
+        x0, _, x1, _ = outline.bounds
+        fr = SweepFrame(phi_rad, blocked, to_sweep(self.rods_xy, phi_rad), self.rods_r,
+                        turn, (x0 - 0.5, x1 + 0.5))
+        if len(self._frames) > 64:
+            self._frames.clear()
+        self._frames[phi_rad] = fr
+        return fr
+
+    def row_blocked(self, fr: SweepFrame, ys: Sequence[float]) -> list[np.ndarray]:
+        """Per row line ``y`` (sweep frame): the (K, 2) x-intervals where the row rectangle at
+        heading ±φ would meet something forbidden, sorted and merged."""
+        hl, hw = self.row_half_length_m, self.row_half_width_m
+        x0, x1 = fr.x_range
+        y = np.asarray(ys, dtype=float)
+        strips = shapely.box(x0, y - hw, x1, y + hw)
+        hits = shapely.intersection(strips, fr.blocked)
+        out = []
+        for i, g in enumerate(hits):
+            iv: list[tuple[float, float]] = []
+            for part in shapely.get_parts(g):
+                if part.is_empty or part.area <= 0:
+                    continue
+                bx0, _, bx1, _ = part.bounds
+                iv.append((bx0 - hl, bx1 + hl))
+            if len(fr.rods_r):
+                near = np.abs(fr.rods_xy[:, 1] - y[i]) < hw + fr.rods_r
+                for (cx, _), rr in zip(fr.rods_xy[near], fr.rods_r[near], strict=True):
+                    iv.append((cx - hl - rr, cx + hl + rr))
+            out.append(_merge(iv))
+        return out
+
+    def turn_intervals(self, fr: SweepFrame, ys: Sequence[float]) -> list[np.ndarray]:
+        """Per row line ``y``: the x-intervals of the line inside the turning C-space."""
+        x0, x1 = fr.x_range
+        y = np.asarray(ys, dtype=float)
+        lines = shapely.linestrings(np.stack([np.column_stack([np.full_like(y, x0), y]),
+                                              np.column_stack([np.full_like(y, x1), y])],
+                                             axis=1))
+        hits = shapely.intersection(lines, fr.turn)
+        out = []
+        for g in hits:
+            iv = []
+            for part in shapely.get_parts(g):
+                if part.is_empty:
+                    continue
+                bx0, _, bx1, _ = part.bounds
+                iv.append((bx0, bx1))
+            out.append(_merge(iv))
+        return out
+
+    def contains_turn(self, xy: np.ndarray) -> np.ndarray:
+        """Which bed-frame points lie in the turning C-space."""
+        return shapely.covers(self.turn, shapely.points(xy))
+
+    def nearest_turn_point(self, geom: BaseGeometry) -> tuple[float, float]:
+        """The turning pose nearest to ``geom`` (a hatch): where a mission starts or ends."""
+        inner = self.turn.buffer(-1e-4)
+        target = inner if not inner.is_empty else self.turn
+        p = shapely.ops.nearest_points(target, geom)[0]
+        return float(p.x), float(p.y)
+
+
+def _merge(iv: list[tuple[float, float]]) -> np.ndarray:
+    if not iv:
+        return np.zeros((0, 2))
+    iv.sort()
+    out = [list(iv[0])]
+    for a, b in iv[1:]:
+        if a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return np.array(out, dtype=float)
+
+
+def complement(blocked: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The free x-intervals of ``[lo, hi]`` outside the merged ``blocked`` intervals."""
+    out = []
+    x = lo
+    for a, b in blocked:
+        if a > x:
+            out.append((x, min(a, hi)))
+        x = max(x, b)
+        if x >= hi:
+            break
+    if x < hi:
+        out.append((x, hi))
+    return np.array([(a, b) for a, b in out if b > a], dtype=float).reshape(-1, 2)
+
+
+def _polygons(g: BaseGeometry) -> BaseGeometry:
+    parts = [p for p in shapely.get_parts(g) if isinstance(p, Polygon) and p.area > 1e-8]
+    if not parts:
+        return Polygon()
+    return parts[0] if len(parts) == 1 else MultiPolygon(parts)

@@ -1,0 +1,284 @@
+"""Connectors and the order of the cells.
+
+**Connectors** (:class:`Roadmap`) are shortest paths in the turning C-space
+(:attr:`raptor.footprint.cspace.CSpace.turn`): a polyline whose every point keeps the body's
+circle clear, so it may be driven at any heading and turned on anywhere — it can never cross a
+hole, a hatch or a void. The shortest path among polygons bends only at the C-space's reflex
+vertices, so the roadmap is the visibility graph of those vertices (built once per bed with
+vectorised shapely segment tests, all-pairs distances by scipy's Dijkstra); a query adds its
+end points and their visible vertices. Why not a library: the candidates (``extremitypathfinder``,
+``pyvisgraph``) rebuild or re-query their graph per pair and are not installed here, while the
+planner asks for hundreds of pairs per evaluation in one min-plus product over the cached
+all-pairs matrix.
+
+**Cell order** (:func:`solve_order`): a small generalised travelling-salesman problem. Each cell
+can be entered at its bottom row or at its top row (two *modes*; the entry fixes the exit and
+the first direction); the cost of a tour is the start connector, each cell's own time, the
+connectors between cells and the end connector. Up to :data:`EXACT_CELLS` cells the
+Held–Karp dynamic programme over (visited set, last cell, mode) is solved exactly
+(2ⁿ·(2n)² operations, vectorised per set: 10 cells in a few ms). Above that, nearest-neighbour
+construction followed by 2-opt and or-opt moves, the modes re-chosen optimally for each
+sequence by a Viterbi pass. A dedicated solver (``elkai``/LKH, OR-Tools routing) would need
+the GTSP transformed into an asymmetric TSP per evaluation; for the few dozen cells of a room
+the DP and the local search are exact resp. within a few per cent and run in the optimiser's
+inner loop without a subprocess or a solver start-up.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import shortest_path
+from shapely.geometry import Polygon
+from shapely.geometry.base import BaseGeometry
+from shapely.geometry.polygon import orient
+
+EXACT_CELLS = 10
+_VIS_TOL_M = 1e-6
+
+
+def _reflex_vertices(space: BaseGeometry) -> np.ndarray:
+    pts = []
+    for poly in shapely.get_parts(space):
+        if not isinstance(poly, Polygon):
+            continue
+        poly = orient(poly, 1.0)
+        for ring in (poly.exterior, *poly.interiors):
+            c = np.asarray(ring.coords)[:-1]
+            if len(c) < 3:
+                continue
+            a = c - np.roll(c, 1, axis=0)
+            b = np.roll(c, -1, axis=0) - c
+            cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+            pts.append(c[cross < -1e-12])
+    return np.vstack(pts) if pts else np.zeros((0, 2))
+
+
+class Roadmap:
+    """Shortest paths in one C-space polygon (bed frame)."""
+
+    def __init__(self, space: BaseGeometry) -> None:
+        self.space = space
+        self._rows: dict[tuple[float, float], np.ndarray] = {}
+        self._test = space.buffer(_VIS_TOL_M)
+        shapely.prepare(self._test)
+        self.vertices = _reflex_vertices(space)
+        v = self.vertices
+        n = len(v)
+        if n:
+            i, j = np.triu_indices(n, 1)
+            ok = self.visible(v[i], v[j])
+            w = np.hypot(*(v[i] - v[j]).T)
+            g = csr_matrix((np.r_[w[ok], w[ok]], (np.r_[i[ok], j[ok]], np.r_[j[ok], i[ok]])),
+                           shape=(n, n))
+            self.dist, self.pred = shortest_path(g, directed=False, return_predecessors=True)
+        else:
+            self.dist = np.zeros((0, 0))
+            self.pred = np.zeros((0, 0), dtype=int)
+
+    def visible(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Which segments p[i]→q[i] lie in the C-space."""
+        p = np.atleast_2d(p)
+        q = np.atleast_2d(q)
+        if len(p) == 0:
+            return np.zeros(0, bool)
+        segs = shapely.linestrings(np.stack([p, q], axis=1))
+        same = np.hypot(*(p - q).T) < 1e-12
+        ok = shapely.covers(self._test, segs)
+        if same.any():
+            ok[same] = shapely.covers(self._test, shapely.points(p[same]))
+        return ok
+
+    def _to_vertices(self, p: np.ndarray) -> np.ndarray:
+        """(m, V) distances to the visible vertices (inf where not visible); rows are cached
+        per point (rows are placed on a lattice, so the same points come back)."""
+        m, n = len(p), len(self.vertices)
+        if n == 0 or m == 0:
+            return np.full((m, n), np.inf)
+        keys = [(round(float(x), 7), round(float(y), 7)) for x, y in p]
+        todo = [i for i, k in enumerate(keys) if k not in self._rows]
+        if todo:
+            q = p[todo]
+            pi = np.repeat(np.arange(len(q)), n)
+            vi = np.tile(np.arange(n), len(q))
+            ok = self.visible(q[pi], self.vertices[vi]).reshape(len(q), n)
+            d = np.hypot(q[:, None, 0] - self.vertices[None, :, 0],
+                         q[:, None, 1] - self.vertices[None, :, 1])
+            rows = np.where(ok, d, np.inf)
+            if len(self._rows) > 50000:
+                self._rows.clear()
+            for i, r in zip(todo, rows, strict=True):
+                self._rows[keys[i]] = r
+        return np.array([self._rows[k] for k in keys])
+
+    def distances(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(m, k) shortest-path lengths from every p to every q (inf: unreachable)."""
+        p = np.asarray(p, float).reshape(-1, 2)
+        q = np.asarray(q, float).reshape(-1, 2)
+        m, k = len(p), len(q)
+        pi = np.repeat(np.arange(m), k)
+        qi = np.tile(np.arange(k), m)
+        direct = np.where(self.visible(p[pi], q[qi]), np.hypot(*(p[pi] - q[qi]).T), np.inf)
+        out = direct.reshape(m, k)
+        if len(self.vertices) == 0:
+            return out
+        a = self._to_vertices(p)
+        b = self._to_vertices(q)
+        for r in range(m):
+            if not np.isfinite(a[r]).any():
+                continue
+            t = (a[r][:, None] + self.dist).min(axis=0)           # (V,) to each vertex
+            out[r] = np.minimum(out[r], (t[None, :] + b).min(axis=1))
+        return out
+
+    def path(self, p: tuple[float, float], q: tuple[float, float]) -> list[tuple[float, float]]:
+        """The shortest polyline p → q (end points included); ValueError if unreachable."""
+        pa = np.array([p], float)
+        qa = np.array([q], float)
+        if self.visible(pa, qa)[0]:
+            return [p, q]
+        if len(self.vertices) == 0:
+            raise ValueError(f"no connector from {p} to {q}")
+        a = self._to_vertices(pa)[0]
+        b = self._to_vertices(qa)[0]
+        tot = a[:, None] + self.dist + b[None, :]
+        u, v = np.unravel_index(int(np.argmin(tot)), tot.shape)
+        if not np.isfinite(tot[u, v]):
+            raise ValueError(f"no connector from {p} to {q}")
+        chain = [int(v)]
+        while chain[-1] != u:
+            chain.append(int(self.pred[u, chain[-1]]))
+        pts = [tuple(map(float, self.vertices[i])) for i in reversed(chain)]
+        return [p, *pts, q]
+
+
+@dataclass(frozen=True)
+class Tour:
+    """Cells in visiting order with the chosen mode of each, and the tour's cost."""
+
+    cells: tuple[int, ...]
+    modes: tuple[int, ...]
+    cost: float
+
+
+def solve_order(inner: np.ndarray, trans: np.ndarray, start: np.ndarray,
+                end: np.ndarray) -> Tour:
+    """Cheapest tour: ``inner[i, m]`` a cell's own cost in mode m, ``trans[i, m, j, n]`` from
+    cell i (mode m) to j (mode n), ``start[i, m]`` and ``end[i, m]`` the first and last
+    connectors. Exact up to :data:`EXACT_CELLS` cells."""
+    n = inner.shape[0]
+    if n == 1:
+        c = start[0] + inner[0] + end[0]
+        m = int(np.argmin(c))
+        return Tour((0,), (m,), float(c[m]))
+    if n <= EXACT_CELLS:
+        return _held_karp(inner, trans, start, end)
+    return _local_search(inner, trans, start, end)
+
+
+def _held_karp(inner, trans, start, end) -> Tour:
+    n = inner.shape[0]
+    t2 = trans.reshape(2 * n, 2 * n) + inner.reshape(1, 2 * n)
+    size = 1 << n
+    dp = np.full((size, 2 * n), np.inf)
+    back = np.full((size, 2 * n), -1, dtype=np.int64)
+    for j in range(n):
+        dp[1 << j, 2 * j:2 * j + 2] = start[j] + inner[j]
+    for mask in range(1, size):
+        cur = dp[mask]
+        if not np.isfinite(cur).any():
+            continue
+        cand = cur[:, None] + t2
+        arg = np.argmin(cand, axis=0)
+        best = cand[arg, np.arange(2 * n)]
+        for k in range(n):
+            if mask & (1 << k):
+                continue
+            nm = mask | (1 << k)
+            for mm in (2 * k, 2 * k + 1):
+                if best[mm] < dp[nm, mm]:
+                    dp[nm, mm] = best[mm]
+                    back[nm, mm] = arg[mm]
+    full = size - 1
+    total = dp[full] + end.reshape(2 * n)
+    node = int(np.argmin(total))
+    cost = float(total[node])
+    seq = []
+    mask = full
+    while node >= 0:
+        seq.append(node)
+        prev = int(back[mask, node])
+        mask &= ~(1 << (node // 2))
+        node = prev
+    seq.reverse()
+    return Tour(tuple(s // 2 for s in seq), tuple(s % 2 for s in seq), cost)
+
+
+def _viterbi(seq: list[int], inner, trans, start, end) -> tuple[float, list[int]]:
+    cost = start[seq[0]] + inner[seq[0]]
+    back = []
+    for a, b in itertools.pairwise(seq):
+        c = cost[:, None] + trans[a, :, b, :] + inner[b][None, :]
+        back.append(np.argmin(c, axis=0))
+        cost = c.min(axis=0)
+    cost = cost + end[seq[-1]]
+    m = int(np.argmin(cost))
+    modes = [m]
+    for bk in reversed(back):
+        modes.append(int(bk[modes[-1]]))
+    return float(cost[m]), modes[::-1]
+
+
+def _local_search(inner, trans, start, end) -> Tour:
+    n = inner.shape[0]
+    pair = trans.min(axis=(1, 3))
+    seq = [int(np.argmin(start.min(axis=1) + inner.min(axis=1)))]
+    left = set(range(n)) - {seq[0]}
+    while left:
+        a = seq[-1]
+        b = min(left, key=lambda j: pair[a, j])
+        seq.append(b)
+        left.remove(b)
+    best, modes = _viterbi(seq, inner, trans, start, end)
+    improved = True
+    while improved:
+        improved = False
+        for i in range(n - 1):
+            for j in range(i + 1, n):
+                cands = [seq[:i] + seq[i:j + 1][::-1] + seq[j + 1:]]
+                seg = seq[i:j + 1]
+                rest = seq[:i] + seq[j + 1:]
+                if len(seg) <= 3:
+                    for k in range(len(rest) + 1):
+                        cands.append(rest[:k] + seg + rest[k:])
+                for c in cands:
+                    cost, m = _viterbi(c, inner, trans, start, end)
+                    if cost < best - 1e-9:
+                        best, seq, modes, improved = cost, c, m, True
+    return Tour(tuple(seq), tuple(modes), best)
+
+
+def polyline_turns(points: list[tuple[float, float]], heading_in: float | None,
+                   heading_out: float | None) -> tuple[float, list[float]]:
+    """(length, absolute turn angles) of driving a polyline, turning in place at its vertices,
+    from ``heading_in`` and finally onto ``heading_out`` (None: no turn there)."""
+    length = 0.0
+    turns = []
+    h = heading_in
+    for a, b in itertools.pairwise(points):
+        d = math.dist(a, b)
+        if d < 1e-9:
+            continue
+        hb = math.atan2(b[1] - a[1], b[0] - a[0])
+        if h is not None:
+            turns.append(abs((hb - h + math.pi) % (2 * math.pi) - math.pi))
+        h = hb
+        length += d
+    if heading_out is not None and h is not None:
+        turns.append(abs((heading_out - h + math.pi) % (2 * math.pi) - math.pi))
+    return length, turns
