@@ -29,13 +29,15 @@ Design vector:
 
 ====  ===============  =====================================================================
  0-3  x y α β          the mount, in the paper's coordinates and bounds (eq. 18)
- 4    sweep_rad        row direction φ in [0, π) (rows run along φ and φ + π)
- 5    overlap_m        wanted overlap of neighbouring bands; fixes each cell's row count
- 6-7  side_lo/hi_m     how far the outer bands reach beyond a cell's lower / upper wall
- 8-9  end_far/near_m   how far the view's reach goes beyond a row's far / near end wall
-10-11 scan_far/near    end-of-row scans before the turn towards the next row
-12-13 start/end_scan   scans at a cell's first row start and last row end
-14    first_dir        a cell's first row drives along +φ (< 0.5) or −φ in its entry frame
+ 4    sweep_seed       which seed direction (:meth:`Context.seed_angles`: the outline's edges,
+                       their normals, the hanger-lattice diagonals atan(1/2), atan(2))
+ 5    sweep_offset     ± up to 10° off it (φ on a 0.5° grid; rows run along φ and φ + π)
+ 6    overlap_m        wanted overlap of neighbouring bands; fixes each cell's row count
+ 7-8  side_lo/hi_m     how far the outer bands reach beyond a cell's lower / upper wall
+ 9-10 end_far/near_m   how far the view's reach goes beyond a row's far / near end wall
+11-12 scan_far/near    end-of-row scans before the turn towards the next row
+13-14 start/end_scan   scans at a cell's first row start and last row end
+15    first_dir        a cell's first row drives along +φ (< 0.5) or −φ in its entry frame
 ====  ===============  =====================================================================
 """
 
@@ -78,7 +80,8 @@ from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
 from raptor.plan import Plan, Pose2D, Rotate, Straight
 
-VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "sweep_rad", "overlap_m", "side_lo_m",
+VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "sweep_seed", "sweep_offset_rad",
+             "overlap_m", "side_lo_m",
              "side_hi_m", "end_far_m", "end_near_m", "scan_far_rad", "scan_near_rad",
              "start_scan_rad", "end_scan_rad", "first_dir")
 OBJECTIVES = ("area_missed_m2", "path_m", "time_s", "energy_j")
@@ -110,6 +113,8 @@ class CeilingConfig:
     robust_from_fraction: float = 0.9
     mount_bounds: tuple[tuple[float, float], ...] = PAPER_BOUNDS
     pitch_m: float = 0.0              # row lattice; 0: the raster's resolution
+    #: what NSGA-II minimises (indices into OBJECTIVES); all four are reported either way
+    search: tuple[int, ...] = (0, 2)
     limits: energy.MotionLimits = field(default_factory=energy.MotionLimits)
     energy: energy.EnergyModel = field(default_factory=energy.EnergyModel)
 
@@ -130,12 +135,25 @@ class CeilingConfig:
         return 0.01 if (x1 - x0) * (y1 - y0) <= 20.0 else 0.02
 
 
-def bounds(cfg: CeilingConfig) -> tuple[np.ndarray, np.ndarray]:
-    lo = [b[0] for b in cfg.mount_bounds] + [0.0, -0.10, -0.05, -0.05, -0.40, -0.40,
-                                             0.0, 0.0, -3.0, -3.0, 0.0]
-    hi = [b[1] for b in cfg.mount_bounds] + [math.pi - 1e-9, 0.30, 0.10, 0.10, 0.10, 0.10,
-                                             1.5, 1.5, 3.0, 3.0, 1.0]
+SWEEP_OFFSET_RAD = math.radians(10.0)
+
+
+def bounds(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the design vector (the sweep seed indexes :meth:`Context.seed_angles`)."""
+    cfg = ctx.cfg
+    n_seeds = len(ctx.seed_angles())
+    lo = [b[0] for b in cfg.mount_bounds] + [0.0, -SWEEP_OFFSET_RAD, -0.30, -0.05, -0.05,
+                                             -0.40, -0.40, 0.0, 0.0, -3.0, -3.0, 0.0]
+    hi = [b[1] for b in cfg.mount_bounds] + [n_seeds - 1e-6, SWEEP_OFFSET_RAD, 0.30, 0.10,
+                                             0.10, 0.10, 0.10, 1.5, 1.5, 3.0, 3.0, 1.0]
     return np.array(lo, float), np.array(hi, float)
+
+
+def sweep_angle(design: Sequence[float], ctx: Context) -> float:
+    """φ of a design: its seed direction plus its offset, on the 0.5° grid."""
+    seeds = ctx.seed_angles()
+    k = int(np.clip(math.floor(float(design[4])), 0, len(seeds) - 1))
+    return _quantise(seeds[k] + float(design[5]))
 
 
 class Context:
@@ -161,6 +179,7 @@ class Context:
         self.hatch_points = [self.cs.nearest_turn_point(h.footprint) for h in hatches]
         self._decomp: dict[float, Decomposition] = {}
         self.paths: dict[tuple, list] = {}
+        self._seeds: list[float] = []
 
     def bridge_m(self) -> float:
         return 0.57
@@ -175,8 +194,10 @@ class Context:
         return hit
 
     def seed_angles(self) -> list[float]:
-        """Sweep-angle seeds: the outline's edge directions and, for each, the hanger-lattice
-        diagonals atan(1/2), atan(2) off it."""
+        """Sweep-angle seeds: the outline's edge directions (longest first) and, for each,
+        the perpendicular and the hanger-lattice diagonals ±atan(1/2), ±atan(2) off it."""
+        if self._seeds:
+            return self._seeds
         ring = np.asarray(self.bed.outline.exterior.coords)
         out: list[float] = []
         d = np.diff(ring, axis=0)
@@ -188,6 +209,7 @@ class Context:
                 v = _quantise((a + off) % math.pi)
                 if all(abs(v - o) > 1e-6 for o in out):
                     out.append(v)
+        self._seeds = out
         return out
 
 
@@ -245,8 +267,8 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
     """Rows of every (cell, mode): per mode a list of (u, d, pieces[(x̃0, x̃1)]) in the mode
     frame; ``offsets`` ±tracking alternating by row (0: nominal)."""
     w_lo, w_hi, reach = band
-    overlap, side_lo, side_hi, end_far, end_near = (float(t) for t in v[5:10])
-    dir0 = -1.0 if v[14] >= 0.5 else 1.0
+    overlap, side_lo, side_hi, end_far, end_near = (float(t) for t in v[6:11])
+    dir0 = -1.0 if v[15] >= 0.5 else 1.0
     r = ctx.cs.turn_radius_m
     width = max(w_hi - w_lo, 1e-3)
     plans: list[tuple[int, int, float, list[float], list[float]]] = []
@@ -306,7 +328,7 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
                 bypass: Callable[[tuple[float, float], tuple[float, float]], list]) -> _CellPlan:
     s = 1.0 if mode == 0 else -1.0
     F = _Frame(phi, s)
-    scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[10:14])
+    scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[11:15])
     mot: list[_Mot] = []
     r0u, r0d, r0p = rows[0]
     h0 = 0.0 if r0d > 0 else math.pi
@@ -418,16 +440,19 @@ class Built:
 
 
 def build(design: Sequence[float], ctx: Context, *, offsets_m: float = 0.0,
-          tour: Tour | None = None, meta: dict | None = None) -> Built:
-    """The plan of one design vector (see the module docstring)."""
+          tour: Tour | None = None, meta: dict | None = None,
+          band: tuple[float, float, float] | None = None) -> Built:
+    """The plan of one design vector (see the module docstring). ``band`` (w_lo, w_hi,
+    reach) replaces the mount's footprint band (the baseline's centred swath)."""
     v = np.asarray(design, float)
-    phi = _quantise(float(v[4]))
+    phi = sweep_angle(v, ctx)
     dec = ctx.decomposition(phi)
     if not dec.cells:
         raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
-    fp = _footprint_robot(ctx.cfg.camera, v[:4])
-    band = (float(fp[:, 1].min()), float(fp[:, 1].max()), float(fp[:, 0].max())) if len(fp) \
-        else (0.0, 0.0, 0.0)
+    if band is None:
+        fp = _footprint_robot(ctx.cfg.camera, v[:4])
+        band = (float(fp[:, 1].min()), float(fp[:, 1].max()), float(fp[:, 0].max())) \
+            if len(fp) else (0.0, 0.0, 0.0)
     rows = _cell_rows(ctx, dec, v, band, offsets_m)
     cache = ctx.paths
 
@@ -643,29 +668,28 @@ class _Pool:
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.terminate()
+            self._pool.close()
             self._pool.join()
 
 
 def seed_designs(ctx: Context, n: int) -> np.ndarray:
-    """Starting designs: the widest views (β at its bound, yawed or straight, the camera at
-    either side) along each seed sweep angle, a few row-end and scan settings."""
-    lo, hi = bounds(ctx.cfg)
+    """Up to ``n`` starting designs, spread over the seed sweep directions (edges first): the
+    widest views (β at its bound, yawed or straight, the camera at either side), few or many
+    rows, row ends at or short of the view's reach with or without end-of-row scans."""
+    lo, hi = bounds(ctx)
     mb = ctx.cfg.mount_bounds
     rng = np.random.default_rng(12345)
-    rows = []
-    for phi in ctx.seed_angles():
-        for x in (mb[0][0], mb[0][1]):
-            for alpha in (0.0, 0.85):
-                for d in (0.0, 1.0):
-                    end = rng.choice([0.0, -0.25])
-                    scan = rng.uniform(0.0, 1.0, 2) * rng.choice([0.0, 1.0])
-                    rows.append([x, mb[1][0], alpha, mb[3][1], phi, 0.05, 0.02, 0.02, end, end,
-                                 scan[0], scan[1], 0.0, 0.0, d])
-    rows_a = np.clip(np.array(rows), lo, hi)
-    order = rng.permutation(len(rows_a))
-    # keep every angle's first seeds in front so a small population still sees each angle
-    return rows_a[np.sort(order[:n]) if n < len(rows_a) else order]
+    per_angle = []
+    for k in range(len(ctx.seed_angles())):
+        rows = []
+        for x, alpha in ((mb[0][0], 0.0), (mb[0][1], 0.85), (mb[0][0], 0.85), (mb[0][1], 0.0)):
+            for overlap, end, scan in ((-0.1, -0.25, 1.3), (0.05, 0.0, 0.0)):
+                d = float(rng.integers(0, 2))
+                rows.append([x, mb[1][0], alpha, mb[3][1], k + 0.5, 0.0, overlap, 0.02, 0.02,
+                             end, end, scan, scan, 0.0, 0.0, d])
+        per_angle.append(rows)
+    out = [r for group in zip(*per_angle, strict=True) for r in group]
+    return np.clip(np.array(out[:max(1, n)]), lo, hi)
 
 
 @dataclass(frozen=True)
@@ -729,23 +753,25 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 60, gens:
     t0 = time.perf_counter()
     cpu0 = _cpu_s()
     ctx = Context(bed, cfg)
-    lo, hi = bounds(cfg)
+    lo, hi = bounds(ctx)
     seeds = seed_designs(ctx, max(1, pop // 2))
     build(seeds[0], ctx)                       # a bed the robot cannot plan fails here
     pool = _Pool(ctx, workers)
 
     class _Problem(Problem):
         def __init__(self) -> None:
-            super().__init__(n_var=len(VARIABLES), n_obj=len(OBJECTIVES), xl=lo, xu=hi)
+            super().__init__(n_var=len(VARIABLES), n_obj=len(cfg.search), xl=lo, xu=hi)
 
         def _evaluate(self, x, out, *args, **kwargs):
-            out["F"] = pool.evaluate(np.asarray(x))
+            full = pool.evaluate(np.asarray(x))
+            out["F"] = full[:, list(cfg.search)]
+            out["full"] = full
 
     class _Cb(Callback):
         def notify(self, algorithm):
             if progress is None:
                 return
-            F = algorithm.opt.get("F")
+            F = algorithm.opt.get("full")
             cov = 1.0 - F[:, 0] / max(ctx.visible_m2, 1e-12)
             good = cov >= cov.max() - COVERAGE_MARGIN
             progress(Progress(int(algorithm.n_gen), gens, float(cov.max()),
@@ -761,7 +787,7 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 60, gens:
     finally:
         pool.close()
     X = np.atleast_2d(res.X)
-    F = np.atleast_2d(res.F)
+    F = np.atleast_2d(res.opt.get("full"))
     order = np.argsort(F[:, 2])
     X, F = X[order], F[order]
     i = (select or select_default)(F, ctx.visible_m2)

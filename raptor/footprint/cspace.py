@@ -42,6 +42,7 @@ from raptor.errors import PlanError
 from raptor.footprint.sweep import RobotBody
 
 ARC_MARGIN_M = 0.001      # floating-point slack on top of the conservative mitred erosion
+_INSET_M = 1e-6           # turning intervals end this far inside the C-space, not on its edge
 _OCTAGON = np.array([(math.cos(k * math.pi / 4 + math.pi / 8),
                       math.sin(k * math.pi / 4 + math.pi / 8)) for k in range(8)])
 
@@ -111,7 +112,8 @@ class CSpace:
             area = area.difference(shapely.unary_union(others))
         turn = area.buffer(-(r_turn + ARC_MARGIN_M), join_style="mitre", mitre_limit=2.0)
         if rods:
-            holes = [octagon(f.geometry.x, f.geometry.y, f.radius_m + r_turn) for f in rods]
+            holes = [octagon(f.geometry.x, f.geometry.y, _rod_r(f.radius_m) + r_turn)
+                     for f in rods]
             turn = turn.difference(shapely.unary_union(holes))
         turn = _polygons(turn)
         if turn.is_empty:
@@ -120,7 +122,7 @@ class CSpace:
         outer = box(*bed.outline.buffer(1.0).bounds)
         blocked = outer.difference(area)
         rods_xy = np.array([(f.geometry.x, f.geometry.y) for f in rods]).reshape(-1, 2)
-        rods_r = np.array([f.radius_m for f in rods], dtype=float)
+        rods_r = np.array([_rod_r(f.radius_m) for f in rods], dtype=float)
         return cls(bed, body, clearance_m, tracking_m, turn, blocked, rods_xy, rods_r)
 
     def frame(self, phi_rad: float) -> SweepFrame:
@@ -180,7 +182,8 @@ class CSpace:
                 if part.is_empty:
                     continue
                 bx0, _, bx1, _ = part.bounds
-                iv.append((bx0, bx1))
+                if bx1 - bx0 > 2 * _INSET_M:       # inset: the ends are strictly inside
+                    iv.append((bx0 + _INSET_M, bx1 - _INSET_M))
             out.append(_merge(iv))
         return out
 
@@ -194,6 +197,12 @@ class CSpace:
         target = inner if not inner.is_empty else self.turn
         p = shapely.ops.nearest_points(target, geom)[0]
         return float(p.x), float(p.y)
+
+
+def _rod_r(radius_m: float) -> float:
+    """A rod's radius as the planner treats it: 1 % larger than surveyed, so that it contains
+    the bed's circumscribing polygon of the rod (what the exact checks measure against)."""
+    return radius_m * 1.01 + 1e-6
 
 
 def _merge(iv: list[tuple[float, float]]) -> np.ndarray:

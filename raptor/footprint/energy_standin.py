@@ -24,7 +24,7 @@ class MotionLimits:
     accel_m_s2: float = 0.5
     yaw_rate_rad_s: float = 1.0
     yaw_accel_rad_s2: float = 3.0
-    settle_s: float = 0.5
+    settle_s: float = 0.3
 
 
 @dataclass(frozen=True)

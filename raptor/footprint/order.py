@@ -234,16 +234,29 @@ def _viterbi(seq: list[int], inner, trans, start, end) -> tuple[float, list[int]
     return float(cost[m]), modes[::-1]
 
 
-def _local_search(inner, trans, start, end) -> Tour:
+def _local_search(inner, trans, start, end, starts: int = 4) -> Tour:
     n = inner.shape[0]
     pair = trans.min(axis=(1, 3))
-    seq = [int(np.argmin(start.min(axis=1) + inner.min(axis=1)))]
-    left = set(range(n)) - {seq[0]}
-    while left:
-        a = seq[-1]
-        b = min(left, key=lambda j: pair[a, j])
-        seq.append(b)
-        left.remove(b)
+    first = np.argsort(start.min(axis=1) + inner.min(axis=1))[:starts]
+    best_tour: Tour | None = None
+    for s0 in first:
+        seq = [int(s0)]
+        left = set(range(n)) - {seq[0]}
+        while left:
+            a = seq[-1]
+            b = min(left, key=lambda j, a=a: pair[a, j])
+            seq.append(b)
+            left.remove(b)
+        tour = _improve(seq, inner, trans, start, end)
+        if best_tour is None or tour.cost < best_tour.cost:
+            best_tour = tour
+    assert best_tour is not None
+    return best_tour
+
+
+def _improve(seq: list[int], inner, trans, start, end) -> Tour:
+    """2-opt and or-opt (segments of ≤ 3 cells moved) until no move improves the tour."""
+    n = len(seq)
     best, modes = _viterbi(seq, inner, trans, start, end)
     improved = True
     while improved:

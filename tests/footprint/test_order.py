@@ -1,0 +1,101 @@
+"""Connectors (shortest paths in the turning C-space) and the cell-order GTSP."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString
+
+from raptor.bed import load_bed
+from raptor.footprint.cspace import CSpace
+from raptor.footprint.order import Roadmap, _held_karp, _local_search, solve_order
+from raptor.footprint.sweep import RobotBody
+
+
+def _space(name: str) -> CSpace:
+    return CSpace.of(load_bed(name), RobotBody(), 0.03, 0.02)
+
+
+def _points_in(cs: CSpace, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = cs.turn.bounds
+    out = []
+    while len(out) < n:
+        p = rng.uniform((x0, y0), (x1, y1), (64, 2))
+        out.extend(p[cs.contains_turn(p)])
+    return np.array(out[:n])
+
+
+@pytest.mark.parametrize("name", ["b2-duct-8x6", "b3-l-shape",
+                                  pytest.param("b4-office-20x12", marks=pytest.mark.slow)])
+def test_connectors_never_cross_a_hole_a_void_or_an_obstacle(name):
+    cs = _space(name)
+    rm = Roadmap(cs.turn)
+    pts = _points_in(cs, 12 if name.startswith("b4") else 16, seed=3)
+    need = cs.turn_radius_m - 1e-6
+    forbidden = cs.bed.forbidden
+    checked = 0
+    for i, j in itertools.combinations(range(len(pts)), 2):
+        if (i + j) % 3:
+            continue
+        path = rm.path(tuple(pts[i]), tuple(pts[j]))
+        line = LineString(path)
+        # the body's circle along the whole polyline stays clear of everything forbidden
+        assert line.distance(forbidden) >= need
+        assert rm.distances(pts[i:i + 1], pts[j:j + 1])[0, 0] == pytest.approx(line.length)
+        assert line.length >= math.dist(pts[i], pts[j]) - 1e-9
+        checked += 1
+    assert checked >= 10
+
+
+def test_a_connector_goes_round_the_duct_not_through_it():
+    cs = _space("b2-duct-8x6")
+    rm = Roadmap(cs.turn)
+    path = rm.path((3.0, 3.0), (5.0, 3.0))
+    assert len(path) > 2
+    assert LineString(path).length > 2.0 * 2.0     # round an end of the 4 m long duct
+
+
+def _instance(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0, 10, (n, 2, 2, 2))       # entry/exit point per cell and mode
+    inner = rng.uniform(1, 3, (n, 2))
+    trans = np.zeros((n, 2, n, 2))
+    for i, m, j, k in itertools.product(range(n), range(2), range(n), range(2)):
+        trans[i, m, j, k] = np.hypot(*(pts[i, m, 1] - pts[j, k, 0]))
+    start = rng.uniform(0, 5, (n, 2))
+    end = rng.uniform(0, 5, (n, 2))
+    return inner, trans, start, end
+
+
+def _brute(inner, trans, start, end) -> float:
+    n = inner.shape[0]
+    best = math.inf
+    for perm in itertools.permutations(range(n)):
+        for modes in itertools.product(range(2), repeat=n):
+            c = start[perm[0], modes[0]] + end[perm[-1], modes[-1]]
+            c += sum(inner[p, m] for p, m in zip(perm, modes, strict=True))
+            c += sum(trans[a, ma, b, mb] for a, ma, b, mb in
+                     zip(perm, modes, perm[1:], modes[1:], strict=False))
+            best = min(best, c)
+    return best
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_exact_order_is_the_brute_force_optimum(seed):
+    inst = _instance(5, seed)
+    tour = _held_karp(*inst)
+    assert tour.cost == pytest.approx(_brute(*inst))
+    assert sorted(tour.cells) == list(range(5))
+
+
+def test_the_local_search_is_close_to_exact_and_visits_every_cell():
+    for seed in range(4):
+        inst = _instance(8, seed)
+        exact = _held_karp(*inst).cost
+        tour = _local_search(*inst)
+        assert sorted(tour.cells) == list(range(8))
+        assert exact - 1e-9 <= tour.cost <= 1.2 * exact
+    big = solve_order(*_instance(14, 1))
+    assert sorted(big.cells) == list(range(14))
