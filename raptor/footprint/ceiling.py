@@ -306,6 +306,11 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
             x_far = min(max(b + r - reach - end_far, a), b)
             x_near = min(max(a - r + reach + end_near, a), b)
             x_far = max(x_far, x_near)
+            # back into the turning space (sweep-frame x = s·x̃)
+            x_far = s * best.turn_point(s * x_far, s * x_near)
+            x_near = s * best.turn_point(s * x_near, s * x_far)
+            if x_far < x_near:
+                x_far = x_near
             for lo_, hi_ in brk:
                 if lo_ < x_near < hi_:
                     x_near = hi_

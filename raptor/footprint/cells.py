@@ -46,6 +46,20 @@ class Run:
     a: float
     b: float
     breaks: tuple[tuple[float, float], ...] = ()
+    turns: tuple[tuple[float, float], ...] = ()     # where on it the robot may turn
+
+    def turn_point(self, x: float, towards: float) -> float:
+        """The turning point nearest ``x`` on the side of ``towards`` (a row end moved back
+        into the turning space: a rod beside the line may forbid turning there)."""
+        best = None
+        for lo, hi in self.turns:
+            if lo <= x <= hi:
+                return x
+            cand = hi if towards < x else lo
+            if (cand - x) * (towards - x) >= 0 and (
+                    best is None or abs(cand - x) < abs(best - x)):
+                best = cand
+        return x if best is None else best
 
 
 @dataclass(frozen=True)
@@ -121,15 +135,18 @@ def line_runs(cs: CSpace, fr: SweepFrame, ys: np.ndarray, bridge_m: float) -> li
         runs = []
         for g in groups:
             spans = []
+            turns: list[tuple[float, float]] = []
             for a, b in g:
                 lo = np.maximum(turn[:, 0], a)
                 hi = np.minimum(turn[:, 1], b)
                 ok = hi >= lo
                 if ok.any():
                     spans.append((float(lo[ok].min()), float(hi[ok].max())))
+                    turns.extend((float(p), float(q)) for p, q in zip(lo[ok], hi[ok],
+                                                                       strict=True))
             if spans:
                 breaks = tuple((spans[i][1], spans[i + 1][0]) for i in range(len(spans) - 1))
-                runs.append(Run(float(y), spans[0][0], spans[-1][1], breaks))
+                runs.append(Run(float(y), spans[0][0], spans[-1][1], breaks, tuple(turns)))
         out.append(runs)
     return out
 

@@ -3,7 +3,8 @@
 Two admissible sets, both computed from the bed's ``forbidden`` geometry (outside the outline,
 voids, hatches, obstacles, rods, keep-outs):
 
-* **turning** (:attr:`CSpace.turn`): the body's circle (half-diagonal + clearance) fits. It is
+* **turning** (:attr:`CSpace.turn`): the body's circle (half-diagonal + clearance + the
+  tracking margin, so that a turn or a connector driven 2 cm off still keeps the clearance) fits. It is
   rotation-invariant, so one polygon serves every sweep direction. Every point where the robot
   turns in place, and every connector (a straight between such points at any heading), lies in
   it. Rods are discs, so their holes in it are discs of radius ``r_rod + r_turn``; they are
@@ -90,7 +91,7 @@ class CSpace:
 
     @property
     def turn_radius_m(self) -> float:
-        return self.body.half_diagonal_m + self.clearance_m
+        return self.body.half_diagonal_m + self.clearance_m + self.tracking_m
 
     @property
     def row_half_length_m(self) -> float:
@@ -103,7 +104,7 @@ class CSpace:
     @classmethod
     def of(cls, bed: Bed, body: RobotBody, clearance_m: float, tracking_m: float) -> CSpace:
         """Build the C-space; :class:`PlanError` if no turning pose exists at all."""
-        r_turn = body.half_diagonal_m + clearance_m
+        r_turn = body.half_diagonal_m + clearance_m + tracking_m
         rods = [f for f in bed.features if f.kind is FeatureKind.ROD]
         others = [f.footprint for f in bed.features
                   if f.kind in (FeatureKind.OBSTACLE, FeatureKind.KEEPOUT)]

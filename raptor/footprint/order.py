@@ -42,8 +42,10 @@ EXACT_CELLS = 10
 _VIS_TOL_M = 1e-6
 
 
-def _reflex_vertices(space: BaseGeometry) -> np.ndarray:
-    pts = []
+def _reflex_vertices(space: BaseGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The C-space's reflex vertices (where a shortest path may bend) and their ring
+    neighbours before and after."""
+    pts, prv, nxt = [], [], []
     for poly in shapely.get_parts(space):
         if not isinstance(poly, Polygon):
             continue
@@ -55,8 +57,22 @@ def _reflex_vertices(space: BaseGeometry) -> np.ndarray:
             a = c - np.roll(c, 1, axis=0)
             b = np.roll(c, -1, axis=0) - c
             cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-            pts.append(c[cross < -1e-12])
-    return np.vstack(pts) if pts else np.zeros((0, 2))
+            keep = cross < -1e-12
+            pts.append(c[keep])
+            prv.append(np.roll(c, 1, axis=0)[keep])
+            nxt.append(np.roll(c, -1, axis=0)[keep])
+    if not pts:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
+    return np.vstack(pts), np.vstack(prv), np.vstack(nxt)
+
+
+def _tangent(u: np.ndarray, up: np.ndarray, un: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """Whether the line u→other is tangent to the boundary at u (both of u's neighbours on
+    one side of it): only such segments can be part of a shortest path bending at u."""
+    d = other - u
+    c1 = d[:, 0] * (up - u)[:, 1] - d[:, 1] * (up - u)[:, 0]
+    c2 = d[:, 0] * (un - u)[:, 1] - d[:, 1] * (un - u)[:, 0]
+    return c1 * c2 >= -1e-15
 
 
 class Roadmap:
@@ -67,11 +83,14 @@ class Roadmap:
         self._rows: dict[tuple[float, float], np.ndarray] = {}
         self._test = space.buffer(_VIS_TOL_M)
         shapely.prepare(self._test)
-        self.vertices = _reflex_vertices(space)
+        self.vertices, self._prev, self._next = _reflex_vertices(space)
         v = self.vertices
         n = len(v)
         if n:
             i, j = np.triu_indices(n, 1)
+            tan = (_tangent(v[i], self._prev[i], self._next[i], v[j])
+                   & _tangent(v[j], self._prev[j], self._next[j], v[i]))
+            i, j = i[tan], j[tan]
             ok = self.visible(v[i], v[j])
             w = np.hypot(*(v[i] - v[j]).T)
             g = csr_matrix((np.r_[w[ok], w[ok]], (np.r_[i[ok], j[ok]], np.r_[j[ok], i[ok]])),
@@ -106,7 +125,11 @@ class Roadmap:
             q = p[todo]
             pi = np.repeat(np.arange(len(q)), n)
             vi = np.tile(np.arange(n), len(q))
-            ok = self.visible(q[pi], self.vertices[vi]).reshape(len(q), n)
+            vv = self.vertices[vi]
+            tan = _tangent(vv, self._prev[vi], self._next[vi], q[pi])
+            ok = np.zeros(len(pi), bool)
+            ok[tan] = self.visible(q[pi][tan], vv[tan])
+            ok = ok.reshape(len(q), n)
             d = np.hypot(q[:, None, 0] - self.vertices[None, :, 0],
                          q[:, None, 1] - self.vertices[None, :, 1])
             rows = np.where(ok, d, np.inf)

@@ -5,11 +5,11 @@
   a different construction from the optimiser's measure.
 * **Clearance** (:mod:`raptor.geofence`): every placement the plan makes (start pose, each
   straight's swept rectangle, each in-place turn's disc, connectors included) against the
-  bed's forbidden set with exact polygons. Violations are counted at the configured clearance;
-  *under tracking* the rows and connectors are also checked with the tracking margin added
-  (a body off its line by m is never closer than m less); the clearance under tracking is
-  the nominal minimum less the margin (turning points keep only the clearance, so it is
-  ``clearance − tracking`` at worst there).
+  bed's forbidden set with exact polygons. Violations are counted at the configured clearance,
+  and *under tracking* with the tracking margin added (a body off its line by m is never
+  closer than m less; the planner's C-spaces include the margin for rows, turns and
+  connectors alike, so both counts must be zero); the clearance under tracking is the nominal
+  minimum less the margin.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from raptor.bed import Bed
 from raptor.footprint.camera import CameraModel, footprint_robot
 from raptor.footprint.coverage_polygon import swept_geometry
 from raptor.footprint.sweep import RobotBody, plan_moves
-from raptor.geofence import BodyGeometry, Sweep, check_plan, min_clearance
+from raptor.geofence import BodyGeometry, check_plan, min_clearance
 from raptor.plan import Plan
 
 
@@ -62,8 +62,7 @@ def verify(plan: Plan, bed: Bed, visible: BaseGeometry, camera: CameraModel,
            turn_step_rad: float = math.radians(0.25)) -> Verification:
     geo = body_geometry(body)
     nominal = check_plan(plan, bed, geo, clearance_m)
-    tracked = [v for v in check_plan(plan, bed, geo, clearance_m, margin_m=tracking_m)
-               if v.kind is Sweep.STRAIGHT]
+    tracked = check_plan(plan, bed, geo, clearance_m, margin_m=tracking_m)
     clear = min_clearance(plan, bed, geo)
     cov = exact_coverage(plan, visible, camera, mount, turn_step_rad)
     return Verification(cov, len(nominal), len(tracked), clear, clear - tracking_m)
