@@ -4,8 +4,8 @@ Two admissible sets, both computed from the bed's ``forbidden`` geometry (outsid
 voids, hatches, obstacles, rods, keep-outs):
 
 * **turning** (:attr:`CSpace.turn`): the body's circle (half-diagonal + clearance + the
-  tracking margin, so that a turn or a connector driven 2 cm off still keeps the clearance) fits. It is
-  rotation-invariant, so one polygon serves every sweep direction. Every point where the robot
+  tracking margin, so a turn or a connector driven 2 cm off still keeps the clearance) fits.
+  It is rotation-invariant, so one polygon serves every sweep direction. Every point where the robot
   turns in place, and every connector (a straight between such points at any heading), lies in
   it. Rods are discs, so their holes in it are discs of radius ``r_rod + r_turn``; they are
   stored as the circumscribed regular octagon (conservative, and a path around a rod turns at
