@@ -44,6 +44,7 @@ Design vector:
 from __future__ import annotations
 
 import itertools
+import itertools
 import math
 import multiprocessing
 import resource
@@ -87,7 +88,7 @@ VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "sweep_seed", "sweep_offset_
 OBJECTIVES = ("area_missed_m2", "path_m", "time_s", "energy_j")
 ANGLE_STEP_RAD = math.radians(0.5)
 #: the default selection: the quickest plan whose coverage is within this of the best found
-COVERAGE_MARGIN = 0.002
+COVERAGE_MARGIN = 0.005
 
 
 class Role:
@@ -677,21 +678,29 @@ class _Pool:
             self._pool.join()
 
 
+#: seed mounts (paper coordinates, β at its bound): the true model's 4 × 2 optimum, the camera
+#: yawed at either side, and straight ahead
+_SEED_MOUNTS = ((-0.093, -0.055, 0.754), (-0.15, -0.10, 0.85), (0.15, -0.10, 0.0))
+#: seed zig-zags: (overlap, row-end offset, end-of-row scan, start scan, end scan, first_dir) —
+#: rows stopping short of the view's reach, the start scan sweeping the corner behind the first
+#: row and the end scan the last corner, with no, small or large end-of-row scans
+_SEED_ZIGZAGS = ((0.0, -0.3, 0.0, -2.7, 1.5, 1.0), (0.0, -0.3, 0.7, -2.7, 1.5, 1.0),
+                 (0.0, -0.3, 1.4, -1.5, 1.5, 1.0), (0.05, -0.15, 0.0, -2.7, 2.7, 0.0),
+                 (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
 def seed_designs(ctx: Context, n: int) -> np.ndarray:
-    """Up to ``n`` starting designs, spread over the seed sweep directions (edges first): the
-    widest views (β at its bound, yawed or straight, the camera at either side), few or many
-    rows, row ends at or short of the view's reach with or without end-of-row scans."""
+    """Up to ``n`` starting designs, interleaved over the seed sweep directions (edges first),
+    from :data:`_SEED_MOUNTS` × :data:`_SEED_ZIGZAGS`."""
     lo, hi = bounds(ctx)
-    mb = ctx.cfg.mount_bounds
-    rng = np.random.default_rng(12345)
+    beta = ctx.cfg.mount_bounds[3][1]
     per_angle = []
     for k in range(len(ctx.seed_angles())):
         rows = []
-        for x, alpha in ((mb[0][0], 0.0), (mb[0][1], 0.85), (mb[0][0], 0.85), (mb[0][1], 0.0)):
-            for overlap, end, scan in ((-0.1, -0.25, 1.3), (0.05, 0.0, 0.0)):
-                d = float(rng.integers(0, 2))
-                rows.append([x, mb[1][0], alpha, mb[3][1], k + 0.5, 0.0, overlap, 0.02, 0.02,
-                             end, end, scan, scan, 0.0, 0.0, d])
+        for (ov, end, scan, ss, es, d), (x, y, alpha) in itertools.product(_SEED_ZIGZAGS,
+                                                                          _SEED_MOUNTS):
+            rows.append([x, y, alpha, beta, k + 0.5, 0.0, ov, 0.02, 0.02, end, end, scan, scan,
+                         ss, es, d])
         per_angle.append(rows)
     out = [r for group in zip(*per_angle, strict=True) for r in group]
     return np.clip(np.array(out[:max(1, n)]), lo, hi)
@@ -742,7 +751,18 @@ def select_default(objs: np.ndarray, visible_m2: float,
     return int(ok[np.argmin(objs[ok, 2])])
 
 
-def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 60, gens: int = 40,
+def default_budget(bed: Bed) -> tuple[int, int]:
+    """(population, generations) that plan the bed within about a minute on two cores: the
+    evaluation cost grows with the bed's area (rows, cells, raster), so the budget shrinks."""
+    area = bed.outline.area
+    if area <= 10.0:
+        return 40, 25
+    if area <= 70.0:
+        return 24, 12
+    return 24, 10
+
+
+def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens: int = 25,
              seed: int = 1, workers: int = 2,
              progress: Callable[[Progress], None] | None = None,
              select: Callable[[np.ndarray, float], int] | None = None) -> CeilingResult:
