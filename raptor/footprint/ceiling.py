@@ -44,7 +44,6 @@ Design vector:
 from __future__ import annotations
 
 import itertools
-import itertools
 import math
 import multiprocessing
 import resource

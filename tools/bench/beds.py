@@ -28,7 +28,7 @@ from dataclasses import replace
 from raptor.bed import Bed, load_bed, rectangle
 from raptor.footprint.baseline import PAPER_MOUNT, build_baseline
 from raptor.footprint.ceiling import CeilingConfig, Context, default_budget, missed_m2, plan_bed
-from raptor.footprint.verify import exact_coverage, verify
+from raptor.footprint.verify import verify
 from tools.bench import Result
 
 BEDS = ("b0-paper-4x2", "b1-rods-4x2", "b2-duct-8x6", "b3-l-shape", "b4-office-20x12")
