@@ -16,7 +16,8 @@ admissible pieces (the reference's §3):
 * tube: ``L ≥ (A − k·π·r_max²) / (2·r_max)`` — all that is seen lies within r_max of the path;
 * mixed: ``A − A_F ≤ w·L + ½·r_max²·Θ`` — a turn by dθ adds at most ½·r_max²·dθ;
 * time / energy: the minimum of ``c_L·L + c_Θ·Θ`` under both (a two-variable LP, solved at its
-  vertices) with the per-metre and per-radian costs of the time/energy model.
+  vertices, :func:`raptor.energy.lower_bound`) with the steady per-metre and per-radian costs
+  of the time/energy model.
 
 The **strip reference** ``A / w_row`` (``w_row``: the view's extent across the row) is not a
 bound but the yardstick of a scan-free boustrophedon.
@@ -34,6 +35,7 @@ from shapely import affinity
 from shapely.geometry import MultiPoint, box
 from shapely.geometry.base import BaseGeometry
 
+from raptor.energy import EnergyModel, MotionLimits, lower_bound
 from raptor.footprint.camera import CameraModel, footprint_robot, polygon_area
 from raptor.footprint.cspace import CSpace
 
@@ -126,26 +128,17 @@ class Bounds:
                 "energy_lower_bound_j": self.energy_j}
 
 
-def _lp(c_l: float, c_t: float, tube: float, area: float, w: float, half_r2: float) -> float:
-    """min c_l·L + c_t·Θ  s.t.  L ≥ tube, w·L + half_r2·Θ ≥ area, L, Θ ≥ 0."""
-    cands = []
-    l_only = max(tube, area / w if w > 0 else math.inf)
-    cands.append(c_l * l_only)
-    theta = max(0.0, (area - w * tube) / half_r2) if half_r2 > 0 else math.inf
-    cands.append(c_l * tube + c_t * theta)
-    return min(cands)
-
-
 def lower_bounds(visible_area_m2: float, pieces: int, fp: FootprintSize,
-                 per_m: tuple[float, float], per_rad: tuple[float, float]) -> Bounds:
-    """Bounds for a visible area with footprint ``fp``; ``per_m``/``per_rad`` are the (time,
-    energy) costs of one metre of straight and one radian of in-place turn."""
-    r = fp.r_max_m
-    tube = max(0.0, (visible_area_m2 - pieces * math.pi * r * r) / (2 * r)) if r > 0 else 0.0
-    need = max(0.0, visible_area_m2 - fp.area_m2)
-    mixed = need / fp.width_max_m if fp.width_max_m > 0 else math.inf
-    half_r2 = 0.5 * r * r
-    t = _lp(per_m[0], per_rad[0], tube, need, fp.width_max_m, half_r2)
-    e = _lp(per_m[1], per_rad[1], tube, need, fp.width_max_m, half_r2)
+                 limits: MotionLimits, model: EnergyModel) -> Bounds:
+    """Bounds for a visible area with footprint ``fp`` (:func:`raptor.energy.lower_bound`;
+    the time bound is the same LP with only the constant draw, 1 W: joules = seconds)."""
+    if visible_area_m2 <= 0 or fp.r_max_m <= 0 or fp.width_max_m <= 0:
+        return Bounds(0.0, 0.0, 0.0, 0.0, 0.0)
+    e = lower_bound(visible_area_m2, fp.area_m2, fp.width_max_m, fp.r_max_m, pieces,
+                    limits, model)
+    clock = EnergyModel(c_rr=0.0, mu_lat=0.0, p0_w=1.0)
+    t = lower_bound(visible_area_m2, fp.area_m2, fp.width_max_m, fp.r_max_m, pieces,
+                    limits, clock)
+    mixed = max(0.0, visible_area_m2 - fp.area_m2) / fp.width_max_m
     strip = visible_area_m2 / fp.width_row_m if fp.width_row_m > 0 else math.inf
-    return Bounds(strip, tube, max(mixed, tube), t, e)
+    return Bounds(strip, e.path_m, max(mixed, e.path_m), t.energy_j, e.energy_j)

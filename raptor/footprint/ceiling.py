@@ -55,9 +55,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
+from raptor import energy
 from raptor.bed import Bed
 from raptor.errors import PlanError
-from raptor.footprint import energy_standin as energy
 from raptor.footprint.bounds import (
     Bounds,
     FootprintSize,
@@ -78,7 +78,7 @@ from raptor.footprint.cspace import CSpace
 from raptor.footprint.order import Roadmap, Tour, solve_order
 from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
-from raptor.plan import Plan, Pose2D, Rotate, Straight
+from raptor.plan import BedRef, MotionRole, Plan, Pose2D, Rotate, Straight
 
 VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "sweep_seed", "sweep_offset_rad",
              "overlap_m", "side_lo_m",
@@ -88,16 +88,6 @@ OBJECTIVES = ("area_missed_m2", "path_m", "time_s", "energy_j")
 ANGLE_STEP_RAD = math.radians(0.5)
 #: the default selection: the quickest plan whose coverage is within this of the best found
 COVERAGE_MARGIN = 0.005
-
-
-class Role:
-    """Motion roles (the names of ``raptor.plan.MotionRole``)."""
-
-    ROW = "row"
-    TRANSITION = "transition"
-    CONNECTOR = "connector"
-    SCAN = "scan"
-    TURN = "turn"
 
 
 @dataclass(frozen=True)
@@ -179,6 +169,7 @@ class Context:
         self.hatch_points = [self.cs.nearest_turn_point(h.footprint) for h in hatches]
         self._decomp: dict[float, Decomposition] = {}
         self.paths: dict[tuple, list] = {}
+        self.bed_ref = BedRef.of(bed)
         self._seeds: list[float] = []
 
     def bridge_m(self) -> float:
@@ -230,7 +221,7 @@ class _Mot:
     a: tuple[float, float]
     b: tuple[float, float] = (0.0, 0.0)
     heading: float = 0.0
-    role: str = Role.TURN
+    role: MotionRole = MotionRole.TURN
     cell: int | None = None
     row: int | None = None
 
@@ -341,7 +332,8 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
     entry_heading = F.heading(h0 + r0d * _limit(start_scan)) if abs(start_scan) > 1e-6 \
         else F.heading(h0)
     if abs(start_scan) > 1e-6:
-        mot.append(_Mot("rotate", first, heading=F.heading(h0), role=Role.SCAN, cell=cell))
+        mot.append(_Mot("rotate", first, heading=F.heading(h0), role=MotionRole.SCAN,
+                        cell=cell))
     for k, (u, d, pieces) in enumerate(rows):
         h = 0.0 if d > 0 else math.pi
         seq = pieces if d > 0 else [(b, a) for a, b in reversed(pieces)]
@@ -349,11 +341,12 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
             pa, pb = F.point(xa, u), F.point(xb, u)
             if j > 0:
                 prev = mot[-1].b
-                _connect(mot, bypass(prev, pa), F.heading(h), Role.CONNECTOR, cell)
+                _connect(mot, bypass(prev, pa), F.heading(h), MotionRole.CONNECTOR, cell)
             if math.dist(pa, pb) > 1e-9:
-                mot.append(_Mot("straight", pa, pb, role=Role.ROW, cell=cell, row=k))
+                mot.append(_Mot("straight", pa, pb, role=MotionRole.ROW, cell=cell, row=k))
             elif not mot or mot[-1].kind != "straight":
-                mot.append(_Mot("rotate", pa, heading=F.heading(h), role=Role.TURN, cell=cell))
+                mot.append(_Mot("rotate", pa, heading=F.heading(h), role=MotionRole.TURN,
+                                cell=cell))
         end_x = seq[-1][1]
         here = F.point(end_x, u)
         if k + 1 < len(rows):
@@ -367,12 +360,12 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
             scan = scan_far if d > 0 else scan_near
             if scan > 1e-6:
                 mot.append(_Mot("rotate", here, heading=F.heading(h - turn * scan),
-                                role=Role.SCAN, cell=cell))
-            _connect(mot, bypass(here, there), F.heading(nh), Role.TRANSITION, cell)
+                                role=MotionRole.SCAN, cell=cell))
+            _connect(mot, bypass(here, there), F.heading(nh), MotionRole.TRANSITION, cell)
         elif abs(end_scan) > 1e-6:
             inside = -1.0 if len(rows) > 1 else 1.0
             mot.append(_Mot("rotate", here, heading=F.heading(h + inside * d * _limit(end_scan)),
-                            role=Role.SCAN, cell=cell))
+                            role=MotionRole.SCAN, cell=cell))
     last = mot[-1]
     exit_pt = last.b if last.kind == "straight" else last.a
     exit_heading = _heading_after(mot)
@@ -388,16 +381,17 @@ def _heading_after(mot: list[_Mot]) -> float:
 
 
 def _connect(mot: list[_Mot], path: list[tuple[float, float]], final_heading: float | None,
-             role: str, cell: int | None) -> None:
+             role: MotionRole, cell: int | None) -> None:
     """Append a polyline (turn onto each leg, drive it) and the turn onto ``final_heading``."""
     for a, b in itertools.pairwise(path):
         if math.dist(a, b) < 1e-9:
             continue
         mot.append(_Mot("rotate", a, heading=math.atan2(b[1] - a[1], b[0] - a[0]),
-                        role=Role.TURN, cell=cell))
+                        role=MotionRole.TURN, cell=cell))
         mot.append(_Mot("straight", a, b, role=role, cell=cell))
     if final_heading is not None:
-        mot.append(_Mot("rotate", path[-1], heading=final_heading, role=Role.TURN, cell=cell))
+        mot.append(_Mot("rotate", path[-1], heading=final_heading, role=MotionRole.TURN,
+                        cell=cell))
 
 
 def _cost(mot: Sequence[_Mot], ctx: Context, heading: float) -> tuple[float, float]:
@@ -412,7 +406,7 @@ def _cost(mot: Sequence[_Mot], ctx: Context, heading: float) -> tuple[float, flo
                 th.append(delta)
             h = m.heading
         else:
-            (d_row if m.role == Role.ROW else d_tr).append(math.dist(m.a, m.b))
+            (d_row if m.role == MotionRole.ROW else d_tr).append(math.dist(m.a, m.b))
             hb = math.atan2(m.b[1] - m.a[1], m.b[0] - m.a[0])
             delta = (hb - h + math.pi) % (2 * math.pi) - math.pi
             if abs(delta) > 1e-6:
@@ -436,7 +430,7 @@ class Built:
     """One evaluated design: its plan and what the evaluation found."""
 
     plan: Plan
-    roles: list[str]
+    roles: list[MotionRole]
     cells: list[int | None]
     tour: Tour
     decomposition: Decomposition
@@ -495,19 +489,20 @@ def build(design: Sequence[float], ctx: Context, *, offsets_m: float = 0.0,
         yaw = (math.atan2(path[1][1] - path[0][1], path[1][0] - path[0][0])
                if len(path) > 1 and math.dist(path[0], path[1]) > 1e-9 else first.entry_heading)
         start = Pose2D(start_pt[0], start_pt[1], yaw)
-        _connect(mot, path, first.entry_heading, Role.CONNECTOR, None)
+        _connect(mot, path, first.entry_heading, MotionRole.CONNECTOR, None)
     else:
         start = Pose2D(first.entry[0], first.entry[1], first.entry_heading)
     prev: _CellPlan | None = None
     for ci, mode in zip(tour.cells, tour.modes, strict=True):
         cp = cps[(cell_ids[ci], mode)]
         if prev is not None:
-            _connect(mot, bypass(prev.exit, cp.entry), cp.entry_heading, Role.CONNECTOR, None)
+            _connect(mot, bypass(prev.exit, cp.entry), cp.entry_heading, MotionRole.CONNECTOR,
+                     None)
         mot.extend(cp.motions)
         prev = cp
     if ctx.hatch_points and prev is not None:
         end_pt = _best_hatch(ctx, prev.exit, to_entry=False, euclid=offsets_m != 0)
-        _connect(mot, bypass(prev.exit, end_pt), None, Role.CONNECTOR, None)
+        _connect(mot, bypass(prev.exit, end_pt), None, MotionRole.CONNECTOR, None)
     plan, roles, cells = _to_plan(ctx, start, mot, meta)
     t, e = _cost(mot, ctx, start.yaw_rad)
     return Built(plan, roles, cells, tour, dec, t, e)
@@ -567,10 +562,10 @@ def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[i
 
 
 def _to_plan(ctx: Context, start: Pose2D, mot: list[_Mot], meta: dict | None
-             ) -> tuple[Plan, list[str], list[int | None]]:
+             ) -> tuple[Plan, list[MotionRole], list[int | None]]:
     """Plan motions (redundant turns dropped, rows numbered globally in driving order)."""
     out: list[Straight | Rotate] = []
-    roles: list[str] = []
+    roles: list[MotionRole] = []
     cells: list[int | None] = []
     h = start.yaw_rad
     pos = (start.x_m, start.y_m)
@@ -580,23 +575,23 @@ def _to_plan(ctx: Context, start: Pose2D, mot: list[_Mot], meta: dict | None
             delta = (m.heading - h + math.pi) % (2 * math.pi) - math.pi
             if abs(delta) <= 1e-6:
                 continue
-            out.append(Rotate(m.a, m.heading))
+            out.append(Rotate(m.a, m.heading, cell=m.cell, role=m.role))
             h = m.heading
         else:
             if math.dist(m.a, m.b) <= 1e-9:
                 continue
             row = None
-            if m.role == Role.ROW and m.row is not None:
+            if m.role == MotionRole.ROW and m.row is not None:
                 row = len(row_ids)
                 row_ids[(m.cell, len(row_ids))] = row
-            out.append(Straight(m.a, m.b, row))
+            out.append(Straight(m.a, m.b, row, cell=m.cell, role=m.role))
             h = math.atan2(m.b[1] - m.a[1], m.b[0] - m.a[0])
             pos = m.b
         roles.append(m.role)
         cells.append(m.cell)
     if not out:
-        out.append(Rotate(pos, h))
-        roles.append(Role.TURN)
+        out.append(Rotate(pos, h, role=MotionRole.TURN))
+        roles.append(MotionRole.TURN)
         cells.append(None)
     _x0, _y0, x1, y1 = ctx.bed.bounds
     return Plan(x1, y1, start, tuple(out), dict(meta or {})), roles, cells
@@ -725,7 +720,7 @@ class CeilingResult:
     objectives: np.ndarray          # (N, 4), see OBJECTIVES
     selected: int
     plan: Plan
-    roles: list[str]
+    roles: list[MotionRole]
     cells: list[int | None]
     decomposition: Decomposition
     visible: VisibleTarget
@@ -832,12 +827,8 @@ def report(b: Built, ctx: Context, design: Sequence[float]) -> dict:
     v = np.asarray(design, float)
     miss = missed_m2(b.plan, ctx, v[:4])
     fp = FootprintSize.of(_footprint_robot(ctx.cfg.camera, v[:4]))
-    lim, mod = ctx.cfg.limits, ctx.cfg.energy
-    t_m, e_m = energy.straight_cost(np.array([1000.0]), lim, mod)
-    t_r, e_r = energy.turn_cost(np.array([1000.0]), lim, mod)
-    bd: Bounds = lower_bounds(ctx.visible_m2, ctx.vt.pieces, fp,
-                              (float(t_m[0]) / 1000, float(e_m[0]) / 1000),
-                              (float(t_r[0]) / 1000, float(e_r[0]) / 1000))
+    bd: Bounds = lower_bounds(ctx.visible_m2, ctx.vt.pieces, fp, ctx.cfg.limits,
+                              ctx.cfg.energy)
     turning = sum(abs(m.delta_rad) for m in plan_moves(b.plan) if m.kind == "rotate")
     return {"coverage_visible": 1.0 - miss / ctx.visible_m2 if ctx.visible_m2 else 1.0,
             "area_missed_m2": miss, "visible_m2": ctx.visible_m2,
