@@ -67,7 +67,7 @@ from raptor.footprint.bounds import (
 )
 from raptor.footprint.camera import CameraModel
 from raptor.footprint.camera import footprint_robot as _footprint_robot
-from raptor.footprint.cells import Decomposition, decompose
+from raptor.footprint.cells import Cell, Decomposition, Run, decompose
 from raptor.footprint.coverage_raster import (
     BedGrid,
     rasterise_convex,
@@ -284,13 +284,10 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
         cell = dec.cells[ci]
         rows = []
         for k, (u_want, d) in enumerate(zip(u_rows, dirs, strict=True)):
-            y, cand = dec.line_at(s * u_want)
-            u = s * y
-            ea, eb = cell.extent_at(y)
-            best = max(cand, key=lambda rn, ea=ea, eb=eb: min(rn.b, eb) - max(rn.a, ea),
-                       default=None)
-            if best is None or min(best.b, eb) - max(best.a, ea) <= 0:
+            best = _row_run(dec, cell, s * u_want)
+            if best is None:
                 continue
+            u = s * best.y
             pts = sorted([s * best.a, s * best.b])
             a, b = pts
             brk = sorted(tuple(sorted((s * p, s * q))) for p, q in best.breaks)
@@ -318,6 +315,37 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
             rows.append((u + off, d, pieces))
         out.append(rows)
     return out
+
+
+#: how far a row may move off its band's line to pass between small obstacles (no bypass)
+ROW_SHIFT_M = 0.08
+
+
+def _row_run(dec: Decomposition, cell: Cell, y_want: float) -> Run | None:
+    """The run a row wanted at ``y_want`` drives: the cell's run on the nearest lattice line,
+    or — when that run needs bypasses round small obstacles — the nearest line within
+    :data:`ROW_SHIFT_M` whose run passes between them as long (rows placed between rods)."""
+
+    def pick(y: float) -> Run | None:
+        _, cand = dec.line_at(y)
+        ea, eb = cell.extent_at(y)
+        best = max(cand, key=lambda rn: min(rn.b, eb) - max(rn.a, ea), default=None)
+        if best is None or min(best.b, eb) - max(best.a, ea) <= 0:
+            return None
+        return best
+
+    first = pick(y_want)
+    if first is None or not first.breaks:
+        return first
+    step = dec.pitch_m
+    for k in range(1, int(ROW_SHIFT_M / step) + 1):
+        for y in (y_want - k * step, y_want + k * step):
+            if not cell.y_lo <= y <= cell.y_hi:
+                continue
+            r = pick(y)
+            if r is not None and not r.breaks and r.a <= first.a + step and r.b >= first.b - step:
+                return r
+    return first
 
 
 def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndarray,
