@@ -80,6 +80,9 @@ from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
 from raptor.plan import BedRef, MotionRole, Plan, Pose2D, Rotate, Straight
 
+#: a design vector (a pymoo row or a list)
+Vector = Sequence[float] | np.ndarray
+
 VARIABLES = ("x_m", "y_m", "alpha_rad", "beta_rad", "sweep_seed", "sweep_offset_rad",
              "overlap_m", "side_lo_m",
              "side_hi_m", "end_far_m", "end_near_m", "scan_far_rad", "scan_near_rad",
@@ -139,7 +142,7 @@ def bounds(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
     return np.array(lo, float), np.array(hi, float)
 
 
-def sweep_angle(design: Sequence[float], ctx: Context) -> float:
+def sweep_angle(design: Vector, ctx: Context) -> float:
     """φ of a design: its seed direction plus its offset, on the 0.5° grid."""
     seeds = ctx.seed_angles()
     k = int(np.clip(math.floor(float(design[4])), 0, len(seeds) - 1))
@@ -202,6 +205,10 @@ class Context:
                     out.append(v)
         self._seeds = out
         return out
+
+
+def _mount(v: Vector) -> tuple[float, float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2]), float(v[3])
 
 
 def _quantise(phi: float) -> float:
@@ -425,7 +432,9 @@ def _connect(mot: list[_Mot], path: list[tuple[float, float]], final_heading: fl
 def _cost(mot: Sequence[_Mot], ctx: Context, heading: float) -> tuple[float, float]:
     """(time s, energy J) of a motion list starting at ``heading``."""
     lim, mod = ctx.cfg.limits, ctx.cfg.energy
-    d_row, d_tr, th = [], [], []
+    d_row: list[float] = []
+    d_tr: list[float] = []
+    th: list[float] = []
     h = heading
     for m in mot:
         if m.kind == "rotate":
@@ -466,7 +475,7 @@ class Built:
     energy_j: float
 
 
-def build(design: Sequence[float], ctx: Context, *, offsets_m: float = 0.0,
+def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
           tour: Tour | None = None, meta: dict | None = None,
           band: tuple[float, float, float] | None = None) -> Built:
     """The plan of one design vector (see the module docstring). ``band`` (w_lo, w_hi,
@@ -477,7 +486,7 @@ def build(design: Sequence[float], ctx: Context, *, offsets_m: float = 0.0,
     if not dec.cells:
         raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
     if band is None:
-        fp = _footprint_robot(ctx.cfg.camera, v[:4])
+        fp = _footprint_robot(ctx.cfg.camera, _mount(v))
         band = (float(fp[:, 1].min()), float(fp[:, 1].max()), float(fp[:, 0].max())) \
             if len(fp) else (0.0, 0.0, 0.0)
     rows = _cell_rows(ctx, dec, v, band, offsets_m)
@@ -625,9 +634,9 @@ def _to_plan(ctx: Context, start: Pose2D, mot: list[_Mot], meta: dict | None
     return Plan(x1, y1, start, tuple(out), dict(meta or {})), roles, cells
 
 
-def coverage_mask(plan: Plan, ctx: Context, mount: Sequence[float]) -> np.ndarray:
+def coverage_mask(plan: Plan, ctx: Context, mount: Vector) -> np.ndarray:
     """The raster of what ``plan`` sees (bool, ``[iy, ix]`` over the bed's bounding box)."""
-    fp = _footprint_robot(ctx.cfg.camera, mount)
+    fp = _footprint_robot(ctx.cfg.camera, _mount(mount))
     if len(fp) == 0:
         return np.zeros(ctx.mask.shape, bool)
     pieces = [fp]
@@ -638,12 +647,12 @@ def coverage_mask(plan: Plan, ctx: Context, mount: Sequence[float]) -> np.ndarra
     return rasterise_convex(ctx.grid, shifted)
 
 
-def missed_m2(plan: Plan, ctx: Context, mount: Sequence[float]) -> float:
+def missed_m2(plan: Plan, ctx: Context, mount: Vector) -> float:
     seen = coverage_mask(plan, ctx, mount)
     return float((ctx.mask & ~seen).sum()) * ctx.cell_m2
 
 
-def objectives(design: Sequence[float], ctx: Context) -> np.ndarray:
+def objectives(design: Vector, ctx: Context) -> np.ndarray:
     """[missed visible target m², path m, time s, energy J] of one design (robust: the worst
     missed area of the nominal plan and the two alternating ±tracking row offsets, computed
     for designs whose nominal coverage reaches ``robust_from_fraction``)."""
@@ -796,7 +805,8 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
     from pymoo.core.problem import Problem
     from pymoo.optimize import minimize
 
-    cfg = cfg or CeilingConfig()
+    cfg = cfg if cfg is not None else CeilingConfig()
+    search = list(cfg.search)
     t0 = time.perf_counter()
     cpu0 = _cpu_s()
     ctx = Context(bed, cfg)
@@ -807,11 +817,11 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
 
     class _Problem(Problem):
         def __init__(self) -> None:
-            super().__init__(n_var=len(VARIABLES), n_obj=len(cfg.search), xl=lo, xu=hi)
+            super().__init__(n_var=len(VARIABLES), n_obj=len(search), xl=lo, xu=hi)
 
         def _evaluate(self, x, out, *args, **kwargs):
             full = pool.evaluate(np.asarray(x))
-            out["F"] = full[:, list(cfg.search)]
+            out["F"] = full[:, search]
             out["full"] = full
 
     class _Cb(Callback):
@@ -849,12 +859,12 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
                          ctx.visible_m2, figures, wall, cpu, n_eval)
 
 
-def report(b: Built, ctx: Context, design: Sequence[float]) -> dict:
+def report(b: Built, ctx: Context, design: Vector) -> dict:
     """The figures of a built plan: coverage of the visible target (raster), unseeable area,
     path, time, energy, cells and the lower bounds for its footprint."""
     v = np.asarray(design, float)
     miss = missed_m2(b.plan, ctx, v[:4])
-    fp = FootprintSize.of(_footprint_robot(ctx.cfg.camera, v[:4]))
+    fp = FootprintSize.of(_footprint_robot(ctx.cfg.camera, _mount(v)))
     bd: Bounds = lower_bounds(ctx.visible_m2, ctx.vt.pieces, fp, ctx.cfg.limits,
                               ctx.cfg.energy)
     turning = sum(abs(m.delta_rad) for m in plan_moves(b.plan) if m.kind == "rotate")

@@ -123,7 +123,8 @@ def line_runs(cs: CSpace, fr: SweepFrame, ys: np.ndarray, bridge_m: float) -> li
     x0, x1 = fr.x_range
     hl = cs.row_half_length_m
     out: list[list[Run]] = []
-    for y, blocked, turn in zip(ys, cs.row_blocked(fr, ys), cs.turn_intervals(fr, ys),
+    yl = [float(y) for y in ys]
+    for y, blocked, turn in zip(yl, cs.row_blocked(fr, yl), cs.turn_intervals(fr, yl),
                                 strict=True):
         free = complement(blocked, x0, x1)
         groups: list[list[tuple[float, float]]] = []

@@ -127,9 +127,9 @@ class Roadmap:
             vi = np.tile(np.arange(n), len(q))
             vv = self.vertices[vi]
             tan = _tangent(vv, self._prev[vi], self._next[vi], q[pi])
-            ok = np.zeros(len(pi), bool)
-            ok[tan] = self.visible(q[pi][tan], vv[tan])
-            ok = ok.reshape(len(q), n)
+            flat = np.zeros(len(pi), bool)
+            flat[tan] = self.visible(q[pi][tan], vv[tan])
+            ok = flat.reshape(len(q), n)
             d = np.hypot(q[:, None, 0] - self.vertices[None, :, 0],
                          q[:, None, 1] - self.vertices[None, :, 1])
             rows = np.where(ok, d, np.inf)
@@ -176,7 +176,8 @@ class Roadmap:
         chain = [int(v)]
         while chain[-1] != u:
             chain.append(int(self.pred[u, chain[-1]]))
-        pts = [tuple(map(float, self.vertices[i])) for i in reversed(chain)]
+        pts = [(float(self.vertices[i][0]), float(self.vertices[i][1]))
+               for i in reversed(chain)]
         return [p, *pts, q]
 
 
@@ -267,7 +268,7 @@ def _local_search(inner, trans, start, end, starts: int = 4) -> Tour:
         left = set(range(n)) - {seq[0]}
         while left:
             a = seq[-1]
-            b = min(left, key=lambda j, a=a: pair[a, j])
+            b = min(left, key=lambda j, a=a: float(pair[a, j]))  # type: ignore[misc]
             seq.append(b)
             left.remove(b)
         tour = _improve(seq, inner, trans, start, end)
