@@ -703,9 +703,14 @@ class _Pool:
         chunks = [c for c in np.array_split(designs, self.workers * 3) if len(c)]
         return np.concatenate(self._pool.map(_eval_chunk, chunks))
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
+        """Wait for the workers (their CPU time is then counted), or on an error or Ctrl-C
+        stop them at once so that no process is left behind."""
         if self._pool is not None:
-            self._pool.close()
+            if abort:
+                self._pool.terminate()
+            else:
+                self._pool.close()
             self._pool.join()
 
 
@@ -766,6 +771,15 @@ class CeilingResult:
     wall_s: float
     cpu_s: float
     evaluations: int
+    context: Context
+
+    def coverage_map(self) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float]]:
+        """(seen, visible target, extent) rasters of the selected plan, ``[iy, ix]``: draw
+        with ``imshow(..., origin="lower", extent=extent)``; missed = visible & ~seen."""
+        ctx = self.context
+        seen = coverage_mask(self.plan, ctx, self.designs[self.selected])
+        x0, y0 = ctx.origin
+        return seen, ctx.mask, (x0, x0 + ctx.grid.length_m, y0, y0 + ctx.grid.width_m)
 
     def coverage_fraction(self) -> np.ndarray:
         return 1.0 - self.objectives[:, 0] / self.visible_m2
@@ -841,8 +855,10 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
         res = minimize(_Problem(), NSGA2(pop_size=pop, sampling=init, eliminate_duplicates=True),
                        ("n_gen", gens), seed=seed, callback=_Cb(), verbose=False)
         n_eval = int(res.algorithm.evaluator.n_eval)
-    finally:
-        pool.close()
+    except BaseException:
+        pool.close(abort=True)
+        raise
+    pool.close()
     X = np.atleast_2d(res.X)
     F = np.atleast_2d(res.opt.get("full"))
     order = np.argsort(F[:, 2])
@@ -856,7 +872,7 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
     b.plan.meta.update({"objectives": dict(zip(OBJECTIVES, map(float, F[i]), strict=True)),
                         "ceiling": figures, "wall_s": wall})
     return CeilingResult(bed, cfg, X, F, i, b.plan, b.roles, b.cells, b.decomposition, ctx.vt,
-                         ctx.visible_m2, figures, wall, cpu, n_eval)
+                         ctx.visible_m2, figures, wall, cpu, n_eval, ctx)
 
 
 def report(b: Built, ctx: Context, design: Vector) -> dict:
