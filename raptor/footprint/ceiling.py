@@ -91,6 +91,7 @@ OBJECTIVES = ("area_missed_m2", "path_m", "time_s", "energy_j")
 ANGLE_STEP_RAD = math.radians(0.5)
 #: the default selection: the quickest plan whose coverage is within this of the best found
 COVERAGE_MARGIN = 0.005
+COVERAGE_FLOOR = 0.995
 
 
 @dataclass(frozen=True)
@@ -788,11 +789,15 @@ class CeilingResult:
         return {k: float(x) for k, x in zip(VARIABLES, self.designs[i], strict=True)}
 
 
-def select_default(objs: np.ndarray, visible_m2: float,
-                   margin: float = COVERAGE_MARGIN) -> int:
-    """The quickest member whose coverage is within ``margin`` of the best coverage found."""
+def select_default(objs: np.ndarray, visible_m2: float, margin: float = COVERAGE_MARGIN,
+                   floor: float = COVERAGE_FLOOR) -> int:
+    """The quickest member whose coverage is within ``margin`` of the best coverage found —
+    but never below ``floor`` when the best reaches it (a flyable trade, not the slowest plan
+    for the last hundredth of a per cent, nor a quick one that misses what could be seen)."""
     cov = 1.0 - objs[:, 0] / visible_m2
-    ok = np.nonzero(cov >= cov.max() - margin - 1e-12)[0]
+    best = float(cov.max())
+    need = min(best, max(best - margin, floor))
+    ok = np.nonzero(cov >= need - 1e-12)[0]
     return int(ok[np.argmin(objs[ok, 2])])
 
 
