@@ -796,7 +796,7 @@ def select_default(objs: np.ndarray, visible_m2: float, margin: float = COVERAGE
     for the last hundredth of a per cent, nor a quick one that misses what could be seen)."""
     cov = 1.0 - objs[:, 0] / visible_m2
     best = float(cov.max())
-    need = min(best, max(best - margin, floor))
+    need = best - margin if best < floor else max(best - margin, floor)
     ok = np.nonzero(cov >= need - 1e-12)[0]
     return int(ok[np.argmin(objs[ok, 2])])
 

@@ -109,3 +109,15 @@ def test_end_to_end_plan_of_b1_within_a_ci_budget():
     assert abs(ver.coverage_exact - f["coverage_visible"]) < 0.005
     assert res.plan.meta["model"] == "ceiling"
     assert np.isfinite(f["bounds"]["energy_lower_bound_j"])
+
+
+def test_the_default_selection_is_the_quickest_plan_near_the_best_coverage():
+    from raptor.footprint.ceiling import select_default
+    visible = 8.0
+    # (missed m², path, time, energy): best 99.99 %, a quick 99.6 %, a quicker 99.2 %
+    objs = np.array([[0.0008, 15.0, 120.0, 600.0], [0.032, 14.0, 95.0, 500.0],
+                     [0.064, 13.0, 80.0, 450.0]])
+    assert select_default(objs, visible) == 1          # within 0.5 pp, never below 99.5 %
+    assert select_default(objs[[0, 2]], visible) == 0  # 99.2 % is too far below the best
+    low = np.array([[0.08, 10.0, 70.0, 400.0], [0.1, 9.0, 60.0, 350.0]])
+    assert select_default(low, visible) == 1           # best 99.0 %: within its 0.5 pp
