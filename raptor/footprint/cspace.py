@@ -38,7 +38,7 @@ from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
-from raptor.bed import Bed, FeatureKind
+from raptor.bed import HATCH_REACH_M, Bed, FeatureKind
 from raptor.errors import PlanError
 from raptor.footprint.sweep import RobotBody
 
@@ -116,7 +116,7 @@ class CSpace:
             holes = [octagon(f.geometry.x, f.geometry.y, _rod_r(f.radius_m) + r_turn)
                      for f in rods]
             turn = turn.difference(shapely.unary_union(holes))
-        turn = _polygons(turn)
+        turn = _mission_piece(_polygons(turn), bed)
         if turn.is_empty:
             raise PlanError(f"bed {bed.name}: no pose where the robot can turn in place "
                             f"(needs a {2 * r_turn:.3f} m circle clear of every feature)")
@@ -198,6 +198,20 @@ class CSpace:
         target = inner if not inner.is_empty else self.turn
         p = shapely.ops.nearest_points(target, geom)[0]
         return float(p.x), float(p.y)
+
+
+def _mission_piece(turn: BaseGeometry, bed: Bed) -> BaseGeometry:
+    """The connected piece of the turning space a mission can use: the largest one within
+    reach of a hatch (where the robot is put in), or the largest one when the bed has no
+    hatch. Pockets cut off by rods (a corner behind a hanger wire) cannot be driven to."""
+    parts = [p for p in shapely.get_parts(turn) if isinstance(p, Polygon)]
+    if len(parts) <= 1:
+        return turn
+    hatches = [h.footprint for h in bed.hatches]
+    if hatches:
+        near = [p for p in parts if min(p.distance(h) for h in hatches) <= HATCH_REACH_M]
+        parts = near or parts
+    return max(parts, key=lambda p: p.area)
 
 
 def _rod_r(radius_m: float) -> float:
