@@ -45,9 +45,7 @@ from __future__ import annotations
 
 import itertools
 import math
-import multiprocessing
 import resource
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -78,6 +76,7 @@ from raptor.footprint.cspace import CSpace
 from raptor.footprint.order import Roadmap, Tour, solve_order
 from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
+from raptor.footprint.workers import WorkerPool
 from raptor.plan import BedRef, MotionRole, Plan, Pose2D, Rotate, Straight
 
 #: a design vector (a pymoo row or a list)
@@ -687,32 +686,11 @@ def _eval_chunk(designs: np.ndarray) -> np.ndarray:
     return np.array([objectives(d, _CTX) for d in designs]).reshape(-1, len(OBJECTIVES))
 
 
-class _Pool:
-    """Worker processes holding the context (sent once each, not with every batch)."""
-
-    def __init__(self, ctx: Context, workers: int) -> None:
-        self.ctx, self.workers = ctx, max(1, workers)
-        method = "fork" if threading.active_count() == 1 else "forkserver"
-        self._pool = (multiprocessing.get_context(method).Pool(
-            self.workers, initializer=_init_worker, initargs=(ctx,))
-            if self.workers > 1 else None)
-
-    def evaluate(self, designs: np.ndarray) -> np.ndarray:
-        if self._pool is None:
-            _init_worker(self.ctx)
-            return _eval_chunk(designs)
-        chunks = [c for c in np.array_split(designs, self.workers * 3) if len(c)]
-        return np.concatenate(self._pool.map(_eval_chunk, chunks))
-
-    def close(self, abort: bool = False) -> None:
-        """Wait for the workers (their CPU time is then counted), or on an error or Ctrl-C
-        stop them at once so that no process is left behind."""
-        if self._pool is not None:
-            if abort:
-                self._pool.terminate()
-            else:
-                self._pool.close()
-            self._pool.join()
+def _Pool(ctx: Context, workers: int) -> WorkerPool:
+    """The shared evaluation pool (:mod:`raptor.footprint.workers`: local processes, or a Dask
+    cluster inside :func:`~raptor.footprint.workers.evaluation`; stops cleanly on Ctrl-C),
+    holding the context (sent once per worker, not with every batch)."""
+    return WorkerPool(workers, _eval_chunk, init=_init_worker, context=ctx)
 
 
 #: seed mounts (paper coordinates, β at its bound): the true model's 4 × 2 optimum, the camera

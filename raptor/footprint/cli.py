@@ -201,7 +201,9 @@ class Progress:
         parts = [f"planning: gen {gen}/{self.gens}"]
         if "coverage_fraction" in self.best:
             best = f"best coverage {100 * self.best['coverage_fraction']:.2f} %"
-            if "path_length_m" in self.best:
+            if "time_s" in self.best:
+                best += f" in {self.best['time_s']:.1f} s"
+            elif "path_length_m" in self.best:
                 best += f" at {self.best['path_length_m']:.2f} m"
             parts.append(best)
         eta = (elapsed / self.fraction * (1.0 - self.fraction)) if self.fraction > 0 else None
@@ -224,19 +226,26 @@ def _mmss(seconds: float) -> str:
 def summary(doc: dict) -> str:
     d, o, z = doc["design"], doc["objectives"], doc["zigzag"]
     lines = [
-        f"model: {doc['model']}   bed: {doc['bed']['length_m']:g} x {doc['bed']['width_m']:g} m",
+        f"model: {doc['model']}   bed: "
+        + (f"{doc['bed']['name']} ({doc['bed']['length_m']:g} x {doc['bed']['width_m']:g} m "
+           "bounds)" if "name" in doc["bed"] else
+           f"{doc['bed']['length_m']:g} x {doc['bed']['width_m']:g} m"),
         f"design: x = {d['x_m']:.4f} m, y = {d['y_m']:.4f} m, "
         f"alpha = {d['alpha_rad']:.4f} rad, beta = {d['beta_rad']:.4f} rad",
     ]
     if "l_m" in z:
         lines.append(f"l: {z['l_m']:.4f} m   b: {z['b_m']:.4f} m")
-    lines += [
-        f"n_rows: {z['n_rows']}",
-        f"S_row: {z['row_length_m']:.4f} m",
-        f"S_transition: {z['transition_length_m']:.4f} m",
-        f"path: {o['path_length_m']:.4f} m",
-        f"area missed: {o['area_missed_m2']:.4f} m2",
-    ]
+    lines.append(f"n_rows: {z['n_rows']}")
+    if "row_length_m" in z:
+        lines += [f"S_row: {z['row_length_m']:.4f} m",
+                  f"S_transition: {z['transition_length_m']:.4f} m"]
+    lines += [f"path: {o['path_length_m']:.4f} m",
+              f"area missed: {o['area_missed_m2']:.4f} m2"]
+    c = doc.get("ceiling")
+    if c:
+        lines.append(f"ceiling: {c['cells']} cells, sweep {c['sweep_rad']:.3f} rad   visible "
+                     f"target {c['visible_m2']:.3f} m2 (unseeable {c['unseeable_m2']:.4f} m2), "
+                     f"{100 * c['coverage_visible']:.2f} % of it seen")
     pred = doc.get("predicted")
     if pred:
         lines.append(f"predicted mission: {pred['time_s']:.1f} s, {pred['energy_wh']:.2f} Wh, "

@@ -148,8 +148,10 @@ class Limits:
     max_energy_wh: float | None = None
 
 
-def _feasible(F: np.ndarray, limits: Limits, time_s: np.ndarray | None,
-              energy_wh: np.ndarray | None) -> np.ndarray:
+def feasible(F: np.ndarray, limits: Limits, time_s: np.ndarray | None,
+             energy_wh: np.ndarray | None) -> np.ndarray:
+    """Indices of the members that meet every given limit; a UsageError naming the limit's
+    key (with the least value the front has) when none does."""
     ok = np.ones(len(F), bool)
     checks = (("max_path_m", limits.max_path_m, F[:, 1], "a path", "m"),
               ("max_time_s", limits.max_time_s, time_s, "a mission time", "s"),
@@ -178,7 +180,7 @@ def select(F: np.ndarray, rule: str = "knee", max_path_m: float | None = None, *
     per member when known, else the least path); ties go to the better coverage."""
     F = np.asarray(F, dtype=float)
     limits = limits or Limits(max_path_m=max_path_m)
-    idx = _feasible(F, limits, time_s, energy_wh)
+    idx = feasible(F, limits, time_s, energy_wh)
     sub = F[idx]
     if rule in ("min-area", "max-coverage"):
         return int(idx[np.lexsort((sub[:, 1], sub[:, 0]))[0]])

@@ -222,7 +222,18 @@ def _cells_in(doc: dict) -> list[int]:
 
 
 def _draw_cells(ax, doc: dict) -> None:
-    """Each cell's rows' extent, outlined in its colour and numbered (when the plan has cells)."""
+    """The plan's cells (``cells``: polygons the rows' turning centres span), else each cell's
+    rows' extent, outlined in its colour and numbered (when the plan has cells)."""
+    if doc.get("cells"):
+        for cell in doc["cells"]:
+            c = int(cell["index"])
+            colour = CELL_COLOURS[c % len(CELL_COLOURS)]
+            xy = np.asarray(cell["polygon"], dtype=float)
+            ax.add_patch(plt.Polygon(xy, closed=True, fc=colour, alpha=0.10, ec=colour,
+                                     lw=1.0, ls=":"))
+            top = xy[np.argmax(xy[:, 1])]
+            ax.text(top[0], top[1], f"cell {c}", fontsize=7, color=colour, va="bottom")
+        return
     for c in _cells_in(doc):
         pts = np.array([p for m in doc["motions"] if m.get("cell") == c and m["kind"] ==
                         "straight" for p in (m["from_m"], m["to_m"])])
@@ -335,6 +346,12 @@ def write_all(doc: dict, directory: Path) -> list[Path]:
 
 def _target_mask(bed, shape: tuple[int, int], extent: tuple[float, float, float, float]
                  ) -> np.ndarray:
+    return _geometry_mask(bed.target, shape, extent)
+
+
+def _geometry_mask(geom, shape: tuple[int, int], extent: tuple[float, float, float, float]
+                   ) -> np.ndarray:
+    """Which raster cells of ``shape`` over ``extent`` have their centre inside ``geom``."""
     import shapely
 
     ny, nx = shape
@@ -342,7 +359,7 @@ def _target_mask(bed, shape: tuple[int, int], extent: tuple[float, float, float,
     xs = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
     ys = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
     X, Y = np.meshgrid(xs, ys)
-    return shapely.contains_xy(bed.target, X, Y)
+    return shapely.contains_xy(geom, X, Y)
 
 
 def coverage_map_for(doc: dict, path: Path, resolution_m: float | None = None) -> Path:
@@ -361,6 +378,10 @@ def coverage_map_for(doc: dict, path: Path, resolution_m: float | None = None) -
     result = true_model.evaluate_plan_coverage(plan, cam, mount, resolution_m=resolution_m)
     extent = (0.0, L, 0.0, B)
     target = _target_mask(plan_bed(doc), result.covered.shape, extent)
+    unseeable = None
+    if doc.get("unseeable"):
+        from shapely.geometry import shape
+        unseeable = _geometry_mask(shape(doc["unseeable"]), result.covered.shape, extent)
     seen = np.asarray(result.covered, dtype=float) > 0.5
     cell_m2 = (L / seen.shape[1]) * (B / seen.shape[0])
     missed = float((target & ~seen).sum()) * cell_m2
@@ -369,4 +390,4 @@ def coverage_map_for(doc: dict, path: Path, resolution_m: float | None = None) -
     return coverage_map(result.covered, doc, path,
                         f"true coverage ({doc.get('model')} plan): {100 * frac:.2f} % of the "
                         f"target seen, {missed:.4f} m² missed (red)", target=target,
-                        extent=extent)
+                        unseeable=unseeable, extent=extent)

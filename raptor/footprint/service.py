@@ -77,7 +77,7 @@ class PlanRequest:
     evaluate: bool
     max_time_s: float | None = None
     max_energy_wh: float | None = None
-    coverage_margin: float = DEFAULT_COVERAGE_MARGIN
+    coverage_margin: float | None = None
     dask: str | None = None
     bed_file: Bed | None = None
 
@@ -184,8 +184,10 @@ def parse_request(request: Any) -> PlanRequest:
     max_energy = request.get("max_energy_wh")
     if max_energy is not None:
         max_energy = _number(max_energy, "max_energy_wh", 0, 1e5, unit=" Wh")
-    margin = _number(request.get("coverage_margin", DEFAULT_COVERAGE_MARGIN), "coverage_margin",
-                     0, 1, open_low=False, unit=" (a share of the target area)")
+    margin = request.get("coverage_margin")
+    if margin is not None:
+        margin = _number(margin, "coverage_margin", 0, 1, open_low=False,
+                         unit=" (a share of the target area)")
     dask = request.get("dask")
     if dask is not None and (not isinstance(dask, str) or not dask.strip()):
         raise UsageError("dask", f"must be a scheduler address such as "
@@ -209,13 +211,18 @@ def parse_request(request: Any) -> PlanRequest:
         max_path, evaluate, max_time, max_energy, margin, dask, bed_file)
 
 
-def selection_json(req: PlanRequest, chosen: int) -> dict[str, Any]:
+def selection_json(req: PlanRequest, chosen: int,
+                   default_margin: float = DEFAULT_COVERAGE_MARGIN) -> dict[str, Any]:
     out: dict[str, Any] = {"rule": req.select, "max_path_m": req.max_path_m,
                            "max_time_s": req.max_time_s, "max_energy_wh": req.max_energy_wh,
                            "index": chosen}
     if req.select == "quickest":
-        out["coverage_margin"] = req.coverage_margin
+        out["coverage_margin"] = margin_of(req, default_margin)
     return out
+
+
+def margin_of(req: PlanRequest, default: float = DEFAULT_COVERAGE_MARGIN) -> float:
+    return default if req.coverage_margin is None else req.coverage_margin
 
 
 def _bed_file(request: dict) -> Bed | None:
@@ -289,9 +296,11 @@ def plan_request(request: dict, progress: Callable[[float], None] | None = None,
     found so far improves (``coverage_fraction``, ``path_length_m``)."""
     req = parse_request(request)
     if req.bed_file is not None and not is_plain_rectangle(req.bed_file):
-        raise UsageError("bed_file", f"bed {req.bed_file.name!r} has features or a "
-                         "non-rectangular outline: the multi-cell ceiling planner is not in "
-                         "this build; an empty rectangle plans as --bed LxB")
+        if req.model != "true":
+            raise UsageError("model", f"the paper model plans an empty rectangle; bed "
+                             f"{req.bed_file.name!r} has features or another outline: use "
+                             "--model true (the multi-cell ceiling planner)")
+        return _plan_ceiling(req, progress, report)
     if req.model == "true":
         return _plan_true(req, progress, report)
     return _plan_paper(req, progress)
@@ -355,7 +364,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
             chosen = optimise.select(F, req.select, limits=req.limits, time_s=times,
                                      energy_wh=energies,
                                      target_area_m2=req.length_m * req.width_m,
-                                     coverage_margin=req.coverage_margin)
+                                     coverage_margin=margin_of(req))
         ref = hv_reference(req.length_m, req.width_m)
         meta["algorithm"] = {"name": req.algorithm, "pop": req.pop, "gens": req.gens,
                              "seed": req.seed, "n_eval": res.n_eval, "wall_s": res.wall_s,
@@ -557,7 +566,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
     times, energies = predictions([front.plan(i) for i in range(len(X))])
     chosen = optimise.select(F, req.select, limits=req.limits, time_s=times, energy_wh=energies,
                              target_area_m2=req.length_m * req.width_m,
-                             coverage_margin=req.coverage_margin)
+                             coverage_margin=margin_of(req))
     plan = front.plan(chosen)
     bad = body_violations(plan, body)
     if bad:
@@ -594,3 +603,107 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
     out.update({k: v for k, v in meta.items()
                 if k not in ("schema", "bed", "start", "motions", "bed_file")})
     return _ordered(out)
+
+
+def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
+                  report: Report | None) -> dict:
+    """A bed with features or another outline: the multi-cell ceiling planner
+    (:func:`raptor.footprint.ceiling.plan_bed`), its front on (missed visible area, path, time,
+    energy) selected by the request's rule and limits."""
+    import os
+
+    import shapely
+
+    from raptor.footprint import ceiling, optimise
+    from raptor.footprint.workers import check_dask_address, evaluation
+
+    bed = req.bed_file
+    assert bed is not None
+    if req.algorithm != "nsga2":
+        raise UsageError("algorithm", "the ceiling planner is optimised with nsga2 only")
+    if req.design is not None:
+        raise UsageError("design", "evaluating one design is for the paper model")
+    workers = req.workers or min(2, os.cpu_count() or 1)
+    if req.dask is not None:
+        check_dask_address(req.dask)
+    cfg = ceiling.CeilingConfig(
+        camera=_camera_model(req), body=_body(req),
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
+
+    def on_generation(p: ceiling.Progress) -> None:
+        if report is not None:
+            report({"coverage_fraction": p.best_coverage, "time_s": p.best_time_s})
+        if progress is not None:
+            progress(min(p.generation / max(p.generations, 1), 1.0))
+
+    def choose(objs: np.ndarray, visible_m2: float) -> int:
+        time_s, energy_wh = objs[:, 2], objs[:, 3] / 3600.0
+        if req.select == "quickest":
+            ok = optimise.feasible(objs[:, :2], req.limits, time_s, energy_wh)
+            sub = ceiling.select_default(objs[ok], visible_m2,
+                                         margin=margin_of(req, ceiling.COVERAGE_MARGIN))
+            return int(ok[sub])
+        return optimise.select(objs[:, :2], req.select, limits=req.limits, time_s=time_s,
+                               energy_wh=energy_wh, target_area_m2=visible_m2,
+                               coverage_margin=margin_of(req, ceiling.COVERAGE_MARGIN))
+
+    t0 = time.perf_counter()
+    with evaluation(req.dask):
+        res = ceiling.plan_bed(bed, cfg, pop=req.pop, gens=req.gens, seed=req.seed,
+                               workers=workers, progress=on_generation, select=choose)
+    X, F, i = res.designs, res.objectives, res.selected
+    visible = res.visible_m2
+
+    def objectives_of(f) -> dict[str, float]:
+        return {"area_missed_m2": float(f[0]), "path_length_m": float(f[1]),
+                "time_s": float(f[2]), "energy_j": float(f[3]),
+                "coverage_fraction": 1.0 - float(f[0]) / visible if visible else 1.0}
+
+    plan = _with_bed(res.plan, req)
+    fig = res.figures
+    meta = _common_meta(req)
+    meta["model"] = "ceiling"
+    meta["design"] = design_json(X[i][:4])
+    meta["objectives"] = objectives_of(F[i])
+    meta["objectives_basis"] = {
+        "resolution_m": fig["resolution_m"], "robust": cfg.robust, "tracking_m": cfg.tracking_m,
+        "note": "area missed of the visible target (what some admissible pose can see); the "
+                "unseeable area is reported apart, never in the denominator"}
+    meta["ceiling"] = fig
+    meta["unseeable"] = shapely.geometry.mapping(res.visible.unseeable.simplify(0.005))
+    meta["cells"] = cells_json(res.decomposition)
+    meta["zigzag"] = {"n_rows": plan.n_rows, "cells": fig["cells"],
+                      "sweep_rad": fig["sweep_rad"], "search": res.design_json(i)}
+    meta["front"] = [{"design": design_json(x[:4]), "search": res.design_json(j),
+                      "objectives": objectives_of(f),
+                      "predicted": predicted_json(f[2], f[3] / 3600.0)}
+                     for j, (x, f) in enumerate(zip(X, F, strict=True))]
+    meta["predicted"] = prediction_json(plan)
+    meta["selection"] = selection_json(req, i, ceiling.COVERAGE_MARGIN)
+    meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
+                         "workers": workers, "n_eval": res.evaluations, "wall_s": res.wall_s,
+                         "cpu_s": res.cpu_s}
+    if req.evaluate:
+        meta["true_coverage"] = {"coverage_fraction": fig["coverage_visible"],
+                                 "area_missed_m2": fig["area_missed_m2"],
+                                 "unseeable_m2": fig["unseeable_m2"],
+                                 "basis": "visible target, raster (the ceiling planner)"}
+    meta["wall_s"] = time.perf_counter() - t0
+    out = plan.to_json()
+    out.update({k: v for k, v in meta.items()
+                if k not in ("schema", "bed", "start", "motions", "bed_file")})
+    return _ordered(out)
+
+
+def cells_json(dec: Any) -> list[dict[str, Any]]:
+    """Each cell of a decomposition as the polygon its rows' turning centres span, in the bed
+    frame (the cells are built in the sweep frame, rotated by φ)."""
+    c, s = math.cos(dec.phi_rad), math.sin(dec.phi_rad)
+    out = []
+    for cell in dec.cells:
+        ring = ([(float(a), float(y)) for a, y in zip(cell.a, cell.ys, strict=True)]
+                + [(float(b), float(y)) for b, y in zip(cell.b[::-1], cell.ys[::-1],
+                                                        strict=True)])
+        out.append({"index": int(cell.index),
+                    "polygon": [[c * x - s * y, s * x + c * y] for x, y in ring]})
+    return out

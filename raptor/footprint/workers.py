@@ -185,10 +185,11 @@ class WorkerPool:
             self.observer(F)
         return F
 
-    def close(self) -> None:
-        """Release the workers: wait for idle ones, terminate them when a batch was cut short."""
+    def close(self, abort: bool = False) -> None:
+        """Release the workers: wait for idle ones, terminate them when a batch was cut short
+        (or ``abort``)."""
         if self._pool is not None:
-            if self._busy:
+            if self._busy or abort:
                 self._pool.terminate()
             else:
                 self._pool.close()

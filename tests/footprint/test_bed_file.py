@@ -68,3 +68,27 @@ def test_request_bed_file_is_validated_naming_the_feature():
         service.parse_request({"bed_file": _bed(), "bed": {"length_m": 4, "width_m": 2}})
     req = service.parse_request({"bed_file": _bed()})
     assert (req.length_m, req.width_m) == (4.0, 2.0) and req.bed_file is not None
+
+
+def test_a_bed_with_features_is_planned_by_the_ceiling_planner(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    argv = ["plan", "--bed-file", "b1-rods-4x2", "--model", "true", "--pop", "8", "--gens", "2",
+            "--workers", "1", "--quiet", "--max-time", "400", "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "model: ceiling   bed: b1-rods-4x2" in text and "ceiling: " in text
+    doc = json.loads(out.read_text())
+    plan = plan_from_json(doc)
+    assert plan.bed_ref is not None and plan.bed_ref.hash == load_bed("b1-rods-4x2").hash
+    assert doc["model"] == "ceiling" and doc["cells"] and doc["selection"]["rule"] == "quickest"
+    assert doc["selection"]["max_time_s"] == 400
+    assert doc["objectives"]["time_s"] <= 400
+    assert all(p["objectives"]["time_s"] > 0 for p in doc["front"])
+    assert doc["predicted"]["time_s"] > 0
+    assert any(m.get("role") for m in doc["motions"])
+
+
+def test_the_paper_model_refuses_a_bed_with_features(capsys):
+    assert main(["plan", "--bed-file", "b1-rods-4x2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("raptor plan: error: --model: the paper model")

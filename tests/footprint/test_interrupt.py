@@ -17,9 +17,9 @@ from tests.footprint.proctree import alive, wait_for_descendants
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _start(tmp_path: Path) -> subprocess.Popen:
+def _start(tmp_path: Path, bed: list[str]) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    argv = [sys.executable, "-m", "raptor", "plan", "--bed", "4x2", "--model", "true",
+    argv = [sys.executable, "-m", "raptor", "plan", *bed, "--model", "true",
             "--pop", "40", "--gens", "500", "--workers", "2",
             "--out", str(tmp_path / "plan.json"), "--plots", str(tmp_path / "plots")]
     # a session of its own, so that a signal to its group is what a terminal's Ctrl-C does
@@ -27,12 +27,13 @@ def _start(tmp_path: Path) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
-@pytest.mark.parametrize(("sig", "to_group", "code"), [
-    (signal.SIGINT, True, 130),       # Ctrl-C: the whole foreground group gets SIGINT
-    (signal.SIGTERM, False, 143),     # kill PID / systemd stop: the main process
+@pytest.mark.parametrize(("sig", "to_group", "code", "bed"), [
+    (signal.SIGINT, True, 130, ["--bed", "4x2"]),    # Ctrl-C: the whole foreground group
+    (signal.SIGTERM, False, 143, ["--bed", "4x2"]),  # kill PID / systemd stop: the main process
+    (signal.SIGINT, True, 130, ["--bed-file", "b3-l-shape"]),    # the ceiling planner
 ])
-def test_first_signal_stops_the_plan_and_its_workers(tmp_path, sig, to_group, code):
-    proc = _start(tmp_path)
+def test_first_signal_stops_the_plan_and_its_workers(tmp_path, sig, to_group, code, bed):
+    proc = _start(tmp_path, bed)
     try:
         workers = wait_for_descendants(proc.pid, 2, 20.0)
         assert len(workers) >= 2, proc.stderr.read() if proc.poll() is not None else workers
