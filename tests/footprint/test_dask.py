@@ -50,3 +50,18 @@ def test_unreachable_scheduler_is_one_line_before_the_search(capsys):
 def test_dask_is_refused_for_the_paper_model(capsys):
     assert main(["plan", "--dask", "tcp://127.0.0.1:1"]) == 2
     assert "--dask: the paper model" in capsys.readouterr().err
+
+
+def test_ceiling_planner_on_dask_gives_the_local_front():
+    """A bed with features: the ceiling planner's context is scattered once to the workers."""
+    from raptor.bed import load_bed
+    from raptor.footprint import service
+    from raptor.footprint.workers import loopback_cluster
+
+    request = {"model": "true", "pop": 8, "gens": 2, "seed": 3,
+               "bed_file": load_bed("b1-rods-4x2").to_json()}
+    with loopback_cluster(2) as address:
+        on_dask = service.plan_request({**request, "dask": address})
+    local = service.plan_request({**request, "workers": 1})
+    assert on_dask["model"] == "ceiling"
+    assert on_dask["front"] == local["front"] and on_dask["motions"] == local["motions"]
