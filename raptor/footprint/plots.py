@@ -231,8 +231,10 @@ def _draw_cells(ax, doc: dict) -> None:
             xy = np.asarray(cell["polygon"], dtype=float)
             ax.add_patch(plt.Polygon(xy, closed=True, fc=colour, alpha=0.10, ec=colour,
                                      lw=1.0, ls=":"))
-            top = xy[np.argmax(xy[:, 1])]
-            ax.text(top[0], top[1], f"cell {c}", fontsize=7, color=colour, va="bottom")
+            from shapely.geometry import Polygon as ShapelyPolygon
+            at = ShapelyPolygon(xy).representative_point()
+            ax.text(at.x, at.y, f"cell {c}", fontsize=8, color=colour, ha="center",
+                    va="center", weight="bold", zorder=6)
         return
     for c in _cells_in(doc):
         pts = np.array([p for m in doc["motions"] if m.get("cell") == c and m["kind"] ==

@@ -696,14 +696,8 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
 
 
 def cells_json(dec: Any) -> list[dict[str, Any]]:
-    """Each cell of a decomposition as the polygon its rows' turning centres span, in the bed
-    frame (the cells are built in the sweep frame, rotated by φ)."""
-    c, s = math.cos(dec.phi_rad), math.sin(dec.phi_rad)
-    out = []
-    for cell in dec.cells:
-        ring = ([(float(a), float(y)) for a, y in zip(cell.a, cell.ys, strict=True)]
-                + [(float(b), float(y)) for b, y in zip(cell.b[::-1], cell.ys[::-1],
-                                                        strict=True)])
-        out.append({"index": int(cell.index),
-                    "polygon": [[c * x - s * y, s * x + c * y] for x, y in ring]})
-    return out
+    """Each cell of a decomposition as its region's outline in the bed frame
+    (:meth:`raptor.footprint.cells.Decomposition.polygons_bed`)."""
+    return [{"index": int(cell.index),
+             "polygon": [[float(x), float(y)] for x, y in poly.exterior.coords]}
+            for cell, poly in zip(dec.cells, dec.polygons_bed(), strict=True)]

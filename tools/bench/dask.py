@@ -1,6 +1,6 @@
 """Dask evaluation: the same search on a loopback Dask cluster of 2 workers against 1 worker
 (``python -m tools.bench --only dask``): the ceiling planner on B3 (``b3-l-shape``, pop 8 × 2
-generations; ``--quick`` 8 × 1) and the 4 × 2 true model (pop 32 × 3; ``--quick`` 24 × 2) —
+generations; ``--quick`` 8 × 1) and the 4 × 2 true model (pop 48 × 4; ``--quick`` 24 × 2) —
 small budgets, to stay near a minute on the shared 2-core machine. Each cluster is started,
 and a one-generation search warms it, before the timer; the figure is the search's wall time
 only, which on B3 includes the serial parts of ``plan_bed`` (the bed's C-space and visible
@@ -33,7 +33,7 @@ def run(quick: bool) -> list[Result]:
     cases = [("B3 ceiling planner", {"bed_file": load_bed("b3-l-shape").to_json()},
               (8, 1) if quick else (8, 2)),
              ("4x2 true model", {"bed": {"length_m": 4.0, "width_m": 2.0}},
-              (24, 2) if quick else (32, 3))]
+              (24, 2) if quick else (48, 4))]
     out = []
     for name, bed, (pop, gens) in cases:
         one = _search_s(1, pop, gens, bed)
