@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import re
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
@@ -282,23 +282,36 @@ def _raise_interrupted(signum: int, _frame: object) -> None:
     raise Interrupted(signal.Signals(signum).name)
 
 
-def check_writable(option: str, path: Path, *, directory: bool) -> None:
+def check_writable(option: str, path: Path, *, directory: bool) -> list[Path]:
     """Refuse an output that cannot be written, before any work: an existing path of the wrong
-    kind, or a nearest existing ancestor that is not a writable directory. Nothing is created."""
-    if path.exists():
-        if directory != path.is_dir():
-            kind = "a directory" if path.is_dir() else "a file"
-            raise UsageError(option, f"cannot write {path}: it is {kind}")
-        if not os.access(path, os.W_OK | (os.X_OK if directory else 0)):
-            raise UsageError(option, f"cannot write {path}: permission denied")
-        return
-    parent = path.absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise UsageError(option, f"cannot write {path}: {parent} is not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(option, f"cannot write {path}: {parent} is not writable")
+    kind, or a folder where no file can be created (tried with a temporary file, since
+    permission bits do not tell for root or for /proc). Missing folders are created; they are
+    returned (outermost first) so that an interrupted run can remove them again."""
+    if path.exists() and directory != path.is_dir():
+        kind = "a directory" if path.is_dir() else "a file"
+        raise UsageError(option, f"cannot write {path}: it is {kind}")
+    folder = path if directory else path.absolute().parent
+    blocking = next((p for p in (folder, *folder.parents) if p.exists() and not p.is_dir()),
+                    None)
+    if blocking is not None:
+        raise UsageError(option, f"cannot write {path}: {blocking} is not a directory")
+    created = [p for p in (folder, *folder.parents) if not p.exists()][::-1]
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        _remove_empty(created)
+        raise UsageError(option, f"cannot write {path}: {exc.strerror or exc}") from None
+    return created
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    for folder in reversed(folders):
+        try:
+            folder.rmdir()
+        except OSError:
+            return
 
 
 def run(args: argparse.Namespace) -> int:
@@ -309,9 +322,10 @@ def run(args: argparse.Namespace) -> int:
     request = build_request(args)
     outputs = [("--out", args.out, False), ("--plots", args.plots, True),
                ("--coverage-plot", args.coverage_plot, False)]
+    created: list[Path] = []
     for option, value, directory in outputs:
         if value:
-            check_writable(option, Path(value), directory=directory)
+            created += check_writable(option, Path(value), directory=directory)
     written: list[str] = []
     previous = signal.signal(signal.SIGTERM, _raise_interrupted)
     t0 = time.monotonic()
@@ -329,6 +343,7 @@ def run(args: argparse.Namespace) -> int:
         _write_outputs(args, doc, written)
     except KeyboardInterrupt as exc:
         name = str(exc) if isinstance(exc, Interrupted) else "SIGINT"
+        _remove_empty(created)
         missing = [f"{option} {value}" for option, value, _ in outputs
                    if value and value not in written]
         left = (f"written: {', '.join(written)}" if written else "nothing written")

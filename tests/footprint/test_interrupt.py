@@ -67,16 +67,17 @@ def test_unwritable_outputs_are_refused_before_the_search(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("")
     cases = [
-        (["--out", str(blocker / "plan.json")], "--out", "is not a directory"),
+        (["--out", str(blocker / "plan.json")], "--out", f"{blocker} is not a directory"),
         (["--out", str(tmp_path)], "--out", "it is a directory"),
         (["--plots", str(blocker)], "--plots", "it is a file"),
         (["--coverage-plot", str(blocker / "x" / "map.png")], "--coverage-plot",
-         "is not a directory"),
+         f"{blocker} is not a directory"),
+        (["--out", "/proc/no/such/plan.json"], "--out", "No such file or directory"),
     ]
     if os.geteuid() != 0:
         locked = tmp_path / "locked"
         locked.mkdir(mode=0o500)
-        cases.append((["--out", str(locked / "plan.json")], "--out", "is not writable"))
+        cases.append((["--out", str(locked / "plan.json")], "--out", "Permission denied"))
     for extra, option, why in cases:
         t0 = time.monotonic()
         argv = ["plan", "--model", "true", "--pop", "200", "--gens", "500", *extra]
@@ -86,3 +87,12 @@ def test_unwritable_outputs_are_refused_before_the_search(tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith(f"raptor plan: error: {option}: cannot write")
         assert why in err[0]
     assert not any(tmp_path.glob("**/*.png"))
+
+
+def test_folders_made_for_an_interrupted_run_are_removed(tmp_path):
+    from raptor.footprint.cli import _remove_empty, check_writable
+
+    created = check_writable("--out", tmp_path / "a" / "b" / "plan.json", directory=False)
+    assert created == [tmp_path / "a", tmp_path / "a" / "b"] and (tmp_path / "a" / "b").is_dir()
+    _remove_empty(created)
+    assert not (tmp_path / "a").exists()
