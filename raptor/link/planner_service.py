@@ -173,6 +173,9 @@ class PlannerService:
             queue.put(None)
             pool.shutdown(wait=False, cancel_futures=True)
             _stop_workers()
+            # join the executor's manager thread now that its workers are gone, so that the
+            # interpreter's exit hook does not wake a pipe the broken pool has closed
+            pool.shutdown(wait=True)
 
     def _accept(self, pool, query: zenoh.Query, payload: bytes) -> None:
         from raptor.link import codec

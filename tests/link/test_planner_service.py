@@ -116,7 +116,8 @@ async def test_real_planner_answers_a_plan_query():
         empty = load_bed("b0-paper-4x2").to_json()
         plan = await ask(session, planner_plan(),
                          codec.encode({"bed_file": empty, "pop": 20, "gens": 3}), 120)
-        assert plan["bed"] == {"length_m": 4.0, "width_m": 2.0}
+        assert plan["bed"]["name"] == "b0-paper-4x2" and plan["bed_file"] == empty
+        assert (plan["bed"]["length_m"], plan["bed"]["width_m"]) == (4.0, 2.0)
 
 
 async def test_too_many_pending_requests_are_refused_as_busy():
