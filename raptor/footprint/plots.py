@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -157,19 +158,18 @@ def draw_bed(ax, bed) -> None:
            label="outline")
     voids = [ShapelyPolygon(r) for r in bed.outline.interiors]
     voids += [f.footprint for f in bed.of_kind(FeatureKind.VOID)]
-    style = {FeatureKind.HATCH: {"fc": "#fdd49e", "ec": "#d94801", "hatch": "xx",
-                                 "label": "hatch"},
-             FeatureKind.OBSTACLE: {"fc": "#525252", "ec": "k", "alpha": 0.8,
-                                    "label": "obstacle"},
-             FeatureKind.KEEPOUT: {"fc": "#ffff99", "ec": "#b8860b", "ls": "--",
-                                   "label": "keep-out (still a target)"}}
+    style: dict[FeatureKind, dict[str, Any]] = {
+        FeatureKind.HATCH: {"fc": "#fdd49e", "ec": "#d94801", "hatch": "xx", "label": "hatch"},
+        FeatureKind.OBSTACLE: {"fc": "#525252", "ec": "k", "alpha": 0.8, "label": "obstacle"},
+        FeatureKind.KEEPOUT: {"fc": "#ffff99", "ec": "#b8860b", "ls": "--",
+                              "label": "keep-out (still a target)"}}
     for i, v in enumerate(voids):
         _patch(ax, v, fc="#d9d9d9", ec="k", hatch="//", label="void" if i == 0 else None)
-    for kind, st in style.items():
+    for kind, base in style.items():
         for i, f in enumerate(bed.of_kind(kind)):
-            st = {**st, "label": st["label"] if i == 0 else None}
+            st = {**base, "label": base["label"] if i == 0 else None}
             if kind is FeatureKind.OBSTACLE and f.target_below:
-                st = {**st, "alpha": 0.4}
+                st["alpha"] = 0.4
             _patch(ax, f.footprint, **st)
     x0, y0, x1, y1 = bed.bounds
     rods = bed.of_kind(FeatureKind.ROD)

@@ -375,7 +375,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         if req.select == "max-coverage":
             meta["selection"]["note"] = ("paper model: the front member whose zig-zag has the "
                                          "highest true coverage (1 cm raster)")
-    design = tuple(float(v) for v in X[chosen])
+    design = _mount4(X[chosen])
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
     plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
@@ -398,11 +398,15 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     return _ordered(out)
 
 
+def _mount4(x) -> tuple[float, float, float, float]:
+    return float(x[0]), float(x[1]), float(x[2]), float(x[3])
+
+
 def _paper_plan(x, req: PlanRequest) -> Plan | None:
     """A paper-model front member's driven zig-zag, or None when it does not fit the bed."""
     from raptor.footprint import zigzag_paper
     try:
-        return zigzag_paper.build_plan(tuple(float(v) for v in x), length_m=req.length_m,
+        return zigzag_paper.build_plan(_mount4(x), length_m=req.length_m,
                                        width_m=req.width_m, camera=req.camera, rows=req.rows,
                                        start_x_m=paper_start_x_m(req),
                                        turn_radius_m=paper_turn_radius_m(req))
