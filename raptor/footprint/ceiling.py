@@ -275,14 +275,18 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
         for mode, s in ((0, 1.0), (1, -1.0)):
             us = s * c.ys
             u_lo, u_hi = float(us.min()), float(us.max())
-            span = (u_hi + r + side_hi) - (u_lo - r - side_lo)
+            # a side bordering another cell is tiled to the boundary, a wall beyond it
+            open_lo, open_hi = (c.open_lo, c.open_hi) if s > 0 else (c.open_hi, c.open_lo)
+            edge_lo = u_lo - 0.5 * dec.pitch_m if open_lo else u_lo - r - side_lo
+            edge_hi = u_hi + 0.5 * dec.pitch_m if open_hi else u_hi + r + side_hi
+            span = edge_hi - edge_lo
             n = 1 if span <= width else math.ceil((span - width) / max(width - overlap, 0.05)) + 1
             n = min(n, int(span / 0.1) + 1)
             step = (span - width) / (n - 1) if n > 1 else 0.0
             dirs = [dir0 * (1 if k % 2 == 0 else -1) for k in range(n)]
             u_rows = []
             for k, d in enumerate(dirs):
-                low = (u_lo - r - side_lo) + k * step if n > 1 else 0.5 * (u_lo + u_hi) - 0.5 * (
+                low = edge_lo + k * step if n > 1 else 0.5 * (u_lo + u_hi) - 0.5 * (
                     w_lo + w_hi) * d
                 band_low = w_lo if d > 0 else -w_hi
                 u_rows.append(min(max(low - band_low, u_lo), u_hi))

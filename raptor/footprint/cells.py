@@ -15,8 +15,11 @@ across a small obstacle, reduced to the stretch between its first and its last t
 * **Cells.** Consecutive lines' runs that overlap one-to-one belong to the same cell; a split
   or a merge (one run overlapping two) closes the cells involved and opens new ones — the
   events of a boustrophedon (Choset) decomposition, found on the lines rather than at the
-  polygon's vertices. Width changes (an L-shaped outline) do not split a cell: its rows simply
-  get shorter.
+  polygon's vertices. A step in a run's end by more than twice ``bridge_m`` from one line to
+  the next (the inside corner of an L, not a hatch beside a wall) is an event too: the wall
+  beyond the step then gets its own outer band, as every cell's walls do. Gradual width
+  changes (a slanted wall) keep the cell. A side that borders other cells along ≥ 90 % of it
+  is *open*: its rows are tiled up to the boundary, not beyond it.
 
 Public API: :func:`line_runs` (runs of arbitrary lines, used for the real rows of a plan),
 :func:`decompose` → :class:`Decomposition` of :class:`Cell` s.
@@ -35,6 +38,8 @@ from raptor.footprint.cspace import CSpace, SweepFrame, complement, to_bed
 DEFAULT_PITCH_M = 0.02
 MIN_OVERLAP_M = 0.05
 SLIVER_M = 0.3
+#: a cell side counts as bordering another cell (not a wall) when this much of it is shared
+SHARED_SIDE = 0.9
 
 
 @dataclass(frozen=True)
@@ -70,6 +75,8 @@ class Cell:
     ys: np.ndarray
     a: np.ndarray
     b: np.ndarray
+    open_lo: bool = False      # its lowest line borders other cells along ≥ 90 % (not a wall)
+    open_hi: bool = False      # the same for its highest line
 
     @property
     def y_lo(self) -> float:
@@ -152,6 +159,14 @@ def line_runs(cs: CSpace, fr: SweepFrame, ys: np.ndarray, bridge_m: float) -> li
     return out
 
 
+def _shared(run: Run, others: list[Run]) -> float:
+    """Share of ``run``'s length that the runs of the neighbouring line overlap."""
+    if run.b <= run.a:
+        return 0.0
+    cover = sum(max(0.0, min(run.b, o.b) - max(run.a, o.a)) for o in others)
+    return cover / (run.b - run.a)
+
+
 def decompose(cs: CSpace, phi_rad: float, *, pitch_m: float = DEFAULT_PITCH_M,
               bridge_m: float) -> Decomposition:
     """Cells of the turning-reachable row lines for the sweep angle ``phi_rad``."""
@@ -162,6 +177,7 @@ def decompose(cs: CSpace, phi_rad: float, *, pitch_m: float = DEFAULT_PITCH_M,
     lines = line_runs(cs, fr, ys, bridge_m)
     open_cells: dict[int, list[Run]] = {}     # index of the run on the last line → its cell
     closed: list[list[Run]] = []
+    open_sides: dict[int, set[str]] = {}      # id(cell) → which sides border another cell
     prev: list[Run] = []
     for runs in lines:
         ov = np.array([[min(p.b, r.b) - max(p.a, r.a)
@@ -170,12 +186,20 @@ def decompose(cs: CSpace, phi_rad: float, *, pitch_m: float = DEFAULT_PITCH_M,
         nxt: dict[int, list[Run]] = {}
         for k, r in enumerate(runs):
             src = np.nonzero(ov[:, k])[0] if len(prev) else np.zeros(0, int)
-            if len(src) == 1 and ov[src[0]].sum() == 1 and int(src[0]) in open_cells:
+            jump = len(src) == 1 and (abs(prev[int(src[0])].a - r.a) > 2 * bridge_m
+                                      or abs(prev[int(src[0])].b - r.b) > 2 * bridge_m)
+            if len(src) == 1 and ov[src[0]].sum() == 1 and int(src[0]) in open_cells \
+                    and not jump:
                 cell = open_cells.pop(int(src[0]))
                 cell.append(r)
                 nxt[k] = cell
             else:
                 nxt[k] = [r]
+                if _shared(r, prev) >= SHARED_SIDE:
+                    open_sides.setdefault(id(nxt[k]), set()).add("lo")
+        for p_idx, cell in open_cells.items():
+            if _shared(prev[p_idx], runs) >= SHARED_SIDE:
+                open_sides.setdefault(id(cell), set()).add("hi")
         closed.extend(open_cells.values())
         open_cells = nxt
         prev = runs
@@ -186,7 +210,8 @@ def decompose(cs: CSpace, phi_rad: float, *, pitch_m: float = DEFAULT_PITCH_M,
             if c[-1].y - c[0].y >= 2 * pitch_m or max(r.b - r.a for r in c) >= SLIVER_M]
     cells = []
     for i, runs in enumerate(sorted(kept, key=lambda c: (c[0].y, c[0].a))):
+        sides = open_sides.get(id(runs), set())
         cells.append(Cell(i, np.array([r.y for r in runs]), np.array([r.a for r in runs]),
-                          np.array([r.b for r in runs])))
+                          np.array([r.b for r in runs]), "lo" in sides, "hi" in sides))
     return Decomposition(phi_rad, pitch_m, bridge_m, tuple(cells), ys,
                          tuple(tuple(r) for r in lines))

@@ -22,7 +22,7 @@ def _cs(name: str) -> CSpace:
 
 @pytest.mark.parametrize(("name", "phi", "cells"), [
     ("b0-paper-4x2", 0.0, 1), ("b1-rods-4x2", 0.0, 1), ("b2-duct-8x6", 0.0, 4),
-    ("b2-duct-8x6", math.pi / 2, 4), ("b3-l-shape", 0.0, 1)])
+    ("b2-duct-8x6", math.pi / 2, 4), ("b3-l-shape", 0.0, 2)])
 def test_cell_counts_of_the_shipped_beds(name, phi, cells):
     dec = decompose(_cs(name), phi, bridge_m=BRIDGE_M)
     assert len(dec.cells) == cells
@@ -82,3 +82,13 @@ def test_a_void_is_never_inside_a_cell():
     void = shapely.box(2.5, 1.5, 3.5, 2.5)
     for poly in dec.polygons_bed():
         assert poly.intersection(void).area == 0.0
+
+
+def test_the_inside_corner_of_an_l_splits_and_only_a_fully_shared_side_is_open():
+    dec = decompose(_cs("b3-l-shape"), 0.0, bridge_m=BRIDGE_M)
+    low, high = dec.cells
+    assert low.b.max() > 9.0 and high.b.max() < 6.0
+    # the upper arm's lower side borders the lower cell along its whole length: tiled to the
+    # boundary; the lower cell's top is a wall for x > 6: its outer band reaches beyond it
+    assert high.open_lo and not low.open_hi
+    assert not low.open_lo and not high.open_hi
