@@ -121,3 +121,13 @@ def test_the_default_selection_is_the_quickest_plan_near_the_best_coverage():
     assert select_default(objs[[0, 2]], visible) == 0  # 99.2 % is too far below the best
     low = np.array([[0.08, 10.0, 70.0, 400.0], [0.1, 9.0, 60.0, 350.0]])
     assert select_default(low, visible) == 1           # best 99.0 %: within its 0.5 pp
+
+
+def test_a_ceiling_plan_survives_its_json_and_the_exact_bed_check(contexts):
+    from raptor.plan import check_fits_bed_exact, plan_from_json
+    ctx = contexts["b3-l-shape"]
+    plan = build(seed_designs(ctx, 1)[0], ctx).plan
+    back = plan_from_json(plan.to_json())
+    assert back.motions == plan.motions and back.bed_ref == plan.bed_ref
+    assert {m.role.value for m in back.motions} >= {"row", "transition", "connector", "turn"}
+    check_fits_bed_exact(back, ctx.bed, clearance_m=CFG.clearance_m, margin_m=CFG.tracking_m)
