@@ -51,8 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--design", metavar="X,Y,ALPHA,BETA",
                    help="evaluate this design (m, m, rad, rad) instead of optimising")
     p.add_argument("--algorithm", default="nsga2", help="nsga2 | moead")
-    p.add_argument("--pop", default="100", help="population size (100)")
-    p.add_argument("--gens", default="50", help="generations (50)")
+    p.add_argument("--pop", help="population size (100; a ceiling: by its size)")
+    p.add_argument("--gens", help="generations (50; a ceiling: by its size)")
     p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
     p.add_argument("--workers", help="true model: processes evaluating each generation "
                    "(min(2, CPUs))")
@@ -103,7 +103,6 @@ def _int(text: str, option: str) -> int | str:
 def build_request(args: argparse.Namespace) -> dict:
     request: dict = {
         "model": args.model, "algorithm": args.algorithm, "rows": args.rows,
-        "pop": _int(args.pop, "--pop"), "gens": _int(args.gens, "--gens"),
         "seed": _int(args.seed, "--seed"),
         "select": args.select, "evaluate": bool(args.evaluate or args.coverage_plot),
     }
@@ -119,6 +118,9 @@ def build_request(args: argparse.Namespace) -> dict:
         bed = _floats(args.bed or "4x2", "--bed", 2, "x",
                       "LxB in metres, e.g. 4x2, each in (0, 100]")
         request["bed"] = {"length_m": bed[0], "width_m": bed[1]}
+    for key in ("pop", "gens"):
+        if getattr(args, key) is not None:
+            request[key] = _int(getattr(args, key), f"--{key}")
     if args.workers is not None:
         request["workers"] = _int(args.workers, "--workers")
     if args.max_path is not None:
@@ -331,8 +333,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     try:
         try:
-            progress = Progress(request.get("gens", 1) if isinstance(request.get("gens"), int)
-                                else 1, quiet=args.quiet)
+            gens = service.parse_request(request).gens     # also: every value checked now
+            progress = Progress(gens, quiet=args.quiet)
             try:
                 doc = service.plan_request(request, progress=progress, report=progress.report)
             finally:

@@ -5,20 +5,26 @@ the command line and one made over the network are the same computation.
 
 Request fields (all optional; defaults in brackets):
 
-* ``bed`` {``length_m``, ``width_m``} [4 × 2], each in (0, 100] m
+* ``bed`` {``length_m``, ``width_m``} [4 × 2], each in (0, 100] m — or ``bed_file``: a
+  ``raptor.bed/1`` document (validated by :func:`raptor.bed.bed_from_json`; not with ``bed``).
+  An empty rectangle plans as ``bed``; any other bed needs the true model and is planned by
+  the ceiling planner (:func:`raptor.footprint.ceiling.plan_bed`, ``model: "ceiling"`` in the
+  answer)
 * ``camera`` {``height_m`` (0, 10] [0.2251], ``fov_rad`` (0, π) [0.92412]}
 * ``bounds`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``: [min, max]} [eq. 18 of the paper]
 * ``robot`` {``length_m``, ``width_m``} [0.39 × 0.35], each in (0, 10] m
 * ``model`` ``paper`` | ``true`` [paper]; ``rows`` ``floor`` | ``round`` [floor] (paper model)
 * ``design`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``} or [x, y, α, β]: evaluate this one
   design instead of optimising; it must lie within ``bounds``
-* ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100];
-  ``gens`` ≥ 1 [50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes evaluating each generation
-  of the true model [min(2, CPUs)] (the closed form runs in-process)
-* ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper model: knee;
-  true model: max-coverage — its front runs from short plans that see a quarter of the bed
-  to full coverage, and the knee of that trade-off can be a plan that misses a third];
-  ``max_path_m`` > 0 or null: only designs with a path ≤ this are selectable
+* ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100; a
+  ceiling: by its area]; ``gens`` ≥ 1 [50; a ceiling: by its area]; ``seed`` ≥ 0 [1];
+  ``workers`` ≥ 1 processes evaluating each generation of the true model [min(2, CPUs)] (the
+  closed form runs in-process); ``dask`` a scheduler address: evaluate on that cluster instead
+* ``select`` ``quickest`` | ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper
+  model: knee; true model: quickest — the quickest plan within ``coverage_margin`` (a share of
+  the target [0.001; a ceiling: 0.005]) of the best coverage found]; ``max_path_m``,
+  ``max_time_s``, ``max_energy_wh`` > 0 or null: only plans within every given limit are
+  selectable (time and energy predicted by :mod:`raptor.energy`)
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
 
 The answer is a ``raptor.plan/1`` document (:mod:`raptor.plan`) with the fields described in
@@ -51,6 +57,9 @@ RULES = ("knee", "min-area", "min-path", "max-coverage", "quickest")
 DEFAULT_RULE = {"paper": "knee", "true": "quickest"}
 DEFAULT_ROBOT_M = (0.39, 0.35)
 MAX_POP = 100_000
+#: (pop, gens) unless the request says; a ceiling's default grows smaller with its area
+#: (:func:`raptor.footprint.ceiling.default_budget`)
+DEFAULT_BUDGET = (100, 50)
 MAX_GENS = 100_000
 
 
@@ -193,6 +202,10 @@ def parse_request(request: Any) -> PlanRequest:
         raise UsageError("dask", f"must be a scheduler address such as "
                          f"tcp://127.0.0.1:8786, got {dask!r}")
     model = _choice(request.get("model", "paper"), "model", MODELS)
+    budget = DEFAULT_BUDGET
+    if bed_file is not None and model == "true" and not is_plain_rectangle(bed_file):
+        from raptor.footprint.ceiling import default_budget
+        budget = default_budget(bed_file)
     evaluate = request.get("evaluate", False)
     if not isinstance(evaluate, bool):
         raise UsageError("evaluate", f"must be true or false, got {evaluate!r}")
@@ -202,8 +215,8 @@ def parse_request(request: Any) -> PlanRequest:
         _choice(request.get("rows", "floor"), "rows", paper_model.ROW_RULES),
         design,
         _choice(request.get("algorithm", "nsga2"), "algorithm", ALGORITHMS),
-        _integer(request.get("pop", 100), "pop", 1, MAX_POP),
-        _integer(request.get("gens", 50), "gens", 1, MAX_GENS),
+        _integer(request.get("pop", budget[0]), "pop", 1, MAX_POP),
+        _integer(request.get("gens", budget[1]), "gens", 1, MAX_GENS),
         _integer(request.get("seed", 1), "seed", 0, 2**32 - 1),
         None if request.get("workers") is None else _integer(request["workers"], "workers",
                                                              1, 64),
