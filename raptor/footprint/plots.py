@@ -175,8 +175,8 @@ def draw_bed(ax, bed) -> None:
     rods = bed.of_kind(FeatureKind.ROD)
     for i, f in enumerate(rods):
         r = max(f.radius_m, 0.004 * max(x1 - x0, y1 - y0))
-        ax.add_patch(plt.Circle((f.geometry.x, f.geometry.y), r, color="#cb181d", zorder=4,
-                                label="rod" if i == 0 else None))
+        ax.add_patch(plt.Circle((f.geometry.x, f.geometry.y), r, fc="k", ec="w", lw=0.5,
+                                zorder=4, label="rod" if i == 0 else None))
     pad = 0.04 * max(x1 - x0, y1 - y0)
     ax.set_xlim(x0 - pad, x1 + pad)
     ax.set_ylim(y0 - pad, y1 + pad)
