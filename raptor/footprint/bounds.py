@@ -11,7 +11,7 @@ the denominator can only make a plan's coverage look worse, never better.
 
 **Lower bounds** for any plan of straights and in-place turns with footprint of area ``A_F``,
 widest extent ``w`` and farthest point ``r_max``, on a visible area ``A`` split into ``k``
-admissible pieces (the reference's §3):
+admissible pieces:
 
 * tube: ``L ≥ (A − k·π·r_max²) / (2·r_max)`` — all that is seen lies within r_max of the path;
 * mixed: ``A − A_F ≤ w·L + ½·r_max²·Θ`` — a turn by dθ adds at most ½·r_max²·dθ;
