@@ -816,6 +816,21 @@ def default_budget(bed: Bed) -> tuple[int, int]:
     return 24, 10
 
 
+def _screen(candidates: np.ndarray, pool: _Pool, search: list[int], keep: int
+            ) -> tuple[np.ndarray, int]:
+    """The ``keep`` best seed designs (non-dominated rank, then coverage) of all candidates:
+    every seed direction × mount × zig-zag is evaluated once, so a small population starts
+    from the good ones instead of the first few. Returns them and the evaluations spent."""
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+    F = pool.evaluate(candidates)
+    fronts = NonDominatedSorting().do(F[:, search])
+    order: list[int] = []
+    for front in fronts:
+        order.extend(sorted((int(i) for i in front), key=lambda i: float(F[i, 0])))
+    return candidates[order[:keep]], len(candidates)
+
+
 def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens: int = 25,
              seed: int = 1, workers: int = 2,
              progress: Callable[[Progress], None] | None = None,
@@ -834,8 +849,8 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
     cpu0 = _cpu_s()
     ctx = Context(bed, cfg)
     lo, hi = bounds(ctx)
-    seeds = seed_designs(ctx, max(1, pop // 2))
-    build(seeds[0], ctx)                       # a bed the robot cannot plan fails here
+    candidates = seed_designs(ctx, 10**6)
+    build(candidates[0], ctx)                  # a bed the robot cannot plan fails here
     pool = _Pool(ctx, workers)
 
     class _Problem(Problem):
@@ -859,11 +874,12 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
                               time.perf_counter() - t0))
 
     try:
+        seeds, screened = _screen(candidates, pool, search, max(1, pop // 2))
         rng = np.random.default_rng(seed)
         init = np.vstack([seeds, lo + rng.random((pop - len(seeds), len(lo))) * (hi - lo)])
         res = minimize(_Problem(), NSGA2(pop_size=pop, sampling=init, eliminate_duplicates=True),
                        ("n_gen", gens), seed=seed, callback=_Cb(), verbose=False)
-        n_eval = int(res.algorithm.evaluator.n_eval)
+        n_eval = int(res.algorithm.evaluator.n_eval) + screened
     except BaseException:
         pool.close(abort=True)
         raise
