@@ -794,7 +794,7 @@ def default_budget(bed: Bed) -> tuple[int, int]:
     return 24, 10
 
 
-def _screen(candidates: np.ndarray, pool: _Pool, search: list[int], keep: int
+def _screen(candidates: np.ndarray, pool: WorkerPool, search: list[int], keep: int
             ) -> tuple[np.ndarray, int]:
     """The ``keep`` best seed designs (non-dominated rank, then coverage) of all candidates:
     every seed direction × mount × zig-zag is evaluated once, so a small population starts
