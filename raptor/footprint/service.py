@@ -5,20 +5,26 @@ the command line and one made over the network are the same computation.
 
 Request fields (all optional; defaults in brackets):
 
-* ``bed`` {``length_m``, ``width_m``} [4 × 2], each in (0, 100] m
+* ``bed`` {``length_m``, ``width_m``} [4 × 2], each in (0, 100] m — or ``bed_file``: a
+  ``raptor.bed/1`` document (validated by :func:`raptor.bed.bed_from_json`; not with ``bed``).
+  An empty rectangle plans as ``bed``; any other bed needs the true model and is planned by
+  the ceiling planner (:func:`raptor.footprint.ceiling.plan_bed`, ``model: "ceiling"`` in the
+  answer)
 * ``camera`` {``height_m`` (0, 10] [0.2251], ``fov_rad`` (0, π) [0.92412]}
 * ``bounds`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``: [min, max]} [eq. 18 of the paper]
 * ``robot`` {``length_m``, ``width_m``} [0.39 × 0.35], each in (0, 10] m
 * ``model`` ``paper`` | ``true`` [paper]; ``rows`` ``floor`` | ``round`` [floor] (paper model)
 * ``design`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``} or [x, y, α, β]: evaluate this one
   design instead of optimising; it must lie within ``bounds``
-* ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100];
-  ``gens`` ≥ 1 [50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes evaluating each generation
-  of the true model [min(2, CPUs)] (the closed form runs in-process)
-* ``select`` ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper model: knee;
-  true model: max-coverage — its front runs from short plans that see a quarter of the bed
-  to full coverage, and the knee of that trade-off can be a plan that misses a third];
-  ``max_path_m`` > 0 or null: only designs with a path ≤ this are selectable
+* ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100; a
+  ceiling: by its area]; ``gens`` ≥ 1 [50; a ceiling: by its area]; ``seed`` ≥ 0 [1];
+  ``workers`` ≥ 1 processes evaluating each generation of the true model [min(2, CPUs)] (the
+  closed form runs in-process); ``dask`` a scheduler address: evaluate on that cluster instead
+* ``select`` ``quickest`` | ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper
+  model: knee; true model: quickest — the quickest plan within ``coverage_margin`` (a share of
+  the target [0.001; a ceiling: 0.005]) of the best coverage found]; ``max_path_m``,
+  ``max_time_s``, ``max_energy_wh`` > 0 or null: only plans within every given limit are
+  selectable (time and energy predicted by :mod:`raptor.energy`)
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
 
 The answer is a ``raptor.plan/1`` document (:mod:`raptor.plan`) with the fields described in
@@ -31,19 +37,29 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raptor.errors import PlanError, UsageError
 from raptor.footprint import paper_model
+from raptor.footprint.optimise import DEFAULT_COVERAGE_MARGIN, Limits
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from raptor.bed import Bed
+    from raptor.plan import Plan
 
 MODELS = ("paper", "true")
 ALGORITHMS = ("nsga2", "moead")
-RULES = ("knee", "min-area", "min-path", "max-coverage")
-DEFAULT_RULE = {"paper": "knee", "true": "max-coverage"}
+RULES = ("knee", "min-area", "min-path", "max-coverage", "quickest")
+DEFAULT_RULE = {"paper": "knee", "true": "quickest"}
 DEFAULT_ROBOT_M = (0.39, 0.35)
 MAX_POP = 100_000
+#: (pop, gens) unless the request says; a ceiling's default grows smaller with its area
+#: (:func:`raptor.footprint.ceiling.default_budget`)
+DEFAULT_BUDGET = (100, 50)
 MAX_GENS = 100_000
 
 
@@ -68,6 +84,15 @@ class PlanRequest:
     select: str
     max_path_m: float | None
     evaluate: bool
+    max_time_s: float | None = None
+    max_energy_wh: float | None = None
+    coverage_margin: float | None = None
+    dask: str | None = None
+    bed_file: Bed | None = None
+
+    @property
+    def limits(self) -> Limits:
+        return Limits(self.max_path_m, self.max_time_s, self.max_energy_wh)
 
 
 def _number(value: Any, key: str, low: float, high: float, *, open_low: bool = True,
@@ -106,11 +131,16 @@ def parse_request(request: Any) -> PlanRequest:
     if not isinstance(request, dict):
         raise UsageError("request", "must be a JSON object")
     known = {"bed", "camera", "bounds", "robot", "model", "rows", "design", "algorithm", "pop",
-             "gens", "seed", "workers", "select", "max_path_m", "evaluate"}
+             "gens", "seed", "workers", "select", "max_path_m", "evaluate", "max_time_s",
+             "max_energy_wh", "coverage_margin", "dask", "bed_file"}
     unknown = sorted(set(request) - known)
     if unknown:
         raise UsageError(unknown[0], f"unknown field; allowed: {', '.join(sorted(known))}")
+    bed_file = _bed_file(request)
     bed = _object(request, "bed")
+    if bed_file is not None:
+        _, _, x1, y1 = bed_file.bounds
+        bed = {"length_m": x1, "width_m": y1}
     length_m = _number(bed.get("length_m", 4.0), "bed", 0, 100, unit=" m (length)")
     width_m = _number(bed.get("width_m", 2.0), "bed", 0, 100, unit=" m (width)")
     cam = _object(request, "camera")
@@ -157,7 +187,25 @@ def parse_request(request: Any) -> PlanRequest:
     max_path = request.get("max_path_m")
     if max_path is not None:
         max_path = _number(max_path, "max_path_m", 0, 10_000, unit=" m")
+    max_time = request.get("max_time_s")
+    if max_time is not None:
+        max_time = _number(max_time, "max_time_s", 0, 1e6, unit=" s")
+    max_energy = request.get("max_energy_wh")
+    if max_energy is not None:
+        max_energy = _number(max_energy, "max_energy_wh", 0, 1e5, unit=" Wh")
+    margin = request.get("coverage_margin")
+    if margin is not None:
+        margin = _number(margin, "coverage_margin", 0, 1, open_low=False,
+                         unit=" (a share of the target area)")
+    dask = request.get("dask")
+    if dask is not None and (not isinstance(dask, str) or not dask.strip()):
+        raise UsageError("dask", f"must be a scheduler address such as "
+                         f"tcp://127.0.0.1:8786, got {dask!r}")
     model = _choice(request.get("model", "paper"), "model", MODELS)
+    budget = DEFAULT_BUDGET
+    if bed_file is not None and model == "true" and not is_plain_rectangle(bed_file):
+        from raptor.footprint.ceiling import default_budget
+        budget = default_budget(bed_file)
     evaluate = request.get("evaluate", False)
     if not isinstance(evaluate, bool):
         raise UsageError("evaluate", f"must be true or false, got {evaluate!r}")
@@ -167,13 +215,52 @@ def parse_request(request: Any) -> PlanRequest:
         _choice(request.get("rows", "floor"), "rows", paper_model.ROW_RULES),
         design,
         _choice(request.get("algorithm", "nsga2"), "algorithm", ALGORITHMS),
-        _integer(request.get("pop", 100), "pop", 1, MAX_POP),
-        _integer(request.get("gens", 50), "gens", 1, MAX_GENS),
+        _integer(request.get("pop", budget[0]), "pop", 1, MAX_POP),
+        _integer(request.get("gens", budget[1]), "gens", 1, MAX_GENS),
         _integer(request.get("seed", 1), "seed", 0, 2**32 - 1),
         None if request.get("workers") is None else _integer(request["workers"], "workers",
                                                              1, 64),
         _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
-        max_path, evaluate)
+        max_path, evaluate, max_time, max_energy, margin, dask, bed_file)
+
+
+def selection_json(req: PlanRequest, chosen: int,
+                   default_margin: float = DEFAULT_COVERAGE_MARGIN) -> dict[str, Any]:
+    out: dict[str, Any] = {"rule": req.select, "max_path_m": req.max_path_m,
+                           "max_time_s": req.max_time_s, "max_energy_wh": req.max_energy_wh,
+                           "index": chosen}
+    if req.select == "quickest":
+        out["coverage_margin"] = margin_of(req, default_margin)
+    return out
+
+
+def margin_of(req: PlanRequest, default: float = DEFAULT_COVERAGE_MARGIN) -> float:
+    return default if req.coverage_margin is None else req.coverage_margin
+
+
+def _bed_file(request: dict) -> Bed | None:
+    """The request's ``bed_file`` (a ``raptor.bed/1`` document), validated by
+    :func:`raptor.bed.bed_from_json`; its errors name the feature. Not with ``bed``."""
+    doc = request.get("bed_file")
+    if doc is None:
+        return None
+    if request.get("bed") is not None:
+        raise UsageError("bed_file", "give bed (L x B) or bed_file, not both")
+    from raptor.bed import BedError, bed_from_json
+    try:
+        return bed_from_json(doc, "bed_file")
+    except BedError as exc:
+        raise UsageError("bed_file", str(exc).removeprefix("bed_file: ")) from None
+
+
+def is_plain_rectangle(bed: Bed) -> bool:
+    """An empty axis-aligned rectangle with a corner at the origin: what ``--bed LxB`` means."""
+    from shapely.geometry import box
+
+    x0, y0, x1, y1 = bed.bounds
+    return (not bed.features and not bed.outline.interiors and abs(x0) < 1e-9
+            and abs(y0) < 1e-9 and bed.outline.symmetric_difference(box(0, 0, x1, y1)).area
+            < 1e-9)
 
 
 def design_json(x) -> dict[str, float]:
@@ -189,11 +276,46 @@ def hv_reference(length_m: float, width_m: float) -> tuple[float, float]:
     return 0.25 * length_m * width_m, 2.5 * length_m * width_m
 
 
-def plan_request(request: dict, progress: Callable[[float], None] | None = None) -> dict:
-    """Plan from a request dict (module docstring) and return the plan document."""
+Report = Callable[[dict[str, float]], None]
+
+
+class BestSoFar:
+    """Observer of every evaluated objective matrix (columns: area missed m², path m, …): keeps
+    the highest coverage seen, with the path of that design, and hands it to ``report``."""
+
+    def __init__(self, target_area_m2: float, report: Report) -> None:
+        self.target_area_m2, self.report = target_area_m2, report
+        self.best: tuple[float, float] | None = None
+
+    def __call__(self, F) -> None:
+        import numpy as np
+
+        F = np.asarray(F, dtype=float)
+        if not len(F):
+            return
+        i = int(np.lexsort((F[:, 1], F[:, 0]))[0])
+        cand = (float(F[i, 0]), float(F[i, 1]))
+        if self.best is None or cand < self.best:
+            self.best = cand
+            self.report({"coverage_fraction": 1.0 - cand[0] / self.target_area_m2,
+                         "path_length_m": cand[1]})
+
+
+def plan_request(request: dict, progress: Callable[[float], None] | None = None,
+                 report: Report | None = None) -> dict:
+    """Plan from a request dict (module docstring) and return the plan document.
+
+    ``progress(fraction)`` after every generation; ``report(best)`` whenever the best coverage
+    found so far improves (``coverage_fraction``, ``path_length_m``)."""
     req = parse_request(request)
+    if req.bed_file is not None and not is_plain_rectangle(req.bed_file):
+        if req.model != "true":
+            raise UsageError("model", f"the paper model plans an empty rectangle; bed "
+                             f"{req.bed_file.name!r} has features or another outline: use "
+                             "--model true (the multi-cell ceiling planner)")
+        return _plan_ceiling(req, progress, report)
     if req.model == "true":
-        return _plan_true(req, progress)
+        return _plan_true(req, progress, report)
     return _plan_paper(req, progress)
 
 
@@ -225,6 +347,10 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
 
     from raptor.footprint import optimise, zigzag_paper
 
+    if req.dask is not None:
+        raise UsageError("dask", "the paper model's closed form evaluates a population in one "
+                         "numpy call in-process; Dask is for --model true")
+
     t0 = time.perf_counter()
     meta = _common_meta(req)
     meta["rows_rule"] = req.rows
@@ -233,6 +359,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         F = paper_model.objectives(X, length_m=req.length_m, width_m=req.width_m,
                                    camera=req.camera, rows=req.rows)
         chosen = 0
+        times, energies = predictions([_paper_plan(X[0], req)])
         meta["algorithm"] = None
         meta["selection"] = {"rule": "given"}
         if progress is not None:
@@ -243,23 +370,25 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         res = optimise.optimise(problem, algorithm=req.algorithm, pop=req.pop, gens=req.gens,
                                 seed=req.seed, progress=progress)
         X, F = res.X, res.F
+        times, energies = predictions([_paper_plan(x, req) for x in X])
         if req.select == "max-coverage":
             chosen = _max_true_coverage(X, F, req)
         else:
-            chosen = optimise.select(F, req.select, req.max_path_m)
+            chosen = optimise.select(F, req.select, limits=req.limits, time_s=times,
+                                     energy_wh=energies,
+                                     target_area_m2=req.length_m * req.width_m,
+                                     coverage_margin=margin_of(req))
         ref = hv_reference(req.length_m, req.width_m)
         meta["algorithm"] = {"name": req.algorithm, "pop": req.pop, "gens": req.gens,
                              "seed": req.seed, "n_eval": res.n_eval, "wall_s": res.wall_s,
                              "hypervolume": optimise.hypervolume(F, ref),
                              "hv_reference": {"area_missed_m2": ref[0],
                                               "path_length_m": ref[1]}}
-        meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m,
-                             "index": chosen}
+        meta["selection"] = selection_json(req, chosen)
         if req.select == "max-coverage":
             meta["selection"]["note"] = ("paper model: the front member whose zig-zag has the "
                                          "highest true coverage (1 cm raster)")
-    d0, d1, d2, d3 = (float(v) for v in X[chosen])
-    design = (d0, d1, d2, d3)
+    design = _mount4(X[chosen])
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
     plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
@@ -270,19 +399,82 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     meta["objectives"] = objectives_json(F[chosen])
     meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
                       "driven_path_length_m": plan.path_length_m}
-    meta["front"] = [{"design": design_json(x), "objectives": objectives_json(f)}
-                     for x, f in zip(X, F, strict=True)]
+    meta["front"] = [{"design": design_json(x), "objectives": objectives_json(f),
+                      "predicted": predicted_json(t, e)}
+                     for x, f, t, e in zip(X, F, times, energies, strict=True)]
+    meta["predicted"] = prediction_json(plan)
     if req.evaluate:
         meta["true_coverage"] = true_coverage(plan, design, req)
     meta["wall_s"] = time.perf_counter() - t0
-    out = plan.to_json()
+    out = _with_bed(plan, req).to_json()
     out.update({k: v for k, v in meta.items() if k not in out})
     return _ordered(out)
 
 
+def _mount4(x) -> tuple[float, float, float, float]:
+    return float(x[0]), float(x[1]), float(x[2]), float(x[3])
+
+
+def _paper_plan(x, req: PlanRequest) -> Plan | None:
+    """A paper-model front member's driven zig-zag, or None when it does not fit the bed."""
+    from raptor.footprint import zigzag_paper
+    try:
+        return zigzag_paper.build_plan(_mount4(x), length_m=req.length_m,
+                                       width_m=req.width_m, camera=req.camera, rows=req.rows,
+                                       start_x_m=paper_start_x_m(req),
+                                       turn_radius_m=paper_turn_radius_m(req))
+    except PlanError:
+        return None
+
+
+def predictions(plans: Sequence[Plan | None]) -> tuple[np.ndarray, np.ndarray]:
+    """Mission time (s) and energy (Wh) of each plan (inf for None), from :mod:`raptor.energy`
+    with the runtime's default motion limits (``systemd/raptor.toml``) and energy model."""
+    import numpy as np
+
+    from raptor import energy
+
+    t, e = np.full(len(plans), np.inf), np.full(len(plans), np.inf)
+    for i, plan in enumerate(plans):
+        if plan is not None:
+            p = energy.predict(plan)
+            t[i], e[i] = p.time_s, p.energy_wh
+    return t, e
+
+
+def predicted_json(time_s: float, energy_wh: float) -> dict[str, float | None]:
+    ok = math.isfinite(time_s)
+    return {"time_s": float(time_s) if ok else None,
+            "energy_wh": float(energy_wh) if ok else None}
+
+
+def prediction_json(plan: Plan) -> dict[str, Any]:
+    """The selected plan's predicted mission: time, energy, and both per motion role."""
+    from raptor import energy
+
+    p = energy.predict(plan)
+    return {"time_s": p.time_s, "energy_j": p.energy_j, "energy_wh": p.energy_wh,
+            "turn_rad": p.turn_rad,
+            "by_role": {role.value: {"time_s": t, "energy_j": e}
+                        for role, (t, e) in p.by_role().items()},
+            "basis": "raptor.energy.predict, default motion limits (systemd/raptor.toml) and "
+                     "energy model"}
+
+
+def _with_bed(plan: Plan, req: PlanRequest) -> Plan:
+    """The plan carrying the bed file it was made for (name, hash, document)."""
+    import dataclasses
+
+    from raptor.plan import BedRef
+
+    if req.bed_file is None:
+        return plan
+    return dataclasses.replace(plan, bed_ref=BedRef.of(req.bed_file))
+
+
 def _ordered(doc: dict) -> dict:
-    first = ("schema", "bed", "start", "model", "design", "objectives", "zigzag", "selection",
-             "algorithm", "wall_s", "true_coverage", "camera", "robot", "bounds")
+    first = ("schema", "bed", "start", "model", "design", "objectives", "predicted", "zigzag",
+             "selection", "algorithm", "wall_s", "true_coverage", "camera", "robot", "bounds")
     keys = [k for k in first if k in doc] + [k for k in doc if k not in first]
     return {k: doc[k] for k in keys}
 
@@ -354,13 +546,15 @@ def true_coverage(plan, mount, req: PlanRequest) -> dict[str, Any]:
     }
 
 
-def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> dict:
+def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
+               report: Report | None) -> dict:
     import os
 
     import numpy as np
 
     from raptor.footprint import optimise, true_model
     from raptor.footprint.sweep import body_violations
+    from raptor.footprint.workers import check_dask_address, evaluation
 
     if req.algorithm != "nsga2":
         raise UsageError("algorithm", "the true model is optimised with nsga2 only")
@@ -378,11 +572,18 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
                          f"{req.robot_length_m:g} x {req.robot_width_m:g} m robot to turn in "
                          f"place, got {req.length_m:g} x {req.width_m:g} m")
     workers = req.workers or min(2, os.cpu_count() or 1)
-    report = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
-    front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
-                                     workers=workers, progress=report)
+    if req.dask is not None:
+        check_dask_address(req.dask)
+    on_gen = None if progress is None else (lambda gen, gens: progress(min(gen / gens, 1.0)))
+    observer = None if report is None else BestSoFar(req.length_m * req.width_m, report)
+    with evaluation(req.dask, observer):
+        front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
+                                         workers=workers, progress=on_gen)
     X, F = front.designs, front.objectives
-    chosen = optimise.select(F, req.select, req.max_path_m)
+    times, energies = predictions([front.plan(i) for i in range(len(X))])
+    chosen = optimise.select(F, req.select, limits=req.limits, time_s=times, energy_wh=energies,
+                             target_area_m2=req.length_m * req.width_m,
+                             coverage_margin=margin_of(req))
     plan = front.plan(chosen)
     bad = body_violations(plan, body)
     if bad:
@@ -402,9 +603,11 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
                 "row offsets of +-tracking_m"}
     meta["zigzag"] = {**plan.meta.get("zigzag", {}), "search": front.design_json(chosen)}
     meta["front"] = [{"design": design_json(x[:4]), "zigzag": front.design_json(i),
-                      "objectives": objectives_of(f)}
+                      "objectives": objectives_of(f),
+                      "predicted": predicted_json(times[i], energies[i])}
                      for i, (x, f) in enumerate(zip(X, F, strict=True))]
-    meta["selection"] = {"rule": req.select, "max_path_m": req.max_path_m, "index": chosen}
+    meta["predicted"] = prediction_json(plan)
+    meta["selection"] = selection_json(req, chosen)
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
                          "wall_s": front.wall_s, "cpu_s": front.cpu_s,
@@ -413,6 +616,105 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None) -> di
     if req.evaluate:
         meta["true_coverage"] = true_coverage(plan, X[chosen][:4], req)
     meta["wall_s"] = time.perf_counter() - t0
-    out = plan.to_json()
-    out.update({k: v for k, v in meta.items() if k not in ("schema", "bed", "start", "motions")})
+    out = _with_bed(plan, req).to_json()
+    out.update({k: v for k, v in meta.items()
+                if k not in ("schema", "bed", "start", "motions", "bed_file")})
     return _ordered(out)
+
+
+def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
+                  report: Report | None) -> dict:
+    """A bed with features or another outline: the multi-cell ceiling planner
+    (:func:`raptor.footprint.ceiling.plan_bed`), its front on (missed visible area, path, time,
+    energy) selected by the request's rule and limits."""
+    import os
+
+    import shapely
+
+    from raptor.footprint import ceiling, optimise
+    from raptor.footprint.workers import check_dask_address, evaluation
+
+    bed = req.bed_file
+    assert bed is not None
+    if req.algorithm != "nsga2":
+        raise UsageError("algorithm", "the ceiling planner is optimised with nsga2 only")
+    if req.design is not None:
+        raise UsageError("design", "evaluating one design is for the paper model")
+    workers = req.workers or min(2, os.cpu_count() or 1)
+    if req.dask is not None:
+        check_dask_address(req.dask)
+    cfg = ceiling.CeilingConfig(
+        camera=_camera_model(req), body=_body(req),
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
+
+    def on_generation(p: ceiling.Progress) -> None:
+        if report is not None:
+            report({"coverage_fraction": p.best_coverage, "time_s": p.best_time_s})
+        if progress is not None:
+            progress(min(p.generation / max(p.generations, 1), 1.0))
+
+    def choose(objs: np.ndarray, visible_m2: float) -> int:
+        time_s, energy_wh = objs[:, 2], objs[:, 3] / 3600.0
+        if req.select == "quickest":
+            ok = optimise.feasible(objs[:, :2], req.limits, time_s, energy_wh)
+            sub = ceiling.select_default(objs[ok], visible_m2,
+                                         margin=margin_of(req, ceiling.COVERAGE_MARGIN))
+            return int(ok[sub])
+        return optimise.select(objs[:, :2], req.select, limits=req.limits, time_s=time_s,
+                               energy_wh=energy_wh, target_area_m2=visible_m2,
+                               coverage_margin=margin_of(req, ceiling.COVERAGE_MARGIN))
+
+    t0 = time.perf_counter()
+    with evaluation(req.dask):
+        res = ceiling.plan_bed(bed, cfg, pop=req.pop, gens=req.gens, seed=req.seed,
+                               workers=workers, progress=on_generation, select=choose)
+    X, F, i = res.designs, res.objectives, res.selected
+    visible = res.visible_m2
+
+    def objectives_of(f) -> dict[str, float]:
+        return {"area_missed_m2": float(f[0]), "path_length_m": float(f[1]),
+                "time_s": float(f[2]), "energy_j": float(f[3]),
+                "coverage_fraction": 1.0 - float(f[0]) / visible if visible else 1.0}
+
+    plan = _with_bed(res.plan, req)
+    fig = res.figures
+    meta = _common_meta(req)
+    meta["model"] = "ceiling"
+    meta["design"] = design_json(X[i][:4])
+    meta["objectives"] = objectives_of(F[i])
+    meta["objectives_basis"] = {
+        "resolution_m": fig["resolution_m"], "robust": cfg.robust, "tracking_m": cfg.tracking_m,
+        "note": "area missed of the visible target (what some admissible pose can see); the "
+                "unseeable area is reported apart, never in the denominator"}
+    meta["ceiling"] = fig
+    meta["unseeable"] = shapely.geometry.mapping(res.visible.unseeable.simplify(0.005))
+    meta["cells"] = cells_json(res.decomposition)
+    meta["zigzag"] = {"n_rows": plan.n_rows, "cells": fig["cells"],
+                      "sweep_rad": fig["sweep_rad"], "search": res.design_json(i)}
+    meta["front"] = [{"design": design_json(x[:4]), "search": res.design_json(j),
+                      "objectives": objectives_of(f),
+                      "predicted": predicted_json(f[2], f[3] / 3600.0)}
+                     for j, (x, f) in enumerate(zip(X, F, strict=True))]
+    meta["predicted"] = prediction_json(plan)
+    meta["selection"] = selection_json(req, i, ceiling.COVERAGE_MARGIN)
+    meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
+                         "workers": workers, "n_eval": res.evaluations, "wall_s": res.wall_s,
+                         "cpu_s": res.cpu_s}
+    if req.evaluate:
+        meta["true_coverage"] = {"coverage_fraction": fig["coverage_visible"],
+                                 "area_missed_m2": fig["area_missed_m2"],
+                                 "unseeable_m2": fig["unseeable_m2"],
+                                 "basis": "visible target, raster (the ceiling planner)"}
+    meta["wall_s"] = time.perf_counter() - t0
+    out = plan.to_json()
+    out.update({k: v for k, v in meta.items()
+                if k not in ("schema", "bed", "start", "motions", "bed_file")})
+    return _ordered(out)
+
+
+def cells_json(dec: Any) -> list[dict[str, Any]]:
+    """Each cell of a decomposition as its region's outline in the bed frame
+    (:meth:`raptor.footprint.cells.Decomposition.polygons_bed`)."""
+    return [{"index": int(cell.index),
+             "polygon": [[float(x), float(y)] for x, y in poly.exterior.coords]}
+            for cell, poly in zip(dec.cells, dec.polygons_bed(), strict=True)]

@@ -40,11 +40,29 @@ PROGRESS_MIN_PERIOD_S = 0.2
 # ---- worker side (runs in the pool's processes) ----------------------------------------------
 
 _progress_queue: mp.Queue | None = None
+_planning = False
+
+
+def _on_sigterm(_signum: int, _frame: object) -> None:
+    """Mid-plan, unwind like a Ctrl-C (the plan's own worker pool is terminated on the way);
+    idle, just go."""
+    if _planning:
+        raise KeyboardInterrupt
+    os._exit(0)
 
 
 def _init_worker(queue: mp.Queue) -> None:
+    """Workers ignore SIGINT (the terminal's Ctrl-C reaches the whole group; the service
+    decides), stop on SIGTERM, and die with the service even when it is killed outright."""
+    import signal
+
+    from raptor.footprint.workers import die_with_parent
+
     global _progress_queue
     _progress_queue = queue
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    die_with_parent()
 
 
 def _load(spec: str) -> Callable[..., dict[str, Any]]:
@@ -57,9 +75,15 @@ def _warm(spec: str) -> int:
     return os.getpid()
 
 
-def _work(spec: str, token: int, request: dict[str, Any]) -> tuple[str, Any, str]:
-    """Run one request: ("ok", plan, "") or ("error", code, reason). Never raises."""
+def _work(spec: str, token: int, request: dict[str, Any],
+          dask: str | None = None) -> tuple[str, Any, str]:
+    """Run one request: ("ok", plan, "") or ("error", code, reason). Never raises; SIGTERM
+    ends the process once the plan's workers are stopped. With ``dask`` (the service's
+    ``--dask``) the plan's populations are evaluated on that cluster; a request may not name
+    a cluster itself (a remote client must not point the planner at arbitrary addresses)."""
     from raptor.errors import PlanError, UsageError
+
+    global _planning
 
     last = [-1.0, 0.0]
 
@@ -70,12 +94,21 @@ def _work(spec: str, token: int, request: dict[str, Any]) -> tuple[str, Any, str
             last[:] = [fraction, now]
             _progress_queue.put((token, float(fraction)))
 
+    if isinstance(request, dict) and "dask" in request:
+        return "error", "bad-request", "dask: set by the planner service (--dask), not a request"
+    if dask is not None and isinstance(request, dict):
+        request = {**request, "dask": dask}
+    _planning = True
     try:
         return "ok", _load(spec)(request, progress), ""
     except (UsageError, PlanError) as exc:
         return "error", "bad-request", str(exc)
     except Exception as exc:
         return "error", "internal", f"{type(exc).__name__}: {exc}"
+    except KeyboardInterrupt:
+        os._exit(143)
+    finally:
+        _planning = False
 
 
 # ---- service side ------------------------------------------------------------------------------
@@ -84,11 +117,13 @@ class PlannerService:
     """Serves plan queries until cancelled (``await service.run()``)."""
 
     def __init__(self, settings: ZenohSettings, prefix: str = "raptor", workers: int | None = None,
-                 plan_fn: str = PLAN_FN, max_pending: int | None = None) -> None:
+                 plan_fn: str = PLAN_FN, max_pending: int | None = None,
+                 dask: str | None = None) -> None:
         self.settings = settings
         self.prefix = prefix
         self.workers = workers or max(1, os.cpu_count() or 1)
         self.plan_fn = plan_fn
+        self.dask = dask
         self.max_pending = max_pending or 4 * self.workers
         self.ready = asyncio.Event()
         self.session: zenoh.Session | None = None
@@ -96,6 +131,7 @@ class PlannerService:
         self._tokens = itertools.count()
         self._queries: dict[int, zenoh.Query] = {}
         self._tg: asyncio.TaskGroup | None = None
+        self.abandoned = 0
 
     async def run(self) -> None:
         import multiprocessing
@@ -136,6 +172,10 @@ class PlannerService:
                 session.close()
             queue.put(None)
             pool.shutdown(wait=False, cancel_futures=True)
+            _stop_workers()
+            # join the executor's manager thread now that its workers are gone, so that the
+            # interpreter's exit hook does not wake a pipe the broken pool has closed
+            pool.shutdown(wait=True)
 
     def _accept(self, pool, query: zenoh.Query, payload: bytes) -> None:
         from raptor.link import codec
@@ -161,11 +201,14 @@ class PlannerService:
             request = codec.decode(payload, "request") if payload.strip() else {}
             self._queries[token] = query
             status, value, reason = await asyncio.get_running_loop().run_in_executor(
-                pool, _work, self.plan_fn, token, request)
+                pool, _work, self.plan_fn, token, request, self.dask)
             body = (codec.encode_ok(value) if status == "ok"
                     else codec.encode_error(value, reason))
         except CodecError as exc:
             body = codec.encode_error(exc.code, exc.reason)
+        except asyncio.CancelledError:
+            self.abandoned += 1
+            raise
         except Exception as exc:
             body = codec.encode_error("internal", f"{type(exc).__name__}: {exc}")
         finally:
@@ -192,6 +235,26 @@ class PlannerService:
                     log.debug("planner: progress not sent: %r", exc)
 
 
+#: how long stopped workers may take to finish their plan's cleanup before they are killed
+STOP_GRACE_S = 1.5
+
+
+def _stop_workers() -> None:
+    """SIGTERM every worker process (a plan under way stops its own pool first), then wait,
+    killing any that outlast the grace period: nothing is left running after the service."""
+    import multiprocessing
+
+    children = multiprocessing.active_children()
+    for child in children:
+        child.terminate()
+    deadline = time.monotonic() + STOP_GRACE_S
+    for child in children:
+        child.join(max(0.0, deadline - time.monotonic()))
+        if child.is_alive():
+            child.kill()
+            child.join(1.0)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from raptor.link.cli_common import add_link_arguments
 
@@ -200,6 +263,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_link_arguments(serve, listen=True, connect=True)
     serve.add_argument("--workers", type=int, default=None,
                        help="planning processes (default: the number of CPUs)")
+    serve.add_argument("--dask", metavar="ADDRESS", default=None,
+                       help="evaluate the true model's populations on the Dask scheduler at "
+                       "ADDRESS (e.g. tcp://127.0.0.1:8786) instead of local processes")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -211,12 +277,15 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--workers", f"must be in [1, 64], got {args.workers}")
     settings, prefix = settings_from_args(args, Mode.CLIENT,
                                           default_connect=(DEFAULT_ENDPOINT,))
-    service = PlannerService(settings, prefix, args.workers)
+    if args.dask is not None:
+        from raptor.footprint.workers import check_dask_address
+        try:
+            check_dask_address(args.dask)
+        except UsageError as exc:
+            raise UsageError("--dask", str(exc).split(": ", 1)[1]) from None
+    service = PlannerService(settings, prefix, args.workers, dask=args.dask)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        return asyncio.run(_serve_until_signal(service))
-    except KeyboardInterrupt:
-        return 0
+    return asyncio.run(_serve_until_signal(service))
 
 
 async def _serve_until_signal(service: PlannerService) -> int:
@@ -228,7 +297,15 @@ async def _serve_until_signal(service: PlannerService) -> int:
     loop = asyncio.get_running_loop()
     task = asyncio.current_task()
     assert task is not None
-    loop.add_signal_handler(signal.SIGTERM, task.cancel)
+    stopped_by: list[signal.Signals] = []
+
+    def stop(sig: signal.Signals) -> None:
+        if not stopped_by:
+            stopped_by.append(sig)
+            task.cancel()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop, sig)
 
     from raptor.link.keys import planner_plan
 
@@ -251,5 +328,11 @@ async def _serve_until_signal(service: PlannerService) -> int:
               file=sys.stderr)
         return 1
     except asyncio.CancelledError:
-        pass
+        if not stopped_by:
+            raise
+        sig = stopped_by[0]
+        print(f"raptor planner: stopped ({sig.name}); {service.served} requests served, "
+              f"{service.abandoned} abandoned unanswered; no worker left running",
+              file=sys.stderr, flush=True)
+        return 128 + sig.value
     return 0
