@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 import os
 import stat
@@ -28,6 +29,7 @@ if TYPE_CHECKING:  # imported when read (the estimator pulls in numpy and filter
     from raptor.estimation.config import EkfConfig
 
 if TYPE_CHECKING:
+    from raptor.bed import Bed
     from raptor.energy import EnergyModel
 
 BAUD_RATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
@@ -139,6 +141,9 @@ class MissionConfig:
     beacon_timeout_s: float
     initial_yaw_rad: float
     journal_period_s: float
+    bed_file: str = ""                # raptor.bed/1 file or shipped bed name; "" = rectangle
+    battery_margin: float = 0.25      # a plan's predicted energy × (1 + margin) must be left
+    battery_cutoff_soc: float = 0.10  # below this state of charge: end the row and stop
 
 
 @dataclass(frozen=True)
@@ -225,6 +230,15 @@ class Config:
     link: LinkConfig
     capture: CaptureConfig
     energy: EnergyModel = dataclasses.field(default_factory=lambda: _energy(None))
+
+    @functools.cached_property
+    def bed(self) -> Bed:
+        """The robot's bed: ``mission.bed_file`` (a path relative to the config file, or a
+        shipped bed's name), else the ``bed_length_m`` × ``bed_width_m`` rectangle. Parsed once
+        (:func:`parse_config` asks for it, so a bad file is a config error at start-up, never
+        a parse of a big bed on the control loop); not a field, so the capture's config
+        header and ``dataclasses.replace`` are as before."""
+        return _robot_bed(self.path, self.mission)
 
 
 def _motor(t: Table) -> MotorConfig:
@@ -345,9 +359,27 @@ def _mission(t: Table) -> MissionConfig:
         beacon_timeout_s=t.number("beacon_timeout_s", 2.0, lo=0.0, hi=600.0, lo_open=True),
         initial_yaw_rad=t.number("initial_yaw_rad", 0.0, lo=-math.pi, hi=math.pi),
         journal_period_s=t.number("journal_period_s", 0.25, lo=0.05, hi=60.0),
+        bed_file=t.string("bed_file", "", nonempty=False),
+        battery_margin=t.number("battery_margin", 0.25, lo=0.0, hi=10.0),
+        battery_cutoff_soc=t.number("battery_cutoff_soc", 0.10, lo=0.0, hi=0.9),
     )
     t.finish()
     return cfg
+
+
+def _robot_bed(path: str, m: MissionConfig) -> Bed:
+    """See :attr:`Config.bed`; a bad bed is a one-line ConfigError naming the key."""
+    from raptor.bed import BedError, load_bed, rectangle
+
+    if not m.bed_file:
+        return rectangle(m.bed_length_m, m.bed_width_m)
+    where = m.bed_file
+    if "/" in where or where.endswith(".json"):
+        where = os.path.join(os.path.dirname(os.path.abspath(path)), where)
+    try:
+        return load_bed(where)
+    except BedError as exc:
+        raise ConfigError(path, "mission.bed_file", " ".join(str(exc).split())) from exc
 
 
 def _link(t: Table | None, robot_name: str) -> LinkConfig:
@@ -495,6 +527,7 @@ def parse_config(doc: dict[str, Any], path: str = "<config>",
     )
     root.finish()
     _check_beacon_history(cfg)
+    _ = cfg.bed  # parsed now: a bad bed_file fails the config, not a command or a tick
     return cfg
 
 

@@ -43,6 +43,7 @@ from raptor.runtime.api import NullSink, RobotLink, TelemetrySink
 from raptor.runtime.commands import dispatch
 from raptor.runtime.core import ControlCore, ControllerInput, TickOutput, TransitionEvent
 from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
+from raptor.runtime.energy_watch import motion_json
 from raptor.runtime.notify import Notifier, WatchdogPacer
 from raptor.runtime.recorder import NullRecorder, Recorder
 from raptor.runtime.safety import LoopTiming
@@ -98,6 +99,8 @@ class Runtime:
         self.journal = Journal(self.state_dir / "journal.json", fsync=journal_fsync)
         self.core = ControlCore(config, self.journal, plan=plan or self._stored_plan(),
                                 start_at_first_pose=start)
+        if self.core.plan is not None:  # the exact bed check is long: before the loop runs
+            self.core.ceiling.precheck(self.core.plan)
         self.period_s = self.core.period_s
         self.publisher = Publisher(config.link, self.sink, self.recorder)
         self.roboclaws: list[RoboclawDevice] = []
@@ -355,6 +358,8 @@ class Runtime:
         self.publisher.publish(self.core, self.devices, self.notifier, self.watchdog_pings, t)
         self._hand_to_journal(out)
         if self.recording:
+            for m in out.energy:
+                self.recorder.log_json("/energy", {"motion": motion_json(m)}, t)
             self.recorder.log_json("/tick", out.record.to_json(
                 asyncio.get_running_loop().time()), t)
 
@@ -362,7 +367,7 @@ class Runtime:
     def _controller_input(dev: RoboclawDevice, t: float) -> ControllerInput:
         return ControllerInput(dev.name, dev.ready_at(t), dev.reading_at(t), dev.silent_for(t),
                                dev.last_error, dev.status, dev.status_t_s, dev.battery_v,
-                               dev.battery_t_s)
+                               dev.battery_t_s, dev.take_energy(t))
 
     def _say_waiting(self, t: float) -> None:
         """Before READY=1, what the start-up waits for goes to systemd's STATUS= (shown by
@@ -418,6 +423,7 @@ class Runtime:
 
     async def handle_command(self, verb: str, args: dict[str, Any]) -> dict[str, Any]:
         loop = asyncio.get_running_loop()
+        await self._precheck_plan(verb, args)
         try:
             reply = dispatch(self.core, verb, args, loop.time(), self.status_dict)
         finally:
@@ -432,6 +438,24 @@ class Runtime:
         self.recorder.log_json("/cmd", {"verb": verb, "args": args, "reply": reply},
                                loop.time())
         return reply
+
+
+    async def _precheck_plan(self, verb: str, args: dict[str, Any]) -> None:
+        """An uploaded plan's exact bed check, in a worker thread (on a big bed it takes
+        longer than many ticks); the command then finds it done. A plan that does not parse
+        is left to the command's own error."""
+        from raptor.errors import PlanError
+        from raptor.plan import plan_from_json
+
+        doc = args.get("plan") if verb in ("plan", "start") and isinstance(args, dict) else None
+        if not isinstance(doc, dict):
+            return
+        try:
+            plan = plan_from_json(doc)
+        except PlanError:
+            return
+        if self.core.ceiling.exact(plan):
+            await asyncio.to_thread(self.core.ceiling.precheck, plan)
 
 
 async def _false() -> bool:

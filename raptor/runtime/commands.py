@@ -18,7 +18,7 @@ from typing import Any
 
 from raptor.errors import PlanError
 from raptor.mission.machine import AT_REST, MissionStateError, State
-from raptor.plan import Plan, check_fits_bed, plan_from_json
+from raptor.plan import Plan, plan_from_json
 from raptor.runtime.api import COMMANDS, VERBS, ArgKind, CommandError, ErrorCode
 from raptor.runtime.core import ControlCore
 
@@ -57,10 +57,11 @@ def _check_args(verb: str, args: dict[str, Any]) -> dict[str, Any]:
 
 
 def _parse_plan(rt: ControlCore, doc: dict[str, Any]) -> Plan:
-    m = rt.cfg.mission
+    """The plan, checked against the robot's bed (:meth:`raptor.runtime.ceiling.Ceiling.
+    check_plan`: the rectangle, or the bed's polygons and hash)."""
     try:
         plan = plan_from_json(doc)
-        check_fits_bed(plan, m.bed_length_m, m.bed_width_m, m.bed_margin_m)
+        rt.ceiling.check_plan(plan)
     except PlanError as exc:
         raise CommandError(ErrorCode.BAD_REQUEST, f"plan: {exc}") from exc
     return plan
@@ -111,6 +112,8 @@ def _start(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
         rt.start_plan(plan, call.now_s, resume_from=entry)
     except MissionStateError as exc:
         raise CommandError(ErrorCode.INVALID_STATE, f"start: {exc}") from exc
+    except PlanError as exc:
+        raise CommandError(ErrorCode.BAD_REQUEST, f"start: plan: {exc}") from exc
     return _reply(rt, plan_id=pid, resumed_at=None if entry is None else entry.resume_index)
 
 
@@ -136,7 +139,7 @@ def _resume(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
         raise CommandError(ErrorCode.INVALID_STATE,
                            "resume: e-stop is latched; send stop to release it, then start "
                            "(the journal resumes after the last completed row)")
-    _mission_call("resume", lambda: rt.mission.resume(call.now_s))
+    _mission_call("resume", lambda: rt.resume(call.now_s))
     return _reply(rt)
 
 

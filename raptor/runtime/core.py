@@ -14,6 +14,13 @@ file the core touches is the journal (:class:`raptor.mission.journal.Journal`): 
 start a plan (fresh or resumed, :meth:`ControlCore.start_plan` — the one way a plan starts) and
 discards it on a fresh start; writing it is the shell's (a thread, off the loop). Plans the
 operator uploads are kept on disk by :meth:`ControlCore.store_plan` (a command, not a tick).
+
+On a real ceiling (issue 15) the core also holds the robot's bed and geofence
+(:class:`raptor.runtime.ceiling.Ceiling`: plans are checked at start, each tick's command before
+it is sent — a command that would bring the body too close to an opening, a part or the outline
+faults the mission with the reason) and its energy (:class:`raptor.runtime.energy_watch.
+EnergyWatch`: the meter fed by the controllers' duty, currents and voltage, the battery's state,
+the start check and the battery policy's stop, handed to the machine's ``pause_after``).
 """
 
 from __future__ import annotations
@@ -28,13 +35,25 @@ from typing import Any
 
 from drivers.roboclaw.codec import Status
 from raptor.config import Config
+from raptor.energy_meter import MotionEnergy
+from raptor.errors import PlanError
 from raptor.estimation import Estimate, Health, PoseEstimator
 from raptor.estimation.models import beacon_of_centre, centre_from_beacon
+from raptor.mission.battery_policy import BatteryDecision
 from raptor.mission.controller import STILL, Command
 from raptor.mission.journal import Journal, JournalEntry
-from raptor.mission.machine import ACTIVE, AT_REST, MissionMachine, State, Transition
-from raptor.plan import Plan, plan_hash
+from raptor.mission.machine import (
+    ACTIVE,
+    AT_REST,
+    MissionMachine,
+    MissionStateError,
+    State,
+    Transition,
+)
+from raptor.plan import Plan, Pose2D, plan_hash
+from raptor.runtime.ceiling import Ceiling
 from raptor.runtime.devices import WheelReading
+from raptor.runtime.energy_watch import EnergySample, EnergyWatch
 from raptor.runtime.measurements import BeaconFix, ImuHeading, ImuRate, Measurement
 from raptor.runtime.mixing import Mixer
 from raptor.runtime.safety import (
@@ -74,6 +93,7 @@ class ControllerInput:
     status_t_s: float
     battery_v: float | None
     battery_t_s: float | None
+    energy: tuple[EnergySample, ...] = ()   # duty and currents replies since the last tick
 
 
 @dataclass(frozen=True)
@@ -114,7 +134,8 @@ class TickOutput:
     """``setpoints``: (m1, m2) QPPS per controller in config order, or ``None`` when the motors
     are cut; ``command``: the body command after limiting (``STILL`` when cut); ``journal``: an
     entry to write, when the progress changed or is due; ``ready_status``: set on the tick the
-    first pose exists (the status text for systemd's READY=1)."""
+    first pose exists (the status text for systemd's READY=1); ``energy``: the plan motions
+    whose measured energy ended at this tick (the shell records them on ``/energy``)."""
 
     setpoints: tuple[tuple[int, int], ...] | None
     command: Command
@@ -123,6 +144,7 @@ class TickOutput:
     journal: JournalEntry | None
     ready_status: str | None
     events: tuple[TransitionEvent, ...]
+    energy: tuple[MotionEnergy, ...] = ()
 
     @property
     def cut(self) -> bool:
@@ -165,6 +187,10 @@ class ControlCore:
         self._last_wheel_t = -math.inf
         self._journal_key: tuple[object, ...] | None = None
         self._journal_t = -math.inf
+        self.ceiling = Ceiling(config)
+        self.energy = EnergyWatch(config)
+        self.battery_stop: BatteryDecision | None = None
+        self._ended: tuple[MotionEnergy, ...] = ()
 
     # ---- the tick -------------------------------------------------------------------------
 
@@ -180,6 +206,7 @@ class ControlCore:
         self.now_s = t
         self.tick_no += 1
         self._feed(t, measurements, controllers)
+        self._feed_energy(t, controllers)
         ready_status = None
         if self.estimator is None:
             ready_status = self._maybe_first_pose(t, first_fix, controllers)
@@ -187,6 +214,8 @@ class ControlCore:
         self._update_holds(t, est, controllers)
         self._update_faults(t, late_s, wake_s, controllers)
         cmd = self.mission.step(t, est) if est is not None else STILL
+        cmd = self._geofence(t, est, cmd)
+        self._battery_step(t)
         silent = [c for c in controllers if not self._answering(c)]
         cut = self.mission.motors_cut or shutting_down or bool(silent)
         return self._output(t, late_s, wake_s, waited, dt_s, cmd, est, cut, ready_status)
@@ -207,7 +236,9 @@ class ControlCore:
             self.tick_no, t, wake_s, late_s,
             None if est is None else (est.x_m, est.y_m, est.yaw_rad), late_s > self.period_s,
             self.mission.state, out.v_m_s, out.omega_rad_s, cut, waited)
-        return TickOutput(setpoints, out, est, record, journal, ready_status, self.take_events())
+        ended, self._ended = self._ended, ()
+        return TickOutput(setpoints, out, est, record, journal, ready_status, self.take_events(),
+                          ended)
 
     def take_events(self) -> tuple[TransitionEvent, ...]:
         """The transitions since the last call (a tick's, or a command's)."""
@@ -284,13 +315,18 @@ class ControlCore:
     def _auto_start(self, t: float) -> None:
         if self.plan is None:
             return
-        if self.cfg.mission.resume_after_restart:
-            entry = self.journal.load(plan_hash(self.plan))
-            if entry is not None and entry.state in ACTIVE | {State.PAUSED}:
-                self.start_plan(self.plan, t, resume_from=entry)
-                return
-        if self.start_at_first_pose:
-            self.start_plan(self.plan, t, resume_from=None)
+        try:
+            if self.cfg.mission.resume_after_restart:
+                entry = self.journal.load(plan_hash(self.plan))
+                if entry is not None and entry.state in ACTIVE | {State.PAUSED}:
+                    self.start_plan(self.plan, t, resume_from=entry)
+                    return
+            if self.start_at_first_pose:
+                self.start_plan(self.plan, t, resume_from=None)
+        except (MissionStateError, PlanError) as exc:
+            # nothing moves; the reason is published (state, STATUS=) until an operator acts
+            log.error("not starting the plan: %s", exc)
+            self.mission.fault(t, f"not started: {exc}")
 
     def _update_holds(self, t: float, est: Estimate | None,
                       controllers: Sequence[ControllerInput]) -> None:
@@ -339,6 +375,8 @@ class ControlCore:
     def status_text(self) -> str:
         p = self.mission.progress()
         row = f", row {p.row}/{p.n_rows}" if p.row is not None else ""
+        if p.cell is not None:
+            row += f", cell {p.cell} ({p.n_cells} cells)"
         return f"{p.state.value}{row}: {p.reason}"
 
     def _pose(self) -> tuple[float, float, float] | None:
@@ -384,6 +422,10 @@ class ControlCore:
         """The one way a plan starts: resumed after ``resume_from``'s last completed row, or
         fresh (``None``: the journal is discarded). Raises
         :class:`raptor.mission.machine.MissionStateError` when the mission cannot start."""
+        self._check_start(plan, 0 if resume_from is None else resume_from.resume_index)
+        self.energy.start(plan, self.ceiling.bed if self.ceiling.exact(plan) else None,
+                          resumed=resume_from is not None)
+        self.battery_stop = None
         if resume_from is not None:
             log.info("resuming plan %s at motion %d (rows done: %s)", plan_hash(plan),
                      resume_from.resume_index, list(resume_from.rows_completed))
@@ -392,6 +434,14 @@ class ControlCore:
         else:
             self.journal.discard()
             self.mission.start(plan, t_s)
+
+    def resume(self, t_s: float) -> None:
+        """The operator's resume (MissionStateError when not allowed); after a battery stop
+        it is the swap: the battery is read afresh and the policy re-armed."""
+        if self.battery_stop is not None and self.mission.state is State.PAUSED:
+            self.energy.rearm()
+            self.battery_stop = None
+        self.mission.resume(t_s)
 
     def estop(self, t_s: float, reason: str) -> None:
         """Cut at once (the shell tells the controllers, without waiting for a tick)."""
@@ -426,6 +476,62 @@ class ControlCore:
     @property
     def at_rest(self) -> bool:
         return self.mission.state in AT_REST
+
+    # ---- the real ceiling: geofence, energy, battery (issue 15) -----------------------------
+
+    def _check_start(self, plan: Plan, index: int) -> None:
+        """Refuse (PlanError, MissionStateError) a plan that does not fit the robot's bed, an
+        approach from here that would not, or a battery that cannot finish the plan."""
+        self.ceiling.check_plan(plan)
+        e = self.estimate
+        if e is not None:
+            v = self.ceiling.check_approach(plan, index, Pose2D(e.x_m, e.y_m, e.yaw_rad))
+            if not v.ok:
+                raise MissionStateError(v.reason or "geofence: the approach is refused")
+        check = self.energy.check_start(plan, index)
+        if check is not None:
+            log.info("%s", check.reason)
+            if not check.ok:
+                raise MissionStateError(check.reason)
+
+    def _feed_energy(self, t: float, controllers: Sequence[ControllerInput]) -> None:
+        for c in controllers:
+            self.energy.feed(c.name, c.energy, c.battery_v, c.battery_t_s, t)
+
+    def _geofence(self, t: float, est: Estimate | None, cmd: Command) -> Command:
+        """The mission's command against the bed, before it is sent: a refusal faults the
+        mission (motors cut this tick) with the guard's reason."""
+        plan = self.mission.plan
+        if est is None or plan is None or cmd == STILL or self.mission.state not in ACTIVE:
+            return cmd
+        v = self.ceiling.check_command(plan, self.mission.motion_index,
+                                       Pose2D(est.x_m, est.y_m, est.yaw_rad),
+                                       cmd.v_m_s, cmd.omega_rad_s)
+        if v.ok:
+            return cmd
+        log.error("%s", v.reason)
+        self.mission.fault(t, v.reason or "geofence: stopped")
+        return STILL
+
+    def _battery_step(self, t: float) -> None:
+        """Energy to the motion under way; the battery policy's stop to the machine."""
+        m = self.mission
+        ended = self.energy.motion(t, m.motion_index if m.state in ACTIVE else None)
+        if ended is not None:
+            self._ended = (*self._ended, ended)
+        if m.state not in ACTIVE or self.battery_stop is not None:
+            return
+        p = m.progress()
+        decision = self.energy.decide(p.motion_index, p.distance_along_row_m)
+        if decision is None:
+            return
+        log.warning("%s", decision.reason)
+        self.battery_stop = decision
+        m.pause_after(max(decision.stop_after, p.motion_index), decision.reason)
+        # published (state topic, STATUS=, the capture) as an event that keeps the state
+        self._events.append(TransitionEvent(
+            Transition(t, m.state, m.state, decision.reason),
+            f"{m.state.value}: {decision.reason}", p.row))
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,10 @@ next set-point; the task does the I/O:
   firmware, the main battery and the status word. Then one cycle per control tick: send the
   set-point (or ``stop`` when the motors are cut), read both encoders, and every
   ``status_period_s`` (counted in cycles) one of status / battery / currents / temperature in
-  turn. A driver error
+  turn. While the motors move (and for a second after), every :attr:`energy_every` cycles it
+  also reads the PWM duty (command 48) and the motor currents (49) — at least
+  :data:`ENERGY_RATE_HZ` — for the energy meter (:meth:`take_energy`); at rest the status
+  round's currents turn reads both. A driver error
   is counted and retried next cycle; a lost port is reopened (and reconfigured) until it comes
   back. ``heartbeat_s`` moves with every cycle *attempt*, so a controller that does not answer
   still shows a live task — only a task that hangs stops it (that is what the systemd watchdog
@@ -37,12 +40,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from raptor.config import HedgehogConfig, RoboclawConfig
+from raptor.runtime.energy_watch import EnergySample, SampleKind
 from raptor.runtime.measurements import BeaconFix, ImuHeading, ImuRate, Measurement
 from raptor.runtime.mixing import Mixer
 
 log = logging.getLogger("raptor.runtime.devices")
 
 RECONNECT_DELAY_S = 0.25
+#: duty and currents are read at least this often while moving (issue 15: ≥ 10 Hz per
+#: controller); two short transactions, about 4 ms at 38400 baud, in a 20 ms cycle
+ENERGY_RATE_HZ = 20.0
+#: ... and for this long after the last non-zero set-point (the body brakes, the current decays)
+ENERGY_HOT_S = 1.0
 #: while a device stays down its reason is logged again this often (loop seconds)
 OUTAGE_LOG_PERIOD_S = 30.0
 
@@ -146,6 +155,11 @@ class RoboclawDevice:
         self._cont = (0, 0)
         self._status_countdown = 0
         self._status_turn = 0
+        # counted in cycles too (a replay polls on the same cycles)
+        self.energy_every = max(1, int(1.0 / (ENERGY_RATE_HZ * control_period_s) + 1e-9))
+        self._hot_for = max(1, round(ENERGY_HOT_S / control_period_s))
+        self._hot = 0
+        self._energy: deque[EnergySample] = deque(maxlen=64)
 
     # ---- the control loop's side (never blocks) -------------------------------------------
 
@@ -176,6 +190,14 @@ class RoboclawDevice:
         """Send a last stop and end the task cleanly (not cancelled mid-transaction)."""
         self._finish = True
         self.cut()
+
+    def take_energy(self, t_s: float) -> tuple[EnergySample, ...]:
+        """The duty and currents replies received at or before ``t_s``, oldest first (each
+        handed over once)."""
+        out: list[EnergySample] = []
+        while self._energy and self._energy[0].t_s <= t_s:
+            out.append(self._energy.popleft())
+        return tuple(out)
 
     def reading_at(self, t_s: float) -> WheelReading | None:
         """The newest encoder reading received at or before ``t_s``."""
@@ -308,11 +330,17 @@ class RoboclawDevice:
             self._stop_acked.set()
         else:
             await c.set_speeds(*self._setpoint, accel_qpps2=self.mixer.accel_qpps2())
+        if not self._cut and self._setpoint != (0, 0):
+            self._hot = self._hot_for
         enc = await c.read_encoders()
         now = self._rx_time(loop)
         self._accumulate(enc.m1_counts, enc.m2_counts, now)
         self.last_ok_s = now
         self.cycles += 1
+        if self._hot > 0:
+            self._hot -= 1
+            if self.cycles % self.energy_every == 0:
+                await self._read_energy()
         self._status_countdown -= 1
         if self._status_countdown <= 0:
             self._status_countdown = self._status_every
@@ -324,10 +352,23 @@ class RoboclawDevice:
                 self.battery_v = await c.read_main_battery_v()
                 self.battery_t_s = self._rx_time(loop)
             elif turn == 2:
-                cur = await c.read_currents()
-                self.currents_a = (cur.m1_a, cur.m2_a)
+                if self._hot == 0:
+                    await self._read_energy()
             else:
                 self.temperature_c = await c.read_temperature_c()
+
+
+    async def _read_energy(self) -> None:
+        """Duty, then currents (the meter's sample instant takes the duty read just before)."""
+        loop = asyncio.get_running_loop()
+        pwm = await self.client.read_pwms()
+        self._energy.append(EnergySample(self._rx_time(loop), SampleKind.DUTY,
+                                         round(pwm.m1_fraction * 32767),
+                                         round(pwm.m2_fraction * 32767)))
+        cur = await self.client.read_currents()
+        self.currents_a = (cur.m1_a, cur.m2_a)
+        self._energy.append(EnergySample(self._rx_time(loop), SampleKind.CURRENTS,
+                                         round(cur.m1_a * 100), round(cur.m2_a * 100)))
 
 
 def hedgehog_firmware(code: int, timestamp_kind: str) -> str:

@@ -35,11 +35,20 @@ def pose_dict(core: ControlCore, t: float) -> dict[str, Any] | None:
 
 
 def state_dict(core: ControlCore, t: float) -> dict[str, Any]:
+    """The state topic. ``cell``/``n_cells``/``cells_completed`` only for a plan with cells
+    and ``battery_stop`` only while the battery policy's stop is pending or waited in, so a
+    plan without cells publishes exactly the fields it did."""
     p = core.mission.progress()
-    return {"t_s": t, "state": p.state.value, "reason": p.reason, "plan_id": p.plan_id,
-            "motion_index": p.motion_index, "n_motions": p.n_motions, "row": p.row,
-            "n_rows": p.n_rows, "distance_along_row_m": p.distance_along_row_m,
-            "rows_completed": list(p.rows_completed)}
+    out = {"t_s": t, "state": p.state.value, "reason": p.reason, "plan_id": p.plan_id,
+           "motion_index": p.motion_index, "n_motions": p.n_motions, "row": p.row,
+           "n_rows": p.n_rows, "distance_along_row_m": p.distance_along_row_m,
+           "rows_completed": list(p.rows_completed)}
+    if p.n_cells:
+        out |= {"cell": p.cell, "n_cells": p.n_cells, "cells_completed": list(p.cells_completed)}
+    if core.battery_stop is not None:
+        out["battery_stop"] = {"stop_after": core.battery_stop.stop_after,
+                               "reason": core.battery_stop.reason}
+    return out
 
 
 class Devices:
@@ -76,6 +85,7 @@ def telemetry_dict(core: ControlCore, devices: Devices, notifier: Notifier,
         "drivers": {**{d.name: d.client.stats.as_dict() for d in rcs},
                     "hedgehog": dict(devices.hedgehog.reader.stats)},
         "estimator": None if core.estimator is None else core.estimator.stats,
+        "energy": core.energy.as_dict(),
         "loop": core.timing.as_dict(),
         "notify": {"sent": notifier.sent, "errors": notifier.errors,
                    "watchdog_pings": watchdog_pings},
@@ -86,7 +96,8 @@ def status_dict(core: ControlCore, devices: Devices) -> dict[str, Any]:
     """The ``status`` command's reply: the state, the pose and the health as published."""
     t = core.now_s
     return state_dict(core, t) | {"pose": pose_dict(core, t),
-                                  "health": health_dict(core, devices, t)}
+                                  "health": health_dict(core, devices, t),
+                                  "energy": core.energy.as_dict()}
 
 
 class Publisher:
