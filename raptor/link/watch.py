@@ -48,7 +48,25 @@ def _state_line(s: dict[str, Any]) -> str:
         parts.append(f"row {'-' if row is None else row}/{s['n_rows']}")
     if isinstance(s.get("rows_completed"), list):
         parts.append(f"{len(s['rows_completed'])} rows done")
+    if s.get("n_cells"):
+        cell = s.get("cell")
+        parts.append(f"cell {'-' if cell is None else cell}/{s['n_cells']}")
     return "  ".join(parts)
+
+
+def _energy_line(e: dict[str, Any]) -> str:
+    """The mission's measured energy, the motion under way and the battery (status)."""
+    n = fmt_number
+    motion = e.get("motion") if isinstance(e.get("motion"), dict) else None
+    bat = e.get("battery") if isinstance(e.get("battery"), dict) else {}
+    soc = bat.get("soc")
+    here = (f"  motion {motion.get('index')} ({motion.get('role')}) "
+            f"{n(motion.get('energy_j'), '.1f', ' J')}" if motion else "")
+    return (f"mission {n(e.get('mission_j'), '.1f', ' J')}{here}  "
+            f"row {n(e.get('row_j_per_m'), '.1f', ' J/m')}  "
+            f"turn {n(e.get('turn_j_per_rad'), '.1f', ' J/rad')}  battery "
+            f"{n(soc * 100 if isinstance(soc, int | float) else None, '.0f', ' %')} "
+            f"({n(bat.get('have_j'), '.0f', ' J')} left)")
 
 
 def _health_line(h: dict[str, Any]) -> str:
@@ -79,6 +97,10 @@ def render_status(robot: str, status: dict[str, Any]) -> str:
     if isinstance(status.get("health"), dict):
         lines.append(f"health  {_health_line(status['health'])}")
         lines += _down_lines(status["health"])
+    if isinstance(status.get("energy"), dict):
+        lines.append(f"energy  {_energy_line(status['energy'])}")
+    if isinstance(status.get("battery_stop"), dict):
+        lines.append(f"battery {status['battery_stop'].get('reason', '-')}")
     return "\n".join(lines)
 
 

@@ -18,6 +18,7 @@ import pytest
 
 from raptor.energy import MotionLimits
 from raptor.estimation.battery import DEFAULT_PACK
+from raptor.link.watch import render_status
 from raptor.mission.battery_policy import BatteryPolicyConfig, check_start, energy_left_j
 from raptor.mission.journal import Journal
 from raptor.mission.machine import State
@@ -149,6 +150,9 @@ def test_the_battery_stops_after_the_row_and_resumes_from_the_cursor_after_a_res
     row0 = next(m for o in b.outputs for m in o.energy if m.tag and m.tag.index == 0)
     assert row0.tag.role is MotionRole.ROW and row0.motor_j > 100 and row0.p0_j > 20
     assert energy["mission_j"] >= row0.energy_j - 0.01 and energy["row_j_per_m"] > 50
+    text = render_status("r1", s | {"energy": energy})      # what `raptor ctl status` prints
+    assert f"energy  mission {energy['mission_j']:.1f} J" in text
+    assert "battery battery: " in text and "for a swap" in text
     flat_soc = b.soc
 
     # a restart (a new process) on the same battery: the automatic resume is refused

@@ -16,6 +16,7 @@ import pytest
 
 from raptor.bed import rectangle
 from raptor.errors import ConfigError
+from raptor.link.watch import render_status
 from raptor.mission.journal import Journal
 from raptor.mission.machine import State
 from raptor.plan import BedRef, plan_from_json
@@ -164,4 +165,5 @@ def test_state_publishes_the_cell_only_for_a_plan_with_cells(tmp_path):
     s = state_dict(b.core, b.t)
     assert s["cell"] == 0 and s["n_cells"] == 2 and s["cells_completed"] == []
     assert ", cell 0 (2 cells)" in b.core.status_text()
+    assert "cell 0/2" in render_status("r1", s)              # `raptor ctl status`
     assert math.isfinite(s["t_s"])

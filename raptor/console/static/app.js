@@ -218,6 +218,7 @@ function showState(s) {
   $("row").textContent = s.n_rows ? `${s.row === null ? "-" : s.row} / ${s.n_rows}` : "-";
   $("motion").textContent = s.n_motions ? `${s.motion_index} / ${s.n_motions}` : "-";
   $("rows-done").textContent = Array.isArray(s.rows_completed) ? String(s.rows_completed.length) : "-";
+  $("cell").textContent = s.n_cells ? `${s.cell ?? "-"} / ${s.n_cells}` : "-";  // plans with cells only
   $("plan-id").textContent = s.plan_id || "-";
   const st = s.state;
   for (const b of document.querySelectorAll("[data-verb]")) {
@@ -246,6 +247,10 @@ function showTelemetry(t) {
   const loop = t.loop || {};
   $("loop").textContent = `${num(loop.rate_hz, 1, " Hz")}  p50 ${num(loop.period_p50_s * 1e3, 1, " ms")}  overruns ${loop.overruns ?? "-"}`;
   $("jitter").textContent = `p50 ${num(loop.jitter_p50_s * 1e3, 2, " ms")}  p99 ${num(loop.jitter_p99_s * 1e3, 2, " ms")}`;
+  const e = t.energy || {}, bat = e.battery || {};
+  $("energy").textContent = t.energy
+    ? `mission ${num(e.mission_j, 0, " J")}  motion ${num((e.motion || {}).energy_j, 0, " J")}  battery ${num(typeof bat.soc === "number" ? bat.soc * 100 : null, 0, " %")}`
+    : "-";
   $("counters").textContent = JSON.stringify({ drivers: t.drivers, estimator: t.estimator, link: t.link }, null, 1);
   renderDevices();
 }
