@@ -199,7 +199,8 @@ class EnergyWatch:
             "idle_j": round(s.idle_j, 3), "unmeasured_s": round(s.unmeasured_s, 4),
             "row_j_per_m": None if s.row_j_per_m is None else round(s.row_j_per_m, 4),
             "turn_j_per_rad": None if s.turn_j_per_rad is None else round(s.turn_j_per_rad, 4),
-            "by_role_j": {r.value: round(j, 3) for r, j in sorted(s.by_role_j.items())},
+            "by_role_j": {r.value: round(j, 3) for r, j in
+                          sorted(s.by_role_j.items(), key=lambda i: i[0].value)},
             "motion": None if current is None else motion_json(current),
             "last_motion": motion_json(self.finished[-1]) if self.finished else None,
             "battery": None if state is None else {

@@ -187,3 +187,5 @@ def test_resume_after_a_swap_rearms_the_policy(tmp_path):
     assert m.state is State.TURNING and m.motion_index == 1 and m.rows_completed == [0]
     assert b.core.battery_stop is None           # the full pack: no new stop
     assert b.core.energy.battery.soc > 0.8       # read afresh, not the old pack's coulombs
+    by_role = b.core.energy.as_dict()["by_role_j"]
+    assert set(by_role) == {"row", "turn"} and by_role["turn"] > 0
