@@ -484,6 +484,8 @@ class ControlCore:
         approach from here that would not, or a battery that cannot finish the plan."""
         self.ceiling.check_plan(plan)
         e = self.estimate
+        if e is None and self.estimator is not None:   # the first pose's tick (a restart)
+            e = self.estimator.estimate(self.now_s)
         if e is not None:
             v = self.ceiling.check_approach(plan, index, Pose2D(e.x_m, e.y_m, e.yaw_rad))
             if not v.ok:

@@ -167,3 +167,22 @@ def test_state_publishes_the_cell_only_for_a_plan_with_cells(tmp_path):
     assert ", cell 0 (2 cells)" in b.core.status_text()
     assert "cell 0/2" in render_status("r1", s)              # `raptor ctl status`
     assert math.isfinite(s["t_s"])
+
+
+def test_a_restart_does_not_resume_into_an_approach_over_the_void(tmp_path):
+    """The journal says: resume at motion 2 (the connector). The robot was put down at (1.0,
+    1.05): turning there to face the connector would sweep its corners over the void — the
+    automatic resume is refused with the guard's reason and nothing moves."""
+    from raptor.mission.journal import JournalEntry
+    from raptor.plan import plan_hash
+
+    b = bench_on_bed(tmp_path, write_bed(tmp_path))
+    b.core.journal.write(JournalEntry(plan_hash(plan()), State.PAUSED, 2, (0,), 2, None, 0.0,
+                                      1.0))
+    b.start_xy = (1.0, 1.05)
+    b.run(0.5)
+    m = b.core.mission
+    assert m.state is State.FAULT
+    assert m.reason.startswith("not started: geofence: the approach to motion 2")
+    assert "feature 0 (void) 'duct'" in m.reason
+    assert b.last.cut
