@@ -82,8 +82,10 @@ def assert_done_where_the_world_is(r: dict, f: dict, tolerance_m: float = 0.05) 
 
 
 def test_fixtures_are_small():
+    # 450 kB until the runtime polled duty and currents at 25 Hz while moving (issue 15's
+    # energy meter): the two-row missions grew by ≈5 %
     for name in MISSIONS:
-        assert (CAPTURES / f"{name}.mcap").stat().st_size < 450_000, name
+        assert (CAPTURES / f"{name}.mcap").stat().st_size < 500_000, name
 
 
 @pytest.mark.parametrize("name", MISSIONS)
@@ -165,7 +167,9 @@ def test_the_text_report_fits_a_screen_and_names_the_first_difference(capsys, tm
     capture = CAPTURES / "mission-2x2.mcap"
     assert main(["replay", str(capture)]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0].startswith("replay:     reproduced: every tx byte, 1454 ticks")
+    n_ticks = sum(1 for j in read_capture([str(capture)]).json if j.topic == "/tick")
+    assert n_ticks > 1000   # the recording's own count (1415 as re-recorded on 2026-12-17)
+    assert out[0].startswith(f"replay:     reproduced: every tx byte, {n_ticks} ticks")
     assert len(out) <= 12
     # 2 % less acceleration: every set-point's acceleration field, and later the rate limiter
     text = read_capture([str(capture)]).config_text
@@ -178,7 +182,7 @@ def test_the_text_report_fits_a_screen_and_names_the_first_difference(capsys, tm
     assert len(lines) <= 25 and len(out) < 3000, out
     assert ("expected -> SPEED_ACCEL_M1M2 (40) 13398, 0, 0, "
             "got -> SPEED_ACCEL_M1M2 (40) 13257") in out
-    assert "first differing tick: n=237 at 4.729454 s" in out and "v_m_s: replayed" in out
+    assert "first differing tick: n=228 at 4.867223 s" in out and "v_m_s: replayed" in out
     assert main(["replay", str(capture), "--config", str(changed), "--json"]) == 1
     r = json.loads(capsys.readouterr().out)
     assert r["ticks"]["first_differing"]["differences"]["v_m_s"][1] == 0.01
