@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 from types import SimpleNamespace
 
 from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
@@ -72,3 +74,79 @@ def test_hedgehog_firmware_is_inferred_from_the_position_stream():
     snap = hh.snapshot(1.0)
     assert snap["firmware"] == "5.20 or later (position 0x0011, ms timestamps)"
     assert snap["state"] == "up" and snap["fixes"] == 1
+
+
+def test_duty_and_currents_are_polled_at_25_hz_while_moving_and_handed_over_once():
+    """Issue 15: ≥ 10 Hz per controller while moving. Counted in cycles (a replay polls on the
+    same ones): every 2nd cycle at 50 Hz while a set-point moves the motors and for 1 s after,
+    then only in the status round (currents turn, once a second)."""
+    import asyncio
+
+    from raptor.runtime.energy_watch import SampleKind
+
+    class Client:
+        def __init__(self) -> None:
+            self.t = 0.0
+            self.transport = SimpleNamespace(last_rx_t_s=None)
+            self.calls: list[str] = []
+
+        def _rx(self) -> None:
+            self.t += 0.001
+            self.transport.last_rx_t_s = self.t
+
+        async def set_speeds(self, *a, **k) -> None:
+            self._rx()
+
+        async def stop(self) -> None:
+            self._rx()
+
+        async def read_encoders(self):
+            self._rx()
+            return SimpleNamespace(m1_counts=0, m2_counts=0)
+
+        async def read_pwms(self):
+            self.calls.append("48")
+            self._rx()
+            return SimpleNamespace(m1_fraction=0.5, m2_fraction=-0.25)
+
+        async def read_currents(self):
+            self.calls.append("49")
+            self._rx()
+            return SimpleNamespace(m1_a=1.5, m2_a=-0.2)
+
+        async def read_status(self):
+            self._rx()
+
+        async def read_main_battery_v(self):
+            self._rx()
+            return 11.1
+
+        async def read_temperature_c(self):
+            self._rx()
+            return 30.0
+
+    client = Client()
+    dev = RoboclawDevice(CFG.devices.roboclaw_front, client, Mixer(CFG.geometry, CFG.limits),
+                         1.0, 0.25, 0.02)
+    assert dev.energy_every == 2
+
+    async def cycles(n: int) -> None:
+        for _ in range(n):
+            client.t = round(client.t + 0.02, 6)
+            await dev._cycle()
+
+    dev.command(100, 100)
+    asyncio.run(cycles(50))                      # 1 s moving
+    assert client.calls.count("49") == 25 and client.calls.count("48") == 25
+    got = dev.take_energy(math.inf)
+    assert [s.kind for s in got[:2]] == [SampleKind.DUTY, SampleKind.CURRENTS]
+    assert (got[0].m1, got[0].m2) == (16384, -8192) and (got[1].m1, got[1].m2) == (150, -20)
+    assert all(a.t_s < b.t_s for a, b in itertools.pairwise(got))
+    assert dev.take_energy(math.inf) == ()       # handed over once
+    dev.cut()
+    client.calls.clear()
+    asyncio.run(cycles(50))                      # braking: still polled for 1 s
+    assert 24 <= client.calls.count("49") <= 25
+    client.calls.clear()
+    asyncio.run(cycles(100))                     # at rest: the status round's turn only
+    assert client.calls.count("49") == 2
