@@ -39,10 +39,11 @@ def state_dict(core: ControlCore, t: float) -> dict[str, Any]:
     and ``battery_stop`` only while the battery policy's stop is pending or waited in, so a
     plan without cells publishes exactly the fields it did."""
     p = core.mission.progress()
-    out = {"t_s": t, "state": p.state.value, "reason": p.reason, "plan_id": p.plan_id,
-           "motion_index": p.motion_index, "n_motions": p.n_motions, "row": p.row,
-           "n_rows": p.n_rows, "distance_along_row_m": p.distance_along_row_m,
-           "rows_completed": list(p.rows_completed)}
+    out: dict[str, Any] = {
+        "t_s": t, "state": p.state.value, "reason": p.reason, "plan_id": p.plan_id,
+        "motion_index": p.motion_index, "n_motions": p.n_motions, "row": p.row,
+        "n_rows": p.n_rows, "distance_along_row_m": p.distance_along_row_m,
+        "rows_completed": list(p.rows_completed)}
     if p.n_cells:
         out |= {"cell": p.cell, "n_cells": p.n_cells, "cells_completed": list(p.cells_completed)}
     if core.battery_stop is not None:
