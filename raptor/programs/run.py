@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from raptor.clock import ClockSpec
     from raptor.clock import run as run_on_clock
     from raptor.config import load_config
-    from raptor.plan import check_fits_bed, load_plan
+    from raptor.plan import load_plan
     from raptor.runtime.app import Runtime
 
     if not 0.01 <= args.speed <= 1000:
@@ -50,8 +50,9 @@ def run(args: argparse.Namespace) -> int:
     plan = None
     if args.plan:
         plan = load_plan(args.plan)
-        m = cfg.mission
-        check_fits_bed(plan, m.bed_length_m, m.bed_width_m, m.bed_margin_m)
+        from raptor.runtime.ceiling import Ceiling
+
+        Ceiling(cfg).check_plan(plan)   # the robot's bed: the rectangle, or bed_file's polygons
     link = None
     if cfg.link.enabled:
         try:
