@@ -441,21 +441,12 @@ class Runtime:
 
 
     async def _precheck_plan(self, verb: str, args: dict[str, Any]) -> None:
-        """An uploaded plan's exact bed check, in a worker thread (on a big bed it takes
-        longer than many ticks); the command then finds it done. A plan that does not parse
-        is left to the command's own error."""
-        from raptor.errors import PlanError
-        from raptor.plan import plan_from_json
-
+        """An uploaded plan parsed (with the bed it may carry) and checked against the bed in
+        a worker thread — on a big bed that takes longer than many ticks; the command then
+        finds both done (:meth:`raptor.runtime.ceiling.Ceiling.prepare_upload`)."""
         doc = args.get("plan") if verb in ("plan", "start") and isinstance(args, dict) else None
-        if not isinstance(doc, dict):
-            return
-        try:
-            plan = plan_from_json(doc)
-        except PlanError:
-            return
-        if self.core.ceiling.exact(plan):
-            await asyncio.to_thread(self.core.ceiling.precheck, plan)
+        if isinstance(doc, dict):
+            await asyncio.to_thread(self.core.ceiling.prepare_upload, doc)
 
 
 async def _false() -> bool:

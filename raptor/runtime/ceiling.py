@@ -17,7 +17,9 @@ Contract (synchronous; one :class:`Ceiling` per runtime):
   big bed, far more than a tick. :meth:`Ceiling.precheck` does both and remembers the result
   by plan hash; the shell runs it in a worker thread before the command reaches the core,
   so the core's :meth:`check_plan` finds it done. A plan checked nowhere else (the config's
-  plan at start-up) is checked before the loop starts.
+  plan at start-up) is checked before the loop starts. Parsing a plan that carries its bed
+  (``bed_file``) parses that bed too (≈0.5 s for B4): :meth:`prepare_upload` parses in the
+  worker thread as well, and :meth:`parse` hands the command that very plan.
 * :meth:`Ceiling.check_command` — each tick, for an exact plan under way: the mission's
   command at the estimated pose against the bed
   (:meth:`raptor.mission.geofence_guard.GeofenceGuard.check_command`, with the plan's
@@ -41,7 +43,7 @@ from raptor.mission.geofence_guard import (
     PlanCorridors,
     check_upload,
 )
-from raptor.plan import Plan, Pose2D, check_fits_bed, plan_hash
+from raptor.plan import Plan, Pose2D, check_fits_bed, plan_from_json, plan_hash
 
 
 class Ceiling:
@@ -59,6 +61,25 @@ class Ceiling:
         self._lock = threading.Lock()
         self._checked: dict[str, PlanError | None] = {}
         self._corridors: dict[str, PlanCorridors] = {}
+        self._parsed: tuple[object, Plan] | None = None
+
+    def prepare_upload(self, doc: object) -> None:
+        """A command's plan document: parse it and :meth:`precheck` it (for a worker thread;
+        never raises — a bad document is the command's own error)."""
+        try:
+            plan = plan_from_json(doc)
+        except PlanError:
+            return
+        self.precheck(plan)
+        self._parsed = (doc, plan)
+
+    def parse(self, doc: object) -> Plan:
+        """The plan of ``doc``: the one :meth:`prepare_upload` parsed from this very object,
+        else parsed now (PlanError)."""
+        parsed, self._parsed = self._parsed, None
+        if parsed is not None and parsed[0] is doc:
+            return parsed[1]
+        return plan_from_json(doc)
 
     def exact(self, plan: Plan) -> bool:
         """Whether the plan is held to the bed's polygons (see the module docstring)."""

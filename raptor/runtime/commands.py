@@ -18,7 +18,7 @@ from typing import Any
 
 from raptor.errors import PlanError
 from raptor.mission.machine import AT_REST, MissionStateError, State
-from raptor.plan import Plan, plan_from_json
+from raptor.plan import Plan
 from raptor.runtime.api import COMMANDS, VERBS, ArgKind, CommandError, ErrorCode
 from raptor.runtime.core import ControlCore
 
@@ -60,7 +60,7 @@ def _parse_plan(rt: ControlCore, doc: dict[str, Any]) -> Plan:
     """The plan, checked against the robot's bed (:meth:`raptor.runtime.ceiling.Ceiling.
     check_plan`: the rectangle, or the bed's polygons and hash)."""
     try:
-        plan = plan_from_json(doc)
+        plan = rt.ceiling.parse(doc)
         rt.ceiling.check_plan(plan)
     except PlanError as exc:
         raise CommandError(ErrorCode.BAD_REQUEST, f"plan: {exc}") from exc

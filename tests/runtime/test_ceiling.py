@@ -186,3 +186,21 @@ def test_a_restart_does_not_resume_into_an_approach_over_the_void(tmp_path):
     assert m.reason.startswith("not started: geofence: the approach to motion 2")
     assert "feature 0 (void) 'duct'" in m.reason
     assert b.last.cut
+
+
+def test_an_upload_carrying_its_bed_is_parsed_and_checked_once_in_the_worker(tmp_path):
+    """A plan that carries its bed (``bed_file``) parses that bed too: the shell's worker
+    thread parses and checks it (``prepare_upload``), the command takes that very plan."""
+    b = bench_on_bed(tmp_path, write_bed(tmp_path))
+    doc = dataclasses.replace(plan(), bed_width_m=1.6, bed_ref=BedRef.of(b.cfg.bed)).to_json()
+    assert "bed_file" in doc
+    ceiling = b.core.ceiling
+    ceiling.prepare_upload(doc)
+    parsed = ceiling.parse(doc)
+    assert parsed.bed_ref.hash == b.cfg.bed.hash and ceiling.exact(parsed)
+    assert ceiling.parse(doc) is not parsed            # handed over once, then parsed anew
+    ceiling.prepare_upload({"schema": "nonsense"})     # left to the command's own error
+    b.run(0.3)
+    with pytest.raises(CommandError, match="schema"):
+        b.command("plan", {"plan": {"schema": "nonsense"}})
+    assert b.command("plan", {"plan": doc})["n_rows"] == 2
