@@ -163,13 +163,14 @@ def _set_pose(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
                            f"set-pose: only while nothing moves, not in {rt.mission.state.value}")
     if rt.estimator is None:
         raise CommandError(ErrorCode.INVALID_STATE, "set-pose: the estimator has not started")
-    m = rt.cfg.mission
+    margin = rt.cfg.mission.bed_margin_m
     x, y = float(args["x_m"]), float(args["y_m"])
-    if not (-m.bed_margin_m <= x <= m.bed_length_m + m.bed_margin_m
-            and -m.bed_margin_m <= y <= m.bed_width_m + m.bed_margin_m):
+    bed = rt.ceiling.bed   # the rectangle, or bed_file's bed (its bounding box)
+    x0, y0, x1, y1 = bed.bounds
+    if not (x0 - margin <= x <= x1 + margin and y0 - margin <= y <= y1 + margin):
         raise CommandError(ErrorCode.BAD_REQUEST,
-                           f"set-pose: ({x:g}, {y:g}) m is outside the {m.bed_length_m:g} x "
-                           f"{m.bed_width_m:g} m bed")
+                           f"set-pose: ({x:g}, {y:g}) m is outside the {bed.length_m:g} x "
+                           f"{bed.width_m:g} m bed")
     yaw = float(args["yaw_rad"])
     refusal = rt.set_pose_refusal(x, y, yaw)
     if refusal is not None:

@@ -204,3 +204,16 @@ def test_an_upload_carrying_its_bed_is_parsed_and_checked_once_in_the_worker(tmp
     with pytest.raises(CommandError, match="schema"):
         b.command("plan", {"plan": {"schema": "nonsense"}})
     assert b.command("plan", {"plan": doc})["n_rows"] == 2
+
+
+def test_set_pose_takes_the_bed_files_bounds(tmp_path):
+    """The bed file's bounding box, not the (smaller) rectangle keys left in the config."""
+    b = bench_on_bed(tmp_path, write_bed(tmp_path))
+    b.cfg = make_config(tmp_path, tmp_path / "dev", {"mission": {
+        "bed_file": str(tmp_path / "ceiling.json"), "bed_length_m": 2.0, "bed_width_m": 1.0}})
+    b.core = ControlCore(b.cfg, Journal(tmp_path / "journal.json", fsync=False), plan=plan())
+    b.start_xy = (2.1, 0.4)
+    b.run(0.3)
+    with pytest.raises(CommandError, match=r"\(2.3, 0.4\) m is outside the 2.2 x 1.6 m bed"):
+        b.command("set-pose", {"x_m": 2.3, "y_m": 0.4, "yaw_rad": 0.0})
+    assert b.command("set-pose", {"x_m": 2.1, "y_m": 0.4, "yaw_rad": 0.0})["state"] == "idle"
