@@ -13,6 +13,10 @@ at its step rate with exact geometry (shapely, prepared):
   whose wheel drops off the edge tips into the hole, so one wheel down is a fall
   (:class:`Fall`: which wheel, which feature, where).
 * :meth:`Ceiling.in_shadow` — is a point under a feature marked ``beacon_shadow``?
+* *Steps* (world only, :mod:`raptor.sim.unmapped`): polygons a wheel's contact point cannot
+  enter (an edge higher than the wheels climb). :meth:`Ceiling.hit` names one (kind
+  ``"step"``, ``feature`` the step's index) when a wheel would enter it; the body itself may
+  hang over it.
 
 Keep-outs are a planning rule, not a physical thing: the simulated body may cross them.
 
@@ -47,8 +51,9 @@ RECHECK_M = 0.05
 
 @dataclass(frozen=True)
 class Hit:
-    """What the body touched: a bed ``feature`` (its index; ``None`` for the outline) of
-    ``kind`` (``"wall"``, ``"obstacle"``, ``"rod"``), nearest to ``(x_m, y_m)``."""
+    """What the body touched: a bed ``feature`` (its index; ``None`` for the outline; a step's
+    index among the steps) of ``kind`` (``"wall"``, ``"obstacle"``, ``"rod"``, ``"step"``),
+    nearest to ``(x_m, y_m)``."""
 
     feature: int | None
     kind: str
@@ -141,8 +146,12 @@ class _NearCache:
 class Ceiling:
     """The bed for the plant; see the module docstring."""
 
-    def __init__(self, bed: Bed, body: BodyShape) -> None:
+    def __init__(self, bed: Bed, body: BodyShape, steps: tuple[Polygon, ...] = ()) -> None:
         self.bed = bed
+        self._steps = steps
+        self._near_steps = _NearCache(list(steps))
+        for step in steps:
+            shapely.prepare(step)
         self.body = body
         self._inside = Polygon(bed.outline.exterior)
         self._wall = LinearRing(bed.outline.exterior.coords)
@@ -200,6 +209,13 @@ class Ceiling:
 
     def hit(self, x_m: float, y_m: float, yaw_rad: float) -> Hit | None:
         """What the body at this pose would overlap, or None (touching is allowed)."""
+        if self._steps and not self._near_steps.clear(x_m, y_m, self.body.wheel_radius_m):
+            pts = self.body.wheels(x_m, y_m, yaw_rad)
+            for k, step in enumerate(self._steps):
+                inside = shapely.intersects_xy(step, pts[:, 0], pts[:, 1])
+                if bool(np.any(inside)):
+                    w = int(np.argmax(inside))
+                    return Hit(k, "step", float(pts[w, 0]), float(pts[w, 1]))
         for k in self._near_rods(x_m, y_m):
             if self._rod_gap(k, x_m, y_m, yaw_rad)[0] < 0:
                 return Hit(self._rod_index[k], FeatureKind.ROD.value,

@@ -27,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bed", metavar="LxB", help="bed size in metres, overrides the config")
     p.add_argument("--bed-file", metavar="FILE|NAME",
                    help="the ceiling: a raptor.bed/1 file or a shipped bed name")
+    p.add_argument("--unmapped", metavar="FILE",
+                   help="raptor.bed/1 features in the world but not in the robot's bed "
+                        "(boxes, rods, steps; docs/sim.md)")
     p.add_argument("--start", metavar="X,Y,YAW", help="start pose (m, m, rad)")
     p.add_argument("--robot-name", default="raptor-sim", help="name in the runtime config")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
@@ -65,6 +68,8 @@ def build_world_config(args: argparse.Namespace):
         if not (0 < length_m <= 100 and 0 < width_m <= 100):
             raise UsageError("--bed", f"sides must be in (0, 100] m, got {args.bed}")
         changes.update(bed_length_m=length_m, bed_width_m=width_m)
+    if args.unmapped:
+        changes["unmapped_file"] = args.unmapped
     if args.start:
         changes["start"] = _floats("--start", args.start, 3)
     cfg = dataclasses.replace(cfg, **changes)

@@ -15,7 +15,9 @@ a real skid-steer robot's odometry wrong, what it bumps into and what it costs:
   obstacle or a rod is not taken: the body slides along the contact instead (the component of
   the motion into it removed, no rotation) or, if that overlaps too, stays; the contact is
   counted once per episode (contacts with the same thing less than 0.25 s apart are one) and
-  named (feature index and kind). When a wheel's contact point
+  named (feature index and kind). A wheel that would enter a *step* (world only,
+  :mod:`raptor.sim.unmapped`) stops the body where it is, no slide: the wheels spin. When a
+  wheel's contact point
   goes over an opening (hatch, void) the robot **falls**: :attr:`SkidSteerPlant.fall` is set
   and the body never moves again.
 * **What the wheels must push** (:attr:`SkidSteerPlant.wheel_forces_n`), the reference's
@@ -36,6 +38,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from shapely.geometry import Polygon
 
 from raptor.bed import Bed
 from raptor.energy import EnergyModel
@@ -124,10 +127,10 @@ class SkidSteerPlant:
 
     def __init__(self, bed: Bed, pose: tuple[float, float, float],
                  body: BodyConfig | None = None, battery: BatteryConfig | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, steps: tuple[Polygon, ...] = ()) -> None:
         self.bed = bed
         self.body = body or BodyConfig()
-        self.ceiling = Ceiling(bed, self.body.shape)
+        self.ceiling = Ceiling(bed, self.body.shape, steps)
         self.pack = LipoBattery(battery)
         self._rng = np.random.default_rng(seed)
         self.t_s = 0.0
@@ -208,11 +211,16 @@ class SkidSteerPlant:
 
     def _contact(self, hit: Hit, dx_m: float, dy_m: float, dt_s: float) -> None:
         """Slide along what ``hit`` names (no rotation), or stay; count a new contact."""
-        if self.t_s - self._last_hit_t_s > CONTACT_EPISODE_S or hit.feature != (
-                self.last_hit.feature if self.last_hit else None):
+        last = self.last_hit
+        if self.t_s - self._last_hit_t_s > CONTACT_EPISODE_S or last is None or (
+                hit.feature, hit.kind) != (last.feature, last.kind):
             self.collisions += 1
             self.events.append(PlantEvent(self.t_s, self.x_m, self.y_m, self.yaw_rad, hit))
         self.last_hit, self._last_hit_t_s = hit, self.t_s
+        if hit.kind == "step":   # the wheels spin at the edge: no slide, no motion
+            self._accel = (-self.v_m_s / dt_s if dt_s > 0 else 0.0, 0.0)
+            self.v_m_s = self.omega_rad_s = 0.0
+            return
         n = self.ceiling.contact_normal(self.x_m, self.y_m, self.yaw_rad, hit)
         d = np.array([dx_m, dy_m])
         slide = d - min(0.0, float(d @ n)) * n

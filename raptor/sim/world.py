@@ -20,7 +20,9 @@ logged (``collision: ...``) and counted; a fall (a wheel over an opening) is log
 Truth log lines: ``t_s, x_m, y_m, yaw_rad, v_m_s, omega_rad_s, battery_v, battery_a, soc,
 energy_j`` (energy delivered by the battery since the start), ``contact``, ``collisions``,
 ``falls``, and, on the first line after one happened, ``events``: a list of
-``{"event": "collision"|"fall", "t_s", "x_m", "y_m", "yaw_rad", "feature", "kind"}`` (a fall
+``{"event": "collision"|"fall", "t_s", "x_m", "y_m", "yaw_rad", "feature", "kind"}`` (with
+``"unmapped": true`` for what the bed file does not show — ``feature`` is then the world
+bed's index, or the step's for ``"kind": "step"``; a fall
 adds ``wheel`` and the wheel's ``at``; ``feature`` is the bed feature's index, null for the
 outline).
 
@@ -38,12 +40,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from shapely.geometry import Polygon
+
 from drivers.marvelmind.sim import HedgehogSim, Outage, TruePose
 from drivers.roboclaw.sim import RoboclawSim, SimFaults
 from drivers.transport import PtyDevice
 from raptor.bed import Bed, load_bed, rectangle
 from raptor.sim.ceiling import Fall
 from raptor.sim.plant import BatteryConfig, BodyConfig, PlantEvent, SkidSteerPlant
+from raptor.sim.unmapped import read_unmapped, world_bed
 
 DEVICE_NAMES = ("roboclaw-front", "roboclaw-back", "hedgehog")
 log = logging.getLogger("raptor.sim")
@@ -81,11 +86,14 @@ class HedgehogConfig:
 @dataclass(frozen=True)
 class WorldConfig:
     """``bed_file``: a ``raptor.bed/1`` file or shipped name; empty = the L × B rectangle
-    (with a bed file, ``bed_length_m``/``bed_width_m`` are its bounding box)."""
+    (with a bed file, ``bed_length_m``/``bed_width_m`` are its bounding box);
+    ``unmapped_file``: what the world holds beyond it (:mod:`raptor.sim.unmapped`; the
+    runtime config written for the robot names only ``bed_file``)."""
 
     bed_length_m: float = 4.0
     bed_width_m: float = 2.0
     bed_file: str = ""
+    unmapped_file: str = ""
     start: tuple[float, float, float] = (0.25, 0.25, 0.0)
     wheel_diameter_m: float = 0.065
     encoder_counts_per_rev: float = 1920.0
@@ -114,9 +122,15 @@ class SimWorld:
         if bed is None:
             bed = (load_bed(config.bed_file) if config.bed_file
                    else rectangle(config.bed_length_m, config.bed_width_m))
+        self.mapped_bed = bed
+        self.first_unmapped = len(bed.features)
+        steps: tuple[Polygon, ...] = ()
+        if config.unmapped_file:
+            world = world_bed(bed, read_unmapped(config.unmapped_file), config.unmapped_file)
+            bed, steps = world.bed, world.steps
         self.bed = bed
         self.plant = SkidSteerPlant(bed, config.start, config.body, config.battery,
-                                    seed=config.seed)
+                                    seed=config.seed, steps=steps)
         d = self.device_dir
         self.front = RoboclawSim(PtyDevice("roboclaw-front", link=d / "roboclaw-front"),
                                  config.front_address, seed=config.seed + 1)
@@ -202,11 +216,15 @@ class SimWorld:
         """Log a contact or a fall (one line a person or a grep reads) and queue it for the
         truth log (what the demo report reads)."""
         what = event.what
-        name = "the outline" if what.feature is None else f"feature {what.feature}"
+        name = ("the outline" if what.feature is None else f"step {what.feature}"
+                if what.kind == "step" else f"feature {what.feature}")
         doc: dict[str, object] = {
             "event": "fall" if isinstance(what, Fall) else "collision",
             "t_s": round(event.t_s, 4), "x_m": round(event.x_m, 4), "y_m": round(event.y_m, 4),
             "yaw_rad": round(event.yaw_rad, 4), "feature": what.feature, "kind": what.kind}
+        if what.kind == "step" or (what.feature is not None
+                                   and what.feature >= self.first_unmapped):
+            doc["unmapped"] = True
         if isinstance(what, Fall):
             doc.update(wheel=what.wheel, at=[round(what.x_m, 4), round(what.y_m, 4)])
             self.fall_event = doc
