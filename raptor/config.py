@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # imported when read (the estimator pulls in numpy and filter
 
 if TYPE_CHECKING:
     from raptor.energy import EnergyModel
+    from raptor.mission.blocked import BlockedConfig
 
 BAUD_RATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
 
@@ -225,6 +226,7 @@ class Config:
     link: LinkConfig
     capture: CaptureConfig
     energy: EnergyModel = dataclasses.field(default_factory=lambda: _energy(None))
+    blocked: BlockedConfig = dataclasses.field(default_factory=lambda: _blocked(None))
 
 
 def _motor(t: Table) -> MotorConfig:
@@ -453,6 +455,12 @@ def _energy(t: Table | None) -> EnergyModel:
     return build_dataclass(t, EnergyModel) if t is not None else EnergyModel()
 
 
+def _blocked(t: Table | None) -> BlockedConfig:
+    """``[blocked]``: :class:`raptor.mission.blocked.BlockedConfig` (each key optional)."""
+    from raptor.mission.blocked import BlockedConfig
+    return build_dataclass(t, BlockedConfig) if t is not None else BlockedConfig()
+
+
 def _check_device(path: str, key: str, device_path: str) -> None:
     try:
         st = os.stat(device_path)
@@ -464,7 +472,7 @@ def _check_device(path: str, key: str, device_path: str) -> None:
 
 
 _TABLES = ("robot", "devices", "geometry", "limits", "control", "mission", "estimator", "link",
-           "capture", "energy")
+           "capture", "energy", "blocked")
 
 
 def parse_config(doc: dict[str, Any], path: str = "<config>",
@@ -492,6 +500,7 @@ def parse_config(doc: dict[str, Any], path: str = "<config>",
         link=_link(root.table("link", required=False), robot_name),
         capture=_capture(root.table("capture", required=False) or Table(path, "capture", {})),
         energy=_energy(root.table("energy", required=False)),
+        blocked=_blocked(root.table("blocked", required=False)),
     )
     root.finish()
     _check_beacon_history(cfg)

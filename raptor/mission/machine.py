@@ -10,8 +10,9 @@ States: ``idle`` (no mission), ``aligning`` (getting onto the next motion: face 
 point, drive there if it is farther than the position tolerance — not counted as coverage —
 then face its heading), ``row`` / ``transition`` (following a straight segment with or without
 a row number), ``turning`` (rotating in place), ``paused`` (holding still; by an operator, or by
-a *hold*), ``stopping`` (coming to rest, then ``idle``), ``done``, ``fault`` and ``estop``
-(motors cut, latched until ``stop``).
+a *hold*), ``stopping`` (coming to rest, then ``idle``), ``backing`` (:meth:`back_off`: a
+blocked robot's bounded move back), ``done``, ``fault`` and ``estop`` (motors cut, latched
+until ``stop``).
 
 Holds are named conditions that make moving unsafe for now (estimator lost, beacon gone, a
 controller not answering). While any is active an active mission is paused with the hold as the
@@ -32,6 +33,13 @@ motion after the last completed row.
 automatic resume) once a given motion is complete — the battery policy's "end this row, stop at
 a safe pose and wait"; ``resume`` then goes on with the next motion.
 
+:meth:`MissionMachine.back_off` is the reverse primitive of a blocked robot
+(:mod:`raptor.mission.blocked`): zero speed until the robot is at rest (at most
+:data:`BACKOFF_SETTLE_S`), then straight back, opposite to the way it pushed, at a bounded speed
+until it is ``distance_m`` (at most :data:`BACKOFF_MAX_M`) from where it stopped or the time for
+twice that ran out; then paused as by an operator, with the reason given. The caller checked
+the way back against the geofence. A hold during it pauses it; ``stop`` ends it.
+
 Coverage is honest: a row's progress grows only with the distance the estimate moved along it
 while the machine was driving that row, each tick capped by what the speed limit allows, so a
 jump of the estimate or a resume further along counts nothing. A row is *completed* only when
@@ -44,7 +52,7 @@ import enum
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 from raptor.config import ControlConfig, LimitsConfig
@@ -73,6 +81,7 @@ class State(enum.StrEnum):
     PAUSED = "paused"
     DONE = "done"
     STOPPING = "stopping"
+    BACKING = "backing"
     FAULT = "fault"
     ESTOP = "estop"
 
@@ -85,6 +94,9 @@ AT_REST = frozenset({State.IDLE, State.PAUSED, State.DONE, State.FAULT, State.ES
 
 _REST_SPEED_M_S = 0.01
 _REST_OMEGA_RAD_S = 0.05
+#: the reverse primitive's bounds (see the module docstring)
+BACKOFF_MAX_M = 0.10
+BACKOFF_SETTLE_S = 0.3
 
 
 class MissionStateError(RaptorError):
@@ -139,6 +151,16 @@ class Progress:
     next_row: int | None = None      # the first row at or after resume_index
 
 
+@dataclass(frozen=True)
+class _Backoff:
+    t0_s: float
+    distance_m: float
+    v_m_s: float
+    deadline_s: float
+    then: str
+    start: tuple[float, float] | None = None
+
+
 class _Phase(enum.Enum):
     FACE_POINT = "face-point"
     DRIVE = "drive"
@@ -175,6 +197,7 @@ class MissionMachine:
         self._cells: _CellIndex | None = None
         self._short_row = False
         self._pause_after: tuple[int, str] | None = None
+        self._backoff: _Backoff | None = None
 
     # ---- commands -------------------------------------------------------------------------
 
@@ -227,8 +250,25 @@ class MissionMachine:
         """The pending :meth:`pause_after` (motion index, reason), if any."""
         return self._pause_after
 
+    def back_off(self, t_s: float, distance_m: float, speed_m_s: float, direction: int,
+                 reason: str, then: str) -> None:
+        """The reverse primitive (see the module docstring): ``direction`` is the way the
+        robot pushed (+1 forward, −1 backward; 0: it was turning — only the stop); ``then``
+        the reason of the pause that follows."""
+        if self.state not in ACTIVE:
+            raise MissionStateError(f"cannot back off in state {self.state.value}")
+        if not 0 <= distance_m <= BACKOFF_MAX_M or speed_m_s <= 0:
+            raise MissionStateError(f"back_off: distance {distance_m} m outside [0, "
+                                    f"{BACKOFF_MAX_M}] or speed {speed_m_s} m/s not > 0")
+        speed = min(speed_m_s, self.limits.max_speed_m_s)
+        dist = distance_m if direction else 0.0
+        self._paused_from = self.state
+        self._backoff = _Backoff(t_s, dist, -math.copysign(speed, direction or 1),
+                                 t_s + BACKOFF_SETTLE_S + 2 * dist / speed, then)
+        self._go(t_s, State.BACKING, reason)
+
     def stop(self, t_s: float, reason: str = "operator stop") -> None:
-        if self.state in ACTIVE or self.state is State.PAUSED:
+        if self.state in ACTIVE or self.state in (State.PAUSED, State.BACKING):
             self._go(t_s, State.STOPPING, reason)
         elif self.state in CUT:
             self._go(t_s, State.IDLE, f"{reason}: latch released")
@@ -253,7 +293,7 @@ class MissionMachine:
         if name in self.holds:
             return
         self.holds[name] = reason
-        if self.state in ACTIVE:
+        if self.state in ACTIVE or self.state is State.BACKING:
             self._pause(t_s, reason)
 
     # ---- the tick -------------------------------------------------------------------------
@@ -263,8 +303,10 @@ class MissionMachine:
         dt = 0.0 if self._last_t_s is None else max(t_s - self._last_t_s, 0.0)
         self._last_t_s = t_s
         self._pose = pose
-        if self.state in ACTIVE and self.holds:
+        if (self.state in ACTIVE or self.state is State.BACKING) and self.holds:
             self._pause(t_s, next(iter(self.holds.values())))
+        if self.state is State.BACKING:
+            return self._step_backing(t_s, pose)
         if (self.state in (State.PAUSED, State.STOPPING) and self._last_along_m is not None
                 and isinstance(motion := self._motion(), Straight)):
             self._track(motion, pose, dt)  # still rolling along the row while coming to rest
@@ -324,8 +366,29 @@ class MissionMachine:
         return self.plan.motions[self.motion_index]
 
     def _pause(self, t_s: float, reason: str) -> None:
-        self._paused_from = self.state
+        if self.state is not State.BACKING:   # a pause while backing keeps the motion's
+            self._paused_from = self.state
         self._go(t_s, State.PAUSED, reason)
+
+    def _step_backing(self, t_s: float, pose: Pose) -> Command:
+        b = self._backoff
+        assert b is not None
+        if b.start is None:
+            at_rest = (abs(pose.v_m_s) < _REST_SPEED_M_S
+                       and abs(pose.omega_rad_s) < _REST_OMEGA_RAD_S)
+            if not at_rest and t_s < b.t0_s + BACKOFF_SETTLE_S:
+                return STILL
+            b = self._backoff = replace(b, start=(pose.x_m, pose.y_m),
+                                        deadline_s=t_s + 2 * b.distance_m / abs(b.v_m_s))
+        assert b.start is not None
+        if (math.dist(b.start, (pose.x_m, pose.y_m)) >= b.distance_m
+                or t_s >= b.deadline_s):
+            self._backoff = None
+            self._paused_by_operator = True
+            self._last_along_m = None
+            self._go(t_s, State.PAUSED, b.then)
+            return STILL
+        return Command(b.v_m_s, 0.0)
 
     def _continue(self, t_s: float, reason: str) -> None:
         motion = self._motion()

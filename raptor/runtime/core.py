@@ -9,8 +9,11 @@ devices know (:class:`ControllerInput`, the hedgehog's :mod:`measurements
 to write (if any), and the events the shell reports (mission transitions, "ready"). A replay
 feeds the same core the same inputs and so gets the same outputs, bit for bit.
 
-The tick computes with the nominal tick time ``t`` it is given, never a time it reads. The one
-file the core touches is the journal (:class:`raptor.mission.journal.Journal`): it reads it to
+The tick computes with the nominal tick time ``t`` it is given, never a time it reads. Besides
+the journal, the core writes one file itself: the obstacles a blocked robot marks
+(:mod:`raptor.runtime.blocked_monitor`, ``obstacles.json``), synchronously on the tick that
+marks one — a rare event, and a restart right after must keep it. The journal is the file
+the core touches most (:class:`raptor.mission.journal.Journal`): it reads it to
 start a plan (fresh or resumed, :meth:`ControlCore.start_plan` — the one way a plan starts) and
 discards it on a fresh start; writing it is the shell's (a thread, off the loop). Plans the
 operator uploads are kept on disk by :meth:`ControlCore.store_plan` (a command, not a tick).
@@ -27,13 +30,17 @@ from pathlib import Path
 from typing import Any
 
 from drivers.roboclaw.codec import Status
+from raptor.bed import Bed, rectangle
 from raptor.config import Config
 from raptor.estimation import Estimate, Health, PoseEstimator
 from raptor.estimation.models import beacon_of_centre, centre_from_beacon
+from raptor.mission.blocked import BlockedDetector
 from raptor.mission.controller import STILL, Command
 from raptor.mission.journal import Journal, JournalEntry
 from raptor.mission.machine import ACTIVE, AT_REST, MissionMachine, State, Transition
+from raptor.mission.obstacles import ObstacleStore
 from raptor.plan import Plan, plan_hash
+from raptor.runtime.blocked_monitor import BlockedMonitor
 from raptor.runtime.devices import WheelReading
 from raptor.runtime.measurements import BeaconFix, ImuHeading, ImuRate, Measurement
 from raptor.runtime.mixing import Mixer
@@ -165,6 +172,19 @@ class ControlCore:
         self._last_wheel_t = -math.inf
         self._journal_key: tuple[object, ...] | None = None
         self._journal_t = -math.inf
+        self.blocked = self._blocked_monitor(
+            rectangle(config.mission.bed_length_m, config.mission.bed_width_m))
+
+    def _blocked_monitor(self, bed: Bed) -> BlockedMonitor:
+        """The blocked-robot monitor on ``bed`` (its obstacles from the state dir)."""
+        cfg, geo = self.cfg, self.cfg.geometry
+        detector = BlockedDetector(
+            cfg.blocked,
+            metres_per_count=math.pi * geo.wheel_diameter_m / geo.encoder_counts_per_rev,
+            track_eff_m=geo.track_m * cfg.estimator.track_slip_factor,
+            lever_arm_m=cfg.estimator.beacon_lever_arm_m, half_length_m=geo.body_length_m / 2)
+        store = ObstacleStore(self.state_dir, bed, fsync=self.journal.fsync)
+        return BlockedMonitor(cfg.blocked, detector, store)
 
     # ---- the tick -------------------------------------------------------------------------
 
@@ -187,6 +207,10 @@ class ControlCore:
         self._update_holds(t, est, controllers)
         self._update_faults(t, late_s, wake_s, controllers)
         cmd = self.mission.step(t, est) if est is not None else STILL
+        if est is not None and self.blocked.step(t, (est.x_m, est.y_m, est.yaw_rad),
+                                                 self.mission):
+            self.mixer.reset()   # stop pushing now: no deceleration ramp into it
+            cmd = STILL
         silent = [c for c in controllers if not self._answering(c)]
         cut = self.mission.motors_cut or shutting_down or bool(silent)
         return self._output(t, late_s, wake_s, waited, dt_s, cmd, est, cut, ready_status)
@@ -236,6 +260,7 @@ class ControlCore:
         if self.estimator is None:
             return
         items.sort(key=lambda i: i.t_s)
+        self._feed_blocked(items)
         headings = {m.device_time_s: m.yaw_rad for m in items if isinstance(m, ImuHeading)}
         for m in items:
             if isinstance(m, _Wheels):
@@ -246,6 +271,19 @@ class ControlCore:
             elif isinstance(m, BeaconFix) and self.estimator.on_beacon(m.t_s, m.x_m, m.y_m):
                 self.heading_check.on_fix(m.x_m, m.y_m)  # fused: not an outlier
         self.estimator.advance(t)  # timeouts are counted at the tick, also with all sensors silent
+
+    def _feed_blocked(self, items: Sequence[Measurement | _Wheels]) -> None:
+        """The blocked detector sees what the estimator sees, with the heading as estimated."""
+        det = self.blocked.detector
+        e = self.estimate
+        yaw = e.yaw_rad if e is not None else self.cfg.mission.initial_yaw_rad
+        for m in items:
+            if isinstance(m, _Wheels):
+                det.on_wheels(m.t_s, m.counts, yaw)
+            elif isinstance(m, ImuRate):
+                det.on_gyro(m.t_s, m.yaw_rate_rad_s)
+            elif isinstance(m, BeaconFix):
+                det.on_fix(m.t_s, m.x_m, m.y_m, yaw)
 
     def _maybe_first_pose(self, t: float, fix: BeaconFix | None,
                           controllers: Sequence[ControllerInput]) -> str | None:

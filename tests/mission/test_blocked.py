@@ -1,0 +1,76 @@
+"""The blocked detector against the simulator: blocked, stuck and turning into a rod fire within
+0.5 s of first contact; ordinary driving with turn slip, a beacon outage and T-bar webs never."""
+
+from __future__ import annotations
+
+import pytest
+
+from raptor.errors import ConfigError
+from raptor.mission.blocked import BlockedConfig, Motion
+from raptor.tomlcheck import Table, build_dataclass
+from tests.sim.unmapped_util import box
+from tools.blocked_scenarios import BLOCKING, SCENARIOS, lawnmower, run, straight
+
+
+@pytest.mark.parametrize("name", BLOCKING)
+def test_blocking_is_detected_within_half_a_second_of_contact(name: str) -> None:
+    o = SCENARIOS[name](0)
+    assert o.first_contact_s is not None, "the scenario must touch something"
+    assert len(o.detections) == 1
+    assert o.latency_s is not None and 0 < o.latency_s <= 0.5, o.latency_s
+    d = o.detections[0]
+    assert d.motion is (Motion.TURN if name == "turn-into-rod" else Motion.TRAVEL)
+
+
+@pytest.mark.parametrize("name", ["ordinary-lawnmower", "ordinary-outage", "ordinary-webs"])
+def test_ordinary_driving_never_fires(name: str) -> None:
+    o = SCENARIOS[name](1)
+    assert o.collisions == 0
+    assert o.detections == (), o.detections[0].evidence
+
+
+def test_the_contact_point_is_the_front_of_the_body_where_it_pushed() -> None:
+    o = SCENARIOS["blocked-box"](0)
+    d = o.detections[0]
+    assert d.direction == 1
+    assert d.contact_m[0] == pytest.approx(1.2, abs=0.03)   # the box's face
+    assert d.contact_m[1] == pytest.approx(0.5, abs=0.03)
+
+
+def test_backing_into_a_box_is_seen_too() -> None:
+    o = run("reverse", straight(-0.2), 6.0, start=(1.6, 0.5, 0.0),
+            features=(box(0.9, 0.3, 1.2, 0.7),))
+    assert o.latency_s is not None and o.latency_s <= 0.5
+    assert o.detections[0].direction == -1
+    assert o.detections[0].contact_m[0] == pytest.approx(1.2, abs=0.03)
+
+
+def test_disabled_detects_nothing() -> None:
+    o = run("off", straight(0.2), 5.0, features=(box(1.2, 0.3, 1.5, 0.7),),
+            cfg=BlockedConfig(enabled=False))
+    assert o.first_contact_s is not None and o.detections == ()
+
+
+def test_a_lower_threshold_is_faster_a_higher_slower() -> None:
+    fast = run("fast", straight(0.2), 5.0, features=(box(1.2, 0.3, 1.5, 0.7),),
+               cfg=BlockedConfig(beacon_threshold_m=0.05))
+    slow = run("slow", straight(0.2), 5.0, features=(box(1.2, 0.3, 1.5, 0.7),),
+               cfg=BlockedConfig(beacon_threshold_m=0.15))
+    assert fast.latency_s is not None and slow.latency_s is not None
+    assert fast.latency_s < slow.latency_s
+
+
+def test_lawnmower_turns_are_real_turns() -> None:
+    # the ordinary case does turn (else "no false detection in turns" would be empty)
+    assert lawnmower(20.5) == (0.0, pytest.approx(1.0))
+
+
+@pytest.mark.parametrize(("doc", "message"), [
+    ({"beacon_threshold_m": 0}, "blocked: beacon_threshold_m must be > 0"),
+    ({"backoff_m": 0.5}, "backoff_m must be in"),
+    ({"rotation_missing_fraction": 1.0}, "rotation_missing_fraction"),
+    ({"keepout": 0.3}, "keepout"),
+])
+def test_config_is_checked(doc, message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        build_dataclass(Table("r.toml", "blocked", doc), BlockedConfig)

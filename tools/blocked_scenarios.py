@@ -1,0 +1,206 @@
+"""The blocked detector against the simulated world: blocked, stuck, turning into a rod, and the
+cases that must not fire (ordinary driving with turn slip, a beacon outage, T-bar webs).
+
+The world (:class:`raptor.sim.world.SimWorld`, the real plant, motor models and unmapped
+features) is stepped by hand at 5 ms; the detector gets what the runtime would: the encoders
+every 20 ms, beacon fixes at 16 Hz (2 cm noise, stamped with their measurement time, handed
+over 60 ms later as the hedgehog's latency delays them), the gyro
+at 100 Hz (noise and bias), a heading with a small error. Deterministic per seed.
+
+    python -m tools.blocked_scenarios [--seeds 5]
+
+prints, per scenario and seed, the time from first contact to detection (or "none") and the
+number of false detections.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from raptor.mission.blocked import BlockedConfig, BlockedDetector, Detection
+from raptor.sim.world import SimWorld, WorldConfig
+from tests.sim.unmapped_util import box, command, rod, write_unmapped
+
+DT_S = 0.005
+WHEEL_PERIOD_S = 0.02
+FIX_PERIOD_S = 1 / 16
+#: a fix reaches the runtime this long after it was measured (the hedgehog's latency)
+FIX_LATENCY_S = 0.06
+GYRO_PERIOD_S = 0.01
+TRACK_SLIP = 1.25
+
+
+@dataclass(frozen=True)
+class Outcome:
+    name: str
+    seed: int
+    first_contact_s: float | None
+    detections: tuple[Detection, ...]
+    collisions: int
+
+    @property
+    def latency_s(self) -> float | None:
+        if self.first_contact_s is None or not self.detections:
+            return None
+        return self.detections[0].t_s - self.first_contact_s
+
+
+Script = Callable[[float], tuple[float, float]]
+
+
+def run(name: str, script: Script, duration_s: float, *, seed: int = 0,
+        features: tuple[dict, ...] = (), start=(0.4, 0.5, 0.0), bed=(6.0, 4.0),
+        outage: tuple[float, float] | None = None, webs_x_m: tuple[float, ...] = (),
+        cfg: BlockedConfig | None = None) -> Outcome:
+    """Drive ``script(t) -> (v, omega)`` for ``duration_s``; see the module docstring.
+    ``webs_x_m``: T-bar webs across the bed at these x — each axle crossing one loses half its
+    travel for 0.1 s (the wheels climb the lip)."""
+    rng = np.random.default_rng(seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        unmapped = str(write_unmapped(Path(tmp) / "u.json", *features)) if features else ""
+        wcfg = WorldConfig(bed_length_m=bed[0], bed_width_m=bed[1], start=start,
+                           unmapped_file=unmapped, seed=seed)
+        world = SimWorld(wcfg, Path(tmp) / "dev")
+    m_per_count = world._m_per_count
+    det = BlockedDetector(cfg or BlockedConfig(), metres_per_count=m_per_count,
+                          track_eff_m=0.30 * TRACK_SLIP)
+    plant = world.plant
+    yaw_err = float(rng.normal(0.0, 0.02))
+    gyro_bias = float(rng.normal(0.0, 0.002))
+    detections: list[Detection] = []
+    first_contact: float | None = None
+    next_wheel = next_fix = next_gyro = 0.0
+    web_until: dict[tuple[float, str], float] = {}
+    fixes: list[tuple[float, float, float, float]] = []
+    t = 0.0
+    while t < duration_s:
+        v, w = script(t)
+        command(world, v, w)
+        x0, y0 = plant.x_m, plant.y_m
+        world.step(DT_S)
+        t += DT_S
+        if webs_x_m:
+            _cross_webs(world, webs_x_m, x0, y0, t, web_until)
+        if first_contact is None and plant.collisions:
+            first_contact = t
+        yaw = plant.yaw_rad + yaw_err
+        if t >= next_wheel:
+            next_wheel += WHEEL_PERIOD_S
+            det.on_wheels(t, _counts(world), yaw)
+        if t >= next_gyro:
+            next_gyro += GYRO_PERIOD_S
+            det.on_gyro(t, plant.omega_rad_s + gyro_bias + float(rng.normal(0.0, 0.002)))
+        if t >= next_fix:
+            next_fix += FIX_PERIOD_S
+            if outage is None or not outage[0] <= t < outage[0] + outage[1]:
+                nx, ny = rng.normal(0.0, 0.02, 2)
+                fixes.append((t, plant.x_m + float(nx), plant.y_m + float(ny), yaw))
+        while fixes and fixes[0][0] + FIX_LATENCY_S <= t:
+            det.on_fix(*fixes.pop(0))
+        if (d := det.update(t, plant.x_m, plant.y_m, yaw)) is not None:
+            detections.append(d)
+            command(world, 0.0, 0.0)
+            break
+    return Outcome(name, seed, first_contact, tuple(detections), plant.collisions)
+
+
+def _counts(world: SimWorld) -> tuple[int, int, int, int]:
+    out = {}
+    for pos, sim, maps in (("front", world.front, world.config.front_map),
+                           ("back", world.back, world.config.back_map)):
+        for motor, m in zip(sim.motors, maps, strict=True):
+            c = motor.encoder_counts
+            out[f"{pos}-{m.side}"] = m.sign * (c - (1 << 32) if c >= 1 << 31 else c)
+    return out["front-left"], out["front-right"], out["back-left"], out["back-right"]
+
+
+def _cross_webs(world: SimWorld, webs: tuple[float, ...], x0: float, y0: float, t: float,
+                until: dict[tuple[float, str], float]) -> None:
+    p = world.plant
+    c = math.cos(p.yaw_rad)
+    held = False
+    for web in webs:
+        for axle, off in (("front", 0.12), ("back", -0.12)):
+            before, after = x0 + off * c, p.x_m + off * c
+            if (before - web) * (after - web) <= 0 and before != after:
+                until[(web, axle)] = t + 0.1
+            held = held or until.get((web, axle), -1.0) > t
+    if held:
+        p.x_m, p.y_m = (x0 + p.x_m) / 2, (y0 + p.y_m) / 2
+
+
+# ---- the scenarios ----------------------------------------------------------------------
+
+def straight(v: float) -> Script:
+    return lambda t: (v, 0.0)
+
+
+def lawnmower(t: float) -> tuple[float, float]:
+    """4 m rows at 0.2 m/s, in-place 90° turns at 0.8 rad/s (the wheels claim 1.0: the
+    skid-steer's turn slip), 0.35 m shifts (open loop)."""
+    row, turn, shift = 4.0 / 0.2, (math.pi / 2) / 0.8, 0.35 / 0.2
+    cycle = 2 * (row + 2 * turn + shift)
+    tt = t % cycle
+    sign = 1.0
+    if tt >= cycle / 2:
+        tt -= cycle / 2
+        sign = -1.0
+    if tt < row:
+        return 0.2, 0.0
+    tt -= row
+    if tt < turn:
+        return 0.0, 0.8 * TRACK_SLIP * sign
+    tt -= turn
+    if tt < shift:
+        return 0.2, 0.0
+    return 0.0, 0.8 * TRACK_SLIP * sign
+
+
+SCENARIOS: dict[str, Callable[[int], Outcome]] = {
+    "blocked-box": lambda s: run("blocked-box", straight(0.2), 8.0, seed=s,
+                                 features=(box(1.2, 0.3, 1.5, 0.7),)),
+    "blocked-box-oblique": lambda s: run(
+        "blocked-box-oblique", straight(0.2), 8.0, seed=s, start=(0.4, 0.5, 0.5),
+        features=(box(1.0, 0.3, 1.3, 1.6),)),
+    "blocked-rod": lambda s: run("blocked-rod", straight(0.2), 8.0, seed=s,
+                                 features=(rod(1.2, 0.55, 0.01),)),
+    "stuck-step": lambda s: run("stuck-step", straight(0.2), 8.0, seed=s,
+                                features=(box(1.2, 0.0, 1.25, 4.0, kind="step"),)),
+    "turn-into-rod": lambda s: run("turn-into-rod", lambda t: (0.0, 0.8), 4.0, seed=s,
+                                   features=(rod(0.61, 0.4, 0.01),)),
+    "ordinary-lawnmower": lambda s: run("ordinary-lawnmower", lawnmower, 60.0, seed=s,
+                                        start=(0.5, 0.5, 0.0)),
+    "ordinary-outage": lambda s: run("ordinary-outage", lawnmower, 30.0, seed=s,
+                                     start=(0.5, 0.5, 0.0), outage=(5.0, 3.0)),
+    "ordinary-webs": lambda s: run("ordinary-webs", lawnmower, 30.0, seed=s,
+                                   start=(0.5, 0.5, 0.0),
+                                   webs_x_m=(0.6, 1.2, 1.8, 2.4, 3.0, 3.6, 4.2)),
+}
+BLOCKING = ("blocked-box", "blocked-box-oblique", "blocked-rod", "stuck-step", "turn-into-rod")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.blocked_scenarios")
+    p.add_argument("--seeds", type=int, default=5)
+    args = p.parse_args(argv)
+    print(f"{'scenario':22} {'seed':>4} {'contact s':>9} {'latency s':>9} {'detections':>10}")
+    for name, scenario in SCENARIOS.items():
+        for seed in range(args.seeds):
+            o = scenario(seed)
+            lat = "none" if o.latency_s is None else f"{o.latency_s:.3f}"
+            contact = "-" if o.first_contact_s is None else f"{o.first_contact_s:.2f}"
+            print(f"{name:22} {seed:>4} {contact:>9} {lat:>9} {len(o.detections):>10}"
+                  + (f"  ({o.detections[0].evidence})" if o.detections and name not in
+                     BLOCKING else ""), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
