@@ -243,11 +243,17 @@ class BlockedDetector:
     # ---- the decision ----------------------------------------------------------------------
 
     def update(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> Detection | None:
-        """A detection made since the last call (once per episode), with the pose now."""
+        """A detection made since the last call (once per episode), at the pose now — for
+        travel, at the mean of the latest fixes' centres (where the body is held)."""
         if self._pending is None or not self.cfg.enabled:
             self._pending = None
             return None
         motion, direction, why = self._pending
+        if motion is Motion.TRAVEL and self._fixes:
+            # where the beacon holds it, not the estimate the wheels dragged ahead
+            last = list(self._fixes)[-RECENT_FIXES:]
+            x_m = sum(f[1] for f in last) / len(last)
+            y_m = sum(f[2] for f in last) / len(last)
         self.reset()
         self.detections += 1
         reach = self.half_length_m * direction

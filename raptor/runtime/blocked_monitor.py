@@ -9,7 +9,8 @@ watches; when it fires:
    deceleration ramp into the obstacle).
 2. **Same place, or nowhere to go**: a contact within ``same_place_m`` of an obstacle already
    marked is a *fault* ("blocked again ... an operator must clear it"): the motors are cut and
-   stay cut until ``stop``. So is a detection while backing off.
+   stay cut until ``stop``. So is a detection while backing off against the way back (one in
+   the direction of the push just detected is its wheels running down: only zero again).
 3. Otherwise **mark** a keep-out of ``keepout_m`` at the contact point in the working copy of
    the bed (:class:`raptor.mission.obstacles.ObstacleStore`, journalled before the tick returns)
    and **back off** (:meth:`raptor.mission.machine.MissionMachine.back_off`) ``backoff_m``
@@ -71,6 +72,7 @@ class BlockedMonitor:
         self.bed: Bed = store.working_bed()
         self.events: list[BlockedEvent] = []
         self._watching = False
+        self._pushed = 0
 
     @property
     def detections(self) -> int:
@@ -86,6 +88,8 @@ class BlockedMonitor:
         d = self.detector.update(t_s, *pose)
         if d is None or not watching:
             return False
+        if mission.state is State.BACKING and d.direction == self._pushed:
+            return True   # the wheels running down from the push that was detected
         self._react(t_s, d, mission)
         return True
 
@@ -106,6 +110,7 @@ class BlockedMonitor:
             mission.fault(t_s, reason)
             self.events.append(BlockedEvent(d, "fault", None, reason))
             return
+        self._pushed = d.direction
         before = self.bed
         ob = self.store.add(cx, cy, cfg.keepout_m, t_s, d.motion.value, d.evidence,
                             (d.x_m, d.y_m, d.yaw_rad))

@@ -62,7 +62,15 @@ def health_dict(core: ControlCore, devices: Devices, t: float) -> dict[str, Any]
     devs["hedgehog"] = devices.hedgehog.snapshot(t)
     fault = core.mission.reason if core.mission.state is State.FAULT else None
     return {"t_s": t, "estimator": estimator, "devices": devs,
-            "holds": list(core.mission.holds.values()), "fault": fault}
+            "holds": list(core.mission.holds.values()), "fault": fault,
+            "blocked": blocked_dict(core)}
+
+
+def blocked_dict(core: ControlCore) -> dict[str, Any]:
+    """The blocked monitor's count, its detections and the obstacles marked (kept)."""
+    b = core.blocked
+    return {"detections": b.detections, "events": [e.to_json() for e in b.events[-10:]],
+            "obstacles": [o.to_json() for o in b.store.obstacles]}
 
 
 def telemetry_dict(core: ControlCore, devices: Devices, notifier: Notifier,
