@@ -74,3 +74,20 @@ def test_lawnmower_turns_are_real_turns() -> None:
 def test_config_is_checked(doc, message) -> None:
     with pytest.raises(ConfigError, match=message):
         build_dataclass(Table("r.toml", "blocked", doc), BlockedConfig)
+
+
+def test_the_runtime_config_reads_a_blocked_table() -> None:
+    import tomllib
+
+    from raptor.config import parse_config
+    from tests.mission.util import EXAMPLE, NoEkf
+
+    doc = tomllib.loads(EXAMPLE.read_text())
+    doc["estimator"] = {}
+    assert parse_config(doc, "r.toml", NoEkf).blocked == BlockedConfig()
+    doc["blocked"] = {"keepout_m": 0.4, "backoff_m": 0.03}
+    cfg = parse_config(doc, "r.toml", NoEkf).blocked
+    assert (cfg.keepout_m, cfg.backoff_m) == (0.4, 0.03)
+    doc["blocked"] = {"keepout_size_m": 0.4}
+    with pytest.raises(ConfigError, match=r"blocked\.keepout_size_m"):
+        parse_config(doc, "r.toml", NoEkf)
