@@ -58,10 +58,11 @@ Script = Callable[[float], tuple[float, float]]
 def run(name: str, script: Script, duration_s: float, *, seed: int = 0,
         features: tuple[dict, ...] = (), start=(0.4, 0.5, 0.0), bed=(6.0, 4.0),
         outage: tuple[float, float] | None = None, webs_x_m: tuple[float, ...] = (),
-        cfg: BlockedConfig | None = None) -> Outcome:
+        outlier_rate: float = 0.0, cfg: BlockedConfig | None = None) -> Outcome:
     """Drive ``script(t) -> (v, omega)`` for ``duration_s``; see the module docstring.
     ``webs_x_m``: T-bar webs across the bed at these x — each axle crossing one loses half its
-    travel for 0.1 s (the wheels climb the lip)."""
+    travel for 0.1 s (the wheels climb the lip); ``outlier_rate``: fixes off by 0.3–1.5 m (an
+    ultrasound reflection)."""
     rng = np.random.default_rng(seed)
     with tempfile.TemporaryDirectory() as tmp:
         unmapped = str(write_unmapped(Path(tmp) / "u.json", *features)) if features else ""
@@ -101,6 +102,9 @@ def run(name: str, script: Script, duration_s: float, *, seed: int = 0,
             next_fix += FIX_PERIOD_S
             if outage is None or not outage[0] <= t < outage[0] + outage[1]:
                 nx, ny = rng.normal(0.0, 0.02, 2)
+                if outlier_rate and rng.random() < outlier_rate:
+                    a, r = rng.uniform(0, 2 * math.pi), rng.uniform(0.3, 1.5)
+                    nx, ny = nx + r * math.cos(a), ny + r * math.sin(a)
                 fixes.append((t, plant.x_m + float(nx), plant.y_m + float(ny), yaw))
         while fixes and fixes[0][0] + FIX_LATENCY_S <= t:
             det.on_fix(*fixes.pop(0))
@@ -179,6 +183,8 @@ SCENARIOS: dict[str, Callable[[int], Outcome]] = {
                                         start=(0.5, 0.5, 0.0)),
     "ordinary-outage": lambda s: run("ordinary-outage", lawnmower, 30.0, seed=s,
                                      start=(0.5, 0.5, 0.0), outage=(5.0, 3.0)),
+    "ordinary-outliers": lambda s: run("ordinary-outliers", lawnmower, 30.0, seed=s,
+                                       start=(0.5, 0.5, 0.0), outlier_rate=0.05),
     "ordinary-webs": lambda s: run("ordinary-webs", lawnmower, 30.0, seed=s,
                                    start=(0.5, 0.5, 0.0),
                                    webs_x_m=(0.6, 1.2, 1.8, 2.4, 3.0, 3.6, 4.2)),

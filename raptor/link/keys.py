@@ -7,6 +7,7 @@ key                                 kind         contents
 ``<prefix>/<robot>/state``          publication  mission state (on change and at 1 Hz)
 ``<prefix>/<robot>/health``         publication  devices, estimator, holds (1 Hz)
 ``<prefix>/<robot>/telemetry``      publication  battery, currents, counters, loop timing (1 Hz)
+``<prefix>/<robot>/obstacle``       publication  an obstacle the robot was blocked by (each once)
 ``<prefix>/<robot>/cmd/<verb>``     queryable    operator commands, each answered ok or error
 ``<prefix>/<robot>/alive``          liveliness   present while the robot's link runs
 ``<prefix>/<robot>/operator/<id>``  liveliness   held by a watching operator (link-loss policy)
@@ -82,6 +83,12 @@ class RobotKeys:
     @property
     def telemetry(self) -> str:
         return self.topic("telemetry")
+
+    @property
+    def obstacle(self) -> str:
+        """Not one of :data:`TOPICS` (the console subscribes to those): published once per
+        blocked detection, the full list repeated in ``health``."""
+        return f"{self.base}/obstacle"
 
     def cmd(self, verb: str) -> str:
         if verb not in VERBS:

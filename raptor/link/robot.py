@@ -107,7 +107,7 @@ class ZenohRobotLink:
         self.budget = CommandBudget()
         self.session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._seq = dict.fromkeys(("pose", "state", "health", "telemetry"), 0)
+        self._seq = dict.fromkeys(("pose", "state", "health", "telemetry", "obstacle"), 0)
         self._operators: set[str] = set()
         self._tg: asyncio.TaskGroup | None = None
         self._handler: CommandHandler | None = None
@@ -128,6 +128,9 @@ class ZenohRobotLink:
 
     def publish_telemetry(self, telemetry: dict[str, Any]) -> None:
         self._publish("telemetry", {**telemetry, "link": asdict(self.stats)})
+
+    def publish_obstacle(self, obstacle: dict[str, Any]) -> None:
+        self._publish("obstacle", obstacle)
 
     def _publish(self, topic: str, fields: dict[str, Any]) -> None:
         pub = self._publishers.get(topic)
@@ -158,9 +161,9 @@ class ZenohRobotLink:
             async with asyncio.TaskGroup() as tg:
                 self._tg, self._handler = tg, handler
                 for topic in self._seq:
+                    key = self.keys.obstacle if topic == "obstacle" else self.keys.topic(topic)
                     self._publishers[topic] = session.declare_publisher(
-                        self.keys.topic(topic), congestion_control=zenoh.CongestionControl.DROP,
-                        express=True)
+                        key, congestion_control=zenoh.CongestionControl.DROP, express=True)
                 declared += self._publishers.values()
                 declared.append(session.declare_queryable(
                     self.keys.cmd_all, lambda q: self._on_query(loop, q)))

@@ -21,7 +21,9 @@ witnesses see it:
   than ``beacon_moved_fraction`` of the wheels' claim plus :data:`MOVED_NOISE_M`. A body held
   still or sliding along a face passes; a body driving at full speed in another direction
   (the heading check's case) does not. Without fixes (an outage) nothing accumulates; after a
-  gap longer than ``beacon_gap_s`` the reference restarts at the next fix.
+  gap longer than ``beacon_gap_s`` the reference restarts at the next fix. A fix farther than
+  ``beacon_outlier_m`` from the reference is an outlier (an ultrasound reflection) and skipped
+  — a held body's lag reaches that only well after the detection.
 * **The gyro, for turning.** The yaw rate the wheels claim (over the effective track, i.e. with
   the skid-steer's ``track_slip_factor``) against the gyro's: the missing rotation beyond
   ``rotation_missing_fraction`` of the claim is integrated; blocked when it exceeds
@@ -68,6 +70,7 @@ class BlockedConfig:
     beacon_threshold_m: float = 0.08
     beacon_lag_min_m: float = 0.04
     beacon_moved_fraction: float = 0.6
+    beacon_outlier_m: float = 0.25
     reference_time_constant_s: float = 1.0
     beacon_gap_s: float = 0.5
     rotation_missing_fraction: float = 0.5
@@ -79,7 +82,7 @@ class BlockedConfig:
     same_place_m: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("beacon_drift_m", "beacon_threshold_m", "beacon_lag_min_m",
+        for name in ("beacon_drift_m", "beacon_threshold_m", "beacon_lag_min_m", "beacon_outlier_m",
                      "reference_time_constant_s",
                      "beacon_gap_s", "rotation_threshold_rad", "min_claimed_omega_rad_s",
                      "keepout_m", "backoff_speed_m_s", "same_place_m"):
@@ -142,6 +145,7 @@ class BlockedDetector:
         self._odo: deque[_Odo] = deque()
         self._counts: tuple[int, int, int, int] | None = None
         self._ref: tuple[float, float] | None = None
+        self._ref_n = 0
         self._lags: deque[float] = deque(maxlen=RECENT_FIXES)
         self._fixes: deque[tuple[float, float, float]] = deque()
         self._sum_start_t: float | None = None
@@ -186,12 +190,16 @@ class BlockedDetector:
         cx, cy = x_m - (c * lx - s * ly), y_m - (s * lx + c * ly)
         r = (cx - odo.x_m, cy - odo.y_m)
         gap = t_s - self._last_fix_t
+        if (self._ref is not None and gap <= self.cfg.beacon_gap_s and math.hypot(
+                r[0] - self._ref[0], r[1] - self._ref[1]) > self.cfg.beacon_outlier_m):
+            return   # an outlier (a reflection; the estimator gates it too) — after
+            # beacon_gap_s of nothing else the reference restarts
         self._last_fix_t = t_s
         self._fixes.append((t_s, cx, cy))
         while self._fixes[0][0] < t_s - HISTORY_S:
             self._fixes.popleft()
         if self._ref is None or gap > self.cfg.beacon_gap_s:
-            self._ref, self.travel_sum_m = r, 0.0
+            self._ref, self.travel_sum_m, self._ref_n = r, 0.0, 1
             self._lags.clear()
             return
         v, direction = self._claimed(t_s)
@@ -216,7 +224,10 @@ class BlockedDetector:
                                  f"beacon lags the wheels: {self.travel_sum_m:.3f} m summed "
                                  f"lag (this fix {lag:.3f} m) at a claimed "
                                  f"{abs(v):.2f} m/s")
-        alpha = 1.0 - math.exp(-gap / self.cfg.reference_time_constant_s)
+        # a new reference is the mean of its fixes until the time constant takes over (one
+        # fix's 2 cm noise must not bias the lags of the next second)
+        self._ref_n += 1
+        alpha = max(1.0 - math.exp(-gap / self.cfg.reference_time_constant_s), 1 / self._ref_n)
         self._ref = (self._ref[0] + alpha * (r[0] - self._ref[0]),
                      self._ref[1] + alpha * (r[1] - self._ref[1]))
 

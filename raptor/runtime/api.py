@@ -146,6 +146,8 @@ class TelemetrySink(Protocol):
 
     def publish_telemetry(self, telemetry: dict[str, Any]) -> None: ...
 
+    def publish_obstacle(self, obstacle: dict[str, Any]) -> None: ...
+
 
 class RobotLink(TelemetrySink, Protocol):
     async def run(self, handler: CommandHandler) -> None:
@@ -166,4 +168,7 @@ class NullSink:
         pass
 
     def publish_telemetry(self, telemetry: dict[str, Any]) -> None:
+        pass
+
+    def publish_obstacle(self, obstacle: dict[str, Any]) -> None:
         pass

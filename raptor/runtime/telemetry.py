@@ -106,6 +106,7 @@ class Publisher:
         self.recorder = recorder
         self.state_dirty = True
         self._published: dict[str, float] = {}
+        self._blocked_sent = 0
 
     def _due(self, name: str, t: float, rate_hz: float) -> bool:
         if t - self._published.get(name, -math.inf) >= 1.0 / rate_hz - 1e-9:
@@ -123,6 +124,13 @@ class Publisher:
         if self.state_dirty or self._due("state", t, link.state_rate_hz):
             self.state_dirty = False
             self.sink.publish_state(state_dict(core, t))
+        events = core.blocked.events
+        for event in events[self._blocked_sent:]:   # each detection once, when it happens
+            doc = {"t_s": t, **event.to_json(), "obstacle": None if event.obstacle is None
+                   else event.obstacle.to_json(), "detections": len(events)}
+            self.sink.publish_obstacle(doc)
+            self.recorder.log_json("/obstacle", doc, t)
+        self._blocked_sent = len(events)
         if self._due("telemetry", t, link.telemetry_rate_hz):
             self.sink.publish_health(health_dict(core, devices, t))
             self.sink.publish_telemetry(telemetry_dict(core, devices, notifier,

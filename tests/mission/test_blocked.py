@@ -22,7 +22,8 @@ def test_blocking_is_detected_within_half_a_second_of_contact(name: str) -> None
     assert d.motion is (Motion.TURN if name == "turn-into-rod" else Motion.TRAVEL)
 
 
-@pytest.mark.parametrize("name", ["ordinary-lawnmower", "ordinary-outage", "ordinary-webs"])
+@pytest.mark.parametrize("name", ["ordinary-lawnmower", "ordinary-outage", "ordinary-webs",
+                                  "ordinary-outliers"])
 def test_ordinary_driving_never_fires(name: str) -> None:
     o = SCENARIOS[name](1)
     assert o.collisions == 0

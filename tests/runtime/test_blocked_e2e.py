@@ -14,6 +14,7 @@ import pytest
 from raptor.clock import ClockSpec
 from raptor.clock import run as run_on_clock
 from raptor.mission.journal import Journal
+from raptor.runtime.api import NullSink
 from raptor.runtime.core import ControlCore
 from tests.mission.util import two_row_plan
 from tests.runtime.harness import Scenario, make_config, wait_until, world_config
@@ -30,6 +31,13 @@ def test_unmapped_box_on_a_row_is_detected_marked_backed_off_and_kept(tmp_path):
     sc = Scenario(tmp_path, plan=two_row_plan(),
                   world=world_config(unmapped_file=str(unmapped)))
     seen: dict[str, object] = {}
+    published: list[dict] = []
+
+    class Sink(NullSink):
+        def publish_obstacle(self, obstacle: dict) -> None:
+            published.append(obstacle)
+
+    sc.runtime.publisher.sink = Sink()
 
     async def script(sc: Scenario):
         loop = asyncio.get_running_loop()
@@ -67,6 +75,10 @@ def test_unmapped_box_on_a_row_is_detected_marked_backed_off_and_kept(tmp_path):
     # the second time in the same place: a fault, not a push
     assert "blocked again" in str(seen["fault"]) and len(ev) == 2 and ev[1].action == "fault"
     assert int(seen["collisions"]) <= 2
+    # published once per detection, with where
+    assert [p["action"] for p in published] == ["backed-off", "fault"]
+    assert published[0]["obstacle"]["index"] == 0 and published[0]["detections"] == 1
+    assert published[0]["contact_m"] == pytest.approx([1.0, 0.3], abs=0.06)
     # journalled: a new core (a restart) has the obstacle in its working bed
     doc = json.loads((tmp_path / "state" / "obstacles.json").read_text())
     assert len(doc["obstacles"]) == 1
