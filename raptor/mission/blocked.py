@@ -9,7 +9,8 @@ witnesses see it:
   constant while the wheels tell the truth (up to slow drift, which a reference ``a`` follows
   with time constant ``reference_time_constant_s``) and falls behind at the claimed speed when
   the body is held. The lag ``(a − r)·u`` along the direction the wheels claim to move (``u``)
-  feeds a one-sided CUSUM ``S ← max(0, S + lag − beacon_drift_m)``; blocked when
+  (capped at ``beacon_lag_cap_m``: one fix's 4σ noise must not weigh like a held body's
+  growing lag) feeds a one-sided CUSUM ``S ← max(0, S + lag − beacon_drift_m)``; blocked when
   ``S > beacon_threshold_m`` while the mean lag of the last :data:`RECENT_FIXES` fixes is at
   least ``beacon_lag_min_m`` (the lag is still growing, not a step that stayed). One fix's
   noise (2 cm) cannot fire it, a held body at 0.2 m/s does within about 0.45 s of contact
@@ -71,6 +72,7 @@ class BlockedConfig:
     beacon_lag_min_m: float = 0.04
     beacon_moved_fraction: float = 0.6
     beacon_outlier_m: float = 0.25
+    beacon_lag_cap_m: float = 0.05
     reference_time_constant_s: float = 1.0
     beacon_gap_s: float = 0.5
     rotation_missing_fraction: float = 0.5
@@ -83,6 +85,7 @@ class BlockedConfig:
 
     def __post_init__(self) -> None:
         for name in ("beacon_drift_m", "beacon_threshold_m", "beacon_lag_min_m", "beacon_outlier_m",
+                     "beacon_lag_cap_m",
                      "reference_time_constant_s",
                      "beacon_gap_s", "rotation_threshold_rad", "min_claimed_omega_rad_s",
                      "keepout_m", "backoff_speed_m_s", "same_place_m"):
@@ -208,7 +211,8 @@ class BlockedDetector:
             self._lags.clear()
         else:
             ux, uy = direction * math.cos(yaw_rad), direction * math.sin(yaw_rad)
-            lag = (self._ref[0] - r[0]) * ux + (self._ref[1] - r[1]) * uy
+            lag = min((self._ref[0] - r[0]) * ux + (self._ref[1] - r[1]) * uy,
+                      self.cfg.beacon_lag_cap_m)
             was = self.travel_sum_m
             self.travel_sum_m = max(0.0, self.travel_sum_m + lag - self.cfg.beacon_drift_m)
             if self.travel_sum_m == 0.0:
