@@ -175,6 +175,9 @@ SCENARIOS: dict[str, Callable[[int], Outcome]] = {
         features=(box(1.0, 0.3, 1.3, 1.6),)),
     "blocked-rod": lambda s: run("blocked-rod", straight(0.2), 8.0, seed=s,
                                  features=(rod(1.2, 0.55, 0.01),)),
+    "blocked-reversing": lambda s: run("blocked-reversing", straight(-0.2), 6.0, seed=s,
+                                       start=(1.6, 0.5, 0.0),
+                                       features=(box(0.9, 0.3, 1.2, 0.7),)),
     "stuck-step": lambda s: run("stuck-step", straight(0.2), 8.0, seed=s,
                                 features=(box(1.2, 0.0, 1.25, 4.0, kind="step"),)),
     "turn-into-rod": lambda s: run("turn-into-rod", lambda t: (0.0, 0.8), 4.0, seed=s,
@@ -190,6 +193,8 @@ SCENARIOS: dict[str, Callable[[int], Outcome]] = {
                                    webs_x_m=(0.6, 1.2, 1.8, 2.4, 3.0, 3.6, 4.2)),
 }
 BLOCKING = ("blocked-box", "blocked-box-oblique", "blocked-rod", "stuck-step", "turn-into-rod")
+#: blocked, but slower than 0.5 s at the defaults (see docs/runtime.md)
+SLOW = ("blocked-reversing",)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -204,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
             contact = "-" if o.first_contact_s is None else f"{o.first_contact_s:.2f}"
             print(f"{name:22} {seed:>4} {contact:>9} {lat:>9} {len(o.detections):>10}"
                   + (f"  ({o.detections[0].evidence})" if o.detections and name not in
-                     BLOCKING else ""), flush=True)
+                     BLOCKING + SLOW else ""), flush=True)
     return 0
 
 
