@@ -1,8 +1,8 @@
 """The obstacles a robot found: keep-outs marked where it was blocked, kept across a restart.
 
 Why: a bed file is a survey, and a ceiling changes. Where the blocked detector
-(:mod:`raptor.mission.blocked`) fires, the robot marks a square keep-out of ``size_m`` centred
-on the contact point in its *working copy* of the bed (:meth:`ObstacleStore.working_bed`: the
+(:mod:`raptor.mission.blocked`) fires, the robot marks a square keep-out of ``size_m`` just
+beyond the contact point (:meth:`Obstacle.footprint`) in its *working copy* of the bed (:meth:`ObstacleStore.working_bed`: the
 bed it was given plus these, as ``keepout`` features, clipped to the outline), so that the
 geofence, a replan and a second contact in the same place know about it.
 
@@ -61,9 +61,21 @@ class Obstacle:
                    str(doc["evidence"]), (float(pose[0]), float(pose[1]), float(pose[2])))
 
     def footprint(self, outline: Polygon) -> Polygon | None:
-        """The keep-out square clipped to ``outline`` (its largest piece), or None."""
+        """The keep-out square clipped to ``outline`` (its largest piece), or None: beyond the
+        contact point — its near side's middle there, facing the body's centre (``pose``),
+        since what blocked the body lies past where it touched — or centred on it when the
+        contact is the centre (a blocked turn)."""
         h = self.size_m / 2
-        part = box(self.x_m - h, self.y_m - h, self.x_m + h, self.y_m + h).intersection(outline)
+        dx, dy = self.x_m - self.pose[0], self.y_m - self.pose[1]
+        d = math.hypot(dx, dy)
+        if d > 1e-6:
+            u, v = dx / d, dy / d
+            cx, cy = self.x_m + u * h, self.y_m + v * h
+            square = Polygon([(cx + a * u * h - b * v * h, cy + a * v * h + b * u * h)
+                              for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        else:
+            square = box(self.x_m - h, self.y_m - h, self.x_m + h, self.y_m + h)
+        part = square.intersection(outline)
         if isinstance(part, MultiPolygon):
             part = max(part.geoms, key=lambda g: g.area)
         return part if isinstance(part, Polygon) and part.area > 1e-6 else None

@@ -150,13 +150,14 @@ def test_blocked_again_in_the_same_place_faults(tmp_path) -> None:
 def test_obstacles_survive_a_restart_and_belong_to_their_bed(tmp_path) -> None:
     bed = rectangle(2.0, 1.0)
     store = ObstacleStore(tmp_path, bed, fsync=False)
-    store.add(1.9, 0.95, 0.3, 5.0, "travel", "test", (1.7, 0.9, 0.0))
+    store.add(1.9, 0.8, 0.3, 5.0, "travel", "test", (1.7, 0.8, 0.0))
     again = ObstacleStore(tmp_path, bed)
-    assert [(o.x_m, o.y_m) for o in again.obstacles] == [(1.9, 0.95)]
+    assert [(o.x_m, o.y_m) for o in again.obstacles] == [(1.9, 0.8)]
     keepout = again.working_bed().features[0]
     assert keepout.kind.value == "keepout"
     assert bed.outline.covers(keepout.geometry)          # clipped to the outline
-    assert keepout.geometry.area == pytest.approx(0.25 * 0.2)
+    # beyond the contact point (x 1.9 → 2.0, the wall), 0.3 m across
+    assert keepout.geometry.bounds == pytest.approx((1.9, 0.65, 2.0, 0.95))
     assert ObstacleStore(tmp_path, rectangle(3.0, 1.0)).obstacles == []   # another bed
     (tmp_path / "obstacles.json").write_text("{")
     with pytest.raises(ObstacleError, match=r"obstacles\.json: not an obstacle file"):
