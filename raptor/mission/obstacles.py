@@ -2,9 +2,10 @@
 
 Why: a bed file is a survey, and a ceiling changes. Where the blocked detector
 (:mod:`raptor.mission.blocked`) fires, the robot marks a square keep-out of ``size_m`` just
-beyond the contact point (:meth:`Obstacle.footprint`) in its *working copy* of the bed (:meth:`ObstacleStore.working_bed`: the
-bed it was given plus these, as ``keepout`` features, clipped to the outline), so that the
-geofence, a replan and a second contact in the same place know about it.
+beyond the contact point (:meth:`Obstacle.footprint`) in its *working copy* of the bed
+(:meth:`ObstacleStore.working_bed`: the bed it was given plus these, as ``keepout`` features,
+clipped to the outline), so that the geofence, a replan (:mod:`raptor.mission.replan_local`)
+and a second contact in the same place know about it.
 
 The store is a small JSON file, ``obstacles.json`` in the mission's state directory
 (``{"schema": "raptor.obstacles/1", "bed_hash": ..., "obstacles": [...]}``), written whole and
