@@ -24,8 +24,8 @@ radius_m must be > 0, got -0.01``) or the outline: unclosed, too short or self-i
 rings, a feature outside the outline, an unknown kind or key, a bad radius, a bed where the
 body's turning disc plus clearance fits nowhere in :attr:`Bed.free` (no admissible pose), and a
 hatch with no admissible pose within :data:`HATCH_REACH_M` of it (the robot could not be put in
-there). The body and clearance are :data:`raptor.geofence.DEFAULT_BODY` and
-:data:`raptor.geofence.DEFAULT_CLEARANCE_M`.
+there). The body and clearance are :data:`raptor.body.DEFAULT_BODY` and
+:data:`raptor.body.DEFAULT_CLEARANCE_M`.
 
 :attr:`Bed.hash` is the sha256 of the canonical JSON of everything but the top-level ``name``,
 so a renamed copy of a bed is the same bed, while any change of geometry or kind is another.
@@ -49,8 +49,8 @@ from shapely.geometry.base import BaseGeometry
 from shapely.geometry.polygon import orient
 from shapely.validation import explain_validity
 
+from raptor.body import DEFAULT_BODY, DEFAULT_CLEARANCE_M, BodyGeometry
 from raptor.errors import RaptorError
-from raptor.geofence import DEFAULT_BODY, DEFAULT_CLEARANCE_M, BodyGeometry
 
 SCHEMA = "raptor.bed/1"
 #: a rod without ``radius_m`` (a 12-gauge hanger wire is ~2.7 mm thick; 5 mm allows for lean)

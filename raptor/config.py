@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # imported when read (the estimator pulls in numpy and filter
 
 if TYPE_CHECKING:
     from raptor.bed import Bed
-    from raptor.energy import EnergyModel
+    from raptor.energy_model import EnergyModel
     from raptor.mission.blocked import BlockedConfig
 
 BAUD_RATES = (2400, 9600, 19200, 38400, 57600, 115200, 230400, 460800)
@@ -483,7 +483,7 @@ def _estimator(t: Table, cls: type, geometry: GeometryConfig) -> Any:
 def _energy(t: Table | None) -> EnergyModel:
     """``[energy]``: the parameters of :class:`raptor.energy.EnergyModel` (each optional; the
     defaults are assumptions until fitted on the robot)."""
-    from raptor.energy import EnergyModel
+    from raptor.energy_model import EnergyModel
     return build_dataclass(t, EnergyModel) if t is not None else EnergyModel()
 
 

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from raptor.energy_model import EnergyModel, _positive
 from raptor.plan import MotionRole, Plan, Rotate, Straight
 
 if TYPE_CHECKING:
@@ -48,49 +49,6 @@ if TYPE_CHECKING:
 #: turn table resolution (rad); interpolation error is far below one control tick
 _TABLE_STEP_RAD = 0.002
 _ANGLE_EPS = 1e-9
-
-
-def _positive(obj: object, names: tuple[str, ...], allow_zero: tuple[str, ...] = ()) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        ok = value >= 0 if name in allow_zero else value > 0
-        if not (math.isfinite(value) and ok):
-            raise ValueError(f"{name} must be {'≥' if name in allow_zero else '>'} 0, "
-                             f"got {value!r}")
-
-
-@dataclass(frozen=True)
-class EnergyModel:
-    """The skid-steer energy model's parameters (defaults: the reference's assumptions)."""
-
-    mass_kg: float = 1.2
-    c_rr: float = 0.03           # rolling resistance coefficient
-    mu_lat: float = 0.6          # lateral (sliding) friction coefficient of the wheels
-    a_m: float = 0.12            # rotation centre to axle, along the body
-    c_m: float = 0.15            # half track
-    efficiency: float = 0.5      # battery to wheel (motors, gears, H-bridges)
-    p0_w: float = 5.0            # constant draw: Pi, beacon, camera, controllers' logic
-    g_m_s2: float = 9.81
-    settle_s: float = 0.0        # per motion: the plant's lag beyond the motion laws (a time,
-                                 # fitted with the rest from recorded missions)
-
-    def __post_init__(self) -> None:
-        _positive(self, ("mass_kg", "efficiency", "g_m_s2"))
-        _positive(self, ("c_rr", "mu_lat", "a_m", "c_m", "p0_w", "settle_s"),
-                  allow_zero=("c_rr", "mu_lat", "a_m", "c_m", "p0_w", "settle_s"))
-        if self.efficiency > 1:
-            raise ValueError(f"efficiency must be ≤ 1, got {self.efficiency!r}")
-
-    @property
-    def straight_j_per_m(self) -> float:
-        """Friction energy of driving a metre (speed-independent, Coulomb)."""
-        return self.c_rr * self.mass_kg * self.g_m_s2 / self.efficiency
-
-    @property
-    def turn_j_per_rad(self) -> float:
-        """Friction energy of turning a radian in place."""
-        return (self.mass_kg * self.g_m_s2 * (self.mu_lat * self.a_m + self.c_rr * self.c_m)
-                / self.efficiency)
 
 
 @dataclass(frozen=True)

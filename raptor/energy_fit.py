@@ -1,4 +1,4 @@
-"""The energy model's parameters from recorded missions (`raptor energy fit`, energy_cli).
+"""The energy model's parameters from recorded missions (`raptor energy fit`).
 
 Why: :class:`raptor.energy.EnergyModel`'s friction coefficients are assumptions until measured
 on the robot, and the plans' energy (and the battery policy) is only as good as they are.

@@ -1,17 +1,15 @@
 """Exact body checks on a bed: where the robot's body is, sweeps, and touches.
 
-One source of truth for the body's plan-view geometry, used by the planner, the runtime and the
-simulator: :class:`BodyGeometry` (the 390 × 350 mm body rectangle about the rotation centre, its
-turning radius 0.262 m = the half-diagonal), :data:`DEFAULT_CLEARANCE_M` (30 mm, the true
-model's ``TrueConfig.clearance_m``) and :data:`DEFAULT_TRACKING_M` (±2 cm, its tracking margin).
+The body itself is :mod:`raptor.body` (re-exported here: :class:`BodyGeometry`,
+:data:`DEFAULT_BODY`, :data:`DEFAULT_CLEARANCE_M`, :data:`DEFAULT_TRACKING_M`).
 
 The checks are exact: a straight sweeps the hull of the body's end rectangles (a translation
 of a convex body), an in-place turn the circle of the turning radius about the rotation
 centre, and each is measured against the bed's forbidden parts (outside the outline, outline
 holes, voids, hatches, obstacles, keep-outs, rods as centre + radius) with GEOS distances,
 found through an STRtree. :func:`check_plan` names every part a placement comes too close to;
-:func:`min_clearance` gives the plan's smallest clearance. This module does not import
-:mod:`raptor.bed` at run time (the bed module builds on :class:`BodyGeometry`).
+:func:`min_clearance` gives the plan's smallest clearance; :func:`check_fits_bed_exact` is the
+plan check the runtime and the replanner use.
 """
 
 from __future__ import annotations
@@ -27,53 +25,16 @@ import shapely
 from shapely.geometry import Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
+from raptor.body import DEFAULT_BODY, DEFAULT_CLEARANCE_M, DEFAULT_TRACKING_M, BodyGeometry
+from raptor.errors import PlanError
 from raptor.plan import Plan, Pose2D, Rotate
 
 if TYPE_CHECKING:
     from raptor.bed import Bed
 
-#: clearance the body keeps from everything forbidden (``TrueConfig.clearance_m``)
-DEFAULT_CLEARANCE_M = 0.03
-#: how far off its line the robot may track a row (``TrueConfig.tracking_m``)
-DEFAULT_TRACKING_M = 0.02
-
-
-@dataclass(frozen=True)
-class BodyGeometry:
-    """The body's outline in the robot frame (X forward, Y left, origin the rotation centre):
-    a rectangle from ``-back_m`` to ``front_m`` along X and ±``half_width_m`` across."""
-
-    front_m: float = 0.195
-    back_m: float = 0.195
-    half_width_m: float = 0.175
-
-    def __post_init__(self) -> None:
-        if not (self.front_m + self.back_m > 0 and self.half_width_m > 0
-                and self.front_m >= 0 and self.back_m >= 0):
-            raise ValueError(f"body must have positive size, got {self}")
-
-    @property
-    def length_m(self) -> float:
-        return self.front_m + self.back_m
-
-    @property
-    def width_m(self) -> float:
-        return 2.0 * self.half_width_m
-
-    @property
-    def turn_radius_m(self) -> float:
-        """Radius of the disc the body sweeps turning in place: its farthest corner."""
-        return math.hypot(max(self.front_m, self.back_m), self.half_width_m)
-
-    def corners(self) -> tuple[tuple[float, float], ...]:
-        """Counter-clockwise corners in the robot frame."""
-        f, b, w = self.front_m, -self.back_m, self.half_width_m
-        return ((f, -w), (f, w), (b, w), (b, -w))
-
-
-#: Raptor's body (``raptor.footprint.sweep.RobotBody``: 390 × 350 mm, centred)
-DEFAULT_BODY = BodyGeometry()
-
+__all__ = ["DEFAULT_BODY", "DEFAULT_CLEARANCE_M", "DEFAULT_TRACKING_M", "BodyGeometry", "Placement",
+           "Sweep", "Violation", "body_at", "check_fits_bed_exact", "check_plan", "clearance_at",
+           "min_clearance", "placements", "swept_straight", "turn_disc"]
 
 # --- placing the body -----------------------------------------------------------------------
 
@@ -298,3 +259,21 @@ def clearance_at(pose: Pose2D, bed: Bed, body: BodyGeometry = DEFAULT_BODY,
             k = int(np.argmin(d))
             return float(d[k]), _parts(bed).labels[j[k]]
         reach *= 4.0
+
+
+def check_fits_bed_exact(plan: Plan, bed: Bed, body: BodyGeometry | None = None,
+                         clearance_m: float | None = None, margin_m: float = 0.0) -> None:
+    """Raise PlanError unless the plan was made for ``bed`` (when it names one) and the body,
+    with clearance (default :data:`DEFAULT_CLEARANCE_M`) plus ``margin_m``,
+    keeps clear of everything the bed forbids at every pose, straight and turn — the exact
+    polygon check of :func:`check_plan`. The message gives the first violation
+    and how many there are."""
+    if plan.bed_ref is not None and plan.bed_ref.hash != bed.hash:
+        raise PlanError(f"plan: made for bed {plan.bed_ref.name!r} ({plan.bed_ref.hash[:12]}…), "
+                        f"not for bed {bed.name!r} ({bed.hash[:12]}…)")
+    bad = check_plan(
+        plan, bed, body or DEFAULT_BODY,
+        DEFAULT_CLEARANCE_M if clearance_m is None else clearance_m, margin_m)
+    if bad:
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        raise PlanError(f"plan: does not fit bed {bed.name!r}: {bad[0]}{more}")

@@ -47,7 +47,6 @@ from raptor.errors import PlanError
 
 if TYPE_CHECKING:
     from raptor.bed import Bed
-    from raptor.geofence import BodyGeometry
 
 SCHEMA = "raptor.plan/1"
 
@@ -330,26 +329,6 @@ def check_fits_bed(plan: Plan, length_m: float, width_m: float, margin_m: float 
             raise PlanError(
                 f"plan: point ({p[0]:.3f}, {p[1]:.3f}) m lies outside the configured "
                 f"{length_m} x {width_m} m bed")
-
-
-def check_fits_bed_exact(plan: Plan, bed: Bed, body: BodyGeometry | None = None,
-                         clearance_m: float | None = None, margin_m: float = 0.0) -> None:
-    """Raise PlanError unless the plan was made for ``bed`` (when it names one) and the body,
-    with clearance (default :data:`raptor.geofence.DEFAULT_CLEARANCE_M`) plus ``margin_m``,
-    keeps clear of everything the bed forbids at every pose, straight and turn — the exact
-    polygon check of :func:`raptor.geofence.check_plan`. The message gives the first violation
-    and how many there are."""
-    from raptor import geofence
-
-    if plan.bed_ref is not None and plan.bed_ref.hash != bed.hash:
-        raise PlanError(f"plan: made for bed {plan.bed_ref.name!r} ({plan.bed_ref.hash[:12]}…), "
-                        f"not for bed {bed.name!r} ({bed.hash[:12]}…)")
-    bad = geofence.check_plan(
-        plan, bed, body or geofence.DEFAULT_BODY,
-        geofence.DEFAULT_CLEARANCE_M if clearance_m is None else clearance_m, margin_m)
-    if bad:
-        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
-        raise PlanError(f"plan: does not fit bed {bed.name!r}: {bad[0]}{more}")
 
 
 def load_plan(path: str | Path) -> Plan:

@@ -12,6 +12,7 @@ import pytest
 from raptor.bed import load_bed, rectangle
 from raptor.capture.reader import read_capture
 from raptor.errors import PlanError
+from raptor.geofence import check_fits_bed_exact
 from raptor.plan import (
     BedRef,
     MotionRole,
@@ -19,7 +20,6 @@ from raptor.plan import (
     Pose2D,
     Rotate,
     Straight,
-    check_fits_bed_exact,
     plan_from_json,
     plan_hash,
 )

@@ -27,12 +27,15 @@ ROOTS = ("raptor", "drivers")
 #: that matches a module's dotted name (``=name``: that module only) decides its layer.
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("drivers",),
-    ("=raptor", "raptor.errors", "raptor.clock", "raptor.tomlcheck"),
-    # the estimator is an algorithm library (it imports raptor.errors only); the runtime config
-    # reads its settings model, as it reads each room's
-    ("raptor.estimation", "raptor.plan"),
+    ("=raptor", "raptor.errors", "raptor.clock", "raptor.tomlcheck", "raptor.body",
+     "raptor.energy_model"),
+    # the estimator and the blocked-robot detector are algorithm libraries (they import
+    # raptor.errors at most); the runtime config reads their settings models, as it reads each
+    # room's. The bed format, the plan and the exact body checks are the data both sides share.
+    ("raptor.estimation", "=raptor.mission.blocked", "raptor.bed", "raptor.plan",
+     "raptor.geofence"),
     ("raptor.config",),
-    ("raptor.mission", "raptor.footprint"),
+    ("raptor.mission", "raptor.footprint", "raptor.energy", "raptor.energy_meter"),
     ("raptor.runtime",),
     ("raptor.link", "raptor.capture"),
     ("raptor.console", "raptor.sim"),

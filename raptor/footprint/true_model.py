@@ -307,15 +307,16 @@ def _eval_chunk(args: tuple[np.ndarray, TrueConfig]) -> np.ndarray:
     return np.array([objectives(d, cfg) for d in designs])
 
 
-#: the pool that evaluates design batches (local processes, or Dask inside
-#: :func:`raptor.footprint.workers.evaluation`); see :mod:`raptor.footprint.workers`
-_Pool = WorkerPool
+def _pool(workers: int) -> WorkerPool:
+    """The pool that evaluates design batches with :func:`_eval_chunk` (local processes, or
+    Dask inside :func:`raptor.footprint.workers.evaluation`)."""
+    return WorkerPool(workers, _eval_chunk)
 
 
 def true_problem(cfg: TrueConfig, workers: int = 1):
     """The pymoo problem of ``cfg`` evaluating on ``workers`` processes; call ``.close()``
     on its ``pool`` when done."""
-    return _problem_class()(cfg, _Pool(workers))
+    return _problem_class()(cfg, _pool(workers))
 
 
 def _problem_class():
@@ -325,7 +326,7 @@ def _problem_class():
         """pymoo problem: minimise (true missed area m², path length m) over the design
         vector of :data:`VARIABLES`, the population evaluated on ``workers`` processes."""
 
-        def __init__(self, cfg: TrueConfig, pool: _Pool) -> None:
+        def __init__(self, cfg: TrueConfig, pool: WorkerPool) -> None:
             lo, hi = bounds(cfg)
             super().__init__(n_var=len(VARIABLES), n_obj=2, xl=lo, xu=hi)
             self.cfg, self.pool = cfg, pool
@@ -402,7 +403,7 @@ def optimise_true(cfg: TrueConfig | None = None, *, pop: int = 100, gens: int = 
     build_plan(seed_designs(cfg)[0], cfg)          # a bed the robot cannot use fails here
     t0 = time.perf_counter()
     cpu0 = _cpu_s()
-    pool = _Pool(workers)
+    pool = _pool(workers)
     try:
         problem = _problem_class()(cfg, pool)
         rng = np.random.default_rng(seed)

@@ -109,11 +109,6 @@ def _with_context(chunk: np.ndarray, *, init: Init, context: Any, fn: ChunkFn) -
     return fn(chunk)
 
 
-def _default_chunk_fn() -> ChunkFn:
-    from raptor.footprint.true_model import _eval_chunk
-    return _eval_chunk
-
-
 class WorkerPool:
     """Evaluates design batches in chunks (module docstring); use as a context manager or call
     :meth:`close`.
@@ -123,7 +118,7 @@ class WorkerPool:
     ``init(context)`` runs once in every worker (a large per-bed context sent once) and then
     ``fn(chunk)`` evaluates against it."""
 
-    def __init__(self, workers: int, fn: ChunkFn | None = None, *, init: Init | None = None,
+    def __init__(self, workers: int, fn: ChunkFn, *, init: Init | None = None,
                  context: Any = None) -> None:
         settings = _SETTINGS.get() or EvaluationSettings()
         self.workers = max(1, workers)
@@ -161,7 +156,7 @@ class WorkerPool:
         return f"{self.workers} local processes" if self._pool is not None else "in-process"
 
     def evaluate(self, designs: np.ndarray, cfg: Any = None) -> np.ndarray:
-        fn = self.fn or _default_chunk_fn()
+        fn = self.fn
         with_init = self.init is not None
         self._busy = True
         if self._client is not None:

@@ -12,7 +12,7 @@ Contract (pure, no clock; build one :class:`GeofenceGuard` per bed, reuse it eve
 
 * :func:`check_upload` — at plan upload: the plan was made for this bed (its hash) and its
   body, with clearance and tracking margin, keeps clear at every placement
-  (:func:`raptor.plan.check_fits_bed_exact`); raises PlanError naming the first violation.
+  (:func:`raptor.geofence.check_fits_bed_exact`); raises PlanError naming the first violation.
 * :meth:`GeofenceGuard.check_command` — per tick, for a body command ``(v, ω)`` at a pose: the
   body is swept along the arc the command drives for ``react_s`` (the loop's latency) and then
   braking at the limits' decelerations to rest — the whole stopping distance — as the convex
@@ -44,8 +44,8 @@ from shapely.geometry.base import BaseGeometry
 
 from raptor import geofence
 from raptor.bed import Bed
-from raptor.geofence import DEFAULT_BODY, BodyGeometry
-from raptor.plan import Plan, Pose2D, Rotate, check_fits_bed_exact
+from raptor.geofence import DEFAULT_BODY, BodyGeometry, check_fits_bed_exact
+from raptor.plan import Plan, Pose2D, Rotate
 
 #: clearance the runtime stops at: plans keep DEFAULT_CLEARANCE_M + DEFAULT_TRACKING_M (5 cm),
 #: so a body tracking within its margin never comes near this; estimate noise has 4 cm of room

@@ -9,7 +9,7 @@ each motion, exactly as the mission drives them). Waypoints are tried nearest fi
 points beside the robot (perpendicular to its heading, either side, at the body's turning
 radius plus clearance times 1…3) — a detour around the keep-out in the body's configuration
 space, sideways off the row and then on. A candidate is accepted only when the whole new plan
-passes the same exact check as any uploaded plan (:func:`raptor.plan.check_fits_bed_exact`:
+passes the same exact check as any uploaded plan (:func:`raptor.geofence.check_fits_bed_exact`:
 every placement, straight and turn, clear of everything the working bed forbids, keep-outs
 included). ``None``: no admissible way on — the robot stops and asks for an operator.
 
@@ -23,8 +23,8 @@ import math
 from dataclasses import dataclass, replace
 
 from raptor.bed import Bed
-from raptor.geofence import DEFAULT_BODY, DEFAULT_CLEARANCE_M, BodyGeometry
-from raptor.plan import Plan, PlanError, Pose2D, Straight, check_fits_bed_exact
+from raptor.geofence import DEFAULT_BODY, DEFAULT_CLEARANCE_M, BodyGeometry, check_fits_bed_exact
+from raptor.plan import Plan, PlanError, Pose2D, Straight
 
 #: detour offsets tried, in multiples of (turning radius + clearance)
 DETOUR_STEPS = (1.0, 2.0, 3.0)

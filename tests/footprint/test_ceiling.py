@@ -124,7 +124,8 @@ def test_the_default_selection_is_the_quickest_plan_near_the_best_coverage():
 
 
 def test_a_ceiling_plan_survives_its_json_and_the_exact_bed_check(contexts):
-    from raptor.plan import check_fits_bed_exact, plan_from_json
+    from raptor.geofence import check_fits_bed_exact
+    from raptor.plan import plan_from_json
     ctx = contexts["b3-l-shape"]
     plan = build(seed_designs(ctx, 1)[0], ctx).plan
     back = plan_from_json(plan.to_json())
