@@ -133,6 +133,7 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
         "mission": {
             "bed_length_m": world.bed_length_m, "bed_width_m": world.bed_width_m,
             "state_dir": str(state_dir), "initial_yaw_rad": world.start[2],
+            **({"bed_file": _bed_file_ref(world.bed_file)} if world.bed_file else {}),
         },
         "estimator": {"track_slip_factor": 1.0 + world.body.turn_slip},
         "link": {"enabled": link_enabled, "mode": "client" if connect and not listen else mode,
@@ -140,6 +141,14 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
         "capture": {"enabled": capture_dir is not None,
                     "directory": str(capture_dir or state_dir / "captures")},
     }
+
+
+def _bed_file_ref(bed_file: str) -> str:
+    """The world's bed for ``[mission] bed_file`` (the robot's geofence is the mapped bed; the
+    unmapped file stays the world's): a file as an absolute path, since the runtime resolves a
+    relative one against the config's folder; a shipped bed's name as it is."""
+    p = Path(bed_file)
+    return str(p.resolve()) if p.exists() else bed_file
 
 
 def _toml_value(value: Any) -> str:

@@ -32,17 +32,27 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raptor.errors import UsageError
+
+if TYPE_CHECKING:
+    from raptor.bed import Bed
 
 BEDS = ("2x2", "3x2", "4x2")
 ROBOT = "raptor-sim"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--bed", default="4x2", metavar="LxB",
+    p.add_argument("--bed", default=None, metavar="LxB",
                    help="bed size in metres (the paper's: 2x2, 3x2, 4x2; default 4x2)")
+    p.add_argument("--bed-file", default=None, metavar="NAME|FILE",
+                   help="the ceiling: a raptor.bed/1 file or a shipped bed name (b1-rods-4x2 "
+                        "...); planned by the ceiling planner, the world and the robot's "
+                        "geofence are that bed (not with --bed)")
+    p.add_argument("--unmapped", default=None, metavar="FILE",
+                   help="obstacles only the world holds (raptor sim --unmapped): the planner "
+                        "and the robot get the mapped bed; the report counts contacts with each")
     p.add_argument("--speed", type=float, default=5.0, metavar="K",
                    help="time scale of simulator and runtime (default 5: five times real time)")
     p.add_argument("--model", choices=("paper", "true"), default="true",
@@ -83,9 +93,43 @@ def paper_path_m(length_m: float, width_m: float) -> float:
 DEFAULT_POP_GENS = {"true": (48, 30), "paper": (2000, 10)}
 
 
+def bed_label(args: argparse.Namespace) -> str:
+    """The bed as the report names it: ``--bed-file``'s name or ``LxB``."""
+    if args.bed_file:
+        from raptor.bed import load_bed
+
+        return load_bed(args.bed_file).name
+    return args.bed or "4x2"
+
+
+def mapped_bed(args: argparse.Namespace) -> Bed:
+    """The bed the planner and the robot get (``--bed-file``, else the ``--bed`` rectangle)."""
+    from raptor.bed import load_bed, rectangle
+
+    return load_bed(args.bed_file) if args.bed_file else rectangle(*_bed(args.bed or "4x2"))
+
+
 def check_args(args: argparse.Namespace) -> None:
     """Every option, before anything starts (a bad one is a one-line error, exit 2)."""
-    _bed(args.bed)
+    from raptor.bed import BedError
+
+    if args.bed and args.bed_file:
+        raise UsageError("--bed-file", "give --bed or --bed-file, not both")
+    _bed(args.bed or "4x2")
+    try:
+        bed = mapped_bed(args)
+    except BedError as exc:
+        raise UsageError("--bed-file", str(exc)) from None
+    if args.bed_file and args.model == "paper":
+        raise UsageError("--model", "a bed file is planned on the true coverage (the ceiling "
+                                    "planner): drop --model paper")
+    if args.unmapped:
+        from raptor.sim.unmapped import read_unmapped, world_bed
+
+        try:
+            world_bed(bed, read_unmapped(args.unmapped), args.unmapped)
+        except BedError as exc:
+            raise UsageError("--unmapped", str(exc)) from None
     if not 0 < args.speed <= 50:
         raise UsageError("--speed", f"must be in (0, 50], got {args.speed:g}")
     if args.pop is not None and not 4 <= args.pop <= 100_000:
@@ -144,14 +188,19 @@ class Demo:
     def plan(self) -> dict:
         """Ask the planner service for the plan (with its true coverage evaluated)."""
         a = self.args
-        length_m, width_m = _bed(a.bed)
-        request: dict = {"bed": {"length_m": length_m, "width_m": width_m}, "model": a.model,
-                         "seed": a.seed, "evaluate": True}
-        pop, gens = DEFAULT_POP_GENS[a.model]
-        request["pop"] = a.pop if a.pop is not None else pop
-        request["gens"] = a.gens if a.gens is not None else gens
-        if a.model == "true":
-            request["max_path_m"] = paper_path_m(length_m, width_m)
+        request: dict
+        if a.bed_file:
+            request = {"bed_file": mapped_bed(a).doc, "model": "true", "seed": a.seed}
+            request.update({k: v for k, v in (("pop", a.pop), ("gens", a.gens)) if v is not None})
+        else:
+            length_m, width_m = _bed(a.bed or "4x2")
+            request = {"bed": {"length_m": length_m, "width_m": width_m}, "model": a.model,
+                       "seed": a.seed, "evaluate": True}
+            pop, gens = DEFAULT_POP_GENS[a.model]
+            request["pop"] = a.pop if a.pop is not None else pop
+            request["gens"] = a.gens if a.gens is not None else gens
+            if a.model == "true":
+                request["max_path_m"] = paper_path_m(length_m, width_m)
         request_path = self.out / "plan_request.json"
         request_path.write_text(json.dumps(request, indent=2))
         self.ctl("plan", "--request", str(request_path), "--out", str(self.out / "plan.json"),
@@ -216,9 +265,12 @@ class Demo:
     def plan_bed(self) -> dict:
         a = self.args
         self.phase = "planning"
-        self.say(f"planning the {a.bed} m bed ({a.model} model) on the planner service")
+        self.say(f"planning the bed {bed_label(a)} ({'ceiling' if a.bed_file else a.model} "
+                 f"model) on the planner service")
         plan_doc = self.plan()
-        tc = plan_doc.get("true_coverage") or {}
+        tc = plan_doc.get("true_coverage") or {
+            "coverage_fraction": (plan_doc.get("ceiling") or {}).get("coverage_visible",
+                                                                     float("nan"))}
         from raptor.plan import plan_from_json
 
         drive_m = plan_from_json(plan_doc).path_length_m
@@ -228,13 +280,19 @@ class Demo:
                  f"{100 * tc.get('coverage_fraction', float('nan')):.2f} %")
         return plan_doc
 
+    def world_options(self) -> list[str]:
+        """``raptor sim``'s options for the world: the bed, and what is not mapped."""
+        a = self.args
+        out = ["--bed-file", a.bed_file] if a.bed_file else ["--bed", a.bed or "4x2"]
+        return out + (["--unmapped", a.unmapped] if a.unmapped else [])
+
     def run_processes(self, plan_doc: dict) -> dict[str, Any]:
         """The mission with ``raptor sim`` and ``raptor run`` as processes (``--processes``)."""
         a, procs = self.args, self.procs
         s = plan_doc["start"]
         yaw_rad = math.remainder(s["yaw_rad"], math.tau)
         sim = procs.start("sim", "sim", "--out", str(self.out / "sim"), "--speed",
-                          str(a.speed), "--bed", a.bed, "--robot-name", ROBOT,
+                          str(a.speed), *self.world_options(), "--robot-name", ROBOT,
                           "--start", f"{s['x_m']},{s['y_m']},{yaw_rad}",
                           "--connect", self.endpoint, "--capture", stdout_pipe=True)
         lines = procs.wait_line(sim, "ready", 30.0)
@@ -260,15 +318,22 @@ class Demo:
         import dataclasses
 
         from raptor.plan import plan_from_json
+        from raptor.sim.config import with_bed_bounds
         from raptor.sim.lockstep import LockstepSetup, run_lockstep
         from raptor.sim.world import WorldConfig
 
         a = self.args
-        length_m, width_m = _bed(a.bed)
         s = plan_doc["start"]
-        world = dataclasses.replace(WorldConfig(), bed_length_m=length_m, bed_width_m=width_m,
-                                    start=(s["x_m"], s["y_m"],
-                                           math.remainder(s["yaw_rad"], math.tau)))
+        start = (s["x_m"], s["y_m"], math.remainder(s["yaw_rad"], math.tau))
+        if a.bed_file:
+            world = with_bed_bounds(dataclasses.replace(
+                WorldConfig(), bed_file=a.bed_file, start=start,
+                unmapped_file=a.unmapped or ""))
+        else:
+            length_m, width_m = _bed(a.bed or "4x2")
+            world = dataclasses.replace(WorldConfig(), bed_length_m=length_m,
+                                        bed_width_m=width_m, start=start,
+                                        unmapped_file=a.unmapped or "")
         setup = LockstepSetup(world, self.out / "sim", robot_name=ROBOT,
                               connect=(self.endpoint,), wall_timeout_s=a.timeout)
         n_rows = plan_doc["zigzag"]["n_rows"]
@@ -295,6 +360,19 @@ class Demo:
                 "telemetry": result.telemetry, "mission_wall_s": result.wall_s,
                 "achieved_speed": result.achieved_speed, "interrupted": result.interrupted,
                 "pace_behind_s": result.pace.behind_s}
+
+    def bed_section(self, plan_doc: dict, truth: Any, capture: Any, truth_path: Path,
+                    telemetry: dict[str, Any], mission_time_s: float | None) -> dict[str, Any]:
+        """The report's ceiling figures (:mod:`raptor.sim.bed_report`) over the mission."""
+        from raptor.sim import bed_report
+        from raptor.sim import report as rep
+
+        window = rep.mission_window(rep.mission_states(capture))
+        driven = truth.between(*window) if window else truth
+        battery_j = (bed_report.truth_energy_j(str(truth_path), *window) if window else None)
+        return bed_report.bed_figures(plan_doc, driven, mapped_bed(self.args),
+                                      rep.truth_events(truth_path), telemetry.get("energy"),
+                                      battery_j, mission_time_s)
 
     def left_behind(self) -> str:
         """What an interrupted demo leaves in its folder."""
@@ -338,11 +416,15 @@ class Demo:
         capture_dir = self.out / "sim" / "captures"
         capture = read_capture(capture_dir)
         truth_path = self.out / "sim" / "truth.jsonl"
+        truth = rep.load_truth(truth_path)
         report = rep.build_report(
-            plan_doc, rep.load_truth(truth_path), capture, bed=a.bed,
+            plan_doc, truth, capture, bed=bed_label(a),
             speed=a.speed, wall_s=time.monotonic() - self.t0, driver_counters=counters,
             out_dir=self.out, capture_path=str(capture_dir),
             collisions=rep.truth_collisions(truth_path))
+        if a.bed_file or a.unmapped:
+            report["ceiling_bed"] = self.bed_section(plan_doc, truth, capture, truth_path,
+                                                     telemetry, report["mission_time_s"])
         report["clock"] = outcome["clock"]
         report["mission_wall_s"] = outcome["mission_wall_s"]
         report["achieved_speed"] = outcome.get("achieved_speed")

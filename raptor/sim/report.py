@@ -282,6 +282,10 @@ def format_report(r: dict[str, Any]) -> str:
     width = max(len(a) for a, _, _ in rows)
     lines = [f"{'':<{width}}  {'Raptor':>14}  {'paper Table 3':>14}"]
     lines += [f"{a:<{width}}  {b:>14}  {c:>14}" for a, b, c in rows]
+    if r.get("ceiling_bed"):
+        from raptor.sim.bed_report import format_bed
+
+        lines += format_bed(r["ceiling_bed"])
     if r["mission_state"] != "done":
         lines.append(f"mission ended {r['mission_state']}: "
                      f"{r.get('mission_reason') or 'no reason recorded'}")
