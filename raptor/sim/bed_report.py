@@ -95,6 +95,9 @@ def bed_figures(plan_doc: dict[str, Any], driven: Trajectory, bed: Bed,
         "energy_j_predicted": predicted.get("energy_j"),
         "energy_j_measured": energy.get("mission_j"),
         "energy_j_battery_truth": truth_energy_j,
+        "energy_by_role_j_measured": energy.get("by_role_j"),
+        "energy_by_role_j_predicted": {r: v.get("energy_j") for r, v in
+                                       (predicted.get("by_role") or {}).items()},
         "row_j_per_m": energy.get("row_j_per_m"),
         "turn_j_per_rad": energy.get("turn_j_per_rad"),
     }
