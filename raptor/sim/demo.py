@@ -14,6 +14,12 @@ demo plans the bed through the planner service. Then the mission runs in one of 
   separate processes on a clock scaled by ``--speed``, driven with ``raptor ctl`` — the real
   system's process layout, and exactly as sensitive to the host's scheduling as it.
 
+``--bed-file NAME|FILE`` plans a ceiling (the ceiling planner, through the same service; the
+request carries the bed document), runs the world on that bed and names it in the runtime's
+``[mission] bed_file`` (the plan/bed check and the per-tick geofence run); ``--unmapped FILE``
+adds obstacles to the world only. The report then measures the run on the bed
+(:mod:`raptor.sim.bed_report`).
+
 Either way it follows the mission until it ends, stops everything and writes a report comparing
 the executed run with the plan and with the paper's Table 3: ``DIR/report.json``, plots, the
 serial capture and the ground truth. Every option is checked before anything starts; the output
