@@ -58,6 +58,7 @@ class FollowingLink:
         self.state: dict[str, Any] = {}
         self.health: dict[str, Any] = {}
         self.telemetry: dict[str, Any] = {}
+        self.obstacles: list[dict[str, Any]] = []
         self.changed = asyncio.Event()
 
     def publish_pose(self, pose: dict[str, Any]) -> None:
@@ -79,6 +80,11 @@ class FollowingLink:
         self.telemetry = telemetry
         if self.inner is not None:
             self.inner.publish_telemetry(telemetry)
+
+    def publish_obstacle(self, obstacle: dict[str, Any]) -> None:
+        self.obstacles.append(obstacle)
+        if self.inner is not None:
+            self.inner.publish_obstacle(obstacle)
 
     async def run(self, handler: CommandHandler) -> None:
         if self.inner is not None:
