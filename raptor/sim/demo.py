@@ -325,7 +325,7 @@ class Demo:
 
         from raptor.plan import plan_from_json
         from raptor.sim.config import with_bed_bounds
-        from raptor.sim.lockstep import LockstepSetup, run_lockstep
+        from raptor.sim.lockstep import FINAL_STATES, LockstepSetup, run_lockstep
         from raptor.sim.world import WorldConfig
 
         a = self.args
@@ -341,7 +341,8 @@ class Demo:
                                         bed_width_m=width_m, start=start,
                                         unmapped_file=a.unmapped or "")
         setup = LockstepSetup(world, self.out / "sim", robot_name=ROBOT,
-                              connect=(self.endpoint,), wall_timeout_s=a.timeout)
+                              connect=(self.endpoint,), wall_timeout_s=a.timeout,
+                              stop_states=(*FINAL_STATES, "paused"))
         n_rows = plan_doc["zigzag"]["n_rows"]
         self.phase = "running the mission"
         self.say(f"simulator and runtime in lockstep on a paced virtual clock (at most "

@@ -131,6 +131,8 @@ class LockstepSetup:
     link_enabled: bool = True
     capture: bool = True
     wall_timeout_s: float = 600.0
+    #: mission states that end the run (the demo adds ``paused``: unattended, nobody resumes)
+    stop_states: tuple[str, ...] = FINAL_STATES
 
 
 def write_runtime_config(setup: LockstepSetup) -> Path:
@@ -201,7 +203,7 @@ def run_lockstep(setup: LockstepSetup, plan: Plan, speed: float, *,
             if s and key != last and on_state is not None:
                 on_state(s, loop.time())
             last = key
-            if s.get("state") in FINAL_STATES:
+            if s.get("state") in setup.stop_states:
                 stop_reason = f"mission {s['state']}"
                 runtime.request_shutdown(f"lockstep: mission {s['state']}")
                 return

@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -122,3 +123,20 @@ def test_small_bed_file_demo_done_without_collisions_or_falls(tmp_path):
     request = json.loads((out / "plan_request.json").read_text())
     assert request["bed_file"]["name"] == "b1-rods-4x2" and "bed" not in request
     assert "visible coverage executed / predicted" in proc.stdout
+
+
+@pytest.mark.slow
+def test_unmapped_box_is_counted_and_the_paused_mission_ends_the_demo(tmp_path):
+    out = tmp_path / "demo"
+    unmapped = Path(__file__).parent / "data" / "b1-unmapped-box.json"
+    proc = demo("--bed-file", "b1-rods-4x2", "--unmapped", str(unmapped), "--pop", "12",
+                "--gens", "3", "--speed", "10", "--out", str(out), "--timeout", "120",
+                timeout=300)
+    assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-2000:]
+    report = json.loads((out / "report.json").read_text())
+    bed = report["ceiling_bed"]
+    assert report["mission_state"] == "paused" and "blocked" in report["mission_reason"]
+    assert bed["bed_collisions"] == 0 and bed["falls"] == 0
+    assert bed["unmapped_contacts"].get("unmapped feature 0", 0) >= 1
+    assert "b1-unmapped-box" not in (out / "sim" / "raptor.toml").read_text()
+    assert "contacts with unmapped feature 0 (unmapped)" in proc.stdout
