@@ -59,12 +59,19 @@ MOVED_NOISE_M = 0.02
 MOVED_SPAN_S = 0.4
 
 
+#: ``[blocked] replan``: what follows a back-off
+REPLAN_MODES = ("local", "none")
+
+
 @dataclass(frozen=True)
 class BlockedConfig:
     """``[blocked]``: see the module docstring; ``keepout_m`` (the side of the square keep-out
     marked at the contact), ``backoff_m`` (how far the robot backs away along the way it came,
-    at most 0.10 m), ``backoff_speed_m_s``, ``same_place_m`` (a second detection within this
-    distance of a marked keep-out asks for an operator)."""
+    at most 0.15 m; 0.12 by default: room to turn in place for a replan),
+    ``backoff_speed_m_s``, ``same_place_m`` (a second detection within this distance of a
+    marked keep-out asks for an operator), ``replan`` (after the back-off:
+    ``"local"`` carries on by itself with :func:`raptor.mission.replan_local.replan_rest`
+    around the keep-out, ``"none"`` waits for an operator)."""
 
     enabled: bool = True
     beacon_drift_m: float = 0.02
@@ -79,9 +86,10 @@ class BlockedConfig:
     rotation_threshold_rad: float = 0.1
     min_claimed_omega_rad_s: float = 0.15
     keepout_m: float = 0.3
-    backoff_m: float = 0.05
+    backoff_m: float = 0.12
     backoff_speed_m_s: float = 0.05
     same_place_m: float = 0.25
+    replan: str = "local"
 
     def __post_init__(self) -> None:
         for name in ("beacon_drift_m", "beacon_threshold_m", "beacon_lag_min_m", "beacon_outlier_m",
@@ -97,8 +105,11 @@ class BlockedConfig:
         if not 0 < self.rotation_missing_fraction < 1:
             raise ValueError(f"rotation_missing_fraction must be in (0, 1), got "
                              f"{self.rotation_missing_fraction}")
-        if not 0 <= self.backoff_m <= 0.10:
-            raise ValueError(f"backoff_m must be in [0, 0.10] m, got {self.backoff_m}")
+        if self.replan not in REPLAN_MODES:
+            raise ValueError(f"replan must be one of {', '.join(REPLAN_MODES)}, got "
+                             f"{self.replan!r}")
+        if not 0 <= self.backoff_m <= 0.15:
+            raise ValueError(f"backoff_m must be in [0, 0.15] m, got {self.backoff_m}")
 
 
 class Motion(enum.StrEnum):

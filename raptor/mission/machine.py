@@ -95,7 +95,7 @@ AT_REST = frozenset({State.IDLE, State.PAUSED, State.DONE, State.FAULT, State.ES
 _REST_SPEED_M_S = 0.01
 _REST_OMEGA_RAD_S = 0.05
 #: the reverse primitive's bounds (see the module docstring)
-BACKOFF_MAX_M = 0.10
+BACKOFF_MAX_M = 0.15
 BACKOFF_SETTLE_S = 0.3
 
 
@@ -266,6 +266,23 @@ class MissionMachine:
         self._backoff = _Backoff(t_s, dist, -math.copysign(speed, direction or 1),
                                  t_s + BACKOFF_SETTLE_S + 2 * dist / speed, then)
         self._go(t_s, State.BACKING, reason)
+
+    def replan(self, plan: Plan, t_s: float, reason: str) -> None:
+        """Carry on, from a pause, with ``plan`` instead of the current one (a replan around
+        what the robot found): from its first motion, the rows completed so far kept (a
+        replanned plan keeps the rows' numbers), no pending :meth:`pause_after`."""
+        if self.state is not State.PAUSED:
+            raise MissionStateError(f"cannot replan in state {self.state.value}")
+        if self.holds:
+            raise MissionStateError("cannot replan while held: " + "; ".join(self.holds.values()))
+        self.plan, self.plan_id = plan, plan_hash(plan)
+        self.motion_index = self.resume_index = 0
+        self._cells = _CellIndex.of(plan)
+        self._short_row = False
+        self._pause_after = None
+        self._paused_by_operator = False
+        self._backoff = None
+        self._enter_motion(t_s, reason)
 
     def stop(self, t_s: float, reason: str = "operator stop") -> None:
         if self.state in ACTIVE or self.state in (State.PAUSED, State.BACKING):

@@ -16,8 +16,10 @@ watches; when it fires:
    and **back off** (:meth:`raptor.mission.machine.MissionMachine.back_off`) ``backoff_m``
    opposite to the push — when the straight sweep of the body back there lies in the free part
    of the bed as known *before* this mark (mapped features and earlier marks, not the new one,
-   which the body overlaps); else it only stops. Then the mission pauses and waits for an
-   operator, the reason naming the obstacle.
+   which the body overlaps); else it only stops. Then the mission pauses, the reason naming
+   the obstacle, and (``[blocked] replan = "local"``, the default) the core replans the rest
+   around the keep-out and carries on (:attr:`pending_replan`, :attr:`replans`); with
+   ``"none"``, or when no admissible way on exists, it waits for an operator.
 
 Every detection is counted (:attr:`detections`) and kept with where it happened (:attr:`events`:
 the health topic's ``blocked`` field, the state's reason, ``raptor ctl status``).
@@ -34,6 +36,7 @@ from raptor.geofence import DEFAULT_BODY, BodyGeometry, swept_straight
 from raptor.mission.blocked import BlockedConfig, BlockedDetector, Detection
 from raptor.mission.machine import ACTIVE, MissionMachine, State
 from raptor.mission.obstacles import Obstacle, ObstacleStore
+from raptor.runtime.blocked_replan import Replan
 
 log = logging.getLogger("raptor.runtime")
 
@@ -73,6 +76,10 @@ class BlockedMonitor:
         self.events: list[BlockedEvent] = []
         self._watching = False
         self._pushed = 0
+        #: the motion index blocked on, while a local replan is due after the back-off
+        #: (``[blocked] replan = "local"``; the core does it, :meth:`ControlCore.tick`)
+        self.pending_replan: int | None = None
+        self.replans: list[Replan] = []
 
     @property
     def detections(self) -> int:
@@ -111,13 +118,16 @@ class BlockedMonitor:
             self.events.append(BlockedEvent(d, "fault", None, reason))
             return
         self._pushed = d.direction
+        local = cfg.replan == "local"
+        self.pending_replan = mission.motion_index if local else None
         before = self.bed
         ob = self.store.add(cx, cy, cfg.keepout_m, t_s, d.motion.value, d.evidence,
                             (d.x_m, d.y_m, d.yaw_rad))
         self.bed = self.store.working_bed()
         found = (f"blocked ({d.motion.value}) at {where}: keep-out {ob.index} "
                  f"({cfg.keepout_m:g} m) marked")
-        then = f"{found}; waiting for an operator (resume drives on, stop ends)"
+        then = f"{found}; " + ("replanning around it" if local else
+                                "waiting for an operator (resume drives on, stop ends)")
         back = self._way_back(before, d)
         if back is None and d.direction != 0 and cfg.backoff_m > 0:
             log.warning("blocked: %s; backing off %.2f m (%s)", found, cfg.backoff_m,

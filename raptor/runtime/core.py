@@ -56,8 +56,10 @@ from raptor.mission.machine import (
     Transition,
 )
 from raptor.mission.obstacles import ObstacleStore
+from raptor.mission.replan_local import replan_rest
 from raptor.plan import Plan, Pose2D, plan_hash
 from raptor.runtime.blocked_monitor import BlockedMonitor
+from raptor.runtime.blocked_replan import Replan, given_up
 from raptor.runtime.ceiling import Ceiling
 from raptor.runtime.devices import WheelReading
 from raptor.runtime.energy_watch import EnergySample, EnergyWatch
@@ -238,6 +240,9 @@ class ControlCore:
                                                  self.mission):
             self.mixer.reset()   # stop pushing now: no deceleration ramp into it
             cmd = STILL
+            self._reseat_on_detection(t, est)
+        if self.blocked.pending_replan is not None:
+            self._replan_after_backoff(t, est)
         cmd = self._geofence(t, est, cmd)
         self._battery_step(t)
         silent = [c for c in controllers if not self._answering(c)]
@@ -533,6 +538,66 @@ class ControlCore:
             log.info("%s", check.reason)
             if not check.ok:
                 raise MissionStateError(check.reason)
+
+    # ---- blocked: the local replan after the back-off (issue 16) ----------------------------
+
+    def _replan_after_backoff(self, t: float, est: Estimate | None) -> None:
+        """Once the back-off has ended in its pause (no hold): the rest of the plan around the
+        keep-out (:func:`raptor.mission.replan_local.replan_rest`, checked on the working bed),
+        then as any plan at start (:meth:`_check_start`: the robot's bed, the geofence, the
+        approach, the battery); kept on disk (``plan.json``: the journal follows it) and driven
+        on with the rows completed kept. No admissible way on: the pause stays, its reason says
+        why, for an operator. Stopped, faulted or driving again meanwhile: nothing to do."""
+        m, b = self.mission, self.blocked
+        if m.state is State.BACKING or (m.state is State.PAUSED and m.holds):
+            return
+        index, b.pending_replan = b.pending_replan, None
+        if m.state is not State.PAUSED or m.plan is None or est is None or index is None:
+            return
+        plan, pose = m.plan, Pose2D(est.x_m, est.y_m, est.yaw_rad)
+        obstacle = b.store.obstacles[-1].index if b.store.obstacles else None
+        local = replan_rest(plan, index, pose, b.bed)
+        refused = (f"no admissible way on around it from ({pose.x_m:.2f}, {pose.y_m:.2f}) m "
+                   "(local replan)") if local is None else None
+        if local is not None:
+            try:
+                self._check_start(local.plan, 0)
+            except (PlanError, MissionStateError) as exc:
+                refused = f"the local replan is refused: {exc}"
+        if local is None or refused is not None:
+            reason = f"{m.reason}; {refused}: an operator must clear it or change the plan"
+            log.error("blocked: %s", reason)
+            b.replans.append(Replan(t, index, obstacle, None, None, (), 0.0, None, reason))
+            m.pause(t, reason)
+            self._events.append(TransitionEvent(Transition(t, m.state, m.state, reason),
+                                                self.status_text(), m.progress().row))
+            return
+        row_m, area = given_up(plan, index, pose, local)
+        where = "" if local.waypoint is None else \
+            f" via ({local.waypoint[0]:.2f}, {local.waypoint[1]:.2f}) m"
+        reason = (f"replanned around keep-out {obstacle}: on at motion {local.resumes_at}"
+                  f"{where}, rows given up {list(local.given_up_rows)} ({row_m:.2f} m"
+                  + ("" if area is None else f", {area:.2f} m²") + ")")
+        log.warning("blocked: %s", reason)
+        b.replans.append(Replan(t, index, obstacle, local.resumes_at, local.waypoint,
+                                local.given_up_rows, row_m, area, reason))
+        self.store_plan(local.plan)
+        self.energy.start(local.plan, self.ceiling.bed if self.ceiling.exact(local.plan)
+                          else None, resumed=True)
+        m.replan(local.plan, t, reason)
+
+    def _reseat_on_detection(self, t: float, est: Estimate) -> None:
+        """On a new mark (a local replan due): the wheels spun against the obstacle, so the
+        odometry ran ahead of the body; the detector's pose (beacon-referenced) is where the
+        body stands, and the back-off is measured from there (:meth:`set_pose`)."""
+        b = self.blocked
+        if b.pending_replan is None or not b.events or b.events[-1].action == "fault" \
+                or b.events[-1].detection.t_s != t:
+            return
+        d = b.events[-1].detection
+        log.info("blocked: pose re-seated on the detector's (%.3f, %.3f) m, was (%.3f, %.3f) m",
+                 d.x_m, d.y_m, est.x_m, est.y_m)
+        self.set_pose(t, d.x_m, d.y_m, est.yaw_rad)
 
     def _feed_energy(self, t: float, controllers: Sequence[ControllerInput]) -> None:
         for c in controllers:

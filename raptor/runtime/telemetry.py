@@ -77,10 +77,14 @@ def health_dict(core: ControlCore, devices: Devices, t: float) -> dict[str, Any]
 
 
 def blocked_dict(core: ControlCore) -> dict[str, Any]:
-    """The blocked monitor's count, its detections and the obstacles marked (kept)."""
+    """The blocked monitor's count, its detections, the obstacles marked (kept), the local
+    replans after them and the row length and area they gave up (this run)."""
     b = core.blocked
     return {"detections": b.detections, "events": [e.to_json() for e in b.events[-10:]],
-            "obstacles": [o.to_json() for o in b.store.obstacles]}
+            "obstacles": [o.to_json() for o in b.store.obstacles],
+            "replans": [r.to_json() for r in b.replans[-10:]],
+            "given_up_row_m": round(sum(r.given_up_row_m for r in b.replans), 3),
+            "given_up_m2": round(sum(r.given_up_m2 or 0.0 for r in b.replans), 3)}
 
 
 def telemetry_dict(core: ControlCore, devices: Devices, notifier: Notifier,
@@ -119,6 +123,7 @@ class Publisher:
         self.state_dirty = True
         self._published: dict[str, float] = {}
         self._blocked_sent = 0
+        self._replans_sent = 0
 
     def _due(self, name: str, t: float, rate_hz: float) -> bool:
         if t - self._published.get(name, -math.inf) >= 1.0 / rate_hz - 1e-9:
@@ -143,6 +148,14 @@ class Publisher:
             self.sink.publish_obstacle(doc)
             self.recorder.log_json("/obstacle", doc, t)
         self._blocked_sent = len(events)
+        replans = core.blocked.replans
+        for r in replans[self._replans_sent:]:   # each local replan once, after its detection
+            doc = {"t_s": t, "action": "replanned" if r.resumes_at is not None
+                   else "no-way-on", "replan": r.to_json(), "detections": len(events),
+                   "plan_id": core.mission.plan_id}
+            self.sink.publish_obstacle(doc)
+            self.recorder.log_json("/obstacle", doc, t)
+        self._replans_sent = len(replans)
         if self._due("telemetry", t, link.telemetry_rate_hz):
             self.sink.publish_health(health_dict(core, devices, t))
             self.sink.publish_telemetry(telemetry_dict(core, devices, notifier,

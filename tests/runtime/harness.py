@@ -68,7 +68,7 @@ def make_config(tmp_path: Path, device_dir: Path,
     for section, values in (overrides or {}).items():
         target = doc
         for part in section.split("."):
-            target = target[part]
+            target = target.setdefault(part, {})
         target.update(copy.deepcopy(values))
     return parse_config(doc, "e2e.toml")
 

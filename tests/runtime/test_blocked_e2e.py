@@ -29,6 +29,7 @@ E2E_SPEED = 1.5
 def test_unmapped_box_on_a_row_is_detected_marked_backed_off_and_kept(tmp_path):
     unmapped = write_unmapped(tmp_path / "unmapped.json", box(1.0, 0.1, 1.3, 0.5))
     sc = Scenario(tmp_path, plan=two_row_plan(),
+                  overrides={"blocked": {"replan": "none", "backoff_m": 0.05}},
                   world=world_config(unmapped_file=str(unmapped)))
     seen: dict[str, object] = {}
     published: list[dict] = []

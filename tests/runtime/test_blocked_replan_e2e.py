@@ -1,0 +1,119 @@
+"""A robot meets an unmapped box on a planned row and finishes by itself: the real runtime on
+null modems against the simulated world, ``[blocked] replan = "local"`` (the default).
+
+It detects the box once, stops pushing within 0.5 s, backs off, marks a keep-out, replans the
+rest around it (the replan passes the plan checks), never enters the keep-out and ends
+``done``; the journal and ``plan.json`` follow the new plan; the status reports what was given
+up."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+
+import pytest
+from shapely.geometry import box as shapely_box
+
+from raptor.clock import ClockSpec
+from raptor.clock import run as run_on_clock
+from raptor.geofence import body_at
+from raptor.plan import Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
+from raptor.runtime.api import NullSink
+from raptor.sim.world import WorldConfig
+from tests.runtime.harness import Scenario, wait_until
+from tests.sim.unmapped_util import box, write_unmapped
+
+pytestmark = pytest.mark.slow
+E2E_SPEED = 1.5
+BED = (3.0, 1.8)
+YS = (0.35, 0.9, 1.45)
+
+
+def three_rows() -> Plan:
+    x0, x1 = 0.35, BED[0] - 0.35
+    motions: list[Straight | Rotate] = []
+    for k, y in enumerate(YS):
+        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
+        if k:
+            prev = YS[k - 1]
+            motions += [Rotate((a, prev), math.pi / 2), Straight((a, prev), (a, y)),
+                        Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
+        motions.append(Straight((a, y), (b, y), row=k))
+    return Plan(BED[0], BED[1], Pose2D(x0, YS[0], 0.0), tuple(motions))
+
+
+def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_path):
+    unmapped = write_unmapped(tmp_path / "unmapped.json", box(1.5, 0.2, 1.8, 0.5))
+    sc = Scenario(tmp_path, plan=three_rows(), line="nullmodem",
+                  overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]}},
+                  world=WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
+                                    start=(0.35, YS[0], 0.0), unmapped_file=str(unmapped)))
+    published: list[dict] = []
+
+    class Sink(NullSink):
+        def publish_obstacle(self, obstacle: dict) -> None:
+            published.append(obstacle)
+
+    sc.runtime.publisher.sink = Sink()
+    seen: dict[str, object] = {"longest_push_s": 0.0, "in_keepout": []}
+
+    async def watch(sc: Scenario) -> None:
+        """Each 5 ms: the longest push (contact while driving), the first contact, and the
+        body against the marked keep-outs once the replan drives."""
+        loop = asyncio.get_running_loop()
+        since: float | None = None
+        while True:
+            p = sc.world.plant
+            now = loop.time()
+            if p.in_contact and "contact_s" not in seen:
+                seen["contact_s"] = now
+            if p.in_contact and sc.state != "backing":   # zero, then away: not a push
+                since = now if since is None else since
+                seen["longest_push_s"] = max(float(seen["longest_push_s"]), now - since)
+            else:
+                since = None
+            if sc.state not in ("backing",):      # backing starts in contact by design
+                for ob in sc.runtime.core.blocked.store.obstacles:
+                    mark = ob.footprint(shapely_box(0.0, 0.0, *BED))
+                    body = body_at(Pose2D(p.x_m, p.y_m, p.yaw_rad))
+                    if mark is not None and body.intersects(mark) \
+                            and sc.runtime.core.blocked.replans:
+                        seen["in_keepout"].append((round(p.x_m, 3), round(p.y_m, 3)))
+            await asyncio.sleep(0.005)
+
+    async def script(sc: Scenario):
+        await sc.ready()
+        async with asyncio.TaskGroup() as tg:
+            watcher = tg.create_task(watch(sc))
+            await sc.command("start")
+            await wait_until(lambda: sc.state in ("done", "fault") or (
+                sc.state == "paused" and "operator" in sc.runtime.mission.reason), 120.0, "done")
+            seen["true_pose"] = (sc.world.plant.x_m, sc.world.plant.y_m)
+            seen["status"] = await sc.command("status")
+            watcher.cancel()
+
+    code, _ = run_on_clock(sc.run(script), ClockSpec.from_speed(E2E_SPEED))
+    assert code == 0
+    mission = sc.runtime.mission
+    assert mission.state.value == "done", (mission.reason, seen["true_pose"])
+    b = sc.runtime.core.blocked
+    assert b.detections == 1 and b.events[0].action == "backed-off"
+    assert sc.world.plant.collisions == 1
+    assert float(seen["longest_push_s"]) <= 0.5 + 0.02 * E2E_SPEED, seen["longest_push_s"]
+    assert seen["in_keepout"] == []
+    latency_s = b.events[0].detection.t_s - float(seen["contact_s"])
+    assert latency_s <= 0.5 + 0.02 * E2E_SPEED, latency_s
+    assert len(b.replans) == 1 and b.replans[0].resumes_at is not None
+    r = b.replans[0]
+    assert 0 in r.given_up_rows and r.given_up_m2 is not None and r.given_up_m2 > 0
+    # rows 1 and 2 driven, the new plan the current one, on disk and in the journal
+    assert {1, 2} <= set(mission.rows_completed)
+    stored = plan_from_json(json.loads((tmp_path / "state" / "plan.json").read_text()))
+    assert plan_hash(stored) == mission.plan_id == plan_hash(sc.runtime.core.plan)
+    journal = json.loads((tmp_path / "state" / "journal.json").read_text())
+    assert journal["plan_id"] == mission.plan_id
+    health = seen["status"]["health"]["blocked"]
+    assert health["given_up_m2"] == pytest.approx(r.given_up_m2, abs=1e-3)
+    assert [p["action"] for p in published] == ["backed-off", "replanned"]
+    assert published[1]["replan"]["given_up_rows"] == list(r.given_up_rows)
