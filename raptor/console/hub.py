@@ -1,7 +1,7 @@
 """The console's Zenoh side: every robot's publications and presence, commands, the planner.
 
 One session (built by :func:`raptor.link.config.open_session_async`, so never Zenoh's defaults)
-subscribes to ``<prefix>/*/{pose,state,health,telemetry}`` and to the liveliness tokens
+subscribes to ``<prefix>/*/{pose,state,health,telemetry,obstacle}`` and to the liveliness tokens
 ``<prefix>/*/alive``. Zenoh calls back in its own threads; the callbacks only copy the payload
 and hand it over with ``loop.call_soon_threadsafe`` (:func:`raptor.link.client.hand_over`).
 On the loop, each sample is decoded strictly (a bad one is counted and skipped) and folded into
@@ -51,6 +51,9 @@ COMMAND_TIMEOUT_S = 3.0
 #: Mission states from which a start at motion 0 is a new run (coverage starts again).
 RESTING = frozenset({"idle", "done"})
 PLANNER_TIMEOUT_S = 600.0
+#: what the console subscribes to: the periodic topics and the obstacles a blocked robot marks
+#: (each published once; the page also draws them from ``health.blocked.obstacles``)
+CONSOLE_TOPICS = (*TOPICS, "obstacle")
 
 
 class PlanLibrary:
@@ -123,6 +126,14 @@ class RobotView:
         self.coverage: LiveCoverage | None = None
         self.coverage_note = "no plan yet"
         self.mission_state: str | None = None
+        self.obstacles: dict[int, dict[str, Any]] = {}
+
+    def on_obstacle(self, fields: dict[str, Any]) -> None:
+        """An ``obstacle`` message: the keep-out it marked (by index; kept until the console
+        ends — the robot keeps them across restarts too)."""
+        ob = fields.get("obstacle")
+        if isinstance(ob, dict) and isinstance(ob.get("index"), int):
+            self.obstacles[ob["index"]] = ob
 
     def set_plan(self, pid: str | None, doc: dict[str, Any] | None,
                  restart: bool = False) -> None:
@@ -167,7 +178,8 @@ class RobotView:
                 "trail": [list(p) for p in self.trail], "plan_id": self.plan_id,
                 "plan": self.plan,
                 "coverage": None if self.coverage is None else self.coverage.to_json(),
-                "coverage_note": self.coverage_note}
+                "coverage_note": self.coverage_note,
+                "obstacles": list(self.obstacles.values())}
 
 
 class Hub:
@@ -205,7 +217,7 @@ class Hub:
         session = self.session = await self._open(open_session_async)
         entities: list[Any] = []
         try:
-            for topic in TOPICS:
+            for topic in CONSOLE_TOPICS:
                 entities.append(session.declare_subscriber(
                     f"{self.prefix}/*/{topic}",
                     lambda s: hand_over(loop, self._on_sample, str(s.key_expr),
@@ -311,6 +323,11 @@ class Hub:
         if kind == "pose":
             self.stats.poses += 1
             self.emit(robot, view.on_pose(msg.fields))
+            return
+        if kind == "obstacle":
+            view.on_obstacle(msg.fields)
+            self.emit(robot, {"type": "obstacle", "robot": robot, "obstacle": msg.fields,
+                              "obstacles": list(view.obstacles.values())})
             return
         if kind == "state":
             pid = msg.fields.get("plan_id")

@@ -16,7 +16,8 @@ Page → server (:func:`parse`; anything else is answered ``{"type": "error"}`` 
 =================================================  ============================================
 
 Server → page: ``hello``, ``robots``, ``link``, ``snapshot``, ``pose``, ``state``, ``health``,
-``telemetry``, ``reply`` (``ok`` with ``result`` or ``error`` {``code``, ``reason``}),
+``telemetry``, ``obstacle`` (the robot's message and every keep-out marked so far),
+``reply`` (``ok`` with ``result`` or ``error`` {``code``, ``reason``}),
 ``progress``, ``plan-result``, ``design-result``, ``error``, ``pong``.
 """
 

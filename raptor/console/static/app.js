@@ -17,6 +17,7 @@ const view = {
   robot: localStorage.getItem("raptor.robot") || "",
   readOnly: false, robots: [], trail: [], plan: null, coverage: null, covImage: null,
   covCanvas: null, footprint: null, pose: null, online: null, onlineSince: null,
+  obstacles: new Map(), givenUpM2: null,
   zenohSince: Date.now(), wsSince: Date.now(), dirty: true, lastPoseAt: 0,
 };
 const planning = { front: [], selected: null, model: null, member: null, memberCov: null };
@@ -96,6 +97,7 @@ function handle(msg) {
     case "state": if (msg.robot === view.robot) showState(msg.state); break;
     case "health": if (msg.robot === view.robot) showHealth(msg.health); break;
     case "telemetry": if (msg.robot === view.robot) showTelemetry(msg.telemetry); break;
+    case "obstacle": if (msg.robot === view.robot) onObstacle(msg); break;
     case "reply": onReply(msg); break;
     case "error": onError(msg); break;
     case "progress": onProgress(msg); break;
@@ -149,9 +151,19 @@ function onSnapshot(s) {
   if (l.state) showState(l.state);
   if (l.health) showHealth(l.health);
   if (l.telemetry) showTelemetry(l.telemetry);
+  view.obstacles = new Map();
+  mergeObstacles(s.obstacles);
   updateLinkState();
   view.dirty = true;
 }
+
+function mergeObstacles(list) {
+  for (const o of list || []) if (typeof o.index === "number") view.obstacles.set(o.index, o);
+  raptor.obstacles = view.obstacles.size;
+  view.dirty = true;
+}
+
+function onObstacle(m) { mergeObstacles(m.obstacles); }   // the area given up: health.blocked
 
 function onPose(m) {
   raptor.poses += 1;
@@ -239,6 +251,8 @@ function showHealth(h) {
   $("fault").textContent = h.fault || "none";
   view.devices = h.devices || {};
   view.estCounters = est.counters;
+  const b = h.blocked;
+  if (b) { mergeObstacles(b.obstacles); if (typeof b.given_up_m2 === "number") view.givenUpM2 = b.given_up_m2; }
   renderDevices();
 }
 
@@ -478,6 +492,25 @@ function drawPath(ctx, plan, style) {
   ctx.restore();
 }
 
+// A keep-out as the robot marks it (raptor/mission/obstacles.py): a square of size_m beyond the
+// contact point, its near side's middle there, facing the body's centre (centred on a turn's).
+function drawObstacles(ctx) {
+  ctx.save();
+  ctx.fillStyle = "rgba(197,48,48,0.35)"; ctx.strokeStyle = "#c53030"; ctx.lineWidth = 0.01;
+  for (const o of view.obstacles.values()) {
+    const h = o.size_m / 2, dx = o.x_m - o.pose[0], dy = o.y_m - o.pose[1];
+    const d = Math.hypot(dx, dy), u = d > 1e-6 ? dx / d : 1, v = d > 1e-6 ? dy / d : 0;
+    const cx = d > 1e-6 ? o.x_m + u * h : o.x_m, cy = d > 1e-6 ? o.y_m + v * h : o.y_m;
+    ctx.beginPath();
+    [[1, 1], [1, -1], [-1, -1], [-1, 1]].forEach(([a, b], i) => {
+      const x = cx + a * u * h - b * v * h, y = cy + a * v * h + b * u * h;
+      if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y);
+    });
+    ctx.closePath(); ctx.fill(); ctx.stroke();
+  }
+  ctx.restore();
+}
+
 function drawBed() {
   const canvas = $("bed");
   const [L, B] = bedOf();
@@ -495,6 +528,7 @@ function drawBed() {
   }
   ctx.strokeStyle = "#333"; ctx.lineWidth = 0.015; ctx.strokeRect(0, 0, L, B);
   drawPath(ctx, view.plan, "#7d8794");
+  drawObstacles(ctx);
   if (view.trail.length > 1) {
     ctx.strokeStyle = "#2b6cb0"; ctx.lineWidth = 0.015; ctx.beginPath();
     ctx.moveTo(view.trail[0][0], view.trail[0][1]);
@@ -522,6 +556,8 @@ function drawBed() {
   }
   const f = view.coverage ? view.coverage.fraction : null;
   $("covered").textContent = f === null || f === undefined ? "-" : `${(100 * f).toFixed(1)} %`;
+  $("given-up").textContent = view.givenUpM2 === null ? "-" :
+    `${view.givenUpM2.toFixed(2)} m² (${view.obstacles.size} obstacles)`;
 }
 
 function drawPlanCanvas() {
