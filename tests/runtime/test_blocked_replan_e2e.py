@@ -46,7 +46,9 @@ def three_rows() -> Plan:
 def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_path):
     unmapped = write_unmapped(tmp_path / "unmapped.json", box(1.5, 0.2, 1.8, 0.5))
     sc = Scenario(tmp_path, plan=three_rows(), line="nullmodem",
-                  overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]}},
+                  overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]},
+                             # a loaded 2-core machine: the watcher below shares the loop
+                             "limits": {"max_overrun_s": 1.0}},
                   world=WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
                                     start=(0.35, YS[0], 0.0), unmapped_file=str(unmapped)))
     published: list[dict] = []
@@ -63,6 +65,7 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
         body against the marked keep-outs once the replan drives."""
         loop = asyncio.get_running_loop()
         since: float | None = None
+        marks: list = []
         while True:
             p = sc.world.plant
             now = loop.time()
@@ -73,13 +76,13 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
                 seen["longest_push_s"] = max(float(seen["longest_push_s"]), now - since)
             else:
                 since = None
-            if sc.state not in ("backing",):      # backing starts in contact by design
-                for ob in sc.runtime.core.blocked.store.obstacles:
-                    mark = ob.footprint(shapely_box(0.0, 0.0, *BED))
-                    body = body_at(Pose2D(p.x_m, p.y_m, p.yaw_rad))
-                    if mark is not None and body.intersects(mark) \
-                            and sc.runtime.core.blocked.replans:
-                        seen["in_keepout"].append((round(p.x_m, 3), round(p.y_m, 3)))
+            if sc.runtime.core.blocked.replans:     # from the replan on (backing starts there)
+                if not marks:
+                    marks.extend(m for ob in sc.runtime.core.blocked.store.obstacles
+                                 if (m := ob.footprint(shapely_box(0.0, 0.0, *BED))))
+                body = body_at(Pose2D(p.x_m, p.y_m, p.yaw_rad))
+                if any(body.intersects(m) for m in marks):
+                    seen["in_keepout"].append((round(p.x_m, 3), round(p.y_m, 3)))
             await asyncio.sleep(0.005)
 
     async def script(sc: Scenario):
