@@ -67,7 +67,7 @@ REPLAN_MODES = ("local", "none")
 class BlockedConfig:
     """``[blocked]``: see the module docstring; ``keepout_m`` (the side of the square keep-out
     marked at the contact), ``backoff_m`` (how far the robot backs away along the way it came,
-    at most 0.15 m; 0.12 by default: room to turn in place for a replan),
+    at most 0.15 m, the default: room to turn in place for a replan),
     ``backoff_speed_m_s``, ``same_place_m`` (a second detection within this distance of a
     marked keep-out asks for an operator), ``replan`` (after the back-off:
     ``"local"`` carries on by itself with :func:`raptor.mission.replan_local.replan_rest`
@@ -86,7 +86,7 @@ class BlockedConfig:
     rotation_threshold_rad: float = 0.1
     min_claimed_omega_rad_s: float = 0.15
     keepout_m: float = 0.3
-    backoff_m: float = 0.12
+    backoff_m: float = 0.15
     backoff_speed_m_s: float = 0.05
     same_place_m: float = 0.25
     replan: str = "local"
