@@ -12,6 +12,7 @@ from raptor.bed import bed_from_json, rectangle
 from raptor.mission.blocked import BlockedConfig, BlockedDetector, Detection, Motion
 from raptor.mission.machine import BACKOFF_MAX_M, MissionMachine, MissionStateError, State
 from raptor.mission.obstacles import ObstacleError, ObstacleStore
+from raptor.plan import plan_hash
 from raptor.runtime.blocked_monitor import BlockedMonitor
 from tests.mission.util import KinematicPose, example_config, two_row_plan
 
@@ -138,7 +139,7 @@ def test_blocked_again_in_the_same_place_faults(tmp_path) -> None:
     m, pose = _machine_on_row()
     det.next = _detection(1.0, 0.3)
     mon.step(1.0, (1.0, 0.3, 0.0), m)
-    t = _drive(m, pose, 1.0, 3.0)
+    t = _drive(m, pose, 1.0, 5.0)
     m.resume(t)
     det.next = _detection(1.02, 0.31)
     mon.step(t + 0.1, (1.02, 0.31, 0.0), m)
@@ -162,3 +163,18 @@ def test_obstacles_survive_a_restart_and_belong_to_their_bed(tmp_path) -> None:
     (tmp_path / "obstacles.json").write_text("{")
     with pytest.raises(ObstacleError, match=r"obstacles\.json: not an obstacle file"):
         ObstacleStore(tmp_path, bed)
+
+
+def test_replan_carries_on_from_the_pause_with_the_new_plan_and_the_rows_done() -> None:
+    m, pose = _machine_on_row()
+    with pytest.raises(MissionStateError, match="cannot replan in state"):
+        m.replan(two_row_plan(), 0.0, "r")          # only from a pause
+    m.rows_completed = [0]
+    m.back_off(0.0, 0.05, 0.05, 1, "blocked", "blocked: replanning around it")
+    t = _drive(m, pose, 0.0, 3.0)
+    assert m.state is State.PAUSED
+    new = two_row_plan(length_m=2.2)
+    m.replan(new, t, "replanned")
+    assert m.plan is new and m.motion_index == 0 and m.rows_completed == [0]
+    assert m.state in (State.ROW, State.ALIGNING) and m.reason == "replanned"
+    assert m.progress().plan_id == m.plan_id == plan_hash(new)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from raptor import geofence
 from raptor.bed import rectangle
 from raptor.mission.obstacles import ObstacleStore
@@ -51,3 +53,28 @@ def test_no_admissible_way_on_is_none(tmp_path) -> None:
                 (Straight((0.35, 0.35), (2.65, 0.35), row=0), Rotate((2.65, 0.35), math.pi),
                  Straight((2.65, 0.35), (0.35, 0.35), row=1)))
     assert replan_rest(plan, 0, Pose2D(1.0, 0.35, 0.0), store.working_bed()) is None
+
+
+def test_the_area_given_up_is_the_rest_of_the_row_times_the_row_spacing(tmp_path) -> None:
+    from raptor.runtime.blocked_replan import given_up, row_spacing_m
+
+    store = ObstacleStore(tmp_path, rectangle(3.0, 1.8), fsync=False)
+    store.add(1.5, 0.35, 0.3, 1.0, "travel", "test", (1.305, 0.35, 0.0))
+    plan = _three_rows()
+    assert row_spacing_m(plan) == pytest.approx(0.55)
+    pose = Pose2D(1.205, 0.35, 0.0)
+    local = replan_rest(plan, 0, pose, store.working_bed())
+    assert local is not None
+    row_m, area = given_up(plan, 0, pose, local)
+    assert row_m == pytest.approx(2.65 - 1.205)          # from the robot to row 0's end
+    assert area == pytest.approx(row_m * 0.55)
+    one_row = Plan(3.0, 1.8, Pose2D(0.35, 0.35, 0.0), (Straight((0.35, 0.35), (2.65, 0.35), 0),))
+    assert row_spacing_m(one_row) is None
+
+
+def test_replan_mode_is_checked() -> None:
+    from raptor.mission.blocked import BlockedConfig
+
+    assert BlockedConfig().replan == "local"
+    with pytest.raises(ValueError, match="replan must be one of local, none"):
+        BlockedConfig(replan="laptop")
