@@ -97,11 +97,30 @@ def render_status(robot: str, status: dict[str, Any]) -> str:
     if isinstance(status.get("health"), dict):
         lines.append(f"health  {_health_line(status['health'])}")
         lines += _down_lines(status["health"])
+        lines += _blocked_lines(status["health"])
     if isinstance(status.get("energy"), dict):
         lines.append(f"energy  {_energy_line(status['energy'])}")
     if isinstance(status.get("battery_stop"), dict):
         lines.append(f"battery {status['battery_stop'].get('reason', '-')}")
     return "\n".join(lines)
+
+
+def _blocked_lines(health: dict[str, Any]) -> list[str]:
+    """One line per keep-out a blocked robot marked, and the area its replans gave up."""
+    b = health.get("blocked")
+    if not isinstance(b, dict) or (not b.get("detections") and not b.get("obstacles")):
+        return []
+    lines = []
+    for o in b.get("obstacles") or []:
+        if isinstance(o, dict):
+            lines.append(f"obstacle {o.get('index')}: {o.get('size_m')} m keep-out at "
+                         f"({o.get('x_m', 0.0):.2f}, {o.get('y_m', 0.0):.2f}) m "
+                         f"({o.get('motion')}, t {o.get('t_s', 0.0):.1f} s)")
+    replans = b.get("replans") or []
+    lines.append(f"blocked {b.get('detections', 0)} detection(s), {len(replans)} replan(s), "
+                 f"given up {b.get('given_up_row_m', 0.0)} m of rows, "
+                 f"{b.get('given_up_m2', 0.0)} m²")
+    return lines
 
 
 def _down_lines(health: dict[str, Any]) -> list[str]:
