@@ -126,17 +126,19 @@ def test_small_bed_file_demo_done_without_collisions_or_falls(tmp_path):
 
 
 @pytest.mark.slow
-def test_unmapped_box_is_counted_and_the_paused_mission_ends_the_demo(tmp_path):
+def test_unmapped_box_is_detected_replanned_around_and_the_mission_done(tmp_path):
+    """The box is not in the robot's bed: it is detected, backed off from, marked, and the
+    rest replanned locally around it (issue 16), so the mission ends done."""
     out = tmp_path / "demo"
     unmapped = Path(__file__).parent / "data" / "b1-unmapped-box.json"
     proc = demo("--bed-file", "b1-rods-4x2", "--unmapped", str(unmapped), "--pop", "12",
                 "--gens", "3", "--speed", "10", "--out", str(out), "--timeout", "120",
                 timeout=300)
-    assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     report = json.loads((out / "report.json").read_text())
     bed = report["ceiling_bed"]
-    assert report["mission_state"] == "paused" and "blocked" in report["mission_reason"]
+    assert report["mission_state"] == "done"
     assert bed["bed_collisions"] == 0 and bed["falls"] == 0
-    assert bed["unmapped_contacts"].get("unmapped feature 0", 0) >= 1
+    assert 1 <= bed["unmapped_contacts"].get("unmapped feature 0", 0) <= 2
     assert "b1-unmapped-box" not in (out / "sim" / "raptor.toml").read_text()
     assert "contacts with unmapped feature 0 (unmapped)" in proc.stdout
