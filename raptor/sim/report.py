@@ -283,8 +283,6 @@ def format_report(r: dict[str, Any]) -> str:
     lines = [f"{'':<{width}}  {'Raptor':>14}  {'paper Table 3':>14}"]
     lines += [f"{a:<{width}}  {b:>14}  {c:>14}" for a, b, c in rows]
     if r.get("ceiling_bed"):
-        from raptor.sim.bed_report import format_bed
-
         lines += format_bed(r["ceiling_bed"])
     if r["mission_state"] != "done":
         lines.append(f"mission ended {r['mission_state']}: "
@@ -334,3 +332,31 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
         elif not isinstance(v, bool):
             out[f"{prefix}{k}"] = v
     return out
+
+
+def format_bed(b: dict[str, Any]) -> list[str]:
+    """The bed section as table lines (label, value)."""
+    def pct(v: float | None) -> str:
+        return "n/a" if v is None else f"{100 * v:.2f}"
+
+    def num(v: float | None, fmt: str) -> str:
+        return "n/a" if v is None else format(v, fmt)
+
+    rows = [
+        (f"bed {b['name']}: visible coverage executed / predicted [%]",
+         f"{pct(b['visible_coverage_executed'])} / {pct(b['visible_coverage_predicted'])}"),
+        ("bed collisions (mapped) / falls", f"{b['bed_collisions']} / {b['falls']}"),
+        ("min body clearance on the truth [m]",
+         f"{num(b['min_clearance_m'], '.4f')} ({b['min_clearance_part']})"),
+        ("mission time measured / predicted [s]",
+         f"{num(b['time_s_measured'], '.1f')} / {num(b['time_s_predicted'], '.1f')}"),
+        ("energy runtime / battery truth / predicted [J]",
+         f"{num(b['energy_j_measured'], '.1f')} / {num(b['energy_j_battery_truth'], '.1f')} / "
+         f"{num(b['energy_j_predicted'], '.1f')}"),
+        ("energy per m of row / per rad of turn [J]",
+         f"{num(b['row_j_per_m'], '.2f')} / {num(b['turn_j_per_rad'], '.2f')}"),
+    ]
+    rows += [(f"contacts with {k} (unmapped)", str(n))
+             for k, n in b["unmapped_contacts"].items()]
+    width = max(len(a) for a, _ in rows)
+    return [f"{a:<{width}}  {v}" for a, v in rows]

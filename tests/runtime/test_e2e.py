@@ -1,4 +1,6 @@
-"""The runtime end to end: real drivers over real ptys against the simulated world."""
+"""The runtime end to end: real drivers against the simulated world — over real ptys on a scaled
+clock, or over null modems on the virtual loop (deterministic, immune to a loaded host: the
+tests that need no real pty or wall-clock stall run there)."""
 
 from __future__ import annotations
 
@@ -164,7 +166,7 @@ def test_beacon_outage_holds_and_resumes_by_itself(tmp_path):
 
 
 def test_controller_fault_and_low_battery_fault_the_mission(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True,
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True,
                   overrides={"control": {"status_period_s": 0.2}})
 
     async def script(sc: Scenario):
@@ -181,12 +183,12 @@ def test_controller_fault_and_low_battery_fault_the_mission(tmp_path):
         await sc.command("stop")
         assert sc.state == "idle"
 
-    code, _ = run(sc.run(script))
+    code, _ = run(sc.run(script), "nullmodem")
     assert code == 0
 
 
 def test_low_battery_faults(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True,
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True,
                   overrides={"limits": {"battery_cutoff_v": 12.7,
                                         "battery_cutoff_delay_s": 0.5},
                              "control": {"status_period_s": 0.2}})
@@ -196,7 +198,7 @@ def test_low_battery_faults(tmp_path):
         assert "below the cut-off 12.70 V" in sc.runtime.mission.reason
         await wait_until(lambda: sc.commanded() == [0, 0, 0, 0], 0.2, "motors cut")
 
-    code, _ = run(sc.run(script))
+    code, _ = run(sc.run(script), "nullmodem")
     assert code == 0
 
 
@@ -261,7 +263,7 @@ def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path)
 
 
 def test_stop_brings_the_robot_to_rest(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
@@ -272,12 +274,12 @@ def test_stop_brings_the_robot_to_rest(tmp_path):
         await wait_until(lambda: sc.runtime.journal.read().state == "idle", 1.0,
                          "journal: idle (not resumed after a restart)")
 
-    code, _ = run(sc.run(script))
+    code, _ = run(sc.run(script), "nullmodem")
     assert code == 0
 
 
 def test_an_unhandled_error_stops_the_motors_and_exits_1(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
@@ -289,20 +291,20 @@ def test_an_unhandled_error_stops_the_motors_and_exits_1(tmp_path):
         sc.runtime.mission.step = broken
         await asyncio.wait_for(asyncio.shield(sc.runtime_task), 5.0)
 
-    code, _ = run(sc.run(script))
+    code, _ = run(sc.run(script), "nullmodem")
     assert code == 1
     assert sc.commanded() == [0, 0, 0, 0]
     assert "ZeroDivisionError" in sc.runtime.exit_reason
 
 
 def test_fused_heading_is_fed_when_the_estimator_uses_it(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True,
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True,
                   overrides={"estimator": {"heading_mode": "relative"}})
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
         return sc.runtime.estimator.stats
 
-    code, stats = run(sc.run(script))
+    code, stats = run(sc.run(script), "nullmodem")
     assert code == 0 and sc.runtime.mission.rows_completed == [0, 1]
     assert stats["heading"]["accepted"] > 100
