@@ -254,9 +254,12 @@ async def kill_restart(ctx: Context, res: Result) -> None:
         await asyncio.sleep(1.0)  # systemd's RestartSec
         n_states = len(bed.states)
         await bed.start_runtime()
-        await bed.wait(lambda: any(s != "idle" for _, s, _ in bed.states[n_states:]), 30.0,
-                       "the restarted mission")
-        resumed = next(text for _, s, text in bed.states[n_states:] if s != "idle")
+        def mission_states() -> list[str]:  # not the start-up's "waiting for …" lines
+            return [text for _, s, text in bed.states[n_states:]
+                    if s != "idle" and not text.startswith("waiting for ")]
+
+        await bed.wait(lambda: bool(mission_states()), 30.0, "the restarted mission")
+        resumed = mission_states()[0]
         res.metrics["resume_status"] = resumed
         res.check("resumed", "resuming at motion" in resumed, resumed)
         await _to_the_end(bed, res)
