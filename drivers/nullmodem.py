@@ -34,7 +34,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from drivers.transport import DEFAULT_RX_LIMIT, PortLost, Transport
+from drivers.transport import DEFAULT_RX_LIMIT, PortLost, Transport, append_bounded
 
 #: what a fault hook returns for one write: the bytes the line delivers, and how many seconds
 #: of loop time later (0: at once)
@@ -102,11 +102,7 @@ class _End(Transport):
         if not self.is_open:
             self.dropped_bytes += len(data)
             return
-        self._rx += data
-        excess = len(self._rx) - self._rx_limit
-        if excess > 0:
-            del self._rx[:excess]
-            self.rx_overflow_bytes += excess
+        self.rx_overflow_bytes += append_bounded(self._rx, data, self._rx_limit)
         self._readable.set()
 
     def _attach(self) -> None:

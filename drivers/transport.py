@@ -38,6 +38,18 @@ from typing import Protocol, runtime_checkable
 DEFAULT_RX_LIMIT = 1 << 20
 
 
+
+def append_bounded(buf: bytearray, data: bytes, limit: int) -> int:
+    """Append ``data`` to a receive buffer of at most ``limit`` bytes, dropping the oldest;
+    returns how many were dropped (a device that streams faster than it is read loses its
+    stale bytes, never the newest)."""
+    buf += data
+    excess = len(buf) - limit
+    if excess > 0:
+        del buf[:excess]
+        return excess
+    return 0
+
 class TransportError(Exception):
     """Base of transport errors."""
 
@@ -145,11 +157,7 @@ class FdTransport(Transport):
             if self._hung_up():
                 self._mark_lost("end of file")
             return
-        self._rx += chunk
-        excess = len(self._rx) - self._rx_limit
-        if excess > 0:
-            del self._rx[:excess]
-            self.rx_overflow_bytes += excess
+        self.rx_overflow_bytes += append_bounded(self._rx, chunk, self._rx_limit)
         self._readable.set()
 
     def _hung_up(self) -> bool:
