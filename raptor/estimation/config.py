@@ -100,7 +100,14 @@ class EkfConfig:
     heading_gate_sigma: float = 4.0
     reacquire_s: float = 3.0
     """Beacon fixes gated without a break for this long mean the estimate is wrong, not the
-    beacon: the next fix resets the position (counted as ``reacquired``)."""
+    beacon: the position is reset where the recent gated fixes agree (counted as
+    ``reacquired``)."""
+    consensus_fixes: int = 3
+    consensus_window: int = 5
+    consensus_m: float = 0.10
+    """A fix places the robot (the filter's start, a reacquisition) only where
+    ``consensus_fixes`` of the last ``consensus_window`` fixes lie within ``consensus_m`` of
+    their median: one multipath outlier (0.5–2 m off) never does."""
 
     # --- timing and health ---
     wheel_timeout_s: float = 0.2
@@ -129,6 +136,7 @@ class EkfConfig:
             "lost_position_sigma_m", "history_s", "max_time_jump_s",
             "max_dead_reckoning_s", "max_wheel_speed_m_s",
             "dead_reckoning_accel_m_s2", "dead_reckoning_yaw_accel_rad_s2", "reacquire_s",
+            "consensus_m",
         ]
         non_negative = [
             "wheel_speed_slip_fraction", "wheel_turn_slip_fraction",
@@ -144,6 +152,14 @@ class EkfConfig:
             value = getattr(self, key)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError("<EkfConfig>", key, f"must be a number ≥ 0, got {value!r}")
+        for key in ("consensus_fixes", "consensus_window"):
+            value = getattr(self, key)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise ConfigError("<EkfConfig>", key, f"must be a whole number ≥ 1, got {value!r}")
+        if self.consensus_fixes > self.consensus_window:
+            raise ConfigError("<EkfConfig>", "consensus_fixes",
+                              f"must be ≤ consensus_window ({self.consensus_window}), got "
+                              f"{self.consensus_fixes}")
         arm = self.beacon_lever_arm_m
         if not (len(arm) == 2 and all(isinstance(a, int | float) and abs(a) < 2 for a in arm)):
             raise ConfigError("<EkfConfig>", "beacon_lever_arm_m",

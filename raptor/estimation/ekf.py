@@ -35,6 +35,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from raptor.estimation import models as m
 from raptor.estimation.config import EkfConfig, HeadingMode
+from raptor.estimation.consensus import FixConsensus
 
 
 class Health(enum.Enum):
@@ -265,8 +266,10 @@ class PoseEstimator:
         st.gated += 1
         if self._beacon_reject_since is None:
             self._beacon_reject_since = t_meas_s
-        elif t_meas_s - self._beacon_reject_since >= self.config.reacquire_s:
-            self._reacquire(z)
+            self._rejected.clear()
+        agreed = self._rejected.add(float(x_m), float(y_m))
+        if agreed is not None and t_meas_s - self._beacon_reject_since >= self.config.reacquire_s:
+            self._reacquire(np.array([[agreed.x_m], [agreed.y_m]]))
             self._fresh("beacon", t_meas_s)
             return True
         return False
@@ -340,6 +343,7 @@ class PoseEstimator:
             s for s in getattr(self, "_pending_imu", []) if s[0] > t_s]
         self._heading_offset_rad: float | None = None
         self._beacon_reject_since: float | None = None
+        self._rejected = FixConsensus(c.consensus_fixes, c.consensus_window, c.consensus_m)
 
     def _in_order(self, sensor: str, t_s: float) -> bool:
         """Refuse (and count) a duplicate or out-of-order measurement of ``sensor``."""

@@ -339,8 +339,7 @@ class Runtime:
         t = tick.t_s
         inputs = [self._controller_input(d, t) for d in self.roboclaws]
         out = self.core.tick(t, late_s=tick.late_s, dt_s=tick.dt_s, wake_s=tick.wake_s,
-                             measurements=self.hedgehog.take(t),
-                             first_fix=self.hedgehog.first_fix, controllers=inputs,
+                             measurements=self.hedgehog.take(t), controllers=inputs,
                              waited=tick.waited, shutting_down=self.shutting_down)
         if out.ready_status is not None:
             self.ready_sent = True
@@ -376,8 +375,10 @@ class Runtime:
                    for d in self.roboclaws if not d.ready_at(t)]
         if self.hedgehog.outage.down:
             waiting.append(f"hedgehog ({self.hedgehog.outage.reason})")
-        elif self.hedgehog.first_fix is None:
+        elif self.hedgehog.fixes == 0:
             waiting.append("hedgehog (no valid fix yet)")
+        elif self.core.start_fix is None:
+            waiting.append("hedgehog (recent fixes do not agree on a position yet)")
         text = "waiting for " + ", ".join(waiting) if waiting else "waiting for a first pose"
         if text != self._waiting_text:
             self._waiting_text = text

@@ -42,6 +42,7 @@ from raptor.config import Config
 from raptor.energy_meter import MotionEnergy
 from raptor.errors import PlanError
 from raptor.estimation import Estimate, Health, PoseEstimator
+from raptor.estimation.consensus import FixConsensus
 from raptor.estimation.models import beacon_of_centre, centre_from_beacon
 from raptor.mission.battery_policy import BatteryDecision
 from raptor.mission.blocked import BlockedDetector
@@ -193,6 +194,10 @@ class ControlCore:
         self.tick_no = 0
         self.last_fix_rx_s = -math.inf
         self.last_fix: BeaconFix | None = None
+        est_cfg = config.estimator
+        self._start_fixes = FixConsensus(est_cfg.consensus_fixes, est_cfg.consensus_window,
+                                         est_cfg.consensus_m)
+        self.start_fix: BeaconFix | None = None
         self._last_wheel_t = -math.inf
         self._journal_key: tuple[object, ...] | None = None
         self._journal_t = -math.inf
@@ -217,13 +222,13 @@ class ControlCore:
     # ---- the tick -------------------------------------------------------------------------
 
     def tick(self, t: float, *, late_s: float, dt_s: float, wake_s: float,
-             measurements: Sequence[Measurement], first_fix: BeaconFix | None,
+             measurements: Sequence[Measurement],
              controllers: Sequence[ControllerInput], waited: bool = True,
              shutting_down: bool = False) -> TickOutput:
         """One control tick at nominal time ``t``: ``late_s`` behind its schedule, ``dt_s``
         since the previous one (for the rate limiters), woken at ``wake_s`` (``waited``: the
         loop slept for it, as recorded); ``measurements``: the hedgehog's, taken and received at
-        or before ``t``; ``first_fix``: the first beacon fix ever (it starts the estimator);
+        or before ``t``;
         ``shutting_down``: cut the motors whatever the mission says."""
         self.now_s = t
         self.tick_no += 1
@@ -231,7 +236,7 @@ class ControlCore:
         self._feed_energy(t, controllers)
         ready_status = None
         if self.estimator is None:
-            ready_status = self._maybe_first_pose(t, first_fix, controllers)
+            ready_status = self._maybe_first_pose(t, controllers)
         est = self.estimate = self.estimator.estimate(t) if self.estimator else None
         self._update_holds(t, est, controllers)
         self._update_faults(t, late_s, wake_s, controllers)
@@ -294,6 +299,7 @@ class ControlCore:
                                            back.left_counts, back.right_counts)))
                 self._last_wheel_t = t_w
         if self.estimator is None:
+            self._agree_on_start(fixes)
             return
         items.sort(key=lambda i: i.t_s)
         self._feed_blocked(items)
@@ -321,12 +327,22 @@ class ControlCore:
             elif isinstance(m, BeaconFix):
                 det.on_fix(m.t_s, m.x_m, m.y_m, yaw)
 
-    def _maybe_first_pose(self, t: float, fix: BeaconFix | None,
-                          controllers: Sequence[ControllerInput]) -> str | None:
-        """Once both controllers answered and a beacon fix exists: start the estimator there
-        and resume or start the mission if asked to. Returns the status text when it did."""
-        if (fix is None or fix.rx_t_s > t or fix.t_s > t
-                or not all(c.ready for c in controllers)):
+    def _agree_on_start(self, fixes: Sequence[BeaconFix]) -> None:
+        """Before the estimator runs, fixes only vote on where it starts: the first position
+        several recent fixes agree on (:mod:`raptor.estimation.consensus`), never one fix."""
+        for f in fixes:
+            agreed = self._start_fixes.add(f.x_m, f.y_m)
+            if agreed is not None and self.start_fix is None:
+                self.start_fix = BeaconFix(f.t_s, agreed.x_m, agreed.y_m, f.rx_t_s)
+                log.info("start position (%.3f, %.3f) agreed by %d of the last %d fixes",
+                         agreed.x_m, agreed.y_m, agreed.support, len(self._start_fixes))
+
+    def _maybe_first_pose(self, t: float, controllers: Sequence[ControllerInput]) -> str | None:
+        """Once both controllers answered and the beacon fixes agree on a position: start the
+        estimator there and resume or start the mission if asked to. Returns the status text
+        when it did."""
+        fix = self.start_fix
+        if fix is None or not all(c.ready for c in controllers):
             return None
         yaw = self._restart_yaw(fix)
         if yaw is None:

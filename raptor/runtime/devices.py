@@ -393,7 +393,6 @@ class HedgehogDevice:
         self.beacon_aligner = beacon_aligner
         self.imu_aligner = imu_aligner
         self.queue: deque[Measurement] = deque(maxlen=self.MAX_QUEUE)
-        self.first_fix: BeaconFix | None = None
         self.last_fix_rx_s: float | None = None
         self.fixes = 0
         self.invalid_fixes = 0
@@ -436,8 +435,6 @@ class HedgehogDevice:
             m = BeaconFix(t, frame.x_m, frame.y_m, rx_t_s)
             self.fixes += 1
             self.last_fix_rx_s = rx_t_s
-            if self.first_fix is None:
-                self.first_fix = m
             self.queue.append(m)
         elif isinstance(frame, raw_imu_type):
             t = self.imu_aligner.to_host(frame.device_time_s, rx_t_s)

@@ -247,6 +247,26 @@ def test_reacquires_after_persistent_disagreement():
     assert robot.error()[0] < 0.02
 
 
+@pytest.mark.parametrize("phase", [0, 1])
+def test_a_reacquisition_is_not_placed_by_an_outlier(phase):
+    # after a wrong reset, every other gated fix is a multipath outlier (0.6–2 m off, each
+    # elsewhere): the position is reset where the good ones agree, not on whichever fix came
+    # when reacquire_s ran out
+    est = PoseEstimator(config(reacquire_s=1.0), 0.0)
+    robot = Robot(est, v=0.2)
+    robot.run(0.5, beacon_every=6)
+    est.set_pose(robot.t, robot.x + 1.0, robot.y, robot.yaw)
+    for k in range(40):
+        robot.run(0.06)
+        bx, by = robot.beacon_at_now()
+        if k % 2 == phase:
+            bx, by = bx + 0.6 + 0.35 * (k % 5), by + (0.4 if k % 3 else -0.4)
+        est.on_beacon(robot.t, bx, by)
+    s = est.stats
+    assert s["reacquired"] == 1
+    assert robot.error()[0] < 0.03
+
+
 def test_bias_is_learned_while_driving_straight():
     est = PoseEstimator(config(), 0.0)
     robot = Robot(est, v=0.2)

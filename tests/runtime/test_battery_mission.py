@@ -69,17 +69,14 @@ class BatteryBench(Bench):
                       EnergySample(self.t - 0.004, SampleKind.CURRENTS, c, c))
         taken: list[BeaconFix | ImuRate] = [ImuRate(self.t - 0.005, 0.0, self.t, self.t)]
         if self.t >= self._next_fix_t:
-            fix = BeaconFix(self.t - 0.01, *self.beacon_xy(), self.t - 0.001)
-            self.first_fix = self.first_fix or fix
-            taken.insert(0, fix)
+            taken.insert(0, BeaconFix(self.t - 0.01, *self.beacon_xy(), self.t - 0.001))
             self._next_fix_t += 1 / 16
         reading = WheelReading(self.t - 0.002, self.counts, self.counts)
         controllers = [ControllerInput(rc.name, True, reading, 0.0, "", None, math.inf,
                                        round(self.volts, 3), self._battery_t, energy)
                        for rc in self.cfg.devices.roboclaws]
         out = self.core.tick(self.t, late_s=0.0, dt_s=PERIOD_S, wake_s=self.t,
-                             measurements=taken, first_fix=self.first_fix,
-                             controllers=controllers)
+                             measurements=taken, controllers=controllers)
         self.outputs.append(out)
         if out.journal is not None:
             self.journal.write(out.journal)

@@ -39,8 +39,10 @@ class Bench:
         self.t = 100.0
         self.travelled_m = 0.0
         self.counts = 0
-        self.first_fix: BeaconFix | None = None
         self._next_fix_t = self.t
+        self.outlier_fixes: dict[int, tuple[float, float]] = {}
+        """Fix number → (dx, dy) added to it: multipath outliers."""
+        self._fix_no = 0
 
     def beacon_xy(self) -> tuple[float, float]:
         return (self.start_xy[0] + self.travelled_m * math.cos(self.true_yaw),
@@ -53,15 +55,16 @@ class Bench:
             self.counts = round(self.travelled_m * self.cfg.geometry.counts_per_m)
         taken: list[BeaconFix | ImuRate] = [ImuRate(self.t - 0.005, 0.0, self.t, self.t)]
         if self.t >= self._next_fix_t:
-            fix = BeaconFix(self.t - 0.01, *self.beacon_xy(), self.t - 0.001)
-            self.first_fix = self.first_fix or fix
-            taken.insert(0, fix)
+            x, y = self.beacon_xy()
+            dx, dy = self.outlier_fixes.get(self._fix_no, (0.0, 0.0))
+            self._fix_no += 1
+            taken.insert(0, BeaconFix(self.t - 0.01, x + dx, y + dy, self.t - 0.001))
             self._next_fix_t += 1 / 16
         reading = WheelReading(self.t - 0.002, self.counts, self.counts)
         controllers = [ControllerInput(rc.name, True, reading, 0.0, "", None, math.inf, None,
                                        None) for rc in self.cfg.devices.roboclaws]
         self.core.tick(self.t, late_s=0.0, dt_s=PERIOD_S, wake_s=self.t, measurements=taken,
-                       first_fix=self.first_fix, controllers=controllers)
+                       controllers=controllers)
 
     def run(self, seconds: float) -> None:
         for _ in range(round(seconds / PERIOD_S)):
@@ -81,6 +84,28 @@ def test_the_first_pose_puts_the_centre_under_the_beacon_through_the_lever_arm(t
     e = b.core.estimate
     assert e is not None
     assert (e.x_m, e.y_m) == pytest.approx((START_XY[0] - 0.10, START_XY[1] - 0.05), abs=1e-3)
+
+
+def test_an_outlier_first_fix_does_not_place_the_robot(tmp_path):
+    # the first fix is a 1.5 m multipath outlier, the third 0.8 m: the start waits for fixes
+    # that agree, and starts on them
+    b = Bench(tmp_path, true_yaw=0.0)
+    b.outlier_fixes = {0: (1.5, 0.4), 2: (-0.8, 0.0)}
+    b.run(0.5)
+    e = b.core.estimate
+    assert e is not None
+    assert (e.x_m, e.y_m) == pytest.approx(START_XY, abs=0.01)
+    assert b.core.estimator.stats["beacon"]["out_of_order"] == 0
+
+
+def test_the_start_waits_while_the_fixes_disagree(tmp_path):
+    b = Bench(tmp_path, true_yaw=0.0)
+    b.outlier_fixes = {k: (0.5 * (k % 3), 0.3 * (k % 2)) for k in range(40)}  # all scattered
+    b.run(1.0)
+    assert b.core.estimator is None and b.core.estimate is None
+    b.outlier_fixes = {}
+    b.run(0.5)
+    assert b.core.estimate is not None
 
 
 def test_a_set_pose_the_beacon_contradicts_is_refused_with_the_reason(tmp_path):
