@@ -62,6 +62,9 @@ class TapEvent(enum.Enum):
     OPEN = "open"
     CLOSE = "close"
     ERROR = "error"
+    #: a read given up by its caller (a reply timeout): when the caller's task got the
+    #: cancellation, which on a starved loop is later than its deadline
+    CANCELLED = "cancelled"
 
 
 class Tap(Protocol):
@@ -332,6 +335,9 @@ class TappedTransport(Transport):
             data = await self.inner.read(max_bytes)
         except TransportError as exc:
             self.tap.on_event(self.name, TapEvent.ERROR, str(exc), self._now())
+            raise
+        except asyncio.CancelledError:
+            self.tap.on_event(self.name, TapEvent.CANCELLED, "", self._now())
             raise
         t = self._now()
         self.tap.on_rx(self.name, data, t)

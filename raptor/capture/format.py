@@ -47,6 +47,8 @@ class Kind(enum.Enum):
     RECONNECT = "reconnect"
     CLOSE = "close"
     ERROR = "error"
+    #: a read its caller gave up (a reply timeout), at the moment the caller's task got it
+    CANCELLED = "cancelled"
 
     @property
     def is_data(self) -> bool:

@@ -146,6 +146,8 @@ class _Script:
         self.incoming: list[_Incoming] = []
         self.tx: list[_Tx] = []
         self.opens: list[_Open] = []
+        #: per action (a request), when the recording's reads given up after it were given up
+        self.cancels: dict[int, list[float]] = {}
         self.action_t_s: list[float] = []
         self.action_is_open: list[bool] = []
         tx_pos = 0
@@ -161,6 +163,9 @@ class _Script:
         last_error_s = start_s
         for r in records:
             t = r.t_s
+            if r.kind is fmt.Kind.CANCELLED:
+                self.cancels.setdefault(last_action, []).append(t)
+                continue
             if r.kind in (fmt.Kind.OPEN, fmt.Kind.RECONNECT):
                 last_action = self._action(t, is_open=True)
                 not_before = (last_error_s + t) / 2 if lost_reason is not None else None
@@ -290,6 +295,7 @@ class ReplayTransport(Transport):
         self.rx_overflow_bytes = 0
         self._script = _Script(port, session._records[port], session.start_s)
         self._done_at: list[float | None] = [None] * len(self._script.action_t_s)
+        self._last_action = -1
         self._loop: asyncio.AbstractEventLoop | None = None
         self._offset = 0.0
         self._next_in = 0
@@ -401,6 +407,7 @@ class ReplayTransport(Transport):
                 await self._readable.wait()
             except asyncio.CancelledError:
                 if absorbed or not self._reply_pending():
+                    await self._as_late_as_recorded()
                     raise
                 # The recording's read got this reply (it is recorded, before any further
                 # write): its loop, stalled, ran the I/O before the timer that cancels us here.
@@ -418,6 +425,19 @@ class ReplayTransport(Transport):
             self.last_rx_t_s = self._rx_times[0][1]
         self._rx_served += len(data)
         return data
+
+    async def _as_late_as_recorded(self) -> None:
+        """A read given up (a reply timeout) ends no earlier than the recording's read given
+        up after the same request: a starved recording ran its timeout late — after the ticks
+        that had come due before it, which handed the device a newer set-point — and on
+        time here the device would act on the older one, or find a controller silent for
+        less long. Captures made before the tap recorded this replay the timeout on time."""
+        times = self._script.cancels.get(self._last_action, [])
+        if times:
+            due = times.pop(0) + self._offset
+            loop = self._bind()
+            if due > loop.time():
+                await asyncio.sleep(due - loop.time())
 
     def _reply_pending(self) -> bool:
         """The next recorded item is a reply to a write already reproduced: the recorded read
@@ -465,6 +485,7 @@ class ReplayTransport(Transport):
 
     def _reproduced(self, action: int, now: float) -> None:
         self._done_at[action] = now
+        self._last_action = action
         if self._handle is None:
             self._pump()
 

@@ -1,4 +1,5 @@
 import asyncio
+import time
 
 import pytest
 
@@ -249,3 +250,80 @@ def test_transport_accepts_a_capture_directly(recorded):
     _, cap = recorded
     t = ReplayTransport(cap, "beacon")
     assert t.name == "beacon" and not t.is_open and t.discard_input() == 0
+
+
+async def _stalled_run(directory, ticks_s, replay_session=None):
+    """A ticker hands a value to a device task that requests it and waits 30 ms for each
+    reply; the third request goes unanswered and, while it waits, the loop is starved for
+    80 ms (recorded) — a tick came due before that timeout and ran after it, and the next
+    request carries the tick's value. Replayed: the same code on the recorded tick times."""
+    loop = asyncio.get_running_loop()
+    if replay_session is None:
+        dev = PtyDevice("stall-sim")
+        await dev.open()
+        rec = Recorder(RecorderConfig(directory / "cap"), runtime_config={})
+        rec.__enter__()
+        port = TappedTransport(SerialTransport(dev.path, 38400), rec, port="rc")
+    else:
+        port = replay_session.transport("rc")
+    value = [0]
+    sent: list[bytes] = []
+
+    async def serve():
+        n = 0
+        while True:
+            buf = await dev.read(5)
+            n += 1
+            if n != 3:
+                await dev.write(b"\x80" + buf[1:4])
+
+    async def ticker():
+        for t in ticks_s:
+            await asyncio.sleep(max(0.0, t - loop.time()))
+            value[0] += 1
+            if replay_session is None:
+                rec.log_json("/tick", {"ran_s": loop.time()}, loop.time())
+
+    async def device():
+        await port.open()
+        for k in range(6):
+            packet = toy.request(0x25, value[0] * 16 + k)
+            sent.append(packet)
+            await port.write(packet)
+            if k == 2 and replay_session is None:
+                loop.call_later(0.01, time.sleep, 0.08)  # the starved host
+            try:
+                async with asyncio.timeout(0.03):
+                    await port.read(4)
+            except TimeoutError:
+                pass
+        await port.close()
+
+    async with asyncio.TaskGroup() as tg:
+        server = tg.create_task(serve()) if replay_session is None else None
+        tg.create_task(ticker())
+        await tg.create_task(device())
+        if server is not None:
+            server.cancel()
+    if replay_session is None:
+        rec.close()
+        await dev.close()
+    return sent
+
+
+def test_a_reply_timeout_in_a_starved_recording_replays_as_late_as_it_fired(tmp_path):
+    """The tap records when a given-up read was given up; the replay gives it up no earlier,
+    so the tick that ran first in the starved recording runs first in the replay too."""
+    async def record():
+        t0 = asyncio.get_running_loop().time()
+        return await _stalled_run(tmp_path, [t0 + 0.005 * (i + 1) for i in range(40)])
+
+    recorded_sent = asyncio.run(record())
+    cap = read_capture(tmp_path / "cap")
+    assert any(r.kind is fmt.Kind.CANCELLED for r in cap.serial)
+    session = ReplaySession(cap)
+    ran = [j.obj["ran_s"] for j in cap.json if j.topic == "/tick"]
+    with asyncio.Runner(loop_factory=session.virtual_loop) as runner:
+        replayed_sent = runner.run(_stalled_run(tmp_path, ran, session))
+    assert session.divergence is None, session.divergence
+    assert replayed_sent == recorded_sent

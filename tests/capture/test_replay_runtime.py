@@ -84,17 +84,14 @@ def _recorded_plan(tmp_path: Path) -> tuple[Path, str]:
     return path, f"{s['x_m']},{s['y_m']},{math.remainder(s['yaw_rad'], math.tau)}"
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "since the 25 Hz energy polling (cmd 48/49 'while moving and for 1 s after') a scaled-clock "
-    "recording of raptor sim + raptor run can diverge in its tx bytes on replay (seen on an idle "
-    "machine, 2026-12-17: a READ_PWMS where a speed command was recorded); the lockstep demo's "
-    "captures replay exactly. Open in issue 17 §4."))
 def test_a_mission_recorded_at_speed_3_replays_bit_for_bit(tmp_path):
     """At a speed that is not a power of two the scaled clock's times were not whole ns, so
     the stamps a replay served differed from the recorded ones in their last bits (poses and
     commands 1e-13 apart); and a run stopped while its loop was late shut down early in the
     replay. Recorded by the real sim and runtime while driving, replayed exactly: every tick,
-    every pose, every tx byte, exit 0."""
+    every pose, every tx byte, exit 0. Since the 25 Hz energy polling a loaded recording also
+    times out replies more often: a timeout the starved recording ran late, after a tick that
+    had come due first, is replayed as late (the tap records when a read was given up)."""
     plan, start = _recorded_plan(tmp_path)
     sim = _start(["sim", "--out", str(tmp_path), "--no-link", "--capture", "--speed", "3",
                   "--bed", "2x2", "--start", start],
