@@ -102,10 +102,15 @@ class _VirtualSelector(selectors.DefaultSelector):
     loop time in ns, so only a whole-ns time comes back from it as the very float a run
     stamped — and summing float timeouts would drift off the grid within a few steps."""
 
+    #: with callbacks ready, the descriptors (a thread's result, a signal) are polled only
+    #: every this many loop iterations — they are polled whenever the loop would wait
+    POLL_EVERY = 16
+
     def __init__(self) -> None:
         super().__init__()
         self.now_ns = 0
         self.threads_busy = 0
+        self._unpolled = 0
 
     @property
     def now(self) -> float:
@@ -123,6 +128,10 @@ class _VirtualSelector(selectors.DefaultSelector):
             self.now_ns += max(1, round(dt_s * 1e9))
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        if timeout == 0 and not self.threads_busy and self._unpolled < self.POLL_EVERY:
+            self._unpolled += 1
+            return []
+        self._unpolled = 0
         ready = super().select(0)
         if ready or timeout == 0:
             return ready

@@ -56,8 +56,8 @@ class RuntimeOutcome:
 
 
 class _Collector:
-    """The replayed runtime's "recorder": keeps its decoded channels, ignores bytes (the replay
-    transports already see them)."""
+    """The replayed runtime's "recorder": keeps its decoded channels; the transports are not
+    tapped (the replay transports see every byte already)."""
 
     def __init__(self) -> None:
         self.json: dict[str, list[Any]] = {}
@@ -380,7 +380,8 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
             plan, start = None, False
         collector = _Collector()
         runtime = Runtime(cfg, plan=plan, start=start, recorder=collector, journal_fsync=False,
-                          transport_factory=lambda port, path, baudrate: session.transport(port))
+                          transport_factory=lambda port, path, baudrate: session.transport(port),
+                          tap_transports=False)
         commands = [j for j in cap.json if j.topic == "/cmd"]
         mismatches: list[dict[str, Any]] = []
 

@@ -80,18 +80,22 @@ class Runtime:
     ``tick_times`` are the ticks to run (the recorded ``/tick`` ``nominal_s``, or
     ``(nominal_s, start_s - nominal_s[, waited])`` to replay when each ran, overruns too); after
     the last one no tick runs, and the caller requests the shutdown when the recorded one acted.
+    ``tap_transports=False``: the recorder gets the decoded channels but no bytes (a replay's
+    transports see every byte already; tapping them costs a call per read and write).
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
                  plan: Plan | None = None, start: bool = False,
                  recorder: Recorder | None = None, link: RobotLink | None = None,
                  journal_fsync: bool = True, transport_factory: TransportFactory | None = None,
-                 tick_times: Sequence[TickTime] | None = None) -> None:
+                 tick_times: Sequence[TickTime] | None = None,
+                 tap_transports: bool = True) -> None:
         self.cfg = config
         self.transport_factory = transport_factory
         self.tick_times = tick_times
         self.notifier = notifier or Notifier()
         self.recording = recorder is not None
+        self.tapping = self.recording and tap_transports
         self.recorder: Recorder = recorder if recorder is not None else NullRecorder()
         self.link = link
         self.sink: TelemetrySink = link if link is not None else NullSink()
@@ -156,7 +160,7 @@ class Runtime:
             transport = self.transport_factory(name, path, baudrate)
         else:
             transport = open_transport(path, baudrate, name=name)
-        if self.recording:
+        if self.tapping:
             transport = TappedTransport(transport, self.recorder, port=name)
         return transport
 

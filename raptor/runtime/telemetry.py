@@ -14,7 +14,7 @@ from typing import Any
 
 from raptor.config import LinkConfig
 from raptor.mission.machine import State
-from raptor.runtime.api import TelemetrySink
+from raptor.runtime.api import NullSink, TelemetrySink
 from raptor.runtime.core import ControlCore
 from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
 from raptor.runtime.notify import Notifier
@@ -134,8 +134,11 @@ class Publisher:
     def publish(self, core: ControlCore, devices: Devices, notifier: Notifier,
                 watchdog_pings: int, t: float) -> None:
         link = self.link
-        pose = pose_dict(core, t)
-        if pose is not None and self._due("pose", t, link.pose_rate_hz):
+        # each dict is built only when it is due (and health and telemetry only for a sink
+        # that takes them): a tick is 20 ms, and most ticks publish nothing
+        if core.estimate is not None and self._due("pose", t, link.pose_rate_hz):
+            pose = pose_dict(core, t)
+            assert pose is not None
             self.sink.publish_pose(pose)
             self.recorder.log_json("/pose", pose, t)
         if self.state_dirty or self._due("state", t, link.state_rate_hz):
@@ -156,7 +159,8 @@ class Publisher:
             self.sink.publish_obstacle(doc)
             self.recorder.log_json("/obstacle", doc, t)
         self._replans_sent = len(replans)
-        if self._due("telemetry", t, link.telemetry_rate_hz):
+        if self._due("telemetry", t, link.telemetry_rate_hz) and not isinstance(self.sink,
+                                                                                 NullSink):
             self.sink.publish_health(health_dict(core, devices, t))
             self.sink.publish_telemetry(telemetry_dict(core, devices, notifier,
                                                        watchdog_pings, t))

@@ -335,14 +335,24 @@ def bench_mission_replay(quick: bool) -> list[Result]:
             Result("capture", f"raptor replay of a {span_s:.0f} s mission, CPU", cpu, "s",
                    "recorded", span_s, "<= 5 s", cpu <= 5.0),
         ]
+    spans_s, cpus_s = [], []
     for path in sorted((ROOT / "tests" / "captures").glob("*.mcap")):
         cap = read_capture(path)
         if not any(j.topic == "/tick" for j in cap.json):
             continue  # not a runtime recording (the imported hedgehog stream)
         span_s = (cap.end_ns - cap.start_ns) / 1e9
         wall, cpu, _ = _replay_timed(path)
+        spans_s.append(span_s)
+        cpus_s.append(cpu)
         results.append(Result("capture", f"raptor replay {path.stem}, wall / CPU {cpu:.2f} s",
                               wall, "s", "recorded", span_s))
+    if spans_s:
+        # reading and replaying every fixture in this process, scaled to a 120 s mission (a
+        # fresh `raptor replay` process adds its imports, ≈1.4 s of CPU, mostly scipy.stats)
+        per_120_s = sum(cpus_s) / sum(spans_s) * 120.0
+        results.append(Result("capture", "raptor replay CPU per 120 s recorded (fixtures)",
+                              per_120_s, "s", "120 s recorded", 120.0, "<= 5 s",
+                              per_120_s <= 5.0))
     return results
 
 
