@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import itertools
 import json
 import math
@@ -115,7 +116,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--start", "needs --plan FILE")
     if args.speed != 1.0 and not args.paced:
         raise UsageError("--speed", "only with --paced (the default replay is as fast as possible)")
-    cap = read_capture(args.files)
+    # reading makes ~10^5 records that live as long as the replay: no collection can free
+    # any of them, and the collector's full passes over them cost more than the reading
+    gc.disable()
+    try:
+        cap = read_capture(args.files)
+    finally:
+        gc.enable()
+    gc.freeze()
     for p in cap.problems:
         print(f"warning: {p}", file=sys.stderr)
     session = ReplaySession(cap)
