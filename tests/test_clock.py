@@ -123,3 +123,36 @@ def test_paced_clock_takes_a_threads_hand_over_at_the_paced_time():
 
     t = clock.run(main(), clock.ClockSpec(clock.ClockKind.PACED, 10.0))
     assert 0.9 <= t < 3.0  # 0.1 wall s at K = 10, not the 100 s timeout
+
+
+def test_virtual_loop_busy_with_ready_callbacks_still_hears_other_threads():
+    """With callbacks always ready the virtual loop polls its descriptors only every few
+    iterations (a replay's loop runs ~10^5 of them); a hand-over from another thread, as a
+    signal's, must still arrive while tasks only yield to each other."""
+    import threading
+
+    async def main() -> int:
+        loop = asyncio.get_running_loop()
+        heard = asyncio.Event()
+        threading.Thread(target=lambda: loop.call_soon_threadsafe(heard.set)).start()
+        spins = 0
+        while not heard.is_set():
+            spins += 1
+            assert spins < 10_000_000
+            await asyncio.sleep(0)
+        return spins
+
+    with asyncio.Runner(loop_factory=clock.VirtualEventLoop) as runner:
+        assert runner.run(main()) > 0
+
+
+def test_virtual_loop_polls_descriptors_only_every_few_ready_iterations(monkeypatch):
+    sel = clock._VirtualSelector()
+    polls = []
+    monkeypatch.setattr(clock.selectors.DefaultSelector, "select",
+                        lambda self, timeout=None: polls.append(timeout) or [])
+    for _ in range(10 * (sel.POLL_EVERY + 1)):
+        sel.select(0)
+    assert polls == [0] * 10
+    sel.select(0.5)  # about to wait: always polled, then the clock advances
+    assert polls[-1] == 0 and sel.now_ns == 500_000_000

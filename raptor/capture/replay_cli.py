@@ -108,7 +108,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from raptor.capture.reader import read_capture
-    from raptor.capture.replay import ReplaySession
 
     if not 0.01 <= args.speed <= 1000:
         raise UsageError("--speed", f"must be in [0.01, 1000], got {args.speed:g}")
@@ -124,6 +123,15 @@ def run(args: argparse.Namespace) -> int:
     finally:
         gc.enable()
     gc.freeze()
+    try:
+        return _replay(cap, args)
+    finally:
+        gc.unfreeze()
+
+
+def _replay(cap: Any, args: argparse.Namespace) -> int:
+    from raptor.capture.replay import ReplaySession
+
     for p in cap.problems:
         print(f"warning: {p}", file=sys.stderr)
     session = ReplaySession(cap)

@@ -159,8 +159,7 @@ class Publisher:
             self.sink.publish_obstacle(doc)
             self.recorder.log_json("/obstacle", doc, t)
         self._replans_sent = len(replans)
-        if self._due("telemetry", t, link.telemetry_rate_hz) and not isinstance(self.sink,
-                                                                                 NullSink):
+        if self._due("telemetry", t, link.telemetry_rate_hz) and type(self.sink) is not NullSink:
             self.sink.publish_health(health_dict(core, devices, t))
             self.sink.publish_telemetry(telemetry_dict(core, devices, notifier,
                                                        watchdog_pings, t))
