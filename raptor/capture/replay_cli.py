@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import itertools
 import json
 import math
@@ -56,8 +57,8 @@ class RuntimeOutcome:
 
 
 class _Collector:
-    """The replayed runtime's "recorder": keeps its decoded channels, ignores bytes (the replay
-    transports already see them)."""
+    """The replayed runtime's "recorder": keeps its decoded channels; the transports are not
+    tapped (the replay transports see every byte already)."""
 
     def __init__(self) -> None:
         self.json: dict[str, list[Any]] = {}
@@ -107,7 +108,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from raptor.capture.reader import read_capture
-    from raptor.capture.replay import ReplaySession
 
     if not 0.01 <= args.speed <= 1000:
         raise UsageError("--speed", f"must be in [0.01, 1000], got {args.speed:g}")
@@ -115,7 +115,23 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--start", "needs --plan FILE")
     if args.speed != 1.0 and not args.paced:
         raise UsageError("--speed", "only with --paced (the default replay is as fast as possible)")
-    cap = read_capture(args.files)
+    # reading makes ~10^5 records that live as long as the replay: no collection can free
+    # any of them, and the collector's full passes over them cost more than the reading
+    gc.disable()
+    try:
+        cap = read_capture(args.files)
+    finally:
+        gc.enable()
+    gc.freeze()
+    try:
+        return _replay(cap, args)
+    finally:
+        gc.unfreeze()
+
+
+def _replay(cap: Any, args: argparse.Namespace) -> int:
+    from raptor.capture.replay import ReplaySession
+
     for p in cap.problems:
         print(f"warning: {p}", file=sys.stderr)
     session = ReplaySession(cap)
@@ -380,7 +396,8 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
             plan, start = None, False
         collector = _Collector()
         runtime = Runtime(cfg, plan=plan, start=start, recorder=collector, journal_fsync=False,
-                          transport_factory=lambda port, path, baudrate: session.transport(port))
+                          transport_factory=lambda port, path, baudrate: session.transport(port),
+                          tap_transports=False)
         commands = [j for j in cap.json if j.topic == "/cmd"]
         mismatches: list[dict[str, Any]] = []
 
