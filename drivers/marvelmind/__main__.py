@@ -15,7 +15,7 @@ import sys
 from typing import BinaryIO
 
 from drivers.marvelmind._cli import OneLineErrorParser
-from drivers.marvelmind.frames import as_dict
+from drivers.marvelmind.codec import as_dict
 from drivers.marvelmind.parser import MarvelmindParser
 
 #: the first bytes of every MCAP file (the format of ``raptor capture``)

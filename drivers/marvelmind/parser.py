@@ -1,7 +1,7 @@
 """Streaming, sans-I/O parser of the Marvelmind byte stream.
 
 Feed it bytes in chunks of any size; it returns every complete frame at once, typed
-(:mod:`drivers.marvelmind.frames`). The rules, and why:
+(:mod:`drivers.marvelmind.codec`). The rules, and why:
 
 * A candidate frame starts at 0xFF. Its type, code and length byte are checked *before* waiting
   for the payload (fixed-size codes must have their exact N), so most false headers inside
@@ -25,8 +25,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from drivers.marvelmind.crc import T8, T16, crc16_modbus, words_struct
-from drivers.marvelmind.frames import (
+from drivers.marvelmind.codec import (
     DEVICE_PACKET_TYPES,
     MAX_FRAME,
     SPECS,
@@ -34,6 +33,7 @@ from drivers.marvelmind.frames import (
     FrameError,
     UnknownFrame,
 )
+from drivers.marvelmind.crc import T8, T16, crc16_modbus, words_struct
 
 _FF = 0xFF
 # Frame length → the struct that reads its whole 16-bit words (the CRC loop, inlined in feed).

@@ -9,7 +9,7 @@ import asyncio
 from collections.abc import Callable
 from typing import Any
 
-from drivers.marvelmind.frames import Frame
+from drivers.marvelmind.codec import Frame
 from drivers.marvelmind.parser import MarvelmindParser
 from drivers.transport import PortLost, Transport
 

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from drivers.marvelmind._cli import OneLineErrorParser
-from drivers.marvelmind.frames import (
+from drivers.marvelmind.codec import (
     G_M_S2,
     GYRO_RAD_S_PER_LSB,
     BeaconPositions,

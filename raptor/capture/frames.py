@@ -157,7 +157,7 @@ class MarvelmindFrame:
         self.frame = frame
 
     def __str__(self) -> str:
-        as_dict = _optional("drivers.marvelmind.frames", "as_dict")
+        as_dict = _optional("drivers.marvelmind.codec", "as_dict")
         if as_dict is None:
             return repr(self.frame)
         d = as_dict(self.frame)

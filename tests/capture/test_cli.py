@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from drivers.marvelmind.frames import BeaconPositions, HedgehogPosition
+from drivers.marvelmind.codec import BeaconPositions, HedgehogPosition
 from drivers.marvelmind.reader import MarvelmindReader
 from drivers.transport import TapEvent
 from raptor.capture.reader import read_capture

@@ -4,7 +4,7 @@ import asyncio
 
 import pytest
 
-from drivers.marvelmind.frames import HedgehogPosition
+from drivers.marvelmind.codec import HedgehogPosition
 from drivers.marvelmind.reader import MarvelmindReader
 from drivers.marvelmind.sim import HedgehogSim
 from drivers.roboclaw.client import RoboclawClient

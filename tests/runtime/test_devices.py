@@ -61,7 +61,7 @@ def test_hedgehog_take_needs_measured_and_received_by_the_tick():
 
 
 def test_hedgehog_firmware_is_inferred_from_the_position_stream():
-    from drivers.marvelmind.frames import HedgehogPosition
+    from drivers.marvelmind.codec import HedgehogPosition
 
     reader = SimpleNamespace(stats={}, transport=SimpleNamespace(last_rx_t_s=None),
                              last_error="", connected=True)

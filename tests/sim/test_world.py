@@ -4,7 +4,7 @@ import asyncio
 import json
 import math
 
-from drivers.marvelmind.frames import HedgehogPosition
+from drivers.marvelmind.codec import HedgehogPosition
 from drivers.marvelmind.reader import MarvelmindReader
 from drivers.roboclaw.client import RoboclawClient
 from drivers.transport import SerialTransport

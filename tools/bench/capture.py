@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from drivers.marvelmind.frames import encode_frame
+from drivers.marvelmind.codec import encode_frame
 from drivers.marvelmind.reader import MarvelmindReader
 from drivers.roboclaw.client import RoboclawClient
 from drivers.roboclaw.codec import Cmd, encode_reply, encode_request

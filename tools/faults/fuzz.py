@@ -222,7 +222,7 @@ def roboclaw_case() -> tuple[Callable[[random.Random], Any], tuple]:
 
 
 def marvelmind_case() -> tuple[Callable[[random.Random], Any], tuple]:
-    from drivers.marvelmind.frames import SPECS, encode_frame
+    from drivers.marvelmind.codec import SPECS, encode_frame
     from drivers.marvelmind.parser import MarvelmindParser
 
     specs = list(SPECS.values())

@@ -13,7 +13,7 @@ from drivers.marvelmind import (
     TimestampKind,
     encode,
 )
-from drivers.marvelmind.frames import MAX_FRAME
+from drivers.marvelmind.codec import MAX_FRAME
 
 CAPTURE = Path(__file__).parent / "data" / "hedgehog-2016-stationary.bin"
 

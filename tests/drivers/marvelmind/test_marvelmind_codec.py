@@ -29,11 +29,11 @@ from drivers.marvelmind import (
     encode_frame,
     encode_write_ack,
 )
+from drivers.marvelmind.codec import ACC_M_S2_PER_LSB as ACC
+from drivers.marvelmind.codec import COMPASS_XY_GAUSS_PER_LSB as CXY
+from drivers.marvelmind.codec import COMPASS_Z_GAUSS_PER_LSB as CZ
+from drivers.marvelmind.codec import GYRO_RAD_S_PER_LSB as GYRO
 from drivers.marvelmind.crc import append_crc
-from drivers.marvelmind.frames import ACC_M_S2_PER_LSB as ACC
-from drivers.marvelmind.frames import COMPASS_XY_GAUSS_PER_LSB as CXY
-from drivers.marvelmind.frames import COMPASS_Z_GAUSS_PER_LSB as CZ
-from drivers.marvelmind.frames import GYRO_RAD_S_PER_LSB as GYRO
 
 
 def one(hexstr: str):
@@ -224,7 +224,7 @@ def test_round_trip_every_code(frame):
 
 def test_every_known_code_has_a_round_trip():
     covered = {(getattr(f, "packet_type", 0x47), int(f.code)) for f in ALL_FRAMES}
-    from drivers.marvelmind.frames import SPECS
+    from drivers.marvelmind.codec import SPECS
 
     assert {(s.packet_type, int(s.code)) for s in SPECS.values()} <= covered
 

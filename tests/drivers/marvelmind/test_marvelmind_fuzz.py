@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers.marvelmind import MarvelmindParser, encode
-from drivers.marvelmind.frames import MAX_FRAME
+from drivers.marvelmind.codec import MAX_FRAME
 
 from .test_marvelmind_codec import ALL_FRAMES
 
