@@ -6,7 +6,7 @@ a 10 ms gap, silence on a bad CRC, an unknown command or another address, ``FF``
 serial timeout of command 14 stopping both motors, the 2- or 4-byte status word, and the
 firmware string. It uses the same codec as the client.
 
-Physics: two :class:`~drivers.roboclaw.motor.MotorModel`. By default the simulator advances
+Physics: two :class:`~drivers.roboclaw.motor_model.MotorModel`. By default the simulator advances
 them itself (a tick task, and up to "now" before each request). A physical plant instead sets
 ``external_clock = True`` and calls :meth:`RoboclawSim.step` from its own loop, reading
 ``motor.commanded_qpps`` / ``motor.speed_qpps`` and feeding back ``motor.set_load(...)``. Either
@@ -47,7 +47,7 @@ from drivers.roboclaw.codec import (
     encode_reply_data,
 )
 from drivers.roboclaw.errors import RoboclawError
-from drivers.roboclaw.motor import DUTY_FULL, QUEUE_MAX, BufferedMove, MotorModel
+from drivers.roboclaw.motor_model import DUTY_FULL, QUEUE_MAX, BufferedMove, MotorModel
 from drivers.transport import PluggableDevice, PortLost, PtyDevice, Transport
 
 DEFAULT_FIRMWARE = "USB Roboclaw 2x7a v4.2.8\n"

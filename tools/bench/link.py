@@ -339,7 +339,7 @@ async def _presence_loss(how: str) -> float:
 
 
 def _moving(world: Any) -> bool:
-    from drivers.roboclaw.motor import MotorMode
+    from drivers.roboclaw.motor_model import MotorMode
 
     return any((m.commanded_qpps if m.mode is MotorMode.SPEED else m.duty) != 0
                for sim in (world.front, world.back) for m in sim.motors)

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from drivers.roboclaw.motor import MotorModel
+from drivers.roboclaw.motor_model import MotorModel
 
 M_PER_COUNT = math.pi * 0.065 / 1920
 
