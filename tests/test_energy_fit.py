@@ -8,7 +8,7 @@ import tomllib
 
 import pytest
 
-from drivers.roboclaw.codec import crc16
+from drivers.roboclaw.crc import crc16
 from drivers.transport import TapEvent
 from raptor.capture.recorder import Recorder, RecorderConfig
 from raptor.cli import main

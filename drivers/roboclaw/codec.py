@@ -6,7 +6,7 @@ the same protocol (``docs/roboclaw.md``, ``shared/reference/roboclaw-protocol.md
 * write request ``addr cmd data… crc_hi crc_lo`` → reply ``FF``;
 * read request ``addr cmd`` (no CRC) → reply ``data… crc_hi crc_lo`` with the CRC over
   ``addr cmd data…``;
-* CRC-16/XMODEM (``binascii.crc_hqx(data, 0)``), every integer big-endian.
+* CRC-16/XMODEM (:mod:`drivers.roboclaw.crc`), every integer big-endian.
 
 :data:`COMMANDS` is the one table of layouts. Host side: :func:`encode_request` and
 :class:`ReplyDecoder`. Device side: :class:`RequestParser` and :func:`encode_reply`.
@@ -14,13 +14,13 @@ the same protocol (``docs/roboclaw.md``, ``shared/reference/roboclaw-protocol.md
 
 from __future__ import annotations
 
-import binascii
 import enum
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from drivers.roboclaw.crc import crc16, with_crc
 from drivers.roboclaw.errors import AckError, CrcError, FrameError, InvalidArgument
 
 ACK = 0xFF
@@ -29,15 +29,6 @@ ADDRESS_MAX = 0x87
 FIRMWARE_MAX_TEXT = 48
 PACKET_TIMEOUT_S = 0.010
 FIXED_POINT = 65536
-
-
-def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
-    """CRC-16/XMODEM (poly 0x1021, init 0, no reflection, no final XOR)."""
-    return binascii.crc_hqx(data, crc)
-
-
-def with_crc(frame: bytes) -> bytes:
-    return frame + crc16(frame).to_bytes(2, "big")
 
 
 class Cmd(enum.IntEnum):

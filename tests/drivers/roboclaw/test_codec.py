@@ -19,7 +19,6 @@ from drivers.roboclaw.codec import (
     Speeds,
     StatusFlag,
     VelocityPid,
-    crc16,
     decode_reply,
     encode_firmware,
     encode_reply,
@@ -28,6 +27,7 @@ from drivers.roboclaw.codec import (
     is_idempotent,
     to_fixed,
 )
+from drivers.roboclaw.crc import crc16
 from drivers.roboclaw.errors import AckError, CrcError, FrameError, InvalidArgument
 
 
