@@ -4,7 +4,7 @@ Why: :class:`raptor.energy.EnergyModel`'s friction coefficients are assumptions 
 on the robot, and the plans' energy (and the battery policy) is only as good as they are.
 
 What it reads (read only, :mod:`raptor.capture.reader`): each RoboClaw port's requests and
-replies, decoded with ``drivers/roboclaw/codec.py`` — command 49 (motor currents), 48 (PWM
+replies, decoded with ``drivers/roboclaw/parser.py`` — command 49 (motor currents), 48 (PWM
 duty) and 24 (main battery voltage) — and the ``/tick`` channel (the mission state and the pose
 estimate each control tick). The ticks are cut into *segments*, each a maximal run of one moving
 state (``row``, ``transition``, ``turning``, ``aligning``); a segment's distance is the path of
@@ -110,17 +110,18 @@ def _roboclaw_ports(cap: Capture) -> list[str]:
 def roboclaw_readings(cap: Capture, port: str) -> Iterator[Reading]:
     """The replies to commands 24, 48 and 49 on ``port``, in order, decoded and CRC-checked
     (a reply that does not decode is skipped, as the runtime would)."""
-    from drivers.roboclaw import codec
+    from drivers.roboclaw.codec import ADDRESS_MAX, ADDRESS_MIN
     from drivers.roboclaw.errors import RoboclawError
+    from drivers.roboclaw.parser import ReplyDecoder
 
     wanted = {_CURRENTS, _PWMS, _BATTERY}
-    decoder: codec.ReplyDecoder | None = None
+    decoder: ReplyDecoder | None = None
     cmd = 0
     for r in cap.port_records(port):
         if r.kind is fmt.Kind.TX and len(r.data) >= 2:
             cmd = r.data[1]
-            decoder = (codec.ReplyDecoder(r.data[0], cmd) if cmd in wanted
-                       and codec.ADDRESS_MIN <= r.data[0] <= codec.ADDRESS_MAX else None)
+            decoder = (ReplyDecoder(r.data[0], cmd) if cmd in wanted
+                       and ADDRESS_MIN <= r.data[0] <= ADDRESS_MAX else None)
         elif r.kind is fmt.Kind.RX and decoder is not None:
             try:
                 done = decoder.feed(r.data)

@@ -34,7 +34,6 @@ from drivers.roboclaw.codec import (
     EncoderReading,
     Encoders,
     Pwms,
-    ReplyDecoder,
     SpeedReading,
     Speeds,
     Status,
@@ -53,6 +52,7 @@ from drivers.roboclaw.errors import (
     RoboclawPortLost,
     RoboclawTimeout,
 )
+from drivers.roboclaw.parser import ReplyDecoder
 from drivers.transport import PortLost, Transport, TransportError
 
 BITS_PER_BYTE = 10

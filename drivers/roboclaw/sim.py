@@ -38,9 +38,6 @@ from drivers.roboclaw.codec import (
     PACKET_TIMEOUT_S,
     Cmd,
     Kind,
-    Reject,
-    Request,
-    RequestParser,
     StatusFlag,
     encode_firmware,
     encode_reply,
@@ -48,6 +45,7 @@ from drivers.roboclaw.codec import (
 )
 from drivers.roboclaw.errors import RoboclawError
 from drivers.roboclaw.motor_model import DUTY_FULL, QUEUE_MAX, BufferedMove, MotorModel
+from drivers.roboclaw.parser import Reject, Request, RequestParser
 from drivers.transport import PluggableDevice, PortLost, PtyDevice, Transport
 
 DEFAULT_FIRMWARE = "USB Roboclaw 2x7a v4.2.8\n"

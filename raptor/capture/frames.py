@@ -73,9 +73,9 @@ class Decoder:
             parser = _optional("drivers.marvelmind.parser", "MarvelmindParser")
             self._rx = parser() if parser else None
         elif device == ROBOCLAW:
-            parser = _optional("drivers.roboclaw.codec", "RequestParser")
+            parser = _optional("drivers.roboclaw.parser", "RequestParser")
             self._tx = parser(packet_timeout_s=None) if parser else None
-            self._reply_decoder = _optional("drivers.roboclaw.codec", "ReplyDecoder")
+            self._reply_decoder = _optional("drivers.roboclaw.parser", "ReplyDecoder")
 
     @property
     def available(self) -> bool:

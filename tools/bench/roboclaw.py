@@ -16,7 +16,8 @@ import sys
 import time
 
 from drivers.roboclaw.client import RoboclawClient
-from drivers.roboclaw.codec import Cmd, ReplyDecoder, encode_reply, encode_request
+from drivers.roboclaw.codec import Cmd, encode_reply, encode_request
+from drivers.roboclaw.parser import ReplyDecoder
 from drivers.transport import SerialTransport
 from tools.bench import Result, rate_per_s
 

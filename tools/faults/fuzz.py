@@ -184,14 +184,9 @@ def fuzz(name: str, n: int, seed: int, case: Callable[[random.Random], Any],
 
 
 def roboclaw_case() -> tuple[Callable[[random.Random], Any], tuple]:
-    from drivers.roboclaw.codec import (
-        COMMANDS,
-        Kind,
-        ReplyDecoder,
-        encode_firmware,
-        encode_reply_data,
-    )
+    from drivers.roboclaw.codec import COMMANDS, Kind, encode_firmware, encode_reply_data
     from drivers.roboclaw.errors import RoboclawError
+    from drivers.roboclaw.parser import ReplyDecoder
 
     cmds = sorted(COMMANDS)
     reads = [c for c in cmds if COMMANDS[c].kind is not Kind.WRITE]

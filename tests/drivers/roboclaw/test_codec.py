@@ -11,15 +11,10 @@ from drivers.roboclaw.codec import (
     EncoderReading,
     Encoders,
     LegacyStatusFlag,
-    Reject,
-    ReplyDecoder,
-    Request,
-    RequestParser,
     SpeedReading,
     Speeds,
     StatusFlag,
     VelocityPid,
-    decode_reply,
     encode_firmware,
     encode_reply,
     encode_reply_data,
@@ -29,6 +24,7 @@ from drivers.roboclaw.codec import (
 )
 from drivers.roboclaw.crc import crc16
 from drivers.roboclaw.errors import AckError, CrcError, FrameError, InvalidArgument
+from drivers.roboclaw.parser import Reject, ReplyDecoder, Request, RequestParser, decode_reply
 
 
 def h(text: str) -> bytes:

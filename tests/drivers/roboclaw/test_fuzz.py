@@ -7,16 +7,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers.roboclaw.client import RoboclawClient
-from drivers.roboclaw.codec import (
-    COMMANDS,
-    Cmd,
-    Kind,
-    ReplyDecoder,
-    Request,
-    RequestParser,
-    encode_request,
-)
+from drivers.roboclaw.codec import COMMANDS, Cmd, Kind, encode_request
 from drivers.roboclaw.errors import AckError, CrcError, FrameError, RoboclawError
+from drivers.roboclaw.parser import ReplyDecoder, Request, RequestParser
 from drivers.transport import PortLost, Transport
 
 CMDS = sorted(COMMANDS)

@@ -8,7 +8,8 @@ import sys
 import pytest
 
 from drivers.roboclaw.client import RoboclawClient
-from drivers.roboclaw.codec import Cmd, Encoders, decode_reply, encode_request
+from drivers.roboclaw.codec import Cmd, Encoders, encode_request
+from drivers.roboclaw.parser import decode_reply
 from drivers.roboclaw.sim import RoboclawSim
 from drivers.transport import PtyDevice, SerialTransport
 
