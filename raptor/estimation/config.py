@@ -1,6 +1,6 @@
 """Configuration of the pose EKF: geometry, the noise figures the filter assumes, gates, timeouts.
 
-The defaults are tuned on the synthetic 4×2 m zig-zag of :mod:`raptor.estimation.synthetic`
+The defaults are tuned on the synthetic 4×2 m zig-zag of :mod:`tools.bench.synthetic`
 (``python -m tools.bench.estimator``) whose sensors are modelled on the real ones; every noise
 figure below says what it assumes, so a change of hardware means changing the figure, not
 re-tuning by trial. Standard deviations are 1σ.

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from raptor.estimation import DeviceClockAligner, EkfConfig
-from raptor.estimation.synthetic import SimConfig, generate, run_estimator
+from tools.bench.synthetic import SimConfig, generate, run_estimator
 
 SIM = SimConfig(bed_m=(2.0, 1.2), n_rows=2, seed=7)
 CFG = EkfConfig(beacon_lever_arm_m=SIM.lever_arm_m, metres_per_count=SIM.metres_per_count,

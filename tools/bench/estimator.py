@@ -1,7 +1,7 @@
 """Accuracy and cost of the pose EKF on a synthetic 4×2 m zig-zag with ground truth.
 
 ``python -m tools.bench.estimator [--json] [--quick] [--seed S]``. Sensors as in
-:mod:`raptor.estimation.synthetic`: beacon 2 cm σ per axis at 16 Hz, 60 ms latency plus jitter,
+:mod:`tools.bench.synthetic`: beacon 2 cm σ per axis at 16 Hz, 60 ms latency plus jitter,
 device clock offset and 40 ppm drift (aligned by :class:`DeviceClockAligner`), lever arm
 (0.10, 0.05) m; encoders quantised, per-wheel diameter errors, 3 % scrub on turns; gyro 0.01 rad/s
 noise with a 0.01 rad/s bias. The estimator starts 2.5 cm / 1.1° off the true pose (as when set
@@ -31,8 +31,8 @@ import time
 import numpy as np
 
 from raptor.estimation import DeviceClockAligner, EkfConfig, Health
-from raptor.estimation.synthetic import SimConfig, Streams, generate, run_estimator, zigzag_truth
 from tools.bench import Result
+from tools.bench.synthetic import SimConfig, Streams, generate, run_estimator, zigzag_truth
 
 START_ERROR = (0.02, -0.015, 0.02)
 OUTAGE_S = 5.0
