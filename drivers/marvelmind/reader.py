@@ -16,13 +16,21 @@ from drivers.transport import PortLost, Transport
 FrameCallback = Callable[[Frame, float], None]
 
 
+class MissingRxStamp(RuntimeError):
+    """A transport returned bytes without their receive stamp (``last_rx_t_s``): a bug in the
+    transport, never a condition of the line, so it is not retried."""
+
+
 class MarvelmindReader:
     """Owns one transport until cancelled and calls ``on_frame(frame, rx_time_s)`` per frame.
 
-    ``rx_time_s`` is the event loop's time when the read that completed the frame returned
-    (every frame completed by one read shares it): the transport's ``last_rx_t_s``, which is
-    the time a capture records, so a replay stamps every frame exactly as the recorded run
-    did. Bytes a device sent before the port was opened are not delivered (pyserial flushes the
+    ``rx_time_s`` is the transport's stamp of the read that completed the frame (its
+    ``last_rx_t_s``; every frame completed by one read shares it), which is the time a capture
+    records, so a replay stamps every frame exactly as the recorded run did. It is read once,
+    here: receivers use the stamp they are handed. A transport whose ``read()`` returns bytes
+    without a stamp breaks the transport contract and raises :class:`MissingRxStamp`.
+
+    Bytes a device sent before the port was opened are not delivered (pyserial flushes the
     input on open), so no stale backlog arrives with one wrong receive time. When the port is
     lost (unplugged, I/O error) the partial frame is dropped (counted as skipped bytes), and the
     port is reopened every ``reconnect_delay_s`` until it comes back. ``on_frame`` runs in the
@@ -41,7 +49,6 @@ class MarvelmindReader:
         self.port_lost = 0
         self.open_failures = 0
         self.bytes_read = 0
-        self.last_rx_time_s: float | None = None
         self.connected = False
         self.last_error = ""
         #: called with the reason whenever opening or reading the port fails
@@ -60,7 +67,6 @@ class MarvelmindReader:
         }
 
     async def run(self, on_frame: FrameCallback) -> None:
-        loop = asyncio.get_running_loop()
         ever_open = False
         try:
             while True:
@@ -73,13 +79,14 @@ class MarvelmindReader:
                     self.connected = True
                     while True:
                         data = await self.transport.read()
-                        t = self.transport.last_rx_t_s
-                        if t is None:
-                            t = loop.time()
+                        rx_t_s = self.transport.last_rx_t_s
+                        if rx_t_s is None:
+                            raise MissingRxStamp(
+                                f"{self.transport.name}: {type(self.transport).__name__}"
+                                ".read() returned bytes without setting last_rx_t_s")
                         self.bytes_read += len(data)
-                        self.last_rx_time_s = t
                         for frame in self.parser.feed(data):
-                            on_frame(frame, t)
+                            on_frame(frame, rx_t_s)
                 except PortLost as exc:
                     self.last_error = str(exc)
                     if self.on_error is not None:

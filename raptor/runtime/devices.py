@@ -37,12 +37,18 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from raptor.config import HedgehogConfig, RoboclawConfig
+from raptor.estimation.clock_align import DeviceClockAligner
 from raptor.runtime.energy_watch import EnergySample, SampleKind
 from raptor.runtime.measurements import BeaconFix, ImuHeading, ImuRate, Measurement
 from raptor.runtime.mixing import Mixer
+
+if TYPE_CHECKING:  # the drivers are imported when a device task runs (the Marvelmind CRC
+    # table is built on import), so that the runtime's config check does not pay for them
+    from drivers.marvelmind import Frame, MarvelmindReader
+    from drivers.roboclaw import RoboclawClient, Status
 
 log = logging.getLogger("raptor.runtime.devices")
 
@@ -114,7 +120,8 @@ class WheelReading:
 
 
 class RoboclawDevice:
-    def __init__(self, cfg: RoboclawConfig, client: Any, mixer: Mixer, status_period_s: float,
+    def __init__(self, cfg: RoboclawConfig, client: RoboclawClient, mixer: Mixer,
+                 status_period_s: float,
                  device_timeout_s: float, control_period_s: float) -> None:
         self.cfg = cfg
         self.device_timeout_s = device_timeout_s
@@ -131,7 +138,7 @@ class RoboclawDevice:
         self.battery_t_s: float | None = None
         self.currents_a: tuple[float, float] | None = None
         self.temperature_c: float | None = None
-        self.status: Any = None
+        self.status: Status | None = None
         self.status_t_s = math.inf
         self.last_ok_s: float | None = None
         self.heartbeat_s: float | None = None
@@ -307,7 +314,7 @@ class RoboclawDevice:
     def _rx_time(self, loop: asyncio.AbstractEventLoop) -> float:
         """When the reply's last bytes were read: exactly what a capture records and a
         replay reproduces (a later ``loop.time()`` would not be)."""
-        t = getattr(self.client.transport, "last_rx_t_s", None)
+        t = self.client.transport.last_rx_t_s
         return loop.time() if t is None else t
 
     def _accumulate(self, m1: int, m2: int, t_s: float) -> None:
@@ -385,8 +392,9 @@ def hedgehog_firmware(code: int, timestamp_kind: str) -> str:
 class HedgehogDevice:
     MAX_QUEUE = 1024
 
-    def __init__(self, cfg: HedgehogConfig, reader: Any, beacon_aligner: Any,
-                 imu_aligner: Any, use_heading: bool = False) -> None:
+    def __init__(self, cfg: HedgehogConfig, reader: MarvelmindReader,
+                 beacon_aligner: DeviceClockAligner, imu_aligner: DeviceClockAligner,
+                 use_heading: bool = False) -> None:
         self.cfg = cfg
         self.use_heading = use_heading
         self.reader = reader
@@ -415,11 +423,9 @@ class HedgehogDevice:
     def _on_port_error(self, reason: str) -> None:
         self.outage.failed(reason, asyncio.get_running_loop().time())
 
-    def _on_frame(self, frame: Any, rx_t_s: float) -> None:
-        # the reader calls back right after the read that completed the frame: the transport's
-        # own stamp of that read is what a capture records (and a replay reproduces exactly)
-        stamped = getattr(self.reader.transport, "last_rx_t_s", None)
-        rx_t_s = rx_t_s if stamped is None else stamped
+    def _on_frame(self, frame: Frame, rx_t_s: float) -> None:
+        """``rx_t_s`` is the reader's hand-over of the transport's stamp of the read that
+        completed the frame: what a capture records and a replay reproduces exactly."""
         if self.outage.down:
             self.outage.recovered(rx_t_s)
         position_type, raw_imu_type, fused_imu_type = self._types
