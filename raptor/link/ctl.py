@@ -49,8 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     _common(after, argparse.SUPPRESS)
     sub = p.add_subparsers(dest="verb", metavar="VERB", required=True)
 
-    def verb(name: str, **kw: object) -> argparse.ArgumentParser:
-        return sub.add_parser(name, parents=[after], **kw)
+    def verb(name: str, help: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, parents=[after], help=help)
 
     verb("status", help="print the robot's state, pose and health (without --robot: list "
                         "the robots online)")
@@ -305,12 +305,12 @@ async def _plan(session, prefix: str, keys, args: argparse.Namespace) -> int:
         with open(tmp, "w") as f:
             json.dump(plan, f, indent=1)
         os.replace(tmp, args.out)
-    obj = plan.get("objectives") if isinstance(plan.get("objectives"), dict) else {}
+    from raptor.link.watch import fmt_number, table
+    obj = table(plan, "objectives")
     if args.json:
         print(json.dumps({"out": args.out, "n_motions": len(plan.get("motions", [])),
                           "objectives": obj} if args.out else plan))
     else:
-        from raptor.link.watch import fmt_number
         print(f"plan: {len(plan.get('motions', []))} motions, path "
               f"{fmt_number(obj.get('path_length_m'), '.3f', ' m')}, area missed "
               f"{fmt_number(obj.get('area_missed_m2'), '.4f', ' m²')}"

@@ -25,6 +25,13 @@ def fmt_number(value: Any, fmt: str, unit: str = "") -> str:
     return "-"
 
 
+def table(message: dict[str, Any], key: str) -> dict[str, Any]:
+    """``message[key]`` when it is a JSON object, else an empty one: a field that is missing or
+    of another type renders as '-' rather than failing the whole line."""
+    value = message.get(key)
+    return value if isinstance(value, dict) else {}
+
+
 def _pose_line(p: dict[str, Any]) -> str:
     yaw = p.get("yaw_rad")
     yaw_deg = math.degrees(yaw) if isinstance(yaw, int | float) else None
@@ -57,8 +64,8 @@ def _state_line(s: dict[str, Any]) -> str:
 def _energy_line(e: dict[str, Any]) -> str:
     """The mission's measured energy, the motion under way and the battery (status)."""
     n = fmt_number
-    motion = e.get("motion") if isinstance(e.get("motion"), dict) else None
-    bat = e.get("battery") if isinstance(e.get("battery"), dict) else {}
+    motion = table(e, "motion")
+    bat = table(e, "battery")
     soc = bat.get("soc")
     here = (f"  motion {motion.get('index')} ({motion.get('role')}) "
             f"{n(motion.get('energy_j'), '.1f', ' J')}" if motion else "")
@@ -70,8 +77,8 @@ def _energy_line(e: dict[str, Any]) -> str:
 
 
 def _health_line(h: dict[str, Any]) -> str:
-    est = h.get("estimator") if isinstance(h.get("estimator"), dict) else {}
-    devices = h.get("devices") if isinstance(h.get("devices"), dict) else {}
+    est = table(h, "estimator")
+    devices = table(h, "devices")
     dev = ", ".join(f"{name} {'ok' if isinstance(d, dict) and d.get('connected') else 'DOWN'}"
                     for name, d in devices.items()) or "-"
     holds = ", ".join(map(str, h.get("holds") or [])) or "-"
@@ -80,8 +87,8 @@ def _health_line(h: dict[str, Any]) -> str:
 
 
 def _telemetry_line(t: dict[str, Any]) -> str:
-    battery = t.get("battery_v") if isinstance(t.get("battery_v"), dict) else {}
-    loop = t.get("loop") if isinstance(t.get("loop"), dict) else {}
+    battery = table(t, "battery_v")
+    loop = table(t, "loop")
     bat = ", ".join(f"{k} {fmt_number(v, '.1f', ' V')}" for k, v in battery.items()) or "-"
     jitter_ms = loop.get("jitter_p99_s")
     jitter_ms = jitter_ms * 1e3 if isinstance(jitter_ms, int | float) else None
