@@ -168,7 +168,7 @@ class MarvelmindFrame:
 
 
 def _cmd_name(cmd: int) -> str:
-    name = getattr(cmd, "name", None)
+    name = cmd.name if isinstance(cmd, enum.Enum) else None
     return f"{name} ({int(cmd)})" if name else f"command {int(cmd)}"
 
 
@@ -176,7 +176,7 @@ def _render(v: Any) -> str:
     """Short and readable: enums by name, floats to 6 significant digits, dataclasses as
     ``Name(field=value, ...)``."""
     if isinstance(v, enum.Flag):
-        return str(v.name) if v.name else f"0x{int(v.value):x}"  # type: ignore[arg-type]
+        return str(v.name) if v.name else f"0x{int(v.value):x}"
     if isinstance(v, enum.Enum):
         return str(v.name)
     if isinstance(v, float):

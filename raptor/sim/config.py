@@ -35,7 +35,7 @@ _NESTED = ("body", "battery", "hedgehog", "front_faults", "back_faults", "front_
 
 def parse_world_config(doc: dict[str, Any], path: str = "<sim config>") -> WorldConfig:
     root = Table(path, "", doc)
-    empty = {}
+    empty: dict[str, Any] = {}
 
     def table(parent: Table, name: str) -> Table:
         return parent.table(name, required=False) or Table(path, parent.key(name), empty)
@@ -166,7 +166,7 @@ def _toml_value(value: Any) -> str:
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
         return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
-    if dataclasses.is_dataclass(value):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return _toml_value(dataclasses.asdict(value))
     raise ValueError(f"cannot write {type(value).__name__} to TOML")
 
