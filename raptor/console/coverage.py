@@ -89,7 +89,9 @@ class Footprint:
         """The footprint of a plan document, or None when it carries no camera or design."""
         from raptor.footprint.camera import CameraModel, footprint_robot
 
-        cam, design, bed = doc.get("camera"), doc.get("design"), doc.get("bed")
+        # a missing table reads as an empty one: its first key is then missing
+        cam, design, bed = (doc.get("camera") or {}, doc.get("design") or {},
+                            doc.get("bed") or {})
         try:
             camera = CameraModel(height_m=float(cam["height_m"]), fov_rad=float(cam["fov_rad"]))
             mount = tuple(float(design[k]) for k in ("x_m", "y_m", "alpha_rad", "beta_rad"))

@@ -56,6 +56,11 @@ PLANNER_TIMEOUT_S = 600.0
 CONSOLE_TOPICS = (*TOPICS, "obstacle")
 
 
+def _number(value: object) -> float | None:
+    """A JSON number (a bool is not one), else None."""
+    return value if isinstance(value, int | float) and not isinstance(value, bool) else None
+
+
 class PlanLibrary:
     """Plan documents by plan id: files named with ``--plan`` and plans uploaded from the page.
 
@@ -154,9 +159,9 @@ class RobotView:
                               else f"plan {pid} has no camera or design")
 
     def on_pose(self, fields: dict[str, Any]) -> dict[str, Any]:
-        x, y, yaw = fields.get("x_m"), fields.get("y_m"), fields.get("yaw_rad")
+        x, y, yaw = (_number(fields.get(k)) for k in ("x_m", "y_m", "yaw_rad"))
         point = cov = None
-        if all(isinstance(v, int | float) and not isinstance(v, bool) for v in (x, y, yaw)):
+        if x is not None and y is not None and yaw is not None:
             if not self.trail or max(abs(x - self.trail[-1][0]),
                                      abs(y - self.trail[-1][1])) >= TRAIL_STEP_M:
                 point = [round(x, 4), round(y, 4)]

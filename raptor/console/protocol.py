@@ -97,9 +97,9 @@ def parse(text: str | bytes) -> Request:
         raise BadMessage(f"must be a JSON object, got {type(doc).__name__}")
     msg_id = _id_of(doc)
     kind = doc.get("type")
-    spec = _FIELDS.get(kind) if isinstance(kind, str) else None
-    if spec is None:
+    if not isinstance(kind, str) or kind not in _FIELDS:
         raise BadMessage(f"type: {kind!r:.40} is not one of {', '.join(_FIELDS)}", msg_id)
+    spec = _FIELDS[kind]
     body = {k: v for k, v in doc.items() if k not in ("type", "id")}
     try:
         codec.check_fields(body, spec, kind)
