@@ -711,7 +711,10 @@ DEVICE_PACKET_TYPES = frozenset({TYPE_STREAM, TYPE_WRITE})
 
 
 def packet_type_of(frame: Frame) -> int:
-    return getattr(frame, "packet_type", TYPE_STREAM)
+    """0x4A for the written items (and an unknown frame's own type), else the stream's 0x47."""
+    if isinstance(frame, PathItem | ZoneItem | UserPayload | UnknownFrame):
+        return frame.packet_type
+    return TYPE_STREAM
 
 
 def decode_payload(packet_type: int, code: int, payload: bytes | bytearray, offset: int = 0,

@@ -462,7 +462,7 @@ class HedgehogDevice:
         return ready
 
     def snapshot(self, now_s: float) -> dict[str, Any]:
-        connected = bool(getattr(self.reader, "connected", self.alive))
+        connected = self.reader.connected
         state = DeviceState.DOWN if self.outage.down else (
             DeviceState.UP if connected else DeviceState.STARTING)
         return {"connected": connected, "state": state.value, "firmware": self.firmware,
