@@ -110,6 +110,9 @@ class _Interval:
 class _SkidSteerEKF(ExtendedKalmanFilter):
     """filterpy's EKF with the skid-steer prediction (its own ``predict_x`` is linear)."""
 
+    x: np.ndarray
+    P: np.ndarray
+
     def __init__(self) -> None:
         super().__init__(dim_x=m.DIM_X, dim_z=2)
 
@@ -150,6 +153,11 @@ def _position_sigma(P: np.ndarray) -> float:
 
 class PoseEstimator:
     """Planar pose of the robot in the bed frame from encoders, gyro (and heading) and beacon."""
+
+    # set by _reset_pose (from __init__ on), read by methods defined before it
+    _t1_s: float
+    _beacon_reject_since: float | None
+    _rejected: FixConsensus
 
     def __init__(self, config: EkfConfig, t0_s: float = 0.0,
                  pose: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
@@ -205,7 +213,8 @@ class PoseEstimator:
             self._fresh("wheels", t_s)
             return
         dt_enc = t_s - prev_t
-        deltas = tuple(a - b for a, b in zip(self._last_counts, prev, strict=True))
+        fl, fr, bl, br = (a - b for a, b in zip(self._last_counts, prev, strict=True))
+        deltas = (fl, fr, bl, br)
         c = self.config
         max_counts = c.max_wheel_speed_m_s * dt_enc / c.metres_per_count
         if any(abs(d) > max_counts for d in deltas):
@@ -248,6 +257,7 @@ class PoseEstimator:
             st.out_of_order += 1
             return False
         iv = self._history[k]
+        assert iv.x is not None and iv.P is not None  # every interval in the history is closed
         back_s = iv.t1_s - t_meas_s
         kf = self._kf
         kf.x, kf.P = iv.x.copy(), iv.P.copy()
@@ -262,6 +272,7 @@ class PoseEstimator:
             self._beacon_reject_since = None
             return True
         last = self._history[-1]
+        assert last.x is not None and last.P is not None
         kf.x, kf.P = last.x.copy(), last.P.copy()
         st.gated += 1
         if self._beacon_reject_since is None:
@@ -342,7 +353,7 @@ class PoseEstimator:
         self._pending_imu: list[tuple[float, float, float | None]] = [
             s for s in getattr(self, "_pending_imu", []) if s[0] > t_s]
         self._heading_offset_rad: float | None = None
-        self._beacon_reject_since: float | None = None
+        self._beacon_reject_since = None
         self._rejected = FixConsensus(c.consensus_fixes, c.consensus_window, c.consensus_m)
 
     def _in_order(self, sensor: str, t_s: float) -> bool:
