@@ -105,9 +105,13 @@ class Transport(abc.ABC):
 @runtime_checkable
 class PluggableDevice(Protocol):
     """The device side of a line that a simulator can unplug and plug back, as a USB device
-    vanishes and re-enumerates: :class:`PtyDevice` and the null modem's device end."""
+    vanishes and re-enumerates: :class:`PtyDevice` and the null modem's device end. ``path``
+    is what a client opens (the null modem's name: there is no file)."""
 
     on_replug: Callable[[], None] | None
+
+    @property
+    def path(self) -> str: ...
 
     async def unplug(self) -> None: ...
 

@@ -164,7 +164,7 @@ class RoboclawSim:
     @property
     def path(self) -> str:
         """What a client opens (the stable symlink if the device has one)."""
-        return getattr(self.device, "path", self.device.name)
+        return self.device.path if isinstance(self.device, PluggableDevice) else self.device.name
 
     # --- test and plant controls ----------------------------------------------------------
 
