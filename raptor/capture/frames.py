@@ -73,9 +73,9 @@ class Decoder:
             parser = _optional("drivers.marvelmind.parser", "MarvelmindParser")
             self._rx = parser() if parser else None
         elif device == ROBOCLAW:
-            parser = _optional("drivers.roboclaw.codec", "RequestParser")
+            parser = _optional("drivers.roboclaw.parser", "RequestParser")
             self._tx = parser(packet_timeout_s=None) if parser else None
-            self._reply_decoder = _optional("drivers.roboclaw.codec", "ReplyDecoder")
+            self._reply_decoder = _optional("drivers.roboclaw.parser", "ReplyDecoder")
 
     @property
     def available(self) -> bool:
@@ -157,7 +157,7 @@ class MarvelmindFrame:
         self.frame = frame
 
     def __str__(self) -> str:
-        as_dict = _optional("drivers.marvelmind.frames", "as_dict")
+        as_dict = _optional("drivers.marvelmind.codec", "as_dict")
         if as_dict is None:
             return repr(self.frame)
         d = as_dict(self.frame)
@@ -168,7 +168,7 @@ class MarvelmindFrame:
 
 
 def _cmd_name(cmd: int) -> str:
-    name = getattr(cmd, "name", None)
+    name = cmd.name if isinstance(cmd, enum.Enum) else None
     return f"{name} ({int(cmd)})" if name else f"command {int(cmd)}"
 
 
@@ -176,7 +176,7 @@ def _render(v: Any) -> str:
     """Short and readable: enums by name, floats to 6 significant digits, dataclasses as
     ``Name(field=value, ...)``."""
     if isinstance(v, enum.Flag):
-        return str(v.name) if v.name else f"0x{int(v.value):x}"  # type: ignore[arg-type]
+        return str(v.name) if v.name else f"0x{int(v.value):x}"
     if isinstance(v, enum.Enum):
         return str(v.name)
     if isinstance(v, float):

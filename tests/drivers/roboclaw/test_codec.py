@@ -11,16 +11,10 @@ from drivers.roboclaw.codec import (
     EncoderReading,
     Encoders,
     LegacyStatusFlag,
-    Reject,
-    ReplyDecoder,
-    Request,
-    RequestParser,
     SpeedReading,
     Speeds,
     StatusFlag,
     VelocityPid,
-    crc16,
-    decode_reply,
     encode_firmware,
     encode_reply,
     encode_reply_data,
@@ -28,7 +22,9 @@ from drivers.roboclaw.codec import (
     is_idempotent,
     to_fixed,
 )
+from drivers.roboclaw.crc import crc16
 from drivers.roboclaw.errors import AckError, CrcError, FrameError, InvalidArgument
+from drivers.roboclaw.parser import Reject, ReplyDecoder, Request, RequestParser, decode_reply
 
 
 def h(text: str) -> bytes:
