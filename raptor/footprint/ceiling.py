@@ -156,7 +156,7 @@ class Context:
     def __init__(self, bed: Bed, cfg: CeilingConfig) -> None:
         self.bed, self.cfg = bed, cfg
         self.cs = CSpace.of(bed, cfg.body, cfg.clearance_m, cfg.tracking_m)
-        self.roadmap = Roadmap(self.cs.turn)
+        self.roadmap = Roadmap(self.cs.turn, self.cs.turn_base, self.cs.rod_octagons)
         self.vt: VisibleTarget = visible_target(self.cs, cfg.camera, cfg.mount_bounds)
         x0, y0, x1, y1 = bed.bounds
         self.origin = (x0, y0)

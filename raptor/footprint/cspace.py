@@ -75,6 +75,7 @@ class SweepFrame:
     rods_r: np.ndarray             # (R,) rod radii
     turn: BaseGeometry             # the turning C-space
     x_range: tuple[float, float]
+    turn_edges: np.ndarray         # (E, 4) x0, y0, x1, y1 of every edge of ``turn``'s rings
 
 
 @dataclass
@@ -87,6 +88,11 @@ class CSpace:
     blocked: BaseGeometry                  # forbidden without rods, clipped near the outline
     rods_xy: np.ndarray
     rods_r: np.ndarray
+    #: ``turn`` before the rods' octagons were cut from it (the piece containing ``turn``),
+    #: and those octagons (K, 8, 2): a segment lies in ``turn`` exactly when it lies in
+    #: ``turn_base`` and enters no octagon — the cheap test :class:`~order.Roadmap` uses
+    turn_base: BaseGeometry = field(default_factory=Polygon)
+    rod_octagons: np.ndarray = field(default_factory=lambda: np.zeros((0, 8, 2)))
     _frames: dict[float, SweepFrame] = field(default_factory=dict, repr=False)
 
     @property
@@ -111,12 +117,19 @@ class CSpace:
         area = bed.outline.difference(bed.openings)
         if others:
             area = area.difference(shapely.unary_union(others))
-        turn = area.buffer(-(r_turn + ARC_MARGIN_M), join_style="mitre", mitre_limit=2.0)
+        base = area.buffer(-(r_turn + ARC_MARGIN_M), join_style="mitre", mitre_limit=2.0)
+        turn = base
+        holes: list[Polygon] = []
         if rods:
             holes = [octagon(f.geometry.x, f.geometry.y, _rod_r(f.radius_m) + r_turn)
                      for f in rods]
             turn = turn.difference(shapely.unary_union(holes))
         turn = _mission_piece(_polygons(turn), bed)
+        if not turn.is_empty:
+            probe = turn.representative_point()
+            base = next((p for p in shapely.get_parts(_polygons(base)) if p.covers(probe)),
+                        base)
+        octs = np.array([np.asarray(h.exterior.coords)[:-1] for h in holes]).reshape(-1, 8, 2)
         if turn.is_empty:
             raise PlanError(f"bed {bed.name}: no pose where the robot can turn in place "
                             f"(needs a {2 * r_turn:.3f} m circle clear of every feature)")
@@ -124,7 +137,8 @@ class CSpace:
         blocked = outer.difference(area)
         rods_xy = np.array([(f.geometry.x, f.geometry.y) for f in rods]).reshape(-1, 2)
         rods_r = np.array([_rod_r(f.radius_m) for f in rods], dtype=float)
-        return cls(bed, body, clearance_m, tracking_m, turn, blocked, rods_xy, rods_r)
+        return cls(bed, body, clearance_m, tracking_m, turn, blocked, rods_xy, rods_r, base,
+                   octs)
 
     def frame(self, phi_rad: float) -> SweepFrame:
         """The geometry in the sweep frame of ``phi_rad`` (cached)."""
@@ -139,7 +153,7 @@ class CSpace:
         outline = affinity.rotate(self.bed.outline, rot, origin=(0, 0))
         x0, _, x1, _ = outline.bounds
         fr = SweepFrame(phi_rad, blocked, to_sweep(self.rods_xy, phi_rad), self.rods_r,
-                        turn, (x0 - 0.5, x1 + 0.5))
+                        turn, (x0 - 0.5, x1 + 0.5), _ring_edges(turn))
         if len(self._frames) > 64:
             self._frames.clear()
         self._frames[phi_rad] = fr
@@ -169,7 +183,50 @@ class CSpace:
         return out
 
     def turn_intervals(self, fr: SweepFrame, ys: Sequence[float]) -> list[np.ndarray]:
-        """Per row line ``y``: the x-intervals of the line inside the turning C-space."""
+        """Per row line ``y``: the x-intervals of the line inside the turning C-space.
+
+        A sweep over the polygon's edges, vectorised: each edge crosses the lines with
+        ``min(y0, y1) <= y < max(y0, y1)`` (half-open, so a vertex on a line counts once),
+        and the sorted crossings of a line pair up into its inside intervals (even–odd, the
+        rings of a valid polygon never cross). A line with an odd count (a degenerate
+        touch) falls back to shapely's intersection."""
+        y = np.asarray(ys, dtype=float)
+        out: list[np.ndarray] = [np.zeros((0, 2))] * len(y)
+        if not len(y):
+            return out
+        e = fr.turn_edges
+        perm = np.argsort(y, kind="stable")
+        ysort = y[perm]
+        ylo = np.minimum(e[:, 1], e[:, 3])
+        yhi = np.maximum(e[:, 1], e[:, 3])
+        i0 = np.searchsorted(ysort, ylo, side="left")
+        i1 = np.searchsorted(ysort, yhi, side="left")
+        counts = np.maximum(i1 - i0, 0)
+        edge = np.repeat(np.arange(len(e)), counts)
+        first = np.repeat(np.cumsum(counts) - counts, counts)
+        line = i0[edge] + (np.arange(len(edge)) - first)
+        yl = ysort[line]
+        x0, y0, x1, y1 = e[edge].T
+        xs = x0 + (yl - y0) * (x1 - x0) / (y1 - y0)
+        order = np.lexsort((xs, line))
+        line, xs = line[order], xs[order]
+        cuts = np.searchsorted(line, np.arange(len(y) + 1))
+        lo_x, hi_x = fr.x_range
+        bad = []
+        for k in range(len(y)):
+            c = np.clip(xs[cuts[k]:cuts[k + 1]], lo_x, hi_x)
+            if len(c) % 2:
+                bad.append(int(perm[k]))
+                continue
+            iv = c.reshape(-1, 2)
+            iv = iv[iv[:, 1] - iv[:, 0] > 2 * _INSET_M]
+            out[int(perm[k])] = np.column_stack([iv[:, 0] + _INSET_M, iv[:, 1] - _INSET_M])
+        if bad:
+            for k, iv2 in zip(bad, self._turn_intervals_shapely(fr, y[bad]), strict=True):
+                out[k] = iv2
+        return out
+
+    def _turn_intervals_shapely(self, fr: SweepFrame, ys: Sequence[float]) -> list[np.ndarray]:
         x0, x1 = fr.x_range
         y = np.asarray(ys, dtype=float)
         lines = shapely.linestrings(np.stack([np.column_stack([np.full_like(y, x0), y]),
@@ -246,6 +303,18 @@ def complement(blocked: np.ndarray, lo: float, hi: float) -> np.ndarray:
     if x < hi:
         out.append((x, hi))
     return np.array([(a, b) for a, b in out if b > a], dtype=float).reshape(-1, 2)
+
+
+def _ring_edges(g: BaseGeometry) -> np.ndarray:
+    """(E, 4) edges (x0, y0, x1, y1) of every ring of a polygon or multipolygon."""
+    out = []
+    for poly in shapely.get_parts(g):
+        if not isinstance(poly, Polygon) or poly.is_empty:
+            continue
+        for ring in (poly.exterior, *poly.interiors):
+            c = np.asarray(ring.coords)
+            out.append(np.column_stack([c[:-1], c[1:]]))
+    return np.vstack(out) if out else np.zeros((0, 4))
 
 
 def _polygons(g: BaseGeometry) -> BaseGeometry:

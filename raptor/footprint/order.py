@@ -26,6 +26,7 @@ inner loop without a subprocess or a solver start-up.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from shapely.geometry.polygon import orient
 
 EXACT_CELLS = 10
 _VIS_TOL_M = 1e-6
+_BATCH_HOLES = 256      # from this many segments on, holes are tested analytically
 
 
 def _reflex_vertices(space: BaseGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -75,14 +77,67 @@ def _tangent(u: np.ndarray, up: np.ndarray, un: np.ndarray, other: np.ndarray) -
     return c1 * c2 >= -1e-15
 
 
-class Roadmap:
-    """Shortest paths in one C-space polygon (bed frame)."""
+def _segments_enter(p: np.ndarray, q: np.ndarray, polys: np.ndarray, centres: np.ndarray,
+                    r_in: np.ndarray, r_out: np.ndarray) -> np.ndarray:
+    """Which segments p[i]→q[i] enter the interior of some convex polygon of ``polys``
+    (K, M, 2) by more than the visibility tolerance. A segment passing within the inscribed
+    radius ``r_in`` of a centre enters; one passing beyond the circumradius ``r_out`` does
+    not; the pairs in between get a separating-axis test (all vectorised)."""
+    d = q - p
+    ln2 = np.maximum((d * d).sum(axis=1), 1e-30)
+    out = np.zeros(len(p), bool)
+    for lo in range(0, len(p), 2048):
+        sl = slice(lo, lo + 2048)
+        pc = centres[None, :, :] - p[sl, None, :]                         # (S, K, 2)
+        t = np.clip((pc * d[sl, None, :]).sum(axis=2) / ln2[sl, None], 0.0, 1.0)
+        near = p[sl, None, :] + t[..., None] * d[sl, None, :] - centres[None]
+        d2 = (near * near).sum(axis=2)
+        sure = (d2 < (np.maximum(r_in - _VIS_TOL_M, 0.0) ** 2)[None, :]).any(axis=1)
+        out[sl] = sure
+        band = (d2 < ((r_out + _VIS_TOL_M) ** 2)[None, :]) & ~sure[:, None]
+        si, ki = np.nonzero(band)
+        if not len(si):
+            continue
+        si = si + lo
+        poly = polys[ki]                                                    # (C, M, 2)
+        edge = np.roll(poly, -1, axis=1) - poly
+        axes = np.concatenate([np.stack([edge[..., 1], -edge[..., 0]], axis=2),
+                               np.stack([-d[si, 1], d[si, 0]], axis=1)[:, None, :]], axis=1)
+        axes /= np.maximum(np.hypot(axes[..., 0], axes[..., 1]), 1e-30)[..., None]
+        proj = np.einsum("cmk,cak->cam", poly, axes)                        # (C, A, M)
+        a0 = np.einsum("ck,cak->ca", p[si], axes)
+        a1 = np.einsum("ck,cak->ca", q[si], axes)
+        # the depth to separate them along each axis; the interiors meet when it is > 0 on
+        # every axis (a segment's projection on its own normal is a point: the polygon's
+        # interval must straddle it)
+        depth = np.minimum(proj.max(axis=2) - np.minimum(a0, a1),
+                           np.maximum(a0, a1) - proj.min(axis=2))
+        hit = (depth > _VIS_TOL_M).all(axis=1)
+        out[si[hit]] = True
+    return out
 
-    def __init__(self, space: BaseGeometry) -> None:
+
+class Roadmap:
+    """Shortest paths in one C-space polygon (bed frame). With ``base`` and ``holes`` (the
+    polygon before convex holes — the rods' octagons — were cut from it), a segment's
+    visibility is tested against ``base`` (few vertices) and the holes analytically instead
+    of against the many-holed ``space``: the same answer, an order of magnitude faster."""
+
+    def __init__(self, space: BaseGeometry, base: BaseGeometry | None = None,
+                 holes: np.ndarray | None = None) -> None:
         self.space = space
         self._rows: dict[tuple[float, float], np.ndarray] = {}
+        self._holes = np.zeros((0, 3, 2)) if holes is None or base is None else holes
         self._test = space.buffer(_VIS_TOL_M)
         shapely.prepare(self._test)
+        self._base = self._test if not len(self._holes) else base.buffer(_VIS_TOL_M)
+        shapely.prepare(self._base)
+        self._centres = self._holes.mean(axis=1)
+        rel = self._holes - self._centres[:, None, :]
+        self._r_out = np.hypot(rel[..., 0], rel[..., 1]).max(axis=1)
+        edge = np.roll(rel, -1, axis=1) - rel
+        self._r_in = (np.abs(rel[..., 0] * edge[..., 1] - rel[..., 1] * edge[..., 0])
+                      / np.maximum(np.hypot(edge[..., 0], edge[..., 1]), 1e-30)).min(axis=1)
         self.vertices, self._prev, self._next = _reflex_vertices(space)
         v = self.vertices
         n = len(v)
@@ -108,9 +163,17 @@ class Roadmap:
             return np.zeros(0, bool)
         segs = shapely.linestrings(np.stack([p, q], axis=1))
         same = np.hypot(*(p - q).T) < 1e-12
-        ok = shapely.covers(self._test, segs)
+        # a few segments: one GEOS test each against the whole space is cheaper than the
+        # vectorised hole test's set-up
+        split = len(self._holes) > 0 and len(p) >= _BATCH_HOLES
+        test = self._base if split else self._test
+        ok = shapely.covers(test, segs)
         if same.any():
-            ok[same] = shapely.covers(self._test, shapely.points(p[same]))
+            ok[same] = shapely.covers(test, shapely.points(p[same]))
+        if split and ok.any():
+            i = np.nonzero(ok)[0]
+            ok[i] = ~_segments_enter(p[i], q[i], self._holes, self._centres, self._r_in,
+                                    self._r_out)
         return ok
 
     def _to_vertices(self, p: np.ndarray) -> np.ndarray:
@@ -153,27 +216,67 @@ class Roadmap:
         a = self._to_vertices(p)
         b = self._to_vertices(q)
         for r in range(m):
-            if not np.isfinite(a[r]).any():
+            ia = np.nonzero(np.isfinite(a[r]))[0]
+            if not len(ia):
                 continue
-            t = (a[r][:, None] + self.dist).min(axis=0)           # (V,) to each vertex
+            t = (a[r][ia, None] + self.dist[ia]).min(axis=0)        # (V,) to each vertex
             out[r] = np.minimum(out[r], (t[None, :] + b).min(axis=1))
         return out
 
+    def _seen_from(self, p: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Distances from the point ``p`` to the vertices ``idx`` (inf where not visible)."""
+        vv = self.vertices[idx]
+        pp = np.broadcast_to(p, vv.shape)
+        ok = _tangent(vv, self._prev[idx], self._next[idx], pp)
+        vis = np.zeros(len(idx), bool)
+        if ok.any():
+            vis[ok] = self.visible(pp[ok], vv[ok])
+        return np.where(vis, np.hypot(*(vv - p).T), np.inf)
+
     def path(self, p: tuple[float, float], q: tuple[float, float]) -> list[tuple[float, float]]:
-        """The shortest polyline p → q (end points included); ValueError if unreachable."""
-        pa = np.array([p], float)
-        qa = np.array([q], float)
-        if self.visible(pa, qa)[0]:
+        """The shortest polyline p → q (end points included); ValueError if unreachable.
+
+        Only vertices inside the ellipse |p − v| + |v − q| < the best length found so far
+        are tested for visibility (nearest first, in growing batches): the first and the last
+        bend of a shortest path lie in it, so the result is exact, and a short bypass round a
+        rod tests a handful of vertices instead of all of them."""
+        pa = np.asarray(p, float)
+        qa = np.asarray(q, float)
+        if self.visible(pa[None], qa[None])[0]:
             return [p, q]
-        if len(self.vertices) == 0:
+        n = len(self.vertices)
+        if n == 0:
             raise ValueError(f"no connector from {p} to {q}")
-        a = self._to_vertices(pa)[0]
-        b = self._to_vertices(qa)[0]
-        tot = a[:, None] + self.dist + b[None, :]
-        u, v = np.unravel_index(int(np.argmin(tot)), tot.shape)
-        if not np.isfinite(tot[u, v]):
+        lb = np.hypot(*(self.vertices - pa).T) + np.hypot(*(self.vertices - qa).T)
+        order = np.argsort(lb)
+        a = np.full(n, np.inf)
+        b = np.full(n, np.inf)
+        tested = np.zeros(n, bool)
+        best, pos, batch = np.inf, 0, 16
+        u = v = -1
+        while True:
+            if np.isfinite(best):
+                idx = np.nonzero(~tested & (lb < best))[0]
+            else:
+                idx = order[pos:pos + batch]
+                pos += batch
+                batch *= 2
+            if not len(idx):
+                break
+            tested[idx] = True
+            a[idx] = self._seen_from(pa, idx)
+            b[idx] = self._seen_from(qa, idx)
+            ia = np.nonzero(np.isfinite(a))[0]
+            ib = np.nonzero(np.isfinite(b))[0]
+            if len(ia) and len(ib):
+                tot = a[ia, None] + self.dist[np.ix_(ia, ib)] + b[None, ib]
+                k = int(np.argmin(tot))
+                if tot.flat[k] < best:
+                    best = float(tot.flat[k])
+                    u, v = int(ia[k // len(ib)]), int(ib[k % len(ib)])
+        if not np.isfinite(best):
             raise ValueError(f"no connector from {p} to {q}")
-        chain = [int(v)]
+        chain = [v]
         while chain[-1] != u:
             chain.append(int(self.pred[u, chain[-1]]))
         pts = [(float(self.vertices[i][0]), float(self.vertices[i][1]))
@@ -243,6 +346,21 @@ def _held_karp(inner, trans, start, end) -> Tour:
     return Tour(tuple(s // 2 for s in seq), tuple(s % 2 for s in seq), cost)
 
 
+def _viterbi_batch(seqs: np.ndarray, inner, trans, start, end) -> np.ndarray:
+    """Cost of each sequence (rows of ``seqs``, (C, n)) with its modes chosen optimally: the
+    Viterbi recursion over two modes, vectorised over all candidate sequences at once."""
+    n = inner.shape[0]
+    step = (trans + inner[None, None, :, :]).transpose(0, 2, 1, 3).reshape(n * n, 4)
+    c0 = start[seqs[:, 0], 0] + inner[seqs[:, 0], 0]
+    c1 = start[seqs[:, 0], 1] + inner[seqs[:, 0], 1]
+    for k in range(1, seqs.shape[1]):
+        t = step[seqs[:, k - 1] * n + seqs[:, k]]                      # (C, 4): m·2 + m'
+        c0, c1 = (np.minimum(c0 + t[:, 0], c1 + t[:, 2]),
+                  np.minimum(c0 + t[:, 1], c1 + t[:, 3]))
+    last = seqs[:, -1]
+    return np.minimum(c0 + end[last, 0], c1 + end[last, 1])
+
+
 def _viterbi(seq: list[int], inner, trans, start, end) -> tuple[float, list[int]]:
     cost = start[seq[0]] + inner[seq[0]]
     back = []
@@ -278,25 +396,36 @@ def _local_search(inner, trans, start, end, starts: int = 4) -> Tour:
     return best_tour
 
 
+@functools.lru_cache(maxsize=64)
+def _moves(n: int) -> np.ndarray:
+    """Every 2-opt reversal and or-opt move (a segment of ≤ 3 cells moved elsewhere) of a
+    sequence of ``n`` as index permutations, one per row."""
+    s = np.arange(n)
+    out = []
+    for i in range(n - 1):
+        for j in range(i + 1, n):
+            out.append(np.r_[s[:i], s[i:j + 1][::-1], s[j + 1:]])
+            if j - i < 3:
+                seg = s[i:j + 1]
+                rest = np.r_[s[:i], s[j + 1:]]
+                for k in range(len(rest) + 1):
+                    if k != i:
+                        out.append(np.r_[rest[:k], seg, rest[k:]])
+    return np.array(out, dtype=np.int64).reshape(-1, n)
+
+
 def _improve(seq: list[int], inner, trans, start, end) -> Tour:
-    """2-opt and or-opt (segments of ≤ 3 cells moved) until no move improves the tour."""
-    n = len(seq)
+    """Best-improvement 2-opt and or-opt until no move improves the tour; every pass prices
+    all moves in one vectorised Viterbi (modes re-chosen optimally for each sequence)."""
     best, modes = _viterbi(seq, inner, trans, start, end)
-    improved = True
-    while improved:
-        improved = False
-        for i in range(n - 1):
-            for j in range(i + 1, n):
-                cands = [seq[:i] + seq[i:j + 1][::-1] + seq[j + 1:]]
-                seg = seq[i:j + 1]
-                rest = seq[:i] + seq[j + 1:]
-                if len(seg) <= 3:
-                    for k in range(len(rest) + 1):
-                        cands.append(rest[:k] + seg + rest[k:])
-                for c in cands:
-                    cost, m = _viterbi(c, inner, trans, start, end)
-                    if cost < best - 1e-9:
-                        best, seq, modes, improved = cost, c, m, True
+    while len(seq) > 1:
+        cands = np.asarray(seq)[_moves(len(seq))]
+        costs = _viterbi_batch(cands, inner, trans, start, end)
+        k = int(np.argmin(costs))
+        if not costs[k] < best - 1e-9:
+            break
+        seq = [int(c) for c in cands[k]]
+        best, modes = _viterbi(seq, inner, trans, start, end)
     return Tour(tuple(seq), tuple(modes), best)
 
 

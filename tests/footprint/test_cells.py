@@ -92,3 +92,21 @@ def test_the_inside_corner_of_an_l_splits_and_only_a_fully_shared_side_is_open()
     # boundary; the lower cell's top is a wall for x > 6: its outer band reaches beyond it
     assert high.open_lo and not low.open_hi
     assert not low.open_lo and not high.open_hi
+
+
+@pytest.mark.parametrize("name", ["b2-duct-8x6", "b3-l-shape"])
+@pytest.mark.parametrize("phi", [0.0, 0.4625, math.pi / 2, 2.7])
+def test_the_edge_sweep_finds_the_turning_intervals_geos_finds(name, phi):
+    cs = _cs(name)
+    fr = cs.frame(phi)
+    _, y0, _, y1 = fr.turn.bounds
+    ys = np.linspace(y0 - 0.1, y1 + 0.1, 400)
+    for g, w in zip(cs.turn_intervals(fr, ys), cs._turn_intervals_shapely(fr, ys), strict=True):
+        assert g.shape == w.shape
+        assert np.allclose(g, w, atol=1e-9)
+    # a line exactly on a horizontal edge (degenerate): never more than GEOS's closed set
+    on = fr.turn_edges[:40, 1]
+    for g, w in zip(cs.turn_intervals(fr, on), cs._turn_intervals_shapely(fr, on), strict=True):
+        union = shapely.union_all([shapely.box(lo - 1e-5, 0, hi + 1e-5, 1) for lo, hi in w])
+        for a, b in g:
+            assert union.covers(shapely.box(a, 0.1, b, 0.9))

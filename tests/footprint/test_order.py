@@ -2,6 +2,7 @@
 
 import itertools
 import math
+import time
 
 import numpy as np
 import pytest
@@ -9,7 +10,15 @@ from shapely.geometry import LineString
 
 from raptor.bed import load_bed
 from raptor.footprint.cspace import CSpace
-from raptor.footprint.order import Roadmap, _held_karp, _local_search, solve_order
+from raptor.footprint.order import (
+    Roadmap,
+    _held_karp,
+    _local_search,
+    _moves,
+    _viterbi,
+    _viterbi_batch,
+    solve_order,
+)
 from raptor.footprint.sweep import RobotBody
 
 
@@ -27,11 +36,16 @@ def _points_in(cs: CSpace, n: int, seed: int) -> np.ndarray:
     return np.array(out[:n])
 
 
+def _roadmap(cs: CSpace, rods: bool) -> Roadmap:
+    return Roadmap(cs.turn, cs.turn_base, cs.rod_octagons) if rods else Roadmap(cs.turn)
+
+
+@pytest.mark.parametrize("rods", [False, True], ids=["geos", "rod-octagons"])
 @pytest.mark.parametrize("name", ["b2-duct-8x6", "b3-l-shape",
                                   pytest.param("b4-office-20x12", marks=pytest.mark.slow)])
-def test_connectors_never_cross_a_hole_a_void_or_an_obstacle(name):
+def test_connectors_never_cross_a_hole_a_void_or_an_obstacle(name, rods):
     cs = _space(name)
-    rm = Roadmap(cs.turn)
+    rm = _roadmap(cs, rods)
     pts = _points_in(cs, 12 if name.startswith("b4") else 16, seed=3)
     need = cs.turn_radius_m - 1e-6
     forbidden = cs.bed.forbidden
@@ -47,6 +61,42 @@ def test_connectors_never_cross_a_hole_a_void_or_an_obstacle(name):
         assert line.length >= math.dist(pts[i], pts[j]) - 1e-9
         checked += 1
     assert checked >= 10
+
+
+@pytest.mark.parametrize("name", ["b1-rods-4x2", "b3-l-shape"])
+def test_the_analytic_rod_test_sees_exactly_what_geos_sees(name):
+    cs = _space(name)
+    fast, slow = _roadmap(cs, True), _roadmap(cs, False)
+    rng = np.random.default_rng(5)
+    p = np.repeat(_points_in(cs, 20, seed=4), len(fast.vertices), axis=0)
+    q = np.tile(fast.vertices, (20, 1))
+    near = np.repeat(fast.vertices, 4, axis=0)             # short segments grazing the rods
+    p = np.vstack([p, near])
+    q = np.vstack([q, near + rng.normal(0.0, 0.25, near.shape)])
+    assert len(p) >= 256                                     # the analytic branch runs
+    got, want = fast.visible(p, q), slow.visible(p, q)
+    assert want.any() and (~want).any()
+    assert np.array_equal(got, want)
+
+
+def test_a_short_bypass_round_a_rod_tests_only_the_vertices_near_it(monkeypatch):
+    cs = _space("b3-l-shape")
+    rm = _roadmap(cs, True)
+    seen: list[int] = []
+    real = Roadmap.visible
+
+    def counting(self, p, q):
+        seen.append(len(np.atleast_2d(p)))
+        return real(self, p, q)
+
+    monkeypatch.setattr(Roadmap, "visible", counting)
+    path = rm.path((3.0, 1.2), (4.2, 1.2))                  # either side of the rod (3.6, 1.2)
+    assert len(path) > 2
+    line = LineString(path)
+    assert line.distance(cs.bed.forbidden) >= cs.turn_radius_m - 1e-6
+    assert sum(seen) < 0.1 * len(rm.vertices)
+    assert line.length == pytest.approx(
+        _roadmap(cs, False).distances(np.array([[3.0, 1.2]]), np.array([[4.2, 1.2]]))[0, 0])
 
 
 def test_a_connector_goes_round_the_duct_not_through_it():
@@ -99,3 +149,19 @@ def test_the_local_search_is_close_to_exact_and_visits_every_cell():
         assert exact - 1e-9 <= tour.cost <= 1.2 * exact
     big = solve_order(*_instance(14, 1))
     assert sorted(big.cells) == list(range(14))
+
+
+def test_the_batched_viterbi_prices_every_move_as_the_scalar_one():
+    inst = _instance(9, 2)
+    seqs = np.random.default_rng(0).permutation(9)[_moves(9)]
+    got = _viterbi_batch(seqs, *inst)
+    want = [_viterbi(list(s), *inst)[0] for s in seqs]
+    assert got == pytest.approx(want)
+
+
+def test_thirty_cells_are_ordered_in_well_under_a_second_each_start():
+    inst = _instance(30, 3)
+    t0 = time.perf_counter()
+    tour = _local_search(*inst)
+    assert time.perf_counter() - t0 < 5.0        # was ~30 s (4 starts of a Python 2-opt)
+    assert sorted(tour.cells) == list(range(30))
