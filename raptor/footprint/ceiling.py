@@ -783,15 +783,33 @@ def select_default(objs: np.ndarray, visible_m2: float, margin: float = COVERAGE
     return int(ok[np.argmin(objs[ok, 2])])
 
 
+#: above this outline area a bed is *large* (B4's 240 m² office): smaller budget and screen
+LARGE_BED_M2 = 100.0
+#: seed designs screened per seed direction on a large bed (the first two zig-zags × the three
+#: mounts); smaller beds screen all of them
+LARGE_BED_SEEDS_PER_ANGLE = 2 * 3
+
+
 def default_budget(bed: Bed) -> tuple[int, int]:
-    """(population, generations) that plan the bed within about a minute on two cores: the
-    evaluation cost grows with the bed's area (rows, cells, raster), so the budget shrinks."""
+    """(population, generations) that plan the bed within about a minute on two cores (a
+    large bed within 10 minutes): the evaluation cost grows with the bed's area (rows, cells,
+    connectors, raster), so the budget shrinks."""
     area = bed.outline.area
     if area <= 10.0:
         return 40, 25
     if area <= 70.0:
         return 24, 12
-    return 24, 10
+    if area <= LARGE_BED_M2:
+        return 24, 10
+    return 16, 8
+
+
+def screen_count(ctx: Context) -> int:
+    """How many seed designs :func:`plan_bed` screens: all of them, or on a large bed
+    :data:`LARGE_BED_SEEDS_PER_ANGLE` per seed direction (one evaluation of B4 costs seconds)."""
+    if ctx.bed.outline.area <= LARGE_BED_M2:
+        return 10**6
+    return LARGE_BED_SEEDS_PER_ANGLE * len(ctx.seed_angles())
 
 
 def _screen(candidates: np.ndarray, pool: WorkerPool, search: list[int], keep: int
@@ -827,7 +845,7 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
     cpu0 = _cpu_s()
     ctx = Context(bed, cfg)
     lo, hi = bounds(ctx)
-    candidates = seed_designs(ctx, 10**6)
+    candidates = seed_designs(ctx, screen_count(ctx))
     build(candidates[0], ctx)                  # a bed the robot cannot plan fails here
     pool = _Pool(ctx, workers)
 

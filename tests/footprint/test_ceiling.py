@@ -132,3 +132,20 @@ def test_a_ceiling_plan_survives_its_json_and_the_exact_bed_check(contexts):
     assert back.motions == plan.motions and back.bed_ref == plan.bed_ref
     assert {m.role.value for m in back.motions} >= {"row", "transition", "connector", "turn"}
     check_fits_bed_exact(back, ctx.bed, clearance_m=CFG.clearance_m, margin_m=CFG.tracking_m)
+
+
+@pytest.mark.slow
+def test_the_office_bed_gets_a_budget_that_fits_ten_minutes():
+    from raptor.footprint.ceiling import default_budget, screen_count
+
+    small = Context(load_bed("b3-l-shape"), CFG)
+    assert len(seed_designs(small, screen_count(small))) == 15 * len(small.seed_angles())
+    bed = load_bed("b4-office-20x12")
+    ctx = Context(bed, CFG)
+    pop, gens = default_budget(bed)
+    screened = len(seed_designs(ctx, screen_count(ctx)))
+    # 1.5-4 s per evaluation on one idle core of this machine (was 10-80 s): at most ~200
+    assert pop * gens + screened <= 200
+    assert screened == 6 * len(ctx.seed_angles())
+    f = objectives(seed_designs(ctx, 1)[0], ctx)
+    assert f[0] < 0.15 * ctx.visible_m2                 # a plan, not the failure value

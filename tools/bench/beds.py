@@ -17,9 +17,9 @@ paper mounts it (:mod:`raptor.footprint.baseline`). Both are measured the same w
 Then the rectangles 2 × 2, 3 × 2 and 4 × 2 (``--bed LxB``): the default plan's coverage and
 mission time against the paper's Table 3 missions (68.37, 82.24, 117.28 s).
 
-B4 (a 20 × 12 m office, 196 rods) runs only with ``RAPTOR_BENCH_B4=1``: one evaluation of it
-takes 10–80 s on this machine today, so its default budget does not fit a bench run (see
-``docs/coverage.md``). ``--quick`` halves the budgets.
+B4 (a 20 × 12 m office, 196 rods) is planned with its large-bed budget (pop 16 × 8 generations,
+36 seeds screened; ``ceiling.default_budget``) against the 10-minute target; ``RAPTOR_BENCH_B4=0``
+leaves it out. ``--quick`` halves the budgets.
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def _rectangles(quick: bool) -> list[Result]:
 def run(quick: bool) -> list[Result]:
     out: list[Result] = []
     for name in BEDS:
-        if name.startswith("b4") and os.environ.get("RAPTOR_BENCH_B4") != "1":
+        if name.startswith("b4") and os.environ.get("RAPTOR_BENCH_B4") == "0":
             continue
         out += _bed(name, load_bed(name), quick)
     out += _rectangles(quick)
