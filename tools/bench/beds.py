@@ -32,6 +32,7 @@ from raptor.bed import Bed, load_bed, rectangle
 from raptor.footprint.baseline import PAPER_MOUNT, build_baseline
 from raptor.footprint.ceiling import CeilingConfig, Context, default_budget, missed_m2, plan_bed
 from raptor.footprint.verify import verify
+from raptor.plan import Straight
 from tools.bench import Result
 
 BEDS = ("b0-paper-4x2", "b1-rods-4x2", "b2-duct-8x6", "b3-l-shape", "b4-office-20x12")
@@ -66,6 +67,7 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
     def r(metric, value, unit, baseline="", bval=None, target="", ok=None):
         return Result("beds", f"{tag} {metric}", value, unit, baseline, bval, target, ok)
 
+    legs = _legs(res)
     out = [
         r("visible coverage, raster 1 cm", 100 * cov, "%", base_name, 100 * bcov,
           f">= {100 * target_cov:g} % and > baseline", cov >= target_cov and cov > bcov),
@@ -80,6 +82,9 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
           bd["strip_reference_m"], "<= 1.15" if not name.startswith("b0") else "",
           None if name.startswith("b0") else
           res.plan.path_length_m <= 1.15 * bd["strip_reference_m"]),
+        r("path in rows / transitions", legs["row"], "m", "transitions", legs["transition"]),
+        r("path in bypasses / connectors (cells, hatch)", legs["bypass"], "m", "connectors",
+          legs["connector"]),
         r("path / tube bound", res.plan.path_length_m, "m", "tube LB", bd["tube_path_m"]),
         r("path / mixed bound", res.plan.path_length_m, "m", "mixed LB (no turns)",
           bd["mixed_path_m"]),
@@ -97,6 +102,19 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
           f"<= {wall_target:g}", res.wall_s <= wall_target),
         r("planning CPU", res.cpu_s, "s"),
     ]
+    return out
+
+
+def _legs(res) -> dict[str, float]:
+    """Path by role: rows, transitions, bypasses (connectors inside a cell: round a rod) and
+    connectors between cells and to and from the hatches."""
+    out = {"row": 0.0, "transition": 0.0, "bypass": 0.0, "connector": 0.0}
+    for m, role, cell in zip(res.plan.motions, res.roles, res.cells, strict=True):
+        if not isinstance(m, Straight):
+            continue
+        key = role.value if role.value in ("row", "transition") else (
+            "bypass" if cell is not None else "connector")
+        out[key] += math.dist(m.from_m, m.to_m)
     return out
 
 
