@@ -9,8 +9,6 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
-
 from raptor.bed import load_bed
 from raptor.footprint import ceiling
 
