@@ -17,9 +17,9 @@ paper mounts it (:mod:`raptor.footprint.baseline`). Both are measured the same w
 Then the rectangles 2 × 2, 3 × 2 and 4 × 2 (``--bed LxB``): the default plan's coverage and
 mission time against the paper's Table 3 missions (68.37, 82.24, 117.28 s).
 
-B4 (a 20 × 12 m office, 196 rods) runs only with ``RAPTOR_BENCH_B4=1``: one evaluation of it
-takes 10–80 s on this machine today, so its default budget does not fit a bench run (see
-``docs/coverage.md``). ``--quick`` halves the budgets.
+B4 (a 20 × 12 m office, 196 rods) is planned with its large-bed budget (pop 16 × 8 generations,
+36 seeds screened; ``ceiling.default_budget``) against the 10-minute target; ``RAPTOR_BENCH_B4=0``
+leaves it out. ``--quick`` halves the budgets.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from raptor.bed import Bed, load_bed, rectangle
 from raptor.footprint.baseline import PAPER_MOUNT, build_baseline
 from raptor.footprint.ceiling import CeilingConfig, Context, default_budget, missed_m2, plan_bed
 from raptor.footprint.verify import verify
+from raptor.plan import Straight
 from tools.bench import Result
 
 BEDS = ("b0-paper-4x2", "b1-rods-4x2", "b2-duct-8x6", "b3-l-shape", "b4-office-20x12")
@@ -66,6 +67,7 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
     def r(metric, value, unit, baseline="", bval=None, target="", ok=None):
         return Result("beds", f"{tag} {metric}", value, unit, baseline, bval, target, ok)
 
+    legs = _legs(res)
     out = [
         r("visible coverage, raster 1 cm", 100 * cov, "%", base_name, 100 * bcov,
           f">= {100 * target_cov:g} % and > baseline", cov >= target_cov and cov > bcov),
@@ -80,6 +82,9 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
           bd["strip_reference_m"], "<= 1.15" if not name.startswith("b0") else "",
           None if name.startswith("b0") else
           res.plan.path_length_m <= 1.15 * bd["strip_reference_m"]),
+        r("path in rows / transitions", legs["row"], "m", "transitions", legs["transition"]),
+        r("path in bypasses / connectors (cells, hatch)", legs["bypass"], "m", "connectors",
+          legs["connector"]),
         r("path / tube bound", res.plan.path_length_m, "m", "tube LB", bd["tube_path_m"]),
         r("path / mixed bound", res.plan.path_length_m, "m", "mixed LB (no turns)",
           bd["mixed_path_m"]),
@@ -97,6 +102,19 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
           f"<= {wall_target:g}", res.wall_s <= wall_target),
         r("planning CPU", res.cpu_s, "s"),
     ]
+    return out
+
+
+def _legs(res) -> dict[str, float]:
+    """Path by role: rows, transitions, bypasses (connectors inside a cell: round a rod) and
+    connectors between cells and to and from the hatches."""
+    out = {"row": 0.0, "transition": 0.0, "bypass": 0.0, "connector": 0.0}
+    for m, role, cell in zip(res.plan.motions, res.roles, res.cells, strict=True):
+        if not isinstance(m, Straight):
+            continue
+        key = role.value if role.value in ("row", "transition") else (
+            "bypass" if cell is not None else "connector")
+        out[key] += math.dist(m.from_m, m.to_m)
     return out
 
 
@@ -120,7 +138,7 @@ def _rectangles(quick: bool) -> list[Result]:
 def run(quick: bool) -> list[Result]:
     out: list[Result] = []
     for name in BEDS:
-        if name.startswith("b4") and os.environ.get("RAPTOR_BENCH_B4") != "1":
+        if name.startswith("b4") and os.environ.get("RAPTOR_BENCH_B4") == "0":
             continue
         out += _bed(name, load_bed(name), quick)
     out += _rectangles(quick)
