@@ -2,7 +2,6 @@
 an end-to-end plan of B1 within a CI budget."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -92,11 +91,9 @@ def test_the_baseline_is_safe_and_sees_less_than_a_designed_plan(contexts):
     assert missed_m2(base.plan, ctx, PAPER_MOUNT) > 0.5
 
 
-def test_end_to_end_plan_of_b1_within_a_ci_budget():
-    t0 = time.perf_counter()
+def test_end_to_end_plan_of_b1():
+    # how long it takes is the beds bench's business (`python -m tools.bench --only beds`)
     res = plan_bed(load_bed("b1-rods-4x2"), CFG, pop=16, gens=4, seed=1, workers=2)
-    wall = time.perf_counter() - t0
-    assert wall < 60.0
     f = res.figures
     assert f["coverage_visible"] > 0.95
     assert f["unseeable_m2"] == pytest.approx(0.0, abs=1e-6)

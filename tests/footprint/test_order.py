@@ -2,7 +2,6 @@
 
 import itertools
 import math
-import time
 
 import numpy as np
 import pytest
@@ -159,9 +158,8 @@ def test_the_batched_viterbi_prices_every_move_as_the_scalar_one():
     assert got == pytest.approx(want)
 
 
-def test_thirty_cells_are_ordered_in_well_under_a_second_each_start():
+def test_thirty_cells_are_ordered_by_the_batched_local_search():
+    # its speed is measured in `python -m tools.bench --only beds` (B4), not here
     inst = _instance(30, 3)
-    t0 = time.perf_counter()
     tour = _local_search(*inst)
-    assert time.perf_counter() - t0 < 5.0        # was ~30 s (4 starts of a Python 2-opt)
     assert sorted(tour.cells) == list(range(30))
