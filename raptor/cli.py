@@ -13,6 +13,7 @@ import sys
 
 from raptor import __version__
 from raptor.errors import RaptorError
+from raptor.interrupt import Interrupted
 
 #: subcommand -> (module, one-line help). Modules are imported only to build their parser.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -63,7 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     except RaptorError as exc:
         print(f"raptor {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:
+        left = f"; {exc.left}" if exc.left else ""
+        print(f"raptor {args.command}: interrupted ({exc.signal_name}){left}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
+        print(f"raptor {args.command}: interrupted (SIGINT)", file=sys.stderr)
         return 130
 
 

@@ -27,12 +27,14 @@ import dataclasses
 import itertools
 import json
 import math
+import signal
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from raptor.errors import RaptorError, UsageError
+from raptor.interrupt import Interrupted, raise_on_sigterm
 
 
 @dataclass
@@ -115,11 +117,17 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--start", "needs --plan FILE")
     if args.speed != 1.0 and not args.paced:
         raise UsageError("--speed", "only with --paced (the default replay is as fast as possible)")
-    cap = read_capture(args.files)
-    for p in cap.problems:
-        print(f"warning: {p}", file=sys.stderr)
-    session = ReplaySession(cap)
-    outcome = run_runtime(session, args)
+    previous = signal.signal(signal.SIGTERM, raise_on_sigterm)  # like Ctrl-C, not a kill
+    try:
+        cap = read_capture(args.files)
+        for p in cap.problems:
+            print(f"warning: {p}", file=sys.stderr)
+        session = ReplaySession(cap)
+        outcome = run_runtime(session, args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if outcome.exit_reason in ("SIGINT", "SIGTERM"):  # the runtime took the signal itself
+        raise Interrupted(outcome.exit_reason, "the replay did not finish: no verdict")
     report = session.report()
     summary = summarise(cap, outcome, report)
     if args.json:
@@ -430,8 +438,13 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
                                        bool(t.get("waited", True))) for t in rec_ticks]
             async with asyncio.TaskGroup() as tg:
                 rt = tg.create_task(runtime.run())
-                tg.create_task(issue_commands())
-                tg.create_task(until_end())
+                feeders = [tg.create_task(issue_commands()), tg.create_task(until_end())]
+
+                def stopped_by_signal(_: asyncio.Task) -> None:
+                    if runtime.exit_reason in ("SIGINT", "SIGTERM"):  # paced: do not wait
+                        for f in feeders:                             # for the capture's end
+                            f.cancel()
+                rt.add_done_callback(stopped_by_signal)
             return rt.result()
 
         if args.paced:

@@ -467,25 +467,17 @@ def run(args: argparse.Namespace) -> int:
 
     hub = Hub(settings, prefix, PlanLibrary(tuple(args.plan)), args.coverage_resolution)
     console = Console(hub, read_only=args.read_only, token=token)
-    try:
-        return asyncio.run(serve(console, args.bind, args.port))
-    except KeyboardInterrupt:
-        return 0
+    from raptor.interrupt import run_interruptible
+
+    return run_interruptible(serve(console, args.bind, args.port))
 
 
 async def serve(console: Console, host: str, port: int,
                 started: asyncio.Future | None = None) -> int:
-    """Serve until cancelled (SIGTERM/SIGINT); ``started`` gets the page's URL."""
-    import signal
-
+    """Serve until cancelled (``run`` cancels it on SIGTERM/SIGINT); ``started`` gets the
+    page's URL."""
     from aiohttp import web
 
-    loop = asyncio.get_running_loop()
-    task = asyncio.current_task()
-    assert task is not None
-    with contextlib.suppress(NotImplementedError, RuntimeError):
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, task.cancel)
     runner = web.AppRunner(console.app(), access_log=None, handle_signals=False)
     await runner.setup()
     try:

@@ -110,7 +110,11 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError("--robot", str(exc).split(": ", 1)[1]) from exc
     request = _request(args)
-    return asyncio.run(_main(args, settings, prefix, keys, request))
+    from raptor.interrupt import run_interruptible
+
+    left = ("the command may have reached the robot: check with raptor ctl status"
+            if request is not None and args.verb != "status" else "")
+    return run_interruptible(_main(args, settings, prefix, keys, request), left)
 
 
 def _load_json(path: str, option: str) -> dict[str, Any]:
