@@ -99,6 +99,11 @@ def predicted_coverage(doc: dict[str, Any], resolution_m: float = 0.02) -> dict[
 
 
 def summary(doc: dict[str, Any]) -> dict[str, Any]:
-    """What the page needs to draw a plan: bed, start, motions, design and objectives."""
-    return {k: doc.get(k) for k in ("bed", "start", "motions", "design", "objectives", "model",
-                                    "selection", "zigzag")}
+    """What the page needs to draw a plan: bed, start, motions, design and objectives, and
+    for a bed plan its ceiling (:func:`raptor.console.ceiling.ceiling_view`)."""
+    from raptor.console.ceiling import ceiling_view
+
+    out = {k: doc.get(k) for k in ("bed", "start", "motions", "design", "objectives", "model",
+                                   "selection", "zigzag")}
+    out["ceiling"] = ceiling_view(doc)
+    return out

@@ -56,20 +56,51 @@ def _need_browser() -> None:
         pytest.skip(missing)
 
 
-def _plan() -> dict:
-    """The planner's camera and mount with two rows that keep the body inside the bed (the
-    paper zig-zag starts on the wall, where the simulated body would not fit)."""
+#: the ceiling the robot runs on: the 4 × 2 m outline with a hole in it, an obstacle and two
+#: rods, all beyond the rows (y ≤ 0.9 m) so that the simulated body never meets them
+CEILING = {"schema": "raptor.bed/1", "units": "m", "name": "browser-4x2",
+           "outline": {"type": "Polygon", "coordinates": [
+               [[0, 0], [4, 0], [4, 2], [0, 2], [0, 0]],
+               [[3.5, 1.5], [3.8, 1.5], [3.8, 1.8], [3.5, 1.8], [3.5, 1.5]]]},
+           "features": [
+               {"type": "Feature", "properties": {"kind": "obstacle"}, "geometry": {
+                   "type": "Polygon",
+                   "coordinates": [[[1.8, 1.5], [2.2, 1.5], [2.2, 1.9], [1.8, 1.9], [1.8, 1.5]]]}},
+               {"type": "Feature", "properties": {"kind": "rod", "radius_m": 0.005},
+                "geometry": {"type": "Point", "coordinates": [1.0, 1.7]}},
+               {"type": "Feature", "properties": {"kind": "rod", "radius_m": 0.005},
+                "geometry": {"type": "Point", "coordinates": [3.0, 1.7]}}]}
+#: page points (bed frame, m) and what the bed view must show there
+HOLE_AT, OBSTACLE_AT, ROD_AT = (3.65, 1.65), (2.0, 1.7), (1.0, 1.7)
+
+
+def _plan(bed) -> dict:
+    """A bed plan for ``bed``: the planner's camera and mount with two rows of one cell that
+    keep the body inside the bed (the paper zig-zag starts on the wall, where the simulated
+    body would not fit)."""
     from raptor.footprint.service import plan_request
 
     doc = plan_request({"bed": {"length_m": BED[0], "width_m": BED[1]}, "pop": 12,
                         "gens": 3, "seed": 1})
     doc.update(start={"x_m": 0.4, "y_m": 0.4, "yaw_rad": 0.0}, motions=[
-        {"kind": "straight", "from_m": [0.4, 0.4], "to_m": [3.4, 0.4], "row": 0},
-        {"kind": "rotate", "at_m": [3.4, 0.4], "heading_rad": 1.5708},
-        {"kind": "straight", "from_m": [3.4, 0.4], "to_m": [3.4, 0.9], "row": None},
-        {"kind": "rotate", "at_m": [3.4, 0.9], "heading_rad": 3.1416},
-        {"kind": "straight", "from_m": [3.4, 0.9], "to_m": [0.4, 0.9], "row": 1}])
+        {"kind": "straight", "from_m": [0.4, 0.4], "to_m": [3.4, 0.4], "row": 0, "cell": 0},
+        {"kind": "rotate", "at_m": [3.4, 0.4], "heading_rad": 1.5708, "cell": 0},
+        {"kind": "straight", "from_m": [3.4, 0.4], "to_m": [3.4, 0.9], "row": None, "cell": 0},
+        {"kind": "rotate", "at_m": [3.4, 0.9], "heading_rad": 3.1416, "cell": 0},
+        {"kind": "straight", "from_m": [3.4, 0.9], "to_m": [0.4, 0.9], "row": 1, "cell": 0}])
+    doc["bed"].update(name=bed.name, hash=bed.hash)
+    doc["bed_file"] = bed.to_json()
+    doc["cells"] = [{"index": 0, "polygon": [[0.2, 0.2], [3.6, 0.2], [3.6, 1.1], [0.2, 1.1],
+                                             [0.2, 0.2]]}]
     return doc
+
+
+#: the colour of the bed view's pixel at a bed point (the page's own transform, fitCanvas)
+PIXEL_AT = """([x, y]) => {
+  const c = document.getElementById('bed'), s = c.width / (4 + 0.3);
+  const px = Math.round(0.15 * s + x * s), py = Math.round(c.height - 0.15 * s - y * s);
+  return Array.from(c.getContext('2d').getImageData(px, py, 1, 1).data.slice(0, 3));
+}"""
 
 
 def _ctl(endpoint: str, *args: str, timeout_s: float = 3.0) -> subprocess.CompletedProcess:
@@ -93,11 +124,15 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
     from raptor.sim.procs import ProcessGroup, free_port
     from raptor.sim.world import SimWorld, WorldConfig
 
-    plan = _plan()
+    from raptor.bed import load_bed
+
+    bed_path = tmp_path / "ceiling.json"
+    bed_path.write_text(json.dumps(CEILING))
+    plan = _plan(load_bed(bed_path))
     plan_path = tmp_path / "plan.json"
     plan_path.write_text(json.dumps(plan))
     s = plan["start"]
-    world_cfg = WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
+    world_cfg = WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1], bed_file=str(bed_path),
                             start=(s["x_m"], s["y_m"], s["yaw_rad"]))
     world = SimWorld(world_cfg, tmp_path / "dev", tmp_path / "truth.jsonl")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -165,6 +200,19 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
                 cov1 = await page.evaluate("window.raptor.coveredFraction")
                 shown = await page.text_content("#covered")
                 assert shown.endswith("%") and float(shown[:-1]) > 0
+                # the bed plan's ceiling: outline and hole, obstacle, rods, the cell being driven
+                drawn = await page.evaluate("window.raptor.bed")
+                assert drawn == {"name": "browser-4x2", "outline": 5, "holes": 1, "rods": 2,
+                                 "openings": 0, "obstacles": 1, "keepouts": 0, "cells": 1,
+                                 "currentCell": 0}, drawn
+                hole = await page.evaluate(PIXEL_AT, list(HOLE_AT))
+                obstacle = await page.evaluate(PIXEL_AT, list(OBSTACLE_AT))
+                rod = await page.evaluate(PIXEL_AT, list(ROD_AT))
+                assert hole == [201, 204, 209], hole   # no panel: the outside's grey
+                assert obstacle[0] > obstacle[2] + 40 and max(obstacle) < 190, obstacle  # brown
+                assert max(rod) < 60, rod              # a dark dot
+                assert await page.text_content("#ceiling-name") == "browser-4x2"
+                assert await page.locator(".ceiling-only").first.is_visible()
                 await page.screenshot(path=str(ARTIFACTS / "console-e2e.png"))
                 (ARTIFACTS / "console-e2e.json").write_text(json.dumps(
                     {"pose_rate_per_s": rate, "poses": poses, "covered_fraction": cov1,
@@ -215,9 +263,14 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
                     f".startsWith('design {index}:')", timeout=15_000)
                 assert "predicted true coverage" in await page.text_content("#design-info")
                 await page.click("#upload")
+                # the planning panel plans the bounding rectangle; this robot's bed is the
+                # ceiling, whose outline the paper zig-zag's start is too close to: the upload
+                # goes to the robot and comes back refused, naming the bed
                 await page.wait_for_function(
-                    "document.getElementById('plan-status').textContent.includes('plan: ok')",
-                    timeout=10_000)
+                    "document.getElementById('plan-status').textContent.includes('plan "
+                    "refused')", timeout=10_000)
+                assert "does not fit bed 'browser-4x2'" in await page.text_content(
+                    "#plan-status")
                 await page.locator("#plan-panel").screenshot(
                     path=str(ARTIFACTS / "console-e2e-planning.png"))
 

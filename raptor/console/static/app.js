@@ -10,14 +10,14 @@ const SILENCE_LOST_MS = 3000;
 // Exposed for people debugging and for the browser test.
 const raptor = window.raptor = {
   poses: 0, poseTimes: [], rate: 0, coveredFraction: null, lastPose: null,
-  replies: [], errors: [], connected: false, zenoh: false,
+  replies: [], errors: [], connected: false, zenoh: false, bed: null,
 };
 
 const view = {
   robot: localStorage.getItem("raptor.robot") || "",
   readOnly: false, robots: [], trail: [], plan: null, coverage: null, covImage: null,
   covCanvas: null, footprint: null, pose: null, online: null, onlineSince: null,
-  obstacles: new Map(), givenUpM2: null,
+  obstacles: new Map(), givenUpM2: null, cell: null,
   zenohSince: Date.now(), wsSince: Date.now(), dirty: true, lastPoseAt: 0,
 };
 const planning = { front: [], selected: null, model: null, member: null, memberCov: null };
@@ -231,6 +231,7 @@ function showState(s) {
   $("motion").textContent = s.n_motions ? `${s.motion_index} / ${s.n_motions}` : "-";
   $("rows-done").textContent = Array.isArray(s.rows_completed) ? String(s.rows_completed.length) : "-";
   $("cell").textContent = s.n_cells ? `${s.cell ?? "-"} / ${s.n_cells}` : "-";  // plans with cells only
+  if (view.cell !== (s.cell ?? null)) { view.cell = s.cell ?? null; view.dirty = true; }
   $("plan-id").textContent = s.plan_id || "-";
   const st = s.state;
   for (const b of document.querySelectorAll("[data-verb]")) {
@@ -511,6 +512,65 @@ function drawObstacles(ctx) {
   ctx.restore();
 }
 
+const OUTSIDE_FILL = "#c9ccd1";
+const FEATURE_STYLE = {   // fill, stroke (raptor.bed/1 feature kinds)
+  void: ["#3d4450", "#1d232b"], hatch: ["#3d4450", "#d69e2e"],
+  obstacle: ["rgba(139,90,43,0.85)", "#5c3a1a"], keepout: ["rgba(214,158,46,0.30)", "#b7791f"],
+};
+
+function ringsPath(ctx, rings) {
+  ctx.beginPath();
+  for (const ring of rings) {
+    ring.forEach(([x, y], i) => (i ? ctx.lineTo(x, y) : ctx.moveTo(x, y)));
+    ctx.closePath();
+  }
+}
+
+// The bed of a bed plan (raptor/console/ceiling.py): outline with its holes, voids and hatches
+// (openings), obstacles, keep-outs, rods (drawn at least 15 mm wide so that they show), the
+// plan's cells (the one being driven solid) — and a count of each for the browser test.
+function drawCeiling(ctx, c) {
+  const count = { name: c.name, outline: c.outline[0].length, holes: c.outline.length - 1,
+    rods: 0, openings: 0, obstacles: 0, keepouts: 0, cells: c.cells.length, currentCell: null };
+  ctx.save();
+  for (const hole of c.outline.slice(1)) {
+    ringsPath(ctx, [hole]); ctx.fillStyle = OUTSIDE_FILL; ctx.fill();
+  }
+  for (const f of c.features) {
+    if (f.kind === "rod") continue;
+    const [fill, stroke] = FEATURE_STYLE[f.kind] || ["rgba(0,0,0,0.2)", "#000"];
+    ringsPath(ctx, f.rings); ctx.fillStyle = fill; ctx.fill("evenodd");
+    ctx.strokeStyle = stroke; ctx.lineWidth = 0.012; ctx.setLineDash(f.kind === "keepout" ? [0.04, 0.03] : []);
+    ctx.stroke();
+    if (f.kind === "obstacle") count.obstacles += 1;
+    else if (f.kind === "keepout") count.keepouts += 1;
+    else count.openings += 1;
+  }
+  ctx.setLineDash([]);
+  ctx.fillStyle = "#111";
+  for (const f of c.features) {
+    if (f.kind !== "rod") continue;
+    ctx.beginPath(); ctx.arc(f.at[0], f.at[1], Math.max(f.radius_m, 0.0075), 0, 2 * Math.PI); ctx.fill();
+    count.rods += 1;
+  }
+  ringsPath(ctx, c.outline); ctx.strokeStyle = "#333"; ctx.lineWidth = 0.015; ctx.stroke();
+  for (const cell of c.cells) {
+    const here = cell.index === view.cell;
+    if (here) count.currentCell = cell.index;
+    ringsPath(ctx, [cell.ring]);
+    if (here) { ctx.fillStyle = "rgba(128,90,213,0.10)"; ctx.fill(); }
+    ctx.strokeStyle = "#805ad5"; ctx.lineWidth = here ? 0.02 : 0.01;
+    ctx.setLineDash(here ? [] : [0.06, 0.04]); ctx.stroke();
+    const [sx, sy] = cell.ring.reduce(([a, b], [x, y]) => [a + x, b + y], [0, 0]);
+    ctx.save(); ctx.translate(sx / cell.ring.length, sy / cell.ring.length); ctx.scale(0.01, -0.01);
+    ctx.fillStyle = "#553c9a"; ctx.font = "18px sans-serif"; ctx.textAlign = "center";
+    ctx.fillText(String(cell.index), 0, 0); ctx.restore();
+  }
+  ctx.restore();
+  $("ceiling-name").textContent = c.name || "-";
+  raptor.bed = count;
+}
+
 function drawBed() {
   const canvas = $("bed");
   const [L, B] = bedOf();
@@ -519,6 +579,13 @@ function drawBed() {
   ctx.setTransform(1, 0, 0, 1, 0, 0);
   ctx.clearRect(0, 0, canvas.width, canvas.height);
   ctx.setTransform(s, 0, 0, -s, ox, oy);
+  const ceiling = view.plan && view.plan.ceiling;
+  document.body.classList.toggle("ceiling", Boolean(ceiling));
+  ctx.save();
+  if (ceiling) {   // no panel outside the outline: grey, and the covered picture only inside
+    ctx.fillStyle = OUTSIDE_FILL; ctx.fillRect(0, 0, L, B);
+    ringsPath(ctx, ceiling.outline); ctx.clip("evenodd");
+  }
   if (view.covCanvas) {
     if (view.covDirty) { view.covCanvas.getContext("2d").putImageData(view.covImage, 0, 0); view.covDirty = false; }
     ctx.imageSmoothingEnabled = false;
@@ -526,7 +593,12 @@ function drawBed() {
   } else {
     ctx.fillStyle = "#eef0f3"; ctx.fillRect(0, 0, L, B);
   }
-  ctx.strokeStyle = "#333"; ctx.lineWidth = 0.015; ctx.strokeRect(0, 0, L, B);
+  ctx.restore();
+  if (ceiling) drawCeiling(ctx, ceiling);
+  else {
+    ctx.strokeStyle = "#333"; ctx.lineWidth = 0.015; ctx.strokeRect(0, 0, L, B);
+    raptor.bed = null;
+  }
   drawPath(ctx, view.plan, "#7d8794");
   drawObstacles(ctx);
   if (view.trail.length > 1) {
