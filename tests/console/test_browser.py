@@ -120,11 +120,10 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
     _need_browser()
     from playwright.async_api import async_playwright
 
+    from raptor.bed import load_bed
     from raptor.sim.config import dumps_toml, runtime_config
     from raptor.sim.procs import ProcessGroup, free_port
     from raptor.sim.world import SimWorld, WorldConfig
-
-    from raptor.bed import load_bed
 
     bed_path = tmp_path / "ceiling.json"
     bed_path.write_text(json.dumps(CEILING))
