@@ -49,9 +49,9 @@ WINDOW_BELOW = 3
 class Figure:
     """A figure quoted in ``doc`` as ``quoted``, produced by ``command`` (as the doc writes it).
 
-    ``pattern`` is a regular expression on the command's stdout + stderr whose first group is
-    the figure; ``fmt`` turns that group into the quoted text (``{}`` as is; ``{:.2f} m`` reads
-    it as a float). ``cost_s``: about how long the command takes on this machine."""
+    ``pattern`` is a regular expression on the command's stdout + stderr whose groups make the
+    figure; ``fmt`` turns them into the quoted text (``{}`` as is; ``{:.2f} m`` reads them as
+    floats). ``cost_s``: about how long the command takes on this machine."""
 
     name: str
     doc: str
@@ -62,16 +62,23 @@ class Figure:
     cost_s: float = 10.0
     cwd: str = "repo"
 
-    def render(self, group: str) -> str:
+    def render(self, groups: tuple[str, ...]) -> str:
         if re.search(r"\{:[^}]*[fge%]\}", self.fmt):
-            return self.fmt.format(float(group))
-        return self.fmt.format(group)
+            return self.fmt.format(*map(float, groups))
+        return self.fmt.format(*groups)
 
 
 PAPER = "raptor plan --bed 4x2 --model paper --design -0.1499,-0.0999,0.0002,0.685 --evaluate"
 FIGURES: tuple[Figure, ...] = (
     Figure("paper-true-coverage", "README.md", "75.24 %", PAPER,
            r"true coverage: (\d+\.\d+) %", "{} %", cost_s=5),
+    Figure("coverage-paper-true", "docs/coverage.md", "75.24 %", PAPER,
+           r"true coverage: (\d+\.\d+) %", "{} %", cost_s=5),
+    Figure("coverage-paper-driven", "docs/coverage.md", "13.00 m", PAPER,
+           r"driven path \(return rows inside the bed\): (\d+\.\d+) m", "{:.2f} m", cost_s=5),
+    Figure("coverage-paper-jitter", "docs/coverage.md", "mean 74.95 %, worst 73.41 %", PAPER,
+           r"mean (\d+\.\d+) %, 5th percentile [\d.]+ %, worst (\d+\.\d+) %",
+           "mean {} %, worst {} %", cost_s=5),
     Figure("replay-fixture-ticks", "docs/capture.md", "1415 ticks, 288 poses",
            "raptor replay tests/captures/mission-2x2.mcap",
            r"reproduced: every tx byte, (\d+ ticks, \d+ poses)", cost_s=20),
@@ -148,8 +155,25 @@ def argv_of(command: str) -> list[str]:
     return [str(ROOT / words[0]) if (ROOT / words[0]).exists() else words[0], *words[1:]]
 
 
-def produce(fig: Figure, timeout_s: float) -> str:
-    """Run ``fig``'s command and read the figure from its output (raises RuntimeError)."""
+def produce(fig: Figure, timeout_s: float,
+            outputs: dict[tuple[str, str], tuple[int, str]] | None = None) -> str:
+    """Run ``fig``'s command (once per command and folder kind when given ``outputs``, its
+    cache) and read the figure from its output (raises RuntimeError)."""
+    key = (fig.command, fig.cwd)
+    if outputs is not None and key in outputs:
+        code, text = outputs[key]
+    else:
+        code, text = _run(fig, timeout_s)
+        if outputs is not None:
+            outputs[key] = (code, text)
+    m = re.search(fig.pattern, text)
+    if m is None:
+        tail = text.strip().splitlines()[-1:] or ["no output"]
+        raise RuntimeError(f"`{fig.command}` (exit {code}) printed no figure: {tail[0]}")
+    return fig.render(m.groups())
+
+
+def _run(fig: Figure, timeout_s: float) -> tuple[int, str]:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
     with tempfile.TemporaryDirectory(prefix="docfigures-") as tmp:
@@ -159,12 +183,7 @@ def produce(fig: Figure, timeout_s: float) -> str:
                                   capture_output=True, text=True, timeout=timeout_s)
         except subprocess.TimeoutExpired as exc:
             raise RuntimeError(f"`{fig.command}` took longer than {timeout_s:g} s") from exc
-    m = re.search(fig.pattern, proc.stdout + proc.stderr)
-    if m is None:
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
-        raise RuntimeError(f"`{fig.command}` (exit {proc.returncode}) printed no figure: "
-                           f"{tail[0]}")
-    return fig.render(m.group(1))
+    return proc.returncode, proc.stdout + proc.stderr
 
 
 def update(fig: Figure, fresh: str, today: str, root: Path = ROOT) -> None:
@@ -216,10 +235,11 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [f for f in FIGURES if (f.name in args.only if args.only
                                      else f.cost_s <= args.max_seconds)]
     stale = 0
+    outputs: dict[tuple[str, str], tuple[int, str]] = {}
     today = datetime.datetime.now(datetime.UTC).date().isoformat()
     for f in chosen:
         try:
-            fresh = produce(f, timeout_s=max(60.0, 4 * f.cost_s))
+            fresh = produce(f, max(60.0, 4 * f.cost_s), outputs)
         except RuntimeError as exc:
             stale += 1
             print(f"failed {f.doc} {f.name}: {exc}", flush=True)
