@@ -52,6 +52,11 @@ def test_a_rerun_reads_the_figure_and_update_writes_it_with_todays_date(tmp_path
     df.update(moved, fresh, "2027-01-02", tmp_path)
     text = (tmp_path / "doc.md").read_text()
     assert "| coverage | 98.2 % |" in text and "Measured on 2027-01-02 with" in text
+    source = tmp_path / "figures.py"
+    source.write_text('X = (Figure("a", "doc.md", "97.5 %"),\n'
+                      '     Figure("t", "doc.md", "97.5 %"))\n')
+    df.register(moved, fresh, source)
+    assert source.read_text().splitlines()[1] == '     Figure("t", "doc.md", "98.2 %"))'
     broken = dataclasses.replace(FIG, command="python -c \"print('nothing')\"")
     with pytest.raises(RuntimeError, match="printed no figure"):
         df.produce(broken, timeout_s=60)

@@ -201,6 +201,14 @@ def update(fig: Figure, fresh: str, today: str, root: Path = ROOT) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def register(fig: Figure, fresh: str, source: Path = Path(__file__)) -> None:
+    """Write ``fresh`` as ``fig``'s quoted text in :data:`FIGURES` (this file)."""
+    text = source.read_text()
+    at = text.index(f'Figure("{fig.name}",')
+    head, tail = text[:at], text[at:]
+    source.write_text(head + tail.replace(f'"{fig.quoted}"', f'"{fresh}"', 1))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.docfigures",
                                 description=__doc__.split("\n\n")[0])
@@ -254,8 +262,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{fresh!r}", flush=True)
         if args.update and i is not None:
             update(f, fresh, today)
-            print(f"  updated {f.doc}:{line} (and FIGURES' quoted text must follow: "
-                  f"{fresh!r})")
+            register(f, fresh)
+            print(f"  updated {f.doc}:{line} and its entry in tools/docfigures.py")
     skipped = len(FIGURES) - len(chosen)
     print(f"{len(chosen) - stale} of {len(chosen)} re-run figures fresh"
           + (f"; {skipped} not re-run (cost above {args.max_seconds:g} s: --max-seconds, "
