@@ -11,7 +11,8 @@ command costs. Two modes:
   ``--only NAME`` picks figures, whatever their cost), reads each figure from the output and
   reports those the docs quote differently: ``stale README.md:65 paper-true-coverage: quotes
   '75.24 %', `raptor plan ...` now gives '75.31 %'``. With ``--update`` it also writes the new
-  figure and today's date into the doc (the date nearest above the figure in its window).
+  figure and today's date into the doc (the date nearest above the figure in its window) and
+  the new figure into its :class:`Figure` here.
 
 Exit status: 0 all fresh (or, with ``--check``, all in place), 1 stale or misplaced figures,
 2 usage error. Commands run with this checkout first on ``PYTHONPATH``, at ``nice 10``, in the
