@@ -7,8 +7,8 @@ the while ``--busy`` processes ``yes > /dev/null`` run beside them. Then it repo
 in one line, the figure the docs quote: runs done of runs, the executed run's true coverage,
 the wall time (planning included), the speed the lockstep clock reached, and how many poses
 the page received. A run that does not end ``done`` is shown with the demo's own reason and
-advice (``report.json``). Everything a run printed is in ``OUT/run-K.log``; the figures in
-``OUT/summary.json``.
+advice (``report.json``). Everything a run printed is in ``OUT/run-K.log``, the page as it
+was at the end in ``OUT/run-K.png``; the figures in ``OUT/summary.json``.
 
     python -m tools.demo_under_load --runs 10                      # the README's figure
     python -m tools.demo_under_load --runs 1 -- --bed 2x2 --gens 3  # a quick look
@@ -133,6 +133,8 @@ async def one_run(k: int, out: Path, demo_args: list[str], browser: Any) -> RunR
                 watcher.cancel()
         finally:
             if page is not None:
+                with contextlib.suppress(Exception):
+                    await page.screenshot(path=str(out / f"run-{k}.png"))
                 with contextlib.suppress(Exception):
                     await page.close()
             if console is not None:

@@ -90,6 +90,12 @@ FIGURES: tuple[Figure, ...] = (
            r"the least is (\d+\.\d+ m)", cost_s=400, cwd="tmp"),
     Figure("readme-demo-coverage", "README.md", "99.95 %", "raptor demo",
            r"true coverage, executed \[%\]\s+(\d+\.\d+)", "{} %", cost_s=400, cwd="tmp"),
+    Figure("demo-under-load", "README.md", "10 of 10 runs done",
+           "python -m tools.demo_under_load --runs 10", r"(\d+ of \d+ runs done)",
+           cost_s=2500, cwd="tmp"),
+    Figure("console-demo-under-load", "docs/console.md", "10 of 10 runs done",
+           "python -m tools.demo_under_load --runs 10", r"(\d+ of \d+ runs done)",
+           cost_s=2500, cwd="tmp"),
     Figure("faults-short", "docs/faults.md", "20/20 passed", "tools/faults/run --short",
            r"(\d+/\d+ passed)", cost_s=300),
 )
