@@ -8,7 +8,7 @@ in one line, the figure the docs quote: runs done of runs, the executed run's tr
 the wall time (planning included), the speed the lockstep clock reached, and how many poses
 the page received. A run that does not end ``done`` is shown with the demo's own reason and
 advice (``report.json``). Everything a run printed is in ``OUT/run-K.log``, the page as it
-was at the end in ``OUT/run-K.png``; the figures in ``OUT/summary.json``.
+was last seen with its robot online in ``OUT/run-K.png``; the figures in ``OUT/summary.json``.
 
     python -m tools.demo_under_load --runs 10                      # the README's figure
     python -m tools.demo_under_load --runs 1 -- --bed 2x2 --gens 3  # a quick look
@@ -37,6 +37,8 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
                  "--disable-component-update", "--disable-sync"]
 ROBOT = "raptor-sim"
 STOP_GRACE_S = 5.0
+#: how often the page is photographed while its robot is online (the last one is kept)
+SHOT_PERIOD_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -119,11 +121,15 @@ async def one_run(k: int, out: Path, demo_args: list[str], browser: Any) -> RunR
                     url = raw.decode().split()[1]
             page = await browser.new_page()
             await page.goto(url)
+            shot_at = 0.0
             while True:   # what the page shows, until the demo ends (this task is cancelled)
                 with contextlib.suppress(Exception):
                     page_state["poses"] = await page.evaluate("window.raptor.poses")
-                    page_state["saw"] = page_state["saw"] or (
-                        await page.text_content("#presence") == f"{ROBOT} online")
+                    online = await page.text_content("#presence") == f"{ROBOT} online"
+                    page_state["saw"] = page_state["saw"] or online
+                    if online and time.monotonic() - shot_at > SHOT_PERIOD_S:
+                        await page.screenshot(path=str(out / f"run-{k}.png"))
+                        shot_at = time.monotonic()
                 await asyncio.sleep(2.0)
 
         try:
@@ -133,8 +139,6 @@ async def one_run(k: int, out: Path, demo_args: list[str], browser: Any) -> RunR
                 watcher.cancel()
         finally:
             if page is not None:
-                with contextlib.suppress(Exception):
-                    await page.screenshot(path=str(out / f"run-{k}.png"))
                 with contextlib.suppress(Exception):
                     await page.close()
             if console is not None:
