@@ -226,7 +226,8 @@ class CSpace:
                 out[k] = iv2
         return out
 
-    def _turn_intervals_shapely(self, fr: SweepFrame, ys: Sequence[float]) -> list[np.ndarray]:
+    def _turn_intervals_shapely(self, fr: SweepFrame,
+                                ys: Sequence[float] | np.ndarray) -> list[np.ndarray]:
         x0, x1 = fr.x_range
         y = np.asarray(ys, dtype=float)
         lines = shapely.linestrings(np.stack([np.column_stack([np.full_like(y, x0), y]),

@@ -130,7 +130,8 @@ class Roadmap:
         self._holes = np.zeros((0, 3, 2)) if holes is None or base is None else holes
         self._test = space.buffer(_VIS_TOL_M)
         shapely.prepare(self._test)
-        self._base = self._test if not len(self._holes) else base.buffer(_VIS_TOL_M)
+        self._base = (self._test if base is None or not len(self._holes)
+                      else base.buffer(_VIS_TOL_M))
         shapely.prepare(self._base)
         self._centres = self._holes.mean(axis=1)
         rel = self._holes - self._centres[:, None, :]
