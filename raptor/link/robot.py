@@ -10,12 +10,23 @@ Contracts:
   Zenoh with congestion control ``DROP``: with no subscriber the sample goes nowhere, and a slow
   subscriber loses samples rather than stalling the caller. They never raise; failures are
   counted in :class:`LinkStats` (added to every telemetry message as ``link``).
-* **Commands run on the event loop.** One queryable on ``<robot>/cmd/*`` takes each query in a
-  Zenoh thread, copies its payload and hands it over with ``loop.call_soon_threadsafe``; a task
-  in the link's TaskGroup decodes it strictly, calls ``handler.handle_command(verb, args)`` and
-  replies ``ok`` with the handler's result, or an error with a code: ``bad-request`` (malformed
-  JSON, unknown field, wrong type — caught here before the runtime sees it), or the code of the
-  handler's ``CommandError`` (``invalid-state``, ``not-found``, …), or ``internal``.
+* **Commands run on the event loop, and no Python runs per query anywhere else.** The
+  queryable on ``<robot>/cmd/*`` queues each query inside Zenoh (a ring of :data:`QUERY_QUEUE`;
+  when it is full the oldest is dropped unanswered, by Zenoh, in Rust). Every
+  :data:`QUERY_POLL_S` the link's task takes up to :data:`QUERIES_PER_POLL` of them on the loop:
+  beyond :data:`COMMAND_RATE_PER_S` a command is answered ``busy`` at once; the others are
+  started one per loop iteration, each as a task in the link's TaskGroup that decodes it
+  strictly, calls ``handler.handle_command(verb, args)`` and replies ``ok`` with the handler's
+  result, or an error with a code: ``bad-request`` (malformed JSON, unknown field, wrong type —
+  caught here before the runtime sees it), or the code of the handler's ``CommandError``
+  (``invalid-state``, ``not-found``, …), or ``internal``. Why not a callback: zenoh-python runs
+  a callback in a Python thread of its own, which takes the GIL for every query (for the
+  callback, again after the reply and after the drop); under a flood the control loop then waits
+  for the GIL on its wake-ups — on a busy host behind a thread the OS has preempted.
+* **An e-stop has its own queue.** A second queryable on ``<robot>/cmd/estop`` (Zenoh delivers
+  an e-stop query to both; each side leaves the other's queries alone) is emptied first at
+  every poll and never limited, so no flood of other commands can delay it by more than a poll
+  or push it out of a full queue.
 * ``start`` with ``plan_request`` asks the planner service for the plan first, then starts it.
 * **Presence and link loss.** The link holds the liveliness token ``<robot>/alive`` while it
   runs. Watching operators hold ``<robot>/operator/<id>`` tokens; when the last one vanishes the
@@ -27,7 +38,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import threading
+import math
 from collections import deque
 from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
@@ -52,31 +63,38 @@ DROP_WAIT_US = 50
 HANDLER_TIMEOUT_S = 10.0
 PLANNER_TIMEOUT_S = 300.0
 #: Commands per second (and burst) the link hands to the runtime; beyond that it answers
-#: ``busy`` from the Zenoh thread without touching the control loop. E-stop is never limited.
+#: ``busy`` without running the handler. E-stop is never limited.
 COMMAND_RATE_PER_S = 50.0
 COMMAND_BURST = 50.0
+#: How often (loop seconds) the loop takes the queries Zenoh has queued: an e-stop waits at
+#: most this long before its handler runs.
+QUERY_POLL_S = 0.005
+#: Queries taken per poll: bounds what one poll costs the loop (a busy reply is ≈ 20 µs).
+QUERIES_PER_POLL = 32
+#: Queries Zenoh holds between polls; a flood beyond it loses its oldest queries unanswered
+#: (the client's query just ends), at no cost to this process's Python.
+QUERY_QUEUE = 256
+#: E-stop queries Zenoh holds between polls (their own queue; all are taken at every poll).
+ESTOP_QUEUE = 16
 
 
 class CommandBudget:
-    """A token bucket, safe to use from Zenoh's threads (``now_s`` is the caller's clock)."""
+    """A token bucket (``now_s`` is the caller's clock; used on the event loop only)."""
 
     def __init__(self, rate_per_s: float = COMMAND_RATE_PER_S,
                  burst: float = COMMAND_BURST) -> None:
         self.rate_per_s, self.burst = rate_per_s, burst
         self._tokens = burst
         self._t_s: float | None = None
-        self._lock = threading.Lock()
 
     def take(self, now_s: float) -> bool:
-        with self._lock:
-            if self._t_s is not None:
-                self._tokens = min(self.burst,
-                                   self._tokens + (now_s - self._t_s) * self.rate_per_s)
-            self._t_s = now_s
-            if self._tokens < 1.0:
-                return False
-            self._tokens -= 1.0
-            return True
+        if self._t_s is not None:
+            self._tokens = min(self.burst, self._tokens + (now_s - self._t_s) * self.rate_per_s)
+        self._t_s = now_s
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
 
 
 @dataclass
@@ -112,6 +130,7 @@ class ZenohRobotLink:
         self._tg: asyncio.TaskGroup | None = None
         self._handler: CommandHandler | None = None
         self._waiting: deque[tuple[zenoh.Query, str, bytes]] = deque()
+        self._busy_reply: tuple[float, bytes] = (math.nan, b"")
         #: Set once everything is declared (tests and benchmarks wait on it).
         self.ready = asyncio.Event()
 
@@ -165,8 +184,13 @@ class ZenohRobotLink:
                     self._publishers[topic] = session.declare_publisher(
                         key, congestion_control=zenoh.CongestionControl.DROP, express=True)
                 declared += self._publishers.values()
-                declared.append(session.declare_queryable(
-                    self.keys.cmd_all, lambda q: self._on_query(loop, q)))
+                # the e-stop's first: from the moment commands are served, it is
+                estops = session.declare_queryable(
+                    self.keys.cmd("estop"), zenoh.handlers.RingChannel(ESTOP_QUEUE))
+                commands = session.declare_queryable(
+                    self.keys.cmd_all, zenoh.handlers.RingChannel(QUERY_QUEUE))
+                declared += [estops, commands]
+                tg.create_task(self._take_queries(commands, estops))
                 declared.append(session.liveliness().declare_subscriber(
                     self.keys.operators, lambda s: self._on_operator_sample(loop, s),
                     history=True))
@@ -203,36 +227,51 @@ class ZenohRobotLink:
 
     # ---- commands ----------------------------------------------------------------------------
 
-    def _on_query(self, loop: asyncio.AbstractEventLoop, query: zenoh.Query) -> None:
-        """Zenoh thread: copy what the loop needs and hand the query over — unless commands
-        arrive faster than :data:`COMMAND_RATE_PER_S`, then answer ``busy`` right here, so a
-        flood costs the control loop nothing (an e-stop always goes through)."""
+    async def _take_queries(self, commands: zenoh.Queryable[zenoh.Query],
+                            estops: zenoh.Queryable[zenoh.Query]) -> None:
+        """Every :data:`QUERY_POLL_S`: start every queued e-stop, then take up to
+        :data:`QUERIES_PER_POLL` other queries — those within the budget queue for
+        :meth:`_pump`, the rest are answered ``busy`` right here."""
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(QUERY_POLL_S)
+            now_s = loop.time()
+            while (query := estops.try_recv()) is not None:
+                key = str(query.key_expr)
+                if self.keys.verb_of(key) == "estop":
+                    self._start(query, key, _payload(query))
+                else:  # a wildcard such as <robot>/cmd/*: the other queryable answers it
+                    query.drop()
+            for _ in range(QUERIES_PER_POLL):
+                if (query := commands.try_recv()) is None:
+                    break
+                self._on_command(query, now_s)
+
+    def _on_command(self, query: zenoh.Query, now_s: float) -> None:
         key = str(query.key_expr)
-        if self.keys.verb_of(key) != "estop" and not self.budget.take(loop.time()):
+        if self.keys.verb_of(key) == "estop":  # the e-stop queryable answers it
+            query.drop()
+        elif not self.budget.take(now_s):
             self.stats.busy += 1
             try:
-                query.reply(key, codec.encode_error(
-                    "busy", f"more than {self.budget.rate_per_s:g} commands/s; try again"))
+                query.reply(key, self._busy_body())
             except Exception as exc:
                 log.debug("busy reply not sent: %r", exc)
             finally:
                 query.drop()
-            return
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        hand_over(loop, self._accept, query, key, payload)
-
-    def _accept(self, query: zenoh.Query, key: str, payload: bytes) -> None:
-        """On the loop: queue the command; :meth:`_pump` starts one per loop iteration, so a
-        burst never runs many handlers back to back in front of a due control tick. An e-stop
-        does not queue."""
-        if self._tg is None:
-            query.drop()
-        elif self.keys.verb_of(key) == "estop":
-            self._start(query, key, payload)
         else:
-            self._waiting.append((query, key, payload))
+            self._waiting.append((query, key, _payload(query)))
             if len(self._waiting) == 1:
                 asyncio.get_running_loop().call_soon(self._pump)
+
+    def _busy_body(self) -> bytes:
+        """The ``busy`` reply, encoded once per budget (a flood gets hundreds a second)."""
+        rate, body = self._busy_reply
+        if rate != self.budget.rate_per_s:
+            rate = self.budget.rate_per_s
+            body = codec.encode_error("busy", f"more than {rate:g} commands/s; try again")
+            self._busy_reply = (rate, body)
+        return body
 
     def _pump(self) -> None:
         if self._waiting:
@@ -340,6 +379,10 @@ class ZenohRobotLink:
             await self._handler.handle_command("pause", {"reason": "operator link lost"})
         except Exception as exc:
             log.info("%s: link-loss pause not applied: %s", self.keys.robot, exc)
+
+
+def _payload(query: zenoh.Query) -> bytes:
+    return query.payload.to_bytes() if query.payload is not None else b""
 
 
 def make_robot_link(config: LinkConfig, source: str = "[link]") -> ZenohRobotLink:
