@@ -227,8 +227,8 @@ class ZenohRobotLink:
 
     # ---- commands ----------------------------------------------------------------------------
 
-    async def _take_queries(self, commands: zenoh.Queryable[zenoh.Query],
-                            estops: zenoh.Queryable[zenoh.Query]) -> None:
+    async def _take_queries(self, commands: zenoh.Queryable[zenoh.Handler[zenoh.Query]],
+                            estops: zenoh.Queryable[zenoh.Handler[zenoh.Query]]) -> None:
         """Every :data:`QUERY_POLL_S`: start every queued e-stop, then take up to
         :data:`QUERIES_PER_POLL` other queries — those within the budget queue for
         :meth:`_pump`, the rest are answered ``busy`` right here."""

@@ -37,7 +37,12 @@ ROBOT = "raptor-sim"
 
 
 class Procs:
-    """Helper processes of one scenario (router, operators, flood), always cleaned up."""
+    """Helper processes of one scenario (router, operators, flood), always cleaned up.
+
+    They stand for other machines — the laptop, a fleet router — so each starts in a session of
+    its own: where the kernel groups CPU time by session (Linux's autogroup, on by default), a
+    helper in the campaign's session would take its CPU from the share the runtime and the
+    simulated world get; a 1000 queries/s flooder alone needs half a core."""
 
     def __init__(self, out: Path, speed: float) -> None:
         self.out = out
@@ -54,8 +59,8 @@ class Procs:
         with log.open("w") as f:
             self.procs[name] = await asyncio.create_subprocess_exec(
                 sys.executable, "-m", module, *args, cwd=str(ROOT), stdout=f, stderr=f,
-                stdin=asyncio.subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(ROOT),
-                                                       "PYTHONUNBUFFERED": "1"})
+                stdin=asyncio.subprocess.DEVNULL, start_new_session=True,
+                env={**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"})
         return log
 
     async def wait_line(self, log: Path, text: str, wall_s: float) -> str:
@@ -88,7 +93,7 @@ class Procs:
             sys.executable, "-m", "raptor", "ctl", *where, "--robot", ROBOT, "--timeout",
             str(timeout_s), *args, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
             stderr=asyncio.subprocess.PIPE, stdin=asyncio.subprocess.DEVNULL,
-            env={**os.environ, "PYTHONPATH": str(ROOT)})
+            start_new_session=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
         out, err = await p.communicate()
         return p.returncode or 0, out.decode(errors="replace"), err.decode(errors="replace")
 
