@@ -14,11 +14,13 @@ Contracts:
   queryable on ``<robot>/cmd/*`` queues each query inside Zenoh (a ring of :data:`QUERY_QUEUE`;
   when it is full the oldest is dropped unanswered, by Zenoh, in Rust). Every
   :data:`QUERY_POLL_S` the link's task takes up to :data:`QUERIES_PER_POLL` of them on the loop:
-  beyond :data:`COMMAND_RATE_PER_S` a command is answered ``busy`` at once; the others are
-  started one per loop iteration, each as a task in the link's TaskGroup that decodes it
-  strictly, calls ``handler.handle_command(verb, args)`` and replies ``ok`` with the handler's
-  result, or an error with a code: ``bad-request`` (malformed JSON, unknown field, wrong type —
-  caught here before the runtime sees it), or the code of the handler's ``CommandError``
+  beyond :data:`COMMAND_RATE_PER_S` a command is answered ``busy`` at once, and beyond
+  :data:`BUSY_RATE_PER_S` more it is left in the queue (a flood's excess ends unanswered, at no
+  cost to the loop); the commands within the budget are started one per loop iteration, each
+  as a task in the link's TaskGroup that decodes it strictly, calls
+  ``handler.handle_command(verb, args)`` and replies ``ok`` with the handler's result, or an
+  error with a code: ``bad-request`` (malformed JSON, unknown field, wrong type — caught here
+  before the runtime sees it), or the code of the handler's ``CommandError``
   (``invalid-state``, ``not-found``, …), or ``internal``. Why not a callback: zenoh-python runs
   a callback in a Python thread of its own, which takes the GIL for every query (for the
   callback, again after the reply and after the drop); under a flood the control loop then waits
@@ -28,6 +30,8 @@ Contracts:
   every poll and never limited, so no flood of other commands can delay it by more than a poll
   or push it out of a full queue.
 * ``start`` with ``plan_request`` asks the planner service for the plan first, then starts it.
+* **Zenoh's threads run below the control loop** (:mod:`raptor.link.priority`): a flood's
+  network work takes the CPU the loop leaves, not the loop's.
 * **Presence and link loss.** The link holds the liveliness token ``<robot>/alive`` while it
   runs. Watching operators hold ``<robot>/operator/<id>`` tokens; when the last one vanishes the
   configured policy applies: ``continue`` (default; counted) or ``pause`` (the mission pauses
@@ -48,6 +52,7 @@ from raptor.link.client import NoReply, ask, hand_over
 from raptor.link.config import ZenohSettings, open_session_async, settings_from_link_config
 from raptor.link.errors import CodecError, LinkError, RemoteError
 from raptor.link.keys import VERBS, RobotKeys, planner_plan
+from raptor.link.priority import ZENOH_NICE, lower_new_threads, thread_ids
 from raptor.runtime.api import CommandError, ErrorCode, LinkLossPolicy
 
 if TYPE_CHECKING:
@@ -66,6 +71,12 @@ PLANNER_TIMEOUT_S = 300.0
 #: ``busy`` without running the handler. E-stop is never limited.
 COMMAND_RATE_PER_S = 50.0
 COMMAND_BURST = 50.0
+#: ``busy`` replies per second (and burst) beyond the commands; queries beyond both are left in
+#: Zenoh's queue, whose oldest end unanswered when it is full. A reply is a call into Zenoh from
+#: the loop's thread (≈ 30 µs, and it can wait on Zenoh's own threads): a flood must not make
+#: the loop pay one per query.
+BUSY_RATE_PER_S = 50.0
+BUSY_BURST = 50.0
 #: How often (loop seconds) the loop takes the queries Zenoh has queued: an e-stop waits at
 #: most this long before its handler runs.
 QUERY_POLL_S = 0.005
@@ -87,11 +98,15 @@ class CommandBudget:
         self._tokens = burst
         self._t_s: float | None = None
 
-    def take(self, now_s: float) -> bool:
+    def ready(self, now_s: float) -> bool:
+        """Whether :meth:`take` would succeed now."""
         if self._t_s is not None:
             self._tokens = min(self.burst, self._tokens + (now_s - self._t_s) * self.rate_per_s)
         self._t_s = now_s
-        if self._tokens < 1.0:
+        return self._tokens >= 1.0
+
+    def take(self, now_s: float) -> bool:
+        if not self.ready(now_s):
             return False
         self._tokens -= 1.0
         return True
@@ -123,6 +138,7 @@ class ZenohRobotLink:
         self.planner_timeout_s = planner_timeout_s
         self.stats = LinkStats()
         self.budget = CommandBudget()
+        self.busy_budget = CommandBudget(BUSY_RATE_PER_S, BUSY_BURST)
         self.session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._seq = dict.fromkeys(("pose", "state", "health", "telemetry", "obstacle"), 0)
@@ -173,8 +189,11 @@ class ZenohRobotLink:
         import zenoh
 
         loop = asyncio.get_running_loop()
+        before = thread_ids()
         session = await open_session_async(self.settings)
         self.session = session
+        log.debug("%s: %d Zenoh threads reniced by %d", self.keys.robot,
+                  lower_new_threads(before), ZENOH_NICE)
         declared: list[Any] = []
         try:
             async with asyncio.TaskGroup() as tg:
@@ -230,8 +249,9 @@ class ZenohRobotLink:
     async def _take_queries(self, commands: zenoh.Queryable[zenoh.Handler[zenoh.Query]],
                             estops: zenoh.Queryable[zenoh.Handler[zenoh.Query]]) -> None:
         """Every :data:`QUERY_POLL_S`: start every queued e-stop, then take up to
-        :data:`QUERIES_PER_POLL` other queries — those within the budget queue for
-        :meth:`_pump`, the rest are answered ``busy`` right here."""
+        :data:`QUERIES_PER_POLL` other queries while one of the budgets allows — those within
+        the command budget queue for :meth:`_pump`, the others are answered ``busy`` right
+        here; the rest wait in Zenoh's queue."""
         loop = asyncio.get_running_loop()
         while True:
             await asyncio.sleep(QUERY_POLL_S)
@@ -243,6 +263,8 @@ class ZenohRobotLink:
                 else:  # a wildcard such as <robot>/cmd/*: the other queryable answers it
                     query.drop()
             for _ in range(QUERIES_PER_POLL):
+                if not (self.budget.ready(now_s) or self.busy_budget.ready(now_s)):
+                    break
                 if (query := commands.try_recv()) is None:
                     break
                 self._on_command(query, now_s)
@@ -252,6 +274,7 @@ class ZenohRobotLink:
         if self.keys.verb_of(key) == "estop":  # the e-stop queryable answers it
             query.drop()
         elif not self.budget.take(now_s):
+            self.busy_budget.take(now_s)
             self.stats.busy += 1
             try:
                 query.reply(key, self._busy_body())

@@ -59,8 +59,10 @@ async def test_a_flood_runs_no_python_outside_the_event_loop():
     finally:
         threading.setprofile(None)
     replies = summary["replies"]
-    assert summary["no_reply"] == 0, summary
-    assert replies.get("busy", 0) > 500 and replies.get("bad-request", 0) > 0, summary
+    assert replies.get("ok", 0) > 0 and replies.get("bad-request", 0) > 0, summary
+    assert replies.get("busy", 0) >= 50, summary
+    # beyond both budgets the excess ends unanswered (Zenoh drops the oldest of its queue)
+    assert summary["no_reply"] > 0, summary
     assert not calls, f"Python ran outside the event loop during the flood: {dict(calls)}"
 
 
@@ -87,3 +89,28 @@ async def test_an_estop_gets_through_a_full_command_queue(monkeypatch):
     assert len(answered) <= 8 and len(dropped) >= 32, results
     assert not [x for x in results if isinstance(x, RemoteError)]
     assert r.runtime.state == "estop"
+
+
+async def test_zenoh_threads_run_below_the_loop():
+    """Zenoh's own threads (receive, route, send: a flood's work) are niced below the thread
+    that runs the loop; Python's threads keep their priority."""
+    tasks = Path("/proc/self/task")
+    if not tasks.exists():
+        return  # per-thread nice values are Linux's
+
+    def nice_of(tid: int) -> int:
+        return os.getpriority(os.PRIO_PROCESS, tid)
+
+    loop_nice = nice_of(threading.get_native_id())
+    async with running_robot() as r:
+        session = open_session(client_settings(r.locator))   # links: Zenoh starts more threads
+        try:
+            await ask(session, KEYS.cmd("status"), codec.encode_request("status", {}), 3.0)
+            python = {t.native_id for t in threading.enumerate()}
+            others = {int(t.name): nice_of(int(t.name)) for t in tasks.iterdir()
+                      if int(t.name) not in python}
+        finally:
+            session.close()
+    assert nice_of(threading.get_native_id()) == loop_nice
+    robot_side = [n for n in others.values() if n == min(19, loop_nice + robot.ZENOH_NICE)]
+    assert len(robot_side) >= 3, others
