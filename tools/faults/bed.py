@@ -105,6 +105,42 @@ class BedSpec:
     runtime_changes: dict[str, dict[str, Any]] = field(default_factory=dict)
     link: dict[str, Any] | None = None  # the runtime's [link] table (None: no link)
     seed: int = 0
+    #: run the runtime as its systemd unit does, at the unit's ``Nice=`` (see
+    #: :func:`as_the_unit_runs_it`): for a scenario that measures a cost of the runtime's own,
+    #: which the host's other load must not drown (the load scenarios keep it off)
+    unit_priority: bool = False
+
+
+#: the robot's unit, whose ``Nice=`` the runtime gets with ``BedSpec.unit_priority``
+UNIT = ROOT / "systemd" / "raptor.service"
+
+
+def unit_nice(unit: Path = UNIT) -> int:
+    """The unit's ``Nice=`` (0 when it sets none)."""
+    m = re.search(r"^Nice=(-?\d+)\s*$", unit.read_text(), re.MULTILINE)
+    return int(m.group(1)) if m else 0
+
+
+def as_the_unit_runs_it(pid: int, nice: int) -> str:
+    """Give a runtime started in a session of its own the unit's priority over the rest of
+    the host. On the robot the service's ``Nice=`` ranks it against every other process; on a
+    Linux host that groups CPU time by session (autogroup) a process's nice ranks it only within
+    its session, so the session's group gets the same value. Returns what was granted, for the
+    report; lowering a nice value below 0 needs root (else the runtime runs as started)."""
+    granted = []
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+        granted.append(f"nice {nice}")
+    except OSError as exc:
+        granted.append(f"nice not set ({exc.strerror})")
+    autogroup = Path(f"/proc/{pid}/autogroup")
+    if autogroup.exists():
+        try:
+            autogroup.write_text(str(nice))
+            granted.append(f"autogroup nice {nice}")
+        except OSError as exc:
+            granted.append(f"autogroup nice not set ({exc.strerror})")
+    return ", ".join(granted)
 
 
 class Bed:
@@ -137,6 +173,7 @@ class Bed:
         self.samples: list[Sample] = []
         self.runs: list[RuntimeProc] = []
         self.world_error: BaseException | None = None
+        self.priority = ""  # what as_the_unit_runs_it granted ("" : started as is)
         self._tasks: list[asyncio.Task] = []
         self._sock: socket.socket | None = None
         self.wall_t0 = time.monotonic()
@@ -215,7 +252,9 @@ class Bed:
                 str(self.plan_path), "--start", "--speed", str(self.spec.speed), *extra]
         proc = await asyncio.create_subprocess_exec(
             sys.executable, *args, env=env, cwd=str(ROOT), stdout=log, stderr=log,
-            stdin=asyncio.subprocess.DEVNULL)
+            stdin=asyncio.subprocess.DEVNULL, start_new_session=self.spec.unit_priority)
+        if self.spec.unit_priority:
+            self.priority = as_the_unit_runs_it(proc.pid, unit_nice())
         log.close()
         run = RuntimeProc(proc, log_path, asyncio.get_running_loop().time())
         self.runs.append(run)

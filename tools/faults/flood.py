@@ -15,8 +15,12 @@ import random
 import threading
 import time
 
+from raptor.link.codec import encode_request
 from raptor.link.config import Mode, ZenohSettings, open_session
 from raptor.link.keys import RobotKeys
+
+#: a well-formed status request (``{}`` alone lacks the schema: it would be malformed too)
+STATUS = encode_request("status", {})
 
 MALFORMED: list[tuple[str, bytes]] = [
     ("start", b"\xff\xfe not json"),
@@ -73,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             if rng.random() < args.malformed:
                 verb, payload = rng.choice(MALFORMED)
             else:
-                verb, payload = "status", b"{}"
+                verb, payload = "status", STATUS
             session.get(f"{keys.base}/cmd/{verb}", zenoh.handlers.Callback(on_reply, on_done),
                         payload=payload, timeout=5.0,
                         consolidation=zenoh.ConsolidationMode.NONE)

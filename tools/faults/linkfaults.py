@@ -263,7 +263,10 @@ async def flood(ctx: Context, res: Result) -> None:
 
     try:
         await procs.router(endpoint)
-        bed = await run_bed(ctx, res, ctx.spec(link=_link(endpoint)), body)
+        # what the flood costs the runtime, not what the host's other load does (cpu-hog's
+        # question): the runtime at its unit's priority, in a session of its own
+        bed = await run_bed(ctx, res, ctx.spec(link=_link(endpoint), unit_priority=True), body)
+        res.metrics["priority"] = bed.priority
     finally:
         await procs.close()
     from tools.faults.verdict import load_capture
@@ -271,7 +274,10 @@ async def flood(ctx: Context, res: Result) -> None:
     capture, _ = load_capture(bed)
     if capture is not None and len(window) == 2:
         during = _tick_stats(capture, window[0], window[1], 0.02)
-        before = _tick_stats(capture, bed.t0, window[0], 0.02)
+        # the same length of row before the flood, from the runtime's first tick at most
+        first = min((j.obj["nominal_s"] for j in capture.json if j.topic == "/tick"),
+                    default=window[0])
+        before = _tick_stats(capture, max(first, 2 * window[0] - window[1]), window[0], 0.02)
         res.metrics.update(loop_during=during, loop_before=before)
         ok = (during.get("ticks", 0) >= 0.95 * during.get("expected", 1)
               and during.get("overruns", 0) <= max(5, 0.01 * during.get("ticks", 0)))
@@ -407,11 +413,7 @@ SCENARIOS = [
              "(policy pause)", laptop_gone("pause"), short=False),
     Scenario("link-router-restart", "6 link", "Zenoh router killed mid-row, restarted 2 s "
              "later", router_restart),
-    # out of the CI subset since 2026-12-17: it fails on main (20–34 overruns in 400 ticks at
-    # 580–760 commands/s, after the 25 Hz energy polling and the per-iteration command queue);
-    # `--long` still runs it. Put it back when the flood costs the loop nothing again.
-    Scenario("link-flood", "6 link", "1000 commands/s (half malformed) during a row", flood,
-             short=False),
+    Scenario("link-flood", "6 link", "1000 commands/s (half malformed) during a row", flood),
     Scenario("security-password", "9 security", "unauthenticated, wrong-password and "
              "read-only clients command", security_password),
     Scenario("security-tls", "9 security", "mutual TLS: no certificate, a rogue CA, plain TCP, "
