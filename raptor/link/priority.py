@@ -1,10 +1,11 @@
 """Zenoh's threads below the control loop: on a contended CPU the loop runs first.
 
 Zenoh receives, routes and sends in threads of its own (Rust, no GIL). Under a command flood they
-need CPU in proportion to the flood — 1000 queries/s cost them about a tenth of a core — and at
-the same priority as the control loop they take it from the loop whenever the CPU is short (a
-busy Pi, a shared host). Niced, they get what the loop leaves; a flood then waits in Zenoh's
-queues instead of in front of a tick.
+need CPU in proportion to the flood, and there are half a dozen of them: at the loop's priority
+(or only a little below it, measured with nice +10: the fault campaign's flood still made 38–42
+of 800 ticks late on a loaded host) together they outweigh the loop's thread whenever the CPU is
+short (a busy Pi, a shared host). At the lowest priority they get what the loop leaves; a flood
+then waits in Zenoh's queues instead of in front of a tick.
 
 On Linux the nice value is per thread and a new thread inherits its creator's, so renicing the
 threads a session open created covers the threads Zenoh starts later from them. Raising a nice
@@ -19,8 +20,8 @@ import threading
 
 log = logging.getLogger(__name__)
 
-#: how much nicer than the thread that opens the session Zenoh's threads run
-ZENOH_NICE = 10
+#: the nice value of Zenoh's threads: the lowest priority
+ZENOH_NICE = 19
 
 
 def thread_ids() -> set[int]:
@@ -31,15 +32,11 @@ def thread_ids() -> set[int]:
         return set()
 
 
-def lower_new_threads(before: set[int], by: int = ZENOH_NICE) -> int:
-    """Renice by ``by`` the threads that appeared since ``before`` and that Python did not start
+def lower_new_threads(before: set[int], nice: int = ZENOH_NICE) -> int:
+    """Give ``nice`` to the threads that appeared since ``before`` and that Python did not start
     (a Python thread — an executor worker, the recorder — keeps its priority). Returns how many
     were reniced; a thread that ended meanwhile is skipped."""
     python = {t.native_id for t in threading.enumerate()}
-    try:
-        nice = min(19, os.getpriority(os.PRIO_PROCESS, 0) + by)
-    except OSError:
-        return 0
     changed = 0
     for tid in sorted(thread_ids() - before - python):
         try:

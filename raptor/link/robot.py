@@ -30,7 +30,7 @@ Contracts:
   every poll and never limited, so no flood of other commands can delay it by more than a poll
   or push it out of a full queue.
 * ``start`` with ``plan_request`` asks the planner service for the plan first, then starts it.
-* **Zenoh's threads run below the control loop** (:mod:`raptor.link.priority`): a flood's
+* **Zenoh's threads run at the lowest priority** (:mod:`raptor.link.priority`): a flood's
   network work takes the CPU the loop leaves, not the loop's.
 * **Presence and link loss.** The link holds the liveliness token ``<robot>/alive`` while it
   runs. Watching operators hold ``<robot>/operator/<id>`` tokens; when the last one vanishes the
@@ -192,7 +192,7 @@ class ZenohRobotLink:
         before = thread_ids()
         session = await open_session_async(self.settings)
         self.session = session
-        log.debug("%s: %d Zenoh threads reniced by %d", self.keys.robot,
+        log.debug("%s: %d Zenoh threads at nice %d", self.keys.robot,
                   lower_new_threads(before), ZENOH_NICE)
         declared: list[Any] = []
         try:

@@ -92,8 +92,8 @@ async def test_an_estop_gets_through_a_full_command_queue(monkeypatch):
 
 
 async def test_zenoh_threads_run_below_the_loop():
-    """Zenoh's own threads (receive, route, send: a flood's work) are niced below the thread
-    that runs the loop; Python's threads keep their priority."""
+    """Zenoh's own threads (receive, route, send: a flood's work) run at the lowest priority;
+    the loop's thread keeps its own."""
     tasks = Path("/proc/self/task")
     if not tasks.exists():
         return  # per-thread nice values are Linux's
@@ -112,5 +112,5 @@ async def test_zenoh_threads_run_below_the_loop():
         finally:
             session.close()
     assert nice_of(threading.get_native_id()) == loop_nice
-    robot_side = [n for n in others.values() if n == min(19, loop_nice + robot.ZENOH_NICE)]
+    robot_side = [n for n in others.values() if n == robot.ZENOH_NICE]
     assert len(robot_side) >= 3, others
