@@ -20,6 +20,17 @@ process is the operator.
   the difference of process CPU time over wall time.
 * **publish cost with a slow subscriber**: in this process, ``publish_pose`` call durations at
   100 Hz while a subscriber's callback takes 200 ms per sample (it never keeps up).
+* **What a burst costs the real runtime's loop** (also ``python -m tools.bench.link burst
+  [--rounds N] [--burst M]``, one JSON object): once ``raptor run`` has a pose, each round sends
+  ``--burst`` ``cmd/status`` queries at once from a client session, waits for every one to end
+  and then 1 s. The capture's ``/tick`` records (each tick's ``late_s``, on the monotonic clock
+  this process shares) are cut into the 0.5 s after each burst and the same length of quiet
+  before it: per window kind, ticks, ticks later than 5 / 10 / 20 ms (20 ms = a whole period: a
+  missed tick) and the worst lateness; and the replies by kind (``ok``, ``busy``, or
+  ``NoReply``: left in Zenoh's queue beyond both budgets).
+
+The real runtime (the e-stop and burst figures) runs as on the robot: the simulated world in
+this process, ``raptor run`` (real clock, link listening on loopback) its own process.
 """
 
 from __future__ import annotations
@@ -31,6 +42,8 @@ import statistics
 import sys
 import threading
 import time
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from typing import Any
 
 from tools.bench import Result
@@ -345,39 +358,37 @@ def _moving(world: Any) -> bool:
                for sim in (world.front, world.back) for m in sim.motors)
 
 
-async def _runtime_estops(n: int) -> list[float]:
-    """E-stop → zero commanded speed at the simulated controllers, through the real runtime.
+@dataclass
+class _RealRuntime:
+    world: Any
+    session: Any
+    capture: Any = None  # the runtime's capture (read once it has exited), when recording
 
-    The simulated world (RoboClaws, hedgehog, physics) runs in this process so its motors can
-    be watched every 0.5 ms; ``raptor run`` is its own process, as on the robot. Each round
-    starts a one-row plan, waits until the wheels are commanded to move, sends ``cmd/estop``,
-    and times until every motor's commanded speed (or duty) is zero; then ``stop``.
-    """
+
+@contextlib.asynccontextmanager
+async def _real_runtime(robot: str, capture: bool = False) -> AsyncIterator[_RealRuntime]:
+    """The simulated world served in this process and ``raptor run`` as its own process, with
+    a client session connected to it. With ``capture`` the runtime records, and its capture is
+    read into ``.capture`` once it has exited (before the temporary directory goes)."""
     import tempfile
     from pathlib import Path
 
-    from raptor.link import codec
-    from raptor.link.client import ask
+    from raptor.capture.reader import read_capture
     from raptor.link.config import Mode, ZenohSettings, open_session_async
-    from raptor.link.errors import LinkError, RemoteError
-    from raptor.link.keys import RobotKeys
+    from raptor.link.errors import LinkError
     from raptor.sim.config import dumps_toml, runtime_config
     from raptor.sim.procs import free_port
     from raptor.sim.world import SimWorld, WorldConfig
 
-    keys = RobotKeys("bench-rt")
-    plan = {"schema": "raptor.plan/1", "bed": {"length_m": 4.0, "width_m": 2.0},
-            "start": {"x_m": 0.25, "y_m": 0.25, "yaw_rad": 0.0},
-            "motions": [{"kind": "straight", "from_m": [0.25, 0.25], "to_m": [3.5, 0.25],
-                         "row": 0}]}
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         cfg = WorldConfig()
         world = SimWorld(cfg, d / "dev")
         await world.open()
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        doc = runtime_config(cfg, world.device_paths, d / "state", robot_name=keys.robot,
-                             listen=(endpoint,))
+        captures = d / "captures" if capture else None
+        doc = runtime_config(cfg, world.device_paths, d / "state", robot_name=robot,
+                             listen=(endpoint,), capture_dir=captures)
         (d / "raptor.toml").write_text(dumps_toml(doc))
         world_task = asyncio.ensure_future(world.run())
         run = await asyncio.create_subprocess_exec(
@@ -395,32 +406,8 @@ async def _runtime_estops(n: int) -> list[float]:
                     if loop.time() > deadline:
                         raise
                     await asyncio.sleep(0.3)
-            out = []
-            start = codec.encode_request("start", {"plan": plan, "resume": False})
-            for _ in range(n):
-                while True:
-                    try:
-                        await ask(session, keys.cmd("start"), start, 3)
-                        break
-                    except (RemoteError, LinkError):
-                        if loop.time() > deadline:
-                            raise
-                        await asyncio.sleep(0.2)
-                until = loop.time() + 10
-                while not _moving(world) and loop.time() < until:
-                    await asyncio.sleep(0.005)
-                await asyncio.sleep(0.1)
-                if not _moving(world):
-                    raise RuntimeError("the runtime never commanded the wheels to move")
-                t0 = time.monotonic()
-                reply = asyncio.ensure_future(ask(session, keys.cmd("estop"), b"", 3))
-                while _moving(world):
-                    await asyncio.sleep(0.0005)
-                out.append(time.monotonic() - t0)
-                await reply
-                await ask(session, keys.cmd("stop"), b"", 3)
-                deadline = loop.time() + 30
-            return out
+            rt = _RealRuntime(world, session)
+            yield rt
         finally:
             if session is not None:
                 session.close()
@@ -430,6 +417,113 @@ async def _runtime_estops(n: int) -> list[float]:
             world_task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await world_task
+        if captures is not None:
+            rt.capture = read_capture(captures)
+
+
+async def _runtime_estops(n: int) -> list[float]:
+    """E-stop → zero commanded speed at the simulated controllers, through the real runtime.
+
+    The simulated world's motors are watched every 0.5 ms. Each round starts a one-row plan,
+    waits until the wheels are commanded to move, sends ``cmd/estop``, and times until every
+    motor's commanded speed (or duty) is zero; then ``stop``.
+    """
+    from raptor.link import codec
+    from raptor.link.client import ask
+    from raptor.link.errors import LinkError, RemoteError
+    from raptor.link.keys import RobotKeys
+
+    keys = RobotKeys("bench-rt")
+    plan = {"schema": "raptor.plan/1", "bed": {"length_m": 4.0, "width_m": 2.0},
+            "start": {"x_m": 0.25, "y_m": 0.25, "yaw_rad": 0.0},
+            "motions": [{"kind": "straight", "from_m": [0.25, 0.25], "to_m": [3.5, 0.25],
+                         "row": 0}]}
+    async with _real_runtime(keys.robot) as rt:
+        world, session = rt.world, rt.session
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 60
+        out = []
+        start = codec.encode_request("start", {"plan": plan, "resume": False})
+        for _ in range(n):
+            while True:
+                try:
+                    await ask(session, keys.cmd("start"), start, 3)
+                    break
+                except (RemoteError, LinkError):
+                    if loop.time() > deadline:
+                        raise
+                    await asyncio.sleep(0.2)
+            until = loop.time() + 10
+            while not _moving(world) and loop.time() < until:
+                await asyncio.sleep(0.005)
+            await asyncio.sleep(0.1)
+            if not _moving(world):
+                raise RuntimeError("the runtime never commanded the wheels to move")
+            t0 = time.monotonic()
+            reply = asyncio.ensure_future(ask(session, keys.cmd("estop"), b"", 3))
+            while _moving(world):
+                await asyncio.sleep(0.0005)
+            out.append(time.monotonic() - t0)
+            await reply
+            await ask(session, keys.cmd("stop"), b"", 3)
+            deadline = loop.time() + 30
+        return out
+
+
+#: how long after a burst (and before it, for the quiet baseline) ticks are counted
+BURST_WINDOW_S = 0.5
+
+
+def _window_stats(ticks: list[tuple[float, float]], windows: list[float]) -> dict[str, Any]:
+    lates = [late for t, late in ticks if any(w <= t < w + BURST_WINDOW_S for w in windows)]
+    return {"ticks": len(lates),
+            "late_over_5ms": sum(late > 0.005 for late in lates),
+            "late_over_10ms": sum(late > 0.010 for late in lates),
+            "late_over_20ms": sum(late > 0.020 for late in lates),
+            "max_late_ms": round(max(lates, default=0.0) * 1e3, 2)}
+
+
+async def bursts(rounds: int, burst: int) -> dict[str, Any]:
+    """What ``burst`` queries at once cost the real runtime's loop (see the module doc)."""
+    from raptor.link import codec
+    from raptor.link.client import ask
+    from raptor.link.errors import LinkError, RemoteError
+    from raptor.link.keys import RobotKeys
+
+    keys = RobotKeys("bench-burst")
+    replies: dict[str, int] = {}
+    starts: list[float] = []
+    async with _real_runtime(keys.robot, capture=True) as rt:
+        session = rt.session
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 60
+        while True:
+            try:
+                status = await ask(session, keys.cmd("status"), b"", 3)
+                if status.get("pose") is not None:
+                    break
+            except LinkError:
+                pass
+            if loop.time() > deadline:
+                raise RuntimeError("the runtime never had a pose")
+            await asyncio.sleep(0.3)
+        await asyncio.sleep(2.0)
+        payload = codec.encode_request("status", {})
+        for _ in range(rounds):
+            starts.append(time.monotonic())
+            results = await asyncio.gather(
+                *(ask(session, keys.cmd("status"), payload, 5) for _ in range(burst)),
+                return_exceptions=True)
+            for r in results:
+                kind = ("ok" if isinstance(r, dict) else
+                        r.code if isinstance(r, RemoteError) else type(r).__name__)
+                replies[kind] = replies.get(kind, 0) + 1
+            await asyncio.sleep(1.0)
+    ticks = [(j.obj["start_s"], j.obj["late_s"]) for j in rt.capture.json
+             if j.topic == "/tick" and isinstance(j.obj, dict)]
+    return {"rounds": rounds, "burst": burst, "replies": replies,
+            "after_burst": _window_stats(ticks, starts),
+            "quiet_before": _window_stats(ticks, [b - BURST_WINDOW_S - 0.1 for b in starts])}
 
 
 async def _measure(quick: bool) -> list[Result]:
@@ -458,6 +552,7 @@ async def _measure(quick: bool) -> list[Result]:
         finally:
             session.close()
         runtime_estop = await _runtime_estops(10 if quick else 40)
+        burst = await bursts(3 if quick else 8, 100)
         killed = [await _presence_loss("kill") for _ in range(2 if quick else 5)]
         frozen = await _presence_loss("freeze")
         n_pub = 300 if quick else 1000
@@ -499,6 +594,20 @@ async def _measure(quick: bool) -> list[Result]:
         Result(BENCH, f"publish_pose p99, slow subscriber (max {worst:.0f} us)", p99, "us",
                "no subscriber p99", idle99, target="p99 < 1000 us (never blocks)",
                ok=p99 < 1000),
+        *_burst_results(burst),
+    ]
+
+
+def _burst_results(b: dict[str, Any]) -> list[Result]:
+    after, quiet = b["after_burst"], b["quiet_before"]
+    what = f"{b['rounds']} bursts of {b['burst']} cmd/status"
+    return [
+        Result(BENCH, f"ticks > 1 period late, 0.5 s after {what}", after["late_over_20ms"],
+               "ticks", f"same, 0.5 s before (of {quiet['ticks']})", quiet["late_over_20ms"]),
+        Result(BENCH, f"ticks > 5 ms late, 0.5 s after {what}", after["late_over_5ms"],
+               "ticks", f"same, 0.5 s before (of {quiet['ticks']})", quiet["late_over_5ms"]),
+        Result(BENCH, "worst tick lateness after a burst", after["max_late_ms"], "ms",
+               "worst before", quiet["max_late_ms"]),
     ]
 
 
@@ -506,11 +615,27 @@ def run(quick: bool) -> list[Result]:
     return asyncio.run(_measure(quick))
 
 
+def _burst_main(argv: list[str]) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m tools.bench.link burst",
+                                description="what bursts of queries cost the real runtime's loop")
+    p.add_argument("--rounds", type=int, default=10)
+    p.add_argument("--burst", type=int, default=100, help="queries sent at once per round")
+    args = p.parse_args(argv)
+    if args.rounds < 1 or args.burst < 1:
+        p.error("--rounds and --burst must be at least 1")
+    print(json.dumps(asyncio.run(bursts(args.rounds, args.burst))))
+    return 0
+
+
 if __name__ == "__main__":
     if sys.argv[1:2] == ["robot"]:
         asyncio.run(robot_side(sys.argv[2] if len(sys.argv) > 2 else None))
     elif sys.argv[1:2] == ["slow-sub"]:
         slow_subscriber(sys.argv[2])
+    elif sys.argv[1:2] == ["burst"]:
+        sys.exit(_burst_main(sys.argv[2:]))
     else:
         for r in run(quick="--quick" in sys.argv):
             print(r)
