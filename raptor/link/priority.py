@@ -8,8 +8,11 @@ short (a busy Pi, a shared host). At the lowest priority they get what the loop 
 then waits in Zenoh's queues instead of in front of a tick.
 
 On Linux the nice value is per thread and a new thread inherits its creator's, so renicing the
-threads a session open created covers the threads Zenoh starts later from them. Raising a nice
-value needs no privilege. Elsewhere (no ``/proc/self/task``) this does nothing.
+threads a session open created covers the threads Zenoh starts later from them. Zenoh starts its
+thread pools once per process, with the first session: in ``raptor run`` that is the link's; a
+link opened after another session of the same process finds no new threads and changes
+nothing. Raising a nice value needs no privilege. Elsewhere (no ``/proc/self/task``) this does
+nothing.
 """
 
 from __future__ import annotations

@@ -68,9 +68,11 @@ DROP_WAIT_US = 50
 HANDLER_TIMEOUT_S = 10.0
 PLANNER_TIMEOUT_S = 300.0
 #: Commands per second (and burst) the link hands to the runtime; beyond that it answers
-#: ``busy`` without running the handler. E-stop is never limited.
+#: ``busy`` without running the handler. E-stop is never limited. The burst is small: every
+#: command is handled on the loop (a status reply is built there), and 50 at once made ticks
+#: late on a loaded host (``python -m tools.bench.link burst``).
 COMMAND_RATE_PER_S = 50.0
-COMMAND_BURST = 50.0
+COMMAND_BURST = 10.0
 #: ``busy`` replies per second (and burst) beyond the commands; queries beyond both are left in
 #: Zenoh's queue, whose oldest end unanswered when it is full. A reply is a call into Zenoh from
 #: the loop's thread (≈ 30 µs, and it can wait on Zenoh's own threads): a flood must not make

@@ -91,26 +91,39 @@ async def test_an_estop_gets_through_a_full_command_queue(monkeypatch):
     assert r.runtime.state == "estop"
 
 
+THREADS_SCRIPT = """
+import asyncio, json, os, threading
+from raptor.link.keys import RobotKeys
+from raptor.link.robot import ZenohRobotLink
+from tests.link.conftest import robot_settings
+from tests.link.mini_runtime import MiniRuntime
+
+async def main():
+    link = ZenohRobotLink(RobotKeys("r1"), robot_settings())
+    task = asyncio.create_task(link.run(MiniRuntime(link)))
+    await asyncio.wait_for(link.ready.wait(), 10)
+    python = {t.native_id for t in threading.enumerate()}
+    nice = {int(t): os.getpriority(os.PRIO_PROCESS, int(t)) for t in os.listdir("/proc/self/task")}
+    print(json.dumps({"loop": nice[threading.get_native_id()],
+                      "zenoh": [n for t, n in nice.items() if t not in python]}))
+    task.cancel()
+    await asyncio.gather(task, return_exceptions=True)
+
+asyncio.run(main())
+"""
+
+
 async def test_zenoh_threads_run_below_the_loop():
     """Zenoh's own threads (receive, route, send: a flood's work) run at the lowest priority;
-    the loop's thread keeps its own."""
-    tasks = Path("/proc/self/task")
-    if not tasks.exists():
+    the loop's thread keeps its own. In a fresh process, as ``raptor run`` is: Zenoh starts its
+    threads once per process, with the first session."""
+    if not Path("/proc/self/task").exists():
         return  # per-thread nice values are Linux's
-
-    def nice_of(tid: int) -> int:
-        return os.getpriority(os.PRIO_PROCESS, tid)
-
-    loop_nice = nice_of(threading.get_native_id())
-    async with running_robot() as r:
-        session = open_session(client_settings(r.locator))   # links: Zenoh starts more threads
-        try:
-            await ask(session, KEYS.cmd("status"), codec.encode_request("status", {}), 3.0)
-            python = {t.native_id for t in threading.enumerate()}
-            others = {int(t.name): nice_of(int(t.name)) for t in tasks.iterdir()
-                      if int(t.name) not in python}
-        finally:
-            session.close()
-    assert nice_of(threading.get_native_id()) == loop_nice
-    robot_side = [n for n in others.values() if n == robot.ZENOH_NICE]
-    assert len(robot_side) >= 3, others
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-c", THREADS_SCRIPT, cwd=str(ROOT), stdout=asyncio.subprocess.PIPE,
+        env={**os.environ, "PYTHONPATH": str(ROOT)})
+    out, _ = await proc.communicate()
+    assert proc.returncode == 0
+    doc = json.loads(out)
+    assert doc["loop"] == os.getpriority(os.PRIO_PROCESS, 0)
+    assert len(doc["zenoh"]) >= 3 and set(doc["zenoh"]) == {robot.ZENOH_NICE}, doc

@@ -305,6 +305,9 @@ async def test_start_with_a_plan_request_and_no_planner_says_so(robot, client):
 
 async def test_a_burst_reaches_the_runtime_one_command_per_loop_iteration(robot, client):
     """So a due control tick waits behind one command at most, not behind a whole burst."""
+    from raptor.link.robot import CommandBudget
+
+    robot.link.budget = CommandBudget(rate_per_s=1000.0, burst=1000.0)  # all 40 reach it
     loop = asyncio.get_running_loop()
     iteration, counting = [0], [True]
 
