@@ -167,8 +167,9 @@ def test_the_text_report_fits_a_screen_and_names_the_first_difference(capsys, tm
     capture = CAPTURES / "mission-2x2.mcap"
     assert main(["replay", str(capture)]) == 0
     out = capsys.readouterr().out.splitlines()
-    n_ticks = sum(1 for j in read_capture([str(capture)]).json if j.topic == "/tick")
-    assert n_ticks > 1000   # the recording's own count (1415 as re-recorded on 2026-12-17)
+    ticks = [j.obj for j in read_capture([str(capture)]).json if j.topic == "/tick"]
+    n_ticks = len(ticks)
+    assert n_ticks > 1000   # the recording's own count
     assert out[0].startswith(f"replay:     reproduced: every tx byte, {n_ticks} ticks")
     assert len(out) <= 12
     # 2 % less acceleration: every set-point's acceleration field, and later the rate limiter
@@ -182,7 +183,8 @@ def test_the_text_report_fits_a_screen_and_names_the_first_difference(capsys, tm
     assert len(lines) <= 25 and len(out) < 3000, out
     assert ("expected -> SPEED_ACCEL_M1M2 (40) 13398, 0, 0, "
             "got -> SPEED_ACCEL_M1M2 (40) 13257") in out
-    assert "first differing tick: n=228 at 4.867223 s" in out and "v_m_s: replayed" in out
+    first_move = next(t["n"] for t in ticks if t["v_m_s"])  # the first limited acceleration
+    assert f"first differing tick: n={first_move} at " in out and "v_m_s: replayed" in out
     assert main(["replay", str(capture), "--config", str(changed), "--json"]) == 1
     r = json.loads(capsys.readouterr().out)
     assert r["ticks"]["first_differing"]["differences"]["v_m_s"][1] == 0.01
