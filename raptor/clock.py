@@ -200,6 +200,12 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
     def _thread_done(self, _fut: asyncio.Future) -> None:
         self._virtual.threads_busy -= 1
 
+    def stall(self, dt_s: float) -> None:
+        """Move the clock ``dt_s`` forward at once, running nothing meanwhile: what a host that
+        froze the whole process for that long looks like to the loop (a test seam: on the real
+        and scaled clocks a blocking ``time.sleep`` does it)."""
+        self._virtual.advance(dt_s)
+
 
 class PacedEventLoop(VirtualEventLoop):
     """Virtual time paced to at most ``speed`` × the wall clock; see the module docstring."""

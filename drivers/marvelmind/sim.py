@@ -267,7 +267,7 @@ class HedgehogSim:
         period = 1.0 / self.position_rate_hz
         self._push(t + period + self._rng.uniform(-self.jitter_s, self.jitter_s), "fix")
         truth = self.pose_source(t)
-        since_start = t - (self._t0 or t)
+        since_start = t - (t if self._t0 is None else self._t0)
         outage = next((o for o in self.dropout if o.covers(since_start)), None)
         if outage is not None and outage.silent:
             return

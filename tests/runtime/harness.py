@@ -153,7 +153,7 @@ class Scenario:
             self.world.front.device = self.modems["roboclaw_front"].device
             self.world.back.device = self.modems["roboclaw_back"].device
             self.world.hedgehog.device = self.modems["hedgehog"].device
-            factory = self._host_end
+            factory = self.host_end
         self.runtime = Runtime(self.cfg, plan=plan, start=start, notifier=notifier or
                                Notifier({}), journal_fsync=False, transport_factory=factory)
         self.code: int | None = None
@@ -173,7 +173,9 @@ class Scenario:
                 world_task.cancel()
         return self.code, result
 
-    def _host_end(self, port: str, path: str, baudrate: int) -> Transport:
+    def host_end(self, port: str, path: str, baudrate: int) -> Transport:
+        """The runtime's ``transport_factory`` on the null-modem line (a restarted runtime in a
+        test takes it too)."""
         return self.modems[port].host
 
     async def ready(self, timeout_s: float = 10.0) -> None:

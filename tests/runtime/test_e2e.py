@@ -1,6 +1,10 @@
-"""The runtime end to end: real drivers against the simulated world — over real ptys on a scaled
-clock, or over null modems on the virtual loop (deterministic, immune to a loaded host: the
-tests that need no real pty or wall-clock stall run there)."""
+"""The runtime end to end: real drivers against the simulated world — over null modems on the
+virtual loop (deterministic, immune to a loaded host, with the real robot's timing limits), or
+over real ptys on a scaled clock where the pty itself or a wall-clock stall is what is tested.
+
+The pty runs of a whole mission (the termios path end to end, a pty's port loss) are ``slow``:
+they take tens of seconds on the scaled clock and need its widened margins (see the harness);
+CI runs them in its ``-m slow`` pass."""
 
 from __future__ import annotations
 
@@ -12,7 +16,7 @@ import pytest
 
 from drivers.marvelmind.sim import Outage
 from drivers.roboclaw import StatusFlag
-from raptor.clock import ClockSpec
+from raptor.clock import ClockSpec, VirtualEventLoop
 from raptor.clock import run as run_on_clock
 from raptor.runtime.api import CommandError, ErrorCode
 from raptor.runtime.app import Runtime
@@ -21,16 +25,15 @@ from raptor.sim.world import HedgehogConfig
 from tests.mission.util import two_row_plan
 from tests.runtime.harness import SPEED, VIRTUAL, Scenario, wait_until, world_config
 
-pytestmark = pytest.mark.slow
-
 
 def run(coro, line: str = "pty"):
     """On the scaled clock over ptys; on the virtual loop over null modems."""
     return run_on_clock(coro, VIRTUAL if line == "nullmodem" else ClockSpec.from_speed(SPEED))
 
 
-#: the tests that run on both lines: real ptys on a scaled clock, and null modems on virtual time
-LINES = pytest.mark.parametrize("line", ["pty", "nullmodem"])
+#: the tests that also run over real ptys on a scaled clock (slow: see the module docstring)
+LINES = pytest.mark.parametrize("line", [pytest.param("pty", marks=pytest.mark.slow),
+                                         "nullmodem"])
 
 
 @LINES
@@ -63,9 +66,8 @@ def _truth(sc: Scenario) -> tuple[float, float]:
     return sc.world.plant.x_m, sc.world.plant.y_m
 
 
-@LINES
-def test_pause_holds_position_and_resume_continues_the_row(tmp_path, line):
-    sc = Scenario(tmp_path, plan=two_row_plan(), line=line)
+def test_pause_holds_position_and_resume_continues_the_row(tmp_path):
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan())
 
     async def script(sc: Scenario):
         await sc.ready()
@@ -87,13 +89,12 @@ def test_pause_holds_position_and_resume_continues_the_row(tmp_path, line):
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
         return sc.runtime.mission.progress()
 
-    code, progress = run(sc.run(script), line)
+    code, progress = run(sc.run(script), "nullmodem")
     assert code == 0 and progress.rows_completed == (0, 1)
 
 
-@LINES
-def test_estop_cuts_the_motors_at_once_and_latches(tmp_path, line):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True, line=line)
+def test_estop_cuts_the_motors_at_once_and_latches(tmp_path):
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
@@ -113,7 +114,7 @@ def test_estop_cuts_the_motors_at_once_and_latches(tmp_path, line):
         assert (await sc.command("stop"))["state"] == "idle"
         return latency
 
-    code, latency = run(sc.run(script), line)
+    code, latency = run(sc.run(script), "nullmodem")
     assert code == 0 and latency < 0.1
 
 
@@ -151,7 +152,7 @@ def test_controller_vanishing_mid_row_stops_the_motors_and_reconnects(tmp_path, 
 
 def test_beacon_outage_holds_and_resumes_by_itself(tmp_path):
     world = world_config(hedgehog=HedgehogConfig(outages=(Outage(6.0, 3.0, silent=True),)))
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True, world=world)
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True, world=world)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "paused", 20.0, "paused by the outage")
@@ -159,7 +160,7 @@ def test_beacon_outage_holds_and_resumes_by_itself(tmp_path):
         await wait_until(lambda: sc.state not in ("paused",), 10.0, "resumed")
         await wait_until(lambda: sc.state == "done", 60.0, "mission done")
 
-    code, _ = run(sc.run(script))
+    code, _ = run(sc.run(script), "nullmodem")
     assert code == 0 and sc.runtime.mission.rows_completed == [0, 1]
     reasons = [tr.reason for tr in sc.runtime.mission.transitions]
     assert any("beacon cleared" in r for r in reasons)
@@ -202,38 +203,51 @@ def test_low_battery_faults(tmp_path):
     assert code == 0
 
 
-def test_a_stalled_control_loop_faults_and_cuts(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+def _stall(line: str, seconds: float) -> None:
+    """The whole event loop stalls for ``seconds`` of loop time: the scaled clock's blocking
+    sleep, or the virtual clock moved on with nothing run."""
+    if line == "pty":
+        time.sleep(seconds / SPEED)
+    else:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, VirtualEventLoop)
+        loop.stall(seconds)
+
+
+@LINES
+def test_a_stalled_control_loop_faults_and_cuts(tmp_path, line):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=True, line=line)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.state == "row" and sc.world.plant.v_m_s > 0.15, 30.0,
                          "driving")
-        time.sleep(1.5 / SPEED)  # the whole event loop stalls for 1.5 s of loop time
+        _stall(line, 1.5)
         await wait_until(lambda: sc.state == "fault", 0.5, "overrun fault")
         assert "schedule" in sc.runtime.mission.reason
         await wait_until(lambda: sc.commanded() == [0, 0, 0, 0], 0.2, "motors cut")
         return sc.runtime.timing.overruns
 
-    code, overruns = run(sc.run(script))
+    code, overruns = run(sc.run(script), line)
     assert code == 0 and overruns >= 50
 
 
-def test_a_stalled_loop_at_rest_is_counted_but_not_a_fault(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=False)
+@LINES
+def test_a_stalled_loop_at_rest_is_counted_but_not_a_fault(tmp_path, line):
+    sc = Scenario(tmp_path, plan=two_row_plan(), start=False, line=line)
 
     async def script(sc: Scenario):
         await wait_until(lambda: sc.runtime.estimator is not None, 30.0, "first pose")
-        time.sleep(1.5 / SPEED)  # nothing moves: the motors are commanded to zero already
+        _stall(line, 1.5)  # nothing moves: the motors are commanded to zero already
         await asyncio.sleep(0.5)
         assert sc.state == "idle"
         return sc.runtime.timing.overruns
 
-    code, overruns = run(sc.run(script))
+    code, overruns = run(sc.run(script), line)
     assert code == 0 and overruns >= 50
 
 
 def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(), start=True)
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(), start=True)
 
     async def script(sc: Scenario):
         m = sc.runtime.mission
@@ -246,7 +260,7 @@ def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path)
         assert journal.rows_completed == (0,) and journal.resume_index == 1
         # the service restarts: a new runtime on the same state directory and plan
         again = Runtime(sc.cfg, plan=two_row_plan(), notifier=Notifier({}),
-                        journal_fsync=False)
+                        journal_fsync=False, transport_factory=sc.host_end)
         sc.runtime = again
         task = asyncio.create_task(again.run())
         try:
@@ -256,7 +270,7 @@ def test_restart_resumes_from_the_journal_after_the_last_completed_row(tmp_path)
             assert await task == 0
         return again.mission
 
-    _, mission = run(sc.run(script))
+    _, mission = run(sc.run(script), "nullmodem")
     reasons = [tr.reason for tr in mission.transitions]
     assert reasons[0] == "start, resuming at motion 1"
     assert mission.rows_completed == [0, 1]
