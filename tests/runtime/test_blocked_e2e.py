@@ -1,4 +1,5 @@
-"""A robot meets an unmapped box on its row: the real runtime against the simulated world.
+"""A robot meets an unmapped box on its row: the real runtime on null modems (virtual time)
+against the simulated world.
 
 It detects the contact within 0.5 s, stops pushing, backs off a few centimetres, marks a
 keep-out there (journalled: a restart keeps it) and waits for an operator; driven into the same
@@ -11,24 +12,21 @@ import json
 
 import pytest
 
-from raptor.clock import ClockSpec
 from raptor.clock import run as run_on_clock
 from raptor.mission.journal import Journal
 from raptor.runtime.api import NullSink
 from raptor.runtime.core import ControlCore
 from tests.mission.util import two_row_plan
-from tests.runtime.harness import Scenario, make_config, wait_until, world_config
+from tests.runtime.harness import VIRTUAL, Scenario, make_config, wait_until, world_config
 from tests.sim.unmapped_util import box, write_unmapped
 
-pytestmark = pytest.mark.slow
-#: slower than the harness's SPEED: the plant's contact steps (exact polygons, ~1 ms each on a
-#: loaded machine) must keep up with the world's 5 ms steps
-E2E_SPEED = 1.5
+#: the margin on the 0.5 s limit: one control tick (the detector runs in the tick)
+TICK_S = 0.02
 
 
 def test_unmapped_box_on_a_row_is_detected_marked_backed_off_and_kept(tmp_path):
     unmapped = write_unmapped(tmp_path / "unmapped.json", box(1.0, 0.1, 1.3, 0.5))
-    sc = Scenario(tmp_path, plan=two_row_plan(),
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(),
                   overrides={"blocked": {"replan": "none", "backoff_m": 0.05}},
                   world=world_config(unmapped_file=str(unmapped)))
     seen: dict[str, object] = {}
@@ -58,11 +56,11 @@ def test_unmapped_box_on_a_row_is_detected_marked_backed_off_and_kept(tmp_path):
         seen["fault"] = sc.runtime.mission.reason
         seen["collisions"] = sc.world.plant.collisions
 
-    code, _ = run_on_clock(sc.run(script), ClockSpec.from_speed(E2E_SPEED))
+    code, _ = run_on_clock(sc.run(script), VIRTUAL)
     assert code == 0
     ev = sc.runtime.core.blocked.events
     latency_s = ev[0].detection.t_s - float(seen["contact_s"])
-    assert latency_s <= 0.5 + 0.02 * E2E_SPEED, latency_s     # the poll's resolution
+    assert latency_s <= 0.5 + TICK_S, latency_s
     assert ev[0].action == "backed-off" and ev[0].obstacle is not None
     assert ev[0].detection.contact_m[0] == pytest.approx(1.0, abs=0.05)
     # backed off along the way it came, a few centimetres

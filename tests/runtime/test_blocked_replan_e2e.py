@@ -15,17 +15,16 @@ import math
 import pytest
 from shapely.geometry import box as shapely_box
 
-from raptor.clock import ClockSpec
 from raptor.clock import run as run_on_clock
 from raptor.geofence import body_at
 from raptor.plan import Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
 from raptor.runtime.api import NullSink
 from raptor.sim.world import WorldConfig
-from tests.runtime.harness import Scenario, wait_until
+from tests.runtime.harness import VIRTUAL, Scenario, wait_until
 from tests.sim.unmapped_util import box, write_unmapped
 
-pytestmark = pytest.mark.slow
-E2E_SPEED = 1.5
+#: the margin on the 0.5 s limits: one control tick (the detector runs in the tick)
+TICK_S = 0.02
 BED = (3.0, 1.8)
 YS = (0.35, 0.9, 1.45)
 
@@ -46,9 +45,7 @@ def three_rows() -> Plan:
 def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_path):
     unmapped = write_unmapped(tmp_path / "unmapped.json", box(1.5, 0.2, 1.8, 0.5))
     sc = Scenario(tmp_path, plan=three_rows(), line="nullmodem",
-                  overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]},
-                             # a loaded 2-core machine: the watcher below shares the loop
-                             "limits": {"max_overrun_s": 1.0}},
+                  overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]}},
                   world=WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
                                     start=(0.35, YS[0], 0.0), unmapped_file=str(unmapped)))
     published: list[dict] = []
@@ -96,17 +93,17 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
             seen["status"] = await sc.command("status")
             watcher.cancel()
 
-    code, _ = run_on_clock(sc.run(script), ClockSpec.from_speed(E2E_SPEED))
+    code, _ = run_on_clock(sc.run(script), VIRTUAL)
     assert code == 0
     mission = sc.runtime.mission
     assert mission.state.value == "done", (mission.reason, seen["true_pose"])
     b = sc.runtime.core.blocked
     assert b.detections == 1 and b.events[0].action == "backed-off"
     assert sc.world.plant.collisions == 1
-    assert float(seen["longest_push_s"]) <= 0.5 + 0.02 * E2E_SPEED, seen["longest_push_s"]
+    assert float(seen["longest_push_s"]) <= 0.5 + TICK_S, seen["longest_push_s"]
     assert seen["in_keepout"] == []
     latency_s = b.events[0].detection.t_s - float(seen["contact_s"])
-    assert latency_s <= 0.5 + 0.02 * E2E_SPEED, latency_s
+    assert latency_s <= 0.5 + TICK_S, latency_s
     assert len(b.replans) == 1 and b.replans[0].resumes_at is not None
     r = b.replans[0]
     assert 0 in r.given_up_rows and r.given_up_m2 is not None and r.given_up_m2 > 0

@@ -1,26 +1,24 @@
-"""Energy and the battery end to end: the real runtime and drivers over ptys against the
-simulated world, whose RoboClaws report the plant's duty, currents and battery voltage."""
+"""Energy and the battery end to end: the real runtime and drivers over null modems (virtual
+time) against the simulated world, whose RoboClaws report the plant's duty, currents and battery
+voltage."""
 
 from __future__ import annotations
 
 import pytest
 
-from raptor.clock import ClockSpec
 from raptor.clock import run as run_on_clock
 from raptor.runtime.api import CommandError, ErrorCode
 from raptor.sim.battery import BatteryConfig
 from tests.mission.util import two_row_plan
-from tests.runtime.harness import SPEED, Scenario, wait_until, world_config
-
-pytestmark = pytest.mark.slow
+from tests.runtime.harness import VIRTUAL, Scenario, wait_until, world_config
 
 
 def run(coro):
-    return run_on_clock(coro, ClockSpec.from_speed(SPEED))
+    return run_on_clock(coro, VIRTUAL)
 
 
 def test_a_mission_measures_its_energy_per_motion_from_the_controllers(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan())
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan())
 
     async def script(sc: Scenario):
         await sc.ready()
@@ -43,7 +41,7 @@ def test_a_mission_measures_its_energy_per_motion_from_the_controllers(tmp_path)
 
 
 def test_a_start_on_a_flat_battery_is_refused_with_both_figures(tmp_path):
-    sc = Scenario(tmp_path, plan=two_row_plan(),
+    sc = Scenario(tmp_path, line="nullmodem", plan=two_row_plan(),
                   world=world_config(battery=BatteryConfig(initial_soc=0.08)),
                   overrides={"limits": {"battery_cutoff_v": 9.0}})
 
