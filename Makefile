@@ -1,12 +1,12 @@
 # Two commands do all the set-up on a fresh machine with only python3 and make:
 #   make demo   - the main job (creates .venv and installs Raptor when missing)
-#   make test   - the test suite
+#   make test   - the test suite (a few minutes; `make test-slow` runs the long end-to-end tests)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-all lint bench plan clean
+.PHONY: demo test test-slow test-all lint bench plan clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,7 +23,10 @@ plan: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check raptor drivers tests tools
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -m "not browser" -q
+	$(BIN)/python -m pytest -m "not browser and not slow" -q
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m "slow and not browser" -q
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q
