@@ -20,8 +20,6 @@ import serial
 from raptor.runtime.devices import Outage
 from tests.runtime.harness import ROOT, config_doc, toml_text
 
-pytestmark = pytest.mark.slow
-
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -50,6 +48,7 @@ def _config(tmp_path, front: str, back: str, hedgehog: str, port: int | None = N
     return path
 
 
+@pytest.mark.slow  # a real process, polled by `raptor ctl` processes until it says
 def test_run_logs_publishes_and_shows_why_devices_do_not_come_up(tmp_path):
     master, slave = os.openpty()
     held = serial.Serial(os.ttyname(slave), 38400, timeout=0, exclusive=True)  # another holder

@@ -22,14 +22,13 @@ from tests.mission.util import two_row_plan
 from tests.runtime.harness import (
     ROOT,
     SPEED,
+    VIRTUAL,
     Scenario,
     config_doc,
     toml_text,
     wait_until,
     world_config,
 )
-
-pytestmark = pytest.mark.slow
 
 
 def _notify_socket(path: Path) -> socket.socket:
@@ -47,6 +46,7 @@ def _drain(sock: socket.socket, into: list[str]) -> list[str]:
             return into
 
 
+@pytest.mark.slow  # a real process over ptys on the scaled clock, a whole start-up
 def test_raptor_run_notifies_stops_on_sigterm_and_records(tmp_path):
     device_dir = tmp_path / "dev"
     doc = config_doc(tmp_path, device_dir)
@@ -118,7 +118,7 @@ def test_raptor_run_notifies_stops_on_sigterm_and_records(tmp_path):
 def test_watchdog_stops_when_a_device_task_is_wedged(tmp_path):
     sock = _notify_socket(tmp_path / "notify")
     notifier = Notifier({"NOTIFY_SOCKET": str(tmp_path / "notify"), "WATCHDOG_USEC": "400000"})
-    sc = Scenario(tmp_path, notifier=notifier)
+    sc = Scenario(tmp_path, notifier=notifier, line="nullmodem")
     messages: list[str] = []
 
     async def script(sc: Scenario):
@@ -139,7 +139,7 @@ def test_watchdog_stops_when_a_device_task_is_wedged(tmp_path):
         _drain(sock, messages)
         return pings_before, messages, sc.runtime.timing.ticks - ticks
 
-    code, (before, after, ticks) = run_on_clock(sc.run(script), ClockSpec.from_speed(SPEED))
+    code, (before, after, ticks) = run_on_clock(sc.run(script), VIRTUAL)
     assert code == 0
     assert before >= 3  # ~ every 0.2 s while all is well
     assert "WATCHDOG=1" not in after  # a wedged driver: no more pings ...
