@@ -8,20 +8,21 @@ import pytest
 
 from raptor.clock import ClockSpec
 from raptor.clock import run as run_on_clock
-from tests.runtime.harness import SPEED, Scenario
-
-pytestmark = pytest.mark.slow
+from tests.runtime.harness import SPEED, VIRTUAL, Scenario
 
 
-def test_a_healthy_run_counts_nothing_out_of_order(tmp_path):
-    sc = Scenario(tmp_path)
+@pytest.mark.parametrize("line", [pytest.param("pty", marks=pytest.mark.slow), "nullmodem"])
+def test_a_healthy_run_counts_nothing_out_of_order(tmp_path, line):
+    """Over ptys on the scaled clock (the real receive stamps; slow) and over null modems."""
+    sc = Scenario(tmp_path, line=line)
 
     async def script(sc: Scenario):
         await sc.ready()
         await asyncio.sleep(2.0)
         return sc.runtime.estimator.stats
 
-    code, stats = run_on_clock(sc.run(script), ClockSpec.from_speed(SPEED))
+    clock = VIRTUAL if line == "nullmodem" else ClockSpec.from_speed(SPEED)
+    code, stats = run_on_clock(sc.run(script), clock)
     assert code == 0
     for sensor in ("wheels", "imu", "beacon"):
         assert stats[sensor]["out_of_order"] == 0, stats
