@@ -21,8 +21,6 @@ ROOT = Path(__file__).resolve().parents[2]
 CAPTURES = ROOT / "tests" / "captures"
 MISSIONS = ("mission-2x2", "beacon-faults", "roboclaw-replug")
 
-pytestmark = pytest.mark.slow
-
 
 def replay(capsys, name: str, *options: str) -> tuple[int, dict]:
     code = main(["replay", str(CAPTURES / f"{name}.mcap"), "--json", *options])
@@ -159,6 +157,7 @@ def test_a_changed_gain_is_reported_as_a_divergence(capsys, monkeypatch):
     assert "expected [80 28" in d  # the first set-point command with the new gain
 
 
+@pytest.mark.slow
 def test_the_text_report_fits_a_screen_and_names_the_first_difference(capsys, tmp_path):
     """The text report printed every command reply twice in full (94 KB for a demo); now a
     verdict, counts and the first difference of each kind with its values, details in --json."""
