@@ -102,8 +102,9 @@ class _VirtualSelector(selectors.DefaultSelector):
     loop time in ns, so only a whole-ns time comes back from it as the very float a run
     stamped — and summing float timeouts would drift off the grid within a few steps."""
 
-    #: with callbacks ready, the descriptors (a thread's result, a signal) are polled only
-    #: every this many loop iterations — they are polled whenever the loop would wait
+    #: the descriptors (a signal, another thread's hand-over) are polled only every this many
+    #: loop iterations, whether callbacks are ready or the clock is about to jump; always when
+    #: a thread's result is awaited (then time stands still until it comes)
     POLL_EVERY = 16
 
     def __init__(self) -> None:
@@ -128,8 +129,9 @@ class _VirtualSelector(selectors.DefaultSelector):
             self.now_ns += max(1, round(dt_s * 1e9))
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
-        if timeout == 0 and not self.threads_busy and self._unpolled < self.POLL_EVERY:
+        if timeout is not None and not self.threads_busy and self._unpolled < self.POLL_EVERY:
             self._unpolled += 1
+            self.advance(timeout)
             return []
         self._unpolled = 0
         ready = super().select(0)

@@ -146,7 +146,7 @@ def test_virtual_loop_busy_with_ready_callbacks_still_hears_other_threads():
         assert runner.run(main()) > 0
 
 
-def test_virtual_loop_polls_descriptors_only_every_few_ready_iterations(monkeypatch):
+def test_virtual_loop_polls_descriptors_only_every_few_iterations(monkeypatch):
     sel = clock._VirtualSelector()
     polls = []
     monkeypatch.setattr(clock.selectors.DefaultSelector, "select",
@@ -154,5 +154,11 @@ def test_virtual_loop_polls_descriptors_only_every_few_ready_iterations(monkeypa
     for _ in range(10 * (sel.POLL_EVERY + 1)):
         sel.select(0)
     assert polls == [0] * 10
-    sel.select(0.5)  # about to wait: always polled, then the clock advances
-    assert polls[-1] == 0 and sel.now_ns == 500_000_000
+    for _ in range(sel.POLL_EVERY):  # about to wait: the clock jumps, polled as sparsely
+        sel.select(0.5)
+    assert len(polls) == 10 and sel.now_ns == sel.POLL_EVERY * 500_000_000
+    sel.select(0.5)
+    assert polls[-1] == 0 and sel.now_ns == (sel.POLL_EVERY + 1) * 500_000_000
+    sel.threads_busy = 1  # a thread's result is awaited: polled every time
+    sel.select(0)
+    assert len(polls) == 12

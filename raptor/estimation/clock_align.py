@@ -57,14 +57,19 @@ class DeviceClockAligner:
             self.resets += 1
         self.samples += 1
         bucket = math.floor(rx_t_s / self.bucket_s)
+        changed = True
         if self._buckets and self._buckets[-1][0] == bucket:
             if delta < self._buckets[-1][2]:
                 self._buckets[-1][1:] = [rx_t_s, delta]
+            else:
+                changed = False
         else:
             self._buckets.append([bucket, rx_t_s, delta])
         while self._buckets[0][1] < rx_t_s - self.window_s:
             self._buckets.popleft()
-        self._fit()
+            changed = True
+        if changed:  # the fit is a function of the buckets alone
+            self._fit()
         return device_t_s + self.offset_s(rx_t_s) - self.latency_s
 
     def _fit(self) -> None:

@@ -57,3 +57,21 @@ def test_bad_arguments():
         DeviceClockAligner(window_s=1.0, bucket_s=2.0)
     with pytest.raises(ValueError, match="finite"):
         DeviceClockAligner().to_host(float("nan"), 1.0)
+
+
+def test_envelope_refitted_only_when_a_bucket_changes(monkeypatch):
+    """A sample above its bucket's minimum leaves the fit as it was: the same times come out
+    as from refitting on every sample, with a fraction of the fits (16 Hz, 1 s buckets)."""
+    _, dev, rx = stream(16 * 40)
+    fits = []
+    al = DeviceClockAligner(latency_s=0.06)
+    fit = al._fit
+    monkeypatch.setattr(al, "_fit", lambda: fits.append(1) or fit())
+    out = [al.to_host(d, r) for d, r in zip(dev, rx, strict=True)]
+    ref = DeviceClockAligner(latency_s=0.06)
+    expected = []
+    for d, r in zip(dev, rx, strict=True):
+        expected.append(ref.to_host(d, r))
+        ref._fit()
+    assert out == expected
+    assert len(fits) < len(dev) / 3
