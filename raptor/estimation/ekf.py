@@ -127,17 +127,21 @@ class _SkidSteerEKF(ExtendedKalmanFilter):
                      gate_sigma: float, angle: bool = False) -> bool:
         """Update with ``z`` unless its Mahalanobis distance exceeds ``gate_sigma`` (0: no gate).
 
-        The innovation and S are formed here first, because filterpy only offers the distance
-        after the state has already been corrected.
+        filterpy offers the distance only after it has corrected the state, so the distance is
+        taken from the innovation ``y`` and ``S⁻¹`` its update formed (S is not formed twice)
+        and a refused update is undone: the prior state and covariance are put back (filterpy
+        replaces them, never writes into them). Its diagnostic attributes (``y``, ``S``, ``K``,
+        ``x_post`` …) then describe the refused update.
         """
-        y = m.wrap_residual(z, hx) if angle else z - hx
-        if gate_sigma > 0.0:
-            S = H @ self.P @ H.T + R
-            d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
-            if not d2 <= gate_sigma * gate_sigma:
-                return False
+        x, P = self.x, self.P
         self.update(z, lambda _x: H, lambda _x: hx, R=R,
                     residual=m.wrap_residual if angle else np.subtract)
+        if gate_sigma > 0.0:
+            y = self.y
+            d2 = float((y.T @ self.SI @ y)[0, 0])
+            if not d2 <= gate_sigma * gate_sigma:
+                self.x, self.P = x, P
+                return False
         self.x[m.IYAW, 0] = m.wrap_angle(float(self.x[m.IYAW, 0]))
         self.P = 0.5 * (self.P + self.P.T)
         return True
@@ -431,9 +435,9 @@ class PoseEstimator:
     def _dead_reckoning_q(self, x: np.ndarray, dt_s: float) -> np.ndarray:
         c = self.config
         g = m.noise_jacobian(x, float(x[m.IV, 0]), float(x[m.IW, 0]), dt_s)
-        q_u = np.diag([c.dead_reckoning_accel_m_s2 ** 2 * dt_s,
-                       c.dead_reckoning_yaw_accel_rad_s2 ** 2 * dt_s])
-        return g @ q_u @ g.T + self._q_diag * dt_s
+        q_u = np.array([c.dead_reckoning_accel_m_s2 ** 2 * dt_s,
+                        c.dead_reckoning_yaw_accel_rad_s2 ** 2 * dt_s])
+        return (g * q_u) @ g.T + self._q_diag * dt_s  # g @ diag(q_u) @ g.T, bit for bit
 
     def _close_interval(self, t1_s: float, control: tuple[float, float] | None,
                         standstill: bool = False) -> None:
@@ -486,7 +490,7 @@ class PoseEstimator:
             if iv.has_wheels:
                 v = float(x[m.IK, 0]) * iv.v_m_s
                 g = m.noise_jacobian(x, v, iv.omega_rad_s, dt)
-                Q = g @ np.diag([sv * sv, sw * sw]) @ g.T + self._q_diag * dt
+                Q = (g * np.array([sv * sv, sw * sw])) @ g.T + self._q_diag * dt
                 F = m.wheel_predict_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
             else:
                 v = iv.v_m_s

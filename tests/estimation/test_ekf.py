@@ -399,3 +399,26 @@ def test_a_start_from_a_fix_does_not_count_the_fixes_taken_before_it_as_out_of_o
     est.set_pose(robot.t, robot.x, robot.y, robot.yaw)  # after a set_pose: out of order
     assert not est.on_beacon(robot.t - 0.05, robot.x, robot.y)
     assert est.stats["beacon"]["out_of_order"] == 1
+
+
+def test_gated_update_inverts_s_once_and_a_refused_one_is_undone(monkeypatch):
+    """The gate reads the distance from filterpy's own update (one S⁻¹ per measurement, not
+    two); a refused update puts back the very prior state and covariance."""
+    import filterpy.kalman.EKF as filterpy_ekf
+
+    from raptor.estimation.ekf import _SkidSteerEKF
+
+    kf = _SkidSteerEKF()
+    kf.x = np.zeros((7, 1))
+    kf.P = np.eye(7) * 0.01
+    H = np.zeros((2, 7))
+    H[0, 0] = H[1, 1] = 1.0
+    R = np.eye(2) * 0.02 ** 2
+    inverses = []
+    inv = filterpy_ekf.linalg.inv
+    monkeypatch.setattr(filterpy_ekf.linalg, "inv", lambda a: inverses.append(1) or inv(a))
+    x, P = kf.x, kf.P
+    assert kf.gated_update(np.array([[1.0], [0.0]]), H, H @ kf.x, R, 3.0) is False
+    assert kf.x is x and kf.P is P and len(inverses) == 1
+    assert kf.gated_update(np.array([[0.05], [0.0]]), H, H @ kf.x, R, 3.0) is True
+    assert len(inverses) == 2 and 0.0 < kf.x[0, 0] < 0.05
