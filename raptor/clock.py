@@ -16,8 +16,10 @@ through its constructors:
   drivers stamped — so a run recorded at any K replays bit for bit.
 * ``virtual``: loop time only moves when every task is waiting; it then jumps straight to the next
   timer. Replay runs on it, deterministically and as fast as the CPU allows. Real file
-  descriptors still work (they are polled without blocking first), but a virtual loop is meant
-  for in-memory transports. Work handed to a thread (``asyncio.to_thread``,
+  descriptors still work but are polled (without blocking) only every 64th loop iteration, so a
+  descriptor's event may wait that many timer jumps: a virtual loop is meant for in-memory
+  transports. (Another thread's ``call_soon_threadsafe`` and a signal's handler need no poll:
+  the callback is queued at once.) Work handed to a thread (``asyncio.to_thread``,
   ``run_in_executor``) takes no virtual time: while any is in flight the clock stands still and
   the loop waits for it, so the result never depends on how fast the thread was.
 * ``paced`` (factor K): virtual time that is also held back to at most K × the wall clock, so a
@@ -105,7 +107,7 @@ class _VirtualSelector(selectors.DefaultSelector):
     #: the descriptors (a signal, another thread's hand-over) are polled only every this many
     #: loop iterations, whether callbacks are ready or the clock is about to jump; always when
     #: a thread's result is awaited (then time stands still until it comes)
-    POLL_EVERY = 16
+    POLL_EVERY = 64
 
     def __init__(self) -> None:
         super().__init__()
