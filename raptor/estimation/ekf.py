@@ -182,6 +182,8 @@ class PoseEstimator:
         self._last_t = {"wheels": -math.inf, "imu": -math.inf, "beacon": -math.inf}
         self._last_seen = {"wheels": -math.inf, "imu": -math.inf, "beacon": -math.inf}
         self._stale = {"wheels": False, "imu": False, "beacon": False}
+        self._timeout_s = {"wheels": c.wheel_timeout_s, "imu": c.imu_timeout_s,
+                           "beacon": c.beacon_timeout_s}
         self._now_s = t0_s
         self._t_start_s = t0_s
         self._reset_pose(t0_s, *pose)
@@ -412,15 +414,10 @@ class PoseEstimator:
         self._last_seen[sensor] = max(self._last_seen[sensor], t_s)
         self._stale[sensor] = False
 
-    def _timeout_of(self, sensor: str) -> float:
-        c = self.config
-        return {"wheels": c.wheel_timeout_s, "imu": c.imu_timeout_s,
-                "beacon": c.beacon_timeout_s}[sensor]
-
     def _check_timeouts(self, t_s: float) -> None:
         for sensor, stale in self._stale.items():
             last = max(self._last_seen[sensor], self._t_reset_s)
-            if not stale and t_s - last > self._timeout_of(sensor):
+            if not stale and t_s - last > self._timeout_s[sensor]:
                 self._stale[sensor] = True
                 self._stats[sensor].timeouts += 1
 
@@ -428,7 +425,7 @@ class PoseEstimator:
         if sigma_m > self.config.lost_position_sigma_m:
             return Health.LOST
         for sensor in self._stale:
-            if t_s - max(self._last_seen[sensor], self._t_reset_s) > self._timeout_of(sensor):
+            if t_s - max(self._last_seen[sensor], self._t_reset_s) > self._timeout_s[sensor]:
                 return Health.DEGRADED
         return Health.OK
 
@@ -491,7 +488,7 @@ class PoseEstimator:
                 v = float(x[m.IK, 0]) * iv.v_m_s
                 g = m.noise_jacobian(x, v, iv.omega_rad_s, dt)
                 Q = (g * np.array([sv * sv, sw * sw])) @ g.T + self._q_diag * dt
-                F = m.wheel_predict_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt)
+                F = m.wheel_predict_jacobian(x, iv.v_m_s, iv.omega_rad_s, dt, g)
             else:
                 v = iv.v_m_s
                 Q = self._dead_reckoning_q(x, dt)

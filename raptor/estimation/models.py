@@ -104,11 +104,15 @@ def wheel_predict_state(x: np.ndarray, v_enc_m_s: float, omega_rad_s: float,
 
 
 def wheel_predict_jacobian(x: np.ndarray, v_enc_m_s: float, omega_rad_s: float,
-                           dt_s: float) -> np.ndarray:
-    """∂ wheel_predict_state / ∂ x: :func:`predict_jacobian` plus the odometry-scale column."""
+                           dt_s: float, g: np.ndarray | None = None) -> np.ndarray:
+    """∂ wheel_predict_state / ∂ x: :func:`predict_jacobian` plus the odometry-scale column.
+
+    ``g``: :func:`noise_jacobian` at the scaled speed, if the caller has it already."""
     v = float(x[IK, 0]) * v_enc_m_s
     f = predict_jacobian(x, v, omega_rad_s, dt_s)
-    f[:, IK] += noise_jacobian(x, v, omega_rad_s, dt_s)[:, 0] * v_enc_m_s
+    if g is None:
+        g = noise_jacobian(x, v, omega_rad_s, dt_s)
+    f[:, IK] += g[:, 0] * v_enc_m_s
     return f
 
 
