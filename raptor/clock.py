@@ -41,11 +41,15 @@ import asyncio
 import enum
 import selectors
 import time
+from collections import deque
 from collections.abc import Coroutine
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+#: asyncio's bound on one wait of its loop (``asyncio.base_events.MAXIMUM_SELECT_TIMEOUT``)
+MAXIMUM_SELECT_TIMEOUT_S = 24 * 3600
 
 
 class ClockKind(enum.Enum):
@@ -196,6 +200,12 @@ class _PacedSelector(_VirtualSelector):
 class VirtualEventLoop(asyncio.SelectorEventLoop):
     """An event loop on virtual time, starting at ``start_s``; see the module docstring."""
 
+    # asyncio.BaseEventLoop's own state that jump_if_idle reads (absent from its type stubs)
+    _ready: deque[asyncio.Handle]
+    _scheduled: list[asyncio.TimerHandle]
+    _stopping: bool
+    _clock_resolution: float
+
     def __init__(self, start_s: float = 0.0, *, selector: _VirtualSelector | None = None) -> None:
         self._virtual = selector or _VirtualSelector()
         self._virtual.now = start_s
@@ -203,6 +213,31 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
 
     def time(self) -> float:
         return self._virtual.now
+
+    def jump_if_idle(self, delay_s: float) -> bool:
+        """What ``await asyncio.sleep(delay_s)`` would do, done at once if nothing else would
+        run meanwhile — no callback ready, no timer (not even a cancelled one) due by the
+        wake-up, no thread at work, no stop or cancellation pending: the clock moves to the very
+        ns the sleep would wake at, and True is returned. Otherwise nothing happens (False)
+        and the caller sleeps. A sleep costs a timer and two loop iterations; a replayed write
+        waits for its recorded moment thousands of times a minute."""
+        task = asyncio.current_task()
+        if (self._ready or self._stopping or self._virtual.threads_busy or task is None
+                or task.cancelling() or not delay_s > 0):
+            return False
+        when = self.time() + delay_s  # as call_later computes the sleep's timer
+        sel, resolution = self._virtual, self._clock_resolution
+        now_ns = sel.now_ns
+        while True:  # the loop's iterations until that timer is due (asyncio's _run_once)
+            timeout = min(max(0.0, when - now_ns / 1e9), MAXIMUM_SELECT_TIMEOUT_S)
+            if timeout > 0:
+                now_ns += max(1, round(timeout * 1e9))
+            if when < now_ns / 1e9 + resolution:
+                break
+        if self._scheduled and self._scheduled[0].when() < now_ns / 1e9 + resolution:
+            return False
+        sel.now_ns = now_ns
+        return True
 
     def run_in_executor(self, executor, func, *args):  # type: ignore[override]
         fut = super().run_in_executor(executor, func, *args)
@@ -216,6 +251,9 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
 
 class PacedEventLoop(VirtualEventLoop):
     """Virtual time paced to at most ``speed`` × the wall clock; see the module docstring."""
+
+    def jump_if_idle(self, delay_s: float) -> bool:
+        return False  # its clock waits for the wall clock: only its selector may move it
 
     def __init__(self, speed: float, start_s: float = 0.0) -> None:
         self._paced = _PacedSelector(speed)

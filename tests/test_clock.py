@@ -1,4 +1,5 @@
 import asyncio
+import functools
 import time
 
 import pytest
@@ -162,3 +163,45 @@ def test_virtual_loop_polls_descriptors_only_every_few_iterations(monkeypatch):
     sel.threads_busy = 1  # a thread's result is awaited: polled every time
     sel.select(0)
     assert len(polls) == 12
+
+
+def test_virtual_jump_if_idle_wakes_at_the_sleeps_very_ns_and_only_when_idle():
+    """The shortcut a replayed write takes instead of a sleep: the same time comes out (to the
+    ns, for delays off the ns grid too), and it is refused when something would run first."""
+    delays = [1e-3, 2.5e-10, 0.0123456789123, 7.0, 3e-9 + 1e-12]
+
+    async def slept() -> list[int]:
+        loop = asyncio.get_running_loop()
+        out = []
+        for d in delays:
+            await asyncio.sleep(d)
+            out.append(loop._virtual.now_ns)
+        return out
+
+    async def jumped() -> list[int]:
+        loop = asyncio.get_running_loop()
+        out = []
+        for d in delays:
+            assert loop.jump_if_idle(d)
+            out.append(loop._virtual.now_ns)
+        return out
+
+    async def refused() -> None:
+        loop = asyncio.get_running_loop()
+        handle = loop.call_later(0.5, lambda: None)
+        assert not loop.jump_if_idle(0.6)  # a timer is due first
+        assert loop.jump_if_idle(0.4)
+        handle.cancel()
+        loop.call_soon(lambda: None)
+        assert not loop.jump_if_idle(0.01)  # a callback is ready
+        await asyncio.sleep(0)
+
+    for start in (0.0, 12.345678901):
+        factory = functools.partial(clock.VirtualEventLoop, start)
+        with asyncio.Runner(loop_factory=factory) as runner:
+            a = runner.run(slept())
+        with asyncio.Runner(loop_factory=factory) as runner:
+            b = runner.run(jumped())
+        assert a == b
+    with asyncio.Runner(loop_factory=clock.VirtualEventLoop) as runner:
+        runner.run(refused())

@@ -380,7 +380,8 @@ class ReplayTransport(Transport):
         elif self._tx_done < len(script.tx):
             due = script.tx[self._tx_done].t_s + self._offset
             if now < due:
-                await asyncio.sleep(due - now)
+                if not (isinstance(loop, VirtualEventLoop) and loop.jump_if_idle(due - now)):
+                    await asyncio.sleep(due - now)
                 now = loop.time()
         self._tx_pos = pos + len(data)
         fails = None
