@@ -16,8 +16,10 @@ through its constructors:
   drivers stamped — so a run recorded at any K replays bit for bit.
 * ``virtual``: loop time only moves when every task is waiting; it then jumps straight to the next
   timer. Replay runs on it, deterministically and as fast as the CPU allows. Real file
-  descriptors still work (they are polled without blocking first), but a virtual loop is meant
-  for in-memory transports. Work handed to a thread (``asyncio.to_thread``,
+  descriptors still work but are polled (without blocking) only every 64th loop iteration, so a
+  descriptor's event may wait that many timer jumps: a virtual loop is meant for in-memory
+  transports. (Another thread's ``call_soon_threadsafe`` and a signal's handler need no poll:
+  the callback is queued at once.) Work handed to a thread (``asyncio.to_thread``,
   ``run_in_executor``) takes no virtual time: while any is in flight the clock stands still and
   the loop waits for it, so the result never depends on how fast the thread was.
 * ``paced`` (factor K): virtual time that is also held back to at most K × the wall clock, so a
@@ -39,11 +41,15 @@ import asyncio
 import enum
 import selectors
 import time
+from collections import deque
 from collections.abc import Coroutine
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+#: asyncio's bound on one wait of its loop (``asyncio.base_events.MAXIMUM_SELECT_TIMEOUT``)
+MAXIMUM_SELECT_TIMEOUT_S = 24 * 3600
 
 
 class ClockKind(enum.Enum):
@@ -102,9 +108,10 @@ class _VirtualSelector(selectors.DefaultSelector):
     loop time in ns, so only a whole-ns time comes back from it as the very float a run
     stamped — and summing float timeouts would drift off the grid within a few steps."""
 
-    #: with callbacks ready, the descriptors (a thread's result, a signal) are polled only
-    #: every this many loop iterations — they are polled whenever the loop would wait
-    POLL_EVERY = 16
+    #: the descriptors (a signal, another thread's hand-over) are polled only every this many
+    #: loop iterations, whether callbacks are ready or the clock is about to jump; always when
+    #: a thread's result is awaited (then time stands still until it comes)
+    POLL_EVERY = 64
 
     def __init__(self) -> None:
         super().__init__()
@@ -128,8 +135,9 @@ class _VirtualSelector(selectors.DefaultSelector):
             self.now_ns += max(1, round(dt_s * 1e9))
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
-        if timeout == 0 and not self.threads_busy and self._unpolled < self.POLL_EVERY:
+        if timeout is not None and not self.threads_busy and self._unpolled < self.POLL_EVERY:
             self._unpolled += 1
+            self.advance(timeout)
             return []
         self._unpolled = 0
         ready = super().select(0)
@@ -192,6 +200,12 @@ class _PacedSelector(_VirtualSelector):
 class VirtualEventLoop(asyncio.SelectorEventLoop):
     """An event loop on virtual time, starting at ``start_s``; see the module docstring."""
 
+    # asyncio.BaseEventLoop's own state that jump_if_idle reads (absent from its type stubs)
+    _ready: deque[asyncio.Handle]
+    _scheduled: list[asyncio.TimerHandle]
+    _stopping: bool
+    _clock_resolution: float
+
     def __init__(self, start_s: float = 0.0, *, selector: _VirtualSelector | None = None) -> None:
         self._virtual = selector or _VirtualSelector()
         self._virtual.now = start_s
@@ -199,6 +213,31 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
 
     def time(self) -> float:
         return self._virtual.now
+
+    def jump_if_idle(self, delay_s: float) -> bool:
+        """What ``await asyncio.sleep(delay_s)`` would do, done at once if nothing else would
+        run meanwhile — no callback ready, no timer (not even a cancelled one) due by the
+        wake-up, no thread at work, no stop or cancellation pending: the clock moves to the very
+        ns the sleep would wake at, and True is returned. Otherwise nothing happens (False)
+        and the caller sleeps. A sleep costs a timer and two loop iterations; a replayed write
+        waits for its recorded moment thousands of times a minute."""
+        task = asyncio.current_task()
+        if (self._ready or self._stopping or self._virtual.threads_busy or task is None
+                or task.cancelling() or not delay_s > 0):
+            return False
+        when = self.time() + delay_s  # as call_later computes the sleep's timer
+        sel, resolution = self._virtual, self._clock_resolution
+        now_ns = sel.now_ns
+        while True:  # the loop's iterations until that timer is due (asyncio's _run_once)
+            timeout = min(max(0.0, when - now_ns / 1e9), MAXIMUM_SELECT_TIMEOUT_S)
+            if timeout > 0:
+                now_ns += max(1, round(timeout * 1e9))
+            if when < now_ns / 1e9 + resolution:
+                break
+        if self._scheduled and self._scheduled[0].when() < now_ns / 1e9 + resolution:
+            return False
+        sel.now_ns = now_ns
+        return True
 
     def run_in_executor(self, executor, func, *args):  # type: ignore[override]
         fut = super().run_in_executor(executor, func, *args)
@@ -218,6 +257,9 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
 
 class PacedEventLoop(VirtualEventLoop):
     """Virtual time paced to at most ``speed`` × the wall clock; see the module docstring."""
+
+    def jump_if_idle(self, delay_s: float) -> bool:
+        return False  # its clock waits for the wall clock: only its selector may move it
 
     def __init__(self, speed: float, start_s: float = 0.0) -> None:
         self._paced = _PacedSelector(speed)
