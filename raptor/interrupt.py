@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import signal
+import threading
 from collections.abc import Callable, Coroutine
 from types import FrameType
 from typing import Any, TypeVar
@@ -41,7 +42,12 @@ def run_interruptible(main: Coroutine[Any, Any, T], left: str = "",
                       loop_factory: Callable[[], asyncio.AbstractEventLoop] | None = None) -> T:
     """``asyncio.run(main)`` that ends on the first SIGINT/SIGTERM by cancelling ``main`` and
     raising :class:`Interrupted` (with ``left``) once it has unwound — also when ``main``
-    swallows the cancellation and returns."""
+    swallows the cancellation and returns. Called off the main thread (a command run by a
+    test or a program in a worker thread) it is a plain run: only the main thread gets
+    signals."""
+    if threading.current_thread() is not threading.main_thread():
+        with asyncio.Runner(loop_factory=loop_factory) as runner:
+            return runner.run(main)
     previous = signal.signal(signal.SIGTERM, raise_on_sigterm)
     try:
         with asyncio.Runner(loop_factory=loop_factory) as runner:

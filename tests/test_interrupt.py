@@ -118,3 +118,18 @@ def test_first_signal_ends_the_command(tmp_path, command, sig, code):
         assert not list(tmp_path.glob("raptor-replay-*"))  # its scratch folder went with it
     time.sleep(0.3)
     assert alive(below) == []
+
+
+def test_a_command_run_off_the_main_thread_runs_without_signal_handlers():
+    import threading
+
+    from raptor.interrupt import run_interruptible
+
+    async def answer() -> int:
+        return 42
+
+    got: list[object] = []
+    t = threading.Thread(target=lambda: got.append(run_interruptible(answer())))
+    t.start()
+    t.join(10)
+    assert got == [42]
