@@ -28,7 +28,7 @@ ROOTS = ("raptor", "drivers")
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("drivers",),
     ("=raptor", "raptor.errors", "raptor.clock", "raptor.tomlcheck", "raptor.body",
-     "raptor.energy_model"),
+     "raptor.energy_model", "raptor.interrupt"),
     # the estimator and the blocked-robot detector are algorithm libraries (they import
     # raptor.errors at most); the runtime config reads their settings models, as it reads each
     # room's. The bed format, the plan and the exact body checks are the data both sides share.
