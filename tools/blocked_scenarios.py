@@ -34,6 +34,8 @@ FIX_PERIOD_S = 1 / 16
 #: a fix reaches the runtime this long after it was measured (the hedgehog's latency)
 FIX_LATENCY_S = 0.06
 GYRO_PERIOD_S = 0.01
+#: the energy meter polls each controller's currents every second cycle while moving (25 Hz)
+CURRENT_PERIOD_S = 0.04
 TRACK_SLIP = 1.25
 
 
@@ -58,11 +60,13 @@ Script = Callable[[float], tuple[float, float]]
 def run(name: str, script: Script, duration_s: float, *, seed: int = 0,
         features: tuple[dict, ...] = (), start=(0.4, 0.5, 0.0), bed=(6.0, 4.0),
         outage: tuple[float, float] | None = None, webs_x_m: tuple[float, ...] = (),
-        outlier_rate: float = 0.0, cfg: BlockedConfig | None = None) -> Outcome:
+        outlier_rate: float = 0.0, cfg: BlockedConfig | None = None,
+        currents: bool = True) -> Outcome:
     """Drive ``script(t) -> (v, omega)`` for ``duration_s``; see the module docstring.
     ``webs_x_m``: T-bar webs across the bed at these x — each axle crossing one loses half its
     travel for 0.1 s (the wheels climb the lip); ``outlier_rate``: fixes off by 0.3–1.5 m (an
-    ultrasound reflection)."""
+    ultrasound reflection); ``currents``: the motors' currents reach the detector at 25 Hz
+    (as the energy meter polls them), else it has the beacon alone."""
     rng = np.random.default_rng(seed)
     with tempfile.TemporaryDirectory() as tmp:
         unmapped = str(write_unmapped(Path(tmp) / "u.json", *features)) if features else ""
@@ -77,7 +81,7 @@ def run(name: str, script: Script, duration_s: float, *, seed: int = 0,
     gyro_bias = float(rng.normal(0.0, 0.002))
     detections: list[Detection] = []
     first_contact: float | None = None
-    next_wheel = next_fix = next_gyro = 0.0
+    next_wheel = next_fix = next_gyro = next_current = 0.0
     web_until: dict[tuple[float, str], float] = {}
     fixes: list[tuple[float, float, float, float]] = []
     t = 0.0
@@ -98,6 +102,10 @@ def run(name: str, script: Script, duration_s: float, *, seed: int = 0,
         if t >= next_gyro:
             next_gyro += GYRO_PERIOD_S
             det.on_gyro(t, plant.omega_rad_s + gyro_bias + float(rng.normal(0.0, 0.002)))
+        if currents and t >= next_current:
+            next_current += CURRENT_PERIOD_S
+            for name, sim in (("front", world.front), ("back", world.back)):
+                det.on_currents(t, name, tuple(m.current_a for m in sim.motors))
         if t >= next_fix:
             next_fix += FIX_PERIOD_S
             if outage is None or not outage[0] <= t < outage[0] + outage[1]:
@@ -165,6 +173,81 @@ def lawnmower(t: float) -> tuple[float, float]:
     if tt < shift:
         return 0.2, 0.0
     return 0.0, 0.8 * TRACK_SLIP * sign
+
+
+# ---- a long free run without the world (fast: the false-positive rate over a mission) ---------
+
+def shuttle(t: float) -> tuple[float, float]:
+    """4 m rows at 0.2 m/s back and forth, 180° in-place turns at 0.8 rad/s (the wheels claim
+    1.0: the turn slip), alternately left and right (the robot stays on its 4 m line)."""
+    row, turn = 4.0 / 0.2, math.pi / 0.8
+    tt = t % (2 * (row + turn))
+    sign = 1.0
+    if tt >= row + turn:
+        tt -= row + turn
+        sign = -1.0
+    return (0.2, 0.0) if tt < row else (0.0, 0.8 * TRACK_SLIP * sign)
+
+
+def free_run(duration_s: float, seed: int, cfg: BlockedConfig | None = None,
+             script: Script = shuttle, currents_a: float | None = None
+             ) -> tuple[Detection, ...]:
+    """Every detection over ``duration_s`` of ``script`` on open floor, the detector fed as in
+    :func:`run` (encoders 50 Hz, fixes 16 Hz with 2 cm noise delivered 60 ms late, gyro
+    100 Hz, a heading error) but the body moved kinematically with the plant's slip (1 %
+    rolling, 25 % turn slip, the plant's slip noise), not by the world: ~50 times faster, for
+    the long runs a mission is made of. The detector is reset after a detection (as the
+    monitor does) and the run goes on. ``currents_a``: every motor's current, reported at
+    25 Hz (None: no currents, the beacon alone)."""
+    rng = np.random.default_rng(seed)
+    m_per_count = math.pi * 0.065 / 1920.0
+    track_m = 0.30
+    det = BlockedDetector(cfg or BlockedConfig(), metres_per_count=m_per_count,
+                          track_eff_m=track_m * TRACK_SLIP)
+    yaw_err = float(rng.normal(0.0, 0.02))
+    gyro_bias = float(rng.normal(0.0, 0.002))
+    x, y, yaw = 0.5, 0.5, 0.0
+    left_m = right_m = 0.0
+    omega = 0.0
+    detections: list[Detection] = []
+    fixes: list[tuple[float, float, float, float]] = []
+    next_wheel = next_fix = next_gyro = next_current = 0.0
+    t = 0.0
+    steps = round(duration_s / DT_S)
+    slip = rng.normal(0.0, 0.02, (steps, 2))
+    for i in range(steps):
+        v_cmd, w_cmd = script(t)
+        dl = (v_cmd - w_cmd * track_m / 2) * DT_S
+        dr = (v_cmd + w_cmd * track_m / 2) * DT_S
+        left_m += dl
+        right_m += dr
+        v = (dl + dr) / 2 / DT_S * (1 - 0.01) * (1 + 0.1 * slip[i, 0])
+        omega = (dr - dl) / DT_S / (track_m * (1 + 0.25 * (1 + slip[i, 1])))
+        mid = yaw + omega * DT_S / 2
+        x += v * math.cos(mid) * DT_S
+        y += v * math.sin(mid) * DT_S
+        yaw += omega * DT_S
+        t += DT_S
+        seen_yaw = yaw + yaw_err
+        if t >= next_wheel:
+            next_wheel += WHEEL_PERIOD_S
+            cl, cr = round(left_m / m_per_count), round(right_m / m_per_count)
+            det.on_wheels(t, (cl, cr, cl, cr), seen_yaw)
+        if t >= next_gyro:
+            next_gyro += GYRO_PERIOD_S
+            det.on_gyro(t, omega + gyro_bias + float(rng.normal(0.0, 0.002)))
+        if currents_a is not None and t >= next_current:
+            next_current += CURRENT_PERIOD_S
+            det.on_currents(t, "front", (currents_a, -currents_a))
+        if t >= next_fix:
+            next_fix += FIX_PERIOD_S
+            nx, ny = rng.normal(0.0, 0.02, 2)
+            fixes.append((t, x + float(nx), y + float(ny), seen_yaw))
+        while fixes and fixes[0][0] + FIX_LATENCY_S <= t:
+            det.on_fix(*fixes.pop(0))
+        if (d := det.update(t, x, y, seen_yaw)) is not None:
+            detections.append(d)
+    return tuple(detections)
 
 
 SCENARIOS: dict[str, Callable[[int], Outcome]] = {

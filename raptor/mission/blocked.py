@@ -7,32 +7,51 @@ witnesses see it:
 * **The beacon, for travel.** Each fix (its centre, through the lever arm) is compared with
   the wheels' dead reckoning at the fix's own time: the residual ``r = beacon − odometry`` is
   constant while the wheels tell the truth (up to slow drift, which a reference ``a`` follows
-  with time constant ``reference_time_constant_s``) and falls behind at the claimed speed when
-  the body is held. The lag ``(a − r)·u`` along the direction the wheels claim to move (``u``)
-  (capped at ``beacon_lag_cap_m``: one fix's 4σ noise must not weigh like a held body's
-  growing lag) feeds a one-sided CUSUM ``S ← max(0, S + lag − beacon_drift_m)``; blocked when
-  ``S > beacon_threshold_m`` while the mean lag of the last :data:`RECENT_FIXES` fixes is at
-  least ``beacon_lag_min_m`` (the lag is still growing, not a step that stayed). One fix's
-  noise (2 cm) cannot fire it, a held body at 0.2 m/s does within about 0.45 s of contact
-  (the lags of 5–7 fixes add up), and a short transient (a T-bar web the wheels climb, a slip
-  in a turn) leaves a lag of a centimetre or two the reference absorbs. A wrong heading makes
-  the same lag (the odometry runs one way, the body another), so the detection is confirmed
-  heading-free: over the span the sum has grown (at least :data:`MOVED_SPAN_S`), the
-  beacon's own displacement (means of :data:`RECENT_FIXES` fixes at each end) must be less
-  than ``beacon_moved_fraction`` of the wheels' claim plus :data:`MOVED_NOISE_M`. A body held
-  still or sliding along a face passes; a body driving at full speed in another direction
-  (the heading check's case) does not. Without fixes (an outage) nothing accumulates; after a
-  gap longer than ``beacon_gap_s`` the reference restarts at the next fix. A fix farther than
-  ``beacon_outlier_m`` from the reference is an outlier (an ultrasound reflection) and skipped
-  — a held body's lag reaches that only well after the detection.
+  with time constant ``reference_time_constant_s``) and falls behind by the wheels' travel
+  when the body is held. So each fix since a candidate onset ``j`` (every fix of the last
+  ``beacon_window_s`` while the wheels claim travel) is weighed by the log-likelihood ratio of
+  "held since j" against "free": the lag ``l = (a_j − r)·u`` along the way the wheels claim
+  to move (``u``), against the reference as it was at ``j`` (frozen: a held body's lag must
+  not be absorbed while it grows), and ``μ`` the wheels' travel since ``j`` (what a held
+  body's lag is): ``(l·μ − μ²/2) / σ²`` with ``σ = beacon_noise_m``, ``l`` clipped at
+  ``μ + LAG_CLIP·σ`` (one fix's 4σ noise must not weigh like a held body's lag). Blocked
+  when the best onset's sum exceeds ``beacon_llr_threshold`` (a matched filter for a ramp:
+  a held body at 0.2 m/s makes it within about 0.45 s of contact, 6–7 fixes), the mean lag
+  of its last :data:`RECENT_FIXES` fixes is at least ``beacon_lag_min_m`` (still growing, not
+  a step that stayed), and both confirmations below agree. A short transient (a T-bar web the
+  wheels climb, a slip in a turn) leaves a lag of a centimetre or two that no ramp fits. A
+  reference younger than a few fixes (after an outage) is too noisy to serve an onset
+  (:data:`MATURE_REF_VAR`).
+
+  Why two confirmations: with 2 cm of noise per fix and 1.25 cm of lag per fix at 0.2 m/s,
+  the beacon alone cannot separate a held body from a run of unlucky fixes within 0.5 s well
+  enough for a whole mission — a B3 demo fired on open floor after 737 s, and a simulated
+  free run of 1000 s did at 614 s (five fixes 1.5σ behind, then one 4σ; they look like a
+  hold, and no beacon test that fires within 0.5 s can tell). So:
+
+  - *heading-free*: a wrong heading makes the same lag (the odometry runs one way, the body
+    another), so over the span since the onset (at least :data:`MOVED_SPAN_S`) the beacon's
+    own displacement (means of :data:`RECENT_FIXES` fixes at each end) must be less than
+    ``beacon_moved_fraction`` of the wheels' claim plus :data:`MOVED_NOISE_M` (a body held
+    still or sliding along a face passes; one driving at full speed another way does not);
+  - *pushing*: a held body's motors work against what holds it — the currents of a free body
+    rolling are a fraction of an ampere (0.07 A in the simulator, 1.1 A in its in-place turns),
+    pushing a box or spinning against a step several (3.1 A): a motor's latest current (the
+    energy meter polls them at 25 Hz while moving, :meth:`on_currents`) must be at least
+    ``current_gate_a``. Without current readings (none for :data:`CURRENT_STALE_S`, or the
+    gate 0) the beacon decides alone.
+
+  Without fixes (an outage) nothing accumulates; after a gap longer than ``beacon_gap_s`` the
+  reference restarts at the next fix. A fix farther than ``beacon_outlier_m`` from the
+  reference is an outlier (an ultrasound reflection) and skipped — a held body's lag reaches
+  that only well after the detection.
 * **The gyro, for turning.** The yaw rate the wheels claim (over the effective track, i.e. with
   the skid-steer's ``track_slip_factor``) against the gyro's: the missing rotation beyond
   ``rotation_missing_fraction`` of the claim is integrated; blocked when it exceeds
   ``rotation_threshold_rad`` (a corner turning into a rod).
 
 Wheel speeds disagreeing (one side's front and back wheels, which share the ground) and the
-motors' currents are reported with a detection (``evidence``) but do not decide it: on this
-robot the currents are polled once per ``status_period_s`` (1 s), too slowly for 0.5 s.
+motors' latest currents are reported with a detection (``evidence``).
 
 :meth:`BlockedDetector.update` returns a :class:`Detection` once per episode (then the sums
 restart); the caller stops the robot.
@@ -57,6 +76,16 @@ RECENT_FIXES = 3
 #: span, s (long enough for the wheels' claim to exceed the noise allowance several times)
 MOVED_NOISE_M = 0.02
 MOVED_SPAN_S = 0.4
+#: a fix's lag counts at most this many ``beacon_noise_m`` beyond the held body's (one fix's
+#: 4σ noise must not weigh like a held body's growing lag)
+LAG_CLIP = 1.0
+#: the currents' confirmation looks this far back, s (the energy meter polls them at 25 Hz
+#: while moving), and without a reading this recent the beacon decides alone, s
+CURRENT_SPAN_S = 0.3
+CURRENT_STALE_S = 0.5
+#: a reference serves as an onset's once its variance (in units of one fix's) is this low:
+#: after an outage the first fixes' mean is too noisy to measure a lag against
+MATURE_REF_VAR = 1 / 6
 
 
 #: ``[blocked] replan``: what follows a back-off
@@ -74,14 +103,15 @@ class BlockedConfig:
     around the keep-out, ``"none"`` waits for an operator)."""
 
     enabled: bool = True
-    beacon_drift_m: float = 0.02
-    beacon_threshold_m: float = 0.08
+    beacon_noise_m: float = 0.02
+    beacon_llr_threshold: float = 14.0
+    beacon_window_s: float = 1.5
     beacon_lag_min_m: float = 0.04
     beacon_moved_fraction: float = 0.6
     beacon_outlier_m: float = 0.25
-    beacon_lag_cap_m: float = 0.05
     reference_time_constant_s: float = 1.0
     beacon_gap_s: float = 0.5
+    current_gate_a: float = 1.0
     rotation_missing_fraction: float = 0.5
     rotation_threshold_rad: float = 0.1
     min_claimed_omega_rad_s: float = 0.15
@@ -92,13 +122,14 @@ class BlockedConfig:
     replan: str = "local"
 
     def __post_init__(self) -> None:
-        for name in ("beacon_drift_m", "beacon_threshold_m", "beacon_lag_min_m", "beacon_outlier_m",
-                     "beacon_lag_cap_m",
-                     "reference_time_constant_s",
+        for name in ("beacon_noise_m", "beacon_llr_threshold", "beacon_window_s",
+                     "beacon_lag_min_m", "beacon_outlier_m", "reference_time_constant_s",
                      "beacon_gap_s", "rotation_threshold_rad", "min_claimed_omega_rad_s",
                      "keepout_m", "backoff_speed_m_s", "same_place_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not self.current_gate_a >= 0:
+            raise ValueError(f"current_gate_a must be >= 0 (0: off), got {self.current_gate_a}")
         if not 0 < self.beacon_moved_fraction < 1:
             raise ValueError(f"beacon_moved_fraction must be in (0, 1), got "
                              f"{self.beacon_moved_fraction}")
@@ -144,6 +175,19 @@ class _Odo:
     right_m: tuple[float, float]
 
 
+class _Onset:
+    """A candidate onset of a hold at fix time ``t_s``: the reference and the wheels' travel
+    then, and the log-likelihood ratio summed since (mutable: one per fix, updated in place)."""
+
+    __slots__ = ("llr", "ref", "s_m", "t_s")
+
+    def __init__(self, t_s: float, ref: tuple[float, float], s_m: float) -> None:
+        self.t_s = t_s
+        self.ref = ref
+        self.s_m = s_m
+        self.llr = 0.0
+
+
 class BlockedDetector:
     """See the module docstring. ``metres_per_count``, ``track_eff_m`` (track × slip factor),
     ``lever_arm_m`` (the beacon's), ``half_length_m`` (the body's, for the contact point)."""
@@ -160,15 +204,18 @@ class BlockedDetector:
         self._counts: tuple[int, int, int, int] | None = None
         self._ref: tuple[float, float] | None = None
         self._ref_n = 0
-        self._lags: deque[float] = deque(maxlen=RECENT_FIXES)
+        self._ref_var = 1.0
+        self._onsets: deque[_Onset] = deque()
+        self._recent: deque[tuple[tuple[float, float], float, float, float]] = deque(
+            maxlen=RECENT_FIXES)
         self._fixes: deque[tuple[float, float, float]] = deque()
-        self._sum_start_t: float | None = None
         self._last_fix_t = -math.inf
-        self.travel_sum_m = 0.0
+        self.travel_llr = 0.0
         self.turn_sum_rad = 0.0
         self._last_gyro_t: float | None = None
         self._pending: tuple[Motion, int, str] | None = None
         self.currents_a: tuple[float, ...] = ()
+        self._currents: dict[str, tuple[float, float]] = {}
         self.detections = 0
 
     # ---- inputs ----------------------------------------------------------------------------
@@ -199,52 +246,73 @@ class BlockedDetector:
         odo = self._at(t_s)
         if odo is None:
             return
+        cfg = self.cfg
         lx, ly = self.lever_arm_m
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         cx, cy = x_m - (c * lx - s * ly), y_m - (s * lx + c * ly)
         r = (cx - odo.x_m, cy - odo.y_m)
         gap = t_s - self._last_fix_t
-        if (self._ref is not None and gap <= self.cfg.beacon_gap_s and math.hypot(
-                r[0] - self._ref[0], r[1] - self._ref[1]) > self.cfg.beacon_outlier_m):
+        if (self._ref is not None and gap <= cfg.beacon_gap_s and math.hypot(
+                r[0] - self._ref[0], r[1] - self._ref[1]) > cfg.beacon_outlier_m):
             return   # an outlier (a reflection; the estimator gates it too) — after
             # beacon_gap_s of nothing else the reference restarts
         self._last_fix_t = t_s
         self._fixes.append((t_s, cx, cy))
         while self._fixes[0][0] < t_s - HISTORY_S:
             self._fixes.popleft()
-        if self._ref is None or gap > self.cfg.beacon_gap_s:
-            self._ref, self.travel_sum_m, self._ref_n = r, 0.0, 1
-            self._lags.clear()
+        if self._ref is None or gap > cfg.beacon_gap_s:
+            self._ref, self._ref_n, self._ref_var = r, 1, 1.0
+            self._clear_travel()
             return
         v, direction = self._claimed(t_s)
         if abs(v) < CLAIM_SPEED_M_S:
-            self.travel_sum_m = max(0.0, self.travel_sum_m - self.cfg.beacon_drift_m)
-            self._lags.clear()
+            self._clear_travel()
         else:
-            ux, uy = direction * math.cos(yaw_rad), direction * math.sin(yaw_rad)
-            lag = min((self._ref[0] - r[0]) * ux + (self._ref[1] - r[1]) * uy,
-                      self.cfg.beacon_lag_cap_m)
-            was = self.travel_sum_m
-            self.travel_sum_m = max(0.0, self.travel_sum_m + lag - self.cfg.beacon_drift_m)
-            if self.travel_sum_m == 0.0:
-                self._sum_start_t = None
-            elif was == 0.0:
-                self._sum_start_t = t_s
-            self._lags.append(lag)
-            recent = sum(self._lags) / len(self._lags)
-            if (self.travel_sum_m > self.cfg.beacon_threshold_m and len(self._lags) == RECENT_FIXES
-                    and recent >= self.cfg.beacon_lag_min_m and self._pending is None
-                    and self._held(t_s)):
-                self._pending = (Motion.TRAVEL, direction,
-                                 f"beacon lags the wheels: {self.travel_sum_m:.3f} m summed "
-                                 f"lag (this fix {lag:.3f} m) at a claimed "
-                                 f"{abs(v):.2f} m/s")
+            self._weigh(t_s, r, odo.s_m, direction, yaw_rad, v)
         # a new reference is the mean of its fixes until the time constant takes over (one
         # fix's 2 cm noise must not bias the lags of the next second)
         self._ref_n += 1
-        alpha = max(1.0 - math.exp(-gap / self.cfg.reference_time_constant_s), 1 / self._ref_n)
+        alpha = max(1.0 - math.exp(-gap / cfg.reference_time_constant_s), 1 / self._ref_n)
         self._ref = (self._ref[0] + alpha * (r[0] - self._ref[0]),
                      self._ref[1] + alpha * (r[1] - self._ref[1]))
+        self._ref_var = (1 - alpha) ** 2 * self._ref_var + alpha ** 2
+        if abs(v) >= CLAIM_SPEED_M_S and self._ref_var <= MATURE_REF_VAR:
+            self._onsets.append(_Onset(t_s, self._ref, odo.s_m))
+
+    def _weigh(self, t_s: float, r: tuple[float, float], s_m: float, direction: int,
+               yaw_rad: float, v: float) -> None:
+        """This fix's evidence for every candidate onset (see the module docstring)."""
+        cfg = self.cfg
+        while self._onsets and self._onsets[0].t_s < t_s - cfg.beacon_window_s:
+            self._onsets.popleft()
+        ux, uy = direction * math.cos(yaw_rad), direction * math.sin(yaw_rad)
+        self._recent.append((r, s_m, ux, uy))
+        sigma = cfg.beacon_noise_m
+        inv_var = 1.0 / sigma ** 2
+        best: _Onset | None = None
+        for o in self._onsets:
+            mu = max(0.0, direction * (s_m - o.s_m))
+            lag = min((o.ref[0] - r[0]) * ux + (o.ref[1] - r[1]) * uy, mu + LAG_CLIP * sigma)
+            o.llr += (lag * mu - mu * mu / 2) * inv_var
+            if best is None or o.llr > best.llr:
+                best = o
+        self.travel_llr = 0.0 if best is None else max(0.0, best.llr)
+        if (best is None or best.llr <= cfg.beacon_llr_threshold or self._pending is not None
+                or len(self._recent) < RECENT_FIXES):
+            return
+        lags = [(best.ref[0] - rr[0]) * vx + (best.ref[1] - rr[1]) * vy
+                for rr, _, vx, vy in self._recent]
+        recent = sum(lags) / len(lags)
+        if recent >= cfg.beacon_lag_min_m and self._held(t_s, best.t_s) and self._pushing(t_s):
+            self._pending = (Motion.TRAVEL, direction,
+                             f"beacon lags the wheels: log-likelihood ratio {best.llr:.1f} "
+                             f"of a body held since {t_s - best.t_s:.2f} s (the last fixes "
+                             f"{recent:.3f} m behind) at a claimed {abs(v):.2f} m/s")
+
+    def _clear_travel(self) -> None:
+        self._onsets.clear()
+        self._recent.clear()
+        self.travel_llr = 0.0
 
     def on_gyro(self, t_s: float, yaw_rate_rad_s: float) -> None:
         dt = 0.0 if self._last_gyro_t is None else max(0.0, t_s - self._last_gyro_t)
@@ -262,9 +330,11 @@ class BlockedDetector:
                              f"gyro {yaw_rate_rad_s:.2f} rad/s against a claimed "
                              f"{w:.2f} rad/s ({self.turn_sum_rad:.3f} rad missing)")
 
-    def on_currents(self, currents_a: tuple[float, ...]) -> None:
-        """The latest motor currents (reported with a detection, see the module docstring)."""
-        self.currents_a = currents_a
+    def on_currents(self, t_s: float, source: str, currents_a: tuple[float, ...]) -> None:
+        """One controller's (``source``) motor currents received at ``t_s``: the second witness
+        of a travel detection and reported with every detection (see the module docstring)."""
+        self._currents[source] = (t_s, max((abs(a) for a in currents_a), default=0.0))
+        self.currents_a = tuple(a for _, (_, a) in sorted(self._currents.items()))
 
     # ---- the decision ----------------------------------------------------------------------
 
@@ -291,17 +361,14 @@ class BlockedDetector:
         """Start over (after a detection, or once the robot stood still on purpose)."""
         self._pending = None
         self._ref = None
-        self._lags.clear()
-        self._sum_start_t = None
-        self.travel_sum_m = self.turn_sum_rad = 0.0
+        self._clear_travel()
+        self.turn_sum_rad = 0.0
 
     # ---- internals -------------------------------------------------------------------------
 
-    def _held(self, t_s: float) -> bool:
+    def _held(self, t_s: float, onset_t_s: float) -> bool:
         """The heading-free confirmation (see the module docstring)."""
-        if self._sum_start_t is None:
-            return False
-        t0 = min(self._sum_start_t, t_s - MOVED_SPAN_S)
+        t0 = min(onset_t_s, t_s - MOVED_SPAN_S)
         before = [f for f in self._fixes if f[0] <= t0][-RECENT_FIXES:]
         after = list(self._fixes)[-RECENT_FIXES:]
         if not before:
@@ -316,6 +383,17 @@ class BlockedDetector:
             return False
         moved = math.hypot(bx1 - bx0, by1 - by0)
         return moved < self.cfg.beacon_moved_fraction * abs(b.s_m - a.s_m) + MOVED_NOISE_M
+
+    def _pushing(self, t_s: float) -> bool:
+        """The currents' confirmation: a controller's latest reading, at most
+        :data:`CURRENT_SPAN_S` old, has a motor at ``current_gate_a`` or more — or no currents
+        are known (none in the last :data:`CURRENT_STALE_S`, or the gate 0): then the beacon
+        decides alone."""
+        gate = self.cfg.current_gate_a
+        fresh = [a for t, a in self._currents.values() if t >= t_s - CURRENT_STALE_S]
+        if gate <= 0 or not fresh:
+            return True
+        return any(a >= gate for t, a in self._currents.values() if t >= t_s - CURRENT_SPAN_S)
 
     def _at(self, t_s: float) -> _Odo | None:
         """The odometry at ``t_s`` (linear between samples; the nearest end outside)."""

@@ -39,7 +39,7 @@ from typing import Any
 from drivers.roboclaw.codec import Status
 from raptor.bed import Bed
 from raptor.config import Config
-from raptor.energy_meter import MotionEnergy
+from raptor.energy_meter import CURRENT_A_PER_UNIT, MotionEnergy
 from raptor.errors import PlanError
 from raptor.estimation import Estimate, Health, PoseEstimator
 from raptor.estimation.models import beacon_of_centre, centre_from_beacon
@@ -62,7 +62,7 @@ from raptor.runtime.blocked_monitor import BlockedMonitor
 from raptor.runtime.blocked_replan import Replan, given_up
 from raptor.runtime.ceiling import Ceiling
 from raptor.runtime.devices import WheelReading
-from raptor.runtime.energy_watch import EnergySample, EnergyWatch
+from raptor.runtime.energy_watch import EnergySample, EnergyWatch, SampleKind
 from raptor.runtime.measurements import BeaconFix, ImuHeading, ImuRate, Measurement
 from raptor.runtime.mixing import Mixer
 from raptor.runtime.safety import (
@@ -600,8 +600,14 @@ class ControlCore:
         self.set_pose(t, d.x_m, d.y_m, est.yaw_rad)
 
     def _feed_energy(self, t: float, controllers: Sequence[ControllerInput]) -> None:
+        """The energy meter, and the blocked detector's second witness (its currents)."""
+        det = self.blocked.detector
         for c in controllers:
             self.energy.feed(c.name, c.energy, c.battery_v, c.battery_t_s, t)
+            for s in c.energy:
+                if s.kind is SampleKind.CURRENTS:
+                    det.on_currents(s.t_s, c.name, (s.m1 * CURRENT_A_PER_UNIT,
+                                                    s.m2 * CURRENT_A_PER_UNIT))
 
     def _geofence(self, t: float, est: Estimate | None, cmd: Command) -> Command:
         """The mission's command against the bed, before it is sent: a refusal faults the

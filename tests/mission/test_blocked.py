@@ -9,7 +9,7 @@ from raptor.errors import ConfigError
 from raptor.mission.blocked import BlockedConfig, Motion
 from raptor.tomlcheck import Table, build_dataclass
 from tests.sim.unmapped_util import box
-from tools.blocked_scenarios import BLOCKING, SCENARIOS, lawnmower, run, straight
+from tools.blocked_scenarios import BLOCKING, SCENARIOS, free_run, lawnmower, run, straight
 
 
 @pytest.mark.parametrize("name", BLOCKING)
@@ -56,11 +56,32 @@ def test_disabled_detects_nothing() -> None:
 
 def test_a_lower_threshold_is_faster_a_higher_slower() -> None:
     fast = run("fast", straight(0.2), 5.0, features=(box(1.2, 0.3, 1.5, 0.7),),
-               cfg=BlockedConfig(beacon_threshold_m=0.05))
+               cfg=BlockedConfig(beacon_llr_threshold=8.0))
     slow = run("slow", straight(0.2), 5.0, features=(box(1.2, 0.3, 1.5, 0.7),),
-               cfg=BlockedConfig(beacon_threshold_m=0.15))
+               cfg=BlockedConfig(beacon_llr_threshold=30.0))
     assert fast.latency_s is not None and slow.latency_s is not None
     assert fast.latency_s < slow.latency_s
+
+
+@pytest.mark.parametrize("currents", [True, False])
+def test_blocking_is_seen_with_the_beacon_alone_and_with_the_currents(currents: bool) -> None:
+    o = run("box", straight(0.2), 8.0, features=(box(1.2, 0.3, 1.5, 0.7),), currents=currents)
+    assert o.latency_s is not None and 0 < o.latency_s <= 0.5
+
+
+def test_a_long_free_run_never_fires_on_the_beacon_alone() -> None:
+    # 1000 s of 4 m rows and 180° turns on open floor, the beacon alone (no currents): the
+    # CUSUM of lags fired at 969 s on this seed (a B3 demo did on open floor after 737 s)
+    assert free_run(1000.0, 10) == ()
+
+
+def test_free_currents_veto_a_beacon_run_that_looks_like_a_hold() -> None:
+    # the same free run with the beacon's threshold low enough that noise alone fires it: the
+    # currents of a free body (a fraction of an ampere) do not confirm; a held one's do
+    low = BlockedConfig(beacon_llr_threshold=5.0)
+    assert len(free_run(200.0, 0, low)) > 0
+    assert free_run(200.0, 0, low, currents_a=0.07) == ()
+    assert len(free_run(200.0, 0, low, currents_a=3.1)) > 0
 
 
 def test_lawnmower_turns_are_real_turns() -> None:
@@ -69,7 +90,8 @@ def test_lawnmower_turns_are_real_turns() -> None:
 
 
 @pytest.mark.parametrize(("doc", "message"), [
-    ({"beacon_threshold_m": 0}, "blocked: beacon_threshold_m must be > 0"),
+    ({"beacon_llr_threshold": 0}, "blocked: beacon_llr_threshold must be > 0"),
+    ({"current_gate_a": -1}, "current_gate_a must be >= 0"),
     ({"backoff_m": 0.5}, "backoff_m must be in"),
     ({"rotation_missing_fraction": 1.0}, "rotation_missing_fraction"),
     ({"keepout": 0.3}, "keepout"),
