@@ -67,11 +67,13 @@ class MotionLimits:
     heading_tolerance_rad: float = 0.02
     position_tolerance_m: float = 0.05
     arrive_m: float = 0.01
-    track_slip_factor: float = 1.0
+    track_slip_factor: float = 1.25
 
     # track_slip_factor: effective / geometric track (``[estimator]``): skid-steer scrub makes
     # the body turn this much slower than the wheels command; the heading loop closes on the
-    # estimate, so a turn lasts that much longer (the simulator's plant has 1.25)
+    # estimate, so a turn lasts that much longer. A skid-steer never turns at 1.0 (its wheels
+    # slide sideways); 1.25 is the default config's and the simulator's plant's (a 90° turn
+    # takes 3.00 s, not the 2.44 s of 1.0: measured 2.96–3.04 s in the B1 demo)
 
     def __post_init__(self) -> None:
         _positive(self, ("rate_hz", "row_speed_m_s", "transition_speed_m_s", "accel_m_s2",

@@ -63,7 +63,7 @@ def test_straight_profile_by_hand():
 
 
 def test_turn_energy_per_radian_tends_to_the_reference():
-    lim = MotionLimits()
+    lim = MotionLimits(track_slip_factor=1.0)   # the reference's body turning as commanded
     t, e = turn_cost(np.array([2.0, 3.0]), lim)
     assert float(t[1] - t[0]) == pytest.approx(1.0, abs=0.03)   # cruising at 1 rad/s
     assert float(e[1] - e[0]) == pytest.approx(6.8, abs=0.15)
@@ -108,6 +108,16 @@ def test_straight_time_is_the_runtime_laws(length_m):
         ticks += 1
     assert float(straight_time(length_m, lim.row_speed_m_s, lim)) == pytest.approx(
         ticks * dt, abs=2 * dt)
+
+
+def test_the_planners_default_robot_turns_as_the_simulated_one():
+    # the planner predicts with MotionLimits() (no robot config): a skid-steer scrubs, and the
+    # default config, the simulated plant (raptor demo's robot) and these defaults agree on it —
+    # at 1.0 a 90° turn was predicted 2.44 s and driven in 2.96–3.04 s (B1 demo, 2026-12-17)
+    from raptor.sim.plant import BodyConfig
+
+    assert MotionLimits().track_slip_factor == pytest.approx(1.0 + BodyConfig().turn_slip)
+    assert float(turn_time(math.pi / 2, MotionLimits())) == pytest.approx(3.0, abs=0.02)
 
 
 def test_limits_come_from_the_runtime_config():
@@ -195,13 +205,14 @@ def test_lower_bounds_of_the_reference():
     """Reference §3 on 4 × 2 (w 0.569 m, r_max 0.593 m, A_F 0.157 m²): L ≥ 5.8 m, E ≥ ≈325 J."""
     from raptor.energy import lower_bound
 
-    lb = lower_bound(8.0, 0.157, 0.569, 0.593)
+    lb = lower_bound(8.0, 0.157, 0.569, 0.593, limits=MotionLimits(track_slip_factor=1.0))
     assert lb.path_m == pytest.approx((8.0 - math.pi * 0.593 ** 2) / (2 * 0.593))
     assert lb.path_m == pytest.approx(5.8, abs=0.05)
     assert lb.energy_j == pytest.approx(325, abs=2)
     assert lb.turn_rad == pytest.approx((8.0 - 0.157 - 0.569 * lb.path_m) / (0.5 * 0.593 ** 2))
     # turning dearer than driving: the bound drives the whole strip instead
-    dear = lower_bound(8.0, 0.157, 0.569, 0.593, model=EnergyModel(p0_w=0.0, mu_lat=100.0))
+    dear = lower_bound(8.0, 0.157, 0.569, 0.593, limits=MotionLimits(track_slip_factor=1.0),
+                       model=EnergyModel(p0_w=0.0, mu_lat=100.0))
     assert dear.turn_rad == 0.0
     assert dear.energy_j == pytest.approx(EnergyModel().straight_j_per_m * (8.0 - 0.157) / 0.569)
     with pytest.raises(ValueError):
