@@ -105,6 +105,7 @@ class BlockedConfig:
     enabled: bool = True
     beacon_noise_m: float = 0.02
     beacon_llr_threshold: float = 14.0
+    beacon_llr_threshold_pushing: float = 6.0
     beacon_window_s: float = 1.5
     beacon_lag_min_m: float = 0.04
     beacon_moved_fraction: float = 0.6
@@ -122,7 +123,8 @@ class BlockedConfig:
     replan: str = "local"
 
     def __post_init__(self) -> None:
-        for name in ("beacon_noise_m", "beacon_llr_threshold", "beacon_window_s",
+        for name in ("beacon_noise_m", "beacon_llr_threshold", "beacon_llr_threshold_pushing",
+                     "beacon_window_s",
                      "beacon_lag_min_m", "beacon_outlier_m", "reference_time_constant_s",
                      "beacon_gap_s", "rotation_threshold_rad", "min_claimed_omega_rad_s",
                      "keepout_m", "backoff_speed_m_s", "same_place_m"):
@@ -146,6 +148,14 @@ class BlockedConfig:
 class Motion(enum.StrEnum):
     TRAVEL = "travel"
     TURN = "turn"
+
+
+class Push(enum.Enum):
+    """What the motor currents say of a push (:meth:`BlockedDetector._pushing`)."""
+
+    MEASURED = "measured"
+    UNKNOWN = "unknown"
+    NO = "no"
 
 
 @dataclass(frozen=True)
@@ -297,13 +307,18 @@ class BlockedDetector:
             if best is None or o.llr > best.llr:
                 best = o
         self.travel_llr = 0.0 if best is None else max(0.0, best.llr)
-        if (best is None or best.llr <= cfg.beacon_llr_threshold or self._pending is not None
-                or len(self._recent) < RECENT_FIXES):
+        if best is None or self._pending is not None or len(self._recent) < RECENT_FIXES:
+            return
+        pushing = self._pushing(t_s)
+        threshold = (cfg.beacon_llr_threshold_pushing if pushing is Push.MEASURED
+                     else cfg.beacon_llr_threshold)
+        if best.llr <= threshold:
             return
         lags = [(best.ref[0] - rr[0]) * vx + (best.ref[1] - rr[1]) * vy
                 for rr, _, vx, vy in self._recent]
         recent = sum(lags) / len(lags)
-        if recent >= cfg.beacon_lag_min_m and self._held(t_s, best.t_s) and self._pushing(t_s):
+        if (recent >= cfg.beacon_lag_min_m and pushing is not Push.NO
+                and self._held(t_s, best.t_s)):
             self._pending = (Motion.TRAVEL, direction,
                              f"beacon lags the wheels: log-likelihood ratio {best.llr:.1f} "
                              f"of a body held since {t_s - best.t_s:.2f} s (the last fixes "
@@ -384,16 +399,18 @@ class BlockedDetector:
         moved = math.hypot(bx1 - bx0, by1 - by0)
         return moved < self.cfg.beacon_moved_fraction * abs(b.s_m - a.s_m) + MOVED_NOISE_M
 
-    def _pushing(self, t_s: float) -> bool:
-        """The currents' confirmation: a controller's latest reading, at most
-        :data:`CURRENT_SPAN_S` old, has a motor at ``current_gate_a`` or more — or no currents
-        are known (none in the last :data:`CURRENT_STALE_S`, or the gate 0): then the beacon
-        decides alone."""
+    def _pushing(self, t_s: float) -> Push:
+        """The currents' confirmation: ``MEASURED`` when a controller's latest reading, at
+        most :data:`CURRENT_SPAN_S` old, has a motor at ``current_gate_a`` or more; ``UNKNOWN``
+        when no currents are known (none in the last :data:`CURRENT_STALE_S`, or the gate 0):
+        then the beacon decides alone; else ``NO``."""
         gate = self.cfg.current_gate_a
         fresh = [a for t, a in self._currents.values() if t >= t_s - CURRENT_STALE_S]
         if gate <= 0 or not fresh:
-            return True
-        return any(a >= gate for t, a in self._currents.values() if t >= t_s - CURRENT_SPAN_S)
+            return Push.UNKNOWN
+        if any(a >= gate for t, a in self._currents.values() if t >= t_s - CURRENT_SPAN_S):
+            return Push.MEASURED
+        return Push.NO
 
     def _at(self, t_s: float) -> _Odo | None:
         """The odometry at ``t_s`` (linear between samples; the nearest end outside)."""

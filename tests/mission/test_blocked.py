@@ -56,9 +56,9 @@ def test_disabled_detects_nothing() -> None:
 
 def test_a_lower_threshold_is_faster_a_higher_slower() -> None:
     fast = run("fast", straight(0.2), 5.0, features=(box(1.2, 0.3, 1.5, 0.7),),
-               cfg=BlockedConfig(beacon_llr_threshold=8.0))
+               cfg=BlockedConfig(beacon_llr_threshold=8.0, beacon_llr_threshold_pushing=8.0))
     slow = run("slow", straight(0.2), 5.0, features=(box(1.2, 0.3, 1.5, 0.7),),
-               cfg=BlockedConfig(beacon_llr_threshold=30.0))
+               cfg=BlockedConfig(beacon_llr_threshold=30.0, beacon_llr_threshold_pushing=30.0))
     assert fast.latency_s is not None and slow.latency_s is not None
     assert fast.latency_s < slow.latency_s
 
