@@ -80,7 +80,7 @@ FIGURES: tuple[Figure, ...] = (
     Figure("coverage-paper-jitter", "docs/coverage.md", "mean 74.95 %, worst 73.41 %", PAPER,
            r"mean (\d+\.\d+) %, 5th percentile [\d.]+ %, worst (\d+\.\d+) %",
            "mean {} %, worst {} %", cost_s=5),
-    Figure("replay-fixture-ticks", "docs/capture.md", "1415 ticks, 288 poses",
+    Figure("replay-fixture-ticks", "docs/capture.md", "1379 ticks, 275 poses",
            "raptor replay tests/captures/mission-2x2.mcap",
            r"reproduced: every tx byte, (\d+ ticks, \d+ poses)", cost_s=20),
     Figure("readme-default-plan", "README.md", "14.46 m",
