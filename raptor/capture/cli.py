@@ -72,12 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     command = {"info": _info, "dump": _dump, "extract": _extract, "import": _import,
                "plot": _plot}[args.capture_command]
-    try:
-        return command(args)
-    except BrokenPipeError:
-        # the reader went away (``| head``): not an error; stdout must not be flushed again
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+    return command(args)
 
 
 def _load(files: list[str]):

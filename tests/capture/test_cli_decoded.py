@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from raptor.capture.reader import read_capture
 from raptor.cli import main
 
@@ -70,9 +72,11 @@ def test_plot_writes_the_three_figures(tmp_path):
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
 
 
-def test_dump_into_a_closed_pipe_is_not_a_traceback():
-    """`raptor capture dump FILE | head` raised BrokenPipeError."""
-    proc = subprocess.Popen([sys.executable, "-m", "raptor", "capture", "dump", str(MISSION)],
+@pytest.mark.parametrize("command", [["capture", "dump"], ["replay"]])
+def test_output_into_a_closed_pipe_is_not_a_traceback(command):
+    """`raptor capture dump FILE | head` and `raptor replay FILE | head` raised
+    BrokenPipeError (any command: raptor.cli handles it)."""
+    proc = subprocess.Popen([sys.executable, "-m", "raptor", *command, str(MISSION)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.readline()
     proc.stdout.close()
