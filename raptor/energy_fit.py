@@ -8,7 +8,8 @@ replies, decoded with ``drivers/roboclaw/parser.py`` — command 49 (motor curre
 duty) and 24 (main battery voltage) — and the ``/tick`` channel (the mission state and the pose
 estimate each control tick). The ticks are cut into *segments*, each a maximal run of one moving
 state (``row``, ``transition``, ``turning``, ``aligning``); a segment's distance is the path of
-the pose estimate and its turn the sum of its heading changes. The replies feed the
+the pose estimate and its turn the sum of its heading changes, both counted outside a dead band
+that rejects the estimate's jitter (:func:`segments_of`). The replies feed the
 :class:`raptor.energy_meter.EnergyMeter` (battery-side motor energy V·Σ d·I, trapezoidal),
 which attributes that energy to the segments.
 
@@ -48,6 +49,9 @@ from raptor.plan import MotionRole
 MOVING = {"row": MotionRole.ROW, "transition": MotionRole.TRANSITION,
           "turning": MotionRole.TURN, "aligning": MotionRole.CONNECTOR}
 _CURRENTS, _PWMS, _BATTERY = 49, 48, 24
+#: the dead band of a segment's distance and turn (see :func:`segments_of`): above the pose
+#: estimate's jitter, below anything the energy of a motion notices
+STEP_M, STEP_RAD = 0.02, 0.02
 
 
 class EnergyFitError(RaptorError):
@@ -144,27 +148,58 @@ def roboclaw_readings(cap: Capture, port: str) -> Iterator[Reading]:
 
 
 def segments_of(cap: Capture, name: str) -> list[Segment]:
-    """The capture's moving segments from its ``/tick`` channel (see the module docstring)."""
+    """The capture's moving segments from its ``/tick`` channel (see the module docstring).
+
+    The pose estimate jitters (beacon corrections, the filter's noise): summed tick by tick,
+    that jitter made a 3.3 m row of a real demo capture turn 0.4–0.9 rad and a turn in place
+    drive 4–16 cm, which biased the fit (C_rr 34 % low, μ_lat 28 % high). So distance and turn
+    count only motion that leaves a dead band: a step is taken once the pose is
+    :data:`STEP_M` from the last counted position (resp. :data:`STEP_RAD` from the last counted
+    heading), and the remainder at the segment's end is added (a steady motion is counted
+    exactly)."""
     ticks = [r.obj for r in cap.json if r.topic == "/tick" and isinstance(r.obj, dict)]
     out: list[Segment] = []
     state: str | None = None
     t0 = dist = turn = 0.0
+    pos: list[float] | None = None
+    yaw = 0.0
     last_pose: list[float] | None = None
+
+    def close(role: MotionRole, t1: float) -> None:
+        d, th = dist, turn
+        if last_pose is not None and pos is not None:
+            d += math.dist(last_pose[:2], pos)
+            th += abs(_wrap(last_pose[2] - yaw))
+        out.append(Segment(name, len(out), role, t0, t1, d, th))
+
     for tick in ticks:
         t, s, pose = float(tick.get("t_s", 0.0)), tick.get("state"), tick.get("pose")
         if s != state:
             if state in MOVING:
-                out.append(Segment(name, len(out), MOVING[state], t0, t, dist, turn))
+                close(MOVING[state], t)
             state, t0, dist, turn = s, t, 0.0, 0.0
+            if last_pose is not None:
+                pos, yaw = list(last_pose[:2]), last_pose[2]
         if isinstance(pose, list) and len(pose) == 3:
-            if last_pose is not None and state in MOVING:
-                dist += math.dist(pose[:2], last_pose[:2])
-                turn += abs((pose[2] - last_pose[2] + math.pi) % (2 * math.pi) - math.pi)
+            if pos is None:
+                pos, yaw = list(pose[:2]), pose[2]
+            elif state in MOVING:
+                step_m = math.dist(pose[:2], pos)
+                if step_m >= STEP_M:
+                    dist, pos = dist + step_m, list(pose[:2])
+                step_rad = abs(_wrap(pose[2] - yaw))
+                if step_rad >= STEP_RAD:
+                    turn, yaw = turn + step_rad, pose[2]
+            else:
+                pos, yaw = list(pose[:2]), pose[2]
             last_pose = pose
     if state in MOVING and ticks:
-        out.append(Segment(name, len(out), MOVING[state], t0,
-                           float(ticks[-1].get("t_s", t0)), dist, turn))
+        close(MOVING[state], float(ticks[-1].get("t_s", t0)))
     return out
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def measure(path: str | Path, p0_w: float = 0.0) -> list[Segment]:

@@ -32,12 +32,21 @@ def _reply(cmd: int, payload: bytes) -> bytes:
     return payload + struct.pack(">H", crc16(bytes([0x80, cmd]) + payload))
 
 
-def write_capture(directory, seed: int = 1) -> None:
+def write_capture(directory, seed: int = 1, pose_noise_m: float = 0.0,
+                  yaw_noise_rad: float = 0.0) -> None:
     """50 Hz ticks through MISSION; each tick one controller reads its currents and the other
     its duty (so each reads currents at 25 Hz), both read the battery once a second. The four
     motors share the battery-side power k_d·|v| + k_θ·|ω| equally; currents are quantised to
-    10 mA with ±1.5-unit noise."""
-    rng = random.Random(seed)
+    10 mA with ±1.5-unit noise. The recorded pose estimate carries white noise of
+    ``pose_noise_m`` on x and y and ``yaw_noise_rad`` on the heading."""
+    rng, pose_rng = random.Random(seed), random.Random(seed + 1000)
+
+    def estimate(x: float, y: float, yaw: float) -> list[float]:
+        if not (pose_noise_m or yaw_noise_rad):
+            return [x, y, yaw]
+        return [x + pose_rng.gauss(0, pose_noise_m), y + pose_rng.gauss(0, pose_noise_m),
+                yaw + pose_rng.gauss(0, yaw_noise_rad)]
+
     rec = Recorder(RecorderConfig(directory), runtime_config={"robot": "synthetic"})
     t0 = 100.0
     rec.start(t_s=t0)
@@ -68,7 +77,7 @@ def write_capture(directory, seed: int = 1) -> None:
                     rec.on_tx(port, bytes([0x80, 24]), ts + 0.002)
                     rec.on_rx(port, _reply(24, struct.pack(">H", round(VOLTS * 10))),
                               ts + 0.003)
-            rec.log_json("/tick", {"t_s": t, "state": state, "pose": [x, y, yaw]}, t)
+            rec.log_json("/tick", {"t_s": t, "state": state, "pose": estimate(x, y, yaw)}, t)
     t += 0.02
     rec.log_json("/tick", {"t_s": t, "state": "done", "pose": [x, y, yaw]}, t)
     rec.close()
@@ -98,6 +107,24 @@ def test_fit_recovers_the_friction_coefficients(capture):
     assert result.model.mu_lat == pytest.approx(0.45, rel=0.03)
     assert result.relative < 0.03
     assert result.model.p0_w == EnergyModel().p0_w       # fixed, not fitted
+
+
+def test_the_pose_estimates_jitter_is_not_counted_as_motion(tmp_path):
+    """A real demo capture's estimate jitters by about 0.5 mrad and 0.3 mm a tick: summed tick
+    by tick that made its 3.3 m rows turn 0.4–0.9 rad and its turns drive 4–16 cm, and the fit
+    came out C_rr 34 % low and μ_lat 28 % high. Twice that jitter here: rows still turn ~0,
+    turns still drive ~0, and the fit recovers the coefficients."""
+    write_capture(tmp_path, pose_noise_m=0.0006, yaw_noise_rad=0.001)
+    segs = measure(tmp_path)
+    rows = [s for s in segs if s.role.value == "row"]
+    turns = [s for s in segs if s.role.value == "turn"]
+    assert all(s.turn_rad < 0.03 for s in rows)
+    assert all(s.distance_m < 0.03 for s in turns)
+    assert rows[0].distance_m == pytest.approx(2.0, abs=0.02)
+    assert turns[0].turn_rad == pytest.approx(1.571, abs=0.02)
+    result = fit(segs, EnergyModel(mass_kg=2.5, efficiency=0.25))
+    assert result.model.c_rr == pytest.approx(0.05, rel=0.03)
+    assert result.model.mu_lat == pytest.approx(0.45, rel=0.03)
 
 
 def test_cli_writes_an_energy_table_the_config_takes(capture, tmp_path, capsys):
