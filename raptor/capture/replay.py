@@ -432,9 +432,11 @@ class ReplayTransport(Transport):
         up after the same request: a starved recording ran its timeout late — after the ticks
         that had come due before it, which handed the device a newer set-point — and on
         time here the device would act on the older one, or find a controller silent for
-        less long. Captures made before the tap recorded this replay the timeout on time."""
+        less long. Captures made before the tap recorded this replay the timeout on time. Once
+        the replay has diverged (a stop the recording did not send: an interrupted replay) the
+        recorded moments no longer belong to these reads, and the timeout runs on time."""
         times = self._script.cancels.get(self._last_action, [])
-        if times:
+        if times and self.session.divergence is None:
             due = times.pop(0) + self._offset
             loop = self._bind()
             if due > loop.time():

@@ -189,6 +189,12 @@ async def test_an_unknown_plan_is_named_and_a_bad_sample_is_skipped(robot, conso
     robot.link.publish_state({"state": "row", "reason": "", "plan_id": "0123456789abcdef"})
     snap = await recv(ws, "snapshot")
     assert "unknown to the console" in snap["coverage_note"]
+    # the pose key's samples and the state key's are delivered by different subscribers:
+    # the state may overtake them
+    for _ in range(100):
+        if console.hub.stats.bad_samples >= 2:
+            break
+        await asyncio.sleep(0.02)
     assert console.hub.stats.bad_samples == 2
     await ws.close()
 
