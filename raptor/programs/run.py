@@ -34,16 +34,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Options are checked before the runtime (filterpy, scipy: ~1.7 s on a Pi) is imported."""
+    if not 0.01 <= args.speed <= 1000:
+        raise UsageError("--speed", f"must be in [0.01, 1000], got {args.speed:g}")
+    if args.start and not args.plan:
+        raise UsageError("--start", "needs --plan FILE")
     from raptor.clock import ClockSpec
     from raptor.clock import run as run_on_clock
     from raptor.config import load_config
     from raptor.plan import load_plan
     from raptor.runtime.app import Runtime
 
-    if not 0.01 <= args.speed <= 1000:
-        raise UsageError("--speed", f"must be in [0.01, 1000], got {args.speed:g}")
-    if args.start and not args.plan:
-        raise UsageError("--start", "needs --plan FILE")
     logging.basicConfig(stream=sys.stderr, level=args.log_level.upper(),
                         format="%(levelname)s %(name)s: %(message)s")
     cfg = load_config(args.config, check_devices=True)
