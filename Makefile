@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/raptor demo
 
 plan: $(STAMP)
-	$(BIN)/raptor plan --bed 4x2 --model true --evaluate --out out/plan.json --plots out/
+	$(BIN)/raptor plan --bed 4x2 --evaluate --out out/plan.json --plots out/
 
 test: $(STAMP)
 	$(BIN)/ruff check raptor drivers tests tools

@@ -44,26 +44,29 @@ _NEGATIVE_VALUE = re.compile(r"^-\d*\.?\d+(e-?\d+)?([,x]-?\d*\.?\d+(e-?\d+)?)*$"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p._negative_number_matcher = _NEGATIVE_VALUE
     p.add_argument("--bed", metavar="LxB", help="bed length x width in m (4x2): an empty "
-                   "rectangle")
+                   "rectangle, exactly the bed file with that outline")
     p.add_argument("--bed-file", metavar="FILE|NAME",
                    help="a raptor.bed/1 file, or a shipped bed by name (b3-l-shape)")
-    p.add_argument("--model", default="paper", help="paper (closed form) | true (geometry)")
+    p.add_argument("--model", default="ceiling",
+                   help="ceiling (the planner of every bed) | paper (the paper's closed form) "
+                   "| true (the older single-cell zig-zag); paper and true: an empty rectangle "
+                   "only, for comparison")
     p.add_argument("--design", metavar="X,Y,ALPHA,BETA",
                    help="evaluate this design (m, m, rad, rad) instead of optimising")
     p.add_argument("--algorithm", default="nsga2", help="nsga2 | moead")
     p.add_argument("--pop", help="population size (100; a ceiling: by its size)")
     p.add_argument("--gens", help="generations (50; a ceiling: by its size)")
     p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
-    p.add_argument("--workers", help="true model: processes evaluating each generation "
-                   "(min(2, CPUs))")
+    p.add_argument("--workers", help="processes evaluating each generation (min(2, CPUs); "
+                   "the paper model runs in-process)")
     p.add_argument("--select", help="knee | min-area | min-path | max-coverage | quickest "
-                   "(paper model: knee, true model: quickest)")
+                   "(paper model: knee, else quickest)")
     p.add_argument("--max-path", metavar="M", help="only select designs with a path <= M metres")
     p.add_argument("--max-time", metavar="S", help="only select plans whose mission takes <= S s")
     p.add_argument("--max-energy", metavar="WH", help="only select plans using <= WH watt-hours")
     p.add_argument("--coverage-margin", metavar="SHARE",
                    help="quickest: plans missing at most SHARE of the target more than the best "
-                   "(0.001 = 0.1 percentage points)")
+                   "(ceiling 0.005, true 0.001 = 0.1 percentage points)")
     p.add_argument("--dask", metavar="ADDRESS",
                    help="evaluate populations on the Dask scheduler at ADDRESS "
                    "(e.g. tcp://127.0.0.1:8786) instead of local processes")

@@ -7,22 +7,27 @@ Request fields (all optional; defaults in brackets):
 
 * ``bed`` {``length_m``, ``width_m``} [4 × 2], each in (0, 100] m — or ``bed_file``: a
   ``raptor.bed/1`` document (validated by :func:`raptor.bed.bed_from_json`; not with ``bed``).
-  An empty rectangle plans as ``bed``; any other bed needs the true model and is planned by
-  the ceiling planner (:func:`raptor.footprint.ceiling.plan_bed`, ``model: "ceiling"`` in the
-  answer)
+  ``bed`` is the shorthand for :func:`raptor.bed.rectangle`: the ceiling planner plans it as
+  exactly that bed file (same motions; the plan carries the rectangle as its bed)
 * ``camera`` {``height_m`` (0, 10] [0.2251], ``fov_rad`` (0, π) [0.92412]}
 * ``bounds`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``: [min, max]} [eq. 18 of the paper]
 * ``robot`` {``length_m``, ``width_m``} [0.39 × 0.35], each in (0, 10] m
-* ``model`` ``paper`` | ``true`` [paper]; ``rows`` ``floor`` | ``round`` [floor] (paper model)
+* ``model`` ``ceiling`` | ``paper`` | ``true`` [ceiling]: ``ceiling`` is the planner of every
+  bed (:func:`raptor.footprint.ceiling.plan_bed`); ``paper`` (the paper's closed form) and
+  ``true`` (the older single-cell true-coverage zig-zag of :mod:`raptor.footprint.true_model`)
+  are comparisons that plan an empty rectangle only; ``rows`` ``floor`` | ``round`` [floor]
+  (paper model)
 * ``design`` {``x_m``, ``y_m``, ``alpha_rad``, ``beta_rad``} or [x, y, α, β]: evaluate this one
   design instead of optimising; it must lie within ``bounds``
-* ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (the true model: nsga2); ``pop`` ≥ 1 [100; a
-  ceiling: by its area]; ``gens`` ≥ 1 [50; a ceiling: by its area]; ``seed`` ≥ 0 [1];
-  ``workers`` ≥ 1 processes evaluating each generation of the true model [min(2, CPUs)] (the
-  closed form runs in-process); ``dask`` a scheduler address: evaluate on that cluster instead
+* ``algorithm`` ``nsga2`` | ``moead`` [nsga2] (ceiling and true: nsga2 only); ``pop`` ≥ 1
+  [ceiling: by the bed's area, :func:`raptor.footprint.ceiling.default_budget`; else 100];
+  ``gens`` ≥ 1 [ceiling: by its area; else 50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes
+  evaluating each generation [min(2, CPUs)] (the closed form runs in-process); ``dask`` a
+  scheduler address: evaluate on that cluster instead
 * ``select`` ``quickest`` | ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper
-  model: knee; true model: quickest — the quickest plan within ``coverage_margin`` (a share of
-  the target [0.001; a ceiling: 0.005]) of the best coverage found]; ``max_path_m``,
+  model: knee; ceiling and true: quickest — the quickest plan within ``coverage_margin`` (a
+  share of the target [ceiling: 0.005, and never below 99.5 % when the best reaches it; true:
+  0.001]) of the best coverage found]; ``max_path_m``,
   ``max_time_s``, ``max_energy_wh`` > 0 or null: only plans within every given limit are
   selectable (time and energy predicted by :mod:`raptor.energy`)
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
@@ -51,10 +56,11 @@ if TYPE_CHECKING:
     from raptor.bed import Bed
     from raptor.plan import Plan
 
-MODELS = ("paper", "true")
+MODELS = ("ceiling", "paper", "true")
+DEFAULT_MODEL = "ceiling"
 ALGORITHMS = ("nsga2", "moead")
 RULES = ("knee", "min-area", "min-path", "max-coverage", "quickest")
-DEFAULT_RULE = {"paper": "knee", "true": "quickest"}
+DEFAULT_RULE = {"ceiling": "quickest", "paper": "knee", "true": "quickest"}
 DEFAULT_ROBOT_M = (0.39, 0.35)
 MAX_POP = 100_000
 #: (pop, gens) unless the request says; a ceiling's default grows smaller with its area
@@ -201,9 +207,11 @@ def parse_request(request: Any) -> PlanRequest:
     if dask is not None and (not isinstance(dask, str) or not dask.strip()):
         raise UsageError("dask", f"must be a scheduler address such as "
                          f"tcp://127.0.0.1:8786, got {dask!r}")
-    model = _choice(request.get("model", "paper"), "model", MODELS)
+    model = _choice(request.get("model", DEFAULT_MODEL), "model", MODELS)
     budget = DEFAULT_BUDGET
-    if bed_file is not None and model == "true" and not is_plain_rectangle(bed_file):
+    if model == "ceiling":
+        if bed_file is None:
+            bed_file = _rectangle(length_m, width_m)
         from raptor.footprint.ceiling import default_budget
         budget = default_budget(bed_file)
     evaluate = request.get("evaluate", False)
@@ -251,6 +259,15 @@ def _bed_file(request: dict) -> Bed | None:
         return bed_from_json(doc, "bed_file")
     except BedError as exc:
         raise UsageError("bed_file", str(exc).removeprefix("bed_file: ")) from None
+
+
+def _rectangle(length_m: float, width_m: float) -> Bed:
+    """``bed``'s L × B as the bed file it stands for (:func:`raptor.bed.rectangle`)."""
+    from raptor.bed import BedError, rectangle
+    try:
+        return rectangle(length_m, width_m)
+    except BedError as exc:
+        raise UsageError("bed", str(exc).split(": ", 1)[1]) from None
 
 
 def is_plain_rectangle(bed: Bed) -> bool:
@@ -308,12 +325,14 @@ def plan_request(request: dict, progress: Callable[[float], None] | None = None,
     ``progress(fraction)`` after every generation; ``report(best)`` whenever the best coverage
     found so far improves (``coverage_fraction``, ``path_length_m``)."""
     req = parse_request(request)
-    if req.bed_file is not None and not is_plain_rectangle(req.bed_file):
-        if req.model != "true":
-            raise UsageError("model", f"the paper model plans an empty rectangle; bed "
-                             f"{req.bed_file.name!r} has features or another outline: use "
-                             "--model true (the multi-cell ceiling planner)")
+    if req.model == "ceiling":
         return _plan_ceiling(req, progress, report)
+    if req.bed_file is not None and not is_plain_rectangle(req.bed_file):
+        what = ("the paper model" if req.model == "paper"
+                else "the single-cell true-model zig-zag")
+        raise UsageError("model", f"{what} plans an empty rectangle only; bed "
+                         f"{req.bed_file.name!r} has features or another outline: drop "
+                         "--model (the ceiling planner, the default)")
     if req.model == "true":
         return _plan_true(req, progress, report)
     return _plan_paper(req, progress)
@@ -349,7 +368,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
 
     if req.dask is not None:
         raise UsageError("dask", "the paper model's closed form evaluates a population in one "
-                         "numpy call in-process; Dask is for --model true")
+                         "numpy call in-process; Dask is for the ceiling planner and --model true")
 
     t0 = time.perf_counter()
     meta = _common_meta(req)
@@ -624,7 +643,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
 
 def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
                   report: Report | None) -> dict:
-    """A bed with features or another outline: the multi-cell ceiling planner
+    """Any bed (a bed file, or ``bed``'s rectangle): the multi-cell ceiling planner
     (:func:`raptor.footprint.ceiling.plan_bed`), its front on (missed visible area, path, time,
     energy) selected by the request's rule and limits."""
     import os
@@ -639,7 +658,8 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
     if req.algorithm != "nsga2":
         raise UsageError("algorithm", "the ceiling planner is optimised with nsga2 only")
     if req.design is not None:
-        raise UsageError("design", "evaluating one design is for the paper model")
+        raise UsageError("design", "evaluating one design is for the paper model: add "
+                                   "--model paper")
     workers = req.workers or min(2, os.cpu_count() or 1)
     if req.dask is not None:
         check_dask_address(req.dask)

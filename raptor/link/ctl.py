@@ -80,7 +80,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     pl = verb("plan", help="ask the planner service for a plan")
     pl.add_argument("--request", metavar="FILE", help="request fields as JSON (see docs/link.md)")
     pl.add_argument("--bed", metavar="LxB", help="bed size in metres, e.g. 4x2")
-    pl.add_argument("--model", choices=("paper", "true"))
+    pl.add_argument("--model", choices=("ceiling", "paper", "true"))
     pl.add_argument("--algorithm", choices=("nsga2", "moead"))
     pl.add_argument("--pop", type=int)
     pl.add_argument("--gens", type=int)

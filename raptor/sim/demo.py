@@ -14,11 +14,14 @@ demo plans the bed through the planner service. Then the mission runs in one of 
   separate processes on a clock scaled by ``--speed``, driven with ``raptor ctl`` — the real
   system's process layout, and exactly as sensitive to the host's scheduling as it.
 
-``--bed-file NAME|FILE`` plans a ceiling (the ceiling planner, through the same service; the
-request carries the bed document), runs the world on that bed and names it in the runtime's
-``[mission] bed_file`` (the plan/bed check and the per-tick geofence run); ``--unmapped FILE``
-adds obstacles to the world only. The report then measures the run on the bed
-(:mod:`raptor.sim.bed_report`).
+The bed is a ``raptor.bed/1`` bed: ``--bed-file NAME|FILE``, or ``--bed LxB``, which is exactly
+the empty rectangle's bed file (:func:`raptor.bed.rectangle`). Either way the ceiling planner
+plans it through the service (the request carries the bed document, the plan names the bed, so
+the robot holds it to the bed's polygons: the plan/bed check and the per-tick geofence), the
+world is that bed, and the report measures the run on it (:mod:`raptor.sim.bed_report`). With
+a bed file the runtime's ``[mission] bed_file`` names it. ``--model paper`` (the paper's
+experiment) and ``--model true`` (the older single-cell zig-zag) plan an empty rectangle as the
+comparisons they are. ``--unmapped FILE`` adds obstacles to the world only.
 
 Either way it follows the mission until it ends, stops everything and writes a report comparing
 the executed run with the plan and with the paper's Table 3: ``DIR/report.json``, plots, the
@@ -61,13 +64,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "and the robot get the mapped bed; the report counts contacts with each")
     p.add_argument("--speed", type=float, default=5.0, metavar="K",
                    help="time scale of simulator and runtime (default 5: five times real time)")
-    p.add_argument("--model", choices=("paper", "true"), default="true",
-                   help="plan on the true coverage (default) or re-run the paper's experiment")
+    p.add_argument("--model", choices=("ceiling", "paper", "true"), default="ceiling",
+                   help="ceiling: the planner of every bed (default); paper: re-run the paper's "
+                        "experiment; true: the older single-cell true-coverage zig-zag (an "
+                        "empty rectangle only)")
     p.add_argument("--out", default="out/demo", metavar="DIR", help="output folder")
     p.add_argument("--pop", type=int, default=None,
-                   help="planner population (default 48 for the true model, 2000 for paper)")
+                   help="planner population (default: the ceiling planner's by the bed's "
+                        "area, 48 for the true model, 2000 for paper)")
     p.add_argument("--gens", type=int, default=None,
-                   help="planner generations (default 30 for the true model, 10 for paper)")
+                   help="planner generations (default: the ceiling planner's by the bed's "
+                        "area, 30 for the true model, 10 for paper)")
     p.add_argument("--seed", type=int, default=1, help="planner seed")
     p.add_argument("--timeout", type=float, default=600.0, metavar="S",
                    help="give up when the mission has not finished after S wall seconds")
@@ -100,12 +107,8 @@ DEFAULT_POP_GENS = {"true": (48, 30), "paper": (2000, 10)}
 
 
 def bed_label(args: argparse.Namespace) -> str:
-    """The bed as the report names it: ``--bed-file``'s name or ``LxB``."""
-    if args.bed_file:
-        from raptor.bed import load_bed
-
-        return load_bed(args.bed_file).name
-    return args.bed or "4x2"
+    """The bed as the report names it: ``--bed-file``'s name or the rectangle's ``LxB``."""
+    return mapped_bed(args).name
 
 
 def mapped_bed(args: argparse.Namespace) -> Bed:
@@ -113,6 +116,25 @@ def mapped_bed(args: argparse.Namespace) -> Bed:
     from raptor.bed import load_bed, rectangle
 
     return load_bed(args.bed_file) if args.bed_file else rectangle(*_bed(args.bed or "4x2"))
+
+
+def plan_request_of(args: argparse.Namespace) -> dict[str, Any]:
+    """The planner service request of the demo: the bed's document (``--bed LxB``: the
+    rectangle's, so it plans exactly as the equivalent file) for the ceiling planner; the
+    comparisons plan ``--bed``'s rectangle as they always did (no bed named in the plan)."""
+    a = args
+    bed = mapped_bed(a)
+    where = ({"bed_file": bed.doc} if a.model == "ceiling" or a.bed_file else
+             {"bed": {"length_m": bed.length_m, "width_m": bed.width_m}})
+    request: dict[str, Any] = {**where, "model": a.model, "seed": a.seed, "evaluate": True}
+    request.update({k: v for k, v in (("pop", a.pop), ("gens", a.gens)) if v is not None})
+    if a.model != "ceiling":
+        pop, gens = DEFAULT_POP_GENS[a.model]
+        request.setdefault("pop", pop)
+        request.setdefault("gens", gens)
+    if a.model == "true":
+        request["max_path_m"] = paper_path_m(bed.length_m, bed.width_m)
+    return request
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -126,9 +148,12 @@ def check_args(args: argparse.Namespace) -> None:
         bed = mapped_bed(args)
     except BedError as exc:
         raise UsageError("--bed-file", str(exc)) from None
-    if args.bed_file and args.model == "paper":
-        raise UsageError("--model", "a bed file is planned on the true coverage (the ceiling "
-                                    "planner): drop --model paper")
+    from raptor.footprint.service import is_plain_rectangle
+
+    if args.model != "ceiling" and not is_plain_rectangle(bed):
+        raise UsageError("--model", f"--model {args.model} plans an empty rectangle only; bed "
+                                    f"{bed.name!r} has features or another outline: drop "
+                                    f"--model (the ceiling planner)")
     if args.unmapped:
         from raptor.sim.unmapped import read_unmapped, world_bed
 
@@ -193,22 +218,8 @@ class Demo:
 
     def plan(self) -> dict:
         """Ask the planner service for the plan (with its true coverage evaluated)."""
-        a = self.args
-        request: dict
-        if a.bed_file:
-            request = {"bed_file": mapped_bed(a).doc, "model": "true", "seed": a.seed}
-            request.update({k: v for k, v in (("pop", a.pop), ("gens", a.gens)) if v is not None})
-        else:
-            length_m, width_m = _bed(a.bed or "4x2")
-            request = {"bed": {"length_m": length_m, "width_m": width_m}, "model": a.model,
-                       "seed": a.seed, "evaluate": True}
-            pop, gens = DEFAULT_POP_GENS[a.model]
-            request["pop"] = a.pop if a.pop is not None else pop
-            request["gens"] = a.gens if a.gens is not None else gens
-            if a.model == "true":
-                request["max_path_m"] = paper_path_m(length_m, width_m)
         request_path = self.out / "plan_request.json"
-        request_path.write_text(json.dumps(request, indent=2))
+        request_path.write_text(json.dumps(plan_request_of(self.args), indent=2))
         self.ctl("plan", "--request", str(request_path), "--out", str(self.out / "plan.json"),
                  timeout_s=600.0)
         return json.loads((self.out / "plan.json").read_text())
@@ -271,8 +282,7 @@ class Demo:
     def plan_bed(self) -> dict:
         a = self.args
         self.phase = "planning"
-        self.say(f"planning the bed {bed_label(a)} ({'ceiling' if a.bed_file else a.model} "
-                 f"model) on the planner service")
+        self.say(f"planning the bed {bed_label(a)} ({a.model} model) on the planner service")
         plan_doc = self.plan()
         tc = plan_doc.get("true_coverage") or {
             "coverage_fraction": (plan_doc.get("ceiling") or {}).get("coverage_visible",
@@ -429,7 +439,7 @@ class Demo:
             speed=a.speed, wall_s=time.monotonic() - self.t0, driver_counters=counters,
             out_dir=self.out, capture_path=str(capture_dir),
             collisions=rep.truth_collisions(truth_path))
-        if a.bed_file or a.unmapped:
+        if a.model == "ceiling" or a.bed_file or a.unmapped:
             report["ceiling_bed"] = self.bed_section(plan_doc, truth, capture, truth_path,
                                                      telemetry, report["mission_time_s"])
         report["clock"] = outcome["clock"]

@@ -80,8 +80,8 @@ def _plan(bed) -> dict:
     body would not fit)."""
     from raptor.footprint.service import plan_request
 
-    doc = plan_request({"bed": {"length_m": BED[0], "width_m": BED[1]}, "pop": 12,
-                        "gens": 3, "seed": 1})
+    doc = plan_request({"bed": {"length_m": BED[0], "width_m": BED[1]}, "model": "paper",
+                        "pop": 12, "gens": 3, "seed": 1})
     doc.update(start={"x_m": 0.4, "y_m": 0.4, "yaw_rad": 0.0}, motions=[
         {"kind": "straight", "from_m": [0.4, 0.4], "to_m": [3.4, 0.4], "row": 0, "cell": 0},
         {"kind": "rotate", "at_m": [3.4, 0.4], "heading_rad": 1.5708, "cell": 0},

@@ -85,7 +85,8 @@ def test_no_camera_no_footprint():
 
 
 def test_front_members_become_uploadable_plans_with_predicted_coverage():
-    doc = plan_request({"bed": {"length_m": 3, "width_m": 2}, "pop": 12, "gens": 4, "seed": 2})
+    doc = plan_request({"bed": {"length_m": 3, "width_m": 2}, "model": "paper", "pop": 12,
+                        "gens": 4, "seed": 2})
     front = designs.front_of(doc)
     assert len(front) >= 2
     chosen = doc["selection"]["index"]
@@ -95,7 +96,7 @@ def test_front_members_become_uploadable_plans_with_predicted_coverage():
     plan_from_json(member)
     assert member["design"] == front[other]["design"]
     assert member["selection"] == {"rule": "operator", "index": other}
-    again = plan_request({"bed": {"length_m": 3, "width_m": 2},
+    again = plan_request({"bed": {"length_m": 3, "width_m": 2}, "model": "paper",
                           "design": front[other]["design"]})
     assert member["motions"] == again["motions"], "the planner would have built the same plan"
     cov = designs.predicted_coverage(member)

@@ -10,18 +10,52 @@ import pytest
 from raptor.bed import load_bed
 from raptor.cli import main
 from raptor.errors import UsageError
-from raptor.footprint import service
+from raptor.footprint import ceiling, service
 from raptor.plan import plan_from_json
 
 ROD = {"geometry": {"type": "Point", "coordinates": [1.4, 1.0]},
        "properties": {"kind": "rod", "radius_m": -0.01}}
 
 
-def _bed(features=()):
+def _bed(features=(), length_m=4, width_m=2):
+    L, B = length_m, width_m
     return {"schema": "raptor.bed/1", "units": "m", "name": "t",
             "outline": {"type": "Polygon",
-                        "coordinates": [[[0, 0], [4, 0], [4, 2], [0, 2], [0, 0]]]},
+                        "coordinates": [[[0, 0], [L, 0], [L, B], [0, B], [0, 0]]]},
             "features": list(features)}
+
+
+def test_bed_lxb_plans_exactly_as_the_equivalent_bed_file(tmp_path, capsys):
+    """``--bed 2x2`` is the bed file of that empty rectangle: the same ceiling planner, the
+    same front and motions, the plan naming the same bed (only the file's name differs)."""
+    path = tmp_path / "my-room.json"
+    path.write_text(json.dumps({**_bed(length_m=2, width_m=2), "name": "my-room"}))
+    argv = ["plan", "--pop", "8", "--gens", "2", "--workers", "1", "--quiet"]
+    assert main([*argv, "--bed", "2x2", "--out", str(tmp_path / "a.json")]) == 0
+    assert "model: ceiling   bed: 2x2" in capsys.readouterr().out
+    assert main([*argv, "--bed-file", str(path), "--out", str(tmp_path / "b.json")]) == 0
+    a, b = (json.loads((tmp_path / n).read_text()) for n in ("a.json", "b.json"))
+    assert a["model"] == b["model"] == "ceiling"
+    for key in ("start", "motions", "front", "design", "objectives", "selection", "cells",
+                "predicted"):
+        assert a[key] == b[key], key
+    ra, rb = plan_from_json(a).bed_ref, plan_from_json(b).bed_ref
+    assert ra is not None and rb is not None and ra.hash == rb.hash
+    assert (ra.name, rb.name) == ("2x2", "my-room")
+    assert {k: v for k, v in a["bed_file"].items() if k != "name"} == \
+        {k: v for k, v in b["bed_file"].items() if k != "name"}
+
+
+def test_request_bed_is_the_rectangle_bed_file_for_the_ceiling_planner():
+    req = service.parse_request({"bed": {"length_m": 3, "width_m": 2}})
+    assert req.model == "ceiling" and req.bed_file is not None
+    assert req.bed_file.hash == service.parse_request({"bed_file": _bed(length_m=3)}).bed_file.hash
+    assert (req.pop, req.gens) == ceiling.default_budget(req.bed_file)
+    paper = service.parse_request({"bed": {"length_m": 3, "width_m": 2}, "model": "paper"})
+    assert paper.bed_file is None and (paper.pop, paper.gens) == service.DEFAULT_BUDGET
+    with pytest.raises(UsageError) as info:
+        service.parse_request({"bed": {"length_m": 0.5, "width_m": 2}})
+    assert info.value.option == "bed" and "no admissible pose" in str(info.value)
 
 
 def test_shipped_empty_bed_plans_as_the_rectangle(tmp_path, capsys):
@@ -72,7 +106,7 @@ def test_request_bed_file_is_validated_naming_the_feature():
 
 def test_a_bed_with_features_is_planned_by_the_ceiling_planner(tmp_path, capsys):
     out = tmp_path / "plan.json"
-    argv = ["plan", "--bed-file", "b1-rods-4x2", "--model", "true", "--pop", "8", "--gens", "2",
+    argv = ["plan", "--bed-file", "b1-rods-4x2", "--pop", "8", "--gens", "2",
             "--workers", "1", "--quiet", "--max-time", "400", "--out", str(out)]
     assert main(argv) == 0
     text = capsys.readouterr().out
@@ -88,7 +122,10 @@ def test_a_bed_with_features_is_planned_by_the_ceiling_planner(tmp_path, capsys)
     assert any(m.get("role") for m in doc["motions"])
 
 
-def test_the_paper_model_refuses_a_bed_with_features(capsys):
-    assert main(["plan", "--bed-file", "b1-rods-4x2"]) == 2
+@pytest.mark.parametrize(("model", "words"), [
+    ("paper", "the paper model"), ("true", "the single-cell true-model zig-zag")])
+def test_the_comparison_models_refuse_a_bed_with_features(capsys, model, words):
+    assert main(["plan", "--bed-file", "b1-rods-4x2", "--model", model]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("raptor plan: error: --model: the paper model")
+    assert len(err) == 1 and err[0].startswith(f"raptor plan: error: --model: {words} plans "
+                                               "an empty rectangle only")

@@ -35,7 +35,8 @@ def test_design_prints_table2(capsys, bed, row, path):
 
 def test_design_out_document(tmp_path, capsys):
     out = tmp_path / "plan.json"
-    assert main(["plan", "--bed", "4x2", "--design", STAR, "--out", str(out)]) == 0
+    assert main(["plan", "--bed", "4x2", "--model", "paper", "--design", STAR, "--out",
+                 str(out)]) == 0
     doc = json.loads(out.read_text())
     plan = plan_from_json(doc)
     check_fits_bed(plan, 4.0, 2.0)
@@ -97,7 +98,9 @@ def test_optimisation_out_schema(tmp_path, capsys):
     (["--model", "exact"], "--model"),
     (["--max-path", "-3"], "--max-path"),
     (["--robot-size", "0.39"], "--robot-size"),
-    (["--bed", "1x2", "--design", STAR], "bed"),
+    (["--bed", "1x2", "--model", "paper", "--design", STAR], "bed"),
+    (["--bed", "4x2", "--design", STAR], "--design"),
+    (["--bed", "0.5x2"], "--bed"),
     (["--model", "true", "--bed", "0.4x2"], "--bed"),
     (["--design", STAR, "--out", "/proc/no/such/plan.json"], "--out"),
     (["--model", "true", "--robot-size", "0.39x0.35x0.2"], "--robot-size"),
@@ -110,16 +113,18 @@ def test_bad_input_is_one_line_exit_2(capsys, argv, option):
 
 
 def test_max_path_below_the_front_is_refused(capsys):
-    assert main(["plan", "--pop", "20", "--gens", "3", "--max-path", "1"]) == 2
+    argv = ["plan", "--model", "paper", "--pop", "20", "--gens", "3", "--max-path", "1"]
+    assert main(argv) == 2
     assert capsys.readouterr().err.startswith("raptor plan: error: --max-path: no design")
-    argv = ["plan", "--pop", "20", "--gens", "3", "--max-path", "1", "--select", "max-coverage"]
+    argv = [*argv, "--select", "max-coverage"]
     assert main(argv) == 2
     assert "--max-path" in capsys.readouterr().err
 
 
 def test_entry_point_is_quiet_when_piped(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "raptor", "plan", "--pop", "20", "--gens", "5", "--quiet"],
+        [sys.executable, "-m", "raptor", "plan", "--model", "paper", "--pop", "20", "--gens",
+         "5", "--quiet"],
         capture_output=True, text=True, check=True)
     assert proc.stderr == ""
     assert "n_rows:" in proc.stdout
@@ -129,7 +134,8 @@ def test_entry_point_is_quiet_when_piped(tmp_path):
 
 
 def test_plots_are_written(tmp_path, capsys):
-    argv = ["plan", "--pop", "20", "--gens", "5", "--plots", str(tmp_path / "plots"),
+    argv = ["plan", "--bed", "2x2", "--pop", "8", "--gens", "2", "--workers", "1", "--quiet",
+            "--plots", str(tmp_path / "plots"),
             "--out", str(tmp_path / "out" / "plan.json")]
     assert main(argv) == 0
     for name in ("bed.png", "path.png", "coverage.png", "front_objectives.png",
@@ -141,8 +147,8 @@ def test_plots_are_written(tmp_path, capsys):
 
 def test_evaluate_reports_true_coverage(tmp_path, capsys):
     out, png = tmp_path / "plan.json", tmp_path / "map.png"
-    argv = ["plan", "--bed", "4x2", "--design", STAR, "--evaluate", "--out", str(out),
-            "--coverage-plot", str(png)]
+    argv = ["plan", "--bed", "4x2", "--model", "paper", "--design", STAR, "--evaluate", "--out",
+            str(out), "--coverage-plot", str(png)]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "true coverage:" in text
@@ -238,8 +244,8 @@ def test_paper_max_coverage_picks_the_best_true_coverage(tmp_path, capsys):
     from raptor.footprint.camera import CameraModel
 
     out = tmp_path / "plan.json"
-    argv = ["plan", "--pop", "16", "--gens", "4", "--select", "max-coverage", "--max-path", "20",
-            "--out", str(out)]
+    argv = ["plan", "--model", "paper", "--pop", "16", "--gens", "4", "--select", "max-coverage",
+            "--max-path", "20", "--out", str(out)]
     assert main(argv) == 0
     doc = json.loads(out.read_text())
     covs = []

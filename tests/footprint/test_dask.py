@@ -48,7 +48,7 @@ def test_unreachable_scheduler_is_one_line_before_the_search(capsys):
 
 
 def test_dask_is_refused_for_the_paper_model(capsys):
-    assert main(["plan", "--dask", "tcp://127.0.0.1:1"]) == 2
+    assert main(["plan", "--model", "paper", "--dask", "tcp://127.0.0.1:1"]) == 2
     assert "--dask: the paper model" in capsys.readouterr().err
 
 
@@ -58,7 +58,7 @@ def test_ceiling_planner_on_dask_gives_the_local_front():
     from raptor.footprint import service
     from raptor.footprint.workers import loopback_cluster
 
-    request = {"model": "true", "pop": 8, "gens": 2, "seed": 3,
+    request = {"pop": 8, "gens": 2, "seed": 3,
                "bed_file": load_bed("b1-rods-4x2").to_json()}
     with loopback_cluster(2) as address:
         on_dask = service.plan_request({**request, "dask": address})

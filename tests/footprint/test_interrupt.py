@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _start(tmp_path: Path, bed: list[str]) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    argv = [sys.executable, "-m", "raptor", "plan", *bed, "--model", "true",
+    argv = [sys.executable, "-m", "raptor", "plan", *bed,
             "--pop", "40", "--gens", "500", "--workers", "2",
             "--out", str(tmp_path / "plan.json"), "--plots", str(tmp_path / "plots")]
     # a session of its own, so that a signal to its group is what a terminal's Ctrl-C does
@@ -28,9 +28,12 @@ def _start(tmp_path: Path, bed: list[str]) -> subprocess.Popen:
 
 
 @pytest.mark.parametrize(("sig", "to_group", "code", "bed"), [
-    (signal.SIGINT, True, 130, ["--bed", "4x2"]),    # Ctrl-C: the whole foreground group
-    (signal.SIGTERM, False, 143, ["--bed", "4x2"]),  # kill PID / systemd stop: the main process
+    # Ctrl-C: the whole foreground group
+    (signal.SIGINT, True, 130, ["--bed", "4x2", "--model", "true"]),
+    # kill PID / systemd stop: the main process
+    (signal.SIGTERM, False, 143, ["--bed", "4x2", "--model", "true"]),
     (signal.SIGINT, True, 130, ["--bed-file", "b3-l-shape"]),    # the ceiling planner
+    (signal.SIGTERM, False, 143, ["--bed", "4x2"]),              # the ceiling planner
 ])
 def test_first_signal_stops_the_plan_and_its_workers(tmp_path, sig, to_group, code, bed):
     proc = _start(tmp_path, bed)

@@ -118,8 +118,9 @@ async def test_real_planner_answers_a_plan_query():
         assert info.value.reason == "bed_file: feature 1 (rod): negative radius_m -0.01"
         empty = load_bed("b0-paper-4x2").to_json()
         plan = await ask(session, planner_plan(),
-                         codec.encode({"bed_file": empty, "pop": 20, "gens": 3}), 120)
+                         codec.encode({"bed_file": empty, "pop": 8, "gens": 2}), 120)
         assert plan["bed"]["name"] == "b0-paper-4x2" and plan["bed_file"] == empty
+        assert plan["model"] == "ceiling"                    # the default planner
         assert (plan["bed"]["length_m"], plan["bed"]["width_m"]) == (4.0, 2.0)
 
 

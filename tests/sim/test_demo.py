@@ -17,7 +17,7 @@ def test_short_demo_completes_with_coverage_and_path_in_bounds(tmp_path):
     out = tmp_path / "demo"
     proc = subprocess.run(
         [sys.executable, "-m", "raptor", "demo", "--bed", "2x2", "--speed", "5",
-         "--model", "true", "--pop", "24", "--gens", "8", "--out", str(out), "--timeout", "240"],
+         "--pop", "8", "--gens", "2", "--out", str(out), "--timeout", "240"],
         capture_output=True, text=True, timeout=400)
     if proc.returncode != 0:
         logs = "".join(f"\n--- {p.name}\n" + p.read_text()[-2500:]

@@ -27,6 +27,7 @@ def demo(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     (["--bed", "4x2", "--bed-file", "b1-rods-4x2"], "--bed-file"),
     (["--bed-file", "no-such-bed"], "--bed-file"),
     (["--bed-file", "b1-rods-4x2", "--model", "paper"], "--model"),
+    (["--bed-file", "b1-rods-4x2", "--model", "true"], "--model"),
     (["--bed-file", "b1-rods-4x2", "--unmapped", "/no/such/file.json"], "--unmapped"),
 ])
 def test_bad_bed_options_are_one_line_usage_errors_before_anything_starts(tmp_path, args,
@@ -36,6 +37,34 @@ def test_bad_bed_options_are_one_line_usage_errors_before_anything_starts(tmp_pa
     assert proc.returncode == 2
     assert f"error: {option}: " in proc.stderr and "Traceback" not in proc.stderr
     assert not (out / "logs").exists()
+
+
+def _demo_args(*argv: str):
+    import argparse
+
+    from raptor.sim import demo as demo_mod
+
+    p = argparse.ArgumentParser()
+    demo_mod.add_arguments(p)
+    args = p.parse_args(list(argv))
+    demo_mod.check_args(args)
+    return args
+
+
+def test_bed_lxb_asks_the_planner_exactly_as_the_equivalent_bed_file(tmp_path):
+    from raptor.sim.demo import bed_label, plan_request_of
+
+    path = tmp_path / "room.json"
+    path.write_text(json.dumps({**rectangle(3, 2).to_json(), "name": "room"}))
+    by_size, by_file = (plan_request_of(_demo_args(*a)) for a in (["--bed", "3x2"],
+                                                                    ["--bed-file", str(path)]))
+    assert by_size["model"] == by_file["model"] == "ceiling" and "bed" not in by_size
+    assert by_size["bed_file"] == rectangle(3, 2).to_json()
+    assert {**by_size, "bed_file": None} == {**by_file, "bed_file": None}
+    assert load_bed(path).hash == rectangle(3, 2).hash
+    assert bed_label(_demo_args("--bed", "3.0x2")) == "3x2"     # the report's Table 3 key
+    paper = plan_request_of(_demo_args("--bed", "3x2", "--model", "paper"))
+    assert paper["bed"] == {"length_m": 3.0, "width_m": 2.0} and "bed_file" not in paper
 
 
 def test_runtime_config_names_the_worlds_bed_file_absolute(tmp_path, monkeypatch):

@@ -21,7 +21,7 @@ from tools.bench import Result
 
 
 def _search_s(n_workers: int, pop: int, gens: int, bed: dict) -> float:
-    request = {"model": "true", **bed, "pop": pop, "gens": gens, "seed": 1}
+    request = {**bed, "pop": pop, "gens": gens, "seed": 1}
     with loopback_cluster(n_workers) as address:
         service.plan_request({**request, "pop": 4, "gens": 1, "dask": address})   # warm up
         t0 = time.perf_counter()
@@ -30,9 +30,10 @@ def _search_s(n_workers: int, pop: int, gens: int, bed: dict) -> float:
 
 
 def run(quick: bool) -> list[Result]:
-    cases = [("B3 ceiling planner", {"bed_file": load_bed("b3-l-shape").to_json()},
+    cases = [("B3 ceiling planner", {"model": "ceiling",
+                                     "bed_file": load_bed("b3-l-shape").to_json()},
               (8, 1) if quick else (8, 2)),
-             ("4x2 true model", {"bed": {"length_m": 4.0, "width_m": 2.0}},
+             ("4x2 true model", {"model": "true", "bed": {"length_m": 4.0, "width_m": 2.0}},
               (24, 2) if quick else (48, 4))]
     out = []
     for name, bed, (pop, gens) in cases:
