@@ -54,8 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--design", metavar="X,Y,ALPHA,BETA",
                    help="evaluate this design (m, m, rad, rad) instead of optimising")
     p.add_argument("--algorithm", default="nsga2", help="nsga2 | moead")
-    p.add_argument("--pop", help="population size (100; a ceiling: by its size)")
-    p.add_argument("--gens", help="generations (50; a ceiling: by its size)")
+    p.add_argument("--pop", help="population size (ceiling: by the bed's area; else 100)")
+    p.add_argument("--gens", help="generations (ceiling: by the bed's area; else 50)")
     p.add_argument("--seed", default="1", help="random seed (1); same seed, same result")
     p.add_argument("--workers", help="processes evaluating each generation (min(2, CPUs); "
                    "the paper model runs in-process)")
