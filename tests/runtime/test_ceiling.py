@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from raptor.bed import rectangle
+from raptor.bed import bed_from_json, rectangle
 from raptor.errors import ConfigError
 from raptor.link.watch import render_status
 from raptor.mission.journal import Journal
@@ -217,3 +217,23 @@ def test_set_pose_takes_the_bed_files_bounds(tmp_path):
     with pytest.raises(CommandError, match=r"\(2.3, 0.4\) m is outside the 2.2 x 1.6 m bed"):
         b.command("set-pose", {"x_m": 2.3, "y_m": 0.4, "yaw_rad": 0.0})
     assert b.command("set-pose", {"x_m": 2.1, "y_m": 0.4, "yaw_rad": 0.0})["state"] == "idle"
+
+
+def test_a_rectangle_robot_takes_a_plan_for_the_equivalent_bed_file(tmp_path):
+    """``--bed LxB`` is the rectangle's bed file: a robot configured with the rectangle (no
+    ``bed_file``) holds a plan made for any file of that rectangle — whatever its name — to the
+    exact geofence, and refuses a plan made for another rectangle."""
+    b = Bench(tmp_path, true_yaw=0.0, start_xy=(0.3 + SHIFT_M, 0.3 + SHIFT_M))
+    b.cfg = make_config(tmp_path, tmp_path / "dev", {"mission": {
+        "bed_length_m": 2.2, "bed_width_m": 1.6}})
+    b.core = ControlCore(b.cfg, Journal(tmp_path / "journal.json", fsync=False))
+    room = rectangle(2.2, 1.6).to_json()
+    room["name"] = "my-room"
+    renamed = BedRef.of(bed_from_json(room, "my-room"))
+    ours = dataclasses.replace(plan(lambda d: d["bed"].update(width_m=1.6)), bed_ref=renamed)
+    assert b.core.ceiling.exact(ours)
+    b.command("plan", {"plan": ours.to_json()})            # accepted: no CommandError
+    other = dataclasses.replace(plan(lambda d: d["bed"].update(width_m=1.7)),
+                                bed_ref=BedRef.of(rectangle(2.2, 1.7)))
+    with pytest.raises(CommandError, match=r"made for bed '2\.2x1\.7'"):
+        b.command("plan", {"plan": other.to_json()})
