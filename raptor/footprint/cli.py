@@ -33,7 +33,7 @@ OPTION_OF = {
     "gens": "--gens", "seed": "--seed", "workers": "--workers", "select": "--select",
     "max_path_m": "--max-path", "evaluate": "--evaluate", "max_time_s": "--max-time",
     "max_energy_wh": "--max-energy", "coverage_margin": "--coverage-margin", "dask": "--dask",
-    "bed_file": "--bed-file",
+    "bed_file": "--bed-file", "robot_config": "--robot-config",
 }
 
 
@@ -78,6 +78,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     for name, what in (("x", "m"), ("y", "m"), ("alpha", "rad"), ("beta", "rad")):
         p.add_argument(f"--{name}-bounds", metavar="MIN,MAX", help=f"bounds of {name} in {what}")
     p.add_argument("--robot-size", metavar="LxW", help="robot body length x width in m (0.39x0.35)")
+    p.add_argument("--robot-config", metavar="FILE",
+                   help="the robot the time and energy predictions are for: a raptor.toml "
+                   "(its limits, track_slip_factor and [energy]) or the [energy] table "
+                   "`raptor energy fit` writes (default: systemd/raptor.toml's defaults)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress on stderr (the summary still goes to stdout)")
 
@@ -156,10 +160,21 @@ def build_request(args: argparse.Namespace) -> dict:
         size = _floats(args.robot_size, "--robot-size", 2, "x",
                        "LxW in metres, e.g. 0.39x0.35, each in (0, 10]")
         request["robot"] = {"length_m": size[0], "width_m": size[1]}
+    if args.robot_config is not None:
+        request["robot_config"] = _robot_config(args.robot_config)
     if args.design is not None:
         request["design"] = _floats(args.design, "--design", 4, ",",
                                     "x,y,alpha,beta (m, m, rad, rad) within the bounds")
     return request
+
+
+def _robot_config(path: str) -> dict:
+    from raptor.errors import ConfigError
+    from raptor.footprint.robot_config import load_robot_config
+    try:
+        return load_robot_config(path)
+    except ConfigError as exc:
+        raise UsageError("--robot-config", str(exc)) from None
 
 
 class Progress:

@@ -25,6 +25,10 @@ Request fields (all optional; defaults in brackets):
   the target [0.001; a ceiling: 0.005]) of the best coverage found]; ``max_path_m``,
   ``max_time_s``, ``max_energy_wh`` > 0 or null: only plans within every given limit are
   selectable (time and energy predicted by :mod:`raptor.energy`)
+* ``robot_config`` {``limits``: {fields of :class:`raptor.energy.MotionLimits`}, ``energy``:
+  {fields of :class:`raptor.energy_model.EnergyModel`}} [the defaults]: the robot the time and
+  energy predictions are for (:mod:`raptor.footprint.robot_config`; ``raptor plan
+  --robot-config FILE`` builds it from a ``raptor.toml`` or a ``raptor energy fit`` table)
 * ``evaluate`` bool [false]: add ``true_coverage`` of the selected plan
 
 The answer is a ``raptor.plan/1`` document (:mod:`raptor.plan`) with the fields described in
@@ -38,9 +42,11 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from raptor.energy import MotionLimits
+from raptor.energy_model import EnergyModel
 from raptor.errors import PlanError, UsageError
 from raptor.footprint import paper_model
 from raptor.footprint.optimise import DEFAULT_COVERAGE_MARGIN, Limits
@@ -89,6 +95,10 @@ class PlanRequest:
     coverage_margin: float | None = None
     dask: str | None = None
     bed_file: Bed | None = None
+    #: the robot the predictions are for (``robot_config``; :mod:`raptor.footprint.robot_config`)
+    motion_limits: MotionLimits = field(default_factory=MotionLimits)
+    energy_model: EnergyModel = field(default_factory=EnergyModel)
+    robot_config_given: bool = False
 
     @property
     def limits(self) -> Limits:
@@ -132,10 +142,12 @@ def parse_request(request: Any) -> PlanRequest:
         raise UsageError("request", "must be a JSON object")
     known = {"bed", "camera", "bounds", "robot", "model", "rows", "design", "algorithm", "pop",
              "gens", "seed", "workers", "select", "max_path_m", "evaluate", "max_time_s",
-             "max_energy_wh", "coverage_margin", "dask", "bed_file"}
+             "max_energy_wh", "coverage_margin", "dask", "bed_file", "robot_config"}
     unknown = sorted(set(request) - known)
     if unknown:
         raise UsageError(unknown[0], f"unknown field; allowed: {', '.join(sorted(known))}")
+    from raptor.footprint.robot_config import parse_robot_config
+    motion_limits, energy_model = parse_robot_config(request.get("robot_config"))
     bed_file = _bed_file(request)
     bed = _object(request, "bed")
     if bed_file is not None:
@@ -221,7 +233,8 @@ def parse_request(request: Any) -> PlanRequest:
         None if request.get("workers") is None else _integer(request["workers"], "workers",
                                                              1, 64),
         _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
-        max_path, evaluate, max_time, max_energy, margin, dask, bed_file)
+        max_path, evaluate, max_time, max_energy, margin, dask, bed_file, motion_limits,
+        energy_model, request.get("robot_config") is not None)
 
 
 def selection_json(req: PlanRequest, chosen: int,
@@ -359,7 +372,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         F = paper_model.objectives(X, length_m=req.length_m, width_m=req.width_m,
                                    camera=req.camera, rows=req.rows)
         chosen = 0
-        times, energies = predictions([_paper_plan(X[0], req)])
+        times, energies = predictions([_paper_plan(X[0], req)], req)
         meta["algorithm"] = None
         meta["selection"] = {"rule": "given"}
         if progress is not None:
@@ -370,7 +383,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
         res = optimise.optimise(problem, algorithm=req.algorithm, pop=req.pop, gens=req.gens,
                                 seed=req.seed, progress=progress)
         X, F = res.X, res.F
-        times, energies = predictions([_paper_plan(x, req) for x in X])
+        times, energies = predictions([_paper_plan(x, req) for x in X], req)
         if req.select == "max-coverage":
             chosen = _max_true_coverage(X, F, req)
         else:
@@ -402,7 +415,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     meta["front"] = [{"design": design_json(x), "objectives": objectives_json(f),
                       "predicted": predicted_json(t, e)}
                      for x, f, t, e in zip(X, F, times, energies, strict=True)]
-    meta["predicted"] = prediction_json(plan)
+    meta["predicted"] = prediction_json(plan, req)
     if req.evaluate:
         meta["true_coverage"] = true_coverage(plan, design, req)
     meta["wall_s"] = time.perf_counter() - t0
@@ -427,17 +440,21 @@ def _paper_plan(x, req: PlanRequest) -> Plan | None:
         return None
 
 
-def predictions(plans: Sequence[Plan | None]) -> tuple[np.ndarray, np.ndarray]:
+def predictions(plans: Sequence[Plan | None], req: PlanRequest | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Mission time (s) and energy (Wh) of each plan (inf for None), from :mod:`raptor.energy`
-    with the runtime's default motion limits (``systemd/raptor.toml``) and energy model."""
+    with the request's robot (``robot_config``; default: the runtime's default motion limits,
+    ``systemd/raptor.toml``, and energy model)."""
     import numpy as np
 
     from raptor import energy
 
+    lim, mod = (MotionLimits(), EnergyModel()) if req is None else \
+        (req.motion_limits, req.energy_model)
     t, e = np.full(len(plans), np.inf), np.full(len(plans), np.inf)
     for i, plan in enumerate(plans):
         if plan is not None:
-            p = energy.predict(plan)
+            p = energy.predict(plan, lim, mod)
             t[i], e[i] = p.time_s, p.energy_wh
     return t, e
 
@@ -448,16 +465,22 @@ def predicted_json(time_s: float, energy_wh: float) -> dict[str, float | None]:
             "energy_wh": float(energy_wh) if ok else None}
 
 
-def prediction_json(plan: Plan) -> dict[str, Any]:
-    """The selected plan's predicted mission: time, energy, and both per motion role."""
+def prediction_json(plan: Plan, req: PlanRequest | None = None) -> dict[str, Any]:
+    """The selected plan's predicted mission: time, energy, and both per motion role, for the
+    request's robot (see :func:`predictions`)."""
     from raptor import energy
 
-    p = energy.predict(plan)
+    given = req is not None and req.robot_config_given
+    lim, mod = (MotionLimits(), EnergyModel()) if req is None else \
+        (req.motion_limits, req.energy_model)
+    p = energy.predict(plan, lim, mod)
     return {"time_s": p.time_s, "energy_j": p.energy_j, "energy_wh": p.energy_wh,
             "turn_rad": p.turn_rad,
             "by_role": {role.value: {"time_s": t, "energy_j": e}
                         for role, (t, e) in p.by_role().items()},
-            "basis": "raptor.energy.predict, default motion limits (systemd/raptor.toml) and "
+            "basis": "raptor.energy.predict, the robot's motion limits and energy model "
+                     "(robot_config)" if given else
+                     "raptor.energy.predict, default motion limits (systemd/raptor.toml) and "
                      "energy model"}
 
 
@@ -580,7 +603,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
         front = true_model.optimise_true(cfg, pop=req.pop, gens=req.gens, seed=req.seed,
                                          workers=workers, progress=on_gen)
     X, F = front.designs, front.objectives
-    times, energies = predictions([front.plan(i) for i in range(len(X))])
+    times, energies = predictions([front.plan(i) for i in range(len(X))], req)
     chosen = optimise.select(F, req.select, limits=req.limits, time_s=times, energy_wh=energies,
                              target_area_m2=req.length_m * req.width_m,
                              coverage_margin=margin_of(req))
@@ -606,7 +629,7 @@ def _plan_true(req: PlanRequest, progress: Callable[[float], None] | None,
                       "objectives": objectives_of(f),
                       "predicted": predicted_json(times[i], energies[i])}
                      for i, (x, f) in enumerate(zip(X, F, strict=True))]
-    meta["predicted"] = prediction_json(plan)
+    meta["predicted"] = prediction_json(plan, req)
     meta["selection"] = selection_json(req, chosen)
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": front.evaluations,
@@ -645,7 +668,8 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
         check_dask_address(req.dask)
     cfg = ceiling.CeilingConfig(
         camera=_camera_model(req), body=_body(req),
-        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS))
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS),
+        limits=req.motion_limits, energy=req.energy_model)
 
     def on_generation(p: ceiling.Progress) -> None:
         if report is not None:
@@ -695,7 +719,7 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
                       "objectives": objectives_of(f),
                       "predicted": predicted_json(f[2], f[3] / 3600.0)}
                      for j, (x, f) in enumerate(zip(X, F, strict=True))]
-    meta["predicted"] = prediction_json(plan)
+    meta["predicted"] = prediction_json(plan, req)
     meta["selection"] = selection_json(req, i, ceiling.COVERAGE_MARGIN)
     meta["algorithm"] = {"name": "nsga2", "pop": req.pop, "gens": req.gens, "seed": req.seed,
                          "workers": workers, "n_eval": res.evaluations, "wall_s": res.wall_s,

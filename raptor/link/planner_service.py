@@ -76,11 +76,14 @@ def _warm(spec: str) -> int:
 
 
 def _work(spec: str, token: int, request: dict[str, Any],
-          dask: str | None = None) -> tuple[str, Any, str]:
+          dask: str | None = None,
+          robot_config: dict[str, Any] | None = None) -> tuple[str, Any, str]:
     """Run one request: ("ok", plan, "") or ("error", code, reason). Never raises; SIGTERM
     ends the process once the plan's workers are stopped. With ``dask`` (the service's
     ``--dask``) the plan's populations are evaluated on that cluster; a request may not name
-    a cluster itself (a remote client must not point the planner at arbitrary addresses)."""
+    a cluster itself (a remote client must not point the planner at arbitrary addresses).
+    ``robot_config`` (the service's ``--robot-config``) is the robot a request's predictions
+    are for when the request does not carry its own."""
     from raptor.errors import PlanError, UsageError
 
     global _planning
@@ -98,6 +101,8 @@ def _work(spec: str, token: int, request: dict[str, Any],
         return "error", "bad-request", "dask: set by the planner service (--dask), not a request"
     if dask is not None and isinstance(request, dict):
         request = {**request, "dask": dask}
+    if robot_config is not None and isinstance(request, dict) and "robot_config" not in request:
+        request = {**request, "robot_config": robot_config}
     _planning = True
     try:
         return "ok", _load(spec)(request, progress), ""
@@ -118,12 +123,13 @@ class PlannerService:
 
     def __init__(self, settings: ZenohSettings, prefix: str = "raptor", workers: int | None = None,
                  plan_fn: str = PLAN_FN, max_pending: int | None = None,
-                 dask: str | None = None) -> None:
+                 dask: str | None = None, robot_config: dict[str, Any] | None = None) -> None:
         self.settings = settings
         self.prefix = prefix
         self.workers = workers or max(1, os.cpu_count() or 1)
         self.plan_fn = plan_fn
         self.dask = dask
+        self.robot_config = robot_config
         self.max_pending = max_pending or 4 * self.workers
         self.ready = asyncio.Event()
         self.session: zenoh.Session | None = None
@@ -201,7 +207,7 @@ class PlannerService:
             request = codec.decode(payload, "request") if payload.strip() else {}
             self._queries[token] = query
             status, value, reason = await asyncio.get_running_loop().run_in_executor(
-                pool, _work, self.plan_fn, token, request, self.dask)
+                pool, _work, self.plan_fn, token, request, self.dask, self.robot_config)
             body = (codec.encode_ok(value) if status == "ok"
                     else codec.encode_error(value, reason))
         except CodecError as exc:
@@ -266,6 +272,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     serve.add_argument("--dask", metavar="ADDRESS", default=None,
                        help="evaluate the true model's populations on the Dask scheduler at "
                        "ADDRESS (e.g. tcp://127.0.0.1:8786) instead of local processes")
+    serve.add_argument("--robot-config", metavar="FILE", default=None,
+                       help="predict time and energy for this robot (a raptor.toml or the "
+                       "[energy] table `raptor energy fit` writes) when a request carries no "
+                       "robot_config of its own")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -283,7 +293,16 @@ def run(args: argparse.Namespace) -> int:
             check_dask_address(args.dask)
         except UsageError as exc:
             raise UsageError("--dask", str(exc).split(": ", 1)[1]) from None
-    service = PlannerService(settings, prefix, args.workers, dask=args.dask)
+    robot_config = None
+    if args.robot_config is not None:
+        from raptor.errors import ConfigError
+        from raptor.footprint.robot_config import load_robot_config
+        try:
+            robot_config = load_robot_config(args.robot_config)
+        except ConfigError as exc:
+            raise UsageError("--robot-config", str(exc)) from None
+    service = PlannerService(settings, prefix, args.workers, dask=args.dask,
+                             robot_config=robot_config)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     return asyncio.run(_serve_until_signal(service))
 
