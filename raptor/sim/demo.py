@@ -49,6 +49,13 @@ BEDS = ("2x2", "3x2", "4x2")
 ROBOT = "raptor-sim"
 
 
+#: the default ``--timeout``: the plan's predicted mission time (loop seconds, i.e. wall seconds
+#: at real-time scale) times this, at least the floor — a host too busy to keep even real time
+#: (B3 ran at x0.83 of the x5 asked on the shared 2-core machine) still finishes
+TIMEOUT_FACTOR = 3.0
+TIMEOUT_FLOOR_S = 600.0
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bed", default=None, metavar="LxB",
                    help="bed size in metres (the paper's: 2x2, 3x2, 4x2; default 4x2)")
@@ -69,8 +76,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gens", type=int, default=None,
                    help="planner generations (default 30 for the true model, 10 for paper)")
     p.add_argument("--seed", type=int, default=1, help="planner seed")
-    p.add_argument("--timeout", type=float, default=600.0, metavar="S",
-                   help="give up when the mission has not finished after S wall seconds")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="give up when the mission has not finished after S wall seconds "
+                        f"(default: the plan's predicted mission time at real-time scale "
+                        f"x{TIMEOUT_FACTOR:g}, at least {TIMEOUT_FLOOR_S:g} s)")
     p.add_argument("--processes", action="store_true",
                    help="run simulator and runtime as separate processes on a scaled clock "
                         "(the real system's layout; sensitive to a loaded host) instead of in "
@@ -142,7 +151,7 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError("--pop", f"must be in [4, 100000], got {args.pop}")
     if args.gens is not None and not 1 <= args.gens <= 10_000:
         raise UsageError("--gens", f"must be in [1, 10000], got {args.gens}")
-    if not (args.timeout > 0 and math.isfinite(args.timeout)):
+    if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise UsageError("--timeout", f"must be a positive number of seconds, got "
                                       f"{args.timeout:g}")
 
@@ -160,6 +169,16 @@ def _on_sigterm(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def mission_timeout_s(args: argparse.Namespace, plan_doc: dict[str, Any]) -> float:
+    """``--timeout`` when given, else the default that follows the plan (above)."""
+    if args.timeout is not None:
+        return float(args.timeout)
+    predicted = (plan_doc.get("predicted") or {}).get("time_s")
+    if not isinstance(predicted, int | float) or not math.isfinite(predicted):
+        return TIMEOUT_FLOOR_S
+    return max(TIMEOUT_FLOOR_S, TIMEOUT_FACTOR * float(predicted))
+
+
 class Demo:
     def __init__(self, args: argparse.Namespace) -> None:
         from raptor.sim.procs import ProcessGroup, free_port
@@ -171,6 +190,7 @@ class Demo:
         self.t0 = time.monotonic()
         self.phase = "starting"
         self.last_status: dict[str, Any] = {}
+        self.timeout_s = TIMEOUT_FLOOR_S if args.timeout is None else float(args.timeout)
 
     def say(self, text: str) -> None:
         print(f"[{time.monotonic() - self.t0:6.1f} s] {text}", flush=True)
@@ -226,7 +246,7 @@ class Demo:
 
     def follow(self, plan_doc: dict) -> dict:
         n_rows = plan_doc["zigzag"]["n_rows"]
-        deadline = time.monotonic() + self.args.timeout
+        deadline = time.monotonic() + self.timeout_s
         last = None
         while time.monotonic() < deadline:
             self.procs.check_alive()
@@ -242,7 +262,7 @@ class Demo:
             time.sleep(0.5)
         from raptor.sim.procs import ProcessError
 
-        raise ProcessError(f"the mission did not finish within {self.args.timeout:g} s")
+        raise ProcessError(f"the mission did not finish within {self.timeout_s:g} s")
 
     def telemetry(self, duration_s: float = 3.0) -> dict:
         """The robot's latest telemetry message (driver and estimator counters)."""
@@ -341,7 +361,7 @@ class Demo:
                                         bed_width_m=width_m, start=start,
                                         unmapped_file=a.unmapped or "")
         setup = LockstepSetup(world, self.out / "sim", robot_name=ROBOT,
-                              connect=(self.endpoint,), wall_timeout_s=a.timeout,
+                              connect=(self.endpoint,), wall_timeout_s=self.timeout_s,
                               stop_states=(*FINAL_STATES, "paused"))
         n_rows = plan_doc["zigzag"]["n_rows"]
         self.phase = "running the mission"
@@ -362,7 +382,7 @@ class Demo:
         if not result.interrupted and result.stop_reason.startswith("not finished"):
             from raptor.sim.procs import ProcessError
 
-            raise ProcessError(f"the mission did not finish within {a.timeout:g} s")
+            raise ProcessError(f"the mission did not finish within {self.timeout_s:g} s")
         return {"clock": f"lockstep, paced virtual x{a.speed:g}",
                 "telemetry": result.telemetry, "mission_wall_s": result.wall_s,
                 "achieved_speed": result.achieved_speed, "interrupted": result.interrupted,
@@ -404,6 +424,10 @@ class Demo:
             with self.procs:
                 self.start_services()
                 plan_doc = self.plan_bed()
+                self.timeout_s = mission_timeout_s(a, plan_doc)
+                self.say(f"mission timeout {self.timeout_s:.0f} wall s" + (
+                    "" if a.timeout is not None else f" (the plan's predicted time "
+                    f"x{TIMEOUT_FACTOR:g}, at least {TIMEOUT_FLOOR_S:g} s; --timeout sets it)"))
                 if a.processes:
                     outcome = self.run_processes(plan_doc)
                 else:
