@@ -12,6 +12,7 @@ terminals — what a shunt on the main lead would measure, and what the energy m
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -56,6 +57,15 @@ class LipoBattery:
         self.terminal_v = self.voltage_under(0.0)
         self.energy_j = 0.0
         self.charge_mah = 0.0
+
+    def swapped(self, config: BatteryConfig | None = None) -> LipoBattery:
+        """Another pack in this one's place (a battery swap): ``config`` (default: this pack's
+        make, charged full) at its ``initial_soc``. The counts of what was delivered
+        (:attr:`energy_j`, :attr:`charge_mah`) go on from this pack's: they are the main
+        lead's shunt, not the pack's, so the truth log's energy stays one series."""
+        fresh = LipoBattery(config or dataclasses.replace(self.config, initial_soc=1.0))
+        fresh.energy_j, fresh.charge_mah = self.energy_j, self.charge_mah
+        return fresh
 
     def ocv_v(self, soc: float | None = None) -> float:
         """Open-circuit voltage of the pack at ``soc`` (default: now)."""

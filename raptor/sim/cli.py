@@ -7,7 +7,9 @@ campaign, a person) can start the runtime against it. Every path it prints or wr
 config is absolute, so ``raptor run --config`` works from any directory. The ground truth goes
 to ``OUT/truth.jsonl``. The folder is locked while it runs (a second ``raptor sim`` there is
 refused, naming the holder). The first SIGTERM or SIGINT ends it (exit 130) and removes its
-device links.
+device links. SIGUSR1 swaps the battery (a full pack of the configured make; it prints
+``battery swapped <volts> V``): stop ``raptor run`` before, start it again after, as a swap
+powers the robot down.
 """
 
 from __future__ import annotations
@@ -113,6 +115,12 @@ async def serve(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop, sig)
+
+    def swap() -> None:
+        world.swap_battery()
+        print(f"battery swapped {world.plant.battery_v:.2f} V", flush=True)
+
+    loop.add_signal_handler(signal.SIGUSR1, swap)
     for name, path in world.device_paths.items():
         print(name, path, flush=True)
     print("robot", args.robot_name, flush=True)

@@ -186,6 +186,19 @@ class SimWorld:
     def _shadowed(self, pose: TruePose) -> bool:
         return self.plant.ceiling.in_shadow(pose.x_m, pose.y_m)
 
+    def swap_battery(self, config: BatteryConfig | None = None) -> None:
+        """A battery swap: the plant gets another pack (default: the same make, full) and the
+        controllers read its voltage from the next step on. On the robot a swap powers
+        everything down; here the controllers keep their state (encoder counts included), and
+        whoever swaps stops and restarts the runtime around it (the fault campaign does)."""
+        self.plant.pack = self.plant.pack.swapped(config)
+        log.info("battery swapped: %.0f mAh at %.0f %% (%.2f V)",
+                 self.plant.battery.capacity_mah, 100 * self.plant.soc, self.plant.battery_v)
+        for sim in (self.front, self.back):
+            sim.main_battery_v = self.plant.battery_v
+            for motor in sim.motors:
+                motor.supply_v = self.plant.battery_v
+
     @property
     def fallen(self) -> bool:
         return self.plant.fall is not None
