@@ -12,7 +12,6 @@ at its step rate with exact geometry (shapely, prepared):
   feature, a hole of the outline)? The panels there are missing; a rigid four-wheel chassis
   whose wheel drops off the edge tips into the hole, so one wheel down is a fall
   (:class:`Fall`: which wheel, which feature, where).
-* :meth:`Ceiling.in_shadow` — is a point under a feature marked ``beacon_shadow``?
 * *Steps* (world only, :mod:`raptor.sim.unmapped`): polygons a wheel's contact point cannot
   enter (an edge higher than the wheels climb). :meth:`Ceiling.hit` names one (kind
   ``"step"``, ``feature`` the step's index) when a wheel would enter it; the body itself may
@@ -173,8 +172,7 @@ class Ceiling:
         self._near_obstacles = _NearCache([g for _, g in self._obstacles])
         self._near_openings = _NearCache([g for _, _, g in self._openings])
         self._floor = bed.floor
-        self._shadows = bed.shadows
-        for geom in (self._inside, self._floor, self._shadows):
+        for geom in (self._inside, self._floor):
             shapely.prepare(geom)
         for geom in [g for _, g in self._obstacles] + [g for _, _, g in self._openings]:
             shapely.prepare(geom)
@@ -282,8 +280,3 @@ class Ceiling:
             if shapely.intersects_xy(geom, px, py):
                 return Fall(WHEELS[k], index, kind, px, py)
         return Fall(WHEELS[k], None, "outside", px, py)
-
-    def in_shadow(self, x_m: float, y_m: float) -> bool:
-        """Whether ``(x_m, y_m)`` lies under a ``beacon_shadow`` feature."""
-        return not self._shadows.is_empty and bool(
-            shapely.intersects_xy(self._shadows, x_m, y_m))

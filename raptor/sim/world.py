@@ -10,7 +10,8 @@ walls, obstacles, openings, battery), feeds back to the controllers what the whe
 ground truth to a JSON-lines log (``t_s`` is loop time: on a scaled clock the same in every
 process, so it lines up with the runtime's capture). The hedgehog reads the true pose of its
 own mounting point (the lever arm from the robot centre) through its ``pose_source`` hook, and
-loses most fixes (``shadow_drop_rate``) while that point is under a ``beacon_shadow`` feature.
+loses most fixes (``shadow_drop_rate``) while that point is under a ``beacon_shadow`` feature
+(its footprint grown by ``shadow_reach_m``).
 
 The world is the bed: ``WorldConfig.bed_file`` (a file or a shipped name, see
 :func:`raptor.bed.load_bed`), or the ``bed_length_m × bed_width_m`` rectangle. A contact is
@@ -40,6 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+import shapely
 from shapely.geometry import Polygon
 
 from drivers.marvelmind.sim import HedgehogSim, Outage, TruePose
@@ -77,10 +79,16 @@ class HedgehogConfig:
     lever_arm_m: tuple[float, float] = (0.0, 0.0)
     height_m: float = 0.25
     shadow_drop_rate: float = 0.8
+    #: how far around a ``beacon_shadow`` feature the ultrasound is shadowed: every feature
+    #: keeps the body off its footprint, so with 0 the antenna would never be under one; a
+    #: duct or tray above the panels casts a shadow wider than what it covers
+    shadow_reach_m: float = 0.3
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.shadow_drop_rate <= 1.0:
             raise ValueError(f"shadow_drop_rate must be in [0, 1], got {self.shadow_drop_rate}")
+        if not 0.0 <= self.shadow_reach_m <= 10.0:
+            raise ValueError(f"shadow_reach_m must be in [0, 10] m, got {self.shadow_reach_m}")
 
 
 @dataclass(frozen=True)
@@ -146,6 +154,11 @@ class SimWorld:
                 motor.m_per_count = self._m_per_count
                 motor.supply_v = self.plant.battery_v
         h = config.hedgehog
+        zone = self.mapped_bed.shadows
+        if h.shadow_reach_m > 0 and not zone.is_empty:
+            zone = zone.buffer(h.shadow_reach_m)
+        shapely.prepare(zone)
+        self._shadow_zone = zone
         self.hedgehog = HedgehogSim(
             PtyDevice("hedgehog", link=d / "hedgehog"),
             position_rate_hz=h.position_rate_hz, imu_rate_hz=h.imu_rate_hz, noise_m=h.noise_m,
@@ -184,7 +197,10 @@ class SimWorld:
                         p.omega_rad_s, ax, ay)
 
     def _shadowed(self, pose: TruePose) -> bool:
-        return self.plant.ceiling.in_shadow(pose.x_m, pose.y_m)
+        """Whether the antenna is in a ``beacon_shadow`` feature's shadow (its footprint
+        grown by ``shadow_reach_m``) of the mapped bed."""
+        return not self._shadow_zone.is_empty and bool(
+            shapely.intersects_xy(self._shadow_zone, pose.x_m, pose.y_m))
 
     def swap_battery(self, config: BatteryConfig | None = None) -> None:
         """A battery swap: the plant gets another pack (default: the same make, full) and the
