@@ -4,6 +4,7 @@ the delivered-energy count going on; `raptor sim` swaps on SIGUSR1."""
 import json
 import signal
 import subprocess
+import time
 
 import pytest
 
@@ -50,10 +51,17 @@ def test_raptor_sim_swaps_the_battery_on_sigusr1(tmp_path):
         for line in proc.stdout:
             if line.startswith("ready"):
                 break
+        truth = tmp_path / "out" / "truth.jsonl"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (truth.exists() and truth.stat().st_size):
+            time.sleep(0.1)                  # the old pack on record first
         proc.send_signal(signal.SIGUSR1)
         line = proc.stdout.readline()
         assert line.startswith("battery swapped ")
         assert float(line.split()[2]) == pytest.approx(12.6, abs=0.05)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and '"soc": 1.0' not in truth.read_text():
+            time.sleep(0.1)                  # the new pack on record (flushed every 0.5 s)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(20) == 130
     finally:
