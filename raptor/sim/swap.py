@@ -78,10 +78,13 @@ class SwapResult:
 def run_swap(setup: LockstepSetup, plan: Plan, speed: float, *, swap_wait_s: float = 3.0,
              swap_to: BatteryConfig | None = None,
              config_changes: dict[str, dict[str, Any]] | None = None,
+             resume_for_s: float | None = None,
              on_state: Callable[[int, dict[str, Any], float], None] | None = None
              ) -> SwapResult:
     """See the module docstring. ``swap_to``: the new pack (default: the same make, full);
-    ``config_changes``: ``{table: {key: value}}`` over the generated runtime config."""
+    ``config_changes``: ``{table: {key: value}}`` over the generated runtime config;
+    ``resume_for_s``: end the second run after this much loop time (a partial measurement)
+    instead of at the mission's end."""
     import tomllib
 
     from raptor.config import load_config
@@ -114,7 +117,8 @@ def run_swap(setup: LockstepSetup, plan: Plan, speed: float, *, swap_wait_s: flo
                             world.plant.v_m_s, zero))
             await asyncio.sleep(SAMPLE_S)
 
-    async def one_runtime(index: int, stop_states: tuple[str, ...], linger_s: float) -> Phase:
+    async def one_runtime(index: int, stop_states: tuple[str, ...], linger_s: float,
+                          limit_s: float | None = None) -> Phase:
         loop = asyncio.get_running_loop()
         cfg = load_config(config_path, check_devices=False)
         recorder = None
@@ -152,6 +156,9 @@ def run_swap(setup: LockstepSetup, plan: Plan, speed: float, *, swap_wait_s: flo
                 if time.monotonic() > wall_limit[0]:
                     runtime.request_shutdown("swap: wall-time limit")
                     return
+                if limit_s is not None and loop.time() - phase.started_s > limit_s:
+                    runtime.request_shutdown("swap: loop-time limit of the run")
+                    return
 
         try:
             async with asyncio.TaskGroup() as tg:
@@ -187,7 +194,7 @@ def run_swap(setup: LockstepSetup, plan: Plan, speed: float, *, swap_wait_s: flo
                 world.swap_battery(swap_to)
                 swap_t.append(loop.time())
                 await asyncio.sleep(swap_wait_s)
-                await one_runtime(1, (*FINAL_STATES, "paused"), 0.5)
+                await one_runtime(1, (*FINAL_STATES, "paused"), 0.5, resume_for_s)
             sim_s, wall_s = loop.time() - t0, time.monotonic() - wall0
             world_task.cancel()
             sampling.cancel()

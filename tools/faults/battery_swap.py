@@ -165,14 +165,20 @@ def stop_gap_m(bed_file: str, x_m: float, y_m: float) -> float:
 # ---- the run (a process of its own: the lockstep loop is not the campaign's scaled one) ------
 
 
-def run_case(case: SwapCase, out: Path, speed: float, wall_timeout_s: float | None) -> dict:
+def run_case(case: SwapCase, out: Path, speed: float, wall_timeout_s: float | None,
+             resume_for_s: float | None = None, plan_path: Path | None = None) -> dict:
     """Plan the case's bed, run :func:`raptor.sim.swap.run_swap`, return what the verdict
     needs (also written to ``out/result.json``)."""
     from raptor.sim.lockstep import LockstepSetup
     from raptor.sim.swap import run_swap
     from raptor.sim.world import WorldConfig
 
-    plan_doc = make_plan(case, out)
+    if plan_path is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        plan_doc = json.loads(plan_path.read_text())
+        (out / "plan.json").write_text(json.dumps(plan_doc))
+    else:
+        plan_doc = make_plan(case, out)
     plan = plan_from_json(plan_doc)
     s = plan.start
     world = with_bed_bounds(dataclasses.replace(
@@ -189,7 +195,7 @@ def run_case(case: SwapCase, out: Path, speed: float, wall_timeout_s: float | No
 
     r = run_swap(setup, plan, speed,
                  config_changes={"mission": {"battery_cutoff_soc": CUTOFF_SOC}},
-                 on_state=on_state)
+                 resume_for_s=resume_for_s, on_state=on_state)
     doc = {"case": dataclasses.asdict(case), "plan": str(out / "plan.json"),
            "predicted_s": predicted_s, "predicted_j": float(plan_doc["predicted"]["energy_j"]),
            "phases": [None if p is None else {
@@ -219,8 +225,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speed", type=float, default=10.0, metavar="K",
                    help="lockstep pace: at most K × real time (default 10)")
     p.add_argument("--wall-timeout", type=float, default=None, metavar="S")
+    p.add_argument("--capacity-mah", type=float, default=None,
+                   help="the worn pack's capacity instead of the case's")
+    p.add_argument("--initial-soc", type=float, default=None,
+                   help="its state of charge at the start instead of the case's")
+    p.add_argument("--resume-for", type=float, default=None, metavar="S",
+                   help="end the resumed run after S loop seconds (a partial measurement: "
+                        "the stop, the swap and the resume, not the end)")
+    p.add_argument("--plan", default=None, metavar="FILE",
+                   help="drive this plan (made for the case's bed) instead of planning")
     a = p.parse_args(argv)
-    doc = run_case(SHORT if a.case == "short" else LONG, Path(a.out), a.speed, a.wall_timeout)
+    case = SHORT if a.case == "short" else LONG
+    if a.capacity_mah is not None:
+        case = dataclasses.replace(case, capacity_mah=a.capacity_mah)
+    if a.initial_soc is not None:
+        case = dataclasses.replace(case, initial_soc=a.initial_soc)
+    doc = run_case(case, Path(a.out), a.speed, a.wall_timeout, a.resume_for,
+                   None if a.plan is None else Path(a.plan))
     print(f"done: {doc['phases'][-1] and doc['phases'][-1]['last_state'].get('state')}, "
           f"x{doc['achieved_speed']:.2f}, {doc['wall_s']:.0f} s wall", flush=True)
     return 0
