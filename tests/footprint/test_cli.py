@@ -113,7 +113,8 @@ def test_bad_input_is_one_line_exit_2(capsys, argv, option):
 
 
 def test_max_path_below_the_front_is_refused(capsys):
-    argv = ["plan", "--model", "paper", "--pop", "20", "--gens", "3", "--max-path", "1"]
+    argv = ["plan", "--model", "paper", "--pop", "20", "--gens", "3", "--max-path", "1",
+            "--quiet"]
     assert main(argv) == 2
     assert capsys.readouterr().err.startswith("raptor plan: error: --max-path: no design")
     argv = [*argv, "--select", "max-coverage"]

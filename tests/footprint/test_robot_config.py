@@ -29,7 +29,7 @@ def fitted_table(model: EnergyModel) -> str:
 
 def plan_doc(tmp_path: Path, *extra: str) -> dict:
     out = tmp_path / f"plan{len(list(tmp_path.iterdir()))}.json"
-    assert main(["plan", "--bed", "4x2", "--design", STAR, "--out", str(out), *extra]) == 0
+    assert main(["plan", "--bed", "4x2", "--model", "paper", "--design", STAR, "--out", str(out), *extra]) == 0
     return json.loads(out.read_text())
 
 

@@ -94,8 +94,8 @@ def make_plan(case: SwapCase, out: Path) -> dict[str, Any]:
     """``raptor plan`` for the case's bed (the ceiling planner, seed 1), as the demo asks."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "plan.json"
-    cmd = [sys.executable, "-m", "raptor", "plan", "--bed-file", case.bed_file, "--model",
-           "true", "--seed", "1", "--out", str(path), "--quiet"]
+    cmd = [sys.executable, "-m", "raptor", "plan", "--bed-file", case.bed_file,
+           "--seed", "1", "--out", str(path), "--quiet"]
     if case.pop is not None:
         cmd += ["--pop", str(case.pop)]
     if case.gens is not None:
