@@ -29,7 +29,8 @@ def fitted_table(model: EnergyModel) -> str:
 
 def plan_doc(tmp_path: Path, *extra: str) -> dict:
     out = tmp_path / f"plan{len(list(tmp_path.iterdir()))}.json"
-    assert main(["plan", "--bed", "4x2", "--model", "paper", "--design", STAR, "--out", str(out), *extra]) == 0
+    argv = ["plan", "--bed", "4x2", "--model", "paper", "--design", STAR, "--out", str(out)]
+    assert main([*argv, *extra]) == 0
     return json.loads(out.read_text())
 
 
