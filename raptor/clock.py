@@ -115,24 +115,29 @@ class _VirtualSelector(selectors.DefaultSelector):
 
     def __init__(self) -> None:
         super().__init__()
-        self.now_ns = 0
+        #: the clock in seconds, ``now_ns / 1e9`` (kept, not computed: the loop, its timers
+        #: and every driver read it, hundreds of thousands of times in a replay)
+        self.now_s = 0.0
+        self._now_ns = 0
         self.threads_busy = 0
         self._unpolled = 0
 
     @property
-    def now(self) -> float:
-        return self.now_ns / 1e9
+    def now_ns(self) -> int:
+        return self._now_ns
 
-    @now.setter
-    def now(self, value_s: float) -> None:
-        self.now_ns = round(value_s * 1e9)
+    @now_ns.setter
+    def now_ns(self, value_ns: int) -> None:
+        self._now_ns = value_ns
+        self.now_s = value_ns / 1e9
 
     def advance(self, dt_s: float) -> None:
         """Forward by ``dt_s`` to the nearest ns, and by at least 1 ns when ``dt_s`` > 0: a
         timer due less than 0.5 ns ahead (one that re-arms itself because it fired early,
         within the loop's clock resolution) must still come due, or the loop would spin."""
         if dt_s > 0:
-            self.now_ns += max(1, round(dt_s * 1e9))
+            ns = self._now_ns + max(1, round(dt_s * 1e9))
+            self._now_ns, self.now_s = ns, ns / 1e9
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
         if timeout is not None and not self.threads_busy and self._unpolled < self.POLL_EVERY:
@@ -208,11 +213,11 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
 
     def __init__(self, start_s: float = 0.0, *, selector: _VirtualSelector | None = None) -> None:
         self._virtual = selector or _VirtualSelector()
-        self._virtual.now = start_s
+        self._virtual.now_ns = round(start_s * 1e9)
         super().__init__(self._virtual)
 
     def time(self) -> float:
-        return self._virtual.now
+        return self._virtual.now_s
 
     def jump_if_idle(self, delay_s: float) -> bool:
         """What ``await asyncio.sleep(delay_s)`` would do, done at once if nothing else would

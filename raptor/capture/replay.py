@@ -42,6 +42,7 @@ import bisect
 import collections
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from drivers.transport import PortLost, Transport
 from raptor.capture import format as fmt
@@ -111,9 +112,9 @@ class ReplayReport:
         return self.divergence is None and all(p.complete for p in self.ports.values())
 
 
-@dataclass(frozen=True, slots=True)
-class _Incoming:
-    """An rx chunk (``lost`` None) or a loss, released after action ``dep`` was reproduced."""
+class _Incoming(NamedTuple):
+    """An rx chunk (``lost`` None) or a loss, released after action ``dep`` was reproduced.
+    (The script's items are named tuples: a replay builds one per recorded record.)"""
 
     t_s: float
     data: bytes
@@ -121,8 +122,7 @@ class _Incoming:
     dep: int
 
 
-@dataclass(frozen=True, slots=True)
-class _Tx:
+class _Tx(NamedTuple):
     t_s: float
     data: bytes
     start: int
@@ -130,8 +130,7 @@ class _Tx:
     fails: str | None
 
 
-@dataclass(frozen=True, slots=True)
-class _Open:
+class _Open(NamedTuple):
     t_s: float
     action: int
     not_before_s: float | None
@@ -161,22 +160,30 @@ class _Script:
             is_open = True
         prev: fmt.SerialRecord | None = None
         last_error_s = start_s
+        TX, RX = fmt.Kind.TX, fmt.Kind.RX
         for r in records:
-            t = r.t_s
-            if r.kind is fmt.Kind.CANCELLED:
+            t = r.t_ns / 1e9
+            kind = r.kind
+            if kind is TX:  # the common kinds first
+                last_action = self._action(t)
+                self.tx.append(_Tx(t, r.data, tx_pos, last_action, None))
+                tx_pos += len(r.data)
+            elif kind is RX:
+                self.incoming.append(_Incoming(t, r.data, None, last_action))
+            elif kind is fmt.Kind.CANCELLED:
                 self.cancels.setdefault(last_action, []).append(t)
                 continue
-            if r.kind in (fmt.Kind.OPEN, fmt.Kind.RECONNECT):
+            elif kind in (fmt.Kind.OPEN, fmt.Kind.RECONNECT):
                 last_action = self._action(t, is_open=True)
                 not_before = (last_error_s + t) / 2 if lost_reason is not None else None
                 self.opens.append(_Open(t, last_action, not_before, lost_reason or ""))
                 is_open, lost_reason = True, None
-            elif r.kind is fmt.Kind.CLOSE:
+            elif kind is fmt.Kind.CLOSE:
                 is_open = False
-            elif r.kind is fmt.Kind.ERROR and not is_open:
+            elif kind is fmt.Kind.ERROR and not is_open:
                 last_error_s = t
                 lost_reason = lost_reason or r.detail or "port absent"
-            elif r.kind is fmt.Kind.ERROR and _OPEN_FAILED in r.detail:
+            elif kind is fmt.Kind.ERROR and _OPEN_FAILED in r.detail:
                 # A reopen failing while the port looked open: the loss itself was seen by the
                 # driver through ``is_open`` (a hang-up noticed by the event loop, no read or
                 # write failing), which the tap does not see. It came after the port's last
@@ -185,7 +192,7 @@ class _Script:
                 self.incoming.append(_Incoming(t_lost, b"", r.detail, last_action))
                 last_error_s = t
                 is_open, lost_reason = False, r.detail
-            elif r.kind is fmt.Kind.ERROR:
+            elif kind is fmt.Kind.ERROR:
                 last_error_s = t
                 is_open, lost_reason = False, r.detail or "port lost"
                 if (prev is not None and prev.kind is fmt.Kind.TX
@@ -194,12 +201,6 @@ class _Script:
                                       self.tx[-1].action, lost_reason)
                 else:
                     self.incoming.append(_Incoming(t, b"", lost_reason, last_action))
-            elif r.kind is fmt.Kind.TX:
-                last_action = self._action(t)
-                self.tx.append(_Tx(t, r.data, tx_pos, last_action, None))
-                tx_pos += len(r.data)
-            elif r.kind is fmt.Kind.RX:
-                self.incoming.append(_Incoming(t, r.data, None, last_action))
             prev = r
         self.tx_stream = b"".join(c.data for c in self.tx)
         self.tx_starts = [c.start for c in self.tx]
@@ -305,7 +306,9 @@ class ReplayTransport(Transport):
         self._rx = bytearray()
         self._rx_times: collections.deque[tuple[int, float]] = collections.deque()
         self._rx_pos = 0
-        self._readable = asyncio.Event()
+        #: the pending read's wake-up (one reader at a time, as every driver reads): a bare
+        #: future, which costs the loop less than an ``asyncio.Event`` per reply released
+        self._waiter: asyncio.Future[None] | None = None
         self._open = False
         self._lost: str | None = None
         self._handle: asyncio.TimerHandle | None = None
@@ -343,12 +346,12 @@ class ReplayTransport(Transport):
         self._rx_pos += len(self._rx)
         self._rx.clear()
         self._rx_times.clear()
-        self._readable = asyncio.Event()
+        self._waiter = None  # a read left waiting across the reopen is never woken
         self._reproduced(o.action, now)
 
     async def close(self) -> None:
         self._open = False
-        self._readable.set()
+        self._wake()
         shutdown_s = self.session.shutdown_s
         if self._next_open >= len(self._script.opens) and shutdown_s is not None:
             # The final close. What the recording read after its shutdown began, until its
@@ -398,14 +401,14 @@ class ReplayTransport(Transport):
             raise PortLost(f"{self.name}: {fails}")
 
     async def read(self, max_bytes: int = 4096) -> bytes:
-        self._bind()
+        loop = self._bind()
         absorbed = False
         while not self._rx:
             if not self._open or self._lost is not None:
                 raise PortLost(f"{self.name}: {self._lost or 'not open'}")
-            self._readable.clear()
+            waiter = self._waiter = loop.create_future()
             try:
-                await self._readable.wait()
+                await waiter
             except asyncio.CancelledError:
                 if absorbed or not self._reply_pending():
                     await self._as_late_as_recorded()
@@ -509,8 +512,9 @@ class ReplayTransport(Transport):
         loop = self._loop
         assert loop is not None
         incoming = self._script.incoming
+        n = len(incoming)
         now = loop.time()
-        while self._next_in < len(incoming):
+        while self._next_in < n:
             item = incoming[self._next_in]
             due = self._due(item)
             if due is None:
@@ -520,15 +524,23 @@ class ReplayTransport(Transport):
                 return
             self._next_in += 1
             if item.lost is None:
-                self._rx += item.data
+                rx = self._rx
+                rx += item.data
                 # the recorded time of the bytes, for last_rx_t_s (a reply may be released
                 # later than recorded, when its request was reproduced late)
-                self._rx_times.append((self._rx_pos + len(self._rx), item.t_s + self._offset))
+                self._rx_times.append((self._rx_pos + len(rx), item.t_s + self._offset))
             else:
                 self._mark_lost(item.lost)
-            self._readable.set()
+            self._wake()
 
     def _mark_lost(self, reason: str) -> None:
         self._lost = reason
         self._losses += 1
-        self._readable.set()
+        self._wake()
+
+    def _wake(self) -> None:
+        waiter = self._waiter
+        if waiter is not None:
+            self._waiter = None
+            if not waiter.done():
+                waiter.set_result(None)

@@ -49,6 +49,7 @@ if TYPE_CHECKING:  # the drivers are imported when a device task runs (the Marve
     # table is built on import), so that the runtime's config check does not pay for them
     from drivers.marvelmind import Frame, MarvelmindReader
     from drivers.roboclaw import RoboclawClient, Status
+    from drivers.roboclaw.deadline import ReusableDeadline
 
 log = logging.getLogger("raptor.runtime.devices")
 
@@ -157,6 +158,7 @@ class RoboclawDevice:
         self._finish = False
         self.on_configured: Callable[[RoboclawDevice], None] | None = None
         self._wake = asyncio.Event()
+        self._wake_deadline: ReusableDeadline | None = None  # made by run()
         self._offset = (0, 0)
         self._raw_prev: tuple[int, int] | None = None
         self._cont = (0, 0)
@@ -232,7 +234,9 @@ class RoboclawDevice:
 
     async def run(self) -> None:
         from drivers.roboclaw import RoboclawError, RoboclawPortLost
+        from drivers.roboclaw.deadline import ReusableDeadline
 
+        self._wake_deadline = ReusableDeadline()
         loop = asyncio.get_running_loop()
         opened = False
         while True:
@@ -267,9 +271,14 @@ class RoboclawDevice:
 
     async def _wake_or_timeout(self) -> None:
         """Wait for the next set-point, but never longer than half the serial timeout (the
-        controller must keep hearing from us while the control loop starts up)."""
+        controller must keep hearing from us while the control loop starts up). One timer
+        serves every cycle's wait (:class:`~drivers.roboclaw.deadline.ReusableDeadline`): the
+        set-point comes every tick, long before it, and a timer per wait cost a replay more
+        than the wait itself."""
+        deadline = self._wake_deadline
+        assert deadline is not None
         try:
-            async with asyncio.timeout(self.cfg.serial_timeout_s / 2):
+            async with deadline.after(self.cfg.serial_timeout_s / 2):
                 await self._wake.wait()
         except TimeoutError:
             pass
