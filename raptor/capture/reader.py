@@ -78,7 +78,13 @@ class _Walker:
         self.path = path
         self.problems = problems
         self.channels: dict[int, Channel] = {}
+        #: each channel's port (None: not a serial channel), looked up once per channel
+        self.ports: dict[int, str | None] = {}
         self.unknown_channel_messages = 0
+
+    def add_channel(self, ch: Channel) -> None:
+        self.channels[ch.id] = ch
+        self.ports[ch.id] = fmt.port_of_topic(ch.topic)
 
     def problem(self, offset: int, message: str) -> None:
         self.problems.append(Problem(self.path, offset, message))
@@ -125,8 +131,7 @@ class _Walker:
             md = Metadata.read(stream)
             yield MetadataItem(md.name, dict(md.metadata))
         elif opcode == Opcode.CHANNEL:
-            ch = Channel.read(stream)
-            self.channels[ch.id] = ch
+            self.add_channel(Channel.read(stream))
         elif opcode == Opcode.MESSAGE:
             msg = Message.read(stream, len(body))
             item = self.message(msg.channel_id, msg.sequence, msg.publish_time, msg.data)
@@ -155,25 +160,24 @@ class _Walker:
                 if item is not None:
                     yield item
             elif opcode == Opcode.CHANNEL:
-                ch = Channel.read(ReadDataStream(io.BytesIO(data[pos:end])))
-                self.channels[ch.id] = ch
+                self.add_channel(Channel.read(ReadDataStream(io.BytesIO(data[pos:end]))))
             pos = end
 
     def message(self, channel_id: int, sequence: int, publish_time: int,
                 d: bytes) -> Item | None:
-        ch = self.channels.get(channel_id)
-        if ch is None:
+        if channel_id not in self.ports:
             self.unknown_channel_messages += 1
             return None
-        port = fmt.port_of_topic(ch.topic)
+        port = self.ports[channel_id]
         if port is not None and d[9:11] in _FAST_KINDS and d[:9] == b'{"kind":"' and \
                 d[11:21] == b'","data":"' and d[-2:] == b'"}':
-            # The recorder's own rx/tx layout: skip the JSON parser, 3× faster to read.
+            # The recorder's own rx/tx layout: skip the JSON parser, 3× faster to read
+            # (a2b_base64 strict is what b64decode(validate=True) calls, without its wrapper)
             return fmt.SerialRecord(port, _FAST_KINDS[d[9:11]], publish_time, sequence,
-                                    base64.b64decode(d[21:-2], validate=True))
+                                    binascii.a2b_base64(d[21:-2], strict_mode=True))
         obj = json.loads(d)
         if port is None:
-            return fmt.JsonRecord(ch.topic, publish_time, sequence, obj)
+            return fmt.JsonRecord(self.channels[channel_id].topic, publish_time, sequence, obj)
         kind = fmt.Kind(obj["kind"])
         data = base64.b64decode(obj["data"], validate=True) if "data" in obj else b""
         return fmt.SerialRecord(port, kind, publish_time, sequence, data,

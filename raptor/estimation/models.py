@@ -71,10 +71,13 @@ def predict_state(x: np.ndarray, v_m_s: float, omega_rad_s: float, dt_s: float) 
     return out
 
 
+_EYE = np.eye(DIM_X)
+
+
 def predict_jacobian(x: np.ndarray, v_m_s: float, omega_rad_s: float, dt_s: float) -> np.ndarray:
     """∂ predict_state / ∂ x (``v`` and ``omega`` rows are zero: the control replaces them)."""
     heading = float(x[IYAW, 0]) + 0.5 * omega_rad_s * dt_s
-    f = np.eye(DIM_X)
+    f = _EYE.copy()  # np.eye builds it in Python: a copy is several times cheaper
     f[IX, IYAW] = -v_m_s * dt_s * math.sin(heading)
     f[IY, IYAW] = v_m_s * dt_s * math.cos(heading)
     f[IV, IV] = 0.0
