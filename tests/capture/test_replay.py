@@ -327,3 +327,32 @@ def test_a_reply_timeout_in_a_starved_recording_replays_as_late_as_it_fired(tmp_
         replayed_sent = runner.run(_stalled_run(tmp_path, ran, session))
     assert session.divergence is None, session.divergence
     assert replayed_sent == recorded_sent
+
+
+def test_a_read_left_waiting_is_woken_by_close_with_port_lost(recorded):
+    """A read waiting past the recorded rx (its wake-up is a bare future, not an Event) ends
+    with PortLost when the port closes, and a read cancelled meanwhile leaves no stale wake-up
+    behind."""
+    _, cap = recorded
+    n_rx = sum(len(r.data) for r in cap.port_records("beacon") if r.kind is fmt.Kind.RX)
+
+    async def main(session):
+        beacon = session.transport("beacon")
+        await beacon.open()
+        got = 0
+        while got < n_rx:
+            got += len(await beacon.read())
+        with pytest.raises(TimeoutError):
+            async with asyncio.timeout(1.0):
+                await beacon.read()  # nothing more was recorded
+        waiting = asyncio.create_task(beacon.read())
+        await asyncio.sleep(5.0)
+        assert not waiting.done()
+        await beacon.close()
+        with pytest.raises(PortLost, match="not open"):
+            await waiting
+        return got
+
+    session = ReplaySession(cap)
+    with asyncio.Runner(loop_factory=session.virtual_loop) as r:
+        assert r.run(main(session)) == n_rx
