@@ -273,8 +273,8 @@ class RoboclawDevice:
         """Wait for the next set-point, but never longer than half the serial timeout (the
         controller must keep hearing from us while the control loop starts up). One timer
         serves every cycle's wait (:class:`~drivers.roboclaw.deadline.ReusableDeadline`): the
-        set-point comes every tick, long before it, and a timer per wait cost a replay more
-        than the wait itself."""
+        set-point comes every tick, long before it, and a timer armed and cancelled per cycle
+        is loop work at every tick (a replay's share of it counts)."""
         deadline = self._wake_deadline
         assert deadline is not None
         try:

@@ -348,7 +348,8 @@ def bench_mission_replay(quick: bool) -> list[Result]:
                               wall, "s", "recorded", span_s))
     if spans_s:
         # reading and replaying every fixture in this process, scaled to a 120 s mission (a
-        # fresh `raptor replay` process adds its imports, ≈1.4 s of CPU, mostly scipy.stats)
+        # fresh `raptor replay` process adds its imports, ≈1.1 s of CPU idle, half of it
+        # scipy.stats under filterpy; docs/capture.md, Replay speed)
         per_120_s = sum(cpus_s) / sum(spans_s) * 120.0
         results.append(Result("capture", "raptor replay CPU per 120 s recorded (fixtures)",
                               per_120_s, "s", "120 s recorded", 120.0, "<= 5 s",
