@@ -48,7 +48,7 @@ import math
 import resource
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
@@ -74,6 +74,7 @@ from raptor.footprint.coverage_raster import (
 )
 from raptor.footprint.cspace import CSpace
 from raptor.footprint.order import Roadmap, Tour, solve_order
+from raptor.footprint.pockets import Pocket, find_pockets
 from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
 from raptor.footprint.workers import WorkerPool
@@ -110,10 +111,18 @@ class CeilingConfig:
     search: tuple[int, ...] = (0, 2)
     limits: energy.MotionLimits = field(default_factory=energy.MotionLimits)
     energy: energy.EnergyModel = field(default_factory=energy.EnergyModel)
+    #: pocket scans (:mod:`raptor.footprint.pockets`) for missed pockets of at least this
+    #: area; 0 turns them off
+    pocket_min_m2: float = 0.01
+    #: a pocket scan is driven only when it sees at least this much per second it costs
+    #: (the rows see ~0.1 m²/s: coverage is worth more than time, but not at any price)
+    pocket_rate_m2_s: float = 0.005
 
     def __post_init__(self) -> None:
         checks = {"clearance_m": self.clearance_m >= 0, "tracking_m": self.tracking_m >= 0,
                   "resolution_m": self.resolution_m >= 0, "pitch_m": self.pitch_m >= 0,
+                  "pocket_min_m2": self.pocket_min_m2 >= 0,
+                  "pocket_rate_m2_s": self.pocket_rate_m2_s >= 0,
                   "robust_from_fraction": 0.0 <= self.robust_from_fraction <= 1.0,
                   "mount_bounds": len(self.mount_bounds) == 4
                   and all(lo <= hi for lo, hi in self.mount_bounds)}
@@ -170,6 +179,7 @@ class Context:
         self.visible_m2 = float(self.mask.sum()) * self.cell_m2
         hatches = bed.hatches
         self.hatch_points = [self.cs.nearest_turn_point(h.footprint) for h in hatches]
+        self.pocket_poses = self.cs.pocket_poses()
         self._decomp: dict[float, Decomposition] = {}
         self.paths: dict[tuple, list] = {}
         self.bed_ref = BedRef.of(bed)
@@ -243,6 +253,9 @@ class _CellPlan:
     exit: tuple[float, float]
     exit_heading: float
     time_s: float
+    #: where a pocket scan may start: (row k, the point after its end; k = −1: the cell's
+    #: first point, before its first row)
+    anchors: list[tuple[int, tuple[float, float]]] = field(default_factory=list)
 
 
 class _Frame:
@@ -261,9 +274,11 @@ class _Frame:
 
 
 def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[float, float, float],
-               offsets: float) -> list[list[tuple[float, float, list[tuple[float, float]]]]]:
-    """Rows of every (cell, mode): per mode a list of (u, d, pieces[(x̃0, x̃1)]) in the mode
-    frame; ``offsets`` ±tracking alternating by row (0: nominal)."""
+               offsets: float, want: set[tuple[int, int]] | None = None
+               ) -> list[list[tuple[float, float, list[tuple[float, float]]]]]:
+    """Rows of every (cell, mode) (only those in ``want`` when given, the others empty):
+    per mode a list of (u, d, pieces[(x̃0, x̃1)]) in the mode frame; ``offsets`` ±tracking
+    alternating by row (0: nominal)."""
     w_lo, w_hi, reach = band
     overlap, side_lo, side_hi, end_far, end_near = (float(t) for t in v[6:11])
     dir0 = -1.0 if v[15] >= 0.5 else 1.0
@@ -271,7 +286,7 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
     width = max(w_hi - w_lo, 1e-3)
     plans: list[tuple[int, int, float, list[float], list[float]]] = []
     for c in dec.cells:
-        for mode, s in ((0, 1.0), (1, -1.0)):
+        for mode, (s, flip) in enumerate(MODES):
             us = s * c.ys
             u_lo, u_hi = float(us.min()), float(us.max())
             # a side bordering another cell is tiled to the boundary, a wall beyond it
@@ -282,7 +297,7 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
             n = 1 if span <= width else math.ceil((span - width) / max(width - overlap, 0.05)) + 1
             n = min(n, int(span / 0.1) + 1)
             step = (span - width) / (n - 1) if n > 1 else 0.0
-            dirs = [dir0 * (1 if k % 2 == 0 else -1) for k in range(n)]
+            dirs = [flip * dir0 * (1 if k % 2 == 0 else -1) for k in range(n)]
             u_rows = []
             for k, d in enumerate(dirs):
                 low = edge_lo + k * step if n > 1 else 0.5 * (u_lo + u_hi) - 0.5 * (
@@ -291,9 +306,12 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
                 u_rows.append(min(max(low - band_low, u_lo), u_hi))
             plans.append((c.index, mode, s, u_rows, dirs))
     out: list[list[tuple[float, float, list[tuple[float, float]]]]] = []
-    for ci, _mode, s, u_rows, dirs in plans:
+    for ci, mode, s, u_rows, dirs in plans:
         cell = dec.cells[ci]
-        rows = []
+        rows: list[tuple[float, float, list[tuple[float, float]]]] = []
+        if want is not None and (ci, mode) not in want:
+            out.append(rows)
+            continue
         for k, (u_want, d) in enumerate(zip(u_rows, dirs, strict=True)):
             best = _row_run(dec, cell, s * u_want)
             if best is None:
@@ -328,6 +346,11 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
     return out
 
 
+#: a cell's modes: (s, flip) — entered at its bottom (s = 1) or top (s = −1) row, its first row
+#: driven along the design's ``first_dir`` (flip = 1) or against it: the entry corner, which
+#: the cell order chooses (the design's ``first_dir`` then only breaks ties)
+MODES = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+
 #: how far a row may move off its band's line to pass between small obstacles (no bypass)
 ROW_SHIFT_M = 0.08
 
@@ -360,8 +383,11 @@ def _row_run(dec: Decomposition, cell: Cell, y_want: float) -> Run | None:
 
 
 def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndarray,
-                bypass: Callable[[tuple[float, float], tuple[float, float]], list]) -> _CellPlan:
-    s = 1.0 if mode == 0 else -1.0
+                bypass: Callable[[tuple[float, float], tuple[float, float]], list],
+                pockets: dict[int, list[Pocket]] | None = None) -> _CellPlan:
+    s = MODES[mode][0]
+    pockets = pockets or {}
+    anchors: list[tuple[int, tuple[float, float]]] = []
     F = _Frame(phi, s)
     scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[11:15])
     mot: list[_Mot] = []
@@ -373,6 +399,8 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
     if abs(start_scan) > 1e-6:
         mot.append(_Mot("rotate", first, heading=F.heading(h0), role=MotionRole.SCAN,
                         cell=cell))
+    anchors.append((-1, first))
+    _pocket_detours(mot, first, pockets.get(-1, ()), bypass, cell)
     for k, (u, d, pieces) in enumerate(rows):
         h = 0.0 if d > 0 else math.pi
         seq = pieces if d > 0 else [(b, a) for a, b in reversed(pieces)]
@@ -400,16 +428,32 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
             if scan > 1e-6:
                 mot.append(_Mot("rotate", here, heading=F.heading(h - turn * scan),
                                 role=MotionRole.SCAN, cell=cell))
+            anchors.append((k, here))
+            _pocket_detours(mot, here, pockets.get(k, ()), bypass, cell)
             _connect(mot, bypass(here, there), F.heading(nh), MotionRole.TRANSITION, cell)
         elif abs(end_scan) > 1e-6:
             inside = -1.0 if len(rows) > 1 else 1.0
             mot.append(_Mot("rotate", here, heading=F.heading(h + inside * d * _limit(end_scan)),
                             role=MotionRole.SCAN, cell=cell))
+        if k + 1 == len(rows):
+            anchors.append((k, here))
+            _pocket_detours(mot, here, pockets.get(k, ()), bypass, cell)
     last = mot[-1]
     exit_pt = last.b if last.kind == "straight" else last.a
     exit_heading = _heading_after(mot)
     t, _ = _cost(mot, ctx, entry_heading)
-    return _CellPlan(cell, mode, mot, first, entry_heading, exit_pt, exit_heading, t)
+    return _CellPlan(cell, mode, mot, first, entry_heading, exit_pt, exit_heading, t, anchors)
+
+
+def _pocket_detours(mot: list[_Mot], here: tuple[float, float], pockets: Sequence[Pocket],
+                    bypass: Callable[[tuple[float, float], tuple[float, float]], list],
+                    cell: int) -> None:
+    """Drive from ``here`` to each pocket's pose, rotate through its arc, and come back."""
+    for pk in pockets:
+        _connect(mot, bypass(here, pk.pose), None, MotionRole.CONNECTOR, cell)
+        for h in pk.headings:
+            mot.append(_Mot("rotate", pk.pose, heading=h, role=MotionRole.SCAN, cell=cell))
+        _connect(mot, bypass(pk.pose, here), None, MotionRole.CONNECTOR, cell)
 
 
 def _heading_after(mot: list[_Mot]) -> float:
@@ -466,6 +510,10 @@ def _leg_cost(ctx: Context, dist: np.ndarray, turns_rad: np.ndarray) -> np.ndarr
     return np.where(dist > 1e-9, t + tt, 0.0)
 
 
+#: pocket scans per (cell, mode): row k (−1: before the first row) → the scans after it
+PocketPlan = dict[tuple[int, int], dict[int, list[Pocket]]]
+
+
 @dataclass
 class Built:
     """One evaluated design: its plan and what the evaluation found."""
@@ -477,23 +525,31 @@ class Built:
     decomposition: Decomposition
     time_s: float
     energy_j: float
+    pockets: PocketPlan = field(default_factory=dict)
 
 
 def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
           tour: Tour | None = None, meta: dict | None = None,
-          band: tuple[float, float, float] | None = None) -> Built:
+          band: tuple[float, float, float] | None = None,
+          pockets: PocketPlan | None = None) -> Built:
     """The plan of one design vector (see the module docstring). ``band`` (w_lo, w_hi,
-    reach) replaces the mount's footprint band (the baseline's centred swath)."""
+    reach) replaces the mount's footprint band (the baseline's centred swath, which gets no
+    pocket scans). The nominal plan is built, its missed target measured and pocket scans
+    added (:mod:`raptor.footprint.pockets`; the tour is kept); the ±tracking copies reuse the
+    nominal ``tour`` and ``pockets``."""
     v = np.asarray(design, float)
     phi = sweep_angle(v, ctx)
     dec = ctx.decomposition(phi)
     if not dec.cells:
         raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
+    baseline = band is not None
+    fp = _footprint_robot(ctx.cfg.camera, _mount(v))
     if band is None:
-        fp = _footprint_robot(ctx.cfg.camera, _mount(v))
         band = (float(fp[:, 1].min()), float(fp[:, 1].max()), float(fp[:, 0].max())) \
             if len(fp) else (0.0, 0.0, 0.0)
-    rows = _cell_rows(ctx, dec, v, band, offsets_m)
+    want = None if tour is None else {(tour.cell_ids[ci], m)
+                                      for ci, m in zip(tour.cells, tour.modes, strict=True)}
+    rows = _cell_rows(ctx, dec, v, band, offsets_m, want)
     cache = ctx.paths
 
     def bypass(p: tuple[float, float], q: tuple[float, float]) -> list:
@@ -511,17 +567,69 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
             cache[key] = hit
         return hit
 
+    pk = pockets or {}
     cps: dict[tuple[int, int], _CellPlan] = {}
     for idx, c in enumerate(dec.cells):
-        for mode in (0, 1):
-            r = rows[2 * idx + mode]
+        for mode in range(len(MODES)):
+            r = rows[len(MODES) * idx + mode]
             if r:
-                cps[(c.index, mode)] = _build_cell(ctx, c.index, mode, phi, r, v, bypass)
-    cell_ids = sorted({c for c, _ in cps})
+                cps[(c.index, mode)] = _build_cell(ctx, c.index, mode, phi, r, v, bypass,
+                                                   pk.get((c.index, mode)))
+    cell_ids = sorted({c for c, _ in cps}) if tour is None else list(tour.cell_ids)
     if not cell_ids:
         raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
     if tour is None:
         tour = _order(ctx, cps, cell_ids)
+    start, mot = _assemble(ctx, cps, cell_ids, tour, bypass, offsets_m)
+    plan, roles, cells = _to_plan(ctx, start, mot, meta)
+    if pockets is None and not baseline and not offsets_m and ctx.cfg.pocket_min_m2 > 0:
+        pk = _find_pockets(ctx, plan, fp, cps, cell_ids, tour)
+        if pk:
+            for (ci, mode), at in pk.items():      # a cell's index is its position
+                cps[(ci, mode)] = _build_cell(ctx, ci, mode, phi,
+                                              rows[len(MODES) * ci + mode], v, bypass, at)
+            start, mot = _assemble(ctx, cps, cell_ids, tour, bypass, offsets_m)
+            plan, roles, cells = _to_plan(ctx, start, mot, meta)
+    t, e = _cost(mot, ctx, start.yaw_rad)
+    return Built(plan, roles, cells, tour, dec, t, e, pk)
+
+
+def _find_pockets(ctx: Context, plan: Plan, fp: np.ndarray,
+                  cps: dict[tuple[int, int], _CellPlan], cell_ids: list[int], tour: Tour
+                  ) -> PocketPlan:
+    """Pocket scans for what ``plan`` misses, each after the row end of the tour nearest
+    its pose, kept when it sees ``pocket_rate_m2_s`` per second of its detour (there and back
+    at the transition speed, a quarter turn onto each leg, and its arc)."""
+    seen = _seen_mask(plan, ctx, fp)
+    found = find_pockets(ctx.mask & ~seen, ctx.origin, ctx.grid.dx, ctx.pocket_poses, fp,
+                         max(1, math.ceil(ctx.cfg.pocket_min_m2 / ctx.cell_m2)))
+    if not found:
+        return {}
+    keys, ks, pts = [], [], []
+    for ci, mode in zip(tour.cells, tour.modes, strict=True):
+        for k, p in cps[(cell_ids[ci], mode)].anchors:
+            keys.append((cell_ids[ci], mode))
+            ks.append(k)
+            pts.append(p)
+    pa = np.array(pts)
+    out: PocketPlan = {}
+    for pocket in found:
+        dist = np.hypot(*(pa - np.array(pocket.pose)).T)
+        j = int(np.argmin(dist))
+        h = np.array(pocket.headings)
+        arc = float(np.abs(np.diff(np.unwrap(h))).sum()) + math.pi / 2
+        cost = float(_leg_cost(ctx, np.full(2, dist[j]), np.full(2, math.pi / 2)).sum()
+                     + energy.turn_cost(np.array([arc]), ctx.cfg.limits, ctx.cfg.energy)[0][0])
+        if pocket.gain_m2 >= ctx.cfg.pocket_rate_m2_s * cost:
+            out.setdefault(keys[j], {}).setdefault(ks[j], []).append(pocket)
+    return out
+
+
+def _assemble(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[int],
+              tour: Tour, bypass: Callable[[tuple[float, float], tuple[float, float]], list],
+              offsets_m: float) -> tuple[Pose2D, list[_Mot]]:
+    """The mission's start pose and motions: from the hatch, the cells in ``tour`` order
+    joined by connectors, back to a hatch."""
     mot: list[_Mot] = []
     first = cps[(cell_ids[tour.cells[0]], tour.modes[0])]
     if ctx.hatch_points:
@@ -544,9 +652,7 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
     if ctx.hatch_points and prev is not None:
         end_pt = _best_hatch(ctx, prev.exit, to_entry=False, euclid=offsets_m != 0)
         _connect(mot, bypass(prev.exit, end_pt), None, MotionRole.CONNECTOR, None)
-    plan, roles, cells = _to_plan(ctx, start, mot, meta)
-    t, e = _cost(mot, ctx, start.yaw_rad)
-    return Built(plan, roles, cells, tour, dec, t, e)
+    return start, mot
 
 
 def _unreachable(ctx: Context, p, q) -> list:
@@ -572,34 +678,34 @@ def _best_hatch(ctx: Context, p: tuple[float, float], *, to_entry: bool,
 
 
 def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[int]) -> Tour:
-    n = len(cell_ids)
+    n, nm = len(cell_ids), len(MODES)
     big = 1e6
-    inner = np.full((n, 2), big)
+    inner = np.full((n, nm), big)
     for i, c in enumerate(cell_ids):
-        for m in (0, 1):
+        for m in range(nm):
             if (c, m) in cps:
                 inner[i, m] = cps[(c, m)].time_s
-    nodes = [(i, m) for i in range(n) for m in (0, 1)]
+    nodes = [(i, m) for i in range(n) for m in range(nm)]
     entry = np.array([cps[(cell_ids[i], m)].entry if (cell_ids[i], m) in cps else (0.0, 0.0)
                       for i, m in nodes])
     exit_ = np.array([cps[(cell_ids[i], m)].exit if (cell_ids[i], m) in cps else (0.0, 0.0)
                       for i, m in nodes])
-    start = np.zeros((n, 2))
-    end = np.zeros((n, 2))
-    trans = np.zeros((n, 2, n, 2))
+    start = np.zeros((n, nm))
+    end = np.zeros((n, nm))
+    trans = np.zeros((n, nm, n, nm))
     if n > 1:
         d = ctx.roadmap.distances(exit_, entry)
         d = np.where(np.isfinite(d), d, big)
-        trans = _leg_cost(ctx, d, np.full_like(d, math.pi / 2)).reshape(n, 2, n, 2)
+        trans = _leg_cost(ctx, d, np.full_like(d, math.pi / 2)).reshape(n, nm, n, nm)
     if ctx.hatch_points:
         hp = np.array(ctx.hatch_points)
         ds = ctx.roadmap.distances(hp, entry).min(axis=0)
         de = ctx.roadmap.distances(exit_, hp).min(axis=1)
-        start = _leg_cost(ctx, np.where(np.isfinite(ds), ds, big), np.full(2 * n, math.pi / 2)
-                          ).reshape(n, 2)
-        end = _leg_cost(ctx, np.where(np.isfinite(de), de, big), np.full(2 * n, math.pi / 2)
-                        ).reshape(n, 2)
-    return solve_order(inner, trans, start, end)
+        start = _leg_cost(ctx, np.where(np.isfinite(ds), ds, big), np.full(nm * n, math.pi / 2)
+                          ).reshape(n, nm)
+        end = _leg_cost(ctx, np.where(np.isfinite(de), de, big), np.full(nm * n, math.pi / 2)
+                        ).reshape(n, nm)
+    return replace(solve_order(inner, trans, start, end), cell_ids=tuple(cell_ids))
 
 
 def _to_plan(ctx: Context, start: Pose2D, mot: list[_Mot], meta: dict | None
@@ -640,7 +746,10 @@ def _to_plan(ctx: Context, start: Pose2D, mot: list[_Mot], meta: dict | None
 
 def coverage_mask(plan: Plan, ctx: Context, mount: Vector) -> np.ndarray:
     """The raster of what ``plan`` sees (bool, ``[iy, ix]`` over the bed's bounding box)."""
-    fp = _footprint_robot(ctx.cfg.camera, _mount(mount))
+    return _seen_mask(plan, ctx, _footprint_robot(ctx.cfg.camera, _mount(mount)))
+
+
+def _seen_mask(plan: Plan, ctx: Context, fp: np.ndarray) -> np.ndarray:
     if len(fp) == 0:
         return np.zeros(ctx.mask.shape, bool)
     pieces = [fp]
@@ -670,7 +779,8 @@ def objectives(design: Vector, ctx: Context) -> np.ndarray:
     if cfg.robust and cfg.tracking_m > 0 and ctx.visible_m2 > 0 \
             and 1.0 - miss / ctx.visible_m2 >= cfg.robust_from_fraction:
         for sign in (1.0, -1.0):
-            off = build(design, ctx, offsets_m=sign * cfg.tracking_m, tour=b.tour)
+            off = build(design, ctx, offsets_m=sign * cfg.tracking_m, tour=b.tour,
+                        pockets=b.pockets)
             miss = max(miss, missed_m2(off.plan, ctx, v[:4]))
     return np.array([miss, b.plan.path_length_m, b.time_s, b.energy_j])
 

@@ -250,6 +250,18 @@ class CSpace:
         """Which bed-frame points lie in the turning C-space."""
         return shapely.covers(self.turn, shapely.points(xy))
 
+    def pocket_poses(self, inset_m: float = 0.003) -> np.ndarray:
+        """(K, 2) the turning space's vertices moved ``inset_m`` inside it (mitred, so a
+        corner stays a corner): the candidate poses of pocket scans — the corners next to
+        hatches, keep-outs and walls are where a pocket the rows leave can be seen from."""
+        inner = self.turn.buffer(-inset_m, join_style="mitre", mitre_limit=2.0)
+        rings = [r for poly in shapely.get_parts(_polygons(inner)) if isinstance(poly, Polygon)
+                 for r in (poly.exterior, *poly.interiors)]
+        pts = [np.asarray(r.coords)[:-1] for r in rings]
+        if not pts:
+            return np.zeros((0, 2))
+        return np.unique(np.round(np.vstack(pts), 6), axis=0)
+
     def nearest_turn_point(self, geom: BaseGeometry) -> tuple[float, float]:
         """The turning pose nearest to ``geom`` (a hatch): where a mission starts or ends."""
         inner = self.turn.buffer(-1e-4)

@@ -12,11 +12,12 @@ planner asks for hundreds of pairs per evaluation in one min-plus product over t
 all-pairs matrix.
 
 **Cell order** (:func:`solve_order`): a small generalised travelling-salesman problem. Each cell
-can be entered at its bottom row or at its top row (two *modes*; the entry fixes the exit and
-the first direction); the cost of a tour is the start connector, each cell's own time, the
-connectors between cells and the end connector. Up to :data:`EXACT_CELLS` cells the
-Held–Karp dynamic programme over (visited set, last cell, mode) is solved exactly
-(2ⁿ·(2n)² operations, vectorised per set: 10 cells in a few ms). Above that, nearest-neighbour
+is driven in one of a few *modes* (the ceiling planner's four: entered at its bottom or its
+top row, its first row driven either way — the entry corner, which fixes the exit corner); the
+cost of a tour is the start connector, each cell's own time, the connectors between cells and
+the end connector. Any number of modes M (``inner.shape[1]``). Up to :data:`EXACT_CELLS` cells
+the Held–Karp dynamic programme over (visited set, last cell, mode) is solved exactly
+(2ⁿ·(Mn)² operations, vectorised per set: 10 cells in a few ms). Above that, nearest-neighbour
 construction followed by 2-opt and or-opt moves, the modes re-chosen optimally for each
 sequence by a Viterbi pass. A dedicated solver (``elkai``/LKH, OR-Tools routing) would need
 the GTSP transformed into an asymmetric TSP per evaluation; for the few dozen cells of a room
@@ -292,6 +293,8 @@ class Tour:
     cells: tuple[int, ...]
     modes: tuple[int, ...]
     cost: float
+    #: what the indices in ``cells`` stand for (the caller's own cell numbers), when it says
+    cell_ids: tuple[int, ...] = ()
 
 
 def solve_order(inner: np.ndarray, trans: np.ndarray, start: np.ndarray,
@@ -310,30 +313,30 @@ def solve_order(inner: np.ndarray, trans: np.ndarray, start: np.ndarray,
 
 
 def _held_karp(inner, trans, start, end) -> Tour:
-    n = inner.shape[0]
-    t2 = trans.reshape(2 * n, 2 * n) + inner.reshape(1, 2 * n)
+    n, nm_ = inner.shape
+    t2 = trans.reshape(nm_ * n, nm_ * n) + inner.reshape(1, nm_ * n)
     size = 1 << n
-    dp = np.full((size, 2 * n), np.inf)
-    back = np.full((size, 2 * n), -1, dtype=np.int64)
+    dp = np.full((size, nm_ * n), np.inf)
+    back = np.full((size, nm_ * n), -1, dtype=np.int64)
     for j in range(n):
-        dp[1 << j, 2 * j:2 * j + 2] = start[j] + inner[j]
+        dp[1 << j, nm_ * j:nm_ * j + nm_] = start[j] + inner[j]
     for mask in range(1, size):
         cur = dp[mask]
         if not np.isfinite(cur).any():
             continue
         cand = cur[:, None] + t2
         arg = np.argmin(cand, axis=0)
-        best = cand[arg, np.arange(2 * n)]
+        best = cand[arg, np.arange(nm_ * n)]
         for k in range(n):
             if mask & (1 << k):
                 continue
             nm = mask | (1 << k)
-            for mm in (2 * k, 2 * k + 1):
-                if best[mm] < dp[nm, mm]:
-                    dp[nm, mm] = best[mm]
-                    back[nm, mm] = arg[mm]
+            sl = slice(nm_ * k, nm_ * k + nm_)
+            better = best[sl] < dp[nm, sl]
+            dp[nm, sl] = np.where(better, best[sl], dp[nm, sl])
+            back[nm, sl] = np.where(better, arg[sl], back[nm, sl])
     full = size - 1
-    total = dp[full] + end.reshape(2 * n)
+    total = dp[full] + end.reshape(nm_ * n)
     node = int(np.argmin(total))
     cost = float(total[node])
     seq = []
@@ -341,25 +344,22 @@ def _held_karp(inner, trans, start, end) -> Tour:
     while node >= 0:
         seq.append(node)
         prev = int(back[mask, node])
-        mask &= ~(1 << (node // 2))
+        mask &= ~(1 << (node // nm_))
         node = prev
     seq.reverse()
-    return Tour(tuple(s // 2 for s in seq), tuple(s % 2 for s in seq), cost)
+    return Tour(tuple(s // nm_ for s in seq), tuple(s % nm_ for s in seq), cost)
 
 
 def _viterbi_batch(seqs: np.ndarray, inner, trans, start, end) -> np.ndarray:
     """Cost of each sequence (rows of ``seqs``, (C, n)) with its modes chosen optimally: the
-    Viterbi recursion over two modes, vectorised over all candidate sequences at once."""
-    n = inner.shape[0]
-    step = (trans + inner[None, None, :, :]).transpose(0, 2, 1, 3).reshape(n * n, 4)
-    c0 = start[seqs[:, 0], 0] + inner[seqs[:, 0], 0]
-    c1 = start[seqs[:, 0], 1] + inner[seqs[:, 0], 1]
+    Viterbi recursion over the modes, vectorised over all candidate sequences at once."""
+    n, nm_ = inner.shape
+    step = (trans + inner[None, None, :, :]).transpose(0, 2, 1, 3).reshape(n * n, nm_, nm_)
+    c = start[seqs[:, 0]] + inner[seqs[:, 0]]                            # (C, modes)
     for k in range(1, seqs.shape[1]):
-        t = step[seqs[:, k - 1] * n + seqs[:, k]]                      # (C, 4): m·2 + m'
-        c0, c1 = (np.minimum(c0 + t[:, 0], c1 + t[:, 2]),
-                  np.minimum(c0 + t[:, 1], c1 + t[:, 3]))
-    last = seqs[:, -1]
-    return np.minimum(c0 + end[last, 0], c1 + end[last, 1])
+        t = step[seqs[:, k - 1] * n + seqs[:, k]]                      # (C, m, m')
+        c = (c[:, :, None] + t).min(axis=1)
+    return (c + end[seqs[:, -1]]).min(axis=1)
 
 
 def _viterbi(seq: list[int], inner, trans, start, end) -> tuple[float, list[int]]:

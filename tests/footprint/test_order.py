@@ -163,3 +163,35 @@ def test_thirty_cells_are_ordered_by_the_batched_local_search():
     inst = _instance(30, 3)
     tour = _local_search(*inst)
     assert sorted(tour.cells) == list(range(30))
+
+
+def _instance_modes(n: int, modes: int, seed: int):
+    rng = np.random.default_rng(seed)
+    inner = rng.uniform(1, 3, (n, modes))
+    trans = rng.uniform(0, 5, (n, modes, n, modes))
+    return inner, trans, rng.uniform(0, 5, (n, modes)), rng.uniform(0, 5, (n, modes))
+
+
+def _brute_modes(inner, trans, start, end) -> float:
+    n, m = inner.shape
+    best = math.inf
+    for perm in itertools.permutations(range(n)):
+        for ms in itertools.product(range(m), repeat=n):
+            c = start[perm[0], ms[0]] + end[perm[-1], ms[-1]]
+            c += sum(inner[p, k] for p, k in zip(perm, ms, strict=True))
+            c += sum(trans[a, ma, b, mb] for a, ma, b, mb in
+                     zip(perm, ms, perm[1:], ms[1:], strict=False))
+            best = min(best, c)
+    return best
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_four_modes_entry_corners_are_solved_exactly_and_priced_alike(seed):
+    inst = _instance_modes(4, 4, seed)
+    tour = _held_karp(*inst)
+    assert tour.cost == pytest.approx(_brute_modes(*inst))
+    assert max(tour.modes) < 4
+    seqs = np.random.default_rng(seed).permutation(4)[_moves(4)]
+    assert _viterbi_batch(seqs, *inst) == pytest.approx(
+        [_viterbi(list(s), *inst)[0] for s in seqs])
+    assert solve_order(*_instance_modes(12, 4, seed)).cells.__len__() == 12

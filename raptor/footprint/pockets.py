@@ -1,0 +1,158 @@
+"""Pocket scans: the target a plan's rows and row ends leave unseen, scanned from a turning pose.
+
+Rows see what their bands cover and row ends what the view reaches; a pocket beside a hatch,
+behind a keep-out's end or in a corner the body cannot enter is seen by neither (B3: the
+0.4 m strip between its hatch and the east wall). :func:`find_pockets` takes the missed
+visible target of a built plan (a raster), groups it into connected pockets and, for each one
+of at least ``min_cells``, picks greedily the turning poses (candidates: the turning C-space's
+vertices moved a few millimetres inside, where corners next to pockets are) from which an
+in-place rotation sees most of it, and the shortest arc of headings that sees at least
+:data:`ARC_SHARE` of what that pose can see. The ceiling planner drives there from the
+nearest row end, rotates through the arc, and drives back; the objectives pay for it.
+
+Contract: poses are points of the turning space (every rotation there fits the body with its
+clearance and tracking margin); headings are absolute (counter-clockwise from the bed's +x);
+the footprint is the mount's, in the robot frame about the rotation centre.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+#: headings sampled per turn when a pose's arc is chosen
+HEADINGS = 48
+#: the arc must see this share of what a full turn at the pose would see
+ARC_SHARE = 0.95
+#: poses per pocket at most (a pocket between two corners needs two)
+POSES_PER_POCKET = 2
+#: cells of one pocket tested per pose (a random but fixed subsample beyond)
+SAMPLE_CELLS = 200
+#: candidate poses per pocket tested exactly (those with most of it in the view's annulus)
+POSES_TESTED = 3
+#: pockets per plan at most, the largest first
+MAX_POCKETS = 16
+
+
+@dataclass(frozen=True)
+class Pocket:
+    """One scan: drive to ``pose``, rotate through ``headings`` (absolute, in order; the first
+    is turned onto, each next one reached the shorter way); ``gain_m2`` is what it sees of the
+    missed target by the raster estimate."""
+
+    pose: tuple[float, float]
+    headings: tuple[float, ...]
+    gain_m2: float
+
+
+def _inside(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Points (…, 2) inside the convex polygon ``poly`` (counter-clockwise or clockwise)."""
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    e = b - a
+    rel = points[..., None, :] - a
+    cross = e[:, 0] * rel[..., 1] - e[:, 1] * rel[..., 0]
+    return (cross >= 0).all(axis=-1) | (cross <= 0).all(axis=-1)
+
+
+def _seen_by_heading(cells: np.ndarray, pose: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """``[cell, heading]``: the cell lies in the footprint at that sampled heading."""
+    h = np.arange(HEADINGS) * (2 * math.pi / HEADINGS)
+    rel = cells - pose
+    c, s = np.cos(h), np.sin(h)
+    xr = rel[:, None, 0] * c + rel[:, None, 1] * s
+    yr = -rel[:, None, 0] * s + rel[:, None, 1] * c
+    return _inside(np.stack([xr, yr], axis=-1), fp)
+
+
+def _arc(good: np.ndarray) -> tuple[int, int, int]:
+    """(first heading index, arc length in steps, cells seen): the shortest arc of sampled
+    headings that sees ≥ :data:`ARC_SHARE` of the cells some heading sees."""
+    can = good.any(axis=1)
+    need = math.ceil(ARC_SHARE * int(can.sum()))
+    g = good[can].astype(np.int32)
+    cs = np.concatenate([np.zeros((len(g), 1), np.int32), np.cumsum(np.hstack([g, g]), axis=1)],
+                        axis=1)
+    h0 = np.arange(HEADINGS)
+    for length in range(HEADINGS):
+        seen = ((cs[:, h0 + length + 1] - cs[:, h0]) > 0).sum(axis=0)
+        k = int(np.argmax(seen))
+        if seen[k] >= need:
+            return k, length, int(seen[k])
+    return 0, HEADINGS - 1, int(can.sum())
+
+
+def _annulus(fp: np.ndarray) -> tuple[float, float]:
+    """(nearest, farthest) distance of the footprint from the rotation centre: a rotation
+    in place sees at most the annulus between them."""
+    a, b = fp, np.roll(fp, -1, axis=0)
+    e = b - a
+    t = np.clip(-(a * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-12), 0.0, 1.0)
+    near = float(np.hypot(*(a + t[:, None] * e).T).min())
+    if _inside(np.zeros((1, 2)), fp)[0]:
+        near = 0.0
+    return near, float(np.hypot(fp[:, 0], fp[:, 1]).max())
+
+
+def find_pockets(missed: np.ndarray, origin: tuple[float, float], cell_m: float,
+                 poses: np.ndarray, footprint: np.ndarray, min_cells: int) -> list[Pocket]:
+    """Scans for the missed raster ``missed[iy, ix]`` (cell (ix, iy) centred at
+    origin + (ix + ½, iy + ½)·cell_m) from candidate ``poses`` (K, 2), with the mount's
+    ``footprint`` (robot frame); pockets and gains below ``min_cells`` cells are left."""
+    if len(footprint) < 3 or len(poses) == 0 or missed.sum() < min_cells:
+        return []
+    r_near, r_far = _annulus(footprint)
+    lab, n = ndimage.label(missed)
+    if n == 0:
+        return []
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    big = [k for k in np.argsort(-sizes[1:]) + 1 if sizes[k] >= min_cells][:MAX_POCKETS]
+    slices = ndimage.find_objects(lab)
+    rng = np.random.default_rng(0)
+    out: list[Pocket] = []
+    for k in big:
+        sl = slices[k - 1]
+        iy, ix = np.nonzero(lab[sl] == k)
+        cells = np.column_stack([origin[0] + (ix + sl[1].start + 0.5) * cell_m,
+                                 origin[1] + (iy + sl[0].start + 0.5) * cell_m])
+        scale = len(cells) / min(len(cells), SAMPLE_CELLS)
+        if len(cells) > SAMPLE_CELLS:
+            cells = cells[rng.choice(len(cells), SAMPLE_CELLS, replace=False)]
+        lo, hi = cells.min(axis=0) - r_far, cells.max(axis=0) + r_far
+        near = poses[((poses >= lo) & (poses <= hi)).all(axis=1)]
+        left = np.ones(len(cells), bool)
+        for _ in range(POSES_PER_POCKET):
+            best: tuple[int, np.ndarray, np.ndarray] | None = None
+            if len(near) == 0 or not left.any():
+                break
+            d = np.hypot(cells[None, left, 0] - near[:, None, 0],
+                         cells[None, left, 1] - near[:, None, 1])
+            ring = ((d >= r_near) & (d <= r_far)).sum(axis=1)
+            for i in np.argsort(-ring)[:POSES_TESTED]:
+                if ring[i] * scale < min_cells:
+                    break
+                p = near[i]
+                good = np.zeros((len(cells), HEADINGS), bool)
+                good[left] = _seen_by_heading(cells[left], p, footprint)
+                n_seen = int(good.any(axis=1).sum())
+                if n_seen * scale >= min_cells and (best is None or n_seen > best[0]):
+                    best = (n_seen, p, good)
+            if best is None:
+                break
+            _, p, good = best
+            h0, length, seen = _arc(good)
+            step = 2 * math.pi / HEADINGS
+            a, b = h0 * step, (h0 + length) * step
+            heads = [a] if length == 0 else (
+                [a, b] if b - a <= math.pi - 1e-6 else [a, 0.5 * (a + b), b])
+            can = good.any(axis=1)
+            out.append(Pocket((float(p[0]), float(p[1])),
+                              tuple(math.remainder(x, 2 * math.pi) for x in heads),
+                              seen * scale * cell_m * cell_m))
+            left &= ~can
+            if left.sum() * scale < min_cells:
+                break
+    return out

@@ -1,0 +1,72 @@
+"""Pocket scans: what the rows leave unseen beside a hatch is scanned from a turning pose."""
+
+import math
+
+import numpy as np
+import shapely
+
+from raptor.bed import load_bed
+from raptor.footprint.ceiling import CeilingConfig, Context, build, coverage_mask
+from raptor.footprint.pockets import HEADINGS, _seen_by_heading, find_pockets
+from raptor.footprint.verify import body_geometry
+from raptor.geofence import check_plan
+
+#: a lopsided footprint ahead and to the left of the rotation centre (robot frame)
+FP = np.array([[0.10, 0.05], [0.50, 0.05], [0.50, 0.40], [0.10, 0.40]])
+#: a design B3 planned with before pocket scans (99.14 %): rows stop short of its hatch
+B3_DESIGN = [-0.149, -0.1, 0.85, 0.687, 0.161, 0.0, 0.0, 0.01, 0.029, -0.336, -0.3, 1.414,
+             0.021, -0.072, 2.803, 1.0]
+
+
+def test_a_pocket_is_scanned_from_the_pose_that_reaches_it_through_a_short_arc():
+    cell = 0.01
+    missed = np.zeros((200, 200), bool)
+    missed[100:130, 100:130] = True            # [1.0, 1.3]² m, 0.09 m²
+    poses = np.array([[0.6, 0.6], [0.9, 1.15], [1.9, 1.9]])
+    found = find_pockets(missed, (0.0, 0.0), cell, poses, FP, min_cells=50)
+    assert len(found) == 1
+    pk = found[0]
+    assert pk.pose == (0.9, 1.15)              # the far pose is out of reach, the corner is not
+    assert 0.07 <= pk.gain_m2 <= 0.09 + 1e-9
+    iy, ix = np.nonzero(missed)
+    cells = np.column_stack([(ix + 0.5) * cell, (iy + 0.5) * cell])
+    good = _seen_by_heading(cells, np.array(pk.pose), FP)
+    h = np.unwrap(np.array(pk.headings))
+    lo, hi = min(h[0], h[-1]), max(h[0], h[-1])
+    steps = np.arange(HEADINGS) * 2 * math.pi / HEADINGS
+    in_arc = ((steps - lo) % (2 * math.pi) <= hi - lo + 1e-9)
+    assert good[:, in_arc].any(axis=1).mean() >= 0.9
+    assert hi - lo < math.pi                   # not a full turn
+
+
+def test_nothing_to_scan_below_the_pocket_size():
+    missed = np.zeros((50, 50), bool)
+    missed[10:13, 10:13] = True
+    assert find_pockets(missed, (0.0, 0.0), 0.01, np.array([[0.2, 0.2]]), FP, 50) == []
+
+
+def test_b3s_hatch_pocket_is_scanned_and_the_plan_stays_clear():
+    bed = load_bed("b3-l-shape")
+    with_, without = Context(bed, CeilingConfig()), Context(bed, CeilingConfig(pocket_min_m2=0))
+    strip = shapely.box(9.6, 1.9, 10.0, 2.9)   # between the hatch and the east wall
+    x0, y0 = with_.origin
+    g = with_.grid
+    xs = x0 + (np.arange(g.nx) + 0.5) * g.dx
+    ys = y0 + (np.arange(g.ny) + 0.5) * g.dy
+    gx, gy = np.meshgrid(xs, ys)
+    in_strip = shapely.contains_xy(strip, gx, gy) & with_.mask
+
+    def missed_in_strip(ctx):
+        b = build(B3_DESIGN, ctx)
+        seen = coverage_mask(b.plan, ctx, B3_DESIGN[:4])
+        return b, float((in_strip & ~seen).sum()) * ctx.cell_m2
+
+    b_with, m_with = missed_in_strip(with_)
+    b_without, m_without = missed_in_strip(without)
+    assert m_without > 0.3 and m_with < 0.1
+    assert b_with.pockets and not b_without.pockets
+    assert b_with.time_s < b_without.time_s + 60.0
+    geo = body_geometry(CeilingConfig().body)
+    cfg = CeilingConfig()
+    assert check_plan(b_with.plan, bed, geo, cfg.clearance_m) == []
+    assert check_plan(b_with.plan, bed, geo, cfg.clearance_m, margin_m=cfg.tracking_m) == []
