@@ -450,10 +450,12 @@ def _pocket_detours(mot: list[_Mot], here: tuple[float, float], pockets: Sequenc
                     cell: int) -> None:
     """Drive from ``here`` to each pocket's pose, rotate through its arc, and come back."""
     for pk in pockets:
-        _connect(mot, bypass(here, pk.pose), None, MotionRole.CONNECTOR, cell)
+        there = [here, pk.pose] if pk.direct else bypass(here, pk.pose)
+        _connect(mot, there, None, MotionRole.CONNECTOR, cell)
         for h in pk.headings:
             mot.append(_Mot("rotate", pk.pose, heading=h, role=MotionRole.SCAN, cell=cell))
-        _connect(mot, bypass(pk.pose, here), None, MotionRole.CONNECTOR, cell)
+        back = [pk.pose, here] if pk.direct else bypass(pk.pose, here)
+        _connect(mot, back, None, MotionRole.CONNECTOR, cell)
 
 
 def _heading_after(mot: list[_Mot]) -> float:
@@ -509,6 +511,11 @@ def _leg_cost(ctx: Context, dist: np.ndarray, turns_rad: np.ndarray) -> np.ndarr
     tt, _ = energy.turn_cost(turns_rad, lim, mod)
     return np.where(dist > 1e-9, t + tt, 0.0)
 
+
+#: a pose cut off from the mission's turning space is reached by one straight from one of the
+#: nearest row ends, no longer than this
+DIRECT_TRIES = 6
+DIRECT_MAX_M = 3.0
 
 #: pocket scans per (cell, mode): row k (−1: before the first row) → the scans after it
 PocketPlan = dict[tuple[int, int], dict[int, list[Pocket]]]
@@ -616,6 +623,14 @@ def _find_pockets(ctx: Context, plan: Plan, fp: np.ndarray,
     for pocket in found:
         dist = np.hypot(*(pa - np.array(pocket.pose)).T)
         j = int(np.argmin(dist))
+        if not shapely.contains_xy(ctx.cs.turn, *pocket.pose):
+            # cut off from the mission's turning space: one straight from a row end, or none
+            j = next((int(i) for i in np.argsort(dist)[:DIRECT_TRIES]
+                      if dist[i] <= DIRECT_MAX_M and ctx.cs.straight_ok(pts[i], pocket.pose)),
+                     -1)
+            if j < 0:
+                continue
+            pocket = replace(pocket, direct=True)
         h = np.array(pocket.headings)
         arc = float(np.abs(np.diff(np.unwrap(h))).sum()) + math.pi / 2
         cost = float(_leg_cost(ctx, np.full(2, dist[j]), np.full(2, math.pi / 2)).sum()

@@ -93,6 +93,10 @@ class CSpace:
     #: ``turn_base`` and enters no octagon — the cheap test :class:`~order.Roadmap` uses
     turn_base: BaseGeometry = field(default_factory=Polygon)
     rod_octagons: np.ndarray = field(default_factory=lambda: np.zeros((0, 8, 2)))
+    #: every piece of the turning space, also those the mission piece ``turn`` cannot reach by
+    #: turning (a corner behind rods that a straight can still enter: pocket-scan poses)
+    turn_all: BaseGeometry = field(default_factory=Polygon)
+    _forbidden: list[BaseGeometry] = field(default_factory=list, repr=False)
     _frames: dict[float, SweepFrame] = field(default_factory=dict, repr=False)
 
     @property
@@ -124,7 +128,8 @@ class CSpace:
             holes = [octagon(f.geometry.x, f.geometry.y, _rod_r(f.radius_m) + r_turn)
                      for f in rods]
             turn = turn.difference(shapely.unary_union(holes))
-        turn = _mission_piece(_polygons(turn), bed)
+        turn_all = _polygons(turn)
+        turn = _mission_piece(turn_all, bed)
         if not turn.is_empty:
             probe = turn.representative_point()
             base = next((p for p in shapely.get_parts(_polygons(base)) if p.covers(probe)),
@@ -138,7 +143,26 @@ class CSpace:
         rods_xy = np.array([(f.geometry.x, f.geometry.y) for f in rods]).reshape(-1, 2)
         rods_r = np.array([_rod_r(f.radius_m) for f in rods], dtype=float)
         return cls(bed, body, clearance_m, tracking_m, turn, blocked, rods_xy, rods_r, base,
-                   octs)
+                   octs, turn_all)
+
+    def straight_ok(self, p: tuple[float, float], q: tuple[float, float]) -> bool:
+        """Whether driving straight from ``p`` to ``q`` keeps the body (with its clearance and
+        tracking margin, the row rectangle's half-length beyond both ends) clear of everything
+        forbidden, rods included."""
+        if not self._forbidden:
+            rods = [octagon(float(x), float(y), float(r))
+                    for (x, y), r in zip(self.rods_xy, self.rods_r, strict=True)]
+            forbidden = shapely.unary_union([self.blocked, *rods])
+            shapely.prepare(forbidden)
+            self._forbidden.append(forbidden)
+        d = np.subtract(q, p)
+        n = float(np.hypot(*d))
+        u = d / n if n > 1e-12 else np.array([1.0, 0.0])
+        v = np.array([-u[1], u[0]])
+        hl, hw = self.row_half_length_m, self.row_half_width_m
+        a, b = np.asarray(p) - hl * u, np.asarray(q) + hl * u
+        rect = Polygon([a - hw * v, b - hw * v, b + hw * v, a + hw * v])
+        return not self._forbidden[0].intersects(rect)
 
     def frame(self, phi_rad: float) -> SweepFrame:
         """The geometry in the sweep frame of ``phi_rad`` (cached)."""
@@ -251,10 +275,11 @@ class CSpace:
         return shapely.covers(self.turn, shapely.points(xy))
 
     def pocket_poses(self, inset_m: float = 0.003) -> np.ndarray:
-        """(K, 2) the turning space's vertices moved ``inset_m`` inside it (mitred, so a
-        corner stays a corner): the candidate poses of pocket scans — the corners next to
-        hatches, keep-outs and walls are where a pocket the rows leave can be seen from."""
-        inner = self.turn.buffer(-inset_m, join_style="mitre", mitre_limit=2.0)
+        """(K, 2) the vertices of every piece of the turning space moved ``inset_m`` inside
+        it (mitred, so a corner stays a corner): the candidate poses of pocket scans — the
+        corners next to hatches, keep-outs and walls are where a pocket the rows leave can be
+        seen from."""
+        inner = self.turn_all.buffer(-inset_m, join_style="mitre", mitre_limit=2.0)
         rings = [r for poly in shapely.get_parts(_polygons(inner)) if isinstance(poly, Polygon)
                  for r in (poly.exterior, *poly.interiors)]
         pts = [np.asarray(r.coords)[:-1] for r in rings]

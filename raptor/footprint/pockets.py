@@ -46,6 +46,9 @@ class Pocket:
     pose: tuple[float, float]
     headings: tuple[float, ...]
     gain_m2: float
+    #: reached by one straight from its row end (a pose the turning space's mission piece
+    #: does not connect to, e.g. behind rods), not by a connector
+    direct: bool = False
 
 
 def _inside(points: np.ndarray, poly: np.ndarray) -> np.ndarray:

@@ -5,8 +5,15 @@ import math
 import numpy as np
 import shapely
 
-from raptor.bed import load_bed
-from raptor.footprint.ceiling import CeilingConfig, Context, build, coverage_mask
+from raptor.bed import bed_from_json, load_bed
+from raptor.footprint.ceiling import (
+    CeilingConfig,
+    Context,
+    build,
+    coverage_mask,
+    missed_m2,
+    seed_designs,
+)
 from raptor.footprint.pockets import HEADINGS, _seen_by_heading, find_pockets
 from raptor.footprint.verify import body_geometry
 from raptor.geofence import check_plan
@@ -70,3 +77,34 @@ def test_b3s_hatch_pocket_is_scanned_and_the_plan_stays_clear():
     cfg = CeilingConfig()
     assert check_plan(b_with.plan, bed, geo, cfg.clearance_m) == []
     assert check_plan(b_with.plan, bed, geo, cfg.clearance_m, margin_m=cfg.tracking_m) == []
+
+
+def _corner_bed():
+    """B4's corner: a hatch in a lattice cell, rods 0.3 m from it and 0.6 m from the walls."""
+    rods = [(x, y) for x in (0.6, 1.8, 3.0) for y in (0.6, 1.8, 3.0)]
+    hatch = [[0.9, 0.9], [1.5, 0.9], [1.5, 1.5], [0.9, 1.5], [0.9, 0.9]]
+    return bed_from_json({
+        "schema": "raptor.bed/1", "units": "m", "name": "corner",
+        "outline": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]]},
+        "features": [{"type": "Feature", "geometry": {"type": "Point", "coordinates": list(r)},
+                      "properties": {"kind": "rod", "radius_m": 0.005}} for r in rods]
+        + [{"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [hatch]},
+            "properties": {"kind": "hatch"}}]})
+
+
+def test_a_corner_cut_off_by_rods_is_scanned_from_a_pose_one_straight_reaches():
+    bed = _corner_bed()
+    cfg = CeilingConfig()
+    ctx, plain = Context(bed, cfg), Context(bed, CeilingConfig(pocket_min_m2=0))
+    assert len(shapely.get_parts(ctx.cs.turn_all)) > len(shapely.get_parts(ctx.cs.turn))
+    assert ctx.cs.straight_ok((0.31, 1.97), (0.315, 0.315))       # between wall and rods
+    assert not ctx.cs.straight_ok((0.31, 1.97), (0.6, 0.315))     # through the rod at (0.6, 0.6)
+    geo = body_geometry(cfg.body)
+    direct = 0
+    for d in seed_designs(ctx, 6)[::5]:
+        b = build(d, ctx)
+        pk = [p for at in b.pockets.values() for lst in at.values() for p in lst]
+        direct += sum(p.direct for p in pk)
+        assert missed_m2(b.plan, ctx, d[:4]) < missed_m2(build(d, plain).plan, ctx, d[:4]) - 0.5
+        assert check_plan(b.plan, bed, geo, cfg.clearance_m, margin_m=cfg.tracking_m) == []
+    assert direct >= 1

@@ -83,7 +83,7 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
           None if name.startswith("b0") else
           res.plan.path_length_m <= 1.15 * bd["strip_reference_m"]),
         r("path in rows / transitions", legs["row"], "m", "transitions", legs["transition"]),
-        r("path in bypasses / connectors (cells, hatch)", legs["bypass"], "m", "connectors",
+        r("path in bypasses + pocket scans / connectors", legs["bypass"], "m", "connectors",
           legs["connector"]),
         r("path / tube bound", res.plan.path_length_m, "m", "tube LB", bd["tube_path_m"]),
         r("path / mixed bound", res.plan.path_length_m, "m", "mixed LB (no turns)",
@@ -106,8 +106,8 @@ def _bed(name: str, bed: Bed, quick: bool) -> list[Result]:
 
 
 def _legs(res) -> dict[str, float]:
-    """Path by role: rows, transitions, bypasses (connectors inside a cell: round a rod) and
-    connectors between cells and to and from the hatches."""
+    """Path by role: rows, transitions, bypasses (connectors inside a cell: round a rod, and
+    the detours to pocket scans) and connectors between cells and to and from the hatches."""
     out = {"row": 0.0, "transition": 0.0, "bypass": 0.0, "connector": 0.0}
     for m, role, cell in zip(res.plan.motions, res.roles, res.cells, strict=True):
         if not isinstance(m, Straight):
