@@ -6,14 +6,16 @@ every cell uses; everything else is solved inside each evaluation (:func:`build`
 
 1. the C-space (:mod:`raptor.footprint.cspace`, once per bed) and the decomposition for φ
    (:mod:`raptor.footprint.cells`, cached per φ; φ is taken on a 0.5° grid so the cache hits);
-2. per cell and per *mode* (entered at its bottom or its top row), rows built the way the true
+2. per cell and per *mode* (:data:`MODES`: entered at its bottom or its top row, its first row
+   driven either way — the entry corner), rows built the way the true
    model builds them (:mod:`raptor.footprint.true_model`): the footprint's real band on each
    side of the row for each heading, tiling the cell's span from ``side_lo`` beyond its lower
    wall to ``side_hi`` beyond its upper one with equal overlaps (``overlap_m`` fixes the number
    of rows), row ends ``end_near``/``end_far`` short of or beyond the reach of the view, the
    end-of-row scans and the start/end scans — every turning point lies in the turning C-space,
    so every scan fits; each row's real extent is computed on its own line, and a small obstacle
-   in it gets a bypass (a connector) instead of a new cell;
+   in it gets a bypass (a connector) instead of a new cell; then pocket scans
+   (:mod:`raptor.footprint.pockets`) for the visible target the nominal plan still misses;
 3. transitions between rows: a straight when it stays in the turning C-space, else a connector;
 4. the cell order (:func:`raptor.footprint.order.solve_order`) from the start pose beside a
    hatch (or, without hatches, the first row) to the end pose beside the nearest hatch, with
@@ -37,7 +39,8 @@ Design vector:
  9-10 end_far/near_m   how far the view's reach goes beyond a row's far / near end wall
 11-12 scan_far/near    end-of-row scans before the turn towards the next row
 13-14 start/end_scan   scans at a cell's first row start and last row end
-15    first_dir        a cell's first row drives along +φ (< 0.5) or −φ in its entry frame
+15    first_dir        which way a cell's first row drives in modes 0–1 (+φ if < 0.5); the
+                       order chooses among all four modes, so it only breaks ties
 ====  ===============  =====================================================================
 """
 
