@@ -3,14 +3,16 @@
 Zenoh calls reply callbacks in its own threads; they only convert the payload to bytes and hand
 it over with ``loop.call_soon_threadsafe``. Intermediate ``progress`` replies (the planner's) go to
 ``on_progress``; the final ``result`` is returned. A query nobody answers — robot absent, or an
-access-control list that drops the query — ends as :class:`NoReply`.
+access-control list that drops the query — ends as :class:`NoReply`. :func:`ask_blocking` is
+the same query for a worker thread (the robot's replan, :mod:`raptor.runtime.blocked_replan`).
 """
 
 from __future__ import annotations
 
 import asyncio
+import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from raptor.link import codec
 from raptor.link.errors import LinkUnreachable
@@ -62,7 +64,31 @@ async def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float
             return reply.result
         if on_progress is not None and reply.progress is not None:
             on_progress(reply.progress)
-    waited_s = loop.time() - t0_s
+    _no_reply(key, loop.time() - t0_s, timeout_s)
+
+
+def ask_blocking(session: zenoh.Session, key: str, payload: bytes,
+                 timeout_s: float) -> dict[str, Any]:
+    """:func:`ask` from a worker thread, without an event loop: blocks until the result, an
+    error reply, or the query's end (``timeout_s`` of the wall clock, Zenoh's own timeout:
+    the answer takes the other side's real computing time, whatever clock the caller's loop
+    runs). Progress replies are skipped."""
+    import zenoh
+
+    t0_s = time.monotonic()
+    replies = session.get(key, payload=payload, timeout=timeout_s,
+                          consolidation=zenoh.ConsolidationMode.NONE)
+    for r in replies:
+        sample = r.ok if r.ok is not None else r.err
+        if sample is None:
+            continue
+        reply = codec.decode_reply(sample.payload.to_bytes(), key)
+        if reply.result is not None:
+            return reply.result
+    _no_reply(key, time.monotonic() - t0_s, timeout_s)
+
+
+def _no_reply(key: str, waited_s: float, timeout_s: float) -> NoReturn:
     if waited_s < 0.9 * timeout_s:  # Zenoh ends a query at once when nothing serves its key
         raise NoReply(f"{key}: nothing answered (the query ended after {waited_s * 1e3:.0f} ms "
                       "without a reply)", served=False)

@@ -96,7 +96,8 @@ class Acl:
 
     * ``operators`` may do everything: command robots, ask the planner, watch.
     * ``viewers`` may watch: subscribe, list liveliness tokens, hold an operator token
-      (``<robot>/operator/*``), query ``<robot>/cmd/status`` and the planner — and receive
+      (``<robot>/operator/*``), query ``<robot>/cmd/status`` and the planner (``plan`` and
+      ``replan``) — and receive
       what they asked for. They cannot publish, declare queryables or command.
     * ``robots`` — each name is also the robot's key name — may do everything under their own
       ``<prefix>/<name>/**`` (publish, serve cmd/*, hold ``alive``) and watch like a viewer
@@ -167,7 +168,8 @@ def acl_document(acl: Acl, prefix: str) -> dict[str, Any]:
         rule("watch-in", ["ingress"], ["declare_subscriber", "declare_liveliness_subscriber",
                                        "liveliness_query"], [f"{prefix}/**"]),
         rule("watch-query", ["ingress"], ["query"],
-             [f"{prefix}/*/cmd/status", f"{prefix}/planner/plan"]),
+             [f"{prefix}/*/cmd/status", f"{prefix}/planner/plan",
+              f"{prefix}/planner/replan"]),
         rule("watch-token", ["ingress"], ["liveliness_token"], [f"{prefix}/*/operator/*"]),
         rule("watch-out", ["egress"], ["put", "delete", "reply", "liveliness_token",
                                        "declare_subscriber", "declare_queryable",

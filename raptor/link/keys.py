@@ -12,6 +12,7 @@ key                                 kind         contents
 ``<prefix>/<robot>/alive``          liveliness   present while the robot's link runs
 ``<prefix>/<robot>/operator/<id>``  liveliness   held by a watching operator (link-loss policy)
 ``<prefix>/planner/plan``           queryable    the laptop's planner service
+``<prefix>/planner/replan``         queryable    its replan of the rest around keep-outs
 ``<prefix>/planner/alive``          liveliness   present while a planner service runs
 ==================================  ===========  =================================================
 
@@ -130,6 +131,10 @@ class RobotKeys:
 
 def planner_plan(prefix: str = "raptor") -> str:
     return f"{check_prefix(prefix)}/planner/plan"
+
+
+def planner_replan(prefix: str = "raptor") -> str:
+    return f"{check_prefix(prefix)}/planner/replan"
 
 
 def planner_alive(prefix: str = "raptor") -> str:

@@ -1,5 +1,8 @@
 """``raptor planner serve``: the laptop's planner, answering ``<prefix>/planner/plan`` queries.
 
+It also answers ``<prefix>/planner/replan``: a blocked robot's request for the rest of its plan
+around the keep-outs it marked (:mod:`raptor.footprint.replan`, docs/link.md), in the same pool.
+
 A query's payload is a planner request (the fields of ``raptor plan``: bed, camera, bounds,
 model, algorithm, pop, gens, seed, select, …; see docs/link.md) plus the link's ``schema``. The
 service answers with intermediate ``{"ok": true, "progress": f}`` replies while it works and a
@@ -34,6 +37,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 PLAN_FN = "raptor.footprint.service:plan_request"
+REPLAN_FN = "raptor.footprint.replan:replan_request"
 PROGRESS_MIN_STEP = 0.01
 PROGRESS_MIN_PERIOD_S = 0.2
 
@@ -118,11 +122,12 @@ class PlannerService:
 
     def __init__(self, settings: ZenohSettings, prefix: str = "raptor", workers: int | None = None,
                  plan_fn: str = PLAN_FN, max_pending: int | None = None,
-                 dask: str | None = None) -> None:
+                 dask: str | None = None, replan_fn: str = REPLAN_FN) -> None:
         self.settings = settings
         self.prefix = prefix
         self.workers = workers or max(1, os.cpu_count() or 1)
         self.plan_fn = plan_fn
+        self.replan_fn = replan_fn
         self.dask = dask
         self.max_pending = max_pending or 4 * self.workers
         self.ready = asyncio.Event()
@@ -139,7 +144,7 @@ class PlannerService:
 
         from raptor.link.client import hand_over
         from raptor.link.config import open_session_async
-        from raptor.link.keys import planner_alive, planner_plan
+        from raptor.link.keys import planner_alive, planner_plan, planner_replan
 
         ctx = multiprocessing.get_context("spawn")
         queue = ctx.Queue()
@@ -149,16 +154,19 @@ class PlannerService:
         session = None
         entities: list[Any] = []
         try:
-            await asyncio.gather(*(loop.run_in_executor(pool, _warm, self.plan_fn)
+            await asyncio.gather(*(loop.run_in_executor(pool, _warm, spec)
+                                   for spec in (self.plan_fn, self.replan_fn)
                                    for _ in range(self.workers)))
             session = self.session = await open_session_async(self.settings)
             async with asyncio.TaskGroup() as tg:
                 self._tg = tg
                 tg.create_task(self._forward_progress(queue))
-                entities.append(session.declare_queryable(
-                    planner_plan(self.prefix),
-                    lambda q: hand_over(loop, self._accept, pool, q,
-                                        q.payload.to_bytes() if q.payload is not None else b"")))
+                for key, spec in ((planner_plan(self.prefix), self.plan_fn),
+                                  (planner_replan(self.prefix), self.replan_fn)):
+                    entities.append(session.declare_queryable(
+                        key, lambda q, spec=spec: hand_over(
+                            loop, self._accept, pool, q,
+                            q.payload.to_bytes() if q.payload is not None else b"", spec)))
                 entities.append(session.liveliness().declare_token(planner_alive(self.prefix)))
                 self.ready.set()
                 log.info("planner: serving %s with %d workers", planner_plan(self.prefix),
@@ -177,7 +185,7 @@ class PlannerService:
             # interpreter's exit hook does not wake a pipe the broken pool has closed
             pool.shutdown(wait=True)
 
-    def _accept(self, pool, query: zenoh.Query, payload: bytes) -> None:
+    def _accept(self, pool, query: zenoh.Query, payload: bytes, spec: str) -> None:
         from raptor.link import codec
 
         try:
@@ -188,11 +196,11 @@ class PlannerService:
                     "busy", f"{len(self._queries)} requests pending; try again later"))
                 query.drop()
                 return
-            self._tg.create_task(self._serve(pool, query, payload))
+            self._tg.create_task(self._serve(pool, query, payload, spec))
         except RuntimeError:
             query.drop()
 
-    async def _serve(self, pool, query: zenoh.Query, payload: bytes) -> None:
+    async def _serve(self, pool, query: zenoh.Query, payload: bytes, spec: str) -> None:
         from raptor.link import codec
         from raptor.link.errors import CodecError
 
@@ -201,7 +209,8 @@ class PlannerService:
             request = codec.decode(payload, "request") if payload.strip() else {}
             self._queries[token] = query
             status, value, reason = await asyncio.get_running_loop().run_in_executor(
-                pool, _work, self.plan_fn, token, request, self.dask)
+                pool, _work, spec, token, request,
+                self.dask if spec == self.plan_fn else None)
             body = (codec.encode_ok(value) if status == "ok"
                     else codec.encode_error(value, reason))
         except CodecError as exc:

@@ -30,6 +30,8 @@ Contracts:
   every poll and never limited, so no flood of other commands can delay it by more than a poll
   or push it out of a full queue.
 * ``start`` with ``plan_request`` asks the planner service for the plan first, then starts it.
+* :meth:`ZenohRobotLink.ask_replan` asks the planner service's ``planner/replan`` for the rest
+  of a blocked robot's plan, from the runtime's replan worker thread (a blocking query).
 * **Zenoh's threads run at the lowest priority** (:mod:`raptor.link.priority`): a flood's
   network work takes the CPU the loop leaves, not the loop's.
 * **Presence and link loss.** The link holds the liveliness token ``<robot>/alive`` while it
@@ -48,10 +50,10 @@ from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from raptor.link import codec
-from raptor.link.client import NoReply, ask, hand_over
+from raptor.link.client import NoReply, ask, ask_blocking, hand_over
 from raptor.link.config import ZenohSettings, open_session_async, settings_from_link_config
-from raptor.link.errors import CodecError, LinkError, RemoteError
-from raptor.link.keys import VERBS, RobotKeys, planner_plan
+from raptor.link.errors import CodecError, LinkError, LinkUnreachable, RemoteError
+from raptor.link.keys import VERBS, RobotKeys, planner_plan, planner_replan
 from raptor.link.priority import ZENOH_NICE, lower_new_threads, thread_ids
 from raptor.runtime.api import CommandError, ErrorCode, LinkLossPolicy
 
@@ -379,6 +381,20 @@ class ZenohRobotLink:
         except LinkError as exc:
             raise CommandError(ErrorCode.INTERNAL, f"planner: {exc}") from exc
         return {**args, "plan": plan}
+
+    def ask_replan(self, request: dict[str, Any], timeout_s: float) -> dict[str, Any]:
+        """The planner service's replan (``planner/replan``) of ``request``, blocking (a worker
+        thread calls it: :func:`raptor.runtime.blocked_replan.run_replan`); raises a
+        :class:`LinkError` naming the key when no plan comes."""
+        session = self.session
+        key = planner_replan(self.keys.prefix)
+        if session is None:
+            raise LinkUnreachable(f"{key}: the robot's link is not running")
+        try:
+            return ask_blocking(session, key, codec.encode(request), timeout_s)
+        except NoReply as exc:
+            raise NoReply(f"no planner answered on {key}" if not exc.served else
+                          f"no plan from {key} within {timeout_s:g} s", exc.served) from exc
 
     # ---- operators and link loss -------------------------------------------------------------
 

@@ -88,8 +88,11 @@ CURRENT_STALE_S = 0.5
 MATURE_REF_VAR = 1 / 6
 
 
-#: ``[blocked] replan``: what follows a back-off
-REPLAN_MODES = ("local", "none")
+#: ``[blocked] replan``: what follows a back-off (``service``: the planner service, then the
+#: local replan when no plan comes within ``replan_timeout_s``)
+REPLAN_MODES = ("service", "local", "none")
+#: the longest ``[blocked] replan_timeout_s`` (the robot holds still while it waits)
+MAX_REPLAN_TIMEOUT_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -99,8 +102,10 @@ class BlockedConfig:
     at most 0.15 m, the default: room to turn in place for a replan),
     ``backoff_speed_m_s``, ``same_place_m`` (a second detection within this distance of a
     marked keep-out asks for an operator), ``replan`` (after the back-off:
-    ``"local"`` carries on by itself with :func:`raptor.mission.replan_local.replan_rest`
-    around the keep-out, ``"none"`` waits for an operator)."""
+    ``"service"`` asks the planner service for the rest and, when no admissible plan comes
+    within ``replan_timeout_s``, replans locally; ``"local"`` carries on by itself with
+    :func:`raptor.mission.replan_local.replan_rest` around the keep-out; ``"none"`` waits for
+    an operator — :mod:`raptor.runtime.blocked_replan`)."""
 
     enabled: bool = True
     beacon_noise_m: float = 0.02
@@ -120,7 +125,8 @@ class BlockedConfig:
     backoff_m: float = 0.15
     backoff_speed_m_s: float = 0.05
     same_place_m: float = 0.25
-    replan: str = "local"
+    replan: str = "service"
+    replan_timeout_s: float = 20.0
 
     def __post_init__(self) -> None:
         for name in ("beacon_noise_m", "beacon_llr_threshold", "beacon_llr_threshold_pushing",
@@ -141,6 +147,9 @@ class BlockedConfig:
         if self.replan not in REPLAN_MODES:
             raise ValueError(f"replan must be one of {', '.join(REPLAN_MODES)}, got "
                              f"{self.replan!r}")
+        if not 0 < self.replan_timeout_s <= MAX_REPLAN_TIMEOUT_S:
+            raise ValueError(f"replan_timeout_s must be in (0, {MAX_REPLAN_TIMEOUT_S:g}] s, got "
+                             f"{self.replan_timeout_s}")
         if not 0 <= self.backoff_m <= 0.15:
             raise ValueError(f"backoff_m must be in [0, 0.15] m, got {self.backoff_m}")
 

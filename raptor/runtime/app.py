@@ -16,6 +16,13 @@ the control core (:class:`raptor.runtime.core.ControlCore`, no I/O) does steps 1
    (:mod:`raptor.runtime.telemetry`), hands progress to the journal writer, and logs the tick
    to the recorder.
 
+A replan after a blocked robot's back-off is the shell's too, off the tick: the core's output
+carries the request (:attr:`TickOutput.replan`), a task of the TaskGroup works it out in a
+worker thread (the planner service over the link, then the local replan:
+:func:`raptor.runtime.blocked_replan.run_replan`) while the robot holds still, and the next tick
+after it is done hands the result to the core (recorded on ``/replan`` with that tick's number,
+so a replay — given ``replan_results`` — hands it in at the same tick).
+
 It computes with the nominal tick time, never the time it woke up, so a replay on a virtual
 clock reproduces every command. Whatever ends the process — SIGTERM/SIGINT (exit 0), an
 unhandled error (exit 1) — the motors are commanded to zero first; and should the process die
@@ -40,6 +47,12 @@ from raptor.mission.journal import Journal, JournalEntry
 from raptor.mission.machine import MissionMachine
 from raptor.plan import Plan
 from raptor.runtime.api import NullSink, RobotLink, TelemetrySink
+from raptor.runtime.blocked_replan import (
+    PlannerClient,
+    ReplanRequest,
+    ReplanResult,
+    run_replan,
+)
 from raptor.runtime.commands import dispatch
 from raptor.runtime.core import ControlCore, ControllerInput, TickOutput, TransitionEvent
 from raptor.runtime.devices import HedgehogDevice, RoboclawDevice
@@ -82,6 +95,11 @@ class Runtime:
     the last one no tick runs, and the caller requests the shutdown when the recorded one acted.
     ``tap_transports=False``: the recorder gets the decoded channels but no bytes (a replay's
     transports see every byte already; tapping them costs a call per read and write).
+    ``replan_results``: the recorded ``/replan`` results by tick number (a replay): handed to
+    the core at those ticks instead of replanning.
+
+    A link that can ask the planner service (:class:`raptor.runtime.blocked_replan.
+    PlannerClient`, the Zenoh link) is the one a blocked robot's replan asks first.
     """
 
     def __init__(self, config: Config, *, notifier: Notifier | None = None,
@@ -89,7 +107,8 @@ class Runtime:
                  recorder: Recorder | None = None, link: RobotLink | None = None,
                  journal_fsync: bool = True, transport_factory: TransportFactory | None = None,
                  tick_times: Sequence[TickTime] | None = None,
-                 tap_transports: bool = True) -> None:
+                 tap_transports: bool = True,
+                 replan_results: dict[int, ReplanResult] | None = None) -> None:
         self.cfg = config
         self.transport_factory = transport_factory
         self.tick_times = tick_times
@@ -122,6 +141,10 @@ class Runtime:
         self.journal_errors = 0
         self._journal_lock = asyncio.Lock()
         self._waiting_text = ""
+        self.planner: PlannerClient | None = link if isinstance(link, PlannerClient) else None
+        self.replan_results = replan_results
+        self._replan_done: ReplanResult | None = None
+        self._tg: asyncio.TaskGroup | None = None
 
     # the core's parts that tests and the benches read
     @property
@@ -208,6 +231,7 @@ class Runtime:
         code = 0
         try:
             async with asyncio.TaskGroup() as tg:
+                self._tg = tg
                 self._device_tasks = [tg.create_task(dev.run(), name=dev.name)
                                       for dev in self.roboclaws]
                 tg.create_task(self.hedgehog.run(), name="hedgehog")
@@ -226,6 +250,7 @@ class Runtime:
             self.notifier.stopping(f"stopping: {self.exit_reason}")
             code = 1
         finally:
+            self._tg = None
             for sig in (signal.SIGTERM, signal.SIGINT):
                 loop.remove_signal_handler(sig)
             await self._stop_motors()
@@ -342,9 +367,16 @@ class Runtime:
         """Read what the devices know at the tick, run the core's tick, carry out its output."""
         t = tick.t_s
         inputs = [self._controller_input(d, t) for d in self.roboclaws]
+        replanned = self._take_replan(self.core.tick_no + 1)
         out = self.core.tick(t, late_s=tick.late_s, dt_s=tick.dt_s, wake_s=tick.wake_s,
                              measurements=self.hedgehog.take(t), controllers=inputs,
-                             waited=tick.waited, shutting_down=self.shutting_down)
+                             waited=tick.waited, shutting_down=self.shutting_down,
+                             replan_result=replanned)
+        if replanned is not None:
+            self.recorder.log_json("/replan", {"n": out.record.n,
+                                               "result": replanned.to_json()}, t)
+        if out.replan is not None and self.replan_results is None and self._tg is not None:
+            self._tg.create_task(self._replan(out.replan), name="replan")
         if out.ready_status is not None:
             self.ready_sent = True
             self.notifier.ready(out.ready_status)
@@ -365,6 +397,21 @@ class Runtime:
                 self.recorder.log_json("/energy", {"motion": motion_json(m)}, t)
             self.recorder.log_json("/tick", out.record.to_json(
                 asyncio.get_running_loop().time()), t)
+
+    def _take_replan(self, n: int) -> ReplanResult | None:
+        """The replan result for tick ``n``: the recorded one in a replay, else the worker's
+        once it is done."""
+        if self.replan_results is not None:
+            return self.replan_results.get(n)
+        done, self._replan_done = self._replan_done, None
+        return done
+
+    async def _replan(self, req: ReplanRequest) -> None:
+        """The replan's work in a worker thread (CPU, and a blocking ask of the planner
+        service that waits at most ``[blocked] replan_timeout_s``); the next tick hands the
+        result to the core."""
+        ask = self.planner.ask_replan if self.planner is not None else None
+        self._replan_done = await asyncio.to_thread(run_replan, req, ask)
 
     @staticmethod
     def _controller_input(dev: RoboclawDevice, t: float) -> ControllerInput:

@@ -17,8 +17,9 @@ watches; when it fires:
    opposite to the push — when the straight sweep of the body back there lies in the free part
    of the bed as known *before* this mark (mapped features and earlier marks, not the new one,
    which the body overlaps); else it only stops. Then the mission pauses, the reason naming
-   the obstacle, and (``[blocked] replan = "local"``, the default) the core replans the rest
-   around the keep-out and carries on (:attr:`pending_replan`, :attr:`replans`); with
+   the obstacle, and (``[blocked] replan = "service"``, the default, or ``"local"``) the core
+   has the rest replanned around the keep-out, off the tick, and carries on
+   (:attr:`pending_replan`, :attr:`replans`, :mod:`raptor.runtime.blocked_replan`); with
    ``"none"``, or when no admissible way on exists, it waits for an operator.
 
 Every detection is counted (:attr:`detections`) and kept with where it happened (:attr:`events`:
@@ -118,7 +119,7 @@ class BlockedMonitor:
             self.events.append(BlockedEvent(d, "fault", None, reason))
             return
         self._pushed = d.direction
-        local = cfg.replan == "local"
+        local = cfg.replan != "none"
         self.pending_replan = mission.motion_index if local else None
         before = self.bed
         ob = self.store.add(cx, cy, cfg.keepout_m, t_s, d.motion.value, d.evidence,

@@ -1,28 +1,136 @@
-"""What a local replan after a back-off gives up: the rows, their length and area.
+"""The replan after a back-off, off the control tick: its request, its work, its result, and
+what it gives up.
 
-Why: a replan around a keep-out (:func:`raptor.mission.replan_local.replan_rest`) drops the
-rest of the row the robot was blocked on and any later row it cannot reach; the operator must
-see how much coverage that costs (``raptor ctl status``: ``health.blocked.replans``).
+Why off the tick: on a big bed the exact plan check alone takes far longer than a 20 ms tick,
+and asking the planner service waits on the network. The core (:mod:`raptor.runtime.core`)
+stays I/O-free: when the back-off has ended in its pause it emits a :class:`ReplanRequest`;
+the shell runs :func:`run_replan` in a worker thread (the planner service first when
+``[blocked] replan = "service"``, waiting at most ``replan_timeout_s``, then the local replan
+:func:`raptor.mission.replan_local.replan_rest`) and hands the :class:`ReplanResult` back to
+the core as an input of a later tick, where the plan checks run and the mission drives on.
+The robot holds still (paused, motors at zero) meanwhile. A capture records the result on
+``/replan`` with the tick it entered, and a replay hands it in at that tick: a thread's timing
+is not reproducible.
 
-Contract: :func:`given_up` is pure. The length is the row driving dropped: the blocked row from
-where the robot stands (its projection on the row) to the row's end, and every other row given
-up in full. The area is that length times the plan's row spacing (the smallest distance between
-two distinct parallel rows of the old plan): an estimate of the swaths not seen, ``None`` for a
-plan of one row.
+Contract of :func:`given_up_by` (pure): the length is the row driving dropped — the rows of
+the old plan from the blocked motion on (the blocked one from the robot's projection on it)
+minus the row driving of the new plan; the rows given up are those with no row motion left in
+the new plan. The area is that length times the plan's row spacing (the smallest distance
+between two distinct parallel rows of the old plan): an estimate of the swaths not seen,
+``None`` for a plan of one row.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
-from raptor.mission.replan_local import LocalPlan
-from raptor.plan import Plan, Pose2D, Straight
+from raptor.bed import Bed
+from raptor.errors import RaptorError
+from raptor.geofence import check_fits_bed_exact
+from raptor.mission.replan_local import LocalPlan, replan_rest
+from raptor.plan import Plan, Pose2D, Straight, plan_from_json
+
+log = logging.getLogger("raptor.runtime")
+
+#: the planner service's blocking ask: (request document, timeout s) → the plan document;
+#: raises a :class:`raptor.errors.RaptorError` when no plan comes (nothing serves, timeout,
+#: an error reply)
+AskPlanner = Callable[[dict[str, Any], float], dict[str, Any]]
+
+
+@runtime_checkable
+class PlannerClient(Protocol):
+    """A link that can ask the planner service for a replan (blocking: a worker thread
+    calls it): :meth:`raptor.link.robot.ZenohRobotLink.ask_replan`."""
+
+    def ask_replan(self, request: dict[str, Any], timeout_s: float) -> dict[str, Any]: ...
+
+
+@dataclass(frozen=True)
+class ReplanRequest:
+    """What the core hands the shell for a replan (``id`` counts the core's requests)."""
+
+    id: int
+    t_s: float
+    plan: Plan
+    blocked_index: int
+    pose: Pose2D
+    bed: Bed                       # the working bed, the keep-outs included
+    rows_completed: tuple[int, ...]
+    obstacle: int | None
+    service: bool                  # ask the planner service first
+    timeout_s: float
+
+    def service_json(self) -> dict[str, Any]:
+        """The ``planner/replan`` request (docs/link.md)."""
+        return {"bed_file": self.bed.to_json(), "plan": self.plan.to_json(),
+                "pose": {"x_m": self.pose.x_m, "y_m": self.pose.y_m,
+                         "yaw_rad": self.pose.yaw_rad},
+                "blocked_index": self.blocked_index,
+                "rows_completed": list(self.rows_completed)}
+
+
+@dataclass(frozen=True)
+class ReplanResult:
+    """The shell's answer to request ``request_id``: ``source`` ``"service"`` or ``"local"``
+    with its ``plan``, or None (no admissible way on); ``resumes_at``/``waypoint``: the local
+    replan's; ``note``: why the planner service's plan is not the one (empty when it is, or
+    when it was not asked)."""
+
+    request_id: int
+    source: str | None
+    plan: Plan | None
+    resumes_at: int | None = None
+    waypoint: tuple[float, float] | None = None
+    note: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return {"request_id": self.request_id, "source": self.source,
+                "plan": None if self.plan is None else self.plan.to_json(),
+                "resumes_at": self.resumes_at,
+                "waypoint_m": None if self.waypoint is None else list(self.waypoint),
+                "note": self.note}
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> ReplanResult:
+        """A recorded result (the capture's ``/replan``), for a replay."""
+        w = doc.get("waypoint_m")
+        return cls(int(doc["request_id"]), doc.get("source"),
+                   None if doc.get("plan") is None else plan_from_json(doc["plan"]),
+                   doc.get("resumes_at"), None if w is None else (float(w[0]), float(w[1])),
+                   str(doc.get("note", "")))
+
+
+def run_replan(req: ReplanRequest, ask: AskPlanner | None) -> ReplanResult:
+    """The replan's work (in a worker thread; a plan that cannot be made is a result, not an
+    error): the planner service's plan when asked and it passes :func:`check_fits_bed_exact`
+    on the working bed, else the local replan's, else none."""
+    note = ""
+    if req.service:
+        if ask is None:
+            note = "planner service: no link to ask one"
+        else:
+            try:
+                plan = plan_from_json(ask(req.service_json(), req.timeout_s))
+                check_fits_bed_exact(plan, req.bed)
+                return ReplanResult(req.id, "service", plan)
+            except RaptorError as exc:
+                note = f"planner service: {exc}"
+        log.warning("blocked: %s; replanning locally", note)
+    local = replan_rest(req.plan, req.blocked_index, req.pose, req.bed)
+    if local is None:
+        return ReplanResult(req.id, None, None, note=note)
+    return ReplanResult(req.id, "local", local.plan, local.resumes_at, local.waypoint, note)
 
 
 @dataclass(frozen=True)
 class Replan:
-    """One local replan (or the reason there was none) for the status and the obstacle topic."""
+    """One replan (or the reason there was none) for the status and the obstacle topic;
+    ``source``: ``"service"`` or ``"local"`` (None: no plan)."""
 
     t_s: float
     blocked_index: int
@@ -33,10 +141,11 @@ class Replan:
     given_up_row_m: float
     given_up_m2: float | None
     reason: str
+    source: str | None = None
 
     def to_json(self) -> dict[str, object]:
-        return {"t_s": self.t_s, "blocked_index": self.blocked_index, "obstacle": self.obstacle,
-                "resumes_at": self.resumes_at,
+        return {"t_s": self.t_s, "source": self.source, "blocked_index": self.blocked_index,
+                "obstacle": self.obstacle, "resumes_at": self.resumes_at,
                 "waypoint_m": None if self.waypoint is None else
                 [round(self.waypoint[0], 3), round(self.waypoint[1], 3)],
                 "given_up_rows": list(self.given_up_rows),
@@ -47,20 +156,32 @@ class Replan:
 
 def given_up(plan: Plan, blocked_index: int, pose: Pose2D,
              local: LocalPlan) -> tuple[float, float | None]:
-    """(row length given up in m, its area in m² or None); see the module docstring."""
-    rows = set(local.given_up_rows)
-    length = 0.0
+    """(row length given up in m, its area in m² or None) by a local replan."""
+    _, length, area = given_up_by(plan, blocked_index, pose, local.plan)
+    return length, area
+
+
+def given_up_by(plan: Plan, blocked_index: int, pose: Pose2D,
+                new: Plan) -> tuple[tuple[int, ...], float, float | None]:
+    """(rows given up, row length given up in m, its area in m² or None) when ``new``
+    replaces the rest of ``plan`` from ``blocked_index``; see the module docstring."""
+    rest: dict[int, float] = {}
     for i, m in enumerate(plan.motions[blocked_index:], start=blocked_index):
-        if not isinstance(m, Straight) or m.row is None or m.row not in rows:
+        if not isinstance(m, Straight) or m.row is None:
             continue
+        length = m.length_m
         if i == blocked_index:
             ux, uy = _unit(m)
             along = (pose.x_m - m.from_m[0]) * ux + (pose.y_m - m.from_m[1]) * uy
-            length += m.length_m - min(max(along, 0.0), m.length_m)
-        else:
-            length += m.length_m
+            length -= min(max(along, 0.0), m.length_m)
+        rest[m.row] = rest.get(m.row, 0.0) + length
+    rows = [m for m in new.motions if isinstance(m, Straight) and m.row is not None]
+    kept = {m.row for m in rows}
+    length = max(sum(rest.values()) - sum(m.length_m for m in rows), 0.0)
     spacing = row_spacing_m(plan)
-    return length, None if spacing is None else length * spacing
+    return (tuple(r for r in rest if r not in kept), length,
+            None if spacing is None else length * spacing)
+
 
 
 def row_spacing_m(plan: Plan) -> float | None:

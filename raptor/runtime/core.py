@@ -57,10 +57,9 @@ from raptor.mission.machine import (
     Transition,
 )
 from raptor.mission.obstacles import ObstacleStore
-from raptor.mission.replan_local import replan_rest
 from raptor.plan import Plan, Pose2D, plan_hash
 from raptor.runtime.blocked_monitor import BlockedMonitor
-from raptor.runtime.blocked_replan import Replan, given_up
+from raptor.runtime.blocked_replan import Replan, ReplanRequest, ReplanResult, given_up_by
 from raptor.runtime.ceiling import Ceiling
 from raptor.runtime.devices import WheelReading
 from raptor.runtime.energy_watch import EnergySample, EnergyWatch, SampleKind
@@ -145,7 +144,9 @@ class TickOutput:
     are cut; ``command``: the body command after limiting (``STILL`` when cut); ``journal``: an
     entry to write, when the progress changed or is due; ``ready_status``: set on the tick the
     first pose exists (the status text for systemd's READY=1); ``energy``: the plan motions
-    whose measured energy ended at this tick (the shell records them on ``/energy``)."""
+    whose measured energy ended at this tick (the shell records them on ``/energy``);
+    ``replan``: a replan for the shell to work out off the tick and hand back
+    (:meth:`ControlCore.tick`'s ``replan_result``)."""
 
     setpoints: tuple[tuple[int, int], ...] | None
     command: Command
@@ -155,6 +156,7 @@ class TickOutput:
     ready_status: str | None
     events: tuple[TransitionEvent, ...]
     energy: tuple[MotionEnergy, ...] = ()
+    replan: ReplanRequest | None = None
 
     @property
     def cut(self) -> bool:
@@ -207,6 +209,9 @@ class ControlCore:
         self._ended: tuple[MotionEnergy, ...] = ()
         self.blocked = self._blocked_monitor(
             self.ceiling.bed)
+        #: the replan handed to the shell and not answered yet (the robot holds still)
+        self.replan_waiting: ReplanRequest | None = None
+        self._replan_ids = 1
 
     def _blocked_monitor(self, bed: Bed) -> BlockedMonitor:
         """The blocked-robot monitor on ``bed`` (its obstacles from the state dir)."""
@@ -224,12 +229,15 @@ class ControlCore:
     def tick(self, t: float, *, late_s: float, dt_s: float, wake_s: float,
              measurements: Sequence[Measurement],
              controllers: Sequence[ControllerInput], waited: bool = True,
-             shutting_down: bool = False) -> TickOutput:
+             shutting_down: bool = False,
+             replan_result: ReplanResult | None = None) -> TickOutput:
         """One control tick at nominal time ``t``: ``late_s`` behind its schedule, ``dt_s``
         since the previous one (for the rate limiters), woken at ``wake_s`` (``waited``: the
         loop slept for it, as recorded); ``measurements``: the hedgehog's, taken and received at
         or before ``t``;
-        ``shutting_down``: cut the motors whatever the mission says."""
+        ``shutting_down``: cut the motors whatever the mission says; ``replan_result``: the
+        shell's answer to a :class:`~raptor.runtime.blocked_replan.ReplanRequest` of an
+        earlier tick (:attr:`TickOutput.replan`)."""
         self.now_s = t
         self.tick_no += 1
         self._feed(t, measurements, controllers)
@@ -246,17 +254,19 @@ class ControlCore:
             self.mixer.reset()   # stop pushing now: no deceleration ramp into it
             cmd = STILL
             self._reseat_on_detection(t, est)
-        if self.blocked.pending_replan is not None:
-            self._replan_after_backoff(t, est)
+        replan = self._replan_due(t, est) if self.blocked.pending_replan is not None else None
+        if replan_result is not None:
+            self._apply_replan(t, replan_result)
         cmd = self._geofence(t, est, cmd)
         self._battery_step(t)
         silent = [c for c in controllers if not self._answering(c)]
         cut = self.mission.motors_cut or shutting_down or bool(silent)
-        return self._output(t, late_s, wake_s, waited, dt_s, cmd, est, cut, ready_status)
+        return self._output(t, late_s, wake_s, waited, dt_s, cmd, est, cut, ready_status,
+                            replan)
 
     def _output(self, t: float, late_s: float, wake_s: float, waited: bool, dt_s: float,
                 cmd: Command, est: Estimate | None, cut: bool,
-                ready_status: str | None) -> TickOutput:
+                ready_status: str | None, replan: ReplanRequest | None) -> TickOutput:
         setpoints: tuple[tuple[int, int], ...] | None
         if cut:
             self.mixer.reset()
@@ -272,7 +282,7 @@ class ControlCore:
             self.mission.state, out.v_m_s, out.omega_rad_s, cut, waited)
         ended, self._ended = self._ended, ()
         return TickOutput(setpoints, out, est, record, journal, ready_status, self.take_events(),
-                          ended)
+                          ended, replan)
 
     def take_events(self) -> tuple[TransitionEvent, ...]:
         """The transitions since the last call (a tick's, or a command's)."""
@@ -555,52 +565,83 @@ class ControlCore:
             if not check.ok:
                 raise MissionStateError(check.reason)
 
-    # ---- blocked: the local replan after the back-off (issue 16) ----------------------------
+    # ---- blocked: the replan after the back-off, off the tick (issue 16) --------------------
 
-    def _replan_after_backoff(self, t: float, est: Estimate | None) -> None:
-        """Once the back-off has ended in its pause (no hold): the rest of the plan around the
-        keep-out (:func:`raptor.mission.replan_local.replan_rest`, checked on the working bed),
-        then as any plan at start (:meth:`_check_start`: the robot's bed, the geofence, the
-        approach, the battery); kept on disk (``plan.json``: the journal follows it) and driven
-        on with the rows completed kept. No admissible way on: the pause stays, its reason says
-        why, for an operator. Stopped, faulted or driving again meanwhile: nothing to do."""
+    def _replan_due(self, t: float, est: Estimate | None) -> ReplanRequest | None:
+        """Once the back-off has ended in its pause (no hold): the request for the rest of the
+        plan around the keep-out, for the shell to work out off the tick
+        (:mod:`raptor.runtime.blocked_replan`); the robot holds still until the result comes
+        back (:meth:`_apply_replan`). Stopped, faulted or driving again meanwhile: none."""
         m, b = self.mission, self.blocked
         if m.state is State.BACKING or (m.state is State.PAUSED and m.holds):
-            return
+            return None
         index, b.pending_replan = b.pending_replan, None
         if m.state is not State.PAUSED or m.plan is None or est is None or index is None:
+            return None
+        service = self.cfg.blocked.replan == "service"
+        req = ReplanRequest(self._replan_ids, t, m.plan, index,
+                            Pose2D(est.x_m, est.y_m, est.yaw_rad), b.bed,
+                            tuple(m.rows_completed),
+                            b.store.obstacles[-1].index if b.store.obstacles else None,
+                            service, self.cfg.blocked.replan_timeout_s)
+        self._replan_ids += 1
+        self.replan_waiting = req
+        log.info("blocked: replanning around keep-out %s from (%.2f, %.2f) m (%s)",
+                 req.obstacle, req.pose.x_m, req.pose.y_m,
+                 "planner service, then local" if service else "local")
+        return req
+
+    def _apply_replan(self, t: float, res: ReplanResult) -> None:
+        """The shell's result of the request waiting: checked as any plan at start
+        (:meth:`_check_start`: the robot's bed, the geofence, the approach, the battery); kept
+        on disk (``plan.json``: the journal follows it) and driven on with the rows completed
+        kept. No plan, or a refused one: the pause stays, its reason says why, for an operator.
+        A result for no request waiting, or once the robot is no longer paused at rest where
+        it asked (an operator acted), is dropped."""
+        m, b, req = self.mission, self.blocked, self.replan_waiting
+        if req is None or res.request_id != req.id:
+            log.warning("blocked: replan result %d dropped (no such request waiting)",
+                        res.request_id)
             return
-        plan, pose = m.plan, Pose2D(est.x_m, est.y_m, est.yaw_rad)
-        obstacle = b.store.obstacles[-1].index if b.store.obstacles else None
-        local = replan_rest(plan, index, pose, b.bed)
-        refused = (f"no admissible way on around it from ({pose.x_m:.2f}, {pose.y_m:.2f}) m "
-                   "(local replan)") if local is None else None
-        if local is not None:
+        self.replan_waiting = None
+        if m.state is not State.PAUSED or m.holds or m.plan is not req.plan:
+            log.warning("blocked: replan result dropped: the mission is %s now", m.state.value)
+            return
+        pose, plan, new = req.pose, req.plan, res.plan
+        how = "local replan" if res.source != "service" else "planner service"
+        refused = None if new is not None else (
+            f"no admissible way on around it from ({pose.x_m:.2f}, {pose.y_m:.2f}) m "
+            f"(local replan{'; ' + res.note if res.note else ''})")
+        if new is not None:
             try:
-                self._check_start(local.plan, 0)
+                self._check_start(new, 0)
             except (PlanError, MissionStateError) as exc:
-                refused = f"the local replan is refused: {exc}"
-        if local is None or refused is not None:
+                refused = f"the {how}'s plan is refused: {exc}"
+        if new is None or refused is not None:
             reason = f"{m.reason}; {refused}: an operator must clear it or change the plan"
             log.error("blocked: %s", reason)
-            b.replans.append(Replan(t, index, obstacle, None, None, (), 0.0, None, reason))
+            b.replans.append(Replan(t, req.blocked_index, req.obstacle, None, None, (), 0.0,
+                                    None, reason, res.source))
             m.pause(t, reason)
             self._events.append(TransitionEvent(Transition(t, m.state, m.state, reason),
                                                 self.status_text(), m.progress().row))
             return
-        row_m, area = given_up(plan, index, pose, local)
-        where = "" if local.waypoint is None else \
-            f" via ({local.waypoint[0]:.2f}, {local.waypoint[1]:.2f}) m"
-        reason = (f"replanned around keep-out {obstacle}: on at motion {local.resumes_at}"
-                  f"{where}, rows given up {list(local.given_up_rows)} ({row_m:.2f} m"
-                  + ("" if area is None else f", {area:.2f} m²") + ")")
+        rows, row_m, area = given_up_by(plan, req.blocked_index, pose, new)
+        if res.source == "service":
+            where = f" by the planner service ({len(new.motions)} motions)"
+        else:
+            where = f": on at motion {res.resumes_at}" + ("" if res.waypoint is None else
+                    f" via ({res.waypoint[0]:.2f}, {res.waypoint[1]:.2f}) m")
+        reason = (f"replanned around keep-out {req.obstacle}{where}, rows given up "
+                  f"{list(rows)} ({row_m:.2f} m" + ("" if area is None else f", {area:.2f} m²")
+                  + ")" + (f" [{res.note}]" if res.note else ""))
         log.warning("blocked: %s", reason)
-        b.replans.append(Replan(t, index, obstacle, local.resumes_at, local.waypoint,
-                                local.given_up_rows, row_m, area, reason))
-        self.store_plan(local.plan)
-        self.energy.start(local.plan, self.ceiling.bed if self.ceiling.exact(local.plan)
-                          else None, resumed=True)
-        m.replan(local.plan, t, reason)
+        b.replans.append(Replan(t, req.blocked_index, req.obstacle, res.resumes_at,
+                                res.waypoint, rows, row_m, area, reason, res.source))
+        self.store_plan(new)
+        self.energy.start(new, self.ceiling.bed if self.ceiling.exact(new) else None,
+                          resumed=True)
+        m.replan(new, t, reason)
 
     def _reseat_on_detection(self, t: float, est: Estimate) -> None:
         """On a new mark (a local replan due): the wheels spun against the obstacle, so the

@@ -407,7 +407,8 @@ class Demo:
                 if a.processes:
                     outcome = self.run_processes(plan_doc)
                 else:
-                    self.procs.stop("planner")  # planned: its workers' memory is free again
+                    if not a.unmapped:   # else a blocked robot asks it for a replan
+                        self.procs.stop("planner")  # planned: its workers' memory is free
                     outcome = self.run_lockstep(plan_doc)
                 if not outcome["interrupted"]:
                     self.phase = "stopping"

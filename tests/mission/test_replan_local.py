@@ -75,6 +75,6 @@ def test_the_area_given_up_is_the_rest_of_the_row_times_the_row_spacing(tmp_path
 def test_replan_mode_is_checked() -> None:
     from raptor.mission.blocked import BlockedConfig
 
-    assert BlockedConfig().replan == "local"
-    with pytest.raises(ValueError, match="replan must be one of local, none"):
+    assert BlockedConfig().replan == "service"
+    with pytest.raises(ValueError, match="replan must be one of service, local, none"):
         BlockedConfig(replan="laptop")
