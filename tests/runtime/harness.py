@@ -25,6 +25,7 @@ from drivers.transport import Transport
 from raptor.clock import ClockKind, ClockSpec
 from raptor.config import Config, parse_config
 from raptor.plan import Plan
+from raptor.runtime.api import RobotLink
 from raptor.runtime.app import Runtime
 from raptor.runtime.notify import Notifier
 from raptor.sim.world import SimWorld, WorldConfig
@@ -141,7 +142,7 @@ class Scenario:
     def __init__(self, tmp_path: Path, *, plan: Plan | None = None, start: bool = False,
                  overrides: dict[str, dict[str, Any]] | None = None,
                  world: WorldConfig | None = None, notifier: Notifier | None = None,
-                 line: str = "pty") -> None:
+                 line: str = "pty", link: RobotLink | None = None) -> None:
         self.device_dir = tmp_path / "dev"
         self.cfg = make_config(tmp_path, self.device_dir, overrides, widen=line == "pty")
         self.world = SimWorld(world or world_config(), self.device_dir)
@@ -155,7 +156,8 @@ class Scenario:
             self.world.hedgehog.device = self.modems["hedgehog"].device
             factory = self.host_end
         self.runtime = Runtime(self.cfg, plan=plan, start=start, notifier=notifier or
-                               Notifier({}), journal_fsync=False, transport_factory=factory)
+                               Notifier({}), journal_fsync=False, transport_factory=factory,
+                               link=link)
         self.code: int | None = None
 
     async def run(self, script: Callable[[Scenario], Awaitable[Any]]) -> tuple[int, Any]:
