@@ -163,6 +163,11 @@ class Runtime:
     def plans(self) -> dict[str, Plan]:
         return self.core.plans
 
+    @property
+    def replanning(self) -> bool:
+        """A blocked robot's replan is due or under way (it holds still, paused, meanwhile)."""
+        return self.core.replan_waiting is not None or self.core.blocked.pending_replan is not None
+
     # ---- building -------------------------------------------------------------------------
 
     def _stored_plan(self) -> Plan | None:

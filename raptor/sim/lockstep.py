@@ -34,8 +34,10 @@ from typing import Any
 
 from drivers.nullmodem import NullModem
 from raptor.clock import Pace, PacedEventLoop
+from raptor.link.errors import LinkUnreachable
 from raptor.plan import Plan
 from raptor.runtime.api import CommandHandler, RobotLink
+from raptor.runtime.blocked_replan import PlannerClient
 from raptor.sim.config import dumps_toml, runtime_config
 from raptor.sim.world import SimWorld, WorldConfig
 
@@ -85,6 +87,12 @@ class FollowingLink:
         self.obstacles.append(obstacle)
         if self.inner is not None:
             self.inner.publish_obstacle(obstacle)
+
+    def ask_replan(self, request: dict[str, Any], timeout_s: float) -> dict[str, Any]:
+        """The planner service's replan through the Zenoh link (a blocked robot's)."""
+        if not isinstance(self.inner, PlannerClient):
+            raise LinkUnreachable("planner/replan: the runtime has no Zenoh link")
+        return self.inner.ask_replan(request, timeout_s)
 
     async def run(self, handler: CommandHandler) -> None:
         if self.inner is not None:
@@ -203,7 +211,8 @@ def run_lockstep(setup: LockstepSetup, plan: Plan, speed: float, *,
             if s and key != last and on_state is not None:
                 on_state(s, loop.time())
             last = key
-            if s.get("state") in setup.stop_states:
+            if s.get("state") in setup.stop_states and not (
+                    s["state"] == "paused" and runtime.replanning):
                 stop_reason = f"mission {s['state']}"
                 runtime.request_shutdown(f"lockstep: mission {s['state']}")
                 return
