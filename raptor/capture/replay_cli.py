@@ -4,10 +4,12 @@ The runtime gets a :class:`~raptor.capture.replay.ReplayTransport` for every por
 serial device, the configuration recorded in the capture (or ``--config``), the plan recorded on
 ``/plan`` as ``{"plan": <plan JSON>, "start": bool}`` (or ``--plan``/``--start``), a private
 state directory and no link; the commands recorded on ``/cmd`` are issued again at their
-recorded times and their replies compared. It runs on a virtual loop whose ticks fall on the
-recorded tick grid, as fast as possible, until the recorded shutdown request (a ``/shutdown``
-record, else the end of the capture or just before the tick after the last recorded one; or the
-first divergence with ``--stop-on-divergence``);
+recorded times and their replies compared, and a blocked robot's replan results recorded on
+``/replan`` are handed to the core at their recorded ticks (nothing is replanned again). It
+runs on a virtual loop whose ticks fall on the recorded tick grid, as fast as possible, until
+the recorded shutdown request (a ``/shutdown`` record, else the end of the capture or just
+before the tick after the last recorded one; or the first divergence with
+``--stop-on-divergence``);
 ``--paced`` runs on an ordinary loop at recorded speed (``--speed K``: K times faster).
 
 It prints, in at most a screen, whether the replay reproduced the recording — every tx byte,
@@ -379,6 +381,7 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
 
     from raptor.clock import ScaledEventLoop
     from raptor.plan import load_plan, plan_from_json
+    from raptor.runtime.blocked_replan import ReplanResult
 
     cap = session.capture
     with tempfile.TemporaryDirectory(prefix="raptor-replay-") as tmp:
@@ -403,9 +406,13 @@ def run_runtime(session: Any, args: argparse.Namespace) -> RuntimeOutcome:
         else:
             plan, start = None, False
         collector = _Collector()
+        # a replan's result arrived from a worker thread at a moment no clock reproduces: the
+        # recording says at which tick it entered the core, and the replay hands it in there
+        replans = {int(j.obj["n"]): ReplanResult.from_json(j.obj["result"])
+                   for j in cap.json if j.topic == "/replan" and isinstance(j.obj, dict)}
         runtime = Runtime(cfg, plan=plan, start=start, recorder=collector, journal_fsync=False,
                           transport_factory=lambda port, path, baudrate: session.transport(port),
-                          tap_transports=False)
+                          tap_transports=False, replan_results=replans)
         commands = [j for j in cap.json if j.topic == "/cmd"]
         mismatches: list[dict[str, Any]] = []
 

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from raptor.link import codec
-from raptor.link.errors import LinkUnreachable
+from raptor.link.errors import CodecError, LinkUnreachable
 
 if TYPE_CHECKING:
     import zenoh
@@ -79,10 +79,15 @@ def ask_blocking(session: zenoh.Session, key: str, payload: bytes,
     replies = session.get(key, payload=payload, timeout=timeout_s,
                           consolidation=zenoh.ConsolidationMode.NONE)
     for r in replies:
-        sample = r.ok if r.ok is not None else r.err
-        if sample is None:
+        if r.ok is not None:
+            reply = codec.decode_reply(r.ok.payload.to_bytes(), key)
+        elif r.err is not None:
+            try:
+                reply = codec.decode_reply(r.err.payload.to_bytes(), key)
+            except CodecError:    # Zenoh's own error at the query's end ("Timeout")
+                continue
+        else:
             continue
-        reply = codec.decode_reply(sample.payload.to_bytes(), key)
         if reply.result is not None:
             return reply.result
     _no_reply(key, time.monotonic() - t0_s, timeout_s)
