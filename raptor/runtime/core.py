@@ -12,7 +12,10 @@ feeds the same core the same inputs and so gets the same outputs, bit for bit.
 The tick computes with the nominal tick time ``t`` it is given, never a time it reads. Besides
 the journal, the core writes one file itself: the obstacles a blocked robot marks
 (:mod:`raptor.runtime.blocked_monitor`, ``obstacles.json``), synchronously on the tick that
-marks one — a rare event, and a restart right after must keep it. The journal is the file
+marks one — a rare event, and a restart right after must keep it. A blocked robot's replan
+is not the core's work: the tick emits the request (:attr:`TickOutput.replan`) and the shell
+hands the result back as an input of a later tick (``replan_result``,
+:mod:`raptor.runtime.blocked_replan`). The journal is the file
 the core touches most (:class:`raptor.mission.journal.Journal`): it reads it to
 start a plan (fresh or resumed, :meth:`ControlCore.start_plan` — the one way a plan starts) and
 discards it on a fresh start; writing it is the shell's (a thread, off the loop). Plans the
