@@ -22,6 +22,7 @@ from typing import Any
 
 from drivers.nullmodem import NullModem
 from drivers.transport import Transport
+from raptor.capture.recorder import open_recorder
 from raptor.clock import ClockKind, ClockSpec
 from raptor.config import Config, parse_config
 from raptor.plan import Plan
@@ -142,7 +143,8 @@ class Scenario:
     def __init__(self, tmp_path: Path, *, plan: Plan | None = None, start: bool = False,
                  overrides: dict[str, dict[str, Any]] | None = None,
                  world: WorldConfig | None = None, notifier: Notifier | None = None,
-                 line: str = "pty", link: RobotLink | None = None) -> None:
+                 line: str = "pty", link: RobotLink | None = None,
+                 capture: bool = False) -> None:
         self.device_dir = tmp_path / "dev"
         self.cfg = make_config(tmp_path, self.device_dir, overrides, widen=line == "pty")
         self.world = SimWorld(world or world_config(), self.device_dir)
@@ -155,9 +157,11 @@ class Scenario:
             self.world.back.device = self.modems["roboclaw_back"].device
             self.world.hedgehog.device = self.modems["hedgehog"].device
             factory = self.host_end
+        #: ``capture``: record as ``raptor run`` does (``[capture]`` of the overrides)
+        self.recorder = open_recorder(self.cfg) if capture else None
         self.runtime = Runtime(self.cfg, plan=plan, start=start, notifier=notifier or
                                Notifier({}), journal_fsync=False, transport_factory=factory,
-                               link=link)
+                               link=link, recorder=self.recorder)
         self.code: int | None = None
 
     async def run(self, script: Callable[[Scenario], Awaitable[Any]]) -> tuple[int, Any]:
@@ -173,6 +177,8 @@ class Scenario:
                 await asyncio.sleep(0.3)  # the simulated motors' lag after the stop
                 self.world_motor_speeds = self.motor_speeds()
                 world_task.cancel()
+                if self.recorder is not None:
+                    self.recorder.close()
         return self.code, result
 
     def host_end(self, port: str, path: str, baudrate: int) -> Transport:

@@ -24,6 +24,7 @@ from typing import Any
 import pytest
 from shapely.geometry import box as shapely_box
 
+from raptor.cli import main
 from raptor.clock import ClockSpec
 from raptor.clock import run as run_on_clock
 from raptor.geofence import body_at
@@ -32,9 +33,10 @@ from raptor.link.keys import RobotKeys
 from raptor.link.robot import ZenohRobotLink
 from raptor.mission import replan_local
 from raptor.plan import Pose2D, Straight, plan_from_json, plan_hash
+from raptor.sim.config import dumps_toml
 from raptor.sim.procs import ProcessGroup, free_port
 from raptor.sim.world import WorldConfig
-from tests.runtime.harness import VIRTUAL, Scenario, wait_until
+from tests.runtime.harness import VIRTUAL, Scenario, config_doc, wait_until
 from tests.runtime.test_blocked_replan_e2e import BED, YS, three_rows
 from tests.sim.unmapped_util import box, write_unmapped
 
@@ -56,15 +58,31 @@ def services(tmp_path: Path, planner: bool) -> Iterator[str]:
         yield endpoint
 
 
+def overrides(blocked: dict[str, Any] | None = None,
+              more: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
+    return {"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]},
+            "blocked": blocked or {}, **(more or {})}
+
+
 def scenario(tmp_path: Path, link: ZenohRobotLink | None,
              blocked: dict[str, Any] | None = None,
-             more: dict[str, dict[str, Any]] | None = None) -> Scenario:
+             more: dict[str, dict[str, Any]] | None = None, capture: bool = False) -> Scenario:
     unmapped = write_unmapped(tmp_path / "unmapped.json", box(*BOX))
     return Scenario(tmp_path, plan=three_rows(), line="nullmodem", link=link,
-                    overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]},
-                               "blocked": blocked or {}, **(more or {})},
+                    overrides=overrides(blocked, more), capture=capture,
                     world=WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
                                       start=(0.35, YS[0], 0.0), unmapped_file=str(unmapped)))
+
+
+def config_file(tmp_path: Path, sc: Scenario, doc_overrides: dict[str, dict[str, Any]]) -> Path:
+    """The scenario's runtime config as a file (a replay runs with it: the harness's config
+    has no file text in the capture)."""
+    doc = config_doc(tmp_path, sc.device_dir, widen=False)
+    for section, values in doc_overrides.items():
+        doc.setdefault(section, {}).update(values)
+    path = tmp_path / "recorded.toml"
+    path.write_text(dumps_toml(doc))
+    return path
 
 
 def drive_to_the_end(sc: Scenario, link: ZenohRobotLink | None) -> dict[str, Any]:
@@ -91,6 +109,9 @@ def drive_to_the_end(sc: Scenario, link: ZenohRobotLink | None) -> dict[str, Any
             await wait_until(lambda: link.ready.is_set(), 30.0, "the link")
         async with asyncio.TaskGroup() as tg:
             watcher = tg.create_task(watch())
+            # off the tick grid: a command at a tick's very time on the virtual clock ran
+            # after that tick here and would run before it in a replay
+            await asyncio.sleep(0.007)
             await sc.command("start")
             await wait_until(lambda: sc.state in ("done", "fault") or (
                 sc.state == "paused" and "operator" in sc.runtime.mission.reason), 200.0, "done")
@@ -106,10 +127,11 @@ def robot_link(endpoint: str) -> ZenohRobotLink:
     return ZenohRobotLink(RobotKeys("r1"), ZenohSettings(mode=Mode.CLIENT, connect=(endpoint,)))
 
 
-def test_the_planner_service_replans_the_rest_around_the_box(tmp_path):
+def test_the_planner_service_replans_the_rest_around_the_box(tmp_path, capsys):
+    record = {"capture": {"enabled": True, "directory": str(tmp_path / "captures")}}
     with services(tmp_path, planner=True) as endpoint:
         link = robot_link(endpoint)
-        sc = scenario(tmp_path, link)
+        sc = scenario(tmp_path, link, more=record, capture=True)
         seen = drive_to_the_end(sc, link)
     mission, b = sc.runtime.mission, sc.runtime.core.blocked
     assert mission.state.value == "done", mission.reason
@@ -128,6 +150,16 @@ def test_the_planner_service_replans_the_rest_around_the_box(tmp_path):
     assert any(x > BOX[2] + 0.3 and abs(y - YS[0]) < 0.05 for x, y in seen["after"])
     assert {0, 1, 2} <= set(mission.rows_completed)
     assert seen["status"]["health"]["blocked"]["replans"][0]["source"] == "service"
+    # the replay has no link and no planner: it hands the recorded result in at its tick and
+    # reproduces every byte the robot sent
+    (mcap,) = sorted((tmp_path / "captures").glob("*.mcap"))
+    capsys.readouterr()
+    code = main(["replay", str(mcap), "--json", "--config",
+                 str(config_file(tmp_path, sc, overrides(more=record)))])
+    replayed = json.loads(capsys.readouterr().out)
+    assert replayed["divergence"] is None, replayed["divergence"]
+    assert replayed["reproduced"] is True and code == 0
+    assert replayed["mission_state"] == "done"
 
 
 def test_without_a_planner_the_robot_replans_locally_and_finishes(tmp_path):
