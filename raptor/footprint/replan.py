@@ -9,9 +9,11 @@ rest of the blocked row and never returns to what lies beyond the obstacle.
 Contract of :func:`replan_rest_cspace` (pure, no optimisation; the mount — the camera's
 footprint — is the old plan's, so every row it keeps sees what it saw):
 
-1. the C-space of the working bed (:class:`raptor.footprint.cspace.CSpace`: the keep-outs are
-   features like any other; clearance the geofence's, no tracking margin — the acceptance
-   test is the exact check below, as for the local replan);
+1. the C-space of the working bed (:class:`raptor.footprint.cspace.CSpace`) held to what the
+   robot accepts: the surveyed bed's parts at the geofence's clearance plus its tracking
+   margin (the robot's upload check, :func:`raptor.mission.geofence_guard.check_upload`), the
+   keep-outs the robot marked (``found-<index>``) at the clearance alone (as its local replan
+   holds them: the robot backs off only far enough for that);
 2. the rows still to drive: every row motion from ``blocked_index`` on whose row is not in
    ``rows_completed``, the blocked one from the robot's projection on it. Each is clipped to
    the pieces of its line where the row rectangle is clear (:meth:`CSpace.row_blocked`) and
@@ -24,8 +26,9 @@ footprint — is the old plan's, so every row it keeps sees what it saw):
    from the robot's pose by shortest paths in the turning C-space
    (:meth:`raptor.footprint.order.Roadmap.path`), with the turns onto each leg, and on to the
    old plan's end point;
-5. the whole plan must pass :func:`raptor.geofence.check_fits_bed_exact` on the working bed;
-   else :class:`PlanError` (the robot then replans locally).
+5. the whole plan must pass :func:`raptor.geofence.check_fits_bed_exact` on the working bed
+   and the robot's upload check on the surveyed bed; else :class:`PlanError` (the robot then
+   replans locally).
 
 The answer (:func:`replan_request`) is a ``raptor.plan/1`` document without a bed reference
 (it is driven on the robot's working bed, not the surveyed one) whose ``replan`` field says
@@ -41,6 +44,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import shapely.geometry
 
 from raptor.bed import Bed, BedError, bed_from_json
 from raptor.body import DEFAULT_BODY, BodyGeometry
@@ -48,7 +52,7 @@ from raptor.errors import PlanError, UsageError
 from raptor.footprint.cspace import CSpace, complement, to_bed, to_sweep
 from raptor.footprint.order import Roadmap
 from raptor.footprint.sweep import RobotBody
-from raptor.geofence import DEFAULT_CLEARANCE_M, check_fits_bed_exact
+from raptor.geofence import DEFAULT_CLEARANCE_M, DEFAULT_TRACKING_M, check_fits_bed_exact
 from raptor.plan import MotionRole, Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
 
 #: a clipped row piece shorter than this is not worth the turns onto it
@@ -132,8 +136,9 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
                        clearance_m: float = DEFAULT_CLEARANCE_M) -> ServiceReplan:
     """See the module docstring. ``bed`` is the working bed (with the keep-outs)."""
     half_length = max(body.front_m, body.back_m)
-    cs = CSpace.of(bed, RobotBody(length_m=2 * half_length, width_m=2 * body.half_width_m),
-                   clearance_m, 0.0)
+    surveyed, held = _beds(bed, DEFAULT_TRACKING_M)
+    cs = CSpace.of(held, RobotBody(length_m=2 * half_length, width_m=2 * body.half_width_m),
+                   clearance_m, DEFAULT_TRACKING_M)
     if not bool(cs.contains_turn(np.array([[pose.x_m, pose.y_m]]))[0]):
         raise PlanError(f"the robot at ({pose.x_m:.2f}, {pose.y_m:.2f}) m has no room to turn "
                         "in place there on the working bed")
@@ -179,10 +184,37 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
     meta["replanned_from"] = blocked_index
     new = Plan(plan.bed_length_m, plan.bed_width_m, pose, tuple(motions), meta, None)
     check_fits_bed_exact(new, bed, body, clearance_m)
+    check_fits_bed_exact(new, surveyed, body, clearance_m, DEFAULT_TRACKING_M)
     kept = tuple(sorted(driven))
     return ServiceReplan(new, kept, tuple(r for r in remaining if r not in driven),
                          tuple(sorted(clipped)),
                          max(sum(remaining.values()) - sum(driven.values()), 0.0))
+
+
+def _beds(bed: Bed, tracking_m: float) -> tuple[Bed, Bed]:
+    """(the surveyed bed: without the robot's marks; the bed to plan on: the marks shrunk by
+    ``tracking_m``, so that a C-space with that tracking margin holds them at the clearance)."""
+    features = bed.doc["features"]
+    marked = [f for f in features if _is_mark(f)]
+    surveyed = dict(bed.doc, features=[f for f in features if not _is_mark(f)])
+    held = dict(bed.doc, features=[f if not _is_mark(f) else _shrunk(f, tracking_m)
+                                   for f in features])
+    if not marked:
+        return bed, bed
+    return bed_from_json(surveyed, bed.name), bed_from_json(held, bed.name)
+
+
+def _is_mark(feature: dict[str, Any]) -> bool:
+    props = feature.get("properties") or {}
+    return props.get("kind") == "keepout" and str(props.get("name", "")).startswith("found-")
+
+
+def _shrunk(feature: dict[str, Any], by_m: float) -> dict[str, Any]:
+    poly = shapely.geometry.shape(feature["geometry"]).buffer(-by_m, join_style="mitre")
+    if poly.is_empty or poly.geom_type != "Polygon":
+        return feature
+    return dict(feature, geometry={"type": "Polygon", "coordinates": [
+        [[float(x), float(y)] for x, y in poly.exterior.coords]]})
 
 
 def _projection(m: Straight, pose: Pose2D) -> tuple[float, float]:

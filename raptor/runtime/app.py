@@ -416,7 +416,8 @@ class Runtime:
         service that waits at most ``[blocked] replan_timeout_s``); the next tick hands the
         result to the core."""
         ask = self.planner.ask_replan if self.planner is not None else None
-        self._replan_done = await asyncio.to_thread(run_replan, req, ask)
+        self._replan_done = await asyncio.to_thread(run_replan, req, ask,
+                                                    self.core.ceiling.check_plan)
 
     @staticmethod
     def _controller_input(dev: RoboclawDevice, t: float) -> ControllerInput:

@@ -105,10 +105,14 @@ class ReplanResult:
                    str(doc.get("note", "")))
 
 
-def run_replan(req: ReplanRequest, ask: AskPlanner | None) -> ReplanResult:
+def run_replan(req: ReplanRequest, ask: AskPlanner | None,
+               accept: Callable[[Plan], None] | None = None) -> ReplanResult:
     """The replan's work (in a worker thread; a plan that cannot be made is a result, not an
     error): the planner service's plan when asked and it passes :func:`check_fits_bed_exact`
-    on the working bed, else the local replan's, else none."""
+    on the working bed and ``accept`` (the robot's own plan check, raising PlanError:
+    :meth:`raptor.runtime.ceiling.Ceiling.check_plan`, whose exact check and corridors are
+    long on a big bed and so are done here and remembered, not in the tick), else the local
+    replan's (``accept`` run on it too, for the same reason), else none."""
     note = ""
     if req.service:
         if ask is None:
@@ -117,6 +121,8 @@ def run_replan(req: ReplanRequest, ask: AskPlanner | None) -> ReplanResult:
             try:
                 plan = plan_from_json(ask(req.service_json(), req.timeout_s))
                 check_fits_bed_exact(plan, req.bed)
+                if accept is not None:
+                    accept(plan)
                 return ReplanResult(req.id, "service", plan)
             except RaptorError as exc:
                 note = f"planner service: {exc}"
@@ -124,6 +130,11 @@ def run_replan(req: ReplanRequest, ask: AskPlanner | None) -> ReplanResult:
     local = replan_rest(req.plan, req.blocked_index, req.pose, req.bed)
     if local is None:
         return ReplanResult(req.id, None, None, note=note)
+    if accept is not None:
+        try:
+            accept(local.plan)
+        except RaptorError:
+            pass                      # the core refuses it, with this reason, remembered
     return ReplanResult(req.id, "local", local.plan, local.resumes_at, local.waypoint, note)
 
 
