@@ -142,7 +142,6 @@ class PlannerService:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        from raptor.link.client import hand_over
         from raptor.link.config import open_session_async
         from raptor.link.keys import planner_alive, planner_plan, planner_replan
 
@@ -164,9 +163,7 @@ class PlannerService:
                 for key, spec in ((planner_plan(self.prefix), self.plan_fn),
                                   (planner_replan(self.prefix), self.replan_fn)):
                     entities.append(session.declare_queryable(
-                        key, lambda q, spec=spec: hand_over(
-                            loop, self._accept, pool, q,
-                            q.payload.to_bytes() if q.payload is not None else b"", spec)))
+                        key, self._on_query(loop, pool, spec)))
                 entities.append(session.liveliness().declare_token(planner_alive(self.prefix)))
                 self.ready.set()
                 log.info("planner: serving %s with %d workers", planner_plan(self.prefix),
@@ -184,6 +181,16 @@ class PlannerService:
             # join the executor's manager thread now that its workers are gone, so that the
             # interpreter's exit hook does not wake a pipe the broken pool has closed
             pool.shutdown(wait=True)
+
+    def _on_query(self, loop: asyncio.AbstractEventLoop, pool: Any,
+                  spec: str) -> Callable[[zenoh.Query], None]:
+        """The queryable's callback (a Zenoh thread): the query to the loop, for ``spec``."""
+        from raptor.link.client import hand_over
+
+        def on_query(q: zenoh.Query) -> None:
+            hand_over(loop, self._accept, pool, q,
+                      q.payload.to_bytes() if q.payload is not None else b"", spec)
+        return on_query
 
     def _accept(self, pool, query: zenoh.Query, payload: bytes, spec: str) -> None:
         from raptor.link import codec
