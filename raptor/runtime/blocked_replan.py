@@ -1,14 +1,14 @@
 """What a local replan after a back-off gives up: the rows, their length and area.
 
-Why: a replan around a keep-out (:func:`raptor.mission.replan_local.replan_rest`) drops the
-rest of the row the robot was blocked on and any later row it cannot reach; the operator must
-see how much coverage that costs (``raptor ctl status``: ``health.blocked.replans``).
+Why: a replan around a keep-out (:func:`raptor.mission.replan_local.replan_rest`) cuts the
+rows the keep-out crosses and gives up what it cannot reach; the operator must see how much
+coverage that costs (``raptor ctl status``: ``health.blocked.replans``).
 
-Contract: :func:`given_up` is pure. The length is the row driving dropped: the blocked row from
-where the robot stands (its projection on the row) to the row's end, and every other row given
-up in full. The area is that length times the plan's row spacing (the smallest distance between
-two distinct parallel rows of the old plan): an estimate of the swaths not seen, ``None`` for a
-plan of one row.
+Contract: :func:`given_up` is pure. The length is the row driving dropped, as the replan
+measured it (:attr:`~raptor.mission.replan_local.LocalPlan.given_up_row_m`: per row, its length
+in the rest of the old plan minus its length in the new one). The area is that length times the
+plan's row spacing (the smallest distance between two distinct parallel rows of the old plan):
+an estimate of the swaths not seen, ``None`` for a plan of one row.
 """
 
 from __future__ import annotations
@@ -48,18 +48,8 @@ class Replan:
 def given_up(plan: Plan, blocked_index: int, pose: Pose2D,
              local: LocalPlan) -> tuple[float, float | None]:
     """(row length given up in m, its area in m² or None); see the module docstring."""
-    rows = set(local.given_up_rows)
-    length = 0.0
-    for i, m in enumerate(plan.motions[blocked_index:], start=blocked_index):
-        if not isinstance(m, Straight) or m.row is None or m.row not in rows:
-            continue
-        if i == blocked_index:
-            ux, uy = _unit(m)
-            along = (pose.x_m - m.from_m[0]) * ux + (pose.y_m - m.from_m[1]) * uy
-            length += m.length_m - min(max(along, 0.0), m.length_m)
-        else:
-            length += m.length_m
     spacing = row_spacing_m(plan)
+    length = local.given_up_row_m
     return length, None if spacing is None else length * spacing
 
 

@@ -1,0 +1,161 @@
+"""Where a local replan may drive: the row pieces clear of the keep-outs, and connectors.
+
+Why: :mod:`raptor.mission.replan_local` keeps the rows a new keep-out cuts, so it needs, for
+each straight of the old plan, the parts of it the body can still drive along, and shortest
+paths between those parts around the keep-out — both cheap enough for the robot's CPU.
+
+Contract (pure; ``bed`` is the working bed with the keep-outs):
+
+* :func:`clear_intervals` — for a straight ``a → b`` (the body facing ``b``), the sub-intervals
+  ``[t0, t1]`` of its length where the body rectangle grown by ``clearance + tracking`` meets
+  no keep-out. Exact for polygons (the cspace's strip argument: in the straight's own frame the
+  grown rectangle at ``t`` meets a connected piece of ``keep-outs ∩ strip(±half_width)`` exactly
+  when ``[t − half_length, t + half_length]`` meets that piece's extent along the line), and
+  conservative for the rounded corners of the grown body.
+* :class:`ReplanSpace` — the planner's turning C-space of the working bed
+  (:class:`raptor.footprint.cspace.CSpace`, with the tracking margin), and :meth:`path`: the
+  shortest connector between two of its points, from the planner's visibility roadmap
+  (:class:`raptor.footprint.order.Roadmap`) built only on the C-space near the two points (a
+  box 1 m, then 3 m beyond them, then the whole bed): a detour round a 0.3 m keep-out has a
+  handful of reflex vertices near it, not the few hundred of a whole ceiling.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+import shapely.ops
+from shapely import affinity
+from shapely.geometry import LineString, Point, Polygon, box
+from shapely.geometry.base import BaseGeometry
+
+from raptor.bed import Bed, FeatureKind
+from raptor.body import DEFAULT_TRACKING_M, BodyGeometry
+from raptor.footprint.cspace import CSpace
+from raptor.footprint.order import Roadmap
+from raptor.footprint.sweep import RobotBody
+
+#: how far beyond the two end points the roadmap's box reaches, tried in turn (m)
+CROP_STEPS_M = (1.0, 3.0)
+
+
+def keepouts(bed: Bed) -> list[Polygon]:
+    """The bed's keep-out polygons (what a robot marked; the plan was made without them)."""
+    return [f.footprint for f in bed.features
+            if f.kind is FeatureKind.KEEPOUT and isinstance(f.footprint, Polygon)]
+
+
+def clear_intervals(a_m: tuple[float, float], b_m: tuple[float, float],
+                    keep: list[Polygon], body: BodyGeometry, grow_m: float
+                    ) -> list[tuple[float, float]]:
+    """See the module docstring; ``grow_m`` is clearance + tracking margin. The whole
+    ``[(0, length)]`` when nothing is near; ``[]`` when nothing of it is clear."""
+    length = math.dist(a_m, b_m)
+    if length < 1e-9:
+        return [(0.0, 0.0)]
+    heading = math.atan2(b_m[1] - a_m[1], b_m[0] - a_m[0])
+    hw = body.half_width_m + grow_m
+    front, back = body.front_m + grow_m, body.back_m + grow_m
+    reach = math.hypot(max(front, back), hw)
+    seg = LineString([a_m, b_m])
+    near = [k for k in keep if seg.distance(k) < reach]
+    if not near:
+        return [(0.0, length)]
+    strip = box(-front - 1.0, -hw, length + back + 1.0, hw)
+    blocked: list[tuple[float, float]] = []
+    for k in near:
+        local = affinity.rotate(affinity.translate(k, -a_m[0], -a_m[1]), -heading,
+                                origin=(0, 0), use_radians=True)
+        for part in shapely.get_parts(local.intersection(strip)):
+            if part.is_empty:
+                continue
+            x0, _, x1, _ = part.bounds
+            blocked.append((x0 - front, x1 + back))
+    blocked.sort()
+    free: list[tuple[float, float]] = []
+    t = 0.0
+    for lo, hi in blocked:
+        if lo > t:
+            free.append((t, min(lo, length)))
+        t = max(t, hi)
+        if t >= length:
+            break
+    if t < length:
+        free.append((t, length))
+    return [(lo, hi) for lo, hi in free if hi > lo]
+
+
+@dataclass
+class ReplanSpace:
+    """The working bed's turning C-space and connectors in it; see the module docstring."""
+
+    cspace: CSpace
+    turn: BaseGeometry
+    _inner: BaseGeometry = field(repr=False)
+
+    @classmethod
+    def of(cls, bed: Bed, body: BodyGeometry, clearance_m: float,
+           tracking_m: float = DEFAULT_TRACKING_M) -> ReplanSpace:
+        """PlanError when the bed leaves no pose to turn in."""
+        half_length = max(body.front_m, body.back_m)
+        cs = CSpace.of(bed, RobotBody(2 * half_length, body.width_m), clearance_m, tracking_m)
+        turn = cs.turn
+        shapely.prepare(turn)
+        inner = turn.buffer(-1e-4)
+        return cls(cs, turn, inner if not inner.is_empty else turn)
+
+    def covers(self, p: tuple[float, float]) -> bool:
+        return bool(self.turn.covers(Point(p)))
+
+    def nearest(self, p: tuple[float, float]) -> tuple[float, float]:
+        """The turning pose nearest ``p`` (just inside the C-space)."""
+        q = shapely.ops.nearest_points(self._inner, Point(p))[0]
+        return float(q.x), float(q.y)
+
+    def turnable(self, a_m: tuple[float, float], b_m: tuple[float, float]
+                 ) -> list[tuple[float, float]]:
+        """The sub-intervals (along ``a → b``, m) of the segment inside the C-space."""
+        length = math.dist(a_m, b_m)
+        if length < 1e-9:
+            return [(0.0, 0.0)] if self.covers(a_m) else []
+        ux, uy = (b_m[0] - a_m[0]) / length, (b_m[1] - a_m[1]) / length
+        out = []
+        for part in shapely.get_parts(self.turn.intersection(LineString([a_m, b_m]))):
+            if part.is_empty:
+                continue
+            ts = [(x - a_m[0]) * ux + (y - a_m[1]) * uy for x, y in np.asarray(part.coords)]
+            lo, hi = max(min(ts), 0.0) + 1e-6, min(max(ts), length) - 1e-6
+            if hi >= lo:
+                out.append((lo, hi))
+        return sorted(out)
+
+    def path(self, p: tuple[float, float], q: tuple[float, float]
+             ) -> list[tuple[float, float]] | None:
+        """The shortest polyline p → q in the C-space (ends included), None if none."""
+        x0, y0 = min(p[0], q[0]), min(p[1], q[1])
+        x1, y1 = max(p[0], q[0]), max(p[1], q[1])
+        for grow in (*CROP_STEPS_M, None):
+            space = self.turn if grow is None else self.turn.intersection(
+                box(x0 - grow, y0 - grow, x1 + grow, y1 + grow))
+            piece = _piece_with(space, p, q)
+            if piece is None:
+                continue
+            try:
+                return Roadmap(piece).path(p, q)
+            except ValueError:
+                continue
+        return None
+
+
+def _piece_with(space: BaseGeometry, p: tuple[float, float],
+                q: tuple[float, float]) -> Polygon | None:
+    """The polygon of ``space`` holding both points (within 1 µm), or None."""
+    pp, qq = Point(p), Point(q)
+    for part in shapely.get_parts(space):
+        if isinstance(part, Polygon) and part.distance(pp) < 1e-6 and part.distance(qq) < 1e-6:
+            return part
+    return None
+
