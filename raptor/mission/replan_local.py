@@ -43,7 +43,7 @@ from raptor.bed import Bed
 from raptor.body import DEFAULT_TRACKING_M
 from raptor.geofence import DEFAULT_BODY, DEFAULT_CLEARANCE_M, BodyGeometry, check_plan
 from raptor.mission.replan_space import ReplanSpace, clear_intervals, keepouts
-from raptor.plan import Motion, MotionRole, Plan, PlanError, Pose2D, Rotate, Straight
+from raptor.plan import Motion, MotionRole, Plan, Pose2D, Rotate, Straight
 
 #: a row part shorter than this is not worth the detour to it (m)
 MIN_PIECE_M = 0.05
@@ -85,7 +85,7 @@ def _end(m: Motion) -> tuple[float, float]:
 
 def _point(a: tuple[float, float], b: tuple[float, float], t: float) -> tuple[float, float]:
     n = math.dist(a, b)
-    return (a[0] + (b[0] - a[0]) * t / n, a[1] + (b[1] - a[1]) * t / n)
+    return (float(a[0] + (b[0] - a[0]) * t / n), float(a[1] + (b[1] - a[1]) * t / n))
 
 
 def _rest(plan: Plan, blocked_index: int, pose: Pose2D) -> list[_Kept]:
@@ -143,14 +143,14 @@ def _leg(p: tuple[float, float], q: tuple[float, float], keep: list[Polygon],
         return [p, q]
     a = p if space.covers(p) else space.nearest(p)
     b = q if space.covers(q) else space.nearest(q)
-    mid = space.path(a, b)
+    mid = None if a is None or b is None else space.path(a, b)
     if mid is None:
         return None
     pts = [p, *mid, q]
     return [x for i, x in enumerate(pts) if i == 0 or math.dist(x, pts[i - 1]) > _GAP_M]
 
 
-def _chain(kept: list[_Kept], pose: Pose2D, plan: Plan, keep: list[Polygon],
+def _chain(kept: list[_Kept], pose: Pose2D, keep: list[Polygon],
            space: ReplanSpace, body: BodyGeometry, grow_m: float
            ) -> tuple[list[Motion], list[int], list[_Kept], tuple[float, float] | None]:
     """Step 3: the motions, the kept motion each belongs to, the kept motions reached and the
@@ -190,15 +190,12 @@ def replan_rest(plan: Plan, blocked_index: int, pose: Pose2D, bed: Bed,
                 clearance_m: float = DEFAULT_CLEARANCE_M) -> LocalPlan | None:
     """See the module docstring. ``bed`` is the working bed (with the keep-outs)."""
     grow_m = clearance_m + DEFAULT_TRACKING_M
-    try:
-        space = ReplanSpace.of(bed, body, clearance_m)
-    except PlanError:
-        return None
+    space = ReplanSpace.of(bed, body, clearance_m)
     keep = keepouts(bed)
     rest = _rest(plan, blocked_index, pose)
     kept = _cut(rest, keep, space, body, grow_m)
     for _ in range(REPAIR_ROUNDS + 1):
-        motions, owner, reached, waypoint = _chain(kept, pose, plan, keep, space, body, grow_m)
+        motions, owner, reached, waypoint = _chain(kept, pose, keep, space, body, grow_m)
         if not motions:
             return None
         candidate = replace(plan, start=pose, motions=tuple(motions), bed_ref=None,

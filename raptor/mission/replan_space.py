@@ -12,8 +12,9 @@ Contract (pure; ``bed`` is the working bed with the keep-outs):
   grown rectangle at ``t`` meets a connected piece of ``keep-outs ∩ strip(±half_width)`` exactly
   when ``[t − half_length, t + half_length]`` meets that piece's extent along the line), and
   conservative for the rounded corners of the grown body.
-* :class:`ReplanSpace` — the planner's turning C-space of the working bed
-  (:class:`raptor.footprint.cspace.CSpace`, with the tracking margin), and :meth:`path`: the
+* :class:`ReplanSpace` — the planner's turning C-space of the working bed (as
+  :class:`raptor.footprint.cspace.CSpace` builds it, with the tracking margin, all its
+  pieces), and :meth:`path`: the
   shortest connector between two of its points, from the planner's visibility roadmap
   (:class:`raptor.footprint.order.Roadmap`) built only on the C-space near the two points (a
   box 1 m, then 3 m beyond them, then the whole bed): a detour round a 0.3 m keep-out has a
@@ -34,12 +35,17 @@ from shapely.geometry.base import BaseGeometry
 
 from raptor.bed import Bed, FeatureKind
 from raptor.body import DEFAULT_TRACKING_M, BodyGeometry
-from raptor.footprint.cspace import CSpace
+from raptor.footprint.cspace import ARC_MARGIN_M, octagon
 from raptor.footprint.order import Roadmap
-from raptor.footprint.sweep import RobotBody
 
 #: how far beyond the two end points the roadmap's box reaches, tried in turn (m)
 CROP_STEPS_M = (1.0, 3.0)
+#: a rod's radius as the planner's C-space takes it (1 % larger than surveyed: it then holds
+#: the polygon the exact checks measure against)
+ROD_SCALE = 1.01
+#: how far an end point outside the C-space may be moved into it (the tracking margin's worth
+#: and a little: the robot's pose after a back-off, a row end the planner put at its edge)
+ESCAPE_M = 0.05
 
 
 def keepouts(bed: Bed) -> list[Polygon]:
@@ -92,27 +98,40 @@ def clear_intervals(a_m: tuple[float, float], b_m: tuple[float, float],
 class ReplanSpace:
     """The working bed's turning C-space and connectors in it; see the module docstring."""
 
-    cspace: CSpace
     turn: BaseGeometry
     _inner: BaseGeometry = field(repr=False)
 
     @classmethod
     def of(cls, bed: Bed, body: BodyGeometry, clearance_m: float,
            tracking_m: float = DEFAULT_TRACKING_M) -> ReplanSpace:
-        """PlanError when the bed leaves no pose to turn in."""
-        half_length = max(body.front_m, body.back_m)
-        cs = CSpace.of(bed, RobotBody(2 * half_length, body.width_m), clearance_m, tracking_m)
-        turn = cs.turn
+        """The turning C-space as the planner builds it (:meth:`CSpace.of`: the free area
+        eroded by the turning radius, the rods' circumscribed octagons cut out), but every
+        piece of it kept: a keep-out may cut the robot off from the planner's main piece,
+        and what the robot can still reach from where it stands is what counts."""
+        r_turn = body.turn_radius_m + clearance_m + tracking_m
+        area = bed.outline.difference(bed.openings)
+        others = [f.footprint for f in bed.features
+                  if f.kind in (FeatureKind.OBSTACLE, FeatureKind.KEEPOUT)]
+        if others:
+            area = area.difference(shapely.unary_union(others))
+        turn = area.buffer(-(r_turn + ARC_MARGIN_M), join_style="mitre", mitre_limit=2.0)
+        rods = [octagon(f.geometry.x, f.geometry.y, f.radius_m * ROD_SCALE + 1e-6 + r_turn)
+                for f in bed.features if f.kind is FeatureKind.ROD]
+        if rods:
+            turn = turn.difference(shapely.unary_union(rods))
         shapely.prepare(turn)
         inner = turn.buffer(-1e-4)
-        return cls(cs, turn, inner if not inner.is_empty else turn)
+        return cls(turn, inner if not inner.is_empty else turn)
 
     def covers(self, p: tuple[float, float]) -> bool:
         return bool(self.turn.covers(Point(p)))
 
-    def nearest(self, p: tuple[float, float]) -> tuple[float, float]:
-        """The turning pose nearest ``p`` (just inside the C-space)."""
+    def nearest(self, p: tuple[float, float]) -> tuple[float, float] | None:
+        """The turning pose nearest ``p`` (just inside the C-space), if within
+        :data:`ESCAPE_M`."""
         q = shapely.ops.nearest_points(self._inner, Point(p))[0]
+        if math.dist(p, (q.x, q.y)) > ESCAPE_M:
+            return None
         return float(q.x), float(q.y)
 
     def turnable(self, a_m: tuple[float, float], b_m: tuple[float, float]
@@ -129,7 +148,7 @@ class ReplanSpace:
             ts = [(x - a_m[0]) * ux + (y - a_m[1]) * uy for x, y in np.asarray(part.coords)]
             lo, hi = max(min(ts), 0.0) + 1e-6, min(max(ts), length) - 1e-6
             if hi >= lo:
-                out.append((lo, hi))
+                out.append((float(lo), float(hi)))
         return sorted(out)
 
     def path(self, p: tuple[float, float], q: tuple[float, float]
@@ -144,9 +163,10 @@ class ReplanSpace:
             if piece is None:
                 continue
             try:
-                return Roadmap(piece).path(p, q)
+                pts = Roadmap(piece).path(p, q)
             except ValueError:
                 continue
+            return [(float(x), float(y)) for x, y in pts]
         return None
 
 
