@@ -37,7 +37,9 @@ import math
 from collections import defaultdict
 from dataclasses import dataclass, replace
 
-from shapely.geometry import Point, Polygon
+import numpy as np
+import shapely
+from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 
 from raptor.bed import Bed
 from raptor.body import DEFAULT_TRACKING_M
@@ -106,16 +108,25 @@ def _cut(rest: list[_Kept], keep: list[Polygon], space: ReplanSpace, body: BodyG
          grow_m: float) -> list[_Kept]:
     """Step 2 of the module docstring."""
     r_turn = body.turn_radius_m + grow_m
+    reach = math.hypot(max(body.front_m, body.back_m) + grow_m, body.half_width_m + grow_m)
+    geoms = [Point(m.at_m) if isinstance(m, Rotate) else
+             LineString([m.from_m, m.to_m]) if m.length_m > 0 else Point(m.from_m)
+             for m in (k.motion for k in rest)]
+    away = shapely.distance(np.array(geoms, dtype=object), MultiPolygon(keep)) if keep \
+        else np.full(len(rest), math.inf)
     out: list[_Kept] = []
-    for k in rest:
+    for k, d in zip(rest, away, strict=True):
         m = k.motion
         if isinstance(m, Rotate):
-            if not any(Point(m.at_m).distance(p) < r_turn for p in keep):
+            if d >= r_turn:
                 out.append(k)
             continue
         length = m.length_m
+        if d >= reach or length < 1e-9:
+            out.append(k)
+            continue
         free = clear_intervals(m.from_m, m.to_m, keep, body, grow_m)
-        if free == [(0.0, length)] or length < 1e-9:
+        if free == [(0.0, length)]:
             out.append(k)
             continue
         if m.row is None:
