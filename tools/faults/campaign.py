@@ -28,9 +28,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def all_scenarios():
-    from tools.faults import fuzz, linkfaults, scenarios
+    from tools.faults import fuzz, linkfaults, scenarios, unmapped
 
-    return scenarios.SCENARIOS + linkfaults.SCENARIOS + fuzz.SCENARIOS
+    return scenarios.SCENARIOS + linkfaults.SCENARIOS + fuzz.SCENARIOS + unmapped.SCENARIOS
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:

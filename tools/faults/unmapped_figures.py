@@ -56,31 +56,29 @@ def _context(plan_doc: dict[str, Any], bed: Bed) -> tuple[Any, np.ndarray]:
     return Context(bed, CeilingConfig(camera=camera)), fp
 
 
-def unseeable_cells(plan_doc: dict[str, Any], bed: Bed, working: Bed) -> tuple[int, int, float]:
-    """(visible-target cells, of them unseeable because of the working bed's marks, cell m²):
-    the cells near a mark the plan's footprint covers from some admissible pose of ``bed``
-    but from none of ``working``."""
+def lost_cells(grid: Any, origin: tuple[float, float], fp: np.ndarray, bed: Bed,
+               working: Bed) -> np.ndarray:
+    """(ny, nx) cells of ``grid`` (its corner at ``origin``) within the footprint's reach of a
+    mark of ``working`` that the footprint ``fp`` covers from some admissible pose of ``bed``
+    but from none of ``working``; see the module docstring."""
     from raptor.footprint.coverage_raster import BedGrid, rasterise_convex
     from raptor.footprint.sweep import place
 
-    ctx, fp = _context(plan_doc, bed)
-    n = int(ctx.mask.sum())
+    lost = np.zeros((grid.ny, grid.nx), dtype=bool)
     marks = [f.footprint for f in working.features if f.kind is FeatureKind.KEEPOUT]
     if not marks or len(fp) < 3:
-        return n, 0, ctx.cell_m2
+        return lost
     reach = float(np.hypot(fp[:, 0], fp[:, 1]).max())
-    g = ctx.grid
-    x0, y0 = ctx.origin
+    x0, y0 = origin
     corners = np.array(DEFAULT_BODY.corners())
-    lost = np.zeros_like(ctx.mask)
     for mark in marks:
         mx0, my0, mx1, my1 = mark.bounds
-        ix0 = max(int((mx0 - reach - x0) / g.dx), 0)
-        iy0 = max(int((my0 - reach - y0) / g.dy), 0)
-        ix1 = min(math.ceil((mx1 + reach - x0) / g.dx), g.nx)
-        iy1 = min(math.ceil((my1 + reach - y0) / g.dy), g.ny)
-        local = BedGrid((ix1 - ix0) * g.dx, (iy1 - iy0) * g.dy, g.resolution_m)
-        lo = np.array([x0 + ix0 * g.dx, y0 + iy0 * g.dy])
+        ix0 = max(int((mx0 - reach - x0) / grid.dx), 0)
+        iy0 = max(int((my0 - reach - y0) / grid.dy), 0)
+        ix1 = min(math.ceil((mx1 + reach - x0) / grid.dx), grid.nx)
+        iy1 = min(math.ceil((my1 + reach - y0) / grid.dy), grid.ny)
+        local = BedGrid((ix1 - ix0) * grid.dx, (iy1 - iy0) * grid.dy, grid.resolution_m)
+        lo = np.array([x0 + ix0 * grid.dx, y0 + iy0 * grid.dy])
         grow = reach + DEFAULT_BODY.turn_radius_m
         px = np.arange(mx0 - grow, mx1 + grow, POSE_STEP_M)
         py = np.arange(my0 - grow, my1 + grow, POSE_STEP_M)
@@ -92,12 +90,19 @@ def unseeable_cells(plan_doc: dict[str, Any], bed: Bed, working: Bed) -> tuple[i
             ok = shapely.distance(bodies, b.forbidden) >= DEFAULT_CLEARANCE_M
             seen.append(rasterise_convex(local, place(fp, poses[ok]) - lo))
         window = lost[iy0:iy1, ix0:ix1]
-        window |= seen[0][:window.shape[0], :window.shape[1]] & ~seen[1][
-            :window.shape[0], :window.shape[1]]
-    return n, int((lost & ctx.mask).sum()), ctx.cell_m2
+        h, w = window.shape
+        window |= seen[0][:h, :w] & ~seen[1][:h, :w]
+    return lost
 
 
-def _pushes(truth_path: Path, states: list[tuple[float, str, str]]) -> float:
+def unseeable_cells(plan_doc: dict[str, Any], bed: Bed, working: Bed) -> tuple[int, int, float]:
+    """(visible-target cells, of them unseeable because of the working bed's marks, cell m²)."""
+    ctx, fp = _context(plan_doc, bed)
+    lost = lost_cells(ctx.grid, ctx.origin, fp, bed, working)
+    return int(ctx.mask.sum()), int((lost & ctx.mask).sum()), ctx.cell_m2
+
+
+def longest_push_s(truth_path: Path, states: list[tuple[float, str, str]]) -> float:
     """The longest contact while the mission was not backing off (s, truth log times)."""
     longest, since = 0.0, None
     k, state = 0, ""
@@ -119,6 +124,27 @@ def _pushes(truth_path: Path, states: list[tuple[float, str, str]]) -> float:
     return longest
 
 
+def contacts_and_latency(states: list[tuple[float, str, str]], events: list[dict[str, Any]],
+                         n_mapped: int) -> tuple[dict[int, int], dict[int, float | None], int]:
+    """(contacts per unmapped obstacle, its latency from first contact to the first back-off
+    after it, s — None: never detected —, back-offs): the obstacle is the K-th of the
+    unmapped file (the world bed's feature ``n_mapped + K``)."""
+    first: dict[int, float] = {}
+    contacts: dict[int, int] = {}
+    for e in events:
+        if e["event"] == "collision" and e.get("unmapped"):
+            k = e["feature"] - n_mapped
+            first.setdefault(k, e["t_s"])
+            contacts[k] = contacts.get(k, 0) + 1
+    backoffs = [t for (t, s, _), prev in zip(states, [None, *states], strict=False)
+                if s == "backing" and (prev is None or prev[1] != "backing")]
+    latency: dict[int, float | None] = {}
+    for k, t0 in first.items():
+        after = [t for t in backoffs if t >= t0 - 0.05]
+        latency[k] = round(after[0] - t0, 3) if after else None
+    return contacts, latency, len(backoffs)
+
+
 def run_figures(out: Path, unmapped_file: Path) -> dict[str, Any]:
     """Every figure of one finished demo folder; see the module docstring."""
     from raptor.capture.reader import read_capture
@@ -134,33 +160,20 @@ def run_figures(out: Path, unmapped_file: Path) -> dict[str, Any]:
     events = rep.truth_events(out / "sim" / "truth.jsonl")
     n_mapped = len(bed.features)
     unmapped = json.loads(unmapped_file.read_text())["features"]
-    first_contact: dict[int, float] = {}
-    contacts: dict[int, int] = {}
-    for e in events:
-        if e["event"] == "collision" and e.get("unmapped"):
-            k = e["feature"] - n_mapped
-            first_contact.setdefault(k, e["t_s"])
-            contacts[k] = contacts.get(k, 0) + 1
-    detections = [(t, reason) for (t, s, reason), prev in zip(states, [None, *states],
-                                                              strict=False)
-                  if s == "backing" and (prev is None or prev[1] != "backing")]
-    latency: dict[int, float | None] = {}
-    for k, t0 in first_contact.items():
-        after = [t for t, _ in detections if t >= t0 - 0.05]
-        latency[k] = round(after[0] - t0, 3) if after else None
+    contacts, latency, detections = contacts_and_latency(states, events, n_mapped)
     n, unseen, cell_m2 = unseeable_cells(plan_doc, bed, working)
     seen = report["ceiling_bed"]["visible_coverage_executed"]
     return {
         "dir": str(out), "mission": report["mission_state"],
         "mission_time_s": report["mission_time_s"], "executed_path_m": report["executed_path_m"],
         "planned_path_m": report.get("planned_path_m"),
-        "detections": len(detections),
+        "detections": detections,
         "contacts": {f"{k} ({unmapped[k]['properties']['kind']})": contacts.get(k, 0)
                      for k in range(len(unmapped))},
         "latency_s": {str(k): v for k, v in sorted(latency.items())},
         "falls": report["ceiling_bed"].get("falls"),
         "bed_collisions": report["ceiling_bed"].get("bed_collisions"),
-        "longest_push_s": round(_pushes(out / "sim" / "truth.jsonl", states), 3),
+        "longest_push_s": round(longest_push_s(out / "sim" / "truth.jsonl", states), 3),
         "marks": len(working.features) - n_mapped,
         "visible_coverage_executed": seen,
         "visible_coverage_predicted": report["ceiling_bed"].get("visible_coverage_predicted"),
