@@ -107,8 +107,11 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
     assert len(b.replans) == 1 and b.replans[0].resumes_at is not None
     r = b.replans[0]
     assert 0 in r.given_up_rows and r.given_up_m2 is not None and r.given_up_m2 > 0
-    # rows 1 and 2 driven, the new plan the current one, on disk and in the journal
-    assert {1, 2} <= set(mission.rows_completed)
+    # row 0's far side (past the box), rows 1 and 2 driven; the new plan the current one, on
+    # disk and in the journal
+    assert {0, 1, 2} <= set(mission.rows_completed)
+    far = [m for m in sc.runtime.core.plan.motions if isinstance(m, Straight) and m.row == 0]
+    assert len(far) == 1 and far[0].from_m[0] > 1.8 and far[0].to_m == (2.65, 0.35)
     stored = plan_from_json(json.loads((tmp_path / "state" / "plan.json").read_text()))
     assert plan_hash(stored) == mission.plan_id == plan_hash(sc.runtime.core.plan)
     journal = json.loads((tmp_path / "state" / "journal.json").read_text())
