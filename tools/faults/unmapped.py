@@ -85,11 +85,11 @@ def demo_scenario(bed_file: str, unmapped: str, *extra: str, timeout_s: int) -> 
 
 
 SCENARIOS: list[Scenario] = [
-    Scenario("unmapped-box", "8 unmapped", "B1 with an unmapped 8 cm box on row 1 (raptor "
+    Scenario("unmapped-box", "10 unmapped", "B1 with an unmapped 8 cm box on row 1 (raptor "
              "demo, local replan)",
              demo_scenario("b1-rods-4x2", "b1-unmapped-box.json", "--pop", "12", "--gens", "3",
                            "--speed", "10", timeout_s=600)),
-    Scenario("unmapped-b3", "8 unmapped", "B3 with two unmapped boxes and a rod "
+    Scenario("unmapped-b3", "10 unmapped", "B3 with two unmapped boxes and a rod "
              "(raptor demo, local replan)",
              demo_scenario("b3-l-shape", "b3-unmapped.json", timeout_s=3300), short=False),
 ]
