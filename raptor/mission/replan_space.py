@@ -14,8 +14,8 @@ Contract (pure; ``bed`` is the working bed with the keep-outs):
   conservative for the rounded corners of the grown body.
 * :class:`ReplanSpace` — the planner's turning C-space of the working bed (as
   :class:`raptor.footprint.cspace.CSpace` builds it, with the tracking margin, all its
-  pieces), and :meth:`path`: the
-  shortest connector between two of its points, from the planner's visibility roadmap
+  pieces), and :meth:`path`: the shortest connector between two of its points, from the
+  planner's visibility roadmap
   (:class:`raptor.footprint.order.Roadmap`) built only on the C-space near the two points (a
   box 1 m, then 3 m beyond them, then the whole bed): a detour round a 0.3 m keep-out has a
   handful of reflex vertices near it, not the few hundred of a whole ceiling.
