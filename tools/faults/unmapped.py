@@ -13,7 +13,8 @@ a busy machine and a detour is about driving, not timing) and are judged on
   tests/sim/data/b3-unmapped.json`` (two 0.3 × 0.3 m boxes and a 1 cm rod; 10–25 min wall).
 
 Verdicts: the mission ``done``; every obstacle touched is detected (a back-off after its first
-contact within :data:`LATENCY_S`) with at most :data:`MAX_CONTACTS` contacts; no fall; no push
+contact within :data:`LATENCY_S`) with at most :data:`MAX_CONTACTS` contacts; no more
+back-offs than obstacles touched (no false detection); no fall; no push
 (contact while not backing off) longer than :data:`LATENCY_S`; visible coverage of what the
 marks leave seeable ≥ :data:`COVERAGE_MIN` (issue 16's 98 %).
 """
@@ -69,6 +70,8 @@ def demo_scenario(bed_file: str, unmapped: str, *extra: str, timeout_s: int) -> 
             f"latency from first contact per obstacle {latency} (limit {LATENCY_S} s)")
         res.check("contacts", all(n <= MAX_CONTACTS for n in contacts.values()),
                   f"contacts per obstacle {contacts}")
+        res.check("no false detection", f["detections"] <= len(contacts),
+                  f"{f['detections']} back-offs for {len(contacts)} obstacles touched")
         res.check("no fall", not f["falls"], f"{f['falls']} falls")
         res.check("no push", f["longest_push_s"] <= LATENCY_S,
                   f"longest push {f['longest_push_s']:.2f} s")
