@@ -4,7 +4,9 @@ For each polygon of the unmapped file, in plan order: the first straight whose b
 (walked in 5 mm steps), the contact where the body's front touches it, a keep-out marked there
 (:class:`raptor.mission.obstacles.ObstacleStore`, 0.3 m), the robot backed off 0.13 m (the
 0.15 m back-off ends 2–3 cm short), and :func:`raptor.mission.replan_local.replan_rest` timed
-with ``time.process_time`` (best of ``--runs``); the next obstacle is met on the replanned plan.
+with ``time.process_time`` (best of ``--runs``), and the exact check of the new plan alone
+(:func:`raptor.geofence.check_plan`, which the replan runs last); the next obstacle is met
+on the replanned plan.
 Rods are left out (a rod on the line is met by the body's side, not walked onto here).
 
     python -m tools.faults.replan_cpu PLAN.json --bed-file b3-l-shape \\
@@ -86,9 +88,15 @@ def main(argv: list[str] | None = None) -> int:
         if local is None:
             print(f"obstacle {k}: motion {i}, {1000 * best:.1f} ms: no admissible way on")
             return 1
-        assert check_plan(local.plan, working) == []
+        check = math.inf
+        for _ in range(a.runs):
+            t0 = time.process_time()
+            bad = check_plan(local.plan, working)
+            check = min(check, time.process_time() - t0)
+        assert bad == []
         print(f"obstacle {k}: motion {i} (row {plan.motions[i].row}) at "  # type: ignore[union-attr]
-              f"({pose.x_m:.2f}, {pose.y_m:.2f}) m: replan_rest {1000 * best:.1f} ms CPU; "
+              f"({pose.x_m:.2f}, {pose.y_m:.2f}) m: replan_rest {1000 * best:.1f} ms CPU "
+              f"(its exact check of the new plan alone {1000 * check:.1f} ms); "
               f"{len(local.plan.motions)} motions, rows losing length "
               f"{list(local.given_up_rows)}, {local.given_up_row_m:.2f} m given up, "
               f"rows lost {list(local.lost_rows)}")
