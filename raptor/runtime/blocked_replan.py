@@ -12,6 +12,8 @@ The robot holds still (paused, motors at zero) meanwhile. A capture records the 
 ``/replan`` with the tick it entered, and a replay hands it in at that tick: a thread's timing
 is not reproducible.
 
+What is given up must be seen: a replan around a keep-out cuts the rows it crosses, and the
+operator reads what that costs in ``raptor ctl status`` (``health.blocked.replans``).
 Contract of :func:`given_up_by` (pure): the length is the row driving dropped — the rows of
 the old plan from the blocked motion on (the blocked one from the robot's projection on it)
 minus the row driving of the new plan; the rows given up are those with no row motion left in
@@ -163,13 +165,6 @@ class Replan:
                 "given_up_row_m": round(self.given_up_row_m, 3),
                 "given_up_m2": None if self.given_up_m2 is None else round(self.given_up_m2, 3),
                 "reason": self.reason}
-
-
-def given_up(plan: Plan, blocked_index: int, pose: Pose2D,
-             local: LocalPlan) -> tuple[float, float | None]:
-    """(row length given up in m, its area in m² or None) by a local replan."""
-    _, length, area = given_up_by(plan, blocked_index, pose, local.plan)
-    return length, area
 
 
 def given_up_by(plan: Plan, blocked_index: int, pose: Pose2D,
