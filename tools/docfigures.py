@@ -88,7 +88,7 @@ FIGURES: tuple[Figure, ...] = (
            r"(?m)^path: (\d+\.\d+) m", "{:.2f} m", cost_s=400, cwd="tmp"),
     Figure("max-path-least", "docs/planner.md", "9.250 m", "raptor plan --max-path 1",
            r"the least is (\d+\.\d+ m)", cost_s=400, cwd="tmp"),
-    Figure("readme-demo-coverage", "README.md", "99.90 %", "raptor demo",
+    Figure("readme-demo-coverage", "README.md", "99.58 %", "raptor demo",
            r"true coverage, executed \[%\]\s+(\d+\.\d+)", "{} %", cost_s=400, cwd="tmp"),
     Figure("demo-under-load", "README.md", "10 of 10 runs done",
            "python -m tools.demo_under_load --runs 10", r"(\d+ of \d+ runs done)",
