@@ -503,11 +503,20 @@ class MissionMachine:
         self._last_along_m = along
         return err
 
+    def _row_ends_here(self, row: int) -> bool:
+        """A row is completed once, by its last piece: a replan around a keep-out splits a row
+        into pieces that keep its number, and progress must count rows, not pieces."""
+        assert self.plan is not None
+        later = self.plan.motions[self.motion_index + 1:]
+        return row not in self.rows_completed and not any(
+            isinstance(m, Straight) and m.row == row for m in later)
+
     def _next_motion(self, t_s: float, reason: str) -> None:
         motion = self._motion()
         if isinstance(motion, Straight) and motion.row is not None:
             if self._driven_m >= motion.length_m - self.control.position_tolerance_m:
-                self.rows_completed.append(motion.row)
+                if self._row_ends_here(motion.row):
+                    self.rows_completed.append(motion.row)
                 self.resume_index = self.motion_index + 1
                 self._short_row = False
                 reason = f"row {motion.row} complete"

@@ -43,6 +43,29 @@ def test_runs_the_two_row_plan_to_done():
     assert all(tr.reason for tr in r.m.transitions)
 
 
+def test_a_row_split_in_pieces_is_completed_once_by_its_last_piece():
+    """A replan around a keep-out keeps a row's pieces under its number: progress counts the
+    row once, when its last piece is done (it counted each piece: "rows done 23/21")."""
+    from raptor.plan import plan_from_json
+
+    plan = plan_from_json({
+        "schema": "raptor.plan/1", "bed": {"length_m": 3.0, "width_m": 1.0},
+        "start": {"x_m": 0.3, "y_m": 0.3, "yaw_rad": 0.0},
+        "motions": [
+            {"kind": "straight", "from_m": [0.3, 0.3], "to_m": [1.0, 0.3], "row": 0},
+            {"kind": "straight", "from_m": [1.0, 0.3], "to_m": [1.0, 0.7], "row": None},
+            {"kind": "straight", "from_m": [1.0, 0.7], "to_m": [2.0, 0.7], "row": None},
+            {"kind": "straight", "from_m": [2.0, 0.7], "to_m": [2.0, 0.3], "row": None},
+            {"kind": "straight", "from_m": [2.0, 0.3], "to_m": [2.7, 0.3], "row": 0},
+        ]})
+    r = Run()
+    r.m.start(plan, r.t)
+    r.until(lambda: r.m.motion_index >= 1)
+    assert r.m.rows_completed == []
+    r.until(lambda: r.m.state is State.DONE)
+    assert r.m.rows_completed == [0]
+
+
 def test_pause_holds_and_resume_continues_the_row():
     r = Run()
     r.m.start(two_row_plan(), r.t)

@@ -106,7 +106,8 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
     assert latency_s <= 0.5 + TICK_S, latency_s
     assert len(b.replans) == 1 and b.replans[0].resumes_at is not None
     r = b.replans[0]
-    assert 0 in r.given_up_rows and r.given_up_m2 is not None and r.given_up_m2 > 0
+    # row 0 lost the stretch to where the body can turn again past the box, not the row
+    assert r.given_up_rows == () and r.given_up_m2 is not None and r.given_up_m2 > 0
     # row 0's far side (past the box), rows 1 and 2 driven; the new plan the current one, on
     # disk and in the journal
     assert {0, 1, 2} <= set(mission.rows_completed)
