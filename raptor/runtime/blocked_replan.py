@@ -33,7 +33,7 @@ from typing import Any, Protocol, runtime_checkable
 from raptor.bed import Bed
 from raptor.errors import RaptorError
 from raptor.geofence import check_fits_bed_exact
-from raptor.mission.replan_local import LocalPlan, replan_rest
+from raptor.mission.replan_local import replan_rest
 from raptor.plan import Plan, Pose2D, Straight, plan_from_json
 
 log = logging.getLogger("raptor.runtime")
