@@ -35,11 +35,19 @@ witnesses see it:
     ``beacon_moved_fraction`` of the wheels' claim plus :data:`MOVED_NOISE_M` (a body held
     still or sliding along a face passes; one driving at full speed another way does not);
   - *pushing*: a held body's motors work against what holds it — the currents of a free body
-    rolling are a fraction of an ampere (0.07 A in the simulator, 1.1 A in its in-place turns),
-    pushing a box or spinning against a step several (3.1 A): a motor's latest current (the
-    energy meter polls them at 25 Hz while moving, :meth:`on_currents`) must be at least
-    ``current_gate_a``. Without current readings (none for :data:`CURRENT_STALE_S`, or the
-    gate 0) the beacon decides alone.
+    rolling straight are a fraction of an ampere (0.07 A in the simulator), pushing a box or
+    spinning against a step several (3.1 A): a motor's latest current (the energy meter polls
+    them at 25 Hz while moving, :meth:`on_currents`) must be at least ``current_gate_a``.
+    Without current readings (none for :data:`CURRENT_STALE_S`, or the gate 0) the beacon
+    decides alone. A body that *rotates* draws more: the wheels scrub sideways, a Coulomb
+    friction that is near its full value at a few hundredths of a rad/s (1.1 A in the
+    simulator's in-place turns and the ramps into and out of them) — the currents of a
+    rotating body say nothing of a push. So a current at the gate confirms a push (and lowers
+    the threshold to ``beacon_llr_threshold_pushing``) only while the gyro saw the body hold
+    its heading (every rate of the last :data:`CURRENT_SPAN_S` within
+    ``current_gate_max_yaw_rate_rad_s``, as a held body's is); else the beacon decides alone,
+    at ``beacon_llr_threshold`` (an unobstructed B3 demo fired twice in turns at a log-likelihood
+    ratio of 7–8 before this rule). A current below the gate vetoes a detection either way.
 
   Without fixes (an outage) nothing accumulates; after a gap longer than ``beacon_gap_s`` the
   reference restarts at the next fix. A fix farther than ``beacon_outlier_m`` from the
@@ -118,6 +126,7 @@ class BlockedConfig:
     reference_time_constant_s: float = 1.0
     beacon_gap_s: float = 0.5
     current_gate_a: float = 1.0
+    current_gate_max_yaw_rate_rad_s: float = 0.03
     rotation_missing_fraction: float = 0.5
     rotation_threshold_rad: float = 0.1
     min_claimed_omega_rad_s: float = 0.15
@@ -132,7 +141,8 @@ class BlockedConfig:
         for name in ("beacon_noise_m", "beacon_llr_threshold", "beacon_llr_threshold_pushing",
                      "beacon_window_s",
                      "beacon_lag_min_m", "beacon_outlier_m", "reference_time_constant_s",
-                     "beacon_gap_s", "rotation_threshold_rad", "min_claimed_omega_rad_s",
+                     "beacon_gap_s", "current_gate_max_yaw_rate_rad_s",
+                     "rotation_threshold_rad", "min_claimed_omega_rad_s",
                      "keepout_m", "backoff_speed_m_s", "same_place_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -232,6 +242,7 @@ class BlockedDetector:
         self.travel_llr = 0.0
         self.turn_sum_rad = 0.0
         self._last_gyro_t: float | None = None
+        self._rates: deque[tuple[float, float]] = deque()
         self._pending: tuple[Motion, int, str] | None = None
         self.currents_a: tuple[float, ...] = ()
         self._currents: dict[str, tuple[float, float]] = {}
@@ -341,6 +352,9 @@ class BlockedDetector:
     def on_gyro(self, t_s: float, yaw_rate_rad_s: float) -> None:
         dt = 0.0 if self._last_gyro_t is None else max(0.0, t_s - self._last_gyro_t)
         self._last_gyro_t = t_s
+        self._rates.append((t_s, abs(yaw_rate_rad_s)))
+        while self._rates[0][0] < t_s - HISTORY_S:
+            self._rates.popleft()
         w = self._claimed_omega(t_s)
         cfg = self.cfg
         if abs(w) < cfg.min_claimed_omega_rad_s:
@@ -410,16 +424,25 @@ class BlockedDetector:
 
     def _pushing(self, t_s: float) -> Push:
         """The currents' confirmation: ``MEASURED`` when a controller's latest reading, at
-        most :data:`CURRENT_SPAN_S` old, has a motor at ``current_gate_a`` or more; ``UNKNOWN``
-        when no currents are known (none in the last :data:`CURRENT_STALE_S`, or the gate 0):
-        then the beacon decides alone; else ``NO``."""
+        most :data:`CURRENT_SPAN_S` old, has a motor at ``current_gate_a`` or more and the body
+        held its heading meanwhile (:meth:`_steady`); ``UNKNOWN`` when no currents are known
+        (none in the last :data:`CURRENT_STALE_S`, or the gate 0) or the body rotated (its
+        scrub draws what a push would): then the beacon decides alone; else ``NO``."""
         gate = self.cfg.current_gate_a
         fresh = [a for t, a in self._currents.values() if t >= t_s - CURRENT_STALE_S]
         if gate <= 0 or not fresh:
             return Push.UNKNOWN
         if any(a >= gate for t, a in self._currents.values() if t >= t_s - CURRENT_SPAN_S):
-            return Push.MEASURED
+            return Push.MEASURED if self._steady(t_s) else Push.UNKNOWN
         return Push.NO
+
+    def _steady(self, t_s: float) -> bool:
+        """The gyro saw the body hold its heading over the currents' span up to ``t_s`` (and
+        since, up to the latest rate): no rate beyond ``current_gate_max_yaw_rate_rad_s``, and
+        at least one rate in the span (without a gyro, rotation cannot be ruled out)."""
+        limit = self.cfg.current_gate_max_yaw_rate_rad_s
+        span = [w for t, w in self._rates if t >= t_s - CURRENT_SPAN_S]
+        return bool(span) and max(span) <= limit
 
     def _at(self, t_s: float) -> _Odo | None:
         """The odometry at ``t_s`` (linear between samples; the nearest end outside)."""
