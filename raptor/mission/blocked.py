@@ -44,7 +44,7 @@ witnesses see it:
     simulator's in-place turns and the ramps into and out of them) — the currents of a
     rotating body say nothing of a push. So a current at the gate confirms a push (and lowers
     the threshold to ``beacon_llr_threshold_pushing``) only while the gyro saw the body hold
-    its heading (every rate of the last :data:`CURRENT_SPAN_S` within
+    its heading (the mean magnitude of its rates over the last :data:`CURRENT_SPAN_S` within
     ``current_gate_max_yaw_rate_rad_s``, as a held body's is); else the beacon decides alone,
     at ``beacon_llr_threshold`` (an unobstructed B3 demo fired twice in turns at a log-likelihood
     ratio of 7–8 before this rule). A current below the gate vetoes a detection either way.
@@ -438,11 +438,11 @@ class BlockedDetector:
 
     def _steady(self, t_s: float) -> bool:
         """The gyro saw the body hold its heading over the currents' span up to ``t_s`` (and
-        since, up to the latest rate): no rate beyond ``current_gate_max_yaw_rate_rad_s``, and
-        at least one rate in the span (without a gyro, rotation cannot be ruled out)."""
-        limit = self.cfg.current_gate_max_yaw_rate_rad_s
+        since, up to the latest rate): the rates' mean magnitude within
+        ``current_gate_max_yaw_rate_rad_s`` (the mean: a held body's single jolt is no turn),
+        and at least one rate in the span (without a gyro, rotation cannot be ruled out)."""
         span = [w for t, w in self._rates if t >= t_s - CURRENT_SPAN_S]
-        return bool(span) and max(span) <= limit
+        return bool(span) and sum(span) / len(span) <= self.cfg.current_gate_max_yaw_rate_rad_s
 
     def _at(self, t_s: float) -> _Odo | None:
         """The odometry at ``t_s`` (linear between samples; the nearest end outside)."""
