@@ -92,6 +92,7 @@ def test_lawnmower_turns_are_real_turns() -> None:
 @pytest.mark.parametrize(("doc", "message"), [
     ({"beacon_llr_threshold": 0}, "blocked: beacon_llr_threshold must be > 0"),
     ({"current_gate_a": -1}, "current_gate_a must be >= 0"),
+    ({"current_gate_max_yaw_rate_rad_s": 0}, "current_gate_max_yaw_rate_rad_s must be > 0"),
     ({"backoff_m": 0.5}, "backoff_m must be in"),
     ({"rotation_missing_fraction": 1.0}, "rotation_missing_fraction"),
     ({"keepout": 0.3}, "keepout"),
