@@ -35,7 +35,7 @@ from shapely.geometry.base import BaseGeometry
 
 from raptor.bed import Bed, FeatureKind
 from raptor.body import DEFAULT_TRACKING_M, BodyGeometry
-from raptor.footprint.cspace import ARC_MARGIN_M, octagon
+from raptor.footprint.cspace import ARC_MARGIN_M, complement, octagon
 from raptor.footprint.order import Roadmap
 
 #: how far beyond the two end points the roadmap's box reaches, tried in turn (m)
@@ -80,18 +80,8 @@ def clear_intervals(a_m: tuple[float, float], b_m: tuple[float, float],
                 continue
             x0, _, x1, _ = part.bounds
             blocked.append((x0 - front, x1 + back))
-    blocked.sort()
-    free: list[tuple[float, float]] = []
-    t = 0.0
-    for lo, hi in blocked:
-        if lo > t:
-            free.append((t, min(lo, length)))
-        t = max(t, hi)
-        if t >= length:
-            break
-    if t < length:
-        free.append((t, length))
-    return [(lo, hi) for lo, hi in free if hi > lo]
+    free = complement(np.array(sorted(blocked), dtype=float).reshape(-1, 2), 0.0, length)
+    return [(float(lo), float(hi)) for lo, hi in free]
 
 
 @dataclass
