@@ -34,7 +34,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from drivers.transport import DEFAULT_RX_LIMIT, PortLost, Transport, append_bounded
+from drivers.transport import DEFAULT_RX_LIMIT, PortLost, Replugging, Transport, append_bounded
 
 #: what a fault hook returns for one write: the bytes the line delivers, and how many seconds
 #: of loop time later (0: at once)
@@ -156,14 +156,13 @@ class NullModemHost(_End):
         self.modem.send(bytes(data), to_device=True)
 
 
-class NullModemDevice(_End):
+class NullModemDevice(_End, Replugging):
     """The device end, for a simulated twin: ``open()`` plugs the device in, ``unplug()`` and
     ``replug()`` act as a USB device vanishing and coming back (``on_replug`` is then called).
     ``path`` is the modem's name (there is no file to open)."""
 
     def __init__(self, modem: NullModem, name: str, rx_limit: int) -> None:
         super().__init__(modem, name, rx_limit)
-        self.on_replug: Callable[[], None] | None = None
 
     @property
     def plugged(self) -> bool:
@@ -185,14 +184,6 @@ class NullModemDevice(_End):
     async def write(self, data: bytes) -> None:
         self._check()
         self.modem.send(bytes(data), to_device=False)
-
-    async def unplug(self) -> None:
-        await self.close()
-
-    async def replug(self) -> None:
-        await self.open()
-        if self.on_replug is not None:
-            self.on_replug()
 
 
 class NullModem:

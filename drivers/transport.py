@@ -121,6 +121,28 @@ class PluggableDevice(Protocol):
     async def replug(self) -> None: ...
 
 
+class Replugging(abc.ABC):
+    """Unplug and replug for a device end that can :meth:`open` and :meth:`close` itself (the
+    :class:`PluggableDevice` protocol): ``replug`` opens it again and calls ``on_replug``.
+    Listed after the transport base, so the transport's own ``open``/``close`` are used."""
+
+    on_replug: Callable[[], None] | None = None
+
+    @abc.abstractmethod
+    async def open(self) -> None: ...
+
+    @abc.abstractmethod
+    async def close(self) -> None: ...
+
+    async def unplug(self) -> None:
+        await self.close()
+
+    async def replug(self) -> None:
+        await self.open()
+        if self.on_replug is not None:
+            self.on_replug()
+
+
 class FdTransport(Transport):
     """A transport over a non-blocking file descriptor watched by the event loop."""
 
@@ -361,7 +383,7 @@ def _make_pty() -> tuple[int, int, str]:
     return master, slave, os.ttyname(slave)
 
 
-class PtyDevice(FdTransport):
+class PtyDevice(FdTransport, Replugging):
     """The device side of a pseudo-terminal, for simulated devices.
 
     A client opens :attr:`path` (the pty slave, or the stable symlink ``link`` pointing to it)
@@ -378,7 +400,6 @@ class PtyDevice(FdTransport):
         self.link = Path(link) if link is not None else None
         self._slave: int | None = None
         self.slave_path: str = ""
-        self.on_replug: Callable[[], None] | None = None
 
     @property
     def path(self) -> str:
@@ -406,14 +427,6 @@ class PtyDevice(FdTransport):
             self._slave = None
         if self.link is not None and self.link.is_symlink():
             self.link.unlink(missing_ok=True)
-
-    async def unplug(self) -> None:
-        await self.close()
-
-    async def replug(self) -> None:
-        await self.open()
-        if self.on_replug is not None:
-            self.on_replug()
 
 
 def open_transport(url: str, baudrate: int = 115200, *, name: str | None = None) -> Transport:
