@@ -15,8 +15,8 @@ The runtime owns the robot; a link only translates. It gives the link two things
   runtime runs it under its TaskGroup. A link that fails is reported and
   restarted by the runtime; it never takes the motors with it.
 
-Verbs and their ``args`` (every reply has at least ``state``: the mission state after the
-command, and ``reason``):
+Verbs and their ``args`` (every reply but ``get-plan``'s has at least ``state``: the mission
+state after the command, and ``reason``):
 
 =============  ==============================================================================
 ``status``     ``{}`` → the full status (see :func:`status` fields below).
@@ -38,6 +38,9 @@ command, and ``reason``):
                ``device_timeout_s``) and says so in ``motors_stopped`` (bool).
 ``set-pose``   ``{"x_m": float, "y_m": float, "yaw_rad": float}`` → resets the estimator.
                Only while nothing moves (``idle``, ``paused``, ``done``, ``estop``, ``fault``).
+``get-plan``   ``{}`` (the current plan) or ``{"plan_id": str}`` (a stored one: uploaded,
+               started or replanned) → ``{"plan_id": str, "plan": <plan JSON>}`` (no
+               ``state``); ``not-found`` for an unknown id or when no plan is loaded.
 =============  ==============================================================================
 
 ``status`` reply fields: ``state``, ``reason``, ``plan_id`` (or null), ``motion_index``,
@@ -103,6 +106,7 @@ COMMANDS: dict[str, dict[str, Arg]] = {
     "estop": {"reason": Arg(ArgKind.STRING)},
     "set-pose": {name: Arg(ArgKind.NUMBER, required=True)
                  for name in ("x_m", "y_m", "yaw_rad")},
+    "get-plan": {"plan_id": Arg(ArgKind.STRING)},
 }
 VERBS = tuple(COMMANDS)
 

@@ -18,7 +18,7 @@ from typing import Any
 
 from raptor.errors import PlanError
 from raptor.mission.machine import AT_REST, MissionStateError, State
-from raptor.plan import Plan
+from raptor.plan import Plan, plan_hash
 from raptor.runtime.api import COMMANDS, VERBS, ArgKind, CommandError, ErrorCode
 from raptor.runtime.core import ControlCore
 
@@ -179,9 +179,27 @@ def _set_pose(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     return _reply(rt)
 
 
+def _get_plan(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
+    """A stored plan's document, so that a console that never saw it (a replan made on the
+    robot) can draw it; read only, allowed in every state."""
+    rt = call.core
+    _check_args("get-plan", args)
+    if "plan_id" in args:
+        pid = args["plan_id"]
+        plan = rt.plans.get(pid)
+        if plan is None:
+            raise CommandError(ErrorCode.NOT_FOUND, f"get-plan: no plan {pid!r:.40}")
+    elif rt.plan is not None:
+        plan = rt.plan
+        pid = plan_hash(plan)
+    else:
+        raise CommandError(ErrorCode.NOT_FOUND, "get-plan: no plan loaded")
+    return {"plan_id": pid, "plan": plan.to_json()}
+
+
 HANDLERS: dict[str, Callable[[_Call, dict[str, Any]], dict[str, Any]]] = {
     "status": _status, "plan": _plan, "start": _start, "pause": _pause, "resume": _resume,
-    "stop": _stop, "estop": _estop, "set-pose": _set_pose,
+    "stop": _stop, "estop": _estop, "set-pose": _set_pose, "get-plan": _get_plan,
 }
 
 

@@ -107,3 +107,22 @@ async def test_a_plan_made_for_a_larger_bed_is_refused_with_both_sizes(rt):
                           "2 x 1 m bed")
     smaller = {**two_row_plan().to_json(), "bed": {"length_m": 1.9, "width_m": 1.0}}
     assert (await rt.handle_command("plan", {"plan": smaller}))["n_rows"] == 2
+
+
+async def test_get_plan_returns_the_current_or_a_stored_plan(rt):
+    err = await _err(rt, "get-plan", {})
+    assert err.code is ErrorCode.NOT_FOUND and "no plan loaded" in err.reason
+    first = two_row_plan()
+    pid = (await rt.handle_command("plan", {"plan": first.to_json()}))["plan_id"]
+    second = two_row_plan(length_m=1.5)
+    pid2 = (await rt.handle_command("plan", {"plan": second.to_json()}))["plan_id"]
+    assert pid2 != pid
+    current = await rt.handle_command("get-plan", {})
+    assert current == {"plan_id": pid2, "plan": second.to_json()}
+    older = await rt.handle_command("get-plan", {"plan_id": pid})
+    assert older == {"plan_id": pid, "plan": first.to_json()}
+    json.dumps(older)
+    err = await _err(rt, "get-plan", {"plan_id": "0123456789abcdef"})
+    assert err.code is ErrorCode.NOT_FOUND and "0123456789abcdef" in err.reason
+    assert (await _err(rt, "get-plan", {"plan_id": 7})).code is ErrorCode.BAD_REQUEST
+    assert (await _err(rt, "get-plan", {"id": pid})).code is ErrorCode.BAD_REQUEST
