@@ -141,9 +141,10 @@ class RobotView:
             self.obstacles[ob["index"]] = ob
 
     def set_plan(self, pid: str | None, doc: dict[str, Any] | None,
-                 restart: bool = False) -> None:
+                 restart: bool = False, missing: str = "") -> None:
         """A new plan, or a plan started again from its first motion: the trail and the
-        coverage start again (a mission resumed from its journal keeps them)."""
+        coverage start again (a mission resumed from its journal keeps them). ``missing``:
+        what became of asking the robot for a plan the console has no document for."""
         from raptor.console.designs import summary
 
         if restart or (pid != self.plan_id and self.plan_id is not None):
@@ -154,8 +155,9 @@ class RobotView:
         self.coverage = LiveCoverage(footprint, self.resolution_m) if footprint else None
         self.coverage_note = ("" if self.coverage is not None
                               else "no plan" if pid is None
-                              else f"plan {pid} is unknown to the console (upload it from here "
-                                   "or start the console with --plan FILE)" if doc is None
+                              else f"plan {pid} is unknown to the console{missing} (upload it "
+                                   "from here or start the console with --plan FILE)"
+                              if doc is None
                               else f"plan {pid} has no camera or design")
 
     def on_pose(self, fields: dict[str, Any]) -> dict[str, Any]:
@@ -209,6 +211,11 @@ class Hub:
         self._want_operator = False
         self._tokens: dict[str, Any] = {}
         self._ident = f"console-{os.getpid()}"
+        #: where the plan fetches run (:meth:`run`'s TaskGroup); None while not running
+        self._tasks: asyncio.TaskGroup | None = None
+        self._fetching: set[str] = set()
+        #: plan id -> why the robot did not send it (it is not asked again)
+        self._fetch_failed: dict[str, str] = {}
 
     # ---- running -------------------------------------------------------------------------
 
@@ -231,11 +238,14 @@ class Hub:
                 all_alive(self.prefix),
                 lambda s: hand_over(loop, self._on_alive, str(s.key_expr),
                                     s.kind == zenoh.SampleKind.PUT), history=True))
-            self.ready.set()
-            while True:
-                self._poll_link(loop.time())
-                await asyncio.sleep(LINK_POLL_S)
+            async with asyncio.TaskGroup() as tasks:
+                self._tasks = tasks
+                self.ready.set()
+                while True:
+                    self._poll_link(loop.time())
+                    await asyncio.sleep(LINK_POLL_S)
         finally:
+            self._tasks = None
             self.ready.clear()
             for token in self._tokens.values():
                 with contextlib.suppress(Exception):
@@ -343,7 +353,9 @@ class Hub:
                      and msg.fields.get("motion_index") == 0)
             if fresh or pid != view.plan_id or (pid is not None and view.plan is None
                                                 and self.plans.get(pid) is not None):
-                view.set_plan(pid, self.plans.get(pid) if pid else None, restart=fresh)
+                doc = self.plans.get(pid) if pid else None
+                missing = "" if pid is None or doc is not None else self._ask_plan(robot, pid)
+                view.set_plan(pid, doc, restart=fresh, missing=missing)
                 self.emit(robot, view.snapshot(now))
                 self.emit(None, self.robots_message(now))
                 return
@@ -361,6 +373,48 @@ class Hub:
             view.coverage.forget_last()
         self._update_tokens()
         self.emit(None, self.robots_message(now))
+
+    # ---- plans the robot made (a replan around an obstacle) -----------------------------------
+
+    def _ask_plan(self, robot: str, pid: str) -> str:
+        """Ask ``robot`` for plan ``pid`` (once per id, in the background); returns the coverage
+        note's addition that says so."""
+        if pid in self._fetch_failed:
+            return f" and {robot} did not send it ({self._fetch_failed[pid]})"
+        if pid not in self._fetching and self._tasks is not None:
+            self._fetching.add(pid)
+            self._tasks.create_task(self._fetch_plan(robot, pid))
+        return f": asking {robot} for it"
+
+    async def _fetch_plan(self, robot: str, pid: str) -> None:
+        """``get-plan`` for ``pid``; on the reply the robot's view follows the plan (while it
+        still names it). A failure is kept: that id is not asked for again."""
+        from raptor.errors import PlanError
+
+        why = ""
+        try:
+            result = await self.command(robot, "get-plan", {"plan_id": pid})
+            doc = result.get("plan")
+            if not isinstance(doc, dict):
+                why = "its reply carries no plan"
+            elif self.plans.add(doc) != pid:
+                why = "it sent another plan"
+        except RemoteError as exc:
+            why = f"{exc.code}: {exc.reason}"
+        except (LinkError, PlanError) as exc:
+            why = str(exc)
+        finally:
+            self._fetching.discard(pid)
+        if why:
+            self._fetch_failed[pid] = why[:200]
+            log.warning("console: plan %s not fetched from %s: %s", pid, robot, why)
+        view = self.views.get(robot)
+        if view is None or view.plan_id != pid:
+            return
+        view.set_plan(pid, self.plans.get(pid), missing=self._ask_plan(robot, pid) if why
+                      else "")
+        now = asyncio.get_running_loop().time()
+        self.emit(robot, view.snapshot(now))
 
     # ---- operator presence -------------------------------------------------------------------
 

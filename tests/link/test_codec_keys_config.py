@@ -106,7 +106,8 @@ def test_request_encoding_is_checked_before_sending():
 def test_every_verb_accepts_its_documented_arguments():
     examples = {"status": {}, "plan": {"plan": {}}, "start": {"plan_id": "abc", "resume": False},
                 "pause": {"reason": "r"}, "resume": {}, "stop": {}, "estop": {"reason": "r"},
-                "set-pose": {"x_m": 1, "y_m": 2.5, "yaw_rad": -3}}
+                "set-pose": {"x_m": 1, "y_m": 2.5, "yaw_rad": -3},
+                "get-plan": {"plan_id": "0123456789abcdef"}}
     assert set(examples) == set(codec.COMMAND_ARGS)
     for verb, args in examples.items():
         assert codec.decode_request(verb, codec.encode_request(verb, args)) == args
