@@ -199,6 +199,23 @@ async def test_an_unknown_plan_is_named_and_a_bad_sample_is_skipped(robot, conso
     await ws.close()
 
 
+async def test_a_plan_made_on_the_robot_is_fetched_and_drawn(robot, console):
+    plan = small_plan(2.0)
+    plan["camera"] = {"height_m": 0.2251, "fov_rad": 0.92412}
+    plan["design"] = {"x_m": 0.0, "y_m": -0.0999, "alpha_rad": 0.0, "beta_rad": 0.5}
+    pid = robot.runtime._plan(plan)  # stored on the robot only, as a replan is
+    ws = await console.http.ws_connect("/ws")
+    await wait_online(ws)
+    await ws.send_str(json.dumps({"type": "select", "robot": "r1"}))
+    await recv(ws, "snapshot")
+    await asyncio.sleep(0.3)
+    robot.link.publish_state({"state": "row", "reason": "", "plan_id": pid})
+    snap = await recv(ws, lambda m: m.get("type") == "snapshot" and m["coverage"] is not None)
+    assert snap["plan_id"] == pid and snap["plan"] is not None
+    assert robot.runtime.log[-1] == ("get-plan", {"plan_id": pid})
+    await ws.close()
+
+
 async def test_the_page_is_told_at_once_when_the_robot_and_the_zenoh_link_go(robot, console):
     ws = await console.http.ws_connect("/ws")
     await recv(ws, lambda m: m.get("type") == "link" and m["zenoh"])

@@ -81,6 +81,11 @@ class MiniRuntime:
         if verb == "set-pose":
             self.pose = {k: float(args[k]) for k in ("x_m", "y_m", "yaw_rad")}
             return {"state": self.state, "reason": self.reason}
+        if verb == "get-plan":
+            pid = args.get("plan_id", self.plan_id)
+            if pid not in self.plans:
+                raise CommandError(ErrorCode.NOT_FOUND, f"get-plan: no plan {pid!r}")
+            return {"plan_id": pid, "plan": self.plans[pid].to_json()}
         raise CommandError(ErrorCode.NOT_FOUND, f"unknown command {verb!r}")
 
 
