@@ -401,7 +401,7 @@ class Hub:
                 why = "it sent another plan"
         except RemoteError as exc:
             why = f"{exc.code}: {exc.reason}"
-        except (LinkError, PlanError) as exc:
+        except (LinkError, CodecError, PlanError) as exc:  # a CodecError: an id not sendable
             why = str(exc)
         finally:
             self._fetching.discard(pid)

@@ -109,6 +109,16 @@ async def test_a_plan_the_robot_does_not_send_is_named_and_not_asked_again():
     assert "did not send it" in hub.views["r1"].coverage_note
 
 
+async def test_a_plan_id_that_cannot_be_sent_is_named_and_the_hub_keeps_running():
+    hub, _ = _hub(FakeRobot([]))
+    async with asyncio.TaskGroup() as tasks:
+        hub._tasks = tasks
+        _state(hub, "x" * 300)
+        await _settle()
+    assert "did not send it (get-plan.plan_id: must be a string of at most 200" in \
+        hub.views["r1"].coverage_note
+
+
 async def test_a_reply_with_another_plan_is_not_taken():
     other = _plan(2.0)
     fake = FakeRobot([])
