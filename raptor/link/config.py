@@ -168,7 +168,7 @@ def acl_document(acl: Acl, prefix: str) -> dict[str, Any]:
         rule("watch-in", ["ingress"], ["declare_subscriber", "declare_liveliness_subscriber",
                                        "liveliness_query"], [f"{prefix}/**"]),
         rule("watch-query", ["ingress"], ["query"],
-             [f"{prefix}/*/cmd/status", f"{prefix}/planner/plan",
+             [f"{prefix}/*/cmd/status", f"{prefix}/*/cmd/get-plan", f"{prefix}/planner/plan",
               f"{prefix}/planner/replan"]),
         rule("watch-token", ["ingress"], ["liveliness_token"], [f"{prefix}/*/operator/*"]),
         rule("watch-out", ["egress"], ["put", "delete", "reply", "liveliness_token",

@@ -171,8 +171,8 @@ def test_acl_roles():
     ingress = {m for r in viewer for m in rules[r]["messages"]
                if "ingress" in rules[r]["flows"]}
     assert "put" not in ingress and "declare_queryable" not in ingress
-    assert rules["watch-query"]["key_exprs"] == ["raptor/*/cmd/status", "raptor/planner/plan",
-                                                "raptor/planner/replan"]
+    assert rules["watch-query"]["key_exprs"] == ["raptor/*/cmd/status", "raptor/*/cmd/get-plan",
+                                                "raptor/planner/plan", "raptor/planner/replan"]
     assert rules["robot-r1"]["key_exprs"] == ["raptor/r1/**"]
     assert "robot-r1" in policies[("robot-r1-users", "robot-r1-certs")]
     assert doc["default_permission"] == "deny"
