@@ -174,7 +174,9 @@ def test_without_a_planner_the_robot_replans_locally_and_finishes(tmp_path):
     r = b.replans[0]
     assert r.source == "local", r.reason
     assert "no planner answered on raptor/planner/replan" in r.reason
-    assert 0 in r.given_up_rows and seen["in_keepout"] == []
+    # the local replan keeps row 0's far side too: no row is given up whole
+    assert r.given_up_rows == () and r.given_up_m2 is not None and r.given_up_m2 > 0
+    assert seen["in_keepout"] == []
     # nothing serves the key: the query ends at once, not after the 30 s timeout
     assert wall_s < 30.0 + 60.0
 
