@@ -1,6 +1,7 @@
 """Issue 16's scenarios: what the bed file does not show — boxes and a rod on planned rows,
-found by the blocked detector, marked, and driven round by the local replan (no planner
-service).
+found by the blocked detector, marked, and driven round after a replan: ``raptor demo
+--unmapped`` keeps its planner service running, so the robot asks it first and falls back to
+the local replan when it does not answer.
 
 Both run ``raptor demo`` (planner, simulator and runtime in lockstep on virtual time, so a
 loaded host makes them slower, not different — the campaign's real-time bed harness starves on
@@ -89,10 +90,10 @@ def demo_scenario(bed_file: str, unmapped: str, *extra: str, timeout_s: int) -> 
 
 SCENARIOS: list[Scenario] = [
     Scenario("unmapped-box", "10 unmapped", "B1 with an unmapped 8 cm box on row 1 (raptor "
-             "demo, local replan)",
+             "demo, replanned)",
              demo_scenario("b1-rods-4x2", "b1-unmapped-box.json", "--pop", "12", "--gens", "3",
                            "--speed", "10", timeout_s=600)),
     Scenario("unmapped-b3", "10 unmapped", "B3 with two unmapped boxes and a rod "
-             "(raptor demo, local replan)",
+             "(raptor demo, replanned)",
              demo_scenario("b3-l-shape", "b3-unmapped.json", timeout_s=3300), short=False),
 ]
