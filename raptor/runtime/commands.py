@@ -181,7 +181,8 @@ def _set_pose(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
 
 def _get_plan(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
     """A stored plan's document, so that a console that never saw it (a replan made on the
-    robot) can draw it; read only, allowed in every state."""
+    robot) can draw it; read only, allowed in every state. Like every reply it says the
+    mission's state and reason."""
     rt = call.core
     _check_args("get-plan", args)
     if "plan_id" in args:
@@ -194,7 +195,7 @@ def _get_plan(call: _Call, args: dict[str, Any]) -> dict[str, Any]:
         pid = plan_hash(plan)
     else:
         raise CommandError(ErrorCode.NOT_FOUND, "get-plan: no plan loaded")
-    return {"plan_id": pid, "plan": plan.to_json()}
+    return _reply(rt, plan_id=pid, plan=plan.to_json())
 
 
 HANDLERS: dict[str, Callable[[_Call, dict[str, Any]], dict[str, Any]]] = {

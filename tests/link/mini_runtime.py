@@ -85,7 +85,8 @@ class MiniRuntime:
             pid = args.get("plan_id", self.plan_id)
             if pid not in self.plans:
                 raise CommandError(ErrorCode.NOT_FOUND, f"get-plan: no plan {pid!r}")
-            return {"plan_id": pid, "plan": self.plans[pid].to_json()}
+            return {"state": self.state, "reason": self.reason, "plan_id": pid,
+                    "plan": self.plans[pid].to_json()}
         raise CommandError(ErrorCode.NOT_FOUND, f"unknown command {verb!r}")
 
 

@@ -118,9 +118,10 @@ async def test_get_plan_returns_the_current_or_a_stored_plan(rt):
     pid2 = (await rt.handle_command("plan", {"plan": second.to_json()}))["plan_id"]
     assert pid2 != pid
     current = await rt.handle_command("get-plan", {})
-    assert current == {"plan_id": pid2, "plan": second.to_json()}
+    state = {"state": rt.mission.state.value, "reason": rt.mission.reason}
+    assert current == {**state, "plan_id": pid2, "plan": second.to_json()}
     older = await rt.handle_command("get-plan", {"plan_id": pid})
-    assert older == {"plan_id": pid, "plan": first.to_json()}
+    assert older == {**state, "plan_id": pid, "plan": first.to_json()}
     json.dumps(older)
     err = await _err(rt, "get-plan", {"plan_id": "0123456789abcdef"})
     assert err.code is ErrorCode.NOT_FOUND and "0123456789abcdef" in err.reason
