@@ -96,7 +96,7 @@ FIGURES: tuple[Figure, ...] = (
     Figure("console-demo-under-load", "docs/console.md", "10 of 10 runs done",
            "python -m tools.demo_under_load --runs 10", r"(\d+ of \d+ runs done)",
            cost_s=2500, cwd="tmp"),
-    Figure("faults-short", "docs/faults.md", "20/20 passed", "tools/faults/run --short",
+    Figure("faults-short", "docs/faults.md", "22/22 passed", "tools/faults/run --short",
            r"(\d+/\d+ passed)", cost_s=300),
 )
 
