@@ -63,13 +63,16 @@ def test_a_recorded_runtime_run_replays_byte_exact(tmp_path):
 
 
 def _wait_for_line(proc: subprocess.Popen, text: str, timeout_s: float) -> None:
+    """Reads the raw pipe: a buffered ``readline`` may pull several lines into Python's buffer
+    at once, and ``select`` on the descriptor then waits for bytes that already arrived."""
     deadline = time.monotonic() + timeout_s
-    seen = []
-    while not any(text in line for line in seen):
+    fd = proc.stderr.fileno()
+    seen = b""
+    while text.encode() not in seen:
         left = deadline - time.monotonic()
-        assert left > 0 and proc.poll() is None, seen
-        if select.select([proc.stderr], [], [], left)[0]:
-            seen.append(proc.stderr.readline())
+        assert left > 0 and proc.poll() is None, seen.decode(errors="replace")
+        if select.select([fd], [], [], left)[0]:
+            seen += os.read(fd, 65536)
 
 
 def _recorded_plan(tmp_path: Path) -> tuple[Path, str]:
