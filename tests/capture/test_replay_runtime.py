@@ -28,28 +28,9 @@ def _start(args, **kw):
 
 
 def test_a_recorded_runtime_run_replays_byte_exact(tmp_path):
-    sim = _start(["sim", "--out", str(tmp_path), "--no-link", "--capture"],
-                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 30
-        lines = []
-        while "ready" not in lines:
-            assert time.monotonic() < deadline, lines
-            line = sim.stdout.readline()
-            assert line, f"raptor sim ended early: {lines}"
-            lines.append(line.strip())
-        run = _start(["run", "--config", str(tmp_path / "raptor.toml")],
-                     stderr=subprocess.PIPE)
-        # a loaded machine takes seconds to import and start: a SIGTERM before the runtime's
-        # handler is installed kills it (-15); wait for its first pose, then record a while
-        _wait_for_line(run, "; ready", timeout_s=60)
-        time.sleep(5.0)
-        run.send_signal(signal.SIGTERM)
-        _, err = run.communicate(timeout=20)
-        assert run.returncode == 0, err
-    finally:
-        os.kill(sim.pid, signal.SIGTERM)
-        sim.communicate(timeout=20)
+    # a loaded machine takes seconds to import and start: a SIGTERM before the runtime's
+    # handler is installed kills it (-15); wait for its first pose, then record a while
+    _record(tmp_path, [], [], "; ready")
     out = subprocess.run([sys.executable, "-m", "raptor", "replay", str(tmp_path / "captures"),
                           "--json"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     report = json.loads(out.stdout)
@@ -60,6 +41,35 @@ def test_a_recorded_runtime_run_replays_byte_exact(tmp_path):
         assert r["complete"], port  # every rx byte served, but what came while stopping
     assert report["ticks"]["differing"] == 0, report["ticks"]["first_differing"]
     assert out.returncode == 0, out.stderr
+
+
+def _record(tmp_path: Path, sim_args: list[str], run_args: list[str], started: str) -> None:
+    """``raptor sim --capture`` and ``raptor run`` beside it: once the runtime printed
+    ``started``, record 5 s more and stop both; a failed wait leaves no process behind."""
+    sim = _start(["sim", "--out", str(tmp_path), "--no-link", "--capture", *sim_args],
+                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    run = None
+    try:
+        deadline = time.monotonic() + 30
+        lines: list[str] = []
+        while "ready" not in lines:
+            assert time.monotonic() < deadline, lines
+            line = sim.stdout.readline()
+            assert line, f"raptor sim ended early: {lines}"
+            lines.append(line.strip())
+        run = _start(["run", "--config", str(tmp_path / "raptor.toml"), *run_args],
+                     stderr=subprocess.PIPE)
+        _wait_for_line(run, started, timeout_s=60)
+        time.sleep(5.0)
+        run.send_signal(signal.SIGTERM)
+        _, err = run.communicate(timeout=20)
+        assert run.returncode == 0, err
+    finally:
+        if run is not None and run.poll() is None:
+            run.kill()
+            run.communicate()
+        os.kill(sim.pid, signal.SIGTERM)
+        sim.communicate(timeout=20)
 
 
 def _wait_for_line(proc: subprocess.Popen, text: str, timeout_s: float) -> None:
@@ -96,27 +106,8 @@ def test_a_mission_recorded_at_speed_3_replays_bit_for_bit(tmp_path):
     times out replies more often: a timeout the starved recording ran late, after a tick that
     had come due first, is replayed as late (the tap records when a read was given up)."""
     plan, start = _recorded_plan(tmp_path)
-    sim = _start(["sim", "--out", str(tmp_path), "--no-link", "--capture", "--speed", "3",
-                  "--bed", "2x2", "--start", start],
-                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 30
-        lines = []
-        while "ready" not in lines:
-            assert time.monotonic() < deadline, lines
-            line = sim.stdout.readline()
-            assert line, f"raptor sim ended early: {lines}"
-            lines.append(line.strip())
-        run = _start(["run", "--config", str(tmp_path / "raptor.toml"), "--plan", str(plan),
-                      "--start", "--speed", "3"], stderr=subprocess.PIPE)
-        _wait_for_line(run, "-> turning", timeout_s=60)  # the mission started
-        time.sleep(5.0)
-        run.send_signal(signal.SIGTERM)
-        _, err = run.communicate(timeout=20)
-        assert run.returncode == 0, err
-    finally:
-        os.kill(sim.pid, signal.SIGTERM)
-        sim.communicate(timeout=20)
+    _record(tmp_path, ["--speed", "3", "--bed", "2x2", "--start", start],
+            ["--plan", str(plan), "--start", "--speed", "3"], "-> turning")  # the mission started
     out = subprocess.run([sys.executable, "-m", "raptor", "replay", str(tmp_path / "captures"),
                           "--json"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     report = json.loads(out.stdout)
