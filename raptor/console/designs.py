@@ -2,9 +2,11 @@
 
 The planner service answers with one plan (its selected design) and the whole ``front``. When
 the operator clicks another member, the console rebuilds that member's plan with the planner's
-own code — :func:`raptor.footprint.service.plan_request` with that ``design`` for the paper
-model, :func:`raptor.footprint.true_model.build_plan` with the member's zig-zag variables for
-the true model (whose planner does not take a given design) — and copies the answer's other
+own code — :func:`raptor.footprint.service.ceiling_member` with the member's design vector
+for the ceiling planner (the default model), :func:`raptor.footprint.service.plan_request` with
+that ``design`` for the paper model, :func:`raptor.footprint.true_model.build_plan` with the
+member's zig-zag variables for the true model (whose planner does not take a given design) —
+and copies the answer's other
 fields (camera, robot, bounds, algorithm), so the document uploaded with ``cmd/plan`` is the one
 the planner would have written for that member. :func:`predicted_coverage` is the
 true-coverage raster of a plan (continuous capture along its motions), as the page paints it.
@@ -38,10 +40,13 @@ def member_plan(doc: dict[str, Any], index: int) -> dict[str, Any]:
     from raptor.plan import plan_from_json
 
     bed, cam = doc["bed"], doc["camera"]
-    if doc.get("model") == "true":
+    model = doc.get("model")
+    if model == "ceiling":
+        return _ceiling_member(doc, member, index)
+    if model == "true":
         plan = _true_member(doc, member)
         zigzag = {**plan.meta.get("zigzag", {}), "search": member.get("zigzag")}
-    else:
+    elif model == "paper":
         from raptor.footprint.service import plan_request
 
         # the planner's own entry point, for exactly this design (a paper design is cheap)
@@ -51,9 +56,51 @@ def member_plan(doc: dict[str, Any], index: int) -> dict[str, Any]:
                               "design": member["design"]})
         plan = plan_from_json(given)
         zigzag = given["zigzag"]
+    else:
+        raise PlanError(f"design: cannot rebuild a front member of a {model!r} model plan "
+                        "(ceiling, paper or true)")
     out = {k: v for k, v in doc.items() if k not in ("true_coverage", "wall_s")}
     out.update(plan.to_json())
     out.update(design=member["design"], objectives=member["objectives"], zigzag=zigzag,
+               selection={"rule": "operator", "index": index})
+    return out
+
+
+#: a rebuilt ceiling member must give the front's path and time to this (m, s)
+REBUILD_TOLERANCE = 1e-6
+
+
+def _ceiling_member(doc: dict[str, Any], member: dict[str, Any], index: int) -> dict[str, Any]:
+    """A ceiling front member, rebuilt from its design vector (``search``) with the bed, camera,
+    robot and bounds the plan carries. The plan does not carry a ``robot_config`` it may have
+    been made for: a rebuild whose path or time differs from the member's objectives is refused
+    rather than shown as that member."""
+    from raptor.errors import UsageError
+    from raptor.footprint.service import ceiling_member, parse_request
+
+    search = member.get("search")
+    if not isinstance(search, dict):
+        raise PlanError("design: this ceiling front member has no design vector (search)")
+    if not isinstance(doc.get("bed_file"), dict):
+        raise PlanError("design: this ceiling plan does not carry its bed (bed_file)")
+    try:
+        req = parse_request({"bed_file": doc["bed_file"], "camera": doc["camera"],
+                             "robot": doc.get("robot") or {}, "bounds": doc.get("bounds") or {},
+                             "model": "ceiling"})
+        built = ceiling_member(req, search)
+    except UsageError as exc:
+        raise PlanError(f"design: {exc}") from None
+    obj = member.get("objectives") or {}
+    fig = built["ceiling"]
+    for key, have in (("path_length_m", fig["path_m"]), ("time_s", fig["time_s"])):
+        want = obj.get(key)
+        if not isinstance(want, int | float) or abs(have - want) > REBUILD_TOLERANCE:
+            raise PlanError(f"design: member {index} rebuilt gives {key} {have:.6g}, the front "
+                            f"says {want!r}: the plan was made with settings it does not carry "
+                            "(a robot_config?); ask the planner again for it")
+    out = {k: v for k, v in doc.items() if k not in ("true_coverage", "wall_s")}
+    out.update(built)
+    out.update(design=member["design"], objectives=obj,
                selection={"rule": "operator", "index": index})
     return out
 

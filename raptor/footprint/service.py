@@ -686,10 +686,7 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
     workers = req.workers or min(2, os.cpu_count() or 1)
     if req.dask is not None:
         check_dask_address(req.dask)
-    cfg = ceiling.CeilingConfig(
-        camera=_camera_model(req), body=_body(req),
-        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS),
-        limits=req.motion_limits, energy=req.energy_model)
+    cfg = ceiling_config(req)
 
     def on_generation(p: ceiling.Progress) -> None:
         if report is not None:
@@ -754,6 +751,43 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
     out.update({k: v for k, v in meta.items()
                 if k not in ("schema", "bed", "start", "motions", "bed_file")})
     return _ordered(out)
+
+
+def ceiling_config(req: PlanRequest):
+    """The ceiling planner's configuration for ``req`` (camera, body, mount bounds, robot)."""
+    from raptor.footprint import ceiling
+
+    return ceiling.CeilingConfig(
+        camera=_camera_model(req), body=_body(req),
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS),
+        limits=req.motion_limits, energy=req.energy_model)
+
+
+def ceiling_member(req: PlanRequest, search: dict[str, float]) -> dict[str, Any]:
+    """The plan document fields of one ceiling design vector (a front member's ``search``),
+    built as :func:`_plan_ceiling` builds its selected plan: ``bed_file``, ``start``,
+    ``motions``, ``ceiling`` (its figures), ``cells``, ``zigzag`` and ``predicted``. A
+    vector missing a variable is a UsageError naming it."""
+    import numpy as np
+
+    from raptor.footprint import ceiling
+
+    missing = [k for k in ceiling.VARIABLES if k not in search]
+    if missing:
+        raise UsageError("design", f"the ceiling design has no {', '.join(missing)}")
+    v = np.array([float(search[k]) for k in ceiling.VARIABLES])
+    bed = req.bed_file
+    assert bed is not None
+    ctx = ceiling.Context(bed, ceiling_config(req))
+    built = ceiling.build(v, ctx, meta={"model": "ceiling", "design": dict(search)})
+    fig = ceiling.report(built, ctx, v)
+    plan = _with_bed(built.plan, req)
+    out = plan.to_json()
+    out.update(ceiling=fig, cells=cells_json(built.decomposition),
+               zigzag={"n_rows": plan.n_rows, "cells": fig["cells"],
+                       "sweep_rad": fig["sweep_rad"], "search": dict(search)},
+               predicted=prediction_json(plan, req))
+    return out
 
 
 def cells_json(dec: Any) -> list[dict[str, Any]]:

@@ -248,6 +248,7 @@ async def test_console_page_follows_the_simulated_robot_and_its_estop_stops_it(t
                 assert await page.locator("#estop").is_visible()
 
                 await page.set_viewport_size({"width": 1280, "height": 900})
+                await page.select_option("select[name=model]", "paper")
                 await page.fill("input[name=pop]", "12")
                 await page.fill("input[name=gens]", "4")
                 await page.click("#plan-form button[type=submit]")

@@ -10,6 +10,7 @@ import pytest
 
 from raptor.console import designs, protocol
 from raptor.console.coverage import Footprint, LiveCoverage, _hull, pack_bits, runs
+from raptor.errors import PlanError
 from raptor.footprint.camera import CameraModel, footprint_robot, polygon_area
 from raptor.footprint.service import plan_request
 from raptor.plan import plan_from_json
@@ -126,3 +127,36 @@ def test_true_model_members_are_rebuilt_from_their_zigzag_variables():
     assert again["motions"] == doc["motions"], "the selected member, rebuilt, is the plan"
     for i in range(len(front)):
         plan_from_json(designs.member_plan(doc, i))
+
+
+def test_ceiling_members_are_rebuilt_by_the_ceiling_planner():
+    """The default model's front members: rebuilt from their design vectors with the ceiling
+    planner (never as a paper zig-zag), the selected one giving the plan again."""
+    doc = plan_request({"bed": {"length_m": 2, "width_m": 2}, "pop": 4, "gens": 1, "seed": 1,
+                        "workers": 1})
+    assert doc["model"] == "ceiling"
+    front = designs.front_of(doc)
+    chosen = doc["selection"]["index"]
+    again = designs.member_plan({**doc, "selection": {"index": None}}, chosen)
+    assert again["motions"] == doc["motions"], "the selected member, rebuilt, is the plan"
+    assert again["model"] == "ceiling"
+    for key in ("coverage_visible", "path_m", "time_s", "energy_j", "sweep_rad"):
+        assert again["ceiling"][key] == pytest.approx(doc["ceiling"][key])
+    for i in range(len(front)):
+        member = designs.member_plan(doc, i)
+        plan = plan_from_json(member)
+        assert plan.path_length_m == pytest.approx(front[i]["objectives"]["path_length_m"])
+        assert member["zigzag"]["search"] == front[i]["search"]
+        if i != chosen:
+            assert member["selection"] == {"rule": "operator", "index": i}
+
+
+def test_a_ceiling_member_the_plan_cannot_rebuild_is_refused():
+    doc = plan_request({"bed": {"length_m": 2, "width_m": 2}, "pop": 4, "gens": 1, "seed": 1,
+                        "workers": 1})
+    front = [dict(m) for m in designs.front_of(doc)]
+    front[0]["objectives"] = {**front[0]["objectives"], "time_s": 1.0}
+    with pytest.raises(PlanError, match=r"member 0 rebuilt gives time_s.*robot_config"):
+        designs.member_plan({**doc, "front": front, "selection": {"index": None}}, 0)
+    with pytest.raises(PlanError, match="cannot rebuild a front member of a 'magic' model"):
+        designs.member_plan({**doc, "model": "magic", "selection": {"index": None}}, 0)
