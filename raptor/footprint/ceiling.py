@@ -58,7 +58,7 @@ import shapely
 
 from raptor import energy
 from raptor.bed import Bed
-from raptor.errors import PlanError
+from raptor.errors import PlanError, UsageError
 from raptor.footprint.bounds import (
     Bounds,
     FootprintSize,
@@ -858,6 +858,8 @@ class Progress:
     generation: int
     generations: int
     best_coverage: float
+    #: mission time of the member the selection (``plan_bed``'s ``select``) picks from the
+    #: front so far; NaN while no member meets the request's limits
     best_time_s: float
     evaluations: int
     elapsed_s: float
@@ -986,16 +988,20 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
             out["F"] = full[:, search]
             out["full"] = full
 
+    pick = select or select_default
+
     class _Cb(Callback):
         def notify(self, algorithm):
             if progress is None:
                 return
             F = algorithm.opt.get("full")
             cov = 1.0 - F[:, 0] / max(ctx.visible_m2, 1e-12)
-            good = cov >= cov.max() - COVERAGE_MARGIN
-            progress(Progress(int(algorithm.n_gen), gens, float(cov.max()),
-                              float(F[good, 2].min()), int(algorithm.evaluator.n_eval),
-                              time.perf_counter() - t0))
+            try:       # the time of the plan the selection would pick now, by the same rule
+                time_s = float(F[pick(F, ctx.visible_m2), 2])
+            except UsageError:                     # no member meets the request's limits yet
+                time_s = math.nan
+            progress(Progress(int(algorithm.n_gen), gens, float(cov.max()), time_s,
+                              int(algorithm.evaluator.n_eval), time.perf_counter() - t0))
 
     try:
         seeds, screened = _screen(candidates, pool, search, max(1, pop // 2))

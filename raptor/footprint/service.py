@@ -690,7 +690,8 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
 
     def on_generation(p: ceiling.Progress) -> None:
         if report is not None:
-            report({"coverage_fraction": p.best_coverage, "time_s": p.best_time_s})
+            report({"coverage_fraction": p.best_coverage}
+                   | ({"time_s": p.best_time_s} if math.isfinite(p.best_time_s) else {}))
         if progress is not None:
             progress(min(p.generation / max(p.generations, 1), 1.0))
 

@@ -146,3 +146,21 @@ def test_the_office_bed_gets_a_budget_that_fits_ten_minutes():
     assert screened == 6 * len(ctx.seed_angles())
     f = objectives(seed_designs(ctx, 1)[0], ctx)
     assert f[0] < 0.15 * ctx.visible_m2                 # a plan, not the failure value
+
+
+def test_the_progress_reports_the_time_of_the_plan_the_selection_picks():
+    """The progress line's "in X s" is the selection's own pick (one rule, not two): with a
+    rule that takes the slowest member, the last report is the slowest member's time."""
+    seen = []
+
+    def slowest(objs, visible_m2):
+        return int(np.argmax(objs[:, 2]))
+
+    res = plan_bed(rectangle(3.0, 2.0), CFG, pop=6, gens=1, seed=1, workers=1,
+                   progress=seen.append, select=slowest)
+    assert len(res.objectives) >= 2 and np.ptp(res.objectives[:, 2]) > 0
+    assert seen[-1].best_time_s == res.objectives[res.selected, 2] == res.objectives[:, 2].max()
+    default = []
+    res = plan_bed(rectangle(3.0, 2.0), CFG, pop=6, gens=1, seed=1, workers=1,
+                   progress=default.append)
+    assert default[-1].best_time_s == res.objectives[res.selected, 2]
