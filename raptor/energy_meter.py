@@ -18,8 +18,13 @@ Contract (pure, no clock of its own, every time is the caller's loop time in sec
   integrated trapezoidally. Samples further apart than ``max_gap_s`` (a controller not
   answering) are not bridged: the gap is counted in :attr:`MotionEnergy.unmeasured_s`.
 * :meth:`EnergyMeter.set_motion` says which motion (a :class:`MotionTag`, or ``None`` between
-  missions) runs from ``t_s`` on. A trapezoid that spans a change is split at the change by
-  the same linear interpolation, so the attribution adds up exactly to the integral.
+  missions) runs from ``t_s`` on; :meth:`EnergyMeter.set_held` that the mission is under way
+  but driving no plan motion (paused, backing off, stopping, awaiting a replan): that energy is
+  the mission's (:attr:`EnergySummary.held_j`, in ``energy_j``) but no motion's. A trapezoid
+  that spans a change is split at the change by the same linear interpolation, so the
+  attribution adds up exactly to the integral. A motion is known by ``(tag.plan,
+  tag.index)``: the motions of a plan replanned mid-mission (``plan`` 1, 2, …) are counted
+  apart from those of the plans before it.
 * :meth:`EnergyMeter.advance` moves time on (the constant draw accrues to the current motion);
   :meth:`set_motion` advances first. A tick calls ``advance(t)`` once.
 * :meth:`EnergyMeter.motions` / :meth:`EnergyMeter.summary` give the totals per motion and
@@ -53,16 +58,26 @@ class MotionTag:
     row: int | None = None
     length_m: float = 0.0     # straight driving the motion makes (its aligning drive included)
     turn_rad: float = 0.0     # in-place turning it makes (|angle|, the implicit turns included)
+    plan: int = 0             # which plan of the mission: 0, then 1, 2, … after each replan
 
 
-def tags_for_plan(plan: Plan, limits: MotionLimits | None = None) -> tuple[MotionTag, ...]:
+def tags_for_plan(plan: Plan, limits: MotionLimits | None = None, *,
+                  plan_no: int = 0) -> tuple[MotionTag, ...]:
     """One tag per plan motion, its lengths and turns as the mission drives it
-    (:func:`raptor.energy.predict`)."""
+    (:func:`raptor.energy.predict`); ``plan_no``: the mission's plan (0, then one more per
+    replan)."""
     out = []
     for m, cost in zip(plan.motions, predict(plan, limits or MotionLimits()).motions, strict=True):
         row = m.row if isinstance(m, Straight) else None
-        out.append(MotionTag(cost.index, m.role, m.cell, row, cost.length_m, cost.turn_rad))
+        out.append(MotionTag(cost.index, m.role, m.cell, row, cost.length_m, cost.turn_rad,
+                             plan_no))
     return tuple(out)
+
+
+#: the meter's key of the energy a mission spends driving no motion (:meth:`EnergyMeter.set_held`)
+HELD = "held"
+#: a motion ``(plan, index)``, :data:`HELD`, or None (between missions)
+Key = tuple[int, int] | str | None
 
 
 @dataclass(frozen=True)
@@ -93,6 +108,7 @@ class EnergySummary:
     turn_j_per_rad: float | None     # turns' and scans' energy / their angle
     unmeasured_s: float
     idle_j: float                    # between missions (tag None), not in energy_j
+    held_j: float = 0.0              # the mission paused, backing off, stopping: in energy_j
 
     @property
     def energy_wh(self) -> float:
@@ -129,8 +145,8 @@ class EnergyMeter:
     p0_w: float = 5.0
     max_gap_s: float = 1.5
     _ctl: dict[str, _Controller] = field(init=False)
-    _acc: dict[int | None, _Acc] = field(init=False)
-    _changes: list[tuple[float, int | None]] = field(init=False)   # (t_s, motion key)
+    _acc: dict[Key, _Acc] = field(init=False)
+    _changes: list[tuple[float, Key]] = field(init=False)   # (t_s, motion key)
     _t_s: float | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
@@ -139,7 +155,7 @@ class EnergyMeter:
         if not (math.isfinite(self.p0_w) and self.p0_w >= 0 and self.max_gap_s > 0):
             raise ValueError("EnergyMeter: p0_w must be ≥ 0 and max_gap_s > 0")
         self._ctl = {name: _Controller() for name in self.controllers}
-        self._acc = {None: _Acc(None)}
+        self._acc = {None: _Acc(None), HELD: _Acc(None)}
         self._changes = [(-math.inf, None)]
 
     # ---- readings ------------------------------------------------------------------------
@@ -183,30 +199,43 @@ class EnergyMeter:
     def set_motion(self, t_s: float, tag: MotionTag | None) -> None:
         """``tag`` runs from ``t_s`` on (None: no motion, between missions)."""
         self.advance(t_s)
-        key = None if tag is None else tag.index
+        key: Key = None if tag is None else (tag.plan, tag.index)
         if key not in self._acc:
             self._acc[key] = _Acc(tag)
         elif tag is not None:
             self._acc[key].tag = tag
+        self._change(t_s, key)
+
+    def set_held(self, t_s: float) -> None:
+        """From ``t_s`` on the mission drives no motion (paused, backing off, stopping)."""
+        self.advance(t_s)
+        self._change(t_s, HELD)
+
+    def _change(self, t_s: float, key: Key) -> None:
         if self._changes[-1][1] != key:
             self._changes.append((t_s, key))
 
     # ---- results --------------------------------------------------------------------------
 
     def motions(self) -> tuple[MotionEnergy, ...]:
-        """Per motion, in index order (the time between missions left out)."""
-        return tuple(self._acc[k].frozen() for k in sorted(k for k in self._acc if k is not None))
+        """Per motion, in (plan, index) order (held and between missions left out)."""
+        keys = sorted(k for k in self._acc if isinstance(k, tuple))
+        return tuple(self._acc[k].frozen() for k in keys)
 
-    def motion(self, index: int) -> MotionEnergy | None:
-        acc = self._acc.get(index)
+    def motion(self, index: int, plan: int = 0) -> MotionEnergy | None:
+        acc = self._acc.get((plan, index))
         return None if acc is None else acc.frozen()
 
     @property
     def idle(self) -> MotionEnergy:
         return self._acc[None].frozen()
 
+    @property
+    def held(self) -> MotionEnergy:
+        return self._acc[HELD].frozen()
+
     def summary(self) -> EnergySummary:
-        return summarise(self.motions(), self.idle.energy_j)
+        return summarise(self.motions(), self.idle.energy_j, self.held)
 
     def samples(self, controller: str) -> int:
         return self._c(controller).samples
@@ -225,7 +254,7 @@ class EnergyMeter:
         except KeyError:
             raise ValueError(f"EnergyMeter: unknown controller {name!r}") from None
 
-    def _pieces(self, t0: float, t1: float) -> Iterable[tuple[float, float, int | None]]:
+    def _pieces(self, t0: float, t1: float) -> Iterable[tuple[float, float, Key]]:
         """(start, end, motion key) of the attribution intervals covering [t0, t1]."""
         ch = self._changes
         k = len(ch) - 1
@@ -263,9 +292,12 @@ class EnergyMeter:
             del self._changes[:k]
 
 
-def summarise(motions: Iterable[MotionEnergy], idle_j: float = 0.0) -> EnergySummary:
-    """Totals and rates of per-motion energies (see :class:`EnergySummary`)."""
+def summarise(motions: Iterable[MotionEnergy], idle_j: float = 0.0,
+              held: MotionEnergy | None = None) -> EnergySummary:
+    """Totals and rates of per-motion energies (see :class:`EnergySummary`); ``held``: the
+    mission's energy while it drove no motion, in the totals, not in the roles and rates."""
     ms = [m for m in motions if m.tag is not None]
+    h = held if held is not None else MotionEnergy(None)
     by_role: dict[MotionRole, float] = {}
     for m in ms:
         assert m.tag is not None
@@ -276,10 +308,13 @@ def summarise(motions: Iterable[MotionEnergy], idle_j: float = 0.0) -> EnergySum
     row_len = sum(m.tag.length_m for m in rows if m.tag is not None)
     turn_rad = sum(m.tag.turn_rad for m in turns if m.tag is not None)
     return EnergySummary(
-        energy_j=sum(m.energy_j for m in ms), motor_j=sum(m.motor_j for m in ms),
-        p0_j=sum(m.p0_j for m in ms), duration_s=sum(m.duration_s for m in ms),
+        energy_j=sum(m.energy_j for m in ms) + h.energy_j,
+        motor_j=sum(m.motor_j for m in ms) + h.motor_j,
+        p0_j=sum(m.p0_j for m in ms) + h.p0_j,
+        duration_s=sum(m.duration_s for m in ms) + h.duration_s,
         by_role_j=by_role,
         row_j_per_m=sum(m.energy_j for m in rows) / row_len if row_len > 0 else None,
         turn_j_per_rad=sum(m.energy_j for m in turns) / turn_rad if turn_rad > 0 else None,
-        unmeasured_s=sum(m.unmeasured_s for m in ms), idle_j=idle_j)
+        unmeasured_s=sum(m.unmeasured_s for m in ms) + h.unmeasured_s, idle_j=idle_j,
+        held_j=h.energy_j)
 

@@ -643,7 +643,7 @@ class ControlCore:
                                 res.waypoint, rows, row_m, area, reason, res.source))
         self.store_plan(new)
         self.energy.start(new, self.ceiling.bed if self.ceiling.exact(new) else None,
-                          resumed=True)
+                          resumed=True, replanned=True)
         m.replan(new, t, reason)
 
     def _reseat_on_detection(self, t: float, est: Estimate) -> None:
@@ -687,7 +687,9 @@ class ControlCore:
     def _battery_step(self, t: float) -> None:
         """Energy to the motion under way; the battery policy's stop to the machine."""
         m = self.mission
-        ended = self.energy.motion(t, m.motion_index if m.state in ACTIVE else None)
+        held = m.state in HELD_STATES
+        ended = self.energy.motion(t, m.motion_index if m.state in ACTIVE or held else None,
+                                   held=held)
         if ended is not None:
             self._ended = (*self._ended, ended)
         if m.state not in ACTIVE or self.battery_stop is not None:
@@ -703,6 +705,10 @@ class ControlCore:
         self._events.append(TransitionEvent(
             Transition(t, m.state, m.state, decision.reason),
             f"{m.state.value}: {decision.reason}", p.row))
+
+
+#: a mission under way that drives no plan motion: its energy is the mission's, no motion's
+HELD_STATES = frozenset({State.PAUSED, State.BACKING, State.STOPPING})
 
 
 @dataclass(frozen=True)

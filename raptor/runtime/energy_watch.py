@@ -65,6 +65,7 @@ def motion_json(m: MotionEnergy) -> dict[str, Any]:
     """One motion's measured energy (the ``/energy`` capture record and telemetry)."""
     tag = m.tag
     return {"index": None if tag is None else tag.index,
+            "plan": None if tag is None else tag.plan,
             "role": None if tag is None else tag.role.value,
             "cell": None if tag is None else tag.cell, "row": None if tag is None else tag.row,
             "energy_j": round(m.energy_j, 3), "motor_j": round(m.motor_j, 3),
@@ -89,7 +90,9 @@ class EnergyWatch:
         self.policy: BatteryPolicy | None = None
         self.plan_id: str | None = None
         self._tags: tuple[MotionTag, ...] = ()
-        self._motion: int | None = None
+        self._plan_no = 0                        # the mission's plan: one more per replan
+        self._motion: tuple[int, int] | None = None   # (plan, motion) under way or paused in
+        self._held = False
         self._battery_t: dict[str, float] = {}
         self.finished: list[MotionEnergy] = []
 
@@ -123,15 +126,35 @@ class EnergyWatch:
         self.estimator.update(t_s, volts, battery_current_a(self.meter.motor_power_w,
                                                             self.p0_w, volts))
 
-    def motion(self, t: float, index: int | None) -> MotionEnergy | None:
-        """The mission drives motion ``index`` (None: nothing) from ``t`` on; returns the
-        motion that just ended, if one did."""
+    def motion(self, t: float, index: int | None, *, held: bool = False) -> MotionEnergy | None:
+        """The mission drives motion ``index`` (None: no mission) from ``t`` on, or, ``held``,
+        is under way driving none (paused, backing off, stopping, awaiting a replan: the
+        mission's energy, no motion's) with its cursor at ``index``. Returns the motion that
+        just ended, if one did: a motion paused in ends when another, or none, is driven, or
+        when the cursor moves on during the hold (a pause after it)."""
         self.meter.advance(t)
-        if index == self._motion:
+        key = None if index is None else (self._plan_no, index)
+        if held:
+            ended = None
+            if self._motion is not None and key != self._motion:
+                ended = self.meter.motion(self._motion[1], self._motion[0])
+                self._motion = None
+            if not self._held:
+                self._held = True
+                self.meter.set_held(t)
+            if ended is not None:
+                self.finished.append(ended)
+            return ended
+        if key == self._motion and not self._held:
             return None
-        ended = None if self._motion is None else self.meter.motion(self._motion)
-        self._motion = index
+        self._held = False
         tag = self._tags[index] if index is not None and 0 <= index < len(self._tags) else None
+        if key == self._motion:                   # driven on after a hold
+            self.meter.set_motion(t, tag)
+            return None
+        ended = None if self._motion is None else self.meter.motion(self._motion[1],
+                                                                     self._motion[0])
+        self._motion = key
         self.meter.set_motion(t, tag)
         if ended is not None:
             self.finished.append(ended)
@@ -139,15 +162,22 @@ class EnergyWatch:
 
     # ---- plans and the battery -------------------------------------------------------------
 
-    def start(self, plan: Plan, bed: Bed | None, *, resumed: bool) -> None:
-        """A plan starts (or resumes): a fresh meter unless it goes on with the same plan."""
+    def start(self, plan: Plan, bed: Bed | None, *, resumed: bool,
+              replanned: bool = False) -> None:
+        """A plan starts (or resumes): a fresh meter unless it goes on with the same plan, or
+        ``replanned`` replaces the mission's plan mid-mission (the meter goes on; the new
+        plan's motions are counted apart, :attr:`raptor.energy_meter.MotionTag.plan`)."""
         pid = plan_hash(plan)
-        if not (resumed and pid == self.plan_id):
+        if replanned and self.plan_id is not None:
+            self._plan_no += 1
+        elif not (resumed and pid == self.plan_id):
             self.meter = EnergyMeter(self.names, self.p0_w)
             self._motion = None
+            self._held = False
+            self._plan_no = 0
             self.finished = []
         self.plan_id = pid
-        self._tags = tags_for_plan(plan, self.limits)
+        self._tags = tags_for_plan(plan, self.limits, plan_no=self._plan_no)
         self.policy = BatteryPolicy(plan, bed, self.policy_config, limits=self.limits,
                                     model=self.model)
 
@@ -189,14 +219,16 @@ class EnergyWatch:
     def as_dict(self) -> dict[str, Any]:
         """Telemetry's ``energy``: the mission's totals, the current motion, the battery."""
         s = self.meter.summary()
-        current = None if self._motion is None else self.meter.motion(self._motion)
+        current = (None if self._motion is None
+                   else self.meter.motion(self._motion[1], self._motion[0]))
         state = self.estimator.state
         have = self.have_j()
         return {
             "plan_id": self.plan_id,
             "mission_j": round(s.energy_j, 3), "motor_j": round(s.motor_j, 3),
             "p0_j": round(s.p0_j, 3), "duration_s": round(s.duration_s, 4),
-            "idle_j": round(s.idle_j, 3), "unmeasured_s": round(s.unmeasured_s, 4),
+            "idle_j": round(s.idle_j, 3), "held_j": round(s.held_j, 3),
+            "unmeasured_s": round(s.unmeasured_s, 4),
             "row_j_per_m": None if s.row_j_per_m is None else round(s.row_j_per_m, 4),
             "turn_j_per_rad": None if s.turn_j_per_rad is None else round(s.turn_j_per_rad, 4),
             "by_role_j": {r.value: round(j, 3) for r, j in
