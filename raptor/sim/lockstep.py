@@ -27,7 +27,8 @@ import asyncio
 import dataclasses
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
+from contextlib import aclosing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,23 @@ class FollowingLink:
         self.changed.set()
         if self.inner is not None:
             self.inner.publish_state(state)
+
+    async def changes(self, key: Callable[[dict[str, Any]], tuple[Any, ...]],
+                      poll_s: float = 0.5) -> AsyncIterator[tuple[dict[str, Any], bool]]:
+        """The state published last, each time one is published and at least every ``poll_s``
+        (so that a watcher checks its own limits), with whether its ``key`` changed since the
+        one yielded before (an empty state, none published yet, never has)."""
+        last: tuple[Any, ...] = ()
+        while True:
+            try:
+                async with asyncio.timeout(poll_s):
+                    await self.changed.wait()
+            except TimeoutError:
+                pass
+            self.changed.clear()
+            s, k = self.state, key(self.state)
+            yield s, bool(s) and k != last
+            last = k
 
     def publish_health(self, health: dict[str, Any]) -> None:
         self.health = health
@@ -195,31 +213,25 @@ def run_lockstep(setup: LockstepSetup, plan: Plan, speed: float, *,
                       transport_factory=lambda port, path, baudrate: modems[port].host)
     stop_reason = ""
 
+    def key(s: dict[str, Any]) -> tuple[Any, ...]:
+        return (s.get("state"), s.get("row"), len(s.get("rows_completed") or []),
+                s.get("motion_index"))
+
     async def watch(loop: asyncio.AbstractEventLoop, wall0: float) -> None:
         nonlocal stop_reason
-        last: tuple[Any, ...] = ()
-        while True:
-            try:
-                async with asyncio.timeout(0.5):
-                    await follower.changed.wait()
-            except TimeoutError:
-                pass
-            follower.changed.clear()
-            s = follower.state
-            key = (s.get("state"), s.get("row"), len(s.get("rows_completed") or []),
-                   s.get("motion_index"))
-            if s and key != last and on_state is not None:
-                on_state(s, loop.time())
-            last = key
-            if s.get("state") in setup.stop_states and not (
-                    s["state"] == "paused" and runtime.replanning):
-                stop_reason = f"mission {s['state']}"
-                runtime.request_shutdown(f"lockstep: mission {s['state']}")
-                return
-            if time.monotonic() - wall0 > setup.wall_timeout_s:
-                stop_reason = f"not finished after {setup.wall_timeout_s:g} wall seconds"
-                runtime.request_shutdown("lockstep: wall-time limit")
-                return
+        async with aclosing(follower.changes(key)) as changes:
+            async for s, changed in changes:
+                if changed and on_state is not None:
+                    on_state(s, loop.time())
+                if s.get("state") in setup.stop_states and not (
+                        s["state"] == "paused" and runtime.replanning):
+                    stop_reason = f"mission {s['state']}"
+                    runtime.request_shutdown(f"lockstep: mission {s['state']}")
+                    return
+                if time.monotonic() - wall0 > setup.wall_timeout_s:
+                    stop_reason = f"not finished after {setup.wall_timeout_s:g} wall seconds"
+                    runtime.request_shutdown("lockstep: wall-time limit")
+                    return
 
     async def main() -> tuple[int, float, float]:
         loop = asyncio.get_running_loop()

@@ -28,6 +28,7 @@ import asyncio
 import dataclasses
 import time
 from collections.abc import Callable
+from contextlib import aclosing
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -132,33 +133,27 @@ def run_swap(setup: LockstepSetup, plan: Plan, speed: float, *, swap_wait_s: flo
         phase = Phase(started_s=loop.time())
         phases.append(phase)
 
+        def key(s: dict[str, Any]) -> tuple[Any, ...]:
+            return (s.get("state"), s.get("reason"), s.get("motion_index"))
+
         async def watch() -> None:
-            last: tuple[Any, ...] = ()
-            while True:
-                try:
-                    async with asyncio.timeout(0.5):
-                        await follower.changed.wait()
-                except TimeoutError:
-                    pass
-                follower.changed.clear()
-                s = follower.state
-                key = (s.get("state"), s.get("reason"), s.get("motion_index"))
-                if s and key != last:
-                    phase.states.append((loop.time(), str(s.get("state")),
-                                         str(s.get("reason", ""))))
-                    if on_state is not None:
-                        on_state(index, s, loop.time())
-                last = key
-                if s.get("state") in stop_states:
-                    await asyncio.sleep(linger_s)
-                    runtime.request_shutdown(f"swap: mission {s['state']}")
-                    return
-                if time.monotonic() > wall_limit[0]:
-                    runtime.request_shutdown("swap: wall-time limit")
-                    return
-                if limit_s is not None and loop.time() - phase.started_s > limit_s:
-                    runtime.request_shutdown("swap: loop-time limit of the run")
-                    return
+            async with aclosing(follower.changes(key)) as changes:
+                async for s, changed in changes:
+                    if changed:
+                        phase.states.append((loop.time(), str(s.get("state")),
+                                             str(s.get("reason", ""))))
+                        if on_state is not None:
+                            on_state(index, s, loop.time())
+                    if s.get("state") in stop_states:
+                        await asyncio.sleep(linger_s)
+                        runtime.request_shutdown(f"swap: mission {s['state']}")
+                        return
+                    if time.monotonic() > wall_limit[0]:
+                        runtime.request_shutdown("swap: wall-time limit")
+                        return
+                    if limit_s is not None and loop.time() - phase.started_s > limit_s:
+                        runtime.request_shutdown("swap: loop-time limit of the run")
+                        return
 
         try:
             async with asyncio.TaskGroup() as tg:
