@@ -13,7 +13,9 @@ that reproduces Table 2: the paper's objective must differ in ways its text does
 Table 2 (NSGA-II 2000, 2 × 2 / 3 × 2 / 4 × 2 m): S_row, S_transition, area missed and path of
 (a) the closed form at the paper's converged design X* = (−0.1499, −0.0999, 0.0002, 0.685),
 which reproduces the paper's digits, and (b) the design our run selects with the knee rule (the
-paper does not say how it chose its design); each with the true coverage of its driven zig-zag.
+paper does not say how it chose its design); each with the true coverage of its zig-zag as the
+robot drives it (the plan ``raptor plan --model paper --design`` writes), and for X* also of the
+zig-zag as the paper's model lays it out (the reference point starting at the wall).
 """
 
 from __future__ import annotations
@@ -62,13 +64,24 @@ def table1(seeds: list[int], gens: int) -> list[dict]:
     return rows
 
 
-def _true_coverage(design, length_m: float) -> float:
-    """True coverage (1 cm raster, continuous capture) of the design's driven paper zig-zag."""
+def _true_coverage(design, length_m: float, *, driven: bool = True) -> float:
+    """True coverage (1 cm raster, continuous capture) of the design's paper zig-zag: as the
+    robot drives it (``driven``: :func:`raptor.footprint.service.paper_plan`, the plan
+    ``raptor plan --model paper --design ... --evaluate`` writes and measures: row 0 starts
+    half the body's length + 3 cm from the wall, every turn a half-diagonal + 3 cm from the
+    walls), or as the paper's model lays it out (the reference point from the wall, rows at
+    b/2 + k·S_transition, turns at the reach)."""
     from raptor.footprint import true_model
     from raptor.footprint.camera import CameraModel
 
-    plan = zigzag_paper.build_plan(tuple(design), length_m=length_m, width_m=2.0)
-    return true_model.evaluate_plan_coverage(plan, CameraModel(), tuple(design)).coverage_fraction
+    design = tuple(float(v) for v in design)
+    if driven:
+        req = service.parse_request({"bed": {"length_m": length_m, "width_m": 2.0},
+                                     "model": "paper", "design": list(design)})
+        plan = service.paper_plan(design, req)
+    else:
+        plan = zigzag_paper.build_plan(design, length_m=length_m, width_m=2.0)
+    return true_model.evaluate_plan_coverage(plan, CameraModel(), design).coverage_fraction
 
 
 def table2(seed: int, gens: int) -> list[dict]:
@@ -90,7 +103,9 @@ def table2(seed: int, gens: int) -> list[dict]:
                                      "path_m": at_star.path_length_m,
                                      "n_rows": at_star.n_rows,
                                      "true_coverage": _true_coverage(paper_model.PAPER_DESIGN,
-                                                                     length_m)},
+                                                                     length_m),
+                                     "true_coverage_model_layout": _true_coverage(
+                                         paper_model.PAPER_DESIGN, length_m, driven=False)},
             "ours_knee": {"design": [float(v) for v in res.X[k]],
                           "s_row_m": knee.row_length_m,
                           "s_transition_m": knee.transition_length_m,
@@ -140,6 +155,13 @@ def print_tables(t1: list[dict], t2: list[dict]) -> None:
               f"{k['area_m2']:8.4f} {k['path_m']:8.4f} {k['n_rows']:4d} "
               f"{100 * k['true_coverage']:7.2f}% | {d:<32} | "
               f"{r['time_s']:6.3f} {r['front_size']:5d} {r['hypervolume']:7.3f}")
+    layout = ", ".join(
+        f"{r['bed']} {100 * r['ours_at_paper_design']['true_coverage_model_layout']:.2f}%"
+        for r in t2)
+    print("  'true cov' is of the zig-zag as the robot drives it (`raptor plan --model paper "
+          "--design ... --evaluate`:\n  the body inside the bed, the turns a half-diagonal + 3 cm "
+          "from the walls); the paper's own layout\n  (the reference point from the wall, rows at "
+          f"b/2 + k·S_t) sees at X*: {layout}")
     print("  HV reference point per bed: (0.25·L·B m2, 2.5·L·B m). The paper's printed paths "
           "are truncated\n  (15.0893 -> 15.08). The paper does not say how it picked its design "
           "from the front; our knee\n  rule picks a design on the same four-row plateau with "

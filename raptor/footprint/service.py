@@ -423,10 +423,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     design = _mount4(X[chosen])
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
-    plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
-                                   camera=req.camera, rows=req.rows,
-                                   start_x_m=paper_start_x_m(req),
-                                   turn_radius_m=paper_turn_radius_m(req))
+    plan = paper_plan(design, req)
     meta["design"] = design_json(design)
     meta["objectives"] = objectives_json(F[chosen])
     meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
@@ -447,14 +444,22 @@ def _mount4(x) -> tuple[float, float, float, float]:
     return float(x[0]), float(x[1]), float(x[2]), float(x[3])
 
 
+def paper_plan(x, req: PlanRequest) -> Plan:
+    """The paper's zig-zag for design ``x`` as the robot drives it (what ``raptor plan --model
+    paper`` writes and evaluates): the body inside the bed, row 0 starting
+    :func:`paper_start_x_m` from the wall, every turn :func:`paper_turn_radius_m` from the
+    walls. PlanError when it does not fit the bed."""
+    from raptor.footprint import zigzag_paper
+    return zigzag_paper.build_plan(_mount4(x), length_m=req.length_m, width_m=req.width_m,
+                                   camera=req.camera, rows=req.rows,
+                                   start_x_m=paper_start_x_m(req),
+                                   turn_radius_m=paper_turn_radius_m(req))
+
+
 def _paper_plan(x, req: PlanRequest) -> Plan | None:
     """A paper-model front member's driven zig-zag, or None when it does not fit the bed."""
-    from raptor.footprint import zigzag_paper
     try:
-        return zigzag_paper.build_plan(_mount4(x), length_m=req.length_m,
-                                       width_m=req.width_m, camera=req.camera, rows=req.rows,
-                                       start_x_m=paper_start_x_m(req),
-                                       turn_radius_m=paper_turn_radius_m(req))
+        return paper_plan(x, req)
     except PlanError:
         return None
 

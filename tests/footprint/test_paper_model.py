@@ -118,6 +118,21 @@ def test_reproduce_paper_prints_table2_digits(capsys):
         assert row["hypervolume"] > 0
 
 
+def test_reproduce_paper_measures_the_plan_raptor_plan_evaluates():
+    """Its true coverage at X* on 4 x 2 is the figure of `raptor plan --model paper --design X*
+    --evaluate` (75.24 %), the zig-zag as the robot drives it; the paper's own layout (the
+    reference point from the wall) is reported apart (73.97 %)."""
+    from raptor.footprint.service import plan_request
+    from tools import reproduce_paper
+
+    doc = plan_request({"bed": {"length_m": 4.0, "width_m": 2.0}, "model": "paper",
+                        "design": list(X_STAR), "evaluate": True})
+    driven = reproduce_paper._true_coverage(X_STAR, 4.0)
+    assert driven == pytest.approx(doc["true_coverage"]["coverage_fraction"], abs=1e-12)
+    assert round(100 * driven, 2) == 75.24
+    assert round(100 * reproduce_paper._true_coverage(X_STAR, 4.0, driven=False), 2) == 73.97
+
+
 @pytest.mark.parametrize("bed", ["2x2", "3x2", "4x2"])
 @pytest.mark.parametrize("beta", [0.685, 0.6, 0.45])
 def test_the_paper_plan_the_robot_drives_keeps_its_body_inside_the_bed(bed, beta):
