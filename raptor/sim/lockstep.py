@@ -27,7 +27,7 @@ import asyncio
 import dataclasses
 import logging
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncGenerator, Callable
 from contextlib import aclosing
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,7 +75,7 @@ class FollowingLink:
             self.inner.publish_state(state)
 
     async def changes(self, key: Callable[[dict[str, Any]], tuple[Any, ...]],
-                      poll_s: float = 0.5) -> AsyncIterator[tuple[dict[str, Any], bool]]:
+                      poll_s: float = 0.5) -> AsyncGenerator[tuple[dict[str, Any], bool]]:
         """The state published last, each time one is published and at least every ``poll_s``
         (so that a watcher checks its own limits), with whether its ``key`` changed since the
         one yielded before (an empty state, none published yet, never has)."""
