@@ -341,14 +341,21 @@ class ControlCore:
                 det.on_fix(m.t_s, m.x_m, m.y_m, yaw)
 
     def _agree_on_start(self, fixes: Sequence[BeaconFix]) -> None:
-        """Before the estimator runs, fixes only vote on where it starts: the first position
-        several recent fixes agree on (:mod:`raptor.estimation.consensus`), never one fix."""
+        """Before the estimator runs, fixes only vote on where it starts: the position several
+        recent fixes agree on (:mod:`raptor.estimation.consensus`), never one fix — the latest
+        agreement, so that a robot moved while its controllers were not yet ready starts where
+        it stands, and none while the latest fixes disagree (the robot carried)."""
         for f in fixes:
             agreed = self._start_fixes.add(f.x_m, f.y_m)
-            if agreed is not None and self.start_fix is None:
-                self.start_fix = BeaconFix(f.t_s, agreed.x_m, agreed.y_m, f.rx_t_s)
+            if agreed is None:
+                if self.start_fix is not None:
+                    log.info("start position withdrawn: the latest fixes no longer agree")
+                self.start_fix = None
+                continue
+            if self.start_fix is None:
                 log.info("start position (%.3f, %.3f) agreed by %d of the last %d fixes",
                          agreed.x_m, agreed.y_m, agreed.support, len(self._start_fixes))
+            self.start_fix = BeaconFix(f.t_s, agreed.x_m, agreed.y_m, f.rx_t_s)
 
     def _maybe_first_pose(self, t: float, controllers: Sequence[ControllerInput]) -> str | None:
         """Once both controllers answered and the beacon fixes agree on a position: start the

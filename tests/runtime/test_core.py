@@ -36,6 +36,7 @@ class Bench:
                                 plan=two_row_plan())
         self.true_yaw, self.speed_m_s, self.start_xy = true_yaw, speed_m_s, start_xy
         self.moving = False
+        self.ready = True           # the controllers configured
         self.t = 100.0
         self.travelled_m = 0.0
         self.counts = 0
@@ -61,8 +62,8 @@ class Bench:
             taken.insert(0, BeaconFix(self.t - 0.01, x + dx, y + dy, self.t - 0.001))
             self._next_fix_t += 1 / 16
         reading = WheelReading(self.t - 0.002, self.counts, self.counts)
-        controllers = [ControllerInput(rc.name, True, reading, 0.0, "", None, math.inf, None,
-                                       None) for rc in self.cfg.devices.roboclaws]
+        controllers = [ControllerInput(rc.name, self.ready, reading, 0.0, "", None, math.inf,
+                                       None, None) for rc in self.cfg.devices.roboclaws]
         self.core.tick(self.t, late_s=0.0, dt_s=PERIOD_S, wake_s=self.t, measurements=taken,
                        controllers=controllers)
 
@@ -96,6 +97,26 @@ def test_an_outlier_first_fix_does_not_place_the_robot(tmp_path):
     assert e is not None
     assert (e.x_m, e.y_m) == pytest.approx(START_XY, abs=0.01)
     assert b.core.estimator.stats["beacon"]["out_of_order"] == 0
+
+
+def test_a_robot_moved_before_its_controllers_are_ready_starts_where_it_stands(tmp_path):
+    """The fixes agree long before a slow controller is ready; the robot is carried meanwhile:
+    the estimator starts at the latest agreed position, not the first, and not while carried."""
+    b = Bench(tmp_path, true_yaw=0.0)
+    b.ready = False
+    b.run(1.0)
+    assert b.core.estimator is None and b.core.start_fix is not None
+    for k in range(10):                       # carried 0.9 m east, 0.3 m north over 0.5 s
+        b.start_xy = (0.3 + 0.09 * (k + 1), 0.3 + 0.03 * (k + 1))
+        b.run(0.05)
+    b.ready = True                            # ready while it is carried: no start yet
+    b.start_xy = (1.25, 0.65)
+    b.run(0.1)
+    assert b.core.estimator is None
+    b.run(0.5)
+    e = b.core.estimate
+    assert e is not None
+    assert (e.x_m, e.y_m) == pytest.approx((1.25, 0.65), abs=0.01)
 
 
 def test_the_start_waits_while_the_fixes_disagree(tmp_path):
