@@ -423,10 +423,7 @@ def _plan_paper(req: PlanRequest, progress: Callable[[float], None] | None) -> d
     design = _mount4(X[chosen])
     z = zigzag_paper.figures(design, length_m=req.length_m, width_m=req.width_m,
                              camera=req.camera, rows=req.rows)
-    plan = zigzag_paper.build_plan(design, length_m=req.length_m, width_m=req.width_m,
-                                   camera=req.camera, rows=req.rows,
-                                   start_x_m=paper_start_x_m(req),
-                                   turn_radius_m=paper_turn_radius_m(req))
+    plan = paper_plan(design, req)
     meta["design"] = design_json(design)
     meta["objectives"] = objectives_json(F[chosen])
     meta["zigzag"] = {**z.to_json(), "l_m": z.l_m, "b_m": z.b_m, "reach_m": z.reach_m,
@@ -447,14 +444,22 @@ def _mount4(x) -> tuple[float, float, float, float]:
     return float(x[0]), float(x[1]), float(x[2]), float(x[3])
 
 
+def paper_plan(x, req: PlanRequest) -> Plan:
+    """The paper's zig-zag for design ``x`` as the robot drives it (what ``raptor plan --model
+    paper`` writes and evaluates): the body inside the bed, row 0 starting
+    :func:`paper_start_x_m` from the wall, every turn :func:`paper_turn_radius_m` from the
+    walls. PlanError when it does not fit the bed."""
+    from raptor.footprint import zigzag_paper
+    return zigzag_paper.build_plan(_mount4(x), length_m=req.length_m, width_m=req.width_m,
+                                   camera=req.camera, rows=req.rows,
+                                   start_x_m=paper_start_x_m(req),
+                                   turn_radius_m=paper_turn_radius_m(req))
+
+
 def _paper_plan(x, req: PlanRequest) -> Plan | None:
     """A paper-model front member's driven zig-zag, or None when it does not fit the bed."""
-    from raptor.footprint import zigzag_paper
     try:
-        return zigzag_paper.build_plan(_mount4(x), length_m=req.length_m,
-                                       width_m=req.width_m, camera=req.camera, rows=req.rows,
-                                       start_x_m=paper_start_x_m(req),
-                                       turn_radius_m=paper_turn_radius_m(req))
+        return paper_plan(x, req)
     except PlanError:
         return None
 
@@ -686,14 +691,12 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
     workers = req.workers or min(2, os.cpu_count() or 1)
     if req.dask is not None:
         check_dask_address(req.dask)
-    cfg = ceiling.CeilingConfig(
-        camera=_camera_model(req), body=_body(req),
-        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS),
-        limits=req.motion_limits, energy=req.energy_model)
+    cfg = ceiling_config(req)
 
     def on_generation(p: ceiling.Progress) -> None:
         if report is not None:
-            report({"coverage_fraction": p.best_coverage, "time_s": p.best_time_s})
+            report({"coverage_fraction": p.best_coverage}
+                   | ({"time_s": p.best_time_s} if math.isfinite(p.best_time_s) else {}))
         if progress is not None:
             progress(min(p.generation / max(p.generations, 1), 1.0))
 
@@ -754,6 +757,43 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
     out.update({k: v for k, v in meta.items()
                 if k not in ("schema", "bed", "start", "motions", "bed_file")})
     return _ordered(out)
+
+
+def ceiling_config(req: PlanRequest):
+    """The ceiling planner's configuration for ``req`` (camera, body, mount bounds, robot)."""
+    from raptor.footprint import ceiling
+
+    return ceiling.CeilingConfig(
+        camera=_camera_model(req), body=_body(req),
+        mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS),
+        limits=req.motion_limits, energy=req.energy_model)
+
+
+def ceiling_member(req: PlanRequest, search: dict[str, float]) -> dict[str, Any]:
+    """The plan document fields of one ceiling design vector (a front member's ``search``),
+    built as :func:`_plan_ceiling` builds its selected plan: ``bed_file``, ``start``,
+    ``motions``, ``ceiling`` (its figures), ``cells``, ``zigzag`` and ``predicted``. A
+    vector missing a variable is a UsageError naming it."""
+    import numpy as np
+
+    from raptor.footprint import ceiling
+
+    missing = [k for k in ceiling.VARIABLES if k not in search]
+    if missing:
+        raise UsageError("design", f"the ceiling design has no {', '.join(missing)}")
+    v = np.array([float(search[k]) for k in ceiling.VARIABLES])
+    bed = req.bed_file
+    assert bed is not None
+    ctx = ceiling.Context(bed, ceiling_config(req))
+    built = ceiling.build(v, ctx, meta={"model": "ceiling", "design": dict(search)})
+    fig = ceiling.report(built, ctx, v)
+    plan = _with_bed(built.plan, req)
+    out = plan.to_json()
+    out.update(ceiling=fig, cells=cells_json(built.decomposition),
+               zigzag={"n_rows": plan.n_rows, "cells": fig["cells"],
+                       "sweep_rad": fig["sweep_rad"], "search": dict(search)},
+               predicted=prediction_json(plan, req))
+    return out
 
 
 def cells_json(dec: Any) -> list[dict[str, Any]]:

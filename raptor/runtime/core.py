@@ -341,14 +341,21 @@ class ControlCore:
                 det.on_fix(m.t_s, m.x_m, m.y_m, yaw)
 
     def _agree_on_start(self, fixes: Sequence[BeaconFix]) -> None:
-        """Before the estimator runs, fixes only vote on where it starts: the first position
-        several recent fixes agree on (:mod:`raptor.estimation.consensus`), never one fix."""
+        """Before the estimator runs, fixes only vote on where it starts: the position several
+        recent fixes agree on (:mod:`raptor.estimation.consensus`), never one fix — the latest
+        agreement, so that a robot moved while its controllers were not yet ready starts where
+        it stands, and none while the latest fixes disagree (the robot carried)."""
         for f in fixes:
             agreed = self._start_fixes.add(f.x_m, f.y_m)
-            if agreed is not None and self.start_fix is None:
-                self.start_fix = BeaconFix(f.t_s, agreed.x_m, agreed.y_m, f.rx_t_s)
+            if agreed is None:
+                if self.start_fix is not None:
+                    log.info("start position withdrawn: the latest fixes no longer agree")
+                self.start_fix = None
+                continue
+            if self.start_fix is None:
                 log.info("start position (%.3f, %.3f) agreed by %d of the last %d fixes",
                          agreed.x_m, agreed.y_m, agreed.support, len(self._start_fixes))
+            self.start_fix = BeaconFix(f.t_s, agreed.x_m, agreed.y_m, f.rx_t_s)
 
     def _maybe_first_pose(self, t: float, controllers: Sequence[ControllerInput]) -> str | None:
         """Once both controllers answered and the beacon fixes agree on a position: start the
@@ -643,7 +650,7 @@ class ControlCore:
                                 res.waypoint, rows, row_m, area, reason, res.source))
         self.store_plan(new)
         self.energy.start(new, self.ceiling.bed if self.ceiling.exact(new) else None,
-                          resumed=True)
+                          resumed=True, replanned=True)
         m.replan(new, t, reason)
 
     def _reseat_on_detection(self, t: float, est: Estimate) -> None:
@@ -687,7 +694,9 @@ class ControlCore:
     def _battery_step(self, t: float) -> None:
         """Energy to the motion under way; the battery policy's stop to the machine."""
         m = self.mission
-        ended = self.energy.motion(t, m.motion_index if m.state in ACTIVE else None)
+        held = m.state in HELD_STATES
+        ended = self.energy.motion(t, m.motion_index if m.state in ACTIVE or held else None,
+                                   held=held)
         if ended is not None:
             self._ended = (*self._ended, ended)
         if m.state not in ACTIVE or self.battery_stop is not None:
@@ -703,6 +712,10 @@ class ControlCore:
         self._events.append(TransitionEvent(
             Transition(t, m.state, m.state, decision.reason),
             f"{m.state.value}: {decision.reason}", p.row))
+
+
+#: a mission under way that drives no plan motion: its energy is the mission's, no motion's
+HELD_STATES = frozenset({State.PAUSED, State.BACKING, State.STOPPING})
 
 
 @dataclass(frozen=True)
