@@ -153,6 +153,8 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
             a = _projection(m, pose) if i == blocked_index else m.from_m
             remaining[m.row] = remaining.get(m.row, 0.0) + math.dist(a, m.to_m)
             pieces = _clip_row(cs, a, m.to_m)
+            if i == blocked_index:
+                pieces = _beyond_the_mark(bed, a, m.to_m, pieces)
             for pa, pb in pieces:
                 anchors.append(Straight(pa, pb, m.row, m.cell, MotionRole.ROW))
                 driven[m.row] = driven.get(m.row, 0.0) + math.dist(pa, pb)
@@ -189,6 +191,22 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
     return ServiceReplan(new, kept, tuple(r for r in remaining if r not in driven),
                          tuple(sorted(clipped)),
                          max(sum(remaining.values()) - sum(driven.values()), 0.0))
+
+
+def _beyond_the_mark(bed: Bed, a: tuple[float, float], b: tuple[float, float],
+                     pieces: list[tuple[tuple[float, float], tuple[float, float]]]
+                     ) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """Of the blocked motion's pieces from ``a`` (the robot, backed off) to ``b``, those past
+    the first mark on it: the robot drove it up to the contact, so a piece before the mark is
+    the way it backed off over, seen already (driving it again only brings the body back to
+    the obstacle to turn). Without a mark on it, all of them."""
+    marks = [shapely.geometry.shape(f["geometry"]) for f in bed.doc["features"] if _is_mark(f)]
+    line = shapely.geometry.LineString([a, b])
+    hit = line.intersection(shapely.unary_union(marks)) if marks else None
+    if hit is None or hit.is_empty:
+        return pieces
+    t_mark = min(line.project(shapely.geometry.Point(c)) for c in shapely.get_coordinates(hit))
+    return [(pa, pb) for pa, pb in pieces if line.project(shapely.geometry.Point(pb)) > t_mark]
 
 
 def _beds(bed: Bed, tracking_m: float) -> tuple[Bed, Bed]:

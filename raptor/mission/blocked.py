@@ -72,6 +72,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from raptor.mission.machine import BACKOFF_MAX_M
+
 #: how much wheel history is kept (beacon fixes arrive with their latency, ~0.06 s)
 HISTORY_S = 2.0
 #: the wheels claim motion when they move faster than this (translation), m/s
@@ -106,8 +108,11 @@ MAX_REPLAN_TIMEOUT_S = 600.0
 @dataclass(frozen=True)
 class BlockedConfig:
     """``[blocked]``: see the module docstring; ``keepout_m`` (the side of the square keep-out
-    marked at the contact), ``backoff_m`` (how far the robot backs away along the way it came,
-    at most 0.15 m, the default: room to turn in place for a replan),
+    marked at the contact), ``contact_margin_m`` (how far the keep-out also reaches back from
+    the estimated contact towards the body: the contact is the mean of a few beacon fixes,
+    a couple of centimetres off, and a replan turns as close to the keep-out as its clearance
+    allows), ``backoff_m`` (how far the robot backs away along the way it came,
+    at most 0.25 m; 0.2 m by default: room to turn in place for a replan, docs/runtime.md),
     ``backoff_speed_m_s``, ``same_place_m`` (a second detection within this distance of a
     marked keep-out asks for an operator), ``replan`` (after the back-off:
     ``"service"`` asks the planner service for the rest and, when no admissible plan comes
@@ -131,7 +136,8 @@ class BlockedConfig:
     rotation_threshold_rad: float = 0.1
     min_claimed_omega_rad_s: float = 0.15
     keepout_m: float = 0.3
-    backoff_m: float = 0.15
+    contact_margin_m: float = 0.03
+    backoff_m: float = 0.2
     backoff_speed_m_s: float = 0.05
     same_place_m: float = 0.25
     replan: str = "service"
@@ -146,6 +152,9 @@ class BlockedConfig:
                      "keepout_m", "backoff_speed_m_s", "same_place_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.contact_margin_m <= 0.05:
+            raise ValueError(f"contact_margin_m must be in [0, 0.05] m (the back-off leaves "
+                             f"room to turn for no more), got {self.contact_margin_m}")
         if not self.current_gate_a >= 0:
             raise ValueError(f"current_gate_a must be >= 0 (0: off), got {self.current_gate_a}")
         if not 0 < self.beacon_moved_fraction < 1:
@@ -160,8 +169,9 @@ class BlockedConfig:
         if not 0 < self.replan_timeout_s <= MAX_REPLAN_TIMEOUT_S:
             raise ValueError(f"replan_timeout_s must be in (0, {MAX_REPLAN_TIMEOUT_S:g}] s, got "
                              f"{self.replan_timeout_s}")
-        if not 0 <= self.backoff_m <= 0.15:
-            raise ValueError(f"backoff_m must be in [0, 0.15] m, got {self.backoff_m}")
+        if not 0 <= self.backoff_m <= BACKOFF_MAX_M:
+            raise ValueError(f"backoff_m must be in [0, {BACKOFF_MAX_M:g}] m, got "
+                             f"{self.backoff_m}")
 
 
 class Motion(enum.StrEnum):

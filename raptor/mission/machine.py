@@ -95,7 +95,7 @@ AT_REST = frozenset({State.IDLE, State.PAUSED, State.DONE, State.FAULT, State.ES
 _REST_SPEED_M_S = 0.01
 _REST_OMEGA_RAD_S = 0.05
 #: the reverse primitive's bounds (see the module docstring)
-BACKOFF_MAX_M = 0.15
+BACKOFF_MAX_M = 0.25
 BACKOFF_SETTLE_S = 0.3
 
 

@@ -40,7 +40,9 @@ class ObstacleError(RaptorError):
 class Obstacle:
     """One marked obstacle: ``index`` (0, 1, … in the order found), the contact point, the
     keep-out's side, when (``t_s``, the runtime's clock), what the detector saw (``motion``,
-    ``evidence``) and the robot's pose then."""
+    ``evidence``), the robot's pose then, and ``margin_m``: how far the keep-out reaches back
+    from the contact point towards the body, because the contact is only known to the
+    beacon's accuracy (0 in files written before it existed)."""
 
     index: int
     x_m: float
@@ -50,6 +52,7 @@ class Obstacle:
     motion: str
     evidence: str
     pose: tuple[float, float, float]
+    margin_m: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self) | {"pose": list(self.pose)}
@@ -59,21 +62,23 @@ class Obstacle:
         pose = doc["pose"]
         return cls(int(doc["index"]), float(doc["x_m"]), float(doc["y_m"]),
                    float(doc["size_m"]), float(doc["t_s"]), str(doc["motion"]),
-                   str(doc["evidence"]), (float(pose[0]), float(pose[1]), float(pose[2])))
+                   str(doc["evidence"]), (float(pose[0]), float(pose[1]), float(pose[2])),
+                   float(doc.get("margin_m", 0.0)))
 
     def footprint(self, outline: Polygon) -> Polygon | None:
-        """The keep-out square clipped to ``outline`` (its largest piece), or None: beyond the
-        contact point — its near side's middle there, facing the body's centre (``pose``),
-        since what blocked the body lies past where it touched — or centred on it when the
-        contact is the centre (a blocked turn)."""
+        """The keep-out clipped to ``outline`` (its largest piece), or None: beyond the
+        contact point — ``size_m`` deep past it and ``margin_m`` before it, ``size_m`` wide,
+        facing the body's centre (``pose``), since what blocked the body lies past where it
+        touched and the touch is known only to a few centimetres — or a square centred on it
+        when the contact is the centre (a blocked turn)."""
         h = self.size_m / 2
         dx, dy = self.x_m - self.pose[0], self.y_m - self.pose[1]
         d = math.hypot(dx, dy)
         if d > 1e-6:
             u, v = dx / d, dy / d
-            cx, cy = self.x_m + u * h, self.y_m + v * h
-            square = Polygon([(cx + a * u * h - b * v * h, cy + a * v * h + b * u * h)
-                              for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+            square = Polygon([(self.x_m + a * u - b * v, self.y_m + a * v + b * u)
+                              for a, b in ((-self.margin_m, -h), (self.size_m, -h),
+                                           (self.size_m, h), (-self.margin_m, h))])
         else:
             square = box(self.x_m - h, self.y_m - h, self.x_m + h, self.y_m + h)
         part = square.intersection(outline)
@@ -109,10 +114,11 @@ class ObstacleStore:
             raise ObstacleError(f"{self.path}: not an obstacle file: {exc}") from None
 
     def add(self, x_m: float, y_m: float, size_m: float, t_s: float, motion: str,
-            evidence: str, pose: tuple[float, float, float]) -> Obstacle:
+            evidence: str, pose: tuple[float, float, float], margin_m: float = 0.0) -> Obstacle:
         """Mark one and write the file (before returning: a restart right after keeps it)."""
         ob = Obstacle(len(self.obstacles), round(x_m, 4), round(y_m, 4), size_m, t_s, motion,
-                      evidence, (round(pose[0], 4), round(pose[1], 4), round(pose[2], 4)))
+                      evidence, (round(pose[0], 4), round(pose[1], 4), round(pose[2], 4)),
+                      margin_m)
         self.obstacles.append(ob)
         self._write()
         return ob

@@ -123,7 +123,7 @@ class BlockedMonitor:
         self.pending_replan = mission.motion_index if local else None
         before = self.bed
         ob = self.store.add(cx, cy, cfg.keepout_m, t_s, d.motion.value, d.evidence,
-                            (d.x_m, d.y_m, d.yaw_rad))
+                            (d.x_m, d.y_m, d.yaw_rad), cfg.contact_margin_m)
         self.bed = self.store.working_bed()
         found = (f"blocked ({d.motion.value}) at {where}: keep-out {ob.index} "
                  f"({cfg.keepout_m:g} m) marked")
