@@ -36,6 +36,7 @@ Real ceilings (``raptor.bed/1``, :mod:`raptor.bed`) extend this compatibly:
 from __future__ import annotations
 
 import enum
+import functools
 import hashlib
 import json
 import math
@@ -179,8 +180,9 @@ class Plan:
     def path_length_m(self) -> float:
         return sum(m.length_m for m in self.motions if isinstance(m, Straight))
 
-    @property
+    @functools.cached_property
     def n_rows(self) -> int:
+        """Distinct row numbers (computed once: the mission's progress asks every tick)."""
         rows = {m.row for m in self.motions if isinstance(m, Straight) and m.row is not None}
         return len(rows)
 

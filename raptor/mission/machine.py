@@ -347,17 +347,24 @@ class MissionMachine:
     def motors_cut(self) -> bool:
         return self.state in CUT
 
-    def progress(self) -> Progress:
+    def row_progress(self) -> tuple[int | None, float]:
+        """The row under way (None: not on a row) and the distance driven along it, as
+        :meth:`progress` gives them, without building the rest (asked every tick)."""
         motion = self._motion() if self.plan is not None else None
         row = motion.row if isinstance(motion, Straight) and self.state in (
             State.ROW, State.PAUSED, State.ALIGNING, State.STOPPING) else None
+        return row, round(self._driven_m, 4) if row is not None else 0.0
+
+    def progress(self) -> Progress:
+        motion = self._motion() if self.plan is not None else None
+        row, along_m = self.row_progress()
         cells = self._cells
         return Progress(
             plan_id=self.plan_id, state=self.state, reason=self.reason,
             motion_index=self.motion_index,
             n_motions=len(self.plan.motions) if self.plan else 0,
             row=row, n_rows=self.plan.n_rows if self.plan else 0,
-            distance_along_row_m=round(self._driven_m, 4) if row is not None else 0.0,
+            distance_along_row_m=along_m,
             rows_completed=tuple(self.rows_completed), resume_index=self.resume_index,
             cell=None if motion is None else motion.cell,
             n_cells=0 if cells is None else cells.n_cells,

@@ -456,15 +456,16 @@ class ControlCore:
         return None if e is None else (e.x_m, e.y_m, e.yaw_rad)
 
     def _journal_progress(self, t: float) -> JournalEntry | None:
-        p = self.mission.progress()
-        if p.plan_id is None:
+        m = self.mission
+        if m.plan_id is None:
             return None
-        key = (p.state, p.motion_index, p.rows_completed, p.resume_index)
-        moving = self.mission.state in ACTIVE
+        # the progress's own fields, without building it every tick
+        key = (m.state, m.motion_index, tuple(m.rows_completed), m.resume_index)
+        moving = m.state in ACTIVE
         if key != self._journal_key or (
                 moving and t - self._journal_t >= self.cfg.mission.journal_period_s):
             self._journal_key, self._journal_t = key, t
-            return JournalEntry.from_progress(p, t, self._pose())
+            return JournalEntry.from_progress(m.progress(), t, self._pose())
         return None
 
     def final_journal_entry(self) -> JournalEntry | None:
@@ -692,17 +693,17 @@ class ControlCore:
             self._ended = (*self._ended, ended)
         if m.state not in ACTIVE or self.battery_stop is not None:
             return
-        p = m.progress()
-        decision = self.energy.decide(p.motion_index, p.distance_along_row_m)
+        row, along_m = m.row_progress()
+        decision = self.energy.decide(m.motion_index, along_m)
         if decision is None:
             return
         log.warning("%s", decision.reason)
         self.battery_stop = decision
-        m.pause_after(max(decision.stop_after, p.motion_index), decision.reason)
+        m.pause_after(max(decision.stop_after, m.motion_index), decision.reason)
         # published (state topic, STATUS=, the capture) as an event that keeps the state
         self._events.append(TransitionEvent(
             Transition(t, m.state, m.state, decision.reason),
-            f"{m.state.value}: {decision.reason}", p.row))
+            f"{m.state.value}: {decision.reason}", row))
 
 
 @dataclass(frozen=True)

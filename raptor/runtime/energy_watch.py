@@ -34,7 +34,12 @@ from raptor.bed import Bed
 from raptor.config import Config
 from raptor.energy import MotionLimits
 from raptor.energy_meter import EnergyMeter, MotionEnergy, MotionTag, tags_for_plan
-from raptor.estimation.battery import BatteryEstimator, BatteryState, battery_current_a
+from raptor.estimation.battery import (
+    BatteryEstimator,
+    BatteryState,
+    LipoPack,
+    battery_current_a,
+)
 from raptor.mission.battery_policy import (
     BatteryDecision,
     BatteryPolicy,
@@ -92,6 +97,9 @@ class EnergyWatch:
         self._motion: int | None = None
         self._battery_t: dict[str, float] = {}
         self.finished: list[MotionEnergy] = []
+        #: :meth:`have_j` and what it was computed from (a new reading makes a new state
+        #: object; the policy asks every tick, a voltage is read every second or so)
+        self._have: tuple[BatteryState, LipoPack, BatteryPolicyConfig, float] | None = None
 
     # ---- each tick ------------------------------------------------------------------------
 
@@ -160,8 +168,11 @@ class EnergyWatch:
         state = self.estimator.state
         if state is None:
             return None
-        return energy_left_j(self.estimator.pack, state.soc, self.policy_config,
-                             max(state.current_a, 0.0))
+        pack, cfg, have = self.estimator.pack, self.policy_config, self._have
+        if have is None or have[0] is not state or have[1] is not pack or have[2] is not cfg:
+            have = self._have = (state, pack, cfg, energy_left_j(pack, state.soc, cfg,
+                                                                 max(state.current_a, 0.0)))
+        return have[3]
 
     def check_start(self, plan: Plan, start_index: int) -> StartCheck | None:
         """The start check (None: no voltage read yet, nothing to check against)."""
