@@ -181,6 +181,14 @@ class Plan:
         return sum(m.length_m for m in self.motions if isinstance(m, Straight))
 
     @functools.cached_property
+    def drive_hash(self) -> str:
+        """:func:`plan_hash`, computed once: what it covers (start and motions) is frozen, and
+        the geofence and the journal ask for it every tick."""
+        drive = {"start": self.to_json()["start"], "motions": [m.to_json() for m in self.motions]}
+        text = json.dumps(drive, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @functools.cached_property
     def n_rows(self) -> int:
         """Distinct row numbers (computed once: the mission's progress asks every tick)."""
         rows = {m.row for m in self.motions if isinstance(m, Straight) and m.row is not None}
@@ -350,6 +358,4 @@ def load_plan(path: str | Path) -> Plan:
 
 def plan_hash(plan: Plan) -> str:
     """A short hash of what the robot drives (start and motions), for the mission journal."""
-    drive = {"start": plan.to_json()["start"], "motions": [m.to_json() for m in plan.motions]}
-    text = json.dumps(drive, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return plan.drive_hash
