@@ -298,18 +298,21 @@ class PoseEstimator:
         x, P = self._kf.x, self._kf.P
         dt = t_s - self._t1_s
         if dt != 0.0:
-            F = m.dead_reckoning_jacobian(x, dt)
-            x = m.predict_state(x, float(x[m.IV, 0]), float(x[m.IW, 0]), dt)
-            P = F @ P @ F.T + self._dead_reckoning_q(self._kf.x, abs(dt))
+            v, w = float(x[m.IV, 0]), float(x[m.IW, 0])
+            g = m.noise_jacobian(x, v, w, dt)
+            F = m.dead_reckoning_jacobian(x, dt, g)
+            x = m.predict_state(x, v, w, dt)
+            # the noise Jacobian over |dt| is the one just made when dt > 0 (every tick)
+            P = F @ P @ F.T + self._dead_reckoning_q(self._kf.x, abs(dt),
+                                                     g if dt > 0.0 else None)
         cov = P[:3, :3].copy()
         cov.setflags(write=False)
         sigma = _position_sigma(P)
-        return Estimate(t_s=t_s, x_m=float(x[m.IX, 0]), y_m=float(x[m.IY, 0]),
-                        yaw_rad=float(x[m.IYAW, 0]), v_m_s=float(x[m.IV, 0]),
-                        omega_rad_s=float(x[m.IW, 0]), cov=cov,
+        px, py, yaw, v_m_s, w_rad_s, bias, scale = x[:, 0].tolist()
+        return Estimate(t_s=t_s, x_m=px, y_m=py, yaw_rad=yaw, v_m_s=v_m_s,
+                        omega_rad_s=w_rad_s, cov=cov,
                         health=self._health(t_s, sigma), position_sigma_m=sigma,
-                        gyro_bias_rad_s=float(x[m.IB, 0]),
-                        odometry_scale=float(x[m.IK, 0]))
+                        gyro_bias_rad_s=bias, odometry_scale=scale)
 
     def advance(self, t_s: float) -> None:
         """The caller's clock reached ``t_s`` with nothing more to feed: sensors silent beyond
@@ -440,9 +443,13 @@ class PoseEstimator:
                 return Health.DEGRADED
         return Health.OK
 
-    def _dead_reckoning_q(self, x: np.ndarray, dt_s: float) -> np.ndarray:
+    def _dead_reckoning_q(self, x: np.ndarray, dt_s: float,
+                          g: np.ndarray | None = None) -> np.ndarray:
+        """``g``: :func:`~raptor.estimation.models.noise_jacobian` of ``x`` over ``dt_s``, if
+        the caller has it already."""
         c = self.config
-        g = m.noise_jacobian(x, float(x[m.IV, 0]), float(x[m.IW, 0]), dt_s)
+        if g is None:
+            g = m.noise_jacobian(x, float(x[m.IV, 0]), float(x[m.IW, 0]), dt_s)
         q_u = np.array([c.dead_reckoning_accel_m_s2 ** 2 * dt_s,
                         c.dead_reckoning_yaw_accel_rad_s2 ** 2 * dt_s])
         return (g * q_u) @ g.T + self._q_diag * dt_s  # g @ diag(q_u) @ g.T, bit for bit

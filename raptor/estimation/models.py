@@ -200,12 +200,15 @@ def heading_jacobian(x: np.ndarray, back_s: float = 0.0) -> np.ndarray:
     return h
 
 
-def dead_reckoning_jacobian(x: np.ndarray, dt_s: float) -> np.ndarray:
+def dead_reckoning_jacobian(x: np.ndarray, dt_s: float,
+                            g: np.ndarray | None = None) -> np.ndarray:
     """∂ predict_state / ∂ x when an interval has no encoder data and the control is the state's
-    own (v, omega): the constant-velocity model."""
+    own (v, omega): the constant-velocity model. ``g``: :func:`noise_jacobian` at the state's
+    own (v, omega) over ``dt_s``, if the caller has it already."""
     v, w = float(x[IV, 0]), float(x[IW, 0])
     f = predict_jacobian(x, v, w, dt_s)
-    g = noise_jacobian(x, v, w, dt_s)
+    if g is None:
+        g = noise_jacobian(x, v, w, dt_s)
     f[:, IV] += g[:, 0]
     f[:, IW] += g[:, 1]
     return f
