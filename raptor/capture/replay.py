@@ -495,30 +495,34 @@ class ReplayTransport(Transport):
         if self._handle is None:
             self._pump()
 
-    def _due(self, item: _Incoming) -> float | None:
-        t = item.t_s + self._offset
-        if item.dep < 0:
-            return t
-        done = self._done_at[item.dep]
-        if done is None:
-            return None
-        if self._script.action_is_open[item.dep]:
-            return max(t, done)  # a device streams whenever the host opens its port
-        return max(t, done + (item.t_s - self._script.action_t_s[item.dep]))
-
     def _pump(self) -> None:
-        """Release every incoming item that is due; wait (a timer, or an action) for the next."""
+        """Release every incoming item that is due; wait (a timer, or an action) for the next.
+
+        An item is due at its recorded time; a reply (``dep``: the request it answers) no
+        earlier than the request's reproduction plus the recorded request→reply delay; a
+        device's stream (``dep`` an open) no earlier than the reproduced open. (Inlined: a
+        replay runs this for every chunk it releases.)"""
         self._handle = None
         loop = self._loop
         assert loop is not None
-        incoming = self._script.incoming
+        script = self._script
+        incoming = script.incoming
         n = len(incoming)
         now = loop.time()
+        offset = self._offset
+        done_at = self._done_at
         while self._next_in < n:
             item = incoming[self._next_in]
-            due = self._due(item)
-            if due is None:
-                return
+            due = item.t_s + offset
+            dep = item.dep
+            if dep >= 0:
+                done = done_at[dep]
+                if done is None:
+                    return
+                if script.action_is_open[dep]:
+                    due = max(due, done)  # a device streams whenever the host opens its port
+                else:
+                    due = max(due, done + (item.t_s - script.action_t_s[dep]))
             if due > now:
                 self._handle = loop.call_at(due, self._pump)
                 return
@@ -528,7 +532,7 @@ class ReplayTransport(Transport):
                 rx += item.data
                 # the recorded time of the bytes, for last_rx_t_s (a reply may be released
                 # later than recorded, when its request was reproduced late)
-                self._rx_times.append((self._rx_pos + len(rx), item.t_s + self._offset))
+                self._rx_times.append((self._rx_pos + len(rx), item.t_s + offset))
             else:
                 self._mark_lost(item.lost)
             self._wake()
