@@ -149,3 +149,17 @@ def test_check_fits_bed_exact():
     assert str(info.value) == (
         "plan: does not fit bed 'b3-l-shape': motion 1 (straight) at (8.000, 1.200): body "
         "0.000 m from feature 0 (rod), needs 0.030 m (and 2 more)")   # rods 0, 1, 2 at y = 1.2
+
+
+def test_a_plans_hash_is_computed_once(monkeypatch):
+    """The ceiling's geofence asks for the plan's hash every control tick: it was a JSON dump
+    and a SHA-256 of the whole plan each time (10 % of a bed-file mission's replay). The plan
+    is frozen, so the hash is made once — and is the same hash."""
+    plan = plan_from_json(recorded_plan("mission-2x2"))
+    expected = plan_hash(plan_from_json(recorded_plan("mission-2x2")))
+    dumps = []
+    real_dumps = json.dumps
+    monkeypatch.setattr(json, "dumps", lambda *a, **k: dumps.append(1) or real_dumps(*a, **k))
+    assert [plan_hash(plan) for _ in range(100)] == [expected] * 100
+    assert len(dumps) == 1
+    assert plan.n_rows == 2

@@ -186,3 +186,29 @@ def test_resume_after_a_swap_rearms_the_policy(tmp_path):
     assert b.core.energy.battery.soc > 0.8       # read afresh, not the old pack's coulombs
     by_role = b.core.energy.as_dict()["by_role_j"]
     assert set(by_role) == {"row", "turn"} and by_role["turn"] > 0
+
+
+def test_the_energy_left_is_computed_once_per_voltage_reading(tmp_path, monkeypatch):
+    """The battery policy asks what is left every tick; it changes only with a new voltage
+    reading (one a second here), so it is computed once per reading — and is what the pack
+    says for that reading's state."""
+    import raptor.runtime.energy_watch as ew
+
+    calls = []
+    real = ew.energy_left_j
+    monkeypatch.setattr(ew, "energy_left_j", lambda *a, **k: calls.append(a) or real(*a, **k))
+    b = BatteryBench(tmp_path, soc=0.9)
+    b.run(1.5)
+    b.command("start", {})
+    readings = []
+    for _ in range(150):  # 3 s of a mission under way: three or four readings
+        b.tick()
+        state = b.core.energy.battery
+        if not readings or readings[-1] is not state:
+            readings.append(state)
+        assert b.core.energy.have_j() == real(DEFAULT_PACK, state.soc, BatteryPolicyConfig(),
+                                              max(state.current_a, 0.0))
+    assert b.core.mission.state in (State.ROW, State.TRANSITION, State.ALIGNING,
+                                    State.TURNING)
+    assert 3 <= len(readings) <= 5
+    assert len(calls) <= len(readings) + 2   # + the start check's

@@ -12,7 +12,7 @@ from dataclasses import asdict
 from tools.bench import Result
 
 BENCHES = ["footprint", "roboclaw", "marvelmind", "estimator", "runtime", "link", "capture",
-           "console", "beds", "dask"]
+           "replay", "console", "beds", "dask"]
 
 
 def _fmt(v: float | None) -> str:
