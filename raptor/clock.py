@@ -226,7 +226,7 @@ class VirtualEventLoop(asyncio.SelectorEventLoop):
         ns the sleep would wake at, and True is returned. Otherwise nothing happens (False)
         and the caller sleeps. A sleep costs a timer and two loop iterations; a replayed write
         waits for its recorded moment thousands of times a minute."""
-        task = asyncio.current_task()
+        task = asyncio.current_task(self)  # (the task running on this loop: no system call)
         if (self._ready or self._stopping or self._virtual.threads_busy or task is None
                 or task.cancelling() or not delay_s > 0):
             return False

@@ -31,16 +31,22 @@ class ReusableDeadline:
         self._cancelling = 0
 
     def after(self, seconds: float) -> ReusableDeadline:
-        loop = asyncio.get_running_loop()
-        if loop is not self._loop:
-            if self._handle is not None:
-                self._handle.cancel()
-            self._loop, self._handle = loop, None
+        loop = self._loop
+        if loop is None or not loop.is_running():
+            # first use, or its loop has stopped (a new one runs): bind to the running loop.
+            # Otherwise the bound loop is the one running here (one task at a time uses an
+            # instance), and asking asyncio for it — a getpid() system call each time in
+            # Python 3.11 — would be a measurable share of a transaction.
+            loop = asyncio.get_running_loop()
+            if loop is not self._loop:
+                if self._handle is not None:
+                    self._handle.cancel()
+                self._loop, self._handle = loop, None
         self._when = loop.time() + seconds
         return self
 
     async def __aenter__(self) -> ReusableDeadline:
-        task = asyncio.current_task()
+        task = asyncio.current_task(self._loop)
         if task is None:
             raise RuntimeError("ReusableDeadline must be used inside a task")
         self._task = task

@@ -159,6 +159,9 @@ class RoboclawDevice:
         self.on_configured: Callable[[RoboclawDevice], None] | None = None
         self._wake = asyncio.Event()
         self._wake_deadline: ReusableDeadline | None = None  # made by run()
+        #: run()'s loop (each cycle's reads stamp with it: asking asyncio for the running loop
+        #: is a getpid() system call in Python 3.11, several a tick)
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._offset = (0, 0)
         self._raw_prev: tuple[int, int] | None = None
         self._cont = (0, 0)
@@ -237,7 +240,7 @@ class RoboclawDevice:
         from drivers.roboclaw.deadline import ReusableDeadline
 
         self._wake_deadline = ReusableDeadline()
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         opened = False
         while True:
             self.heartbeat_s = loop.time()
@@ -337,7 +340,7 @@ class RoboclawDevice:
         self._readings.append(WheelReading(t_s, *self._cont))
 
     async def _cycle(self) -> None:
-        loop = asyncio.get_running_loop()
+        loop = self._loop or asyncio.get_running_loop()  # run()'s, or a test's own call
         c = self.client
         if self._cut:
             seq = self._cut_seq
@@ -376,7 +379,7 @@ class RoboclawDevice:
 
     async def _read_energy(self) -> None:
         """Duty, then currents (the meter's sample instant takes the duty read just before)."""
-        loop = asyncio.get_running_loop()
+        loop = self._loop or asyncio.get_running_loop()  # run()'s, or a test's own call
         pwm = await self.client.read_pwms()
         self._energy.append(EnergySample(self._rx_time(loop), SampleKind.DUTY,
                                          round(pwm.m1_fraction * 32767),
