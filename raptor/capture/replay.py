@@ -161,15 +161,20 @@ class _Script:
         prev: fmt.SerialRecord | None = None
         last_error_s = start_s
         TX, RX = fmt.Kind.TX, fmt.Kind.RX
+        # the common kinds first, and inline (one record of each a few ms of a recording)
+        tx, incoming = self.tx, self.incoming
+        action_t, action_open = self.action_t_s, self.action_is_open
         for r in records:
             t = r.t_ns / 1e9
             kind = r.kind
-            if kind is TX:  # the common kinds first
-                last_action = self._action(t)
-                self.tx.append(_Tx(t, r.data, tx_pos, last_action, None))
+            if kind is TX:
+                last_action = len(action_t)  # self._action(t)
+                action_t.append(t)
+                action_open.append(False)
+                tx.append(_Tx(t, r.data, tx_pos, last_action, None))
                 tx_pos += len(r.data)
             elif kind is RX:
-                self.incoming.append(_Incoming(t, r.data, None, last_action))
+                incoming.append(_Incoming(t, r.data, None, last_action))
             elif kind is fmt.Kind.CANCELLED:
                 self.cancels.setdefault(last_action, []).append(t)
                 continue
