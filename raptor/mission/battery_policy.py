@@ -171,6 +171,13 @@ class BatteryPolicy:
         for i in range(n - 1, -1, -1):
             self._next_row[i] = i if plan.motions[i].role is MotionRole.ROW \
                 else self._next_row[i + 1]
+        # the per-tick reads as lists (a numpy scalar read costs several times a list's; the
+        # values are the same floats and ints)
+        self._energy_l: list[float] = self._energy.tolist()
+        self._cum_l: list[float] = self._cum.tolist()
+        self._hatch_l: list[float] = self._hatch_j.tolist()
+        self._safe_stop_l: list[int] = self._safe_stop.tolist()
+        self._next_row_l: list[int] = self._next_row.tolist()
         self._decision: BatteryDecision | None = None
 
     @property
@@ -183,14 +190,14 @@ class BatteryPolicy:
 
     def safe_stop(self, motion_index: int) -> int:
         """The first safe stop at or after ``motion_index`` (the plan's last motion if none)."""
-        return int(self._safe_stop[motion_index])
+        return self._safe_stop_l[motion_index]
 
     def need_j(self, motion_index: int, distance_along_m: float = 0.0) -> float:
         """Energy (no margin) to go on through the next row, stop safely and reach a hatch."""
         n = len(self.plan.motions)
-        nxt = int(self._next_row[min(motion_index + 1, n)])
+        nxt = self._next_row_l[min(motion_index + 1, n)]
         stop = self.safe_stop(nxt) if nxt >= 0 else n - 1
-        return self._to_end_of(motion_index, distance_along_m, stop) + float(self._hatch_j[stop])
+        return self._to_end_of(motion_index, distance_along_m, stop) + self._hatch_l[stop]
 
     def decide(self, motion_index: int, distance_along_m: float, have_j: float,
                soc: float | None = None) -> BatteryDecision | None:
@@ -223,6 +230,6 @@ class BatteryPolicy:
         done = 0.0
         if isinstance(m, Straight) and m.length_m > 0:
             done = min(max(distance_along_m / m.length_m, 0.0), 1.0)
-        rest = float(self._cum[last + 1] - self._cum[motion_index + 1]) if last > motion_index \
-            else 0.0
-        return (1.0 - done) * float(self._energy[motion_index]) + rest
+        cum = self._cum_l
+        rest = cum[last + 1] - cum[motion_index + 1] if last > motion_index else 0.0
+        return (1.0 - done) * self._energy_l[motion_index] + rest

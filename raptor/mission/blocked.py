@@ -71,6 +71,7 @@ import enum
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 #: how much wheel history is kept (beacon fixes arrive with their latency, ~0.06 s)
 HISTORY_S = 2.0
@@ -193,8 +194,10 @@ class Detection:
     evidence: str
 
 
-@dataclass(frozen=True)
-class _Odo:
+class _Odo(NamedTuple):
+    """The wheels' odometry at ``t_s`` (a named tuple: one is made per encoder reading and per
+    interpolation, several a tick)."""
+
     t_s: float
     x_m: float
     y_m: float
