@@ -78,6 +78,7 @@ from raptor.footprint.coverage_raster import (
 from raptor.footprint.cspace import CSpace
 from raptor.footprint.order import Roadmap, Tour, solve_order
 from raptor.footprint.pockets import Pocket, find_pockets
+from raptor.footprint.row_order import RowOrder, distinct, drive_order
 from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
 from raptor.footprint.workers import WorkerPool
@@ -259,6 +260,8 @@ class _CellPlan:
     #: where a pocket scan may start: (row k, the point after its end; k = −1: the cell's
     #: first point, before its first row)
     anchors: list[tuple[int, tuple[float, float]]] = field(default_factory=list)
+    #: the wall strip this mode's rows cannot see (:func:`_cell_rows`), m²
+    wall_gap_m2: float = 0.0
 
 
 class _Frame:
@@ -276,20 +279,30 @@ class _Frame:
         return h + self.phi + (math.pi if self.s < 0 else 0.0)
 
 
+#: a row in a mode frame: (u, direction, pieces [(x̃0, x̃1)], whether it is the far wall's row)
+CellRow = tuple[float, float, list[tuple[float, float]], bool]
+
+
 def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[float, float, float],
                offsets: float, want: set[tuple[int, int]] | None = None
-               ) -> list[list[tuple[float, float, list[tuple[float, float]]]]]:
-    """Rows of every (cell, mode) (only those in ``want`` when given, the others empty):
-    per mode a list of (u, d, pieces[(x̃0, x̃1)]) in the mode frame; ``offsets`` ±tracking
-    alternating by row (0: nominal)."""
+               ) -> tuple[list[list[CellRow]], list[float]]:
+    """Rows of every (cell, mode) in driving order (only those in ``want`` when given, the
+    others empty, and so is a snake that drives like the boustrophedon unless wanted): per
+    mode a list of
+    :data:`CellRow` in the mode frame; ``offsets`` ±tracking alternating by row (0:
+    nominal). Also per (cell, mode) the *wall gap*, m²: the strip between a wall and the band
+    of its row when that row, driven the way this mode drives it, cannot be placed where its
+    band would reach the wall (a lopsided view sees a wall's strip from one direction only) —
+    what the cell order must weigh against a quicker mode."""
     w_lo, w_hi, reach = band
     overlap, side_lo, side_hi, end_far, end_near = (float(t) for t in v[6:11])
     dir0 = -1.0 if v[15] >= 0.5 else 1.0
     r = ctx.cs.turn_radius_m
     width = max(w_hi - w_lo, 1e-3)
-    plans: list[tuple[int, int, float, list[float], list[float]]] = []
+    plans: list[tuple[int, int, float, list[float], list[float], list[int], bool]] = []
+    gaps: list[float] = []
     for c in dec.cells:
-        for mode, (s, flip) in enumerate(MODES):
+        for mode, (s, flip, order) in enumerate(MODES):
             us = s * c.ys
             u_lo, u_hi = float(us.min()), float(us.max())
             # a side bordering another cell is tiled to the boundary, a wall beyond it
@@ -300,25 +313,37 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
             n = 1 if span <= width else math.ceil((span - width) / max(width - overlap, 0.05)) + 1
             n = min(n, int(span / 0.1) + 1)
             step = (span - width) / (n - 1) if n > 1 else 0.0
-            dirs = [flip * dir0 * (1 if k % 2 == 0 else -1) for k in range(n)]
+            # tile k's band is driven at position p of the row order; directions alternate
+            # in driving order, and each row is placed for the direction it is driven in
+            seq = drive_order(n, order)
+            dirs = [flip * dir0 * (1 if p % 2 == 0 else -1) for p in range(n)]
             u_rows = []
-            for k, d in enumerate(dirs):
+            gap = 0.0
+            for k, d in zip(seq, dirs, strict=True):
                 low = edge_lo + k * step if n > 1 else 0.5 * (u_lo + u_hi) - 0.5 * (
                     w_lo + w_hi) * d
                 band_low = w_lo if d > 0 else -w_hi
-                u_rows.append(min(max(low - band_low, u_lo), u_hi))
-            plans.append((c.index, mode, s, u_rows, dirs))
-    out: list[list[tuple[float, float, list[tuple[float, float]]]]] = []
-    for ci, mode, s, u_rows, dirs in plans:
+                u = min(max(low - band_low, u_lo), u_hi)
+                u_rows.append(u)
+                if n > 1 and k == 0 and not open_lo:
+                    gap += max(0.0, u + band_low - (u_lo - r))
+                if n > 1 and k == n - 1 and not open_hi:
+                    gap += max(0.0, u_hi + r - (u + band_low + width))
+            plans.append((c.index, mode, s, u_rows, dirs, seq, distinct(n, order)))
+            gaps.append(gap * float(np.mean(c.b - c.a)))
+    out: list[list[CellRow]] = []
+    for ci, mode, s, u_rows, dirs, seq, own in plans:
         cell = dec.cells[ci]
-        rows: list[tuple[float, float, list[tuple[float, float]]]] = []
-        if want is not None and (ci, mode) not in want:
+        rows: list[CellRow] = []
+        if (want is None and not own) or (want is not None and (ci, mode) not in want):
             out.append(rows)
             continue
+        tiles: list[int] = []
         for k, (u_want, d) in enumerate(zip(u_rows, dirs, strict=True)):
             best = _row_run(dec, cell, s * u_want)
             if best is None:
                 continue
+            tiles.append(seq[k])
             u = s * best.y
             pts = sorted([s * best.a, s * best.b])
             a, b = pts
@@ -344,15 +369,21 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
                     x = hi_
             pieces.append((x, max(x, x_far)))
             off = offsets * (1 if k % 2 else -1) * d
-            rows.append((u + off, d, pieces))
+            rows.append((u + off, d, pieces, False))
+        if rows:                # the far wall's row (the highest tile driven) gets the end scan
+            j = tiles.index(max(tiles))
+            rows[j] = (*rows[j][:3], True)
         out.append(rows)
-    return out
+    return out, gaps
 
 
-#: a cell's modes: (s, flip) — entered at its bottom (s = 1) or top (s = −1) row, its first row
-#: driven along the design's ``first_dir`` (flip = 1) or against it: the entry corner, which
-#: the cell order chooses (the design's ``first_dir`` then only breaks ties)
-MODES = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+#: a cell's modes: (s, flip, order) — entered at its bottom (s = 1) or top (s = −1) row, its
+#: first row driven along the design's ``first_dir`` (flip = 1) or against it (the entry
+#: corner), its rows driven in boustrophedon or snake order (:mod:`raptor.footprint.row_order`:
+#: the snake ends beside its entry). The cell order chooses; the design's ``first_dir`` then
+#: only breaks ties, and so does the boustrophedon (listed first) against an equal snake
+MODES = tuple((s, flip, order) for order in RowOrder
+              for s, flip in ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)))
 
 #: how far a row may move off its band's line to pass between small obstacles (no bypass)
 ROW_SHIFT_M = 0.08
@@ -394,7 +425,7 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
     F = _Frame(phi, s)
     scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[11:15])
     mot: list[_Mot] = []
-    r0u, r0d, r0p = rows[0]
+    r0u, r0d, r0p, _ = rows[0]
     h0 = 0.0 if r0d > 0 else math.pi
     first = F.point(r0p[0][0] if r0d > 0 else r0p[-1][1], r0u)
     entry_heading = F.heading(h0 + r0d * _limit(start_scan)) if abs(start_scan) > 1e-6 \
@@ -404,7 +435,7 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
                         cell=cell))
     anchors.append((-1, first))
     _pocket_detours(mot, first, pockets.get(-1, ()), bypass, cell)
-    for k, (u, d, pieces) in enumerate(rows):
+    for k, (u, d, pieces, far) in enumerate(rows):
         h = 0.0 if d > 0 else math.pi
         seq = pieces if d > 0 else [(b, a) for a, b in reversed(pieces)]
         for j, (xa, xb) in enumerate(seq):
@@ -419,25 +450,26 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
                                 cell=cell))
         end_x = seq[-1][1]
         here = F.point(end_x, u)
+        if far and abs(end_scan) > 1e-6:
+            # the far wall's last corner: the boustrophedon's last row, a snake's turnaround
+            inside = -1.0 if len(rows) > 1 else 1.0
+            mot.append(_Mot("rotate", here, heading=F.heading(h + inside * d * _limit(end_scan)),
+                            role=MotionRole.SCAN, cell=cell))
         if k + 1 < len(rows):
-            nu, nd, npieces = rows[k + 1]
+            nu, nd, npieces, _ = rows[k + 1]
             nh = 0.0 if nd > 0 else math.pi
             nx = npieces[0][0] if nd > 0 else npieces[-1][1]
             there = F.point(nx, nu)
             up = 1.0 if nu > u else -1.0
             h_t = up * math.pi / 2
             turn = 1.0 if math.sin(h_t - h) > 0 else -1.0
-            scan = scan_far if d > 0 else scan_near
+            scan = 0.0 if far else scan_far if d > 0 else scan_near
             if scan > 1e-6:
                 mot.append(_Mot("rotate", here, heading=F.heading(h - turn * scan),
                                 role=MotionRole.SCAN, cell=cell))
             anchors.append((k, here))
             _pocket_detours(mot, here, pockets.get(k, ()), bypass, cell)
             _connect(mot, bypass(here, there), F.heading(nh), MotionRole.TRANSITION, cell)
-        elif abs(end_scan) > 1e-6:
-            inside = -1.0 if len(rows) > 1 else 1.0
-            mot.append(_Mot("rotate", here, heading=F.heading(h + inside * d * _limit(end_scan)),
-                            role=MotionRole.SCAN, cell=cell))
         if k + 1 == len(rows):
             anchors.append((k, here))
             _pocket_detours(mot, here, pockets.get(k, ()), bypass, cell)
@@ -559,7 +591,7 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
             if len(fp) else (0.0, 0.0, 0.0)
     want = None if tour is None else {(tour.cell_ids[ci], m)
                                       for ci, m in zip(tour.cells, tour.modes, strict=True)}
-    rows = _cell_rows(ctx, dec, v, band, offsets_m, want)
+    rows, gaps = _cell_rows(ctx, dec, v, band, offsets_m, want)
     cache = ctx.paths
 
     def bypass(p: tuple[float, float], q: tuple[float, float]) -> list:
@@ -585,6 +617,7 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
             if r:
                 cps[(c.index, mode)] = _build_cell(ctx, c.index, mode, phi, r, v, bypass,
                                                    pk.get((c.index, mode)))
+                cps[(c.index, mode)].wall_gap_m2 = gaps[len(MODES) * idx + mode]
     cell_ids = sorted({c for c, _ in cps}) if tour is None else list(tour.cell_ids)
     if not cell_ids:
         raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
@@ -598,6 +631,7 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
             for (ci, mode), at in pk.items():      # a cell's index is its position
                 cps[(ci, mode)] = _build_cell(ctx, ci, mode, phi,
                                               rows[len(MODES) * ci + mode], v, bypass, at)
+                cps[(ci, mode)].wall_gap_m2 = gaps[len(MODES) * ci + mode]
             start, mot = _assemble(ctx, cps, cell_ids, tour, bypass, offsets_m)
             plan, roles, cells = _to_plan(ctx, start, mot, meta)
     t, e = _cost(mot, ctx, start.yaw_rad)
@@ -698,11 +732,13 @@ def _best_hatch(ctx: Context, p: tuple[float, float], *, to_entry: bool,
 def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[int]) -> Tour:
     n, nm = len(cell_ids), len(MODES)
     big = 1e6
+    rate = max(ctx.cfg.pocket_rate_m2_s, 1e-6)
     inner = np.full((n, nm), big)
     for i, c in enumerate(cell_ids):
         for m in range(nm):
             if (c, m) in cps:
-                inner[i, m] = cps[(c, m)].time_s
+                # a mode's wall gap is priced at the rate pocket scans buy coverage
+                inner[i, m] = cps[(c, m)].time_s + cps[(c, m)].wall_gap_m2 / rate
     nodes = [(i, m) for i in range(n) for m in range(nm)]
     entry = np.array([cps[(cell_ids[i], m)].entry if (cell_ids[i], m) in cps else (0.0, 0.0)
                       for i, m in nodes])
