@@ -7,7 +7,8 @@ every cell uses; everything else is solved inside each evaluation (:func:`build`
 1. the C-space (:mod:`raptor.footprint.cspace`, once per bed) and the decomposition for φ
    (:mod:`raptor.footprint.cells`, cached per φ; φ is taken on a 0.5° grid so the cache hits);
 2. per cell and per *mode* (:data:`MODES`: entered at its bottom or its top row, its first row
-   driven either way — the entry corner), rows built the way the true
+   driven either way — the entry corner — and its rows in boustrophedon or snake order,
+   :mod:`raptor.footprint.row_order`), rows built the way the true
    model builds them (:mod:`raptor.footprint.true_model`): the footprint's real band on each
    side of the row for each heading, tiling the cell's span from ``side_lo`` beyond its lower
    wall to ``side_hi`` beyond its upper one with equal overlaps (``overlap_m`` fixes the number
@@ -19,7 +20,8 @@ every cell uses; everything else is solved inside each evaluation (:func:`build`
 3. transitions between rows: a straight when it stays in the turning C-space, else a connector;
 4. the cell order (:func:`raptor.footprint.order.solve_order`) from the start pose beside a
    hatch (or, without hatches, the first row) to the end pose beside the nearest hatch, with
-   connectors that are shortest paths in the turning C-space;
+   connectors that are shortest paths in the turning C-space; a mode costs its time plus its
+   wall gap (the wall strip its row directions cannot see) at ``pocket_rate_m2_s``;
 5. objectives (:func:`objectives`): missed **visible** target area (raster over the visible
    target mask of :mod:`raptor.footprint.bounds`; with ``robust`` the worst of the nominal plan
    and the two alternating ±tracking row offsets), path length, mission time and energy.
@@ -40,7 +42,7 @@ Design vector:
 11-12 scan_far/near    end-of-row scans before the turn towards the next row
 13-14 start/end_scan   scans at a cell's first row start and last row end
 15    first_dir        which way a cell's first row drives in modes 0–1 (+φ if < 0.5); the
-                       order chooses among all four modes, so it only breaks ties
+                       order chooses among all eight modes, so it only breaks ties
 ====  ===============  =====================================================================
 """
 
@@ -57,7 +59,7 @@ import numpy as np
 import shapely
 
 from raptor import energy
-from raptor.bed import Bed
+from raptor.bed import HATCH_REACH_M, Bed
 from raptor.errors import PlanError
 from raptor.footprint.bounds import (
     Bounds,
@@ -183,6 +185,14 @@ class Context:
         self.visible_m2 = float(self.mask.sum()) * self.cell_m2
         hatches = bed.hatches
         self.hatch_points = [self.cs.nearest_turn_point(h.footprint) for h in hatches]
+        #: where a mission may start or end: within reach of a hatch (HATCH_REACH_M, a few mm
+        #: less), and how much of every connector to a hatch point that reach saves at least
+        self.hatch_reach = shapely.unary_union(
+            [h.footprint.buffer(HATCH_REACH_M - REACH_TOL_M, quad_segs=16) for h in hatches])
+        shapely.prepare(self.hatch_reach)
+        self.reach_saving = np.array(
+            [max(0.0, HATCH_REACH_M - REACH_TOL_M - h.footprint.distance(shapely.Point(p)))
+             for h, p in zip(hatches, self.hatch_points, strict=True)])
         self.pocket_poses = self.cs.pocket_poses()
         self._decomp: dict[float, Decomposition] = {}
         self.paths: dict[tuple, list] = {}
@@ -288,12 +298,11 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
                ) -> tuple[list[list[CellRow]], list[float]]:
     """Rows of every (cell, mode) in driving order (only those in ``want`` when given, the
     others empty, and so is a snake that drives like the boustrophedon unless wanted): per
-    mode a list of
-    :data:`CellRow` in the mode frame; ``offsets`` ±tracking alternating by row (0:
-    nominal). Also per (cell, mode) the *wall gap*, m²: the strip between a wall and the band
-    of its row when that row, driven the way this mode drives it, cannot be placed where its
-    band would reach the wall (a lopsided view sees a wall's strip from one direction only) —
-    what the cell order must weigh against a quicker mode."""
+    mode a list of :data:`CellRow` in the mode frame; ``offsets`` ±tracking alternating by
+    row (0: nominal). Also per (cell, mode) the *wall gap*, m²: the strip between a wall and
+    the band of its row when that row, driven the way this mode drives it, cannot be placed
+    where its band would reach the wall (a lopsided view sees a wall's strip from one
+    direction only) — what the cell order must weigh against a quicker mode."""
     w_lo, w_hi, reach = band
     overlap, side_lo, side_hi, end_far, end_near = (float(t) for t in v[6:11])
     dir0 = -1.0 if v[15] >= 0.5 else 1.0
@@ -387,6 +396,8 @@ MODES = tuple((s, flip, order) for order in RowOrder
 
 #: how far a row may move off its band's line to pass between small obstacles (no bypass)
 ROW_SHIFT_M = 0.08
+#: a mission starts and ends this much inside the hatch's reach
+REACH_TOL_M = 0.005
 
 
 def _row_run(dec: Decomposition, cell: Cell, y_want: float) -> Run | None:
@@ -686,7 +697,8 @@ def _assemble(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: lis
     first = cps[(cell_ids[tour.cells[0]], tour.modes[0])]
     if ctx.hatch_points:
         start_pt = _best_hatch(ctx, first.entry, to_entry=True, euclid=offsets_m != 0)
-        path = bypass(start_pt, first.entry)
+        path = _within_reach(ctx, bypass(start_pt, first.entry)[::-1])[::-1]
+        start_pt = path[0]
         yaw = (math.atan2(path[1][1] - path[0][1], path[1][0] - path[0][0])
                if len(path) > 1 and math.dist(path[0], path[1]) > 1e-9 else first.entry_heading)
         start = Pose2D(start_pt[0], start_pt[1], yaw)
@@ -703,8 +715,27 @@ def _assemble(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: lis
         prev = cp
     if ctx.hatch_points and prev is not None:
         end_pt = _best_hatch(ctx, prev.exit, to_entry=False, euclid=offsets_m != 0)
-        _connect(mot, bypass(prev.exit, end_pt), None, MotionRole.CONNECTOR, None)
+        _connect(mot, _within_reach(ctx, bypass(prev.exit, end_pt)), None,
+                 MotionRole.CONNECTOR, None)
     return start, mot
+
+
+def _within_reach(ctx: Context, path: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``path`` (towards a hatch point) cut where it first comes within reach of a hatch: the
+    robot may be put in or taken out anywhere within :data:`raptor.bed.HATCH_REACH_M` of the
+    opening, not only at the turning pose nearest to it. The rest of the path lies in the
+    turning space, so its end is a pose the robot can turn on."""
+    for i, a in enumerate(path):
+        if ctx.hatch_reach.covers(shapely.Point(a)):
+            return path[:i + 1]
+        if i + 1 == len(path):
+            break
+        inside = shapely.LineString([a, path[i + 1]]).intersection(ctx.hatch_reach)
+        if not inside.is_empty:
+            pts = shapely.get_coordinates(inside)
+            k = int(np.argmin(np.hypot(*(pts - np.asarray(a)).T)))
+            return [*path[:i + 1], (float(pts[k][0]), float(pts[k][1]))]
+    return path
 
 
 def _unreachable(ctx: Context, p, q) -> list:
@@ -753,8 +784,11 @@ def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[i
         trans = _leg_cost(ctx, d, np.full_like(d, math.pi / 2)).reshape(n, nm, n, nm)
     if ctx.hatch_points:
         hp = np.array(ctx.hatch_points)
-        ds = ctx.roadmap.distances(hp, entry).min(axis=0)
-        de = ctx.roadmap.distances(exit_, hp).min(axis=1)
+        # a connector to a hatch point ends where it comes within reach of the hatch, at
+        # least ``reach_saving`` before it (distance to the hatch grows ≤ 1 m per metre)
+        save = ctx.reach_saving
+        ds = np.maximum(ctx.roadmap.distances(hp, entry) - save[:, None], 0.0).min(axis=0)
+        de = np.maximum(ctx.roadmap.distances(exit_, hp) - save[None, :], 0.0).min(axis=1)
         start = _leg_cost(ctx, np.where(np.isfinite(ds), ds, big), np.full(nm * n, math.pi / 2)
                           ).reshape(n, nm)
         end = _leg_cost(ctx, np.where(np.isfinite(de), de, big), np.full(nm * n, math.pi / 2)
