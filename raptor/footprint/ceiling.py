@@ -766,10 +766,15 @@ def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[i
     rate = max(ctx.cfg.pocket_rate_m2_s, 1e-6)
     inner = np.full((n, nm), big)
     for i, c in enumerate(cell_ids):
-        for m in range(nm):
-            if (c, m) in cps:
-                # a mode's wall gap is priced at the rate pocket scans buy coverage
-                inner[i, m] = cps[(c, m)].time_s + cps[(c, m)].wall_gap_m2 / rate
+        here = [cps[(c, m)] for m in range(nm) if (c, m) in cps]
+        least = min((cp.wall_gap_m2 for cp in here if MODES[cp.mode][2] is
+                     RowOrder.BOUSTROPHEDON), default=0.0)
+        for cp in here:
+            # a snake pays for the wall strip it leaves beyond the boustrophedons' least, at
+            # the rate pocket scans buy coverage: it is taken for its exit, not for a blind
+            # wall; the boustrophedons are priced by their time (as the search tuned them)
+            gap = cp.wall_gap_m2 - least if MODES[cp.mode][2] is RowOrder.SNAKE else 0.0
+            inner[i, cp.mode] = cp.time_s + max(0.0, gap) / rate
     nodes = [(i, m) for i in range(n) for m in range(nm)]
     entry = np.array([cps[(cell_ids[i], m)].entry if (cell_ids[i], m) in cps else (0.0, 0.0)
                       for i, m in nodes])
