@@ -20,8 +20,9 @@ every cell uses; everything else is solved inside each evaluation (:func:`build`
 3. transitions between rows: a straight when it stays in the turning C-space, else a connector;
 4. the cell order (:func:`raptor.footprint.order.solve_order`) from the start pose beside a
    hatch (or, without hatches, the first row) to the end pose beside the nearest hatch, with
-   connectors that are shortest paths in the turning C-space; a mode costs its time plus its
-   wall gap (the wall strip its row directions cannot see) at ``pocket_rate_m2_s``;
+   connectors that are shortest paths in the turning C-space, the first and the last cut
+   where they come within reach of the hatch; a mode costs its time, a snake also its wall
+   gap (the wall strip its row directions cannot see) at ``pocket_rate_m2_s``;
 5. objectives (:func:`objectives`): missed **visible** target area (raster over the visible
    target mask of :mod:`raptor.footprint.bounds`; with ``robust`` the worst of the nominal plan
    and the two alternating ±tracking row offsets), path length, mission time and energy.
@@ -842,15 +843,52 @@ def coverage_mask(plan: Plan, ctx: Context, mount: Vector) -> np.ndarray:
     return _seen_mask(plan, ctx, _footprint_robot(ctx.cfg.camera, _mount(mount)))
 
 
-def _seen_mask(plan: Plan, ctx: Context, fp: np.ndarray) -> np.ndarray:
+def _seen_mask(plan: Plan, ctx: Context, fp: np.ndarray, grid: BedGrid | None = None
+               ) -> np.ndarray:
+    grid = grid or ctx.grid
     if len(fp) == 0:
-        return np.zeros(ctx.mask.shape, bool)
+        return np.zeros((grid.ny, grid.nx), bool)
     pieces = [fp]
-    step = turn_step_rad(pieces, min(ctx.grid.dx, ctx.grid.dy))
+    step = turn_step_rad(pieces, min(grid.dx, grid.dy))
     polys = sweep_polygons(plan_moves(plan), pieces, step)
     ox, oy = ctx.origin
     shifted = [p - np.array([ox, oy]) for p in polys]
-    return rasterise_convex(ctx.grid, shifted)
+    return rasterise_convex(grid, shifted)
+
+
+#: the raster a selected plan's coverage floor is confirmed on (the beds bench checks at 1 cm)
+CONFIRM_RESOLUTION_M = 0.01
+CONFIRM_TRIES = 6
+
+
+def _confirm_floor(X: np.ndarray, F: np.ndarray, ctx: Context, i: int,
+                   select: Callable[[np.ndarray, float], int]) -> int:
+    """The selection, with a member chosen at or above :data:`COVERAGE_FLOOR` on a planning
+    raster coarser than :data:`CONFIRM_RESOLUTION_M` re-measured on that finer raster: when
+    it falls below the floor there (a 2 cm raster can overstate coverage by 0.1 point), its
+    missed area in ``F`` is corrected to the finer figure and the rule applied again (at
+    most :data:`CONFIRM_TRIES` times). Rules and limits stay the caller's."""
+    if ctx.grid.resolution_m <= CONFIRM_RESOLUTION_M or ctx.visible_m2 <= 0:
+        return i
+    x0, y0, x1, y1 = ctx.bed.bounds
+    grid = BedGrid(x1 - x0, y1 - y0, CONFIRM_RESOLUTION_M)
+    xs = x0 + (np.arange(grid.nx) + 0.5) * grid.dx
+    ys = y0 + (np.arange(grid.ny) + 0.5) * grid.dy
+    gx, gy = np.meshgrid(xs, ys)
+    mask = shapely.contains_xy(ctx.vt.visible, gx, gy)
+    if not mask.any():
+        return i
+    for _ in range(CONFIRM_TRIES):
+        if 1.0 - F[i, 0] / ctx.visible_m2 < COVERAGE_FLOOR:
+            return i
+        fp = _footprint_robot(ctx.cfg.camera, _mount(X[i]))
+        seen = _seen_mask(build(X[i], ctx).plan, ctx, fp, grid)
+        fine = float((mask & ~seen).sum()) / float(mask.sum())
+        if 1.0 - fine >= COVERAGE_FLOOR:
+            return i
+        F[i, 0] = max(F[i, 0], fine * ctx.visible_m2)
+        i = select(F, ctx.visible_m2)
+    return i
 
 
 def missed_m2(plan: Plan, ctx: Context, mount: Vector) -> float:
@@ -1087,7 +1125,8 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
     F = np.atleast_2d(res.opt.get("full"))
     order = np.argsort(F[:, 2])
     X, F = X[order], F[order]
-    i = (select or select_default)(F, ctx.visible_m2)
+    i = _confirm_floor(X, F, ctx, (select or select_default)(F, ctx.visible_m2),
+                       select or select_default)
     meta = {"model": "ceiling", "design": {k: float(x) for k, x in zip(VARIABLES, X[i],
                                                                      strict=True)}}
     b = build(X[i], ctx, meta=meta)

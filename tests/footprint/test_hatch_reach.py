@@ -48,3 +48,4 @@ def test_b3_starts_and_ends_within_reach_of_its_hatch_and_drives_less_to_it():
     # never longer; the first design (rows along x) drives 0.95 m less to and from the hatch
     assert min(saved) >= -1e-9
     assert saved[0] > 0.8
+
