@@ -7,7 +7,8 @@ every cell uses; everything else is solved inside each evaluation (:func:`build`
 1. the C-space (:mod:`raptor.footprint.cspace`, once per bed) and the decomposition for φ
    (:mod:`raptor.footprint.cells`, cached per φ; φ is taken on a 0.5° grid so the cache hits);
 2. per cell and per *mode* (:data:`MODES`: entered at its bottom or its top row, its first row
-   driven either way — the entry corner), rows built the way the true
+   driven either way — the entry corner — and its rows in boustrophedon or snake order,
+   :mod:`raptor.footprint.row_order`), rows built the way the true
    model builds them (:mod:`raptor.footprint.true_model`): the footprint's real band on each
    side of the row for each heading, tiling the cell's span from ``side_lo`` beyond its lower
    wall to ``side_hi`` beyond its upper one with equal overlaps (``overlap_m`` fixes the number
@@ -19,7 +20,9 @@ every cell uses; everything else is solved inside each evaluation (:func:`build`
 3. transitions between rows: a straight when it stays in the turning C-space, else a connector;
 4. the cell order (:func:`raptor.footprint.order.solve_order`) from the start pose beside a
    hatch (or, without hatches, the first row) to the end pose beside the nearest hatch, with
-   connectors that are shortest paths in the turning C-space;
+   connectors that are shortest paths in the turning C-space, the first and the last cut
+   where they come within reach of the hatch; a mode costs its time, a snake also its wall
+   gap (the wall strip its row directions cannot see) at ``pocket_rate_m2_s``;
 5. objectives (:func:`objectives`): missed **visible** target area (raster over the visible
    target mask of :mod:`raptor.footprint.bounds`; with ``robust`` the worst of the nominal plan
    and the two alternating ±tracking row offsets), path length, mission time and energy.
@@ -40,7 +43,7 @@ Design vector:
 11-12 scan_far/near    end-of-row scans before the turn towards the next row
 13-14 start/end_scan   scans at a cell's first row start and last row end
 15    first_dir        which way a cell's first row drives in modes 0–1 (+φ if < 0.5); the
-                       order chooses among all four modes, so it only breaks ties
+                       order chooses among all eight modes, so it only breaks ties
 ====  ===============  =====================================================================
 """
 
@@ -57,7 +60,7 @@ import numpy as np
 import shapely
 
 from raptor import energy
-from raptor.bed import Bed
+from raptor.bed import HATCH_REACH_M, Bed
 from raptor.errors import PlanError, UsageError
 from raptor.footprint.bounds import (
     Bounds,
@@ -78,6 +81,7 @@ from raptor.footprint.coverage_raster import (
 from raptor.footprint.cspace import CSpace
 from raptor.footprint.order import Roadmap, Tour, solve_order
 from raptor.footprint.pockets import Pocket, find_pockets
+from raptor.footprint.row_order import RowOrder, distinct, drive_order
 from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
 from raptor.footprint.workers import WorkerPool
@@ -182,6 +186,14 @@ class Context:
         self.visible_m2 = float(self.mask.sum()) * self.cell_m2
         hatches = bed.hatches
         self.hatch_points = [self.cs.nearest_turn_point(h.footprint) for h in hatches]
+        #: where a mission may start or end: within reach of a hatch (HATCH_REACH_M, a few mm
+        #: less), and how much of every connector to a hatch point that reach saves at least
+        self.hatch_reach = shapely.unary_union(
+            [h.footprint.buffer(HATCH_REACH_M - REACH_TOL_M, quad_segs=16) for h in hatches])
+        shapely.prepare(self.hatch_reach)
+        self.reach_saving = np.array(
+            [max(0.0, HATCH_REACH_M - REACH_TOL_M - h.footprint.distance(shapely.Point(p)))
+             for h, p in zip(hatches, self.hatch_points, strict=True)])
         self.pocket_poses = self.cs.pocket_poses()
         self._decomp: dict[float, Decomposition] = {}
         self.paths: dict[tuple, list] = {}
@@ -259,6 +271,8 @@ class _CellPlan:
     #: where a pocket scan may start: (row k, the point after its end; k = −1: the cell's
     #: first point, before its first row)
     anchors: list[tuple[int, tuple[float, float]]] = field(default_factory=list)
+    #: the wall strip this mode's rows cannot see (:func:`_cell_rows`), m²
+    wall_gap_m2: float = 0.0
 
 
 class _Frame:
@@ -276,20 +290,29 @@ class _Frame:
         return h + self.phi + (math.pi if self.s < 0 else 0.0)
 
 
+#: a row in a mode frame: (u, direction, pieces [(x̃0, x̃1)], whether it is the far wall's row)
+CellRow = tuple[float, float, list[tuple[float, float]], bool]
+
+
 def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[float, float, float],
                offsets: float, want: set[tuple[int, int]] | None = None
-               ) -> list[list[tuple[float, float, list[tuple[float, float]]]]]:
-    """Rows of every (cell, mode) (only those in ``want`` when given, the others empty):
-    per mode a list of (u, d, pieces[(x̃0, x̃1)]) in the mode frame; ``offsets`` ±tracking
-    alternating by row (0: nominal)."""
+               ) -> tuple[list[list[CellRow]], list[float]]:
+    """Rows of every (cell, mode) in driving order (only those in ``want`` when given, the
+    others empty, and so is a snake that drives like the boustrophedon unless wanted): per
+    mode a list of :data:`CellRow` in the mode frame; ``offsets`` ±tracking alternating by
+    row (0: nominal). Also per (cell, mode) the *wall gap*, m²: the strip between a wall and
+    the band of its row when that row, driven the way this mode drives it, cannot be placed
+    where its band would reach the wall (a lopsided view sees a wall's strip from one
+    direction only) — what the cell order must weigh against a quicker mode."""
     w_lo, w_hi, reach = band
     overlap, side_lo, side_hi, end_far, end_near = (float(t) for t in v[6:11])
     dir0 = -1.0 if v[15] >= 0.5 else 1.0
     r = ctx.cs.turn_radius_m
     width = max(w_hi - w_lo, 1e-3)
-    plans: list[tuple[int, int, float, list[float], list[float]]] = []
+    plans: list[tuple[int, int, float, list[float], list[float], list[int], bool]] = []
+    gaps: list[float] = []
     for c in dec.cells:
-        for mode, (s, flip) in enumerate(MODES):
+        for mode, (s, flip, order) in enumerate(MODES):
             us = s * c.ys
             u_lo, u_hi = float(us.min()), float(us.max())
             # a side bordering another cell is tiled to the boundary, a wall beyond it
@@ -300,25 +323,37 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
             n = 1 if span <= width else math.ceil((span - width) / max(width - overlap, 0.05)) + 1
             n = min(n, int(span / 0.1) + 1)
             step = (span - width) / (n - 1) if n > 1 else 0.0
-            dirs = [flip * dir0 * (1 if k % 2 == 0 else -1) for k in range(n)]
+            # tile k's band is driven at position p of the row order; directions alternate
+            # in driving order, and each row is placed for the direction it is driven in
+            seq = drive_order(n, order)
+            dirs = [flip * dir0 * (1 if p % 2 == 0 else -1) for p in range(n)]
             u_rows = []
-            for k, d in enumerate(dirs):
+            gap = 0.0
+            for k, d in zip(seq, dirs, strict=True):
                 low = edge_lo + k * step if n > 1 else 0.5 * (u_lo + u_hi) - 0.5 * (
                     w_lo + w_hi) * d
                 band_low = w_lo if d > 0 else -w_hi
-                u_rows.append(min(max(low - band_low, u_lo), u_hi))
-            plans.append((c.index, mode, s, u_rows, dirs))
-    out: list[list[tuple[float, float, list[tuple[float, float]]]]] = []
-    for ci, mode, s, u_rows, dirs in plans:
+                u = min(max(low - band_low, u_lo), u_hi)
+                u_rows.append(u)
+                if n > 1 and k == 0 and not open_lo:
+                    gap += max(0.0, u + band_low - (u_lo - r))
+                if n > 1 and k == n - 1 and not open_hi:
+                    gap += max(0.0, u_hi + r - (u + band_low + width))
+            plans.append((c.index, mode, s, u_rows, dirs, seq, distinct(n, order)))
+            gaps.append(gap * float(np.mean(c.b - c.a)))
+    out: list[list[CellRow]] = []
+    for ci, mode, s, u_rows, dirs, seq, own in plans:
         cell = dec.cells[ci]
-        rows: list[tuple[float, float, list[tuple[float, float]]]] = []
-        if want is not None and (ci, mode) not in want:
+        rows: list[CellRow] = []
+        if (want is None and not own) or (want is not None and (ci, mode) not in want):
             out.append(rows)
             continue
+        tiles: list[int] = []
         for k, (u_want, d) in enumerate(zip(u_rows, dirs, strict=True)):
             best = _row_run(dec, cell, s * u_want)
             if best is None:
                 continue
+            tiles.append(seq[k])
             u = s * best.y
             pts = sorted([s * best.a, s * best.b])
             a, b = pts
@@ -344,18 +379,26 @@ def _cell_rows(ctx: Context, dec: Decomposition, v: np.ndarray, band: tuple[floa
                     x = hi_
             pieces.append((x, max(x, x_far)))
             off = offsets * (1 if k % 2 else -1) * d
-            rows.append((u + off, d, pieces))
+            rows.append((u + off, d, pieces, False))
+        if rows:                # the far wall's row (the highest tile driven) gets the end scan
+            j = tiles.index(max(tiles))
+            rows[j] = (*rows[j][:3], True)
         out.append(rows)
-    return out
+    return out, gaps
 
 
-#: a cell's modes: (s, flip) — entered at its bottom (s = 1) or top (s = −1) row, its first row
-#: driven along the design's ``first_dir`` (flip = 1) or against it: the entry corner, which
-#: the cell order chooses (the design's ``first_dir`` then only breaks ties)
-MODES = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+#: a cell's modes: (s, flip, order) — entered at its bottom (s = 1) or top (s = −1) row, its
+#: first row driven along the design's ``first_dir`` (flip = 1) or against it (the entry
+#: corner), its rows driven in boustrophedon or snake order (:mod:`raptor.footprint.row_order`:
+#: the snake ends beside its entry). The cell order chooses; the design's ``first_dir`` then
+#: only breaks ties, and so does the boustrophedon (listed first) against an equal snake
+MODES = tuple((s, flip, order) for order in RowOrder
+              for s, flip in ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0)))
 
 #: how far a row may move off its band's line to pass between small obstacles (no bypass)
 ROW_SHIFT_M = 0.08
+#: a mission starts and ends this much inside the hatch's reach
+REACH_TOL_M = 0.005
 
 
 def _row_run(dec: Decomposition, cell: Cell, y_want: float) -> Run | None:
@@ -394,7 +437,7 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
     F = _Frame(phi, s)
     scan_far, scan_near, start_scan, end_scan = (float(t) for t in v[11:15])
     mot: list[_Mot] = []
-    r0u, r0d, r0p = rows[0]
+    r0u, r0d, r0p, _ = rows[0]
     h0 = 0.0 if r0d > 0 else math.pi
     first = F.point(r0p[0][0] if r0d > 0 else r0p[-1][1], r0u)
     entry_heading = F.heading(h0 + r0d * _limit(start_scan)) if abs(start_scan) > 1e-6 \
@@ -404,7 +447,7 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
                         cell=cell))
     anchors.append((-1, first))
     _pocket_detours(mot, first, pockets.get(-1, ()), bypass, cell)
-    for k, (u, d, pieces) in enumerate(rows):
+    for k, (u, d, pieces, far) in enumerate(rows):
         h = 0.0 if d > 0 else math.pi
         seq = pieces if d > 0 else [(b, a) for a, b in reversed(pieces)]
         for j, (xa, xb) in enumerate(seq):
@@ -419,25 +462,26 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
                                 cell=cell))
         end_x = seq[-1][1]
         here = F.point(end_x, u)
+        if far and abs(end_scan) > 1e-6:
+            # the far wall's last corner: the boustrophedon's last row, a snake's turnaround
+            inside = -1.0 if len(rows) > 1 else 1.0
+            mot.append(_Mot("rotate", here, heading=F.heading(h + inside * d * _limit(end_scan)),
+                            role=MotionRole.SCAN, cell=cell))
         if k + 1 < len(rows):
-            nu, nd, npieces = rows[k + 1]
+            nu, nd, npieces, _ = rows[k + 1]
             nh = 0.0 if nd > 0 else math.pi
             nx = npieces[0][0] if nd > 0 else npieces[-1][1]
             there = F.point(nx, nu)
             up = 1.0 if nu > u else -1.0
             h_t = up * math.pi / 2
             turn = 1.0 if math.sin(h_t - h) > 0 else -1.0
-            scan = scan_far if d > 0 else scan_near
+            scan = 0.0 if far else scan_far if d > 0 else scan_near
             if scan > 1e-6:
                 mot.append(_Mot("rotate", here, heading=F.heading(h - turn * scan),
                                 role=MotionRole.SCAN, cell=cell))
             anchors.append((k, here))
             _pocket_detours(mot, here, pockets.get(k, ()), bypass, cell)
             _connect(mot, bypass(here, there), F.heading(nh), MotionRole.TRANSITION, cell)
-        elif abs(end_scan) > 1e-6:
-            inside = -1.0 if len(rows) > 1 else 1.0
-            mot.append(_Mot("rotate", here, heading=F.heading(h + inside * d * _limit(end_scan)),
-                            role=MotionRole.SCAN, cell=cell))
         if k + 1 == len(rows):
             anchors.append((k, here))
             _pocket_detours(mot, here, pockets.get(k, ()), bypass, cell)
@@ -559,7 +603,7 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
             if len(fp) else (0.0, 0.0, 0.0)
     want = None if tour is None else {(tour.cell_ids[ci], m)
                                       for ci, m in zip(tour.cells, tour.modes, strict=True)}
-    rows = _cell_rows(ctx, dec, v, band, offsets_m, want)
+    rows, gaps = _cell_rows(ctx, dec, v, band, offsets_m, want)
     cache = ctx.paths
 
     def bypass(p: tuple[float, float], q: tuple[float, float]) -> list:
@@ -585,6 +629,7 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
             if r:
                 cps[(c.index, mode)] = _build_cell(ctx, c.index, mode, phi, r, v, bypass,
                                                    pk.get((c.index, mode)))
+                cps[(c.index, mode)].wall_gap_m2 = gaps[len(MODES) * idx + mode]
     cell_ids = sorted({c for c, _ in cps}) if tour is None else list(tour.cell_ids)
     if not cell_ids:
         raise PlanError(f"bed {ctx.bed.name}: no row fits at sweep angle {phi:.3f} rad")
@@ -598,6 +643,7 @@ def build(design: Vector, ctx: Context, *, offsets_m: float = 0.0,
             for (ci, mode), at in pk.items():      # a cell's index is its position
                 cps[(ci, mode)] = _build_cell(ctx, ci, mode, phi,
                                               rows[len(MODES) * ci + mode], v, bypass, at)
+                cps[(ci, mode)].wall_gap_m2 = gaps[len(MODES) * ci + mode]
             start, mot = _assemble(ctx, cps, cell_ids, tour, bypass, offsets_m)
             plan, roles, cells = _to_plan(ctx, start, mot, meta)
     t, e = _cost(mot, ctx, start.yaw_rad)
@@ -652,7 +698,8 @@ def _assemble(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: lis
     first = cps[(cell_ids[tour.cells[0]], tour.modes[0])]
     if ctx.hatch_points:
         start_pt = _best_hatch(ctx, first.entry, to_entry=True, euclid=offsets_m != 0)
-        path = bypass(start_pt, first.entry)
+        path = _within_reach(ctx, bypass(start_pt, first.entry)[::-1])[::-1]
+        start_pt = path[0]
         yaw = (math.atan2(path[1][1] - path[0][1], path[1][0] - path[0][0])
                if len(path) > 1 and math.dist(path[0], path[1]) > 1e-9 else first.entry_heading)
         start = Pose2D(start_pt[0], start_pt[1], yaw)
@@ -669,8 +716,27 @@ def _assemble(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: lis
         prev = cp
     if ctx.hatch_points and prev is not None:
         end_pt = _best_hatch(ctx, prev.exit, to_entry=False, euclid=offsets_m != 0)
-        _connect(mot, bypass(prev.exit, end_pt), None, MotionRole.CONNECTOR, None)
+        _connect(mot, _within_reach(ctx, bypass(prev.exit, end_pt)), None,
+                 MotionRole.CONNECTOR, None)
     return start, mot
+
+
+def _within_reach(ctx: Context, path: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``path`` (towards a hatch point) cut where it first comes within reach of a hatch: the
+    robot may be put in or taken out anywhere within :data:`raptor.bed.HATCH_REACH_M` of the
+    opening, not only at the turning pose nearest to it. The rest of the path lies in the
+    turning space, so its end is a pose the robot can turn on."""
+    for i, a in enumerate(path):
+        if ctx.hatch_reach.covers(shapely.Point(a)):
+            return path[:i + 1]
+        if i + 1 == len(path):
+            break
+        inside = shapely.LineString([a, path[i + 1]]).intersection(ctx.hatch_reach)
+        if not inside.is_empty:
+            pts = shapely.get_coordinates(inside)
+            k = int(np.argmin(np.hypot(*(pts - np.asarray(a)).T)))
+            return [*path[:i + 1], (float(pts[k][0]), float(pts[k][1]))]
+    return path
 
 
 def _unreachable(ctx: Context, p, q) -> list:
@@ -698,11 +764,18 @@ def _best_hatch(ctx: Context, p: tuple[float, float], *, to_entry: bool,
 def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[int]) -> Tour:
     n, nm = len(cell_ids), len(MODES)
     big = 1e6
+    rate = max(ctx.cfg.pocket_rate_m2_s, 1e-6)
     inner = np.full((n, nm), big)
     for i, c in enumerate(cell_ids):
-        for m in range(nm):
-            if (c, m) in cps:
-                inner[i, m] = cps[(c, m)].time_s
+        here = [cps[(c, m)] for m in range(nm) if (c, m) in cps]
+        least = min((cp.wall_gap_m2 for cp in here if MODES[cp.mode][2] is
+                     RowOrder.BOUSTROPHEDON), default=0.0)
+        for cp in here:
+            # a snake pays for the wall strip it leaves beyond the boustrophedons' least, at
+            # the rate pocket scans buy coverage: it is taken for its exit, not for a blind
+            # wall; the boustrophedons are priced by their time (as the search tuned them)
+            gap = cp.wall_gap_m2 - least if MODES[cp.mode][2] is RowOrder.SNAKE else 0.0
+            inner[i, cp.mode] = cp.time_s + max(0.0, gap) / rate
     nodes = [(i, m) for i in range(n) for m in range(nm)]
     entry = np.array([cps[(cell_ids[i], m)].entry if (cell_ids[i], m) in cps else (0.0, 0.0)
                       for i, m in nodes])
@@ -717,8 +790,11 @@ def _order(ctx: Context, cps: dict[tuple[int, int], _CellPlan], cell_ids: list[i
         trans = _leg_cost(ctx, d, np.full_like(d, math.pi / 2)).reshape(n, nm, n, nm)
     if ctx.hatch_points:
         hp = np.array(ctx.hatch_points)
-        ds = ctx.roadmap.distances(hp, entry).min(axis=0)
-        de = ctx.roadmap.distances(exit_, hp).min(axis=1)
+        # a connector to a hatch point ends where it comes within reach of the hatch, at
+        # least ``reach_saving`` before it (distance to the hatch grows ≤ 1 m per metre)
+        save = ctx.reach_saving
+        ds = np.maximum(ctx.roadmap.distances(hp, entry) - save[:, None], 0.0).min(axis=0)
+        de = np.maximum(ctx.roadmap.distances(exit_, hp) - save[None, :], 0.0).min(axis=1)
         start = _leg_cost(ctx, np.where(np.isfinite(ds), ds, big), np.full(nm * n, math.pi / 2)
                           ).reshape(n, nm)
         end = _leg_cost(ctx, np.where(np.isfinite(de), de, big), np.full(nm * n, math.pi / 2)
@@ -767,15 +843,52 @@ def coverage_mask(plan: Plan, ctx: Context, mount: Vector) -> np.ndarray:
     return _seen_mask(plan, ctx, _footprint_robot(ctx.cfg.camera, _mount(mount)))
 
 
-def _seen_mask(plan: Plan, ctx: Context, fp: np.ndarray) -> np.ndarray:
+def _seen_mask(plan: Plan, ctx: Context, fp: np.ndarray, grid: BedGrid | None = None
+               ) -> np.ndarray:
+    grid = grid or ctx.grid
     if len(fp) == 0:
-        return np.zeros(ctx.mask.shape, bool)
+        return np.zeros((grid.ny, grid.nx), bool)
     pieces = [fp]
-    step = turn_step_rad(pieces, min(ctx.grid.dx, ctx.grid.dy))
+    step = turn_step_rad(pieces, min(grid.dx, grid.dy))
     polys = sweep_polygons(plan_moves(plan), pieces, step)
     ox, oy = ctx.origin
     shifted = [p - np.array([ox, oy]) for p in polys]
-    return rasterise_convex(ctx.grid, shifted)
+    return rasterise_convex(grid, shifted)
+
+
+#: the raster a selected plan's coverage floor is confirmed on (the beds bench checks at 1 cm)
+CONFIRM_RESOLUTION_M = 0.01
+CONFIRM_TRIES = 6
+
+
+def _confirm_floor(X: np.ndarray, F: np.ndarray, ctx: Context, i: int,
+                   select: Callable[[np.ndarray, float], int]) -> int:
+    """The selection, with a member chosen at or above :data:`COVERAGE_FLOOR` on a planning
+    raster coarser than :data:`CONFIRM_RESOLUTION_M` re-measured on that finer raster: when
+    it falls below the floor there (a 2 cm raster can overstate coverage by 0.1 point), its
+    missed area in ``F`` is corrected to the finer figure and the rule applied again (at
+    most :data:`CONFIRM_TRIES` times). Rules and limits stay the caller's."""
+    if ctx.grid.resolution_m <= CONFIRM_RESOLUTION_M or ctx.visible_m2 <= 0:
+        return i
+    x0, y0, x1, y1 = ctx.bed.bounds
+    grid = BedGrid(x1 - x0, y1 - y0, CONFIRM_RESOLUTION_M)
+    xs = x0 + (np.arange(grid.nx) + 0.5) * grid.dx
+    ys = y0 + (np.arange(grid.ny) + 0.5) * grid.dy
+    gx, gy = np.meshgrid(xs, ys)
+    mask = shapely.contains_xy(ctx.vt.visible, gx, gy)
+    if not mask.any():
+        return i
+    for _ in range(CONFIRM_TRIES):
+        if 1.0 - F[i, 0] / ctx.visible_m2 < COVERAGE_FLOOR:
+            return i
+        fp = _footprint_robot(ctx.cfg.camera, _mount(X[i]))
+        seen = _seen_mask(build(X[i], ctx).plan, ctx, fp, grid)
+        fine = float((mask & ~seen).sum()) / float(mask.sum())
+        if 1.0 - fine >= COVERAGE_FLOOR:
+            return i
+        F[i, 0] = max(F[i, 0], fine * ctx.visible_m2)
+        i = select(F, ctx.visible_m2)
+    return i
 
 
 def missed_m2(plan: Plan, ctx: Context, mount: Vector) -> float:
@@ -1018,7 +1131,8 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
     F = np.atleast_2d(res.opt.get("full"))
     order = np.argsort(F[:, 2])
     X, F = X[order], F[order]
-    i = (select or select_default)(F, ctx.visible_m2)
+    i = _confirm_floor(X, F, ctx, (select or select_default)(F, ctx.visible_m2),
+                       select or select_default)
     meta = {"model": "ceiling", "design": {k: float(x) for k, x in zip(VARIABLES, X[i],
                                                                      strict=True)}}
     b = build(X[i], ctx, meta=meta)
