@@ -48,6 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Zenoh endpoint the runtime connects to (repeatable)")
     p.add_argument("--no-link", action="store_true", help="runtime config without Zenoh")
     p.add_argument("--capture", action="store_true", help="runtime config records captures")
+    p.add_argument("--replan", default=None, metavar="service|local|none",
+                   help="the runtime config's [blocked] replan (default: the runtime's, "
+                        "service)")
 
 
 def _floats(option: str, text: str, n: int, sep: str = ",") -> tuple[float, ...]:
@@ -86,12 +89,22 @@ def build_world_config(args: argparse.Namespace) -> WorldConfig:
     return with_bed_bounds(cfg) if cfg.bed_file else cfg
 
 
+def check_replan(replan: str | None) -> None:
+    """``--replan``: one of :data:`raptor.mission.blocked.REPLAN_MODES` (or not given)."""
+    from raptor.mission.blocked import REPLAN_MODES
+
+    if replan is not None and replan not in REPLAN_MODES:
+        raise UsageError("--replan", f"must be one of {', '.join(REPLAN_MODES)}, got "
+                                     f"{replan!r}")
+
+
 async def serve(args: argparse.Namespace) -> int:
     from raptor.sim.config import dumps_toml, runtime_config
     from raptor.sim.world import SimWorld
 
     out = Path(args.out).resolve()
     cfg = build_world_config(args)
+    check_replan(args.replan)
     try:
         world = SimWorld(cfg, out / "dev", out / "truth.jsonl")
     except ValueError as exc:
@@ -101,7 +114,7 @@ async def serve(args: argparse.Namespace) -> int:
                          listen=tuple(args.listen), connect=tuple(args.connect),
                          link_enabled=not args.no_link,
                          capture_dir=out / "captures" if args.capture else None,
-                         speed=args.speed)
+                         speed=args.speed, replan=args.replan)
     config_path = out / "raptor.toml"
     config_path.write_text(dumps_toml(doc))
     loop = asyncio.get_running_loop()

@@ -93,8 +93,9 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
                    robot_name: str = "raptor-sim", listen: tuple[str, ...] = (),
                    connect: tuple[str, ...] = (), mode: str = "peer",
                    link_enabled: bool = True, capture_dir: Path | None = None,
-                   speed: float = 1.0) -> dict[str, Any]:
-    """The ``raptor run`` configuration document for this simulated robot.
+                   speed: float = 1.0, replan: str | None = None) -> dict[str, Any]:
+    """The ``raptor run`` configuration document for this simulated robot; ``replan``: its
+    ``[blocked] replan`` (None: no ``[blocked]`` section, the runtime's default).
 
     The tolerances that absorb the *host's* scheduling delays (reply margin, device timeout,
     loop-overrun limit, the controllers' serial timeout) are real-time figures; on a clock
@@ -140,6 +141,7 @@ def runtime_config(world: WorldConfig, device_paths: dict[str, str], state_dir: 
                  "listen": list(listen), "connect": list(connect)},
         "capture": {"enabled": capture_dir is not None,
                     "directory": str(capture_dir or state_dir / "captures")},
+        **({} if replan is None else {"blocked": {"replan": replan}}),
     }
 
 

@@ -21,7 +21,11 @@ the robot holds it to the bed's polygons: the plan/bed check and the per-tick ge
 world is that bed, and the report measures the run on it (:mod:`raptor.sim.bed_report`). With
 a bed file the runtime's ``[mission] bed_file`` names it. ``--model paper`` (the paper's
 experiment) and ``--model true`` (the older single-cell zig-zag) plan an empty rectangle as the
-comparisons they are. ``--unmapped FILE`` adds obstacles to the world only.
+comparisons they are. ``--unmapped FILE`` adds obstacles to the world only; ``--replan
+service|local|none`` is the robot's ``[blocked] replan`` (what a blocked robot does after its
+back-off). With ``local`` or ``none`` the planner service is stopped once the bed is planned,
+as without ``--unmapped``: the robot replans with no laptop to ask (``local``) or waits for an
+operator (``none``, the demo then ends at that pause).
 
 Either way it follows the mission until it ends, stops everything and writes a report comparing
 the executed run with the plan and with the paper's Table 3: ``DIR/report.json``, plots, the
@@ -69,6 +73,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--unmapped", default=None, metavar="FILE",
                    help="obstacles only the world holds (raptor sim --unmapped): the planner "
                         "and the robot get the mapped bed; the report counts contacts with each")
+    p.add_argument("--replan", default="service", metavar="service|local|none",
+                   help="the robot's [blocked] replan after a back-off: service (default: the "
+                        "planner service, then locally), local (the planner service is "
+                        "stopped once planned: the robot replans by itself), none (it waits "
+                        "for an operator)")
     p.add_argument("--speed", type=float, default=5.0, metavar="K",
                    help="time scale of simulator and runtime (default 5: five times real time)")
     p.add_argument("--model", choices=("ceiling", "paper", "true"), default="ceiling",
@@ -170,6 +179,9 @@ def check_args(args: argparse.Namespace) -> None:
             world_bed(bed, read_unmapped(args.unmapped), args.unmapped)
         except BedError as exc:
             raise UsageError("--unmapped", str(exc)) from None
+    from raptor.sim.cli import check_replan
+
+    check_replan(args.replan)
     if not 0 < args.speed <= 50:
         raise UsageError("--speed", f"must be in (0, 50], got {args.speed:g}")
     if args.pop is not None and not 4 <= args.pop <= 100_000:
@@ -320,7 +332,8 @@ class Demo:
         """``raptor sim``'s options for the world: the bed, and what is not mapped."""
         a = self.args
         out = ["--bed-file", a.bed_file] if a.bed_file else ["--bed", a.bed or "4x2"]
-        return out + (["--unmapped", a.unmapped] if a.unmapped else [])
+        return out + (["--unmapped", a.unmapped] if a.unmapped else []) + (
+            ["--replan", a.replan] if a.replan != "service" else [])
 
     def run_processes(self, plan_doc: dict) -> dict[str, Any]:
         """The mission with ``raptor sim`` and ``raptor run`` as processes (``--processes``)."""
@@ -372,7 +385,8 @@ class Demo:
                                         unmapped_file=a.unmapped or "")
         setup = LockstepSetup(world, self.out / "sim", robot_name=ROBOT,
                               connect=(self.endpoint,), wall_timeout_s=self.timeout_s,
-                              stop_states=(*FINAL_STATES, "paused"))
+                              stop_states=(*FINAL_STATES, "paused"),
+                              replan=None if a.replan == "service" else a.replan)
         n_rows = plan_doc["zigzag"]["n_rows"]
         self.phase = "running the mission"
         self.say(f"simulator and runtime in lockstep on a paced virtual clock (at most "
@@ -411,6 +425,13 @@ class Demo:
                                       rep.truth_events(truth_path), telemetry.get("energy"),
                                       battery_j, mission_time_s)
 
+    def asks_planner(self) -> bool:
+        """Whether the planner service stays up for the mission: a blocked robot asks it for
+        a replan (``--unmapped`` with ``--replan service``); ``--processes`` keeps it as it
+        always did (the real system's layout)."""
+        a = self.args
+        return a.replan == "service" and (a.processes or bool(a.unmapped))
+
     def left_behind(self) -> str:
         """What an interrupted demo leaves in its folder."""
         have = [name for name, path in (
@@ -438,11 +459,11 @@ class Demo:
                 self.say(f"mission timeout {self.timeout_s:.0f} wall s" + (
                     "" if a.timeout is not None else f" (the plan's predicted time "
                     f"x{TIMEOUT_FACTOR:g}, at least {TIMEOUT_FLOOR_S:g} s; --timeout sets it)"))
+                if not self.asks_planner():
+                    self.procs.stop("planner")  # planned: its workers' memory is free
                 if a.processes:
                     outcome = self.run_processes(plan_doc)
                 else:
-                    if not a.unmapped:   # else a blocked robot asks it for a replan
-                        self.procs.stop("planner")  # planned: its workers' memory is free
                     outcome = self.run_lockstep(plan_doc)
                 if not outcome["interrupted"]:
                     self.phase = "stopping"

@@ -141,6 +141,8 @@ class LockstepSetup:
     wall_timeout_s: float = 600.0
     #: mission states that end the run (the demo adds ``paused``: unattended, nobody resumes)
     stop_states: tuple[str, ...] = FINAL_STATES
+    #: the runtime's ``[blocked] replan`` (None: its default)
+    replan: str | None = None
 
 
 def write_runtime_config(setup: LockstepSetup) -> Path:
@@ -150,7 +152,8 @@ def write_runtime_config(setup: LockstepSetup) -> Path:
     doc = runtime_config(setup.world, {d: f"nullmodem:{d}" for d in PORTS.values()},
                          out / "state", robot_name=setup.robot_name, listen=setup.listen,
                          connect=setup.connect, link_enabled=setup.link_enabled,
-                         capture_dir=out / "captures" if setup.capture else None, speed=1.0)
+                         capture_dir=out / "captures" if setup.capture else None, speed=1.0,
+                         replan=setup.replan)
     path = out / "raptor.toml"
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(dumps_toml(doc))

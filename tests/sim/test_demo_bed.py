@@ -29,6 +29,7 @@ def demo(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     (["--bed-file", "b1-rods-4x2", "--model", "paper"], "--model"),
     (["--bed-file", "b1-rods-4x2", "--model", "true"], "--model"),
     (["--bed-file", "b1-rods-4x2", "--unmapped", "/no/such/file.json"], "--unmapped"),
+    (["--bed-file", "b1-rods-4x2", "--replan", "laptop"], "--replan"),
 ])
 def test_bad_bed_options_are_one_line_usage_errors_before_anything_starts(tmp_path, args,
                                                                           option):
@@ -84,6 +85,44 @@ def test_runtime_config_names_the_worlds_bed_file_absolute(tmp_path, monkeypatch
                                                             "roboclaw-back": "b",
                                                             "hedgehog": "c"},
                                             tmp_path / "state")["mission"]
+
+
+@pytest.mark.parametrize(("argv", "replan", "asks"), [
+    (["--bed-file", "b1-rods-4x2"], None, False),
+    (["--bed-file", "b1-rods-4x2", "--unmapped", "tests/sim/data/b1-unmapped-box.json"],
+     None, True),
+    (["--bed-file", "b1-rods-4x2", "--unmapped", "tests/sim/data/b1-unmapped-box.json",
+      "--replan", "local"], "local", False),
+    (["--bed-file", "b1-rods-4x2", "--replan", "none", "--processes"], "none", False),
+    (["--bed-file", "b1-rods-4x2", "--processes"], None, True),
+])
+def test_demo_replan_reaches_the_robot_config_and_local_stops_the_planner(tmp_path, argv,
+                                                                          replan, asks):
+    """``--replan`` is the runtime's ``[blocked] replan`` (no section for the default) in
+    both layouts, and the planner service stays up only for a robot that asks it."""
+    import tomllib
+
+    from raptor.sim.demo import Demo
+    from raptor.sim.lockstep import LockstepSetup, write_runtime_config
+
+    args = _demo_args(*argv, "--out", str(tmp_path / "demo"))
+    d = Demo(args)
+    assert d.asks_planner() is asks
+    world = d.world_options()
+    assert (world[world.index("--replan") + 1] if "--replan" in world else None) == replan
+    setup = LockstepSetup(WorldConfig(), tmp_path / "sim",
+                          replan=None if args.replan == "service" else args.replan)
+    doc = tomllib.loads(write_runtime_config(setup).read_text())
+    assert doc.get("blocked", {}).get("replan") == replan
+
+
+def test_sim_replan_option_is_checked_in_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "raptor", "sim", "--replan", "laptop",
+                           "--out", str(tmp_path / "sim")], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "raptor sim: error: --replan: must be one of service, local, none, got 'laptop'"]
 
 
 def test_event_counts_split_mapped_contacts_falls_and_each_unmapped_obstacle():
