@@ -213,6 +213,29 @@ def _distances(items: list[Placement], bed: Bed, reach_m: float
     return i, j, np.maximum(d, 0.0)
 
 
+def straights_clear(a_m: np.ndarray, b_m: np.ndarray, bed: Bed,
+                    body: BodyGeometry = DEFAULT_BODY,
+                    clearance_m: float = DEFAULT_CLEARANCE_M) -> np.ndarray:
+    """Which straights ``a_m[i] → b_m[i]`` (the body facing the way it goes) keep
+    ``clearance_m`` from the bed's forbidden set, as :func:`check_plan` measures a straight:
+    a replan's test of a leg it would drive instead of the planner's connector."""
+    a_m = np.asarray(a_m, float).reshape(-1, 2)
+    b_m = np.asarray(b_m, float).reshape(-1, 2)
+    ok = np.ones(len(a_m), bool)
+    items = [Placement(k, Sweep.STRAIGHT, (float(a[0]), float(a[1])),
+                       swept_straight((float(a[0]), float(a[1])), (float(b[0]), float(b[1])),
+                                      body), 0.0)
+             for k, (a, b) in enumerate(zip(a_m, b_m, strict=True))
+             if math.dist(a, b) > _GAP_M]
+    if items:
+        i, _, d = _distances(items, bed, clearance_m)
+        for k in i[d < clearance_m - 1e-9]:
+            motion = items[k].motion
+            assert motion is not None
+            ok[motion] = False
+    return ok
+
+
 def check_plan(plan: Plan, bed: Bed, body: BodyGeometry = DEFAULT_BODY,
                clearance_m: float = DEFAULT_CLEARANCE_M, margin_m: float = 0.0
                ) -> list[Violation]:

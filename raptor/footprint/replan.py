@@ -22,8 +22,11 @@ footprint — is the old plan's, so every row it keeps sees what it saw):
    obstacle is driven;
 3. the end-of-row scans are kept where they stand at a kept piece's end; every transition,
    connector and turn of the old plan is dropped and rebuilt;
-4. the pieces in the old plan's order (its tour was optimised by the ceiling planner), joined
-   from the robot's pose by shortest paths in the turning C-space
+4. the pieces in the old plan's order (its tour was optimised by the ceiling planner), except
+   near the cut: there :func:`raptor.footprint.replan_order.reorder` (shared with the robot's
+   local replan) orders them, each row either way, by the roadmap's connector lengths, so the
+   robot finishes one side of the keep-out before crossing to the other; joined from the
+   robot's pose by shortest paths in the turning C-space
    (:meth:`raptor.footprint.order.Roadmap.path`), with the turns onto each leg, and on to the
    old plan's end point;
 5. the whole plan must pass :func:`raptor.geofence.check_fits_bed_exact` on the working bed
@@ -51,6 +54,7 @@ from raptor.body import DEFAULT_BODY, BodyGeometry
 from raptor.errors import PlanError, UsageError
 from raptor.footprint.cspace import CSpace, complement, to_bed, to_sweep
 from raptor.footprint.order import Roadmap
+from raptor.footprint.replan_order import reorder
 from raptor.footprint.sweep import RobotBody
 from raptor.geofence import DEFAULT_CLEARANCE_M, DEFAULT_TRACKING_M, check_fits_bed_exact
 from raptor.plan import MotionRole, Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
@@ -162,6 +166,13 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
             anchors.append(m)
     anchors = _attached_scans(anchors)
     roadmap = Roadmap(cs.turn, cs.turn_base, cs.rod_octagons)
+    end = _end_point(plan)
+    if end is not None and not bool(cs.contains_turn(np.array([end]))[0]):
+        end = None
+    ordered = reorder(anchors, (pose.x_m, pose.y_m), end,
+                      lambda pts: roadmap.distances(pts, pts))
+    if ordered is not None:
+        anchors = [m for _, m in ordered]
     motions: list[Straight | Rotate] = []
     pos, heading = (pose.x_m, pose.y_m), pose.yaw_rad
     for anchor in anchors:
@@ -172,8 +183,7 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
         else:
             motions.append(anchor)
             heading = anchor.heading_rad
-    end = _end_point(plan)
-    if end is not None and bool(cs.contains_turn(np.array([end]))[0]):
+    if end is not None:
         try:
             pos, heading = _connect(roadmap, motions, pos, heading, end)
         except PlanError:

@@ -13,7 +13,11 @@ included, not just the rows after them.
    body can turn in place; a part shorter than :data:`MIN_PIECE_M` is dropped. A transition
    or connector the keep-outs cut is dropped whole, and so is an in-place turn whose disc
    meets one: the connectors below replace them.
-3. The kept motions are chained from the robot's pose: where one ends away from where the next
+3. The kept motions near the cut are put in a better order, each row either way
+   (:func:`raptor.footprint.replan_order.reorder`, the costs
+   :meth:`raptor.mission.replan_space.ReplanSpace.connector_lengths`): the robot finishes one
+   side of the keep-out before crossing to the other, instead of detouring round it once per
+   row it cuts. Then they are chained from the robot's pose: where one ends away from where the next
    begins and the straight between them meets a keep-out, a connector is inserted — the
    shortest path in the turning C-space of the working bed
    (:meth:`raptor.mission.replan_space.ReplanSpace.path`), off the row, past the keep-out and
@@ -21,8 +25,11 @@ included, not just the rows after them.
 4. The whole new plan must pass :func:`raptor.geofence.check_fits_bed_exact` on the working
    bed (every placement, straight and turn, clear of everything it forbids). When a placement
    fails, the kept motion it belongs to (or that its connector leads to) is given up and the
-   chain rebuilt, at most :data:`REPAIR_ROUNDS` times. ``None``: no admissible way on — the
-   robot stops and asks for an operator.
+   chain rebuilt, at most :data:`REPAIR_ROUNDS` times. A leg between two kept motions is
+   driven straight only when the body along it keeps the keep-outs' margin and the bed's
+   clearance from everything else (a rod, the outline:
+   :func:`raptor.mission.replan_space.straight_clear`), else it is a connector. ``None``: no
+   admissible way on — the robot stops and asks for an operator.
 
 Rows keep their numbers, so the rows completed before stay completed. What is given up is
 measured, not assumed: per row, its length in the rest of the old plan minus its length in the
@@ -43,8 +50,9 @@ from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 
 from raptor.bed import Bed
 from raptor.body import DEFAULT_TRACKING_M
+from raptor.footprint.replan_order import reorder
 from raptor.geofence import DEFAULT_BODY, DEFAULT_CLEARANCE_M, BodyGeometry, check_plan
-from raptor.mission.replan_space import ReplanSpace, clear_intervals, keepouts
+from raptor.mission.replan_space import ReplanSpace, clear_intervals, keepouts, straight_clear
 from raptor.plan import Motion, MotionRole, Plan, Pose2D, Rotate, Straight
 
 #: a row part shorter than this is not worth the detour to it (m)
@@ -143,14 +151,22 @@ def _cut(rest: list[_Kept], keep: list[Polygon], space: ReplanSpace, body: BodyG
     return out
 
 
-def _leg(p: tuple[float, float], q: tuple[float, float], keep: list[Polygon],
-         space: ReplanSpace, body: BodyGeometry, grow_m: float
+def _reordered(kept: list[_Kept], pose: Pose2D, bed: Bed, keep: list[Polygon],
+               space: ReplanSpace, body: BodyGeometry, clearance_m: float) -> list[_Kept]:
+    """Step 3's order (the module docstring); the kept motions as they were when it gains
+    nothing."""
+    new = reorder([k.motion for k in kept], (pose.x_m, pose.y_m), None,
+                  lambda pts: space.connector_lengths(pts, bed, keep, body, clearance_m))
+    return kept if new is None else [_Kept(kept[i].index, m) for i, m in new]
+
+
+def _leg(p: tuple[float, float], q: tuple[float, float], bed: Bed, keep: list[Polygon],
+         space: ReplanSpace, body: BodyGeometry, clearance_m: float
          ) -> list[tuple[float, float]] | None:
-    """The way from ``p`` to ``q``: ``[p, q]`` when the straight between them meets no
-    keep-out (the mission drives it as it would have), else a connector in the C-space
-    (from and to the nearest turning poses when an end lies outside it); None: none."""
-    if math.dist(p, q) <= _GAP_M or clear_intervals(p, q, keep, body, grow_m) == [
-            (0.0, math.dist(p, q))]:
+    """The way from ``p`` to ``q``: ``[p, q]`` when the straight between them is clear
+    (:func:`straight_clear`: the mission drives it as it would have), else a connector in the
+    C-space (from and to the nearest turning poses when an end lies outside it); None: none."""
+    if math.dist(p, q) <= _GAP_M or straight_clear(p, q, bed, keep, body, clearance_m):
         return [p, q]
     a = p if space.covers(p) else space.nearest(p)
     b = q if space.covers(q) else space.nearest(q)
@@ -161,8 +177,8 @@ def _leg(p: tuple[float, float], q: tuple[float, float], keep: list[Polygon],
     return [x for i, x in enumerate(pts) if i == 0 or math.dist(x, pts[i - 1]) > _GAP_M]
 
 
-def _chain(kept: list[_Kept], pose: Pose2D, keep: list[Polygon],
-           space: ReplanSpace, body: BodyGeometry, grow_m: float
+def _chain(kept: list[_Kept], pose: Pose2D, bed: Bed, keep: list[Polygon],
+           space: ReplanSpace, body: BodyGeometry, clearance_m: float
            ) -> tuple[list[Motion], list[int], list[_Kept], tuple[float, float] | None]:
     """Step 3: the motions, the kept motion each belongs to, the kept motions reached and the
     first bend of the first connector."""
@@ -172,7 +188,7 @@ def _chain(kept: list[_Kept], pose: Pose2D, keep: list[Polygon],
     waypoint: tuple[float, float] | None = None
     cur = (pose.x_m, pose.y_m)
     for k in kept:
-        leg = _leg(cur, _start(k.motion), keep, space, body, grow_m)
+        leg = _leg(cur, _start(k.motion), bed, keep, space, body, clearance_m)
         if leg is None:
             continue
         if len(leg) > 2:
@@ -204,9 +220,11 @@ def replan_rest(plan: Plan, blocked_index: int, pose: Pose2D, bed: Bed,
     space = ReplanSpace.of(bed, body, clearance_m)
     keep = keepouts(bed)
     rest = _rest(plan, blocked_index, pose)
-    kept = _cut(rest, keep, space, body, grow_m)
+    kept = _reordered(_cut(rest, keep, space, body, grow_m), pose, bed, keep, space, body,
+                      clearance_m)
     for _ in range(REPAIR_ROUNDS + 1):
-        motions, owner, reached, waypoint = _chain(kept, pose, keep, space, body, grow_m)
+        motions, owner, reached, waypoint = _chain(kept, pose, bed, keep, space, body,
+                                                   clearance_m)
         if not motions:
             return None
         candidate = replace(plan, start=pose, motions=tuple(motions), bed_ref=None,

@@ -19,6 +19,10 @@ Contract (pure; ``bed`` is the working bed with the keep-outs):
   (:class:`raptor.footprint.order.Roadmap`) built only on the C-space near the two points (a
   box 1 m, then 3 m beyond them, then the whole bed): a detour round a 0.3 m keep-out has a
   handful of reflex vertices near it, not the few hundred of a whole ceiling.
+  :meth:`connector_lengths` — the length of the way the local replan drives between each two
+  of a few points (straight when the body along it meets no keep-out, else the C-space's
+  shortest path on one roadmap over the box 1 m beyond them all): the reordering's costs
+  (:mod:`raptor.footprint.replan_order`).
 """
 
 from __future__ import annotations
@@ -30,13 +34,14 @@ import numpy as np
 import shapely
 import shapely.ops
 from shapely import affinity
-from shapely.geometry import LineString, Point, Polygon, box
+from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
 from raptor.bed import Bed, FeatureKind
 from raptor.body import DEFAULT_TRACKING_M, BodyGeometry
 from raptor.footprint.cspace import ARC_MARGIN_M, complement, octagon
 from raptor.footprint.order import Roadmap
+from raptor.geofence import straights_clear
 
 #: how far beyond the two end points the roadmap's box reaches, tried in turn (m)
 CROP_STEPS_M = (1.0, 3.0)
@@ -52,6 +57,18 @@ def keepouts(bed: Bed) -> list[Polygon]:
     """The bed's keep-out polygons (what a robot marked; the plan was made without them)."""
     return [f.footprint for f in bed.features
             if f.kind is FeatureKind.KEEPOUT and isinstance(f.footprint, Polygon)]
+
+
+def straight_clear(p: tuple[float, float], q: tuple[float, float], bed: Bed,
+                   keep: list[Polygon], body: BodyGeometry, clearance_m: float,
+                   tracking_m: float = DEFAULT_TRACKING_M) -> bool:
+    """Whether the body may drive straight ``p → q``: the keep-outs' margin (clearance plus
+    tracking, :func:`clear_intervals`) and the bed's clearance from everything else
+    (:func:`raptor.geofence.straights_clear`, as the plan check measures it)."""
+    length = math.dist(p, q)
+    return (clear_intervals(p, q, keep, body, clearance_m + tracking_m) == [(0.0, length)]
+            and bool(straights_clear(np.array([p]), np.array([q]), bed, body,
+                                     clearance_m)[0]))
 
 
 def clear_intervals(a_m: tuple[float, float], b_m: tuple[float, float],
@@ -140,6 +157,46 @@ class ReplanSpace:
             if hi >= lo:
                 out.append((float(lo), float(hi)))
         return sorted(out)
+
+    def connector_lengths(self, pts: np.ndarray, bed: Bed, keep: list[Polygon],
+                          body: BodyGeometry, clearance_m: float,
+                          tracking_m: float = DEFAULT_TRACKING_M) -> np.ndarray:
+        """(m, m): from ``pts[i]`` to ``pts[j]``, see the module docstring (straight: as
+        :func:`straight_clear`; an end outside the C-space is moved in as :meth:`nearest`
+        does; inf: no way)."""
+        pts = np.asarray(pts, float).reshape(-1, 2)
+        m = len(pts)
+        out = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+        if m < 2:
+            return out
+        i, j = np.nonzero(~np.eye(m, dtype=bool))
+        routed = np.zeros((m, m), bool)
+        routed[i, j] = ~straights_clear(pts[i], pts[j], bed, body, clearance_m)
+        grow_m = clearance_m + tracking_m
+        if keep:
+            reach = math.hypot(max(body.front_m, body.back_m) + grow_m,
+                               body.half_width_m + grow_m)
+            segs = shapely.linestrings(np.stack([pts[i], pts[j]], axis=1))
+            near = (shapely.distance(segs, MultiPolygon(keep)) < reach) & ~routed[i, j]
+            for a, b in zip(i[near], j[near], strict=True):
+                p, q = (float(pts[a, 0]), float(pts[a, 1])), (float(pts[b, 0]),
+                                                              float(pts[b, 1]))
+                if clear_intervals(p, q, keep, body, grow_m) != [(0.0, math.dist(p, q))]:
+                    routed[a, b] = True
+        if not routed.any():
+            return out
+        inside = [p if self.covers(p) else self.nearest(p)
+                  for p in ((float(x), float(y)) for x, y in pts)]
+        ok = np.array([q is not None for q in inside])
+        snapped = np.array([q if q is not None else (0.0, 0.0) for q in inside], float)
+        x0, y0 = pts.min(axis=0) - CROP_STEPS_M[0]
+        x1, y1 = pts.max(axis=0) + CROP_STEPS_M[0]
+        via = Roadmap(self.turn.intersection(box(x0, y0, x1, y1))).distances(snapped, snapped)
+        via += np.hypot(*(pts - snapped).T)[:, None] + np.hypot(*(pts - snapped).T)[None, :]
+        via[~ok, :] = np.inf
+        via[:, ~ok] = np.inf
+        out[routed] = via[routed]
+        return out
 
     def path(self, p: tuple[float, float], q: tuple[float, float]
              ) -> list[tuple[float, float]] | None:

@@ -10,7 +10,7 @@ from raptor import geofence
 from raptor.bed import rectangle
 from raptor.mission.obstacles import ObstacleStore
 from raptor.mission.replan_local import replan_rest
-from raptor.plan import MotionRole, Plan, Pose2D, Rotate, Straight
+from raptor.plan import Plan, Pose2D, Rotate, Straight
 
 
 def _three_rows(length_m: float = 3.0, width_m: float = 1.8) -> Plan:
@@ -67,15 +67,15 @@ def test_the_blocked_row_goes_on_past_the_keepout_and_only_the_unreachable_is_gi
     assert local.plan.start == pose
     row0 = [m for m in local.plan.motions if isinstance(m, Straight) and m.row == 0]
     # the far side of row 0: from where the body can turn again beyond the mark to its end
-    assert len(row0) == 1 and row0[0].to_m == (2.65, 0.35)
-    assert row0[0].from_m[0] == pytest.approx(1.8 + R_TURN_M, abs=0.005)
-    assert row0[0].from_m[1] == pytest.approx(0.35)
-    # a detour: off the row, past the mark, back onto the row's line
-    first = local.plan.motions.index(row0[0])
-    detour = local.plan.motions[:first]
-    assert all(isinstance(m, Straight) and m.role is MotionRole.CONNECTOR for m in detour)
-    assert max(m.to_m[1] for m in detour if isinstance(m, Straight)) >= 0.5 + R_TURN_M - 1e-3
-    assert local.waypoint is not None and local.resumes_at == 0
+    # (driven either way: the replan orders what is left, replan_order)
+    assert len(row0) == 1 and (2.65, 0.35) in (row0[0].from_m, row0[0].to_m)
+    near = min(row0[0].from_m, row0[0].to_m)
+    assert near[0] == pytest.approx(1.8 + R_TURN_M, abs=0.005)
+    assert near[1] == pytest.approx(0.35)
+    # the robot stands left of the mark: it drives row 1 from the left end, then the far side
+    # of row 0 on its way to row 2 — one pass beside the mark instead of a detour round it
+    # and back
+    assert local.resumes_at == 4 and local.waypoint is not None
     # given up: only the stretch of row 0 from the robot to where it can turn past the mark
     assert local.given_up_rows == (0,) and local.lost_rows == ()
     assert local.given_up_row_m == pytest.approx(1.8 + R_TURN_M - pose.x_m, abs=0.005)
@@ -96,14 +96,10 @@ def test_a_later_row_a_keepout_cuts_is_split_and_both_parts_are_kept(tmp_path) -
     assert geofence.check_plan(local.plan, working) == []
     _never_crosses(local.plan, marks)
     row2 = [m for m in local.plan.motions if isinstance(m, Straight) and m.row == 2]
-    assert [(m.from_m[0], m.to_m[0]) for m in row2] == [
-        (0.35, pytest.approx(0.9 - R_TURN_M, abs=0.005)),
-        (pytest.approx(1.2 + R_TURN_M, abs=0.005), 2.65)]
-    # between the parts: a connector round the mark, not the row through it
-    i, j = (local.plan.motions.index(m) for m in row2)
-    assert j > i + 1 and all(isinstance(m, Straight) and m.role is MotionRole.CONNECTOR
-                             for m in local.plan.motions[i + 1:j]
-                             if isinstance(m, Straight))
+    # both parts, each driven either way (the replan orders what is left: replan_order)
+    assert sorted(sorted((m.from_m[0], m.to_m[0])) for m in row2) == [
+        [0.35, pytest.approx(0.9 - R_TURN_M, abs=0.005)],
+        [pytest.approx(1.2 + R_TURN_M, abs=0.005), 2.65]]
     assert _rows(local.plan)[1] == pytest.approx(2.3)     # row 1 untouched
     assert set(local.given_up_rows) == {0, 2} and local.lost_rows == ()
     cut = (0.9 - R_TURN_M) - 0.35 + 2.65 - (1.2 + R_TURN_M)
