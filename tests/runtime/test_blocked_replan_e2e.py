@@ -112,7 +112,9 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
     # disk and in the journal
     assert {0, 1, 2} <= set(mission.rows_completed)
     far = [m for m in sc.runtime.core.plan.motions if isinstance(m, Straight) and m.row == 0]
-    assert len(far) == 1 and far[0].from_m[0] > 1.8 and far[0].to_m == (2.65, 0.35)
+    # (driven either way: the replan orders what is left, raptor.footprint.replan_order)
+    assert len(far) == 1 and min(far[0].from_m[0], far[0].to_m[0]) > 1.8
+    assert (2.65, 0.35) in (far[0].from_m, far[0].to_m)
     stored = plan_from_json(json.loads((tmp_path / "state" / "plan.json").read_text()))
     assert plan_hash(stored) == mission.plan_id == plan_hash(sc.runtime.core.plan)
     journal = json.loads((tmp_path / "state" / "journal.json").read_text())
