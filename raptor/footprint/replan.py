@@ -15,7 +15,9 @@ footprint — is the old plan's, so every row it keeps sees what it saw):
    keep-outs the robot marked (``found-<index>``) at the clearance alone (as its local replan
    holds them: the robot backs off only far enough for that);
 2. the rows still to drive: every row motion from ``blocked_index`` on whose row is not in
-   ``rows_completed``, the blocked one from the robot's projection on it. Each is clipped to
+   ``rows_completed``, the blocked one from the robot's projection on it, each cut to the
+   stretch that still sees something the robot has not seen (``driven``: its coverage so far,
+   :mod:`raptor.footprint.replan_seen`; a row seen whole is not driven again). Each is clipped to
    the pieces of its line where the row rectangle is clear (:meth:`CSpace.row_blocked`) and
    whose ends lie where the robot can turn in place (:meth:`CSpace.turn_intervals`); a row
    the keep-out crosses becomes two pieces with the same row number, and the part beyond the
@@ -55,6 +57,7 @@ from raptor.errors import PlanError, UsageError
 from raptor.footprint.cspace import CSpace, complement, to_bed, to_sweep
 from raptor.footprint.order import Roadmap
 from raptor.footprint.replan_order import reorder
+from raptor.footprint.replan_seen import Segment, plan_footprint, seen_area, unseen_span
 from raptor.footprint.sweep import RobotBody
 from raptor.geofence import DEFAULT_CLEARANCE_M, DEFAULT_TRACKING_M, check_fits_bed_exact
 from raptor.plan import MotionRole, Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
@@ -64,6 +67,8 @@ MIN_PIECE_M = 0.05
 #: two points this close are the same place (a scan at a row's end)
 SAME_POINT_M = 1e-6
 REQUEST_FIELDS = ("bed_file", "plan", "pose", "blocked_index", "rows_completed")
+#: optional request fields: the straights the robot drove (docs/link.md)
+OPTIONAL_FIELDS = ("driven_m",)
 #: meta keys of the old plan not carried into the replan (the optimiser's front, the cells'
 #: outlines: large, and about the old plan's search, not the new plan)
 DROPPED_META = ("front", "cells", "unseeable", "zigzag", "objectives", "predicted",
@@ -73,37 +78,45 @@ DROPPED_META = ("front", "cells", "unseeable", "zigzag", "objectives", "predicte
 @dataclass(frozen=True)
 class ServiceReplan:
     """The new plan and what it kept: the old row numbers it drives, those it gives up, those
-    it split or shortened (``clipped_rows``), and the row metres it drops."""
+    it split or shortened (``clipped_rows``), the row metres it drops around the keep-outs,
+    and those it does not drive because the robot has seen what they would (``seen_row_m``,
+    with the rows dropped whole for it: ``seen_rows``)."""
 
     plan: Plan
     kept_rows: tuple[int, ...]
     given_up_rows: tuple[int, ...]
     clipped_rows: tuple[int, ...]
     given_up_row_m: float
+    seen_row_m: float = 0.0
+    seen_rows: tuple[int, ...] = ()
 
 
 def replan_request(request: Any, progress: Callable[[float], None] | None = None) -> dict:
     """The planner service's entry point (``planner/replan``): request fields
     :data:`REQUEST_FIELDS` (docs/link.md) in, the new plan document out."""
-    plan, bed, pose, index, done = parse_replan_request(request)
-    res = replan_rest_cspace(plan, index, pose, done, bed)
+    plan, bed, pose, index, done, driven = parse_replan_request(request)
+    res = replan_rest_cspace(plan, index, pose, done, bed, driven=driven)
     if progress is not None:
         progress(1.0)
     doc = res.plan.to_json()
     doc["replan"] = {"from_plan": plan_hash(plan), "blocked_index": index,
                      "kept_rows": list(res.kept_rows), "given_up_rows": list(res.given_up_rows),
                      "clipped_rows": list(res.clipped_rows),
-                     "given_up_row_m": round(res.given_up_row_m, 3), "method": "cspace"}
+                     "given_up_row_m": round(res.given_up_row_m, 3),
+                     "seen_rows": list(res.seen_rows), "seen_row_m": round(res.seen_row_m, 3),
+                     "method": "cspace"}
     return doc
 
 
-def parse_replan_request(request: Any) -> tuple[Plan, Bed, Pose2D, int, tuple[int, ...]]:
+def parse_replan_request(request: Any) -> tuple[Plan, Bed, Pose2D, int, tuple[int, ...],
+                                                tuple[Segment, ...]]:
     """Validate a replan request; errors name the field (:class:`UsageError`)."""
     if not isinstance(request, dict):
         raise UsageError("request", "must be a JSON object")
-    unknown = sorted(set(request) - set(REQUEST_FIELDS) - {"schema"})
+    unknown = sorted(set(request) - set(REQUEST_FIELDS) - set(OPTIONAL_FIELDS) - {"schema"})
     if unknown:
-        raise UsageError(unknown[0], f"unknown field; allowed: {', '.join(REQUEST_FIELDS)}")
+        raise UsageError(unknown[0], f"unknown field; allowed: "
+                                     f"{', '.join(REQUEST_FIELDS + OPTIONAL_FIELDS)}")
     for key in REQUEST_FIELDS:
         if key not in request:
             raise UsageError(key, "missing")
@@ -131,14 +144,37 @@ def parse_replan_request(request: Any) -> tuple[Plan, Bed, Pose2D, int, tuple[in
     if not isinstance(done, list) or not all(
             isinstance(r, int) and not isinstance(r, bool) and r >= 0 for r in done):
         raise UsageError("rows_completed", f"must be a list of row numbers, got {done!r:.80}")
-    return plan, bed, pose, index, tuple(done)
+    return plan, bed, pose, index, tuple(done), _driven(request.get("driven_m", []))
+
+
+def _driven(doc: Any) -> tuple[Segment, ...]:
+    """``driven_m``: a list of straights ``[[x0, y0], [x1, y1]]`` (m)."""
+    def point(p: Any) -> tuple[float, float] | None:
+        if isinstance(p, list) and len(p) == 2 and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in p):
+            return float(p[0]), float(p[1])
+        return None
+
+    out: list[Segment] = []
+    for seg in doc if isinstance(doc, list) else [doc]:
+        a = b = None
+        if isinstance(seg, list) and len(seg) == 2:
+            a, b = point(seg[0]), point(seg[1])
+        if a is None or b is None:
+            raise UsageError("driven_m", f"must be a list of straights [[x0, y0], [x1, y1]] "
+                                         f"in metres, got {seg!r:.80}")
+        out.append((a, b))
+    return tuple(out)
 
 
 def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
                        rows_completed: tuple[int, ...], bed: Bed,
                        body: BodyGeometry = DEFAULT_BODY,
-                       clearance_m: float = DEFAULT_CLEARANCE_M) -> ServiceReplan:
-    """See the module docstring. ``bed`` is the working bed (with the keep-outs)."""
+                       clearance_m: float = DEFAULT_CLEARANCE_M,
+                       driven: tuple[Segment, ...] = ()) -> ServiceReplan:
+    """See the module docstring. ``bed`` is the working bed (with the keep-outs), ``driven``
+    the straights the robot drove so far."""
     half_length = max(body.front_m, body.back_m)
     surveyed, held = _beds(bed, DEFAULT_TRACKING_M)
     cs = CSpace.of(held, RobotBody(length_m=2 * half_length, width_m=2 * body.half_width_m),
@@ -147,20 +183,32 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
         raise PlanError(f"the robot at ({pose.x_m:.2f}, {pose.y_m:.2f}) m has no room to turn "
                         "in place there on the working bed")
     done = set(rows_completed)
+    footprint = plan_footprint(plan) if driven else None
+    seen = seen_area(footprint, driven) if footprint is not None else None
+    target = bed.outline.difference(bed.openings)
+    seen_m = 0.0
+    seen_rows: set[int] = set()
     anchors: list[Straight | Rotate] = []
     remaining: dict[int, float] = {}
-    driven: dict[int, float] = {}
+    driven_rows: dict[int, float] = {}
     clipped: set[int] = set()
     for i in range(blocked_index, len(plan.motions)):
         m = plan.motions[i]
         if isinstance(m, Straight) and m.row is not None and m.row not in done:
-            a = _projection(m, pose) if i == blocked_index else m.from_m
-            remaining[m.row] = remaining.get(m.row, 0.0) + math.dist(a, m.to_m)
-            pieces = _clip_row(cs, a, m.to_m)
+            a, b = _projection(m, pose) if i == blocked_index else m.from_m, m.to_m
+            if footprint is not None and seen is not None and math.dist(a, b) > 0:
+                span = unseen_span(a, b, footprint, seen, target)
+                seen_m += math.dist(a, b) - (0.0 if span is None else math.dist(*span))
+                if span is None:
+                    seen_rows.add(m.row)
+                    continue
+                a, b = span
+            remaining[m.row] = remaining.get(m.row, 0.0) + math.dist(a, b)
+            pieces = _clip_row(cs, a, b)
             for pa, pb in pieces:
                 anchors.append(Straight(pa, pb, m.row, m.cell, MotionRole.ROW))
-                driven[m.row] = driven.get(m.row, 0.0) + math.dist(pa, pb)
-            if pieces != [(a, m.to_m)]:
+                driven_rows[m.row] = driven_rows.get(m.row, 0.0) + math.dist(pa, pb)
+            if pieces != [(a, b)]:
                 clipped.add(m.row)
         elif isinstance(m, Rotate) and m.role is MotionRole.SCAN:
             anchors.append(m)
@@ -195,10 +243,11 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
     new = Plan(plan.bed_length_m, plan.bed_width_m, pose, tuple(motions), meta, None)
     check_fits_bed_exact(new, bed, body, clearance_m)
     check_fits_bed_exact(new, surveyed, body, clearance_m, DEFAULT_TRACKING_M)
-    kept = tuple(sorted(driven))
-    return ServiceReplan(new, kept, tuple(r for r in remaining if r not in driven),
+    kept = tuple(sorted(driven_rows))
+    return ServiceReplan(new, kept, tuple(r for r in remaining if r not in driven_rows),
                          tuple(sorted(clipped)),
-                         max(sum(remaining.values()) - sum(driven.values()), 0.0))
+                         max(sum(remaining.values()) - sum(driven_rows.values()), 0.0),
+                         seen_m, tuple(sorted(seen_rows - set(driven_rows))))
 
 
 def _beds(bed: Bed, tracking_m: float) -> tuple[Bed, Bed]:

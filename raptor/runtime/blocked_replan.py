@@ -38,6 +38,9 @@ from raptor.plan import Plan, Pose2D, Straight, plan_from_json
 
 log = logging.getLogger("raptor.runtime")
 
+#: a straight driven, from → to (m)
+Segment = tuple[tuple[float, float], tuple[float, float]]
+
 #: the planner service's blocking ask: (request document, timeout s) → the plan document;
 #: raises a :class:`raptor.errors.RaptorError` when no plan comes (nothing serves, timeout,
 #: an error reply)
@@ -66,6 +69,9 @@ class ReplanRequest:
     obstacle: int | None
     service: bool                  # ask the planner service first
     timeout_s: float
+    #: the robot's coverage so far: the straights it drove this run, over every plan it
+    #: drove, the blocked one up to where it stands (:func:`driven_before`)
+    driven: tuple[Segment, ...] = ()
 
     def service_json(self) -> dict[str, Any]:
         """The ``planner/replan`` request (docs/link.md)."""
@@ -73,7 +79,24 @@ class ReplanRequest:
                 "pose": {"x_m": self.pose.x_m, "y_m": self.pose.y_m,
                          "yaw_rad": self.pose.yaw_rad},
                 "blocked_index": self.blocked_index,
-                "rows_completed": list(self.rows_completed)}
+                "rows_completed": list(self.rows_completed),
+                "driven_m": [[[round(a[0], 4), round(a[1], 4)], [round(b[0], 4), round(b[1], 4)]]
+                             for a, b in self.driven]}
+
+
+def driven_before(plan: Plan, index: int, pose: Pose2D) -> tuple[Segment, ...]:
+    """The straights of ``plan`` the mission drove before motion ``index`` (it drives them in
+    order), and that one up to the robot's projection on it when it is a straight."""
+    out = [(m.from_m, m.to_m) for m in plan.motions[:index]
+           if isinstance(m, Straight) and m.length_m > 0]
+    m = plan.motions[index] if 0 <= index < len(plan.motions) else None
+    if isinstance(m, Straight) and m.length_m > 0:
+        ux, uy = _unit(m)
+        along = min(max((pose.x_m - m.from_m[0]) * ux + (pose.y_m - m.from_m[1]) * uy, 0.0),
+                    m.length_m)
+        if along > 0:
+            out.append((m.from_m, (m.from_m[0] + ux * along, m.from_m[1] + uy * along)))
+    return tuple(out)
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,14 @@ from raptor.mission.machine import (
 from raptor.mission.obstacles import ObstacleStore
 from raptor.plan import Plan, Pose2D, plan_hash
 from raptor.runtime.blocked_monitor import BlockedMonitor
-from raptor.runtime.blocked_replan import Replan, ReplanRequest, ReplanResult, given_up_by
+from raptor.runtime.blocked_replan import (
+    Replan,
+    ReplanRequest,
+    ReplanResult,
+    Segment,
+    driven_before,
+    given_up_by,
+)
 from raptor.runtime.ceiling import Ceiling
 from raptor.runtime.devices import WheelReading
 from raptor.runtime.energy_watch import EnergySample, EnergyWatch, SampleKind
@@ -214,6 +221,9 @@ class ControlCore:
             self.ceiling.bed)
         #: the replan handed to the shell and not answered yet (the robot holds still)
         self.replan_waiting: ReplanRequest | None = None
+        #: the straights driven on the plans replaced by a replan this run (the coverage so
+        #: far a replan request carries, with the current plan's: ``driven_before``)
+        self.driven_before_replans: tuple[Segment, ...] = ()
         self._replan_ids = 1
 
     def _blocked_monitor(self, bed: Bed) -> BlockedMonitor:
@@ -582,11 +592,12 @@ class ControlCore:
         if m.state is not State.PAUSED or m.plan is None or est is None or index is None:
             return None
         service = self.cfg.blocked.replan == "service"
-        req = ReplanRequest(self._replan_ids, t, m.plan, index,
-                            Pose2D(est.x_m, est.y_m, est.yaw_rad), b.bed,
+        pose = Pose2D(est.x_m, est.y_m, est.yaw_rad)
+        req = ReplanRequest(self._replan_ids, t, m.plan, index, pose, b.bed,
                             tuple(m.rows_completed),
                             b.store.obstacles[-1].index if b.store.obstacles else None,
-                            service, self.cfg.blocked.replan_timeout_s)
+                            service, self.cfg.blocked.replan_timeout_s,
+                            self.driven_before_replans + driven_before(m.plan, index, pose))
         self._replan_ids += 1
         self.replan_waiting = req
         log.info("blocked: replanning around keep-out %s from (%.2f, %.2f) m (%s)",
@@ -644,6 +655,7 @@ class ControlCore:
         self.store_plan(new)
         self.energy.start(new, self.ceiling.bed if self.ceiling.exact(new) else None,
                           resumed=True)
+        self.driven_before_replans = req.driven
         m.replan(new, t, reason)
 
     def _reseat_on_detection(self, t: float, est: Estimate) -> None:

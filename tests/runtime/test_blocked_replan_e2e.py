@@ -115,6 +115,9 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
     # (driven either way: the replan orders what is left, raptor.footprint.replan_order)
     assert len(far) == 1 and min(far[0].from_m[0], far[0].to_m[0]) > 1.8
     assert (2.65, 0.35) in (far[0].from_m, far[0].to_m)
+    # the coverage so far a later replan request carries: row 0 up to where the robot stood
+    (driven,) = sc.runtime.core.driven_before_replans
+    assert driven[0] == (0.35, YS[0]) and 1.1 < driven[1][0] < 1.5
     stored = plan_from_json(json.loads((tmp_path / "state" / "plan.json").read_text()))
     assert plan_hash(stored) == mission.plan_id == plan_hash(sc.runtime.core.plan)
     journal = json.loads((tmp_path / "state" / "journal.json").read_text())
