@@ -222,17 +222,21 @@ def straights_clear(a_m: np.ndarray, b_m: np.ndarray, bed: Bed,
     a_m = np.asarray(a_m, float).reshape(-1, 2)
     b_m = np.asarray(b_m, float).reshape(-1, 2)
     ok = np.ones(len(a_m), bool)
-    items = [Placement(k, Sweep.STRAIGHT, (float(a[0]), float(a[1])),
-                       swept_straight((float(a[0]), float(a[1])), (float(b[0]), float(b[1])),
-                                      body), 0.0)
-             for k, (a, b) in enumerate(zip(a_m, b_m, strict=True))
-             if math.dist(a, b) > _GAP_M]
-    if items:
-        i, _, d = _distances(items, bed, clearance_m)
-        for k in i[d < clearance_m - 1e-9]:
-            motion = items[k].motion
-            assert motion is not None
-            ok[motion] = False
+    d = b_m - a_m
+    k = np.flatnonzero(np.hypot(d[:, 0], d[:, 1]) > _GAP_M)
+    if not len(k):
+        return ok
+    yaw = np.arctan2(d[k, 1], d[k, 0])
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    px, py = np.array(body.corners(), float).T                      # (4,), (4,)
+    ends = [np.stack([p[k, 0:1] + c * px - s * py, p[k, 1:2] + s * px + c * py], axis=-1)
+            for p in (a_m, b_m)]
+    hulls = shapely.convex_hull(shapely.multipoints(np.concatenate(ends, axis=1)))
+    items = [Placement(int(i), Sweep.STRAIGHT, (float(a_m[i, 0]), float(a_m[i, 1])), h, 0.0)
+             for i, h in zip(k, hulls, strict=True)]
+    i, _, dist = _distances(items, bed, clearance_m)
+    for j in i[dist < clearance_m - 1e-9]:
+        ok[k[j]] = False
     return ok
 
 
