@@ -179,3 +179,22 @@ def test_true_model_plans_agree_with_the_old_rectangle_check(length_m, width_m):
         assert body_violations(p, cfg.body, margin_m=cfg.clearance_m - 1e-9) == []
         assert check_plan(p, bed, clearance_m=cfg.clearance_m - 1e-9) == [], v
         assert min_clearance(p, bed) >= cfg.clearance_m - 1e-9
+
+
+def test_straights_clear_says_of_each_leg_what_check_plan_says_of_it():
+    from raptor.geofence import check_plan, straights_clear
+    from raptor.plan import Plan, Pose2D, Straight
+
+    bed = load_bed("b1-rods-4x2")
+    rng = np.random.default_rng(3)
+    a = rng.uniform((0.3, 0.3), (3.7, 1.7), size=(40, 2))
+    b = rng.uniform((0.3, 0.3), (3.7, 1.7), size=(40, 2))
+    a[0] = b[0]                                    # no length: clear unless the pose is not
+    got = straights_clear(a, b, bed)
+    want = []
+    for p, q in zip(a, b, strict=True):
+        yaw = math.atan2(q[1] - p[1], q[0] - p[0])
+        plan = Plan(4.0, 2.0, Pose2D(float(p[0]), float(p[1]), yaw),
+                    (Straight((float(p[0]), float(p[1])), (float(q[0]), float(q[1]))),))
+        want.append(not any(v.motion == 0 for v in check_plan(plan, bed)))
+    assert got.tolist() == want and 5 < sum(want) < 35
