@@ -78,9 +78,13 @@ def health_dict(core: ControlCore, devices: Devices, t: float) -> dict[str, Any]
 
 def blocked_dict(core: ControlCore) -> dict[str, Any]:
     """The blocked monitor's count, its detections, the obstacles marked (kept), the local
-    replans after them and the row length and area they gave up (this run)."""
+    replans after them and the row length and area they gave up (this run), and whether a
+    replan is due or under way (``replanning``: the robot is paused for it, not for an
+    operator)."""
     b = core.blocked
-    return {"detections": b.detections, "events": [e.to_json() for e in b.events[-10:]],
+    return {"detections": b.detections,
+            "replanning": core.replan_waiting is not None or b.pending_replan is not None,
+            "events": [e.to_json() for e in b.events[-10:]],
             "obstacles": [o.to_json() for o in b.store.obstacles],
             "replans": [r.to_json() for r in b.replans[-10:]],
             "given_up_row_m": round(sum(r.given_up_row_m for r in b.replans), 3),

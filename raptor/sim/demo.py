@@ -202,6 +202,18 @@ def progress_line(status: dict[str, Any], n_rows: int) -> str:
             f"motion {status.get('motion_index')}/{status.get('n_motions')}")
 
 
+def mission_over(status: dict[str, Any]) -> bool:
+    """Whether ``raptor ctl status`` shows a mission the unattended demo is done following:
+    ``done``, ``fault``, ``estop``, or ``paused`` — nobody resumes it — but not while a
+    blocked robot is paused for its replan (``health.blocked.replanning``), as lockstep waits
+    on ``Runtime.replanning``."""
+    state = status.get("state")
+    if state in ("done", "fault", "estop"):
+        return True
+    blocked = (status.get("health") or {}).get("blocked") or {}
+    return state == "paused" and not blocked.get("replanning")
+
+
 def _on_sigterm(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
@@ -280,7 +292,7 @@ class Demo:
             if line != last:
                 self.say(line)
                 last = line
-            if status.get("state") in ("done", "fault", "estop"):
+            if mission_over(status):
                 return status
             time.sleep(0.5)
         from raptor.sim.procs import ProcessError

@@ -19,6 +19,7 @@ from raptor.clock import run as run_on_clock
 from raptor.geofence import body_at
 from raptor.plan import Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
 from raptor.runtime.api import NullSink
+from raptor.runtime.telemetry import blocked_dict
 from raptor.sim.world import WorldConfig
 from tests.runtime.harness import VIRTUAL, Scenario, wait_until
 from tests.sim.unmapped_util import box, write_unmapped
@@ -73,6 +74,8 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
                 seen["longest_push_s"] = max(float(seen["longest_push_s"]), now - since)
             else:
                 since = None
+            if sc.state == "paused" and blocked_dict(sc.runtime.core)["replanning"]:
+                seen["paused_replanning"] = True   # the status says why it holds still
             if sc.runtime.core.blocked.replans:     # from the replan on (backing starts there)
                 if not marks:
                     marks.extend(m for ob in sc.runtime.core.blocked.store.obstacles
@@ -123,6 +126,7 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
     journal = json.loads((tmp_path / "state" / "journal.json").read_text())
     assert journal["plan_id"] == mission.plan_id
     health = seen["status"]["health"]["blocked"]
+    assert seen.get("paused_replanning") and health["replanning"] is False
     assert health["given_up_m2"] == pytest.approx(r.given_up_m2, abs=1e-3)
     assert [p["action"] for p in published] == ["backed-off", "replanned"]
     assert published[1]["replan"]["given_up_rows"] == list(r.given_up_rows)

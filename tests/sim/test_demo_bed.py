@@ -116,6 +116,19 @@ def test_demo_replan_reaches_the_robot_config_and_local_stops_the_planner(tmp_pa
     assert doc.get("blocked", {}).get("replan") == replan
 
 
+@pytest.mark.parametrize(("status", "over"), [
+    ({"state": "done"}, True), ({"state": "fault"}, True), ({"state": "row"}, False),
+    ({"state": "paused", "health": {"blocked": {"replanning": False}}}, True),
+    ({"state": "paused"}, True),
+    ({"state": "paused", "health": {"blocked": {"replanning": True}}}, False),
+    ({"state": "backing", "health": {"blocked": {"replanning": True}}}, False),
+])
+def test_processes_demo_waits_through_a_replan_pause_and_ends_at_any_other(status, over):
+    from raptor.sim.demo import mission_over
+
+    assert mission_over(status) is over
+
+
 def test_sim_replan_option_is_checked_in_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "raptor", "sim", "--replan", "laptop",
                            "--out", str(tmp_path / "sim")], capture_output=True, text=True,
