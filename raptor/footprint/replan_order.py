@@ -79,7 +79,8 @@ def units_of(motions: Sequence[Motion]) -> tuple[list[Unit], int]:
             while j + 1 < len(motions) and _bypass(motions[j + 1], m.row) and \
                     math.dist(_start(motions[j + 1]), _end(motions[j])) < _SAME_M:
                 j += 1
-                if isinstance(motions[j], Straight) and motions[j].row == m.row:
+                nxt = motions[j]
+                if isinstance(nxt, Straight) and nxt.row == m.row:
                     last = j
             stop = last + 1
             end = _end(motions[last])
