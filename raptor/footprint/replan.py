@@ -57,7 +57,13 @@ from raptor.errors import PlanError, UsageError
 from raptor.footprint.cspace import CSpace, complement, to_bed, to_sweep
 from raptor.footprint.order import Roadmap
 from raptor.footprint.replan_order import reorder
-from raptor.footprint.replan_seen import Segment, plan_footprint, seen_area, unseen_span
+from raptor.footprint.replan_seen import (
+    Segment,
+    plan_footprint,
+    reversal_keeps_swath,
+    seen_area,
+    unseen_span,
+)
 from raptor.footprint.sweep import RobotBody
 from raptor.geofence import DEFAULT_CLEARANCE_M, DEFAULT_TRACKING_M, check_fits_bed_exact
 from raptor.plan import MotionRole, Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
@@ -218,7 +224,7 @@ def replan_rest_cspace(plan: Plan, blocked_index: int, pose: Pose2D,
     if end is not None and not bool(cs.contains_turn(np.array([end]))[0]):
         end = None
     ordered = reorder(anchors, (pose.x_m, pose.y_m), end,
-                      lambda pts: roadmap.distances(pts, pts))
+                      lambda pts: roadmap.distances(pts, pts), reversal_keeps_swath(plan))
     if ordered is not None:
         anchors = [m for _, m in ordered]
     motions: list[Straight | Rotate] = []

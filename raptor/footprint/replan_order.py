@@ -18,9 +18,11 @@ Contract (pure; ``motions`` is the rest, already cut, in the old order):
   reordered: the caller joins the units again). The window stops before a scan anywhere else
   (a pocket's, a cell's start scan: it keeps its place), before a row of another cell, or
   after :data:`MAX_UNITS` units.
-* :func:`best_order` — the order of the window's units and their directions that minimises the
-  connector cost from ``start`` through every unit and on to ``exit_m`` (the start of what follows
-  the window, or the plan's end; None: free): exact (Held–Karp over subsets, both directions),
+* :func:`best_order` — the order of the window's units and their directions that minimises
+  the connector cost from ``start`` through every unit and on to ``exit_m`` (the start of what
+  follows the window, or the plan's end; None: free): exact (Held–Karp over subsets, both
+  directions, or each the planned way when not ``reversible`` — a sideways camera sees the
+  other side of a reversed row, :func:`raptor.footprint.replan_seen.reversal_keeps_swath`),
   ``distances(P)`` the (m, m) connector costs between m points (the caller's C-space roadmap,
   asked once for all the window's points: it may crop its roadmap to them). None when it
   does not beat the old order by :data:`MIN_GAIN_M`: the planner's tour is kept as it was.
@@ -100,8 +102,8 @@ def units_of(motions: Sequence[Motion]) -> tuple[list[Unit], int]:
 
 def best_order(start_m: tuple[float, float], ends: Sequence[tuple[tuple[float, float],
                                                                   tuple[float, float]]],
-               exit_m: tuple[float, float] | None,
-               distances: Distances) -> list[tuple[int, bool]] | None:
+               exit_m: tuple[float, float] | None, distances: Distances,
+               reversible: bool = True) -> list[tuple[int, bool]] | None:
     """See the module docstring; ``ends[u]`` is unit u's (start, end) driven forwards. The
     order as (unit, reversed) pairs, or None (keep the old order)."""
     n = len(ends)
@@ -115,6 +117,9 @@ def best_order(start_m: tuple[float, float], ends: Sequence[tuple[tuple[float, f
     first = d[0, 1:2 * n + 1]
     step = d[np.ix_(leave, np.arange(1, 2 * n + 1))]
     last = np.zeros(2 * n) if exit_m is None else d[leave, -1]
+    if not reversible:
+        first[1::2] = np.inf
+        step[:, 1::2] = np.inf
     old = first[0] + sum(step[2 * u, 2 * u + 2] for u in range(n - 1)) + last[2 * (n - 1)]
     full = (1 << n) - 1
     dp = np.full((1 << n, 2 * n), np.inf)
@@ -151,15 +156,17 @@ def best_order(start_m: tuple[float, float], ends: Sequence[tuple[tuple[float, f
 
 
 def reorder(motions: Sequence[Motion], start_m: tuple[float, float],
-            end_m: tuple[float, float] | None,
-            distances: Distances) -> list[tuple[int, Motion]] | None:
+            end_m: tuple[float, float] | None, distances: Distances,
+            reversible: bool = True) -> list[tuple[int, Motion]] | None:
     """The rest with its window reordered (see the module docstring), each motion with the
     position in ``motions`` it comes from; None when the old order stays. ``end_m``: where
-    the plan must end when the window reaches the end of the rest (None: anywhere)."""
+    the plan must end when the window reaches the end of the rest (None: anywhere);
+    ``reversible``: whether a row may be driven the other way
+    (:func:`raptor.footprint.replan_seen.reversal_keeps_swath`)."""
     units, tail = units_of(motions)
     ends = [(_start(motions[u.first]), _end(motions[u.last])) for u in units]
     exit_m = _start(motions[tail]) if tail < len(motions) else end_m
-    order = best_order(start_m, ends, exit_m, distances)
+    order = best_order(start_m, ends, exit_m, distances, reversible)
     if order is None:
         return None
     out: list[tuple[int, Motion]] = []

@@ -11,6 +11,11 @@ footprint the planner swept, :func:`raptor.footprint.camera.footprint_robot`):
 
 * :func:`plan_footprint` — the footprint polygon (robot frame), None when the plan does not
   say its camera and mount (then nothing is trimmed);
+* :func:`reversal_keeps_swath` — whether a row driven the other way sees the same strip: the
+  footprint's lateral extent is symmetric about the body's axis within :data:`SWATH_SYMMETRY_M`
+  (a camera looking sideways — B1's and B3's planned mounts — sees the other side of the row
+  line when the row is reversed, and the swaths the planner laid side by side no longer meet);
+  True when the plan does not say its camera;
 * :func:`seen_area` — the union of the footprint swept along each driven straight (the body
   facing the way it went: the hull of the footprint at both ends, exact for a translation of
   a convex footprint);
@@ -40,6 +45,10 @@ STEP_M = 0.05
 #: step; less is the edge of the swaths' designed overlap)
 MIN_NEW_M2 = 0.002
 
+#: how far the footprint's lateral extent may be off the body's axis for a row to be driven
+#: either way (m)
+SWATH_SYMMETRY_M = 0.01
+
 Segment = tuple[tuple[float, float], tuple[float, float]]
 
 
@@ -56,6 +65,14 @@ def plan_footprint(plan: Plan) -> np.ndarray | None:
         return None
     fp = footprint_robot(camera, mount)
     return fp if len(fp) >= 3 else None
+
+
+def reversal_keeps_swath(plan: Plan) -> bool:
+    """See the module docstring."""
+    fp = plan_footprint(plan)
+    if fp is None:
+        return True
+    return abs(float(fp[:, 1].min()) + float(fp[:, 1].max())) <= SWATH_SYMMETRY_M
 
 
 def _swept(footprint: np.ndarray, a: tuple[float, float], b: tuple[float, float],

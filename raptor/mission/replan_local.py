@@ -51,6 +51,7 @@ from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 from raptor.bed import Bed
 from raptor.body import DEFAULT_TRACKING_M
 from raptor.footprint.replan_order import reorder
+from raptor.footprint.replan_seen import reversal_keeps_swath
 from raptor.geofence import DEFAULT_BODY, DEFAULT_CLEARANCE_M, BodyGeometry, check_plan
 from raptor.mission.replan_space import ReplanSpace, clear_intervals, keepouts, straight_clear
 from raptor.plan import Motion, MotionRole, Plan, Pose2D, Rotate, Straight
@@ -151,12 +152,13 @@ def _cut(rest: list[_Kept], keep: list[Polygon], space: ReplanSpace, body: BodyG
     return out
 
 
-def _reordered(kept: list[_Kept], pose: Pose2D, bed: Bed, keep: list[Polygon],
+def _reordered(plan: Plan, kept: list[_Kept], pose: Pose2D, bed: Bed, keep: list[Polygon],
                space: ReplanSpace, body: BodyGeometry, clearance_m: float) -> list[_Kept]:
     """Step 3's order (the module docstring); the kept motions as they were when it gains
     nothing."""
     new = reorder([k.motion for k in kept], (pose.x_m, pose.y_m), None,
-                  lambda pts: space.connector_lengths(pts, bed, keep, body, clearance_m))
+                  lambda pts: space.connector_lengths(pts, bed, keep, body, clearance_m),
+                  reversal_keeps_swath(plan))
     return kept if new is None else [_Kept(kept[i].index, m) for i, m in new]
 
 
@@ -220,8 +222,8 @@ def replan_rest(plan: Plan, blocked_index: int, pose: Pose2D, bed: Bed,
     space = ReplanSpace.of(bed, body, clearance_m)
     keep = keepouts(bed)
     rest = _rest(plan, blocked_index, pose)
-    kept = _reordered(_cut(rest, keep, space, body, grow_m), pose, bed, keep, space, body,
-                      clearance_m)
+    kept = _reordered(plan, _cut(rest, keep, space, body, grow_m), pose, bed, keep, space,
+                      body, clearance_m)
     for _ in range(REPAIR_ROUNDS + 1):
         motions, owner, reached, waypoint = _chain(kept, pose, bed, keep, space, body,
                                                    clearance_m)

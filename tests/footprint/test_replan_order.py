@@ -135,3 +135,34 @@ def row_lengths(plan: Plan) -> dict[int, float]:
         if isinstance(m, Straight) and m.row is not None:
             out[m.row] = out.get(m.row, 0.0) + m.length_m
     return out
+
+
+@pytest.mark.parametrize("which", ["local", "service"])
+def test_a_sideways_camera_keeps_each_row_its_way_and_the_mark_is_still_passed_once(
+        tmp_path, which) -> None:
+    """B3's planned mount looks sideways: a reversed row would see the other side of its line
+    (replan_seen.reversal_keeps_swath), so only the order changes — and that is enough here."""
+    from raptor.footprint.replan_seen import reversal_keeps_swath
+
+    bed = rectangle(*BED)
+    store = ObstacleStore(tmp_path, bed, fsync=False)
+    store.add(1.5, 0.35, 0.3, 1.0, "travel", "test", (1.305, 0.35, 0.0))
+    working = store.working_bed()
+    base = five_rows()
+    plan = Plan(base.bed_length_m, base.bed_width_m, base.start, base.motions, {
+        "camera": {"height_m": 0.2251, "fov_rad": 0.92412},
+        "design": {"x_m": -0.145, "y_m": -0.1, "alpha_rad": 0.854, "beta_rad": 0.687}})
+    assert not reversal_keeps_swath(plan) and reversal_keeps_swath(base)
+    pose = Pose2D(1.205, 0.35, 0.0)
+    if which == "local":
+        local = replan_rest(plan, 0, pose, working)
+        assert local is not None
+        new = local.plan
+    else:
+        new = replan_rest_cspace(plan, 0, pose, (), working).plan
+    assert geofence.check_plan(new, working) == []
+    planned = {m.row: m.heading_rad for m in plan.motions
+               if isinstance(m, Straight) and m.row is not None}
+    assert all(abs(math.remainder(m.heading_rad - planned[m.row], math.tau)) < 1e-9
+               for m in new.motions if isinstance(m, Straight) and m.row is not None)
+    assert sides(new) == ["L", "R"]
