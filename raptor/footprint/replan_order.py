@@ -43,7 +43,7 @@ import numpy as np
 
 from raptor.plan import Motion, MotionRole, Rotate, Straight
 
-#: the most units reordered (2^n subsets: 10 is a few milliseconds)
+#: the most units reordered (2^n subsets: 10 is 15 ms of CPU here, ~50 ms on a Pi 4)
 MAX_UNITS = 10
 #: a new order must save at least this much connector (m) to replace the planner's
 MIN_GAIN_M = 0.05
