@@ -213,6 +213,33 @@ def _distances(items: list[Placement], bed: Bed, reach_m: float
     return i, j, np.maximum(d, 0.0)
 
 
+def straights_clear(a_m: np.ndarray, b_m: np.ndarray, bed: Bed,
+                    body: BodyGeometry = DEFAULT_BODY,
+                    clearance_m: float = DEFAULT_CLEARANCE_M) -> np.ndarray:
+    """Which straights ``a_m[i] → b_m[i]`` (the body facing the way it goes) keep
+    ``clearance_m`` from the bed's forbidden set, as :func:`check_plan` measures a straight:
+    a replan's test of a leg it would drive instead of the planner's connector."""
+    a_m = np.asarray(a_m, float).reshape(-1, 2)
+    b_m = np.asarray(b_m, float).reshape(-1, 2)
+    ok = np.ones(len(a_m), bool)
+    d = b_m - a_m
+    k = np.flatnonzero(np.hypot(d[:, 0], d[:, 1]) > _GAP_M)
+    if not len(k):
+        return ok
+    yaw = np.arctan2(d[k, 1], d[k, 0])
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    px, py = np.array(body.corners(), float).T                      # (4,), (4,)
+    ends = [np.stack([p[k, 0:1] + c * px - s * py, p[k, 1:2] + s * px + c * py], axis=-1)
+            for p in (a_m, b_m)]
+    hulls = shapely.convex_hull(shapely.multipoints(np.concatenate(ends, axis=1)))
+    items = [Placement(int(i), Sweep.STRAIGHT, (float(a_m[i, 0]), float(a_m[i, 1])), h, 0.0)
+             for i, h in zip(k, hulls, strict=True)]
+    i, _, dist = _distances(items, bed, clearance_m)
+    for j in i[dist < clearance_m - 1e-9]:
+        ok[k[j]] = False
+    return ok
+
+
 def check_plan(plan: Plan, bed: Bed, body: BodyGeometry = DEFAULT_BODY,
                clearance_m: float = DEFAULT_CLEARANCE_M, margin_m: float = 0.0
                ) -> list[Violation]:

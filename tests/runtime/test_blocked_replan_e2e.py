@@ -19,6 +19,7 @@ from raptor.clock import run as run_on_clock
 from raptor.geofence import body_at
 from raptor.plan import Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
 from raptor.runtime.api import NullSink
+from raptor.runtime.telemetry import blocked_dict
 from raptor.sim.world import WorldConfig
 from tests.runtime.harness import VIRTUAL, Scenario, wait_until
 from tests.sim.unmapped_util import box, write_unmapped
@@ -73,6 +74,8 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
                 seen["longest_push_s"] = max(float(seen["longest_push_s"]), now - since)
             else:
                 since = None
+            if sc.state == "paused" and blocked_dict(sc.runtime.core)["replanning"]:
+                seen["paused_replanning"] = True   # the status says why it holds still
             if sc.runtime.core.blocked.replans:     # from the replan on (backing starts there)
                 if not marks:
                     marks.extend(m for ob in sc.runtime.core.blocked.store.obstacles
@@ -112,12 +115,18 @@ def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_
     # disk and in the journal
     assert {0, 1, 2} <= set(mission.rows_completed)
     far = [m for m in sc.runtime.core.plan.motions if isinstance(m, Straight) and m.row == 0]
-    assert len(far) == 1 and far[0].from_m[0] > 1.8 and far[0].to_m == (2.65, 0.35)
+    # (driven either way: the replan orders what is left, raptor.footprint.replan_order)
+    assert len(far) == 1 and min(far[0].from_m[0], far[0].to_m[0]) > 1.8
+    assert (2.65, 0.35) in (far[0].from_m, far[0].to_m)
+    # the coverage so far a later replan request carries: row 0 up to where the robot stood
+    (driven,) = sc.runtime.core.driven_before_replans
+    assert driven[0] == (0.35, YS[0]) and 1.1 < driven[1][0] < 1.5
     stored = plan_from_json(json.loads((tmp_path / "state" / "plan.json").read_text()))
     assert plan_hash(stored) == mission.plan_id == plan_hash(sc.runtime.core.plan)
     journal = json.loads((tmp_path / "state" / "journal.json").read_text())
     assert journal["plan_id"] == mission.plan_id
     health = seen["status"]["health"]["blocked"]
+    assert seen.get("paused_replanning") and health["replanning"] is False
     assert health["given_up_m2"] == pytest.approx(r.given_up_m2, abs=1e-3)
     assert [p["action"] for p in published] == ["backed-off", "replanned"]
     assert published[1]["replan"]["given_up_rows"] == list(r.given_up_rows)
