@@ -55,6 +55,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
+from scipy.spatial import cKDTree
 
 from raptor import energy
 from raptor.bed import Bed
@@ -610,11 +611,6 @@ def _find_pockets(ctx: Context, plan: Plan, fp: np.ndarray,
     """Pocket scans for what ``plan`` misses, each after the row end of the tour nearest
     its pose, kept when it sees ``pocket_rate_m2_s`` per second of its detour (there and back
     at the transition speed, a quarter turn onto each leg, and its arc)."""
-    seen = _seen_mask(plan, ctx, fp)
-    found = find_pockets(ctx.mask & ~seen, ctx.origin, ctx.grid.dx, ctx.pocket_poses, fp,
-                         max(1, math.ceil(ctx.cfg.pocket_min_m2 / ctx.cell_m2)))
-    if not found:
-        return {}
     keys, ks, pts = [], [], []
     for ci, mode in zip(tour.cells, tour.modes, strict=True):
         for k, p in cps[(cell_ids[ci], mode)].anchors:
@@ -622,17 +618,39 @@ def _find_pockets(ctx: Context, plan: Plan, fp: np.ndarray,
             ks.append(k)
             pts.append(p)
     pa = np.array(pts)
+
+    def anchor(pose: tuple[float, float]) -> tuple[int, np.ndarray]:
+        """(the row end a scan at ``pose`` starts from or −1, distances to every row end):
+        the nearest, or for a pose cut off from the mission's turning space the nearest
+        of those one straight reaches."""
+        dist = np.hypot(*(pa - np.array(pose)).T)
+        if shapely.contains_xy(ctx.cs.turn, *pose):
+            return int(np.argmin(dist)), dist
+        return next((int(i) for i in np.argsort(dist)[:DIRECT_TRIES]
+                     if dist[i] <= DIRECT_MAX_M and ctx.cs.straight_ok(pts[i], pose)), -1), dist
+
+    tree = cKDTree(pa)
+
+    def cost_s(poses: np.ndarray, arcs_rad: np.ndarray) -> np.ndarray:
+        """Seconds a scan costs: there and back from the nearest row end (a quarter turn
+        onto each leg) and its arc plus the turn back onto the plan's heading."""
+        d, _ = tree.query(poses)
+        lim, mod = ctx.cfg.limits, ctx.cfg.energy
+        legs = _leg_cost(ctx, np.asarray(d, float), np.full(len(poses), math.pi / 2))
+        return 2 * legs + energy.turn_cost(arcs_rad + math.pi / 2, lim, mod)[0]
+
+    seen = _seen_mask(plan, ctx, fp)
+    found = find_pockets(ctx.mask & ~seen, ctx.origin, ctx.grid.dx,
+                         np.vstack([ctx.pocket_poses, pa]), fp,
+                         max(1, math.ceil(ctx.cfg.pocket_min_m2 / ctx.cell_m2)),
+                         usable=lambda pose: anchor(pose)[0] >= 0, cost_s=cost_s,
+                         rate_m2_s=ctx.cfg.pocket_rate_m2_s)
     out: PocketPlan = {}
     for pocket in found:
-        dist = np.hypot(*(pa - np.array(pocket.pose)).T)
-        j = int(np.argmin(dist))
+        j, dist = anchor(pocket.pose)
+        if j < 0:
+            continue
         if not shapely.contains_xy(ctx.cs.turn, *pocket.pose):
-            # cut off from the mission's turning space: one straight from a row end, or none
-            j = next((int(i) for i in np.argsort(dist)[:DIRECT_TRIES]
-                      if dist[i] <= DIRECT_MAX_M and ctx.cs.straight_ok(pts[i], pocket.pose)),
-                     -1)
-            if j < 0:
-                continue
             pocket = replace(pocket, direct=True)
         h = np.array(pocket.headings)
         arc = float(np.abs(np.diff(np.unwrap(h))).sum()) + math.pi / 2

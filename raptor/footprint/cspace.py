@@ -274,12 +274,16 @@ class CSpace:
         """Which bed-frame points lie in the turning C-space."""
         return shapely.covers(self.turn, shapely.points(xy))
 
-    def pocket_poses(self, inset_m: float = 0.003) -> np.ndarray:
-        """(K, 2) the vertices of every piece of the turning space moved ``inset_m`` inside
-        it (mitred, so a corner stays a corner): the candidate poses of pocket scans — the
-        corners next to hatches, keep-outs and walls are where a pocket the rows leave can be
-        seen from."""
+    def pocket_poses(self, inset_m: float = 0.003, spacing_m: float = 0.1) -> np.ndarray:
+        """(K, 2) the boundary of every piece of the turning space moved ``inset_m`` inside
+        it (mitred, so a corner stays a corner): its vertices and points at most
+        ``spacing_m`` apart along its edges (0: vertices only) — the candidate poses of
+        pocket scans. The corners next to hatches and walls, and the sides of keep-outs and
+        ducts, are where the view reaches deepest into what the rows leave: a pose on the
+        boundary is as close to the feature as a turn may come."""
         inner = self.turn_all.buffer(-inset_m, join_style="mitre", mitre_limit=2.0)
+        if spacing_m > 0:
+            inner = shapely.segmentize(inner, spacing_m)
         rings = [r for poly in shapely.get_parts(_polygons(inner)) if isinstance(poly, Polygon)
                  for r in (poly.exterior, *poly.interiors)]
         pts = [np.asarray(r.coords)[:-1] for r in rings]

@@ -18,6 +18,7 @@ the footprint is the mount's, in the robot frame about the rotation centre.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,14 +28,18 @@ from scipy import ndimage
 HEADINGS = 48
 #: the arc must see this share of what a full turn at the pose would see
 ARC_SHARE = 0.95
-#: poses per pocket at most (a pocket between two corners needs two)
-POSES_PER_POCKET = 2
+#: poses per pocket at most (a pocket between two corners needs two, a keep-out's middle one
+#: from each side and each end, a strip along a wall one every metre; each must be worth
+#: its cost)
+POSES_PER_POCKET = 8
 #: cells of one pocket tested per pose (a random but fixed subsample beyond)
 SAMPLE_CELLS = 200
 #: candidate poses per pocket tested exactly (those with most of it in the view's annulus)
-POSES_TESTED = 3
+POSES_TESTED = 6
+#: candidates per pocket checked for being usable, the most promising first
+CANDIDATES_CHECKED = 4 * POSES_TESTED
 #: pockets per plan at most, the largest first
-MAX_POCKETS = 16
+MAX_POCKETS = 48
 
 
 @dataclass(frozen=True)
@@ -101,12 +106,27 @@ def _annulus(fp: np.ndarray) -> tuple[float, float]:
 
 
 def find_pockets(missed: np.ndarray, origin: tuple[float, float], cell_m: float,
-                 poses: np.ndarray, footprint: np.ndarray, min_cells: int) -> list[Pocket]:
+                 poses: np.ndarray, footprint: np.ndarray, min_cells: int,
+                 usable: Callable[[tuple[float, float]], bool] | None = None,
+                 cost_s: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                 rate_m2_s: float = 0.0) -> list[Pocket]:
     """Scans for the missed raster ``missed[iy, ix]`` (cell (ix, iy) centred at
     origin + (ix + ½, iy + ½)·cell_m) from candidate ``poses`` (K, 2), with the mount's
-    ``footprint`` (robot frame); pockets and gains below ``min_cells`` cells are left."""
+    ``footprint`` (robot frame); pockets and gains below ``min_cells`` cells are left.
+
+    ``cost_s(poses (K, 2), arcs_rad (K,))`` is what a scan at each pose costs in seconds (the
+    detour there and back and the arc; default: nothing) and ``rate_m2_s`` what a second is
+    worth: candidates are ranked by the net gain ``area − rate·cost`` their view's annulus
+    promises, the best :data:`POSES_TESTED` of them for which ``usable(pose)`` holds (the plan
+    can drive there: a pose in a piece of the turning space the mission does not reach may
+    still be reached by a straight) are tested with every sampled heading, and the largest
+    net gain wins — so a row end beside a small pocket beats a corner that sees a little
+    more for a long detour, and a large pocket still gets the pose that sees most of it."""
     if len(footprint) < 3 or len(poses) == 0 or missed.sum() < min_cells:
         return []
+    cost = cost_s if cost_s is not None else (lambda p, _arc: np.zeros(len(p)))
+    cell_m2 = cell_m * cell_m
+    step = 2 * math.pi / HEADINGS
     r_near, r_far = _annulus(footprint)
     lab, n = ndimage.label(missed)
     if n == 0:
@@ -126,36 +146,46 @@ def find_pockets(missed: np.ndarray, origin: tuple[float, float], cell_m: float,
             cells = cells[rng.choice(len(cells), SAMPLE_CELLS, replace=False)]
         lo, hi = cells.min(axis=0) - r_far, cells.max(axis=0) + r_far
         near = poses[((poses >= lo) & (poses <= hi)).all(axis=1)]
+        if len(near) == 0:
+            continue
+        to_reach = rate_m2_s * cost(near, np.zeros(len(near)))
         left = np.ones(len(cells), bool)
         for _ in range(POSES_PER_POCKET):
-            best: tuple[int, np.ndarray, np.ndarray] | None = None
-            if len(near) == 0 or not left.any():
-                break
             d = np.hypot(cells[None, left, 0] - near[:, None, 0],
                          cells[None, left, 1] - near[:, None, 1])
             ring = ((d >= r_near) & (d <= r_far)).sum(axis=1)
-            for i in np.argsort(-ring)[:POSES_TESTED]:
-                if ring[i] * scale < min_cells:
+            best: tuple[float, np.ndarray, np.ndarray, int, int, int] | None = None
+            tested = 0
+            for i in np.argsort(to_reach - ring * scale * cell_m2)[:CANDIDATES_CHECKED]:
+                if tested >= POSES_TESTED:
                     break
+                if ring[i] * scale < min_cells:
+                    continue
                 p = near[i]
+                if usable is not None and not usable((float(p[0]), float(p[1]))):
+                    continue
+                tested += 1
                 good = np.zeros((len(cells), HEADINGS), bool)
                 good[left] = _seen_by_heading(cells[left], p, footprint)
-                n_seen = int(good.any(axis=1).sum())
-                if n_seen * scale >= min_cells and (best is None or n_seen > best[0]):
-                    best = (n_seen, p, good)
-            if best is None:
+                if not good.any():
+                    continue
+                h0, length, seen = _arc(good)
+                if seen * scale < min_cells:
+                    continue
+                net = seen * scale * cell_m2 - rate_m2_s * float(
+                    cost(p[None], np.array([length * step]))[0])
+                if best is None or net > best[0]:
+                    best = (net, p, good, h0, length, seen)
+            if best is None or (rate_m2_s > 0 and best[0] <= 0):
                 break
-            _, p, good = best
-            h0, length, seen = _arc(good)
-            step = 2 * math.pi / HEADINGS
+            _, p, good, h0, length, seen = best
             a, b = h0 * step, (h0 + length) * step
             heads = [a] if length == 0 else (
                 [a, b] if b - a <= math.pi - 1e-6 else [a, 0.5 * (a + b), b])
-            can = good.any(axis=1)
             out.append(Pocket((float(p[0]), float(p[1])),
                               tuple(math.remainder(x, 2 * math.pi) for x in heads),
-                              seen * scale * cell_m * cell_m))
-            left &= ~can
+                              seen * scale * cell_m2))
+            left &= ~good.any(axis=1)
             if left.sum() * scale < min_cells:
                 break
     return out
