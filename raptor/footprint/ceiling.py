@@ -452,13 +452,19 @@ def _build_cell(ctx: Context, cell: int, mode: int, phi: float, rows, v: np.ndar
 def _pocket_detours(mot: list[_Mot], here: tuple[float, float], pockets: Sequence[Pocket],
                     bypass: Callable[[tuple[float, float], tuple[float, float]], list],
                     cell: int) -> None:
-    """Drive from ``here`` to each pocket's pose, rotate through its arc, and come back."""
+    """Drive from ``here`` to each pocket's pose, rotate through its arc (or drive its pass),
+    and come back."""
     for pk in pockets:
         there = [here, pk.pose] if pk.direct else bypass(here, pk.pose)
         _connect(mot, there, None, MotionRole.CONNECTOR, cell)
-        for h in pk.headings:
-            mot.append(_Mot("rotate", pk.pose, heading=h, role=MotionRole.SCAN, cell=cell))
-        back = [pk.pose, here] if pk.direct else bypass(pk.pose, here)
+        last = pk.pose
+        if pk.end is not None:
+            _connect(mot, [pk.pose, pk.end], None, MotionRole.TRANSITION, cell)
+            last = pk.end
+        else:
+            for h in pk.headings:
+                mot.append(_Mot("rotate", pk.pose, heading=h, role=MotionRole.SCAN, cell=cell))
+        back = [last, here] if pk.direct else bypass(last, here)
         _connect(mot, back, None, MotionRole.CONNECTOR, cell)
 
 
@@ -644,7 +650,10 @@ def _find_pockets(ctx: Context, plan: Plan, fp: np.ndarray,
                          np.vstack([ctx.pocket_poses, pa]), fp,
                          max(1, math.ceil(ctx.cfg.pocket_min_m2 / ctx.cell_m2)),
                          usable=lambda pose: anchor(pose)[0] >= 0, cost_s=cost_s,
-                         rate_m2_s=ctx.cfg.pocket_rate_m2_s)
+                         rate_m2_s=ctx.cfg.pocket_rate_m2_s,
+                         pass_ok=lambda p, q: bool(shapely.contains_xy(ctx.cs.turn, *p)
+                                                   and shapely.contains_xy(ctx.cs.turn, *q))
+                         and ctx.cs.straight_ok(p, q))
     out: PocketPlan = {}
     for pocket in found:
         j, dist = anchor(pocket.pose)
@@ -654,7 +663,11 @@ def _find_pockets(ctx: Context, plan: Plan, fp: np.ndarray,
             pocket = replace(pocket, direct=True)
         h = np.array(pocket.headings)
         arc = float(np.abs(np.diff(np.unwrap(h))).sum()) + math.pi / 2
-        cost = float(_leg_cost(ctx, np.full(2, dist[j]), np.full(2, math.pi / 2)).sum()
+        legs = np.full(2, dist[j])
+        if pocket.end is not None:          # a pass: there, along it, and back from its end
+            legs = np.array([dist[j], math.dist(pts[j], pocket.end),
+                             math.dist(pocket.pose, pocket.end)])
+        cost = float(_leg_cost(ctx, legs, np.full(len(legs), math.pi / 2)).sum()
                      + energy.turn_cost(np.array([arc]), ctx.cfg.limits, ctx.cfg.energy)[0][0])
         if pocket.gain_m2 >= ctx.cfg.pocket_rate_m2_s * cost:
             out.setdefault(keys[j], {}).setdefault(ks[j], []).append(pocket)

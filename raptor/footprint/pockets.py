@@ -38,6 +38,13 @@ SAMPLE_CELLS = 200
 POSES_TESTED = 6
 #: candidates per pocket checked for being usable, the most promising first
 CANDIDATES_CHECKED = 4 * POSES_TESTED
+#: a pocket at least this long (m) and narrower than the view's band gets a pass
+PASS_MIN_M = 0.8
+#: lateral spacing of the placements of a pass tried, how many of the best are checked
+#: against the C-space, and its cost per metre (at the transition speed)
+PASS_STEP_M = 0.04
+PASS_TRIES = 40
+PASS_S_PER_M = 5.0
 #: pockets per plan at most, the largest first
 MAX_POCKETS = 48
 
@@ -46,7 +53,9 @@ MAX_POCKETS = 48
 class Pocket:
     """One scan: drive to ``pose``, rotate through ``headings`` (absolute, in order; the first
     is turned onto, each next one reached the shorter way); ``gain_m2`` is what it sees of the
-    missed target by the raster estimate."""
+    missed target by the raster estimate. A *pass* (``end`` set) turns onto ``headings[0]``
+    at ``pose`` and drives straight to ``end``: a strip along a wall or between rows, too
+    long for a turn to see."""
 
     pose: tuple[float, float]
     headings: tuple[float, ...]
@@ -54,6 +63,7 @@ class Pocket:
     #: reached by one straight from its row end (a pose the turning space's mission piece
     #: does not connect to, e.g. behind rods), not by a connector
     direct: bool = False
+    end: tuple[float, float] | None = None
 
 
 def _inside(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -105,11 +115,77 @@ def _annulus(fp: np.ndarray) -> tuple[float, float]:
     return near, float(np.hypot(fp[:, 0], fp[:, 1]).max())
 
 
+def _pass(cells: np.ndarray, footprint: np.ndarray,
+          ok: Callable[[tuple[float, float], tuple[float, float]], bool]
+          ) -> tuple[tuple[float, float], tuple[float, float], float, np.ndarray] | None:
+    """The straight that sees most of an elongated pocket: along its principal axis (or the
+    bed axis nearest to it), either way, at lateral placements every :data:`PASS_STEP_M`
+    across the view's band, from where the footprint's near edge reaches the first cell in
+    the band to where its far edge reaches the last. A straight's sweep is the convex hull
+    of the footprint's two end copies, so what it sees is exact. Returns (start, end,
+    heading, seen mask) of the best placement ``ok(start, end)`` admits, or None."""
+    if len(cells) < 3:
+        return None
+    mean = cells.mean(axis=0)
+    rel = cells - mean
+    w, v = np.linalg.eigh(rel.T @ rel)
+    pca = v[:, int(np.argmax(w))]
+    snapped = np.array([1.0, 0.0]) if abs(pca[0]) >= abs(pca[1]) else np.array([0.0, 1.0])
+    x_lo, x_hi = float(footprint[:, 0].min()), float(footprint[:, 0].max())
+    w_lo, w_hi = float(footprint[:, 1].min()), float(footprint[:, 1].max())
+    cands = []
+    for ax in (pca, snapped):
+        for sign in (1.0, -1.0):
+            u = sign * ax
+            left = np.array([-u[1], u[0]])
+            along, lat = rel @ u, rel @ left
+            if along.max() - along.min() < PASS_MIN_M:
+                continue
+            h = math.atan2(u[1], u[0])
+            c, sn = math.cos(h), math.sin(h)
+            fp = footprint @ np.array([[c, -sn], [sn, c]]).T
+            for off in np.arange(lat.min() - w_hi, lat.max() - w_lo, PASS_STEP_M):
+                band = (lat - off >= w_lo) & (lat - off <= w_hi)
+                if band.sum() < 3:
+                    continue
+                a, b = float(along[band].min()) - x_lo, float(along[band].max()) - x_hi
+                if b - a < 0.5 * PASS_MIN_M:
+                    continue
+                p0, p1 = mean + a * u + off * left, mean + b * u + off * left
+                copies = np.vstack([fp + p0, fp + p1])
+                seen = _inside(cells, copies[_hull(copies)])
+                cands.append((int(seen.sum()), (float(p0[0]), float(p0[1])),
+                              (float(p1[0]), float(p1[1])), h, seen))
+    cands.sort(key=lambda t: -t[0])
+    for n_seen, start, end, h, seen in cands[:PASS_TRIES]:
+        if n_seen and ok(start, end):
+            return start, end, h, seen
+    return None
+
+
+def _hull(pts: np.ndarray) -> np.ndarray:
+    """Indices of the convex hull of ``pts`` (N, 2), counter-clockwise (monotone chain)."""
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    lower: list[int] = []
+    upper: list[int] = []
+    for seq, out in ((order, lower), (order[::-1], upper)):
+        for i in seq:
+            while len(out) >= 2:
+                o, a = pts[out[-2]], pts[out[-1]]
+                if (a[0] - o[0]) * (pts[i][1] - o[1]) - (a[1] - o[1]) * (pts[i][0] - o[0]) > 0:
+                    break
+                out.pop()
+            out.append(int(i))
+    return np.array(lower[:-1] + upper[:-1])
+
+
 def find_pockets(missed: np.ndarray, origin: tuple[float, float], cell_m: float,
                  poses: np.ndarray, footprint: np.ndarray, min_cells: int,
                  usable: Callable[[tuple[float, float]], bool] | None = None,
                  cost_s: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                 rate_m2_s: float = 0.0) -> list[Pocket]:
+                 rate_m2_s: float = 0.0,
+                 pass_ok: Callable[[tuple[float, float], tuple[float, float]], bool] | None = None
+                 ) -> list[Pocket]:
     """Scans for the missed raster ``missed[iy, ix]`` (cell (ix, iy) centred at
     origin + (ix + ½, iy + ½)·cell_m) from candidate ``poses`` (K, 2), with the mount's
     ``footprint`` (robot frame); pockets and gains below ``min_cells`` cells are left.
@@ -150,7 +226,10 @@ def find_pockets(missed: np.ndarray, origin: tuple[float, float], cell_m: float,
             continue
         to_reach = rate_m2_s * cost(near, np.zeros(len(near)))
         left = np.ones(len(cells), bool)
+        passed = False
         for _ in range(POSES_PER_POCKET):
+            if left.sum() * scale < min_cells:
+                break
             d = np.hypot(cells[None, left, 0] - near[:, None, 0],
                          cells[None, left, 1] - near[:, None, 1])
             ring = ((d >= r_near) & (d <= r_far)).sum(axis=1)
@@ -176,6 +255,21 @@ def find_pockets(missed: np.ndarray, origin: tuple[float, float], cell_m: float,
                     cost(p[None], np.array([length * step]))[0])
                 if best is None or net > best[0]:
                     best = (net, p, good, h0, length, seen)
+            # what is left of the pocket may be a strip a pass sees better (one per pocket)
+            found = None if passed or pass_ok is None else _pass(cells[left], footprint, pass_ok)
+            if found is not None:
+                p0, p1, h, seen_p = found
+                ends = cost(np.array([p0, p1]), np.zeros(2))
+                net = float(seen_p.sum()) * scale * cell_m2 - rate_m2_s * (
+                    0.5 * float(ends.sum()) + PASS_S_PER_M * math.dist(p0, p1))
+                if seen_p.sum() * scale >= min_cells and (best is None or net > best[0]) \
+                        and (rate_m2_s == 0 or net > 0):
+                    out.append(Pocket(p0, (math.remainder(h, 2 * math.pi),),
+                                      float(seen_p.sum()) * scale * cell_m2, end=p1))
+                    idx = np.nonzero(left)[0]
+                    left[idx[seen_p]] = False
+                    passed = True
+                    continue
             if best is None or (rate_m2_s > 0 and best[0] <= 0):
                 break
             _, p, good, h0, length, seen = best
@@ -186,6 +280,4 @@ def find_pockets(missed: np.ndarray, origin: tuple[float, float], cell_m: float,
                               tuple(math.remainder(x, 2 * math.pi) for x in heads),
                               seen * scale * cell_m2))
             left &= ~good.any(axis=1)
-            if left.sum() * scale < min_cells:
-                break
     return out
