@@ -14,7 +14,7 @@ from raptor.footprint.ceiling import (
     missed_m2,
     seed_designs,
 )
-from raptor.footprint.pockets import HEADINGS, _seen_by_heading, find_pockets
+from raptor.footprint.pockets import HEADINGS, _pass, _seen_by_heading, find_pockets
 from raptor.footprint.verify import body_geometry
 from raptor.geofence import check_plan
 
@@ -108,3 +108,74 @@ def test_a_corner_cut_off_by_rods_is_scanned_from_a_pose_one_straight_reaches():
         assert missed_m2(b.plan, ctx, d[:4]) < missed_m2(build(d, plain).plan, ctx, d[:4]) - 0.5
         assert check_plan(b.plan, bed, geo, cfg.clearance_m, margin_m=cfg.tracking_m) == []
     assert direct >= 1
+
+
+def _fitting_bed():
+    """A 4 × 3 m bay with one 0.6 × 1.2 m light fitting (a keep-out: no body, still a target)."""
+    fitting = [[1.7, 0.9], [2.3, 0.9], [2.3, 2.1], [1.7, 2.1], [1.7, 0.9]]
+    return bed_from_json({
+        "schema": "raptor.bed/1", "units": "m", "name": "fitting",
+        "outline": {"type": "Polygon", "coordinates": [[[0, 0], [4, 0], [4, 3], [0, 3], [0, 0]]]},
+        "features": [{"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [fitting]},
+                      "properties": {"kind": "keepout"}}]})
+
+
+def test_a_keepouts_middle_is_scanned_from_beside_it_and_no_scan_leaves_the_c_space():
+    bed = _fitting_bed()
+    cfg = CeilingConfig()
+    ctx = Context(bed, cfg)
+    g = ctx.grid
+    gx, gy = np.meshgrid(ctx.origin[0] + (np.arange(g.nx) + 0.5) * g.dx,
+                         ctx.origin[1] + (np.arange(g.ny) + 0.5) * g.dy)
+    fitting = shapely.contains_xy(shapely.box(1.7, 0.9, 2.3, 2.1), gx, gy) & ctx.mask
+    assert fitting.sum() * ctx.cell_m2 > 0.7           # all of it is visible target
+    geo = body_geometry(cfg.body)
+    d = seed_designs(ctx, 10)[9]
+    b = build(d, ctx)
+    seen = coverage_mask(b.plan, ctx, d[:4])
+    # the scans from the corners only (before) left 0.23 m² of the fitting's middle unseen
+    assert float((fitting & ~seen).sum()) * ctx.cell_m2 < 0.05
+    scans = [p for at in b.pockets.values() for lst in at.values() for p in lst]
+    assert scans
+    for p in scans:
+        assert shapely.covers(ctx.cs.turn_all, shapely.Point(p.pose))
+        if p.end is not None:
+            assert shapely.covers(ctx.cs.turn, shapely.Point(p.end))
+            assert ctx.cs.straight_ok(p.pose, p.end)
+    assert check_plan(b.plan, bed, geo, cfg.clearance_m) == []
+    assert check_plan(b.plan, bed, geo, cfg.clearance_m, margin_m=cfg.tracking_m) == []
+
+
+def test_a_strip_along_a_wall_gets_a_pass_and_never_one_the_c_space_refuses():
+    cell = 0.01
+    missed = np.zeros((100, 400), bool)
+    missed[:6, 50:350] = True                   # y < 0.06, x in [0.5, 3.5]: 0.18 m²
+    iy, ix = np.nonzero(missed)
+    cells = np.column_stack([(ix + 0.5) * cell, (iy + 0.5) * cell])
+    found = _pass(cells, FP, lambda p, q: min(p[1], q[1]) >= 0.3)
+    assert found is not None
+    p0, p1, h, seen = found
+    assert min(p0[1], p1[1]) >= 0.3 and seen.mean() > 0.9
+    assert abs(abs(math.remainder(h, math.pi)) - 0.0) < 1e-6     # along the wall
+    assert _pass(cells, FP, lambda p, q: False) is None
+    pk = find_pockets(missed, (0.0, 0.0), cell, np.array([[2.0, 0.35]]), FP, 50,
+                      pass_ok=lambda p, q: min(p[1], q[1]) >= 0.3)
+    assert any(p.end is not None for p in pk)
+    assert sum(p.gain_m2 for p in pk) > 0.16
+
+
+def test_a_cheap_pose_beside_a_pocket_beats_a_far_one_that_sees_a_little_more():
+    cell = 0.01
+    missed = np.zeros((200, 200), bool)
+    missed[100:140, 100:120] = True             # 0.08 m² at [1.0, 1.2] × [1.0, 1.4]
+    cheap, far = (1.1, 0.7), (0.75, 1.0)        # alone, they see 0.058 and 0.078 m²
+    poses = np.array([cheap, far])
+
+    def cost_s(p, arcs):
+        return np.where(np.hypot(*(p - np.array(cheap)).T) < 1e-9, 1.0, 60.0) + arcs
+
+    by_area = find_pockets(missed, (0.0, 0.0), cell, poses, FP, 20)
+    by_net = find_pockets(missed, (0.0, 0.0), cell, poses, FP, 20, cost_s=cost_s,
+                          rate_m2_s=1e-3)
+    assert by_area[0].pose == far
+    assert [p.pose for p in by_net] == [cheap]  # the far one is not worth its minute after it
