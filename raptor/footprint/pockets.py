@@ -17,6 +17,7 @@ the footprint is the mount's, in the robot frame about the rotation centre.
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -133,7 +134,7 @@ def _pass(cells: np.ndarray, footprint: np.ndarray,
     snapped = np.array([1.0, 0.0]) if abs(pca[0]) >= abs(pca[1]) else np.array([0.0, 1.0])
     x_lo, x_hi = float(footprint[:, 0].min()), float(footprint[:, 0].max())
     w_lo, w_hi = float(footprint[:, 1].min()), float(footprint[:, 1].max())
-    cands = []
+    placements = []
     for ax in (pca, snapped):
         for sign in (1.0, -1.0):
             u = sign * ax
@@ -141,21 +142,31 @@ def _pass(cells: np.ndarray, footprint: np.ndarray,
             along, lat = rel @ u, rel @ left
             if along.max() - along.min() < PASS_MIN_M:
                 continue
-            h = math.atan2(u[1], u[0])
-            c, sn = math.cos(h), math.sin(h)
-            fp = footprint @ np.array([[c, -sn], [sn, c]]).T
             for off in np.arange(lat.min() - w_hi, lat.max() - w_lo, PASS_STEP_M):
                 band = (lat - off >= w_lo) & (lat - off <= w_hi)
-                if band.sum() < 3:
-                    continue
-                a, b = float(along[band].min()) - x_lo, float(along[band].max()) - x_hi
-                if b - a < 0.5 * PASS_MIN_M:
-                    continue
-                p0, p1 = mean + a * u + off * left, mean + b * u + off * left
-                copies = np.vstack([fp + p0, fp + p1])
-                seen = _inside(cells, copies[_hull(copies)])
-                cands.append((int(seen.sum()), (float(p0[0]), float(p0[1])),
-                              (float(p1[0]), float(p1[1])), h, seen))
+                if band.sum() >= 3:
+                    placements.append((int(band.sum()), u, left, float(off), band, along))
+    # a straight sees nothing outside its band: the band's count bounds what a placement sees
+    placements.sort(key=lambda t: -t[0])
+    cands: list[tuple[int, tuple[float, float], tuple[float, float], float, np.ndarray]] = []
+    top: list[int] = []                        # the PASS_TRIES largest counts seen so far
+    for bound, u, left, off, band, along in placements:
+        if len(top) >= PASS_TRIES and bound <= top[0]:
+            break                                  # no later placement enters the top
+        a, b = float(along[band].min()) - x_lo, float(along[band].max()) - x_hi
+        if b - a < 0.5 * PASS_MIN_M:
+            continue
+        h = math.atan2(u[1], u[0])
+        c, sn = math.cos(h), math.sin(h)
+        fp = footprint @ np.array([[c, -sn], [sn, c]]).T
+        p0, p1 = mean + a * u + off * left, mean + b * u + off * left
+        copies = np.vstack([fp + p0, fp + p1])
+        seen = _inside(cells, copies[_hull(copies)])
+        cands.append((int(seen.sum()), (float(p0[0]), float(p0[1])),
+                      (float(p1[0]), float(p1[1])), h, seen))
+        heapq.heappush(top, int(seen.sum()))
+        if len(top) > PASS_TRIES:
+            heapq.heappop(top)
     cands.sort(key=lambda t: -t[0])
     for n_seen, start, end, h, seen in cands[:PASS_TRIES]:
         if n_seen and ok(start, end):
