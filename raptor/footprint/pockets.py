@@ -68,13 +68,16 @@ class Pocket:
 
 
 def _inside(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Points (…, 2) inside the convex polygon ``poly`` (counter-clockwise or clockwise)."""
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-    e = b - a
-    rel = points[..., None, :] - a
-    cross = e[:, 0] * rel[..., 1] - e[:, 1] * rel[..., 0]
-    return (cross >= 0).all(axis=-1) | (cross <= 0).all(axis=-1)
+    """Points (…, 2) inside the convex polygon ``poly`` (counter-clockwise or clockwise):
+    on the same side of every edge, one edge at a time (no (…, edges, 2) temporaries)."""
+    px, py = points[..., 0], points[..., 1]
+    pos = np.ones(px.shape, bool)
+    neg = np.ones(px.shape, bool)
+    for (ax, ay), (bx, by) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+        pos &= cross >= 0
+        neg &= cross <= 0
+    return pos | neg
 
 
 def _seen_by_heading(cells: np.ndarray, pose: np.ndarray, fp: np.ndarray) -> np.ndarray:
