@@ -73,8 +73,6 @@ from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from raptor.mission.machine import BACKOFF_MAX_M
-
 #: how much wheel history is kept (beacon fixes arrive with their latency, ~0.06 s)
 HISTORY_S = 2.0
 #: the wheels claim motion when they move faster than this (translation), m/s
@@ -102,6 +100,9 @@ MATURE_REF_VAR = 1 / 6
 #: ``[blocked] replan``: what follows a back-off (``service``: the planner service, then the
 #: local replan when no plan comes within ``replan_timeout_s``)
 REPLAN_MODES = ("service", "local", "none")
+#: the longest back-off (the mission's reverse primitive, :meth:`raptor.mission.machine.
+#: MissionMachine.back_off`, holds it too)
+BACKOFF_MAX_M = 0.25
 #: the longest ``[blocked] replan_timeout_s`` (the robot holds still while it waits)
 MAX_REPLAN_TIMEOUT_S = 600.0
 

@@ -57,6 +57,7 @@ from typing import Protocol
 
 from raptor.config import ControlConfig, LimitsConfig
 from raptor.errors import RaptorError
+from raptor.mission.blocked import BACKOFF_MAX_M
 from raptor.mission.controller import (
     ARRIVE_M,
     STILL,
@@ -95,7 +96,6 @@ AT_REST = frozenset({State.IDLE, State.PAUSED, State.DONE, State.FAULT, State.ES
 _REST_SPEED_M_S = 0.01
 _REST_OMEGA_RAD_S = 0.05
 #: the reverse primitive's bounds (see the module docstring)
-BACKOFF_MAX_M = 0.25
 BACKOFF_SETTLE_S = 0.3
 
 
