@@ -97,6 +97,14 @@ class Transport(abc.ABC):
     @abc.abstractmethod
     async def write(self, data: bytes) -> None: ...
 
+    async def write_due(self) -> None:
+        """Return when the caller's next write is due, before it decides what to write: at
+        once on a live line. A replay of a recorded line returns at the moment the recorded
+        run wrote next, so that a decision taken just before writing (a stop once shutdown
+        began) sees what the recorded run saw then, also where a starved recording wrote
+        late."""
+        return None
+
     @abc.abstractmethod
     async def read(self, max_bytes: int = 4096) -> bytes: ...
 
@@ -347,6 +355,9 @@ class TappedTransport(Transport):
         await self.inner.close()
         if was_open:
             self.tap.on_event(self.name, TapEvent.CLOSE, "", self._now())
+
+    async def write_due(self) -> None:
+        await self.inner.write_due()
 
     async def write(self, data: bytes) -> None:
         self.tap.on_tx(self.name, bytes(data), self._now())

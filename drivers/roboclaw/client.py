@@ -157,6 +157,10 @@ class RoboclawClient:
 
     # --- connection ----------------------------------------------------------------------
 
+    async def write_due(self) -> None:
+        """Await before deciding the next command (:meth:`Transport.write_due`)."""
+        await self.transport.write_due()
+
     @property
     def is_open(self) -> bool:
         return not self._closed and self.transport.is_open

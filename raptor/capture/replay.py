@@ -366,6 +366,21 @@ class ReplayTransport(Transport):
             self._after_shutdown = len(self._rx) + sum(
                 len(i.data) for i in rest if i.t_s >= shutdown_s)
 
+    async def write_due(self) -> None:
+        """At the recorded moment of the next write (see :meth:`Transport.write_due`)."""
+        loop = self._bind()
+        if self.is_open and self.session.divergence is None and \
+                self._tx_done < len(self._script.tx):
+            await self._until_tx_due(loop, loop.time())
+
+    async def _until_tx_due(self, loop: asyncio.AbstractEventLoop, now: float) -> float:
+        due = self._script.tx[self._tx_done].t_s + self._offset
+        if now < due:
+            if not (isinstance(loop, VirtualEventLoop) and loop.jump_if_idle(due - now)):
+                await asyncio.sleep(due - now)
+            now = loop.time()
+        return now
+
     async def write(self, data: bytes) -> None:
         loop = self._bind()
         if not self.is_open:
@@ -386,11 +401,7 @@ class ReplayTransport(Transport):
                       else "tx after the end of the recorded tx")
             self._diverge(now, rec_t, expected, data, reason, offset=pos + i)
         elif self._tx_done < len(script.tx):
-            due = script.tx[self._tx_done].t_s + self._offset
-            if now < due:
-                if not (isinstance(loop, VirtualEventLoop) and loop.jump_if_idle(due - now)):
-                    await asyncio.sleep(due - now)
-                now = loop.time()
+            now = await self._until_tx_due(loop, now)
         self._tx_pos = pos + len(data)
         fails = None
         while self._tx_done < len(script.tx):

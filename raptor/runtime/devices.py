@@ -342,6 +342,7 @@ class RoboclawDevice:
     async def _cycle(self) -> None:
         loop = self._loop or asyncio.get_running_loop()  # run()'s, or a test's own call
         c = self.client
+        await c.write_due()  # a replay: the cut and the set-point as when the recording wrote
         if self._cut:
             seq = self._cut_seq
             await c.stop()

@@ -356,3 +356,53 @@ def test_a_read_left_waiting_is_woken_by_close_with_port_lost(recorded):
     session = ReplaySession(cap)
     with asyncio.Runner(loop_factory=session.virtual_loop) as r:
         assert r.run(main(session)) == n_rx
+
+
+def test_write_due_returns_when_the_recorded_run_wrote_next(recorded):
+    """A caller that decides what to write just before writing (the RoboClaw device: a stop
+    once shutdown began) waits for the recorded write's moment first, so its decision sees
+    what the recorded run's did — also where a starved recording wrote late. A live line's
+    ``write_due`` returns at once."""
+    _, cap = recorded
+
+    async def main(session):
+        loop = asyncio.get_running_loop()
+        rc = session.transport("rc")
+        await rc.open()
+        t_open = loop.time()
+        await rc.write_due()
+        return t_open, loop.time()
+
+    session = ReplaySession(cap)
+    with asyncio.Runner(loop_factory=session.virtual_loop) as r:
+        t_open, t_due = r.run(main(session))
+    first_tx = next(x for x in cap.port_records("rc") if x.kind is fmt.Kind.TX)
+    assert t_due == pytest.approx(first_tx.t_s, abs=1e-9) and t_due > t_open
+
+
+def test_a_live_line_is_always_due(tmp_path):
+    async def main():
+        dev = PtyDevice("rc-sim")
+        await dev.open()
+        line = SerialTransport(dev.path, 38400)
+        await line.open()
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        await TappedTransport(line, _NullTap()).write_due()
+        t1 = loop.time()
+        await line.close()
+        await dev.close()
+        return t1 - t0
+
+    assert asyncio.run(main()) < 0.01
+
+
+class _NullTap:
+    def on_rx(self, port, data, t_s):
+        pass
+
+    def on_tx(self, port, data, t_s):
+        pass
+
+    def on_event(self, port, event, detail, t_s):
+        pass
