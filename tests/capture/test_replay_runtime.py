@@ -107,7 +107,7 @@ def test_a_mission_recorded_at_speed_3_replays_bit_for_bit(tmp_path):
     had come due first, is replayed as late (the tap records when a read was given up)."""
     plan, start = _recorded_plan(tmp_path)
     _record(tmp_path, ["--speed", "3", "--bed", "2x2", "--start", start],
-            ["--plan", str(plan), "--start", "--speed", "3"], "-> turning")  # the mission started
+            ["--plan", str(plan), "--start", "--speed", "3"], "-> row")  # driving its first row
     out = subprocess.run([sys.executable, "-m", "raptor", "replay", str(tmp_path / "captures"),
                           "--json"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     report = json.loads(out.stdout)
