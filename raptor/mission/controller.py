@@ -92,9 +92,15 @@ def heading_error(yaw_rad: float, target_rad: float) -> float:
 
 
 def turn_in_place(yaw_rad: float, target_rad: float, control: ControlConfig,
-                  limits: LimitsConfig) -> Command:
-    """Zero forward speed and ω toward ``target_rad``; STILL once within tolerance."""
+                  limits: LimitsConfig, direction: int = 0) -> Command:
+    """Zero forward speed and ω toward ``target_rad``; STILL once within tolerance.
+    ``direction`` (+1 counter-clockwise, −1 clockwise, 0 the shorter way from here) is the way
+    the plan turns: a turn of nearly π would otherwise go whichever way the heading's noise
+    makes shorter, and the camera would sweep the other side of the robot than planned. Within
+    π/2 of the target it turns the shorter way (it corrects an overshoot)."""
     err = heading_error(yaw_rad, target_rad)
+    if direction and err * direction < 0 and abs(err) > math.pi / 2:
+        err += math.copysign(2.0 * math.pi, direction)
     if abs(err) <= control.heading_tolerance_rad:
         return STILL
     magnitude = min(control.turn_gain * abs(err), limits.max_omega_rad_s,

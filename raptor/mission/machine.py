@@ -334,7 +334,8 @@ class MissionMachine:
         if self.state is State.TURNING:
             motion = self._motion()
             assert isinstance(motion, Rotate)
-            cmd = turn_in_place(pose.yaw_rad, motion.heading_rad, self.control, self.limits)
+            cmd = turn_in_place(pose.yaw_rad, motion.heading_rad, self.control, self.limits,
+                                self._planned_turn_direction())
             if cmd == STILL:
                 self._next_motion(t_s, "turn complete")
             return cmd
@@ -382,6 +383,24 @@ class MissionMachine:
         log.info("mission %s -> %s: %s", tr.previous.value, tr.state.value, reason)
         if self.on_transition is not None:
             self.on_transition(tr)
+
+    def _planned_turn_direction(self) -> int:
+        """The way the current ``Rotate`` turns in the plan: the shorter way from the heading
+        the plan had before it (the start's, a straight's direction, an earlier rotate's) —
+        as the planner swept the camera (:func:`raptor.footprint.sweep.plan_moves`)."""
+        assert self.plan is not None
+        before = self.plan.start.yaw_rad
+        for m in reversed(self.plan.motions[:self.motion_index]):
+            if isinstance(m, Rotate):
+                before = m.heading_rad
+                break
+            if m.length_m > 1e-9:
+                before = m.heading_rad
+                break
+        motion = self.plan.motions[self.motion_index]
+        assert isinstance(motion, Rotate)
+        delta = heading_error(before, motion.heading_rad)
+        return 0 if abs(delta) < math.pi / 2 else (1 if delta > 0 else -1)
 
     def _motion(self) -> Straight | Rotate | None:
         assert self.plan is not None

@@ -214,3 +214,29 @@ def test_rolling_to_a_stop_after_a_pause_still_counts_along_the_row():
     r.m.resume(r.t)
     r.until(lambda: r.m.state is State.DONE)
     assert r.m.rows_completed == [0, 1]
+
+
+def test_a_turn_of_nearly_pi_goes_the_way_the_plan_turns():
+    """A plan's ``Rotate`` turns the shorter way from the plan's heading before it; at nearly π
+    the robot's measured heading (here 0.02 rad off, as a driven row leaves it) makes the
+    other way shorter, and the camera swept the other side: a 2 × 2 demo saw 95.19 % of its
+    99.56 % (the bottom strip between its rows unseen)."""
+    from raptor.plan import plan_from_json
+
+    plan = plan_from_json({
+        "schema": "raptor.plan/1", "bed": {"length_m": 2.0, "width_m": 2.0},
+        "start": {"x_m": 1.0, "y_m": 1.0, "yaw_rad": -math.pi / 2},
+        "motions": [
+            {"kind": "rotate", "at_m": [1.0, 1.0], "heading_rad": math.pi / 2 + 0.01}]})
+    # planned: from −π/2 to π/2 + 0.01 is −π + 0.01 the shorter way (clockwise); the robot
+    # stands at −π/2 + 0.02, from where counter-clockwise is shorter
+    r = Run(KinematicPose(1.0, 1.0, -math.pi / 2 + 0.02))
+    r.m.start(plan, r.t)
+    omegas = []
+    while r.m.state is not State.DONE:
+        r.t += DT
+        cmd = r.m.step(r.t, r.pose)
+        omegas.append(cmd.omega_rad_s)
+        r.pose.apply(cmd, DT)
+        assert r.t < 30.0
+    assert min(omegas) < 0 and max(omegas) <= 1e-9       # clockwise all the way, as planned
