@@ -14,6 +14,7 @@ reacquiring.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from statistics import median
@@ -50,8 +51,7 @@ class FixConsensus:
             return None
         mx = median(p[0] for p in self._recent)
         my = median(p[1] for p in self._recent)
-        close = [p for p in self._recent
-                 if (p[0] - mx) ** 2 + (p[1] - my) ** 2 <= self.radius_m ** 2]
+        close = [p for p in self._recent if math.hypot(p[0] - mx, p[1] - my) <= self.radius_m]
         if len(close) < self.need:
             return None
         return Agreement(median(p[0] for p in close), median(p[1] for p in close), len(close))

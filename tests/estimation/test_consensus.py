@@ -28,3 +28,13 @@ def test_scattered_fixes_never_agree_and_old_ones_leave_the_window():
 def test_bad_parameters_are_refused(need, window, radius):
     with pytest.raises(ValueError):
         FixConsensus(need, window, radius)
+
+
+def test_an_absurd_fix_is_outvoted_not_an_overflow():
+    """A corrupt fix of 1.3e154 m squared overflows a Python float (OverflowError, found by
+    the estimator's property test): the distance is a hypot, and the fix is simply not close."""
+    c = FixConsensus(need=2, window=3)
+    assert c.add(1.3407807929942597e+154, 0.0) is None
+    assert c.add(0.0, 0.0) is None
+    agreed = c.add(0.0, 0.0)
+    assert agreed is not None and (agreed.x_m, agreed.y_m) == (0.0, 0.0)

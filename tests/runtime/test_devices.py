@@ -94,6 +94,9 @@ def test_duty_and_currents_are_polled_at_25_hz_while_moving_and_handed_over_once
             self.t += 0.001
             self.transport.last_rx_t_s = self.t
 
+        async def write_due(self) -> None:
+            pass
+
         async def set_speeds(self, *a, **k) -> None:
             self._rx()
 
