@@ -18,6 +18,7 @@ from raptor.footprint.replan_order import best_order, reorder, units_of
 from raptor.mission.obstacles import ObstacleStore
 from raptor.mission.replan_local import replan_rest
 from raptor.plan import MotionRole, Plan, Pose2D, Rotate, Straight
+from tests.mission.util import zigzag_rows
 
 
 def euclid(pts: np.ndarray) -> np.ndarray:
@@ -73,16 +74,7 @@ MARK_X = (1.5, 1.8)
 
 def five_rows() -> Plan:
     """Rows 0.3 m apart (as on B3): the mark on row 0 also cuts row 1."""
-    x0, x1 = 0.35, BED[0] - 0.35
-    motions: list[Straight | Rotate] = []
-    for k, y in enumerate(YS):
-        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
-        if k:
-            prev = YS[k - 1]
-            motions += [Rotate((a, prev), math.pi / 2), Straight((a, prev), (a, y)),
-                        Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
-        motions.append(Straight((a, y), (b, y), row=k))
-    return Plan(BED[0], BED[1], Pose2D(x0, YS[0], 0.0), tuple(motions))
+    return zigzag_rows(BED[0], BED[1], YS)
 
 
 def sides(plan: Plan) -> list[str]:

@@ -3,8 +3,6 @@ beacon's accuracy, and a replan turns as close to a mark as its clearance allows
 
 from __future__ import annotations
 
-import math
-
 import pytest
 from shapely.geometry import box
 
@@ -13,7 +11,8 @@ from raptor.bed import rectangle
 from raptor.footprint.replan import replan_rest_cspace
 from raptor.mission.blocked import BlockedConfig
 from raptor.mission.obstacles import ObstacleStore
-from raptor.plan import Plan, Pose2D, Rotate, Straight
+from raptor.plan import Plan, Pose2D
+from tests.mission.util import zigzag_rows
 
 #: on B3 with the unmapped boxes the estimated contact lay 2.3 cm past the box's true face;
 #: the planner service's replan then turned 8 mm from the box and the robot hit it again
@@ -21,15 +20,7 @@ CONTACT_ERROR_M = 0.023
 
 
 def _three_rows() -> Plan:
-    x0, x1, ys = 0.35, 2.65, (0.35, 0.9, 1.45)
-    motions: list = []
-    for k, y in enumerate(ys):
-        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
-        if k:
-            motions += [Rotate((a, ys[k - 1]), math.pi / 2), Straight((a, ys[k - 1]), (a, y)),
-                        Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
-        motions.append(Straight((a, y), (b, y), row=k))
-    return Plan(3.0, 1.8, Pose2D(x0, ys[0], 0.0), tuple(motions))
+    return zigzag_rows(3.0, 1.8, (0.35, 0.9, 1.45))
 
 
 def test_the_mark_reaches_back_by_the_contact_margin(tmp_path) -> None:

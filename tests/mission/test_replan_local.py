@@ -11,20 +11,11 @@ from raptor.bed import rectangle
 from raptor.mission.obstacles import ObstacleStore
 from raptor.mission.replan_local import replan_rest
 from raptor.plan import Plan, Pose2D, Rotate, Straight
+from tests.mission.util import zigzag_rows
 
 
 def _three_rows(length_m: float = 3.0, width_m: float = 1.8) -> Plan:
-    x0, x1 = 0.35, length_m - 0.35
-    ys = (0.35, 0.9, 1.45)
-    motions: list = []
-    for k, y in enumerate(ys):
-        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
-        if k:
-            prev = ys[k - 1]
-            motions += [Rotate((a, prev), math.pi / 2), Straight((a, prev), (a, y)),
-                        Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
-        motions.append(Straight((a, y), (b, y), row=k))
-    return Plan(length_m, width_m, Pose2D(x0, ys[0], 0.0), tuple(motions))
+    return zigzag_rows(length_m, width_m, (0.35, 0.9, 1.45))
 
 
 #: the turning radius the replan keeps from a keep-out: body + clearance + tracking margin

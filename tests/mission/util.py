@@ -9,7 +9,7 @@ from pathlib import Path
 
 from raptor.config import parse_config
 from raptor.mission.controller import Command
-from raptor.plan import Plan, plan_from_json
+from raptor.plan import Plan, Pose2D, Rotate, Straight, plan_from_json
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "systemd" / "raptor.toml"
 
@@ -57,3 +57,19 @@ class KinematicPose:
         self.yaw_rad += cmd.omega_rad_s * dt_s
         self.x_m += cmd.v_m_s * math.cos(self.yaw_rad) * dt_s
         self.y_m += cmd.v_m_s * math.sin(self.yaw_rad) * dt_s
+
+
+def zigzag_rows(length_m: float, width_m: float, ys: tuple[float, ...],
+                margin_m: float = 0.35) -> Plan:
+    """Rows along x at ``ys`` from ``margin_m`` to ``length_m - margin_m``, driven alternately
+    out and back, joined by quarter turns and straights (the replan tests' plan)."""
+    x0, x1 = margin_m, length_m - margin_m
+    motions: list[Straight | Rotate] = []
+    for k, y in enumerate(ys):
+        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
+        if k:
+            prev = ys[k - 1]
+            motions += [Rotate((a, prev), math.pi / 2), Straight((a, prev), (a, y)),
+                        Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
+        motions.append(Straight((a, y), (b, y), row=k))
+    return Plan(length_m, width_m, Pose2D(x0, ys[0], 0.0), tuple(motions))
