@@ -198,6 +198,8 @@ class MissionMachine:
         self._short_row = False
         self._pause_after: tuple[int, str] | None = None
         self._backoff: _Backoff | None = None
+        #: the current Rotate's planned direction, computed once per motion (plan, index, dir)
+        self._turn_direction: tuple[Plan, int, int] | None = None
 
     # ---- commands -------------------------------------------------------------------------
 
@@ -387,8 +389,12 @@ class MissionMachine:
     def _planned_turn_direction(self) -> int:
         """The way the current ``Rotate`` turns in the plan: the shorter way from the heading
         the plan had before it (the start's, a straight's direction, an earlier rotate's) —
-        as the planner swept the camera (:func:`raptor.footprint.sweep.plan_moves`)."""
+        as the planner swept the camera (:func:`raptor.footprint.sweep.plan_moves`). Worked
+        out once per motion, not every tick of the turn."""
         assert self.plan is not None
+        cached = self._turn_direction
+        if cached is not None and cached[0] is self.plan and cached[1] == self.motion_index:
+            return cached[2]
         before = self.plan.start.yaw_rad
         for m in reversed(self.plan.motions[:self.motion_index]):
             if isinstance(m, Rotate):
@@ -400,7 +406,9 @@ class MissionMachine:
         motion = self.plan.motions[self.motion_index]
         assert isinstance(motion, Rotate)
         delta = heading_error(before, motion.heading_rad)
-        return 0 if abs(delta) < math.pi / 2 else (1 if delta > 0 else -1)
+        direction = 0 if abs(delta) < math.pi / 2 else (1 if delta > 0 else -1)
+        self._turn_direction = (self.plan, self.motion_index, direction)
+        return direction
 
     def _motion(self) -> Straight | Rotate | None:
         assert self.plan is not None
