@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tools.faults import fuzz as F
-from tools.faults.campaign import markdown
+from tools.faults.campaign import commit_label, markdown
 from tools.faults.verdict import Result
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -104,3 +104,8 @@ def test_usage_errors_exit_2(tmp_path):
                            "--only", "nope", "--out", str(tmp_path)], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "nope" in proc.stderr
+
+
+def test_the_commit_is_the_one_the_campaign_started_on():
+    assert commit_label("abc1234", "abc1234") == "abc1234"
+    assert commit_label("abc1234", "def5678") == "abc1234 (tree at the end: def5678)"

@@ -110,6 +110,12 @@ def commit() -> str:
         return "unknown"
 
 
+def commit_label(at_start: str, at_end: str) -> str:
+    """The commit a campaign ran on: read when it starts (each scenario runs the tree as it is
+    then); when the tree moved during the run, both, since later scenarios ran other code."""
+    return at_start if at_start == at_end else f"{at_start} (tree at the end: {at_end})"
+
+
 def markdown(results: list[Result], meta: dict) -> str:
     lines = [f"Fault campaign ({meta['size']}), {meta['date']}, commit {meta['commit']}, "
              f"speed {meta['speed']:g}×, {meta['wall_s']:.0f} s wall, "
@@ -143,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     ctx = Context(out=out, speed=args.speed, long=bool(args.long))
     results: list[Result] = []
+    started_at = commit()
     t0 = time.monotonic()
 
     def progress(r: Result, retry: bool = False) -> None:
@@ -153,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
 
     run_on_clock(_run_all(chosen, ctx, results, progress, args.retries),
                  ClockSpec.from_speed(args.speed))
-    meta = {"size": "long" if args.long else "short", "commit": commit(),
+    meta = {"size": "long" if args.long else "short", "commit": commit_label(started_at, commit()),
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
             "speed": args.speed, "wall_s": time.monotonic() - t0,
             "load_avg_end": os.getloadavg()[0]}
