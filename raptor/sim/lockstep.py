@@ -63,6 +63,8 @@ class FollowingLink:
         self.telemetry: dict[str, Any] = {}
         self.obstacles: list[dict[str, Any]] = []
         self.changed = asyncio.Event()
+        self.telemetry_count = 0
+        self._telemetry_published = asyncio.Event()
 
     def publish_pose(self, pose: dict[str, Any]) -> None:
         if self.inner is not None:
@@ -98,8 +100,23 @@ class FollowingLink:
 
     def publish_telemetry(self, telemetry: dict[str, Any]) -> None:
         self.telemetry = telemetry
+        self.telemetry_count += 1
+        self._telemetry_published.set()
         if self.inner is not None:
             self.inner.publish_telemetry(telemetry)
+
+    async def telemetry_after(self, count: int, timeout_s: float) -> bool:
+        """Wait until a telemetry message beyond the ``count``-th is published (at most
+        ``timeout_s``); whether one was. A run stopped at a final state waits for it, so that
+        its figures (the mission's energy) are the final ones, not up to a period old."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                while self.telemetry_count <= count:
+                    self._telemetry_published.clear()
+                    await self._telemetry_published.wait()
+        except TimeoutError:
+            return False
+        return True
 
     def publish_obstacle(self, obstacle: dict[str, Any]) -> None:
         self.obstacles.append(obstacle)
@@ -229,6 +246,8 @@ def run_lockstep(setup: LockstepSetup, plan: Plan, speed: float, *,
                 if s.get("state") in setup.stop_states and not (
                         s["state"] == "paused" and runtime.replanning):
                     stop_reason = f"mission {s['state']}"
+                    await follower.telemetry_after(
+                        follower.telemetry_count, 1.5 / cfg.link.telemetry_rate_hz)
                     runtime.request_shutdown(f"lockstep: mission {s['state']}")
                     return
                 if time.monotonic() - wall0 > setup.wall_timeout_s:

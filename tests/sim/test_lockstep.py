@@ -36,6 +36,21 @@ def test_host_stalls_slow_the_run_down_but_never_fault_it(tmp_path):
     assert not r.interrupted
 
 
+def test_a_finished_run_reports_telemetry_published_after_the_end(tmp_path):
+    """The report's energy is the last telemetry's: published once a second, the one before
+    ``done`` misses up to a second of the mission (5 J of the electronics alone)."""
+    done_t: list[float] = []
+
+    def on_state(status, t_s):
+        if status["state"] == "done" and not done_t:
+            done_t.append(status["t_s"])
+
+    setup = LockstepSetup(WORLD, tmp_path, link_enabled=False)
+    r = run_lockstep(setup, two_row_plan(), 50.0, on_state=on_state)
+    assert r.stop_reason == "mission done" and done_t
+    assert r.telemetry["t_s"] > done_t[0]
+
+
 def test_lockstep_capture_holds_the_real_bytes_and_replays_exactly(tmp_path):
     setup = LockstepSetup(WORLD, tmp_path, link_enabled=False)
     r = run_lockstep(setup, two_row_plan(), 50.0)
