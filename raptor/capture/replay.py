@@ -303,6 +303,8 @@ class ReplayTransport(Transport):
         self._done_at: list[float | None] = [None] * len(self._script.action_t_s)
         self._last_action = -1
         self._loop: asyncio.AbstractEventLoop | None = None
+        #: the loop when it is virtual (a replayed write then skips its sleep when it can)
+        self._vloop: VirtualEventLoop | None = None
         self._offset = 0.0
         self._next_in = 0
         self._next_open = 0
@@ -376,21 +378,24 @@ class ReplayTransport(Transport):
     async def _until_tx_due(self, loop: asyncio.AbstractEventLoop, now: float) -> float:
         due = self._script.tx[self._tx_done].t_s + self._offset
         if now < due:
-            if not (isinstance(loop, VirtualEventLoop) and loop.jump_if_idle(due - now)):
+            vloop = self._vloop
+            if not (vloop is not None and vloop.jump_if_idle(due - now)):
                 await asyncio.sleep(due - now)
             now = loop.time()
         return now
 
     async def write(self, data: bytes) -> None:
-        loop = self._bind()
-        if not self.is_open:
+        loop = self._loop or self._bind()
+        if not self._open or self._lost is not None:
             raise PortLost(f"{self.name}: {self._lost or 'not open'}")
         now = loop.time()
         data = bytes(data)
         self._tx_writes += 1
         script = self._script
+        tx = script.tx
         pos = self._tx_pos
-        expected = script.tx_stream[pos : pos + len(data)]
+        end = pos + len(data)
+        expected = script.tx_stream[pos:end]
         if expected != data and self.session.divergence is None:
             i = next((k for k, (a, b) in enumerate(zip(expected, data, strict=False)) if a != b),
                      len(expected))
@@ -400,16 +405,25 @@ class ReplayTransport(Transport):
             reason = ("tx bytes differ" if pos + i < len(script.tx_stream)
                       else "tx after the end of the recorded tx")
             self._diverge(now, rec_t, expected, data, reason, offset=pos + i)
-        elif self._tx_done < len(script.tx):
-            now = await self._until_tx_due(loop, now)
-        self._tx_pos = pos + len(data)
+        elif self._tx_done < len(tx):
+            due = tx[self._tx_done].t_s + self._offset  # (_until_tx_due, inlined)
+            if now < due:
+                vloop = self._vloop
+                if not (vloop is not None and vloop.jump_if_idle(due - now)):
+                    await asyncio.sleep(due - now)
+                now = loop.time()
+        self._tx_pos = end
         fails = None
-        while self._tx_done < len(script.tx):
-            c = script.tx[self._tx_done]
-            if c.start + len(c.data) > self._tx_pos:
+        k, n = self._tx_done, len(tx)
+        while k < n:
+            c = tx[k]
+            if c.start + len(c.data) > end:
                 break
-            self._tx_done += 1
-            self._max_lag_s = max(self._max_lag_s, abs(now - (c.t_s + self._offset)))
+            k += 1
+            self._tx_done = k
+            lag = abs(now - (c.t_s + self._offset))
+            if lag > self._max_lag_s:
+                self._max_lag_s = lag
             self._reproduced(c.action, now)
             fails = fails or c.fails
         if fails is not None:
@@ -417,7 +431,7 @@ class ReplayTransport(Transport):
             raise PortLost(f"{self.name}: {fails}")
 
     async def read(self, max_bytes: int = 4096) -> bytes:
-        loop = self._bind()
+        loop = self._loop or self._bind()
         absorbed = False
         while not self._rx:
             if not self._open or self._lost is not None:
@@ -433,16 +447,22 @@ class ReplayTransport(Transport):
                 # write): its loop, stalled, ran the I/O before the timer that cancels us here.
                 absorbed = True
                 self._absorbed += 1
-        data = bytes(self._rx[:max_bytes])
-        del self._rx[:max_bytes]
-        self._rx_pos += len(data)
+        rx = self._rx
+        if len(rx) <= max_bytes:
+            data = bytes(rx)
+            rx.clear()
+        else:
+            data = bytes(rx[:max_bytes])
+            del rx[:max_bytes]
+        rx_pos = self._rx_pos = self._rx_pos + len(data)
+        times = self._rx_times
         last = None
-        while self._rx_times and self._rx_times[0][0] <= self._rx_pos:
-            last = self._rx_times.popleft()
-        if last is not None and last[0] == self._rx_pos:
+        while times and times[0][0] <= rx_pos:
+            last = times.popleft()
+        if last is not None and last[0] == rx_pos:
             self.last_rx_t_s = last[1]
-        elif self._rx_times:  # the last byte returned is in a chunk not read to its end
-            self.last_rx_t_s = self._rx_times[0][1]
+        elif times:  # the last byte returned is in a chunk not read to its end
+            self.last_rx_t_s = times[0][1]
         self._rx_served += len(data)
         return data
 
@@ -496,6 +516,7 @@ class ReplayTransport(Transport):
     def _bind(self) -> asyncio.AbstractEventLoop:
         if self._loop is None:
             self._loop = asyncio.get_running_loop()
+            self._vloop = self._loop if isinstance(self._loop, VirtualEventLoop) else None
             self._offset = self.session.anchor(self._loop)
         return self._loop
 
@@ -524,33 +545,40 @@ class ReplayTransport(Transport):
         script = self._script
         incoming = script.incoming
         n = len(incoming)
+        i = self._next_in
         now = loop.time()
         offset = self._offset
         done_at = self._done_at
-        while self._next_in < n:
-            item = incoming[self._next_in]
-            due = item.t_s + offset
-            dep = item.dep
+        released = False
+        while i < n:
+            t_s, data, lost, dep = incoming[i]
+            due = t_s + offset
             if dep >= 0:
                 done = done_at[dep]
                 if done is None:
-                    return
+                    break
                 if script.action_is_open[dep]:
-                    due = max(due, done)  # a device streams whenever the host opens its port
+                    if done > due:  # a device streams whenever the host opens its port
+                        due = done
                 else:
-                    due = max(due, done + (item.t_s - script.action_t_s[dep]))
+                    done += t_s - script.action_t_s[dep]
+                    if done > due:
+                        due = done
             if due > now:
                 self._handle = loop.call_at(due, self._pump)
-                return
-            self._next_in += 1
-            if item.lost is None:
+                break
+            i += 1
+            self._next_in = i
+            released = True
+            if lost is None:
                 rx = self._rx
-                rx += item.data
+                rx += data
                 # the recorded time of the bytes, for last_rx_t_s (a reply may be released
                 # later than recorded, when its request was reproduced late)
-                self._rx_times.append((self._rx_pos + len(rx), item.t_s + offset))
+                self._rx_times.append((self._rx_pos + len(rx), t_s + offset))
             else:
-                self._mark_lost(item.lost)
+                self._mark_lost(lost)
+        if released:
             self._wake()
 
     def _mark_lost(self, reason: str) -> None:
