@@ -174,6 +174,8 @@ class PoseEstimator:
                                 c.odometry_scale_walk_sqrt_s ** 2])
         self._r_beacon = np.eye(2) * c.beacon_sigma_m ** 2
         self._r_gyro = np.array([[c.gyro_sigma_rad_s ** 2]])
+        #: the noise of a mean of n gyro samples, per n (the same few n every interval)
+        self._r_gyro_n: dict[int, np.ndarray] = {}
         self._r_heading = np.array([[c.heading_sigma_rad ** 2]])
         self._lever = (float(c.beacon_lever_arm_m[0]), float(c.beacon_lever_arm_m[1]))
         self._stats = {name: SensorStats() for name in ("wheels", "imu", "heading", "beacon")}
@@ -202,7 +204,7 @@ class PoseEstimator:
         """Cumulative encoder counts (FL, FR, BL, BR), forward positive, read at ``t_s``."""
         st = self._stats["wheels"]
         try:
-            now = tuple(int(n) for n in counts)
+            now = tuple(map(int, counts))
         except (TypeError, ValueError, OverflowError):
             now = ()
         if len(now) != 4:
@@ -219,11 +221,10 @@ class PoseEstimator:
             self._fresh("wheels", t_s)
             return
         dt_enc = t_s - prev_t
-        fl, fr, bl, br = (a - b for a, b in zip(self._last_counts, prev, strict=True))
-        deltas = (fl, fr, bl, br)
+        deltas = (now[0] - prev[0], now[1] - prev[1], now[2] - prev[2], now[3] - prev[3])
         c = self.config
         max_counts = c.max_wheel_speed_m_s * dt_enc / c.metres_per_count
-        if any(abs(d) > max_counts for d in deltas):
+        if max(abs(deltas[0]), abs(deltas[1]), abs(deltas[2]), abs(deltas[3])) > max_counts:
             st.gated += 1
             self._close_interval(t_s, None)
             return
@@ -429,9 +430,12 @@ class PoseEstimator:
         self._stale[sensor] = False
 
     def _check_timeouts(self, t_s: float) -> None:
+        t_reset_s, seen, timeout_s = self._t_reset_s, self._last_seen, self._timeout_s
         for sensor, stale in self._stale.items():
-            last = max(self._last_seen[sensor], self._t_reset_s)
-            if not stale and t_s - last > self._timeout_s[sensor]:
+            if stale:
+                continue
+            last = seen[sensor]
+            if t_s - (last if last >= t_reset_s else t_reset_s) > timeout_s[sensor]:
                 self._stale[sensor] = True
                 self._stats[sensor].timeouts += 1
 
@@ -523,8 +527,10 @@ class PoseEstimator:
                 iv.gyro_rad_s = kept
             if iv.gyro_rad_s:
                 n = len(iv.gyro_rad_s)
-                kf.gated_update(np.array([[sum(iv.gyro_rad_s) / n]]), H, hx,
-                                self._r_gyro / n, 0.0)
+                r = self._r_gyro_n.get(n)
+                if r is None:
+                    r = self._r_gyro_n[n] = self._r_gyro / n
+                kf.gated_update(np.array([[sum(iv.gyro_rad_s) / n]]), H, hx, r, 0.0)
                 if live:
                     self._fresh("imu", iv.t1_s)
         if iv.heading_rad is not None:
