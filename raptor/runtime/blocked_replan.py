@@ -33,7 +33,6 @@ from typing import Any, Protocol, runtime_checkable
 from raptor.bed import Bed
 from raptor.errors import RaptorError
 from raptor.geofence import check_fits_bed_exact
-from raptor.mission.replan_local import replan_rest
 from raptor.plan import Plan, Pose2D, Straight, plan_from_json
 
 log = logging.getLogger("raptor.runtime")
@@ -152,6 +151,10 @@ def run_replan(req: ReplanRequest, ask: AskPlanner | None,
             except RaptorError as exc:
                 note = f"planner service: {exc}"
         log.warning("blocked: %s; replanning locally", note)
+    # imported here: the local replanner (shapely cell geometry, the footprint ordering)
+    # is needed only once a robot is blocked, and every `raptor run`/`replay` would pay for it
+    from raptor.mission.replan_local import replan_rest
+
     local = replan_rest(req.plan, req.blocked_index, req.pose, req.bed)
     if local is None:
         return ReplanResult(req.id, None, None, note=note)

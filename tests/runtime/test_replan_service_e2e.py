@@ -195,8 +195,8 @@ def test_a_slow_replan_never_blocks_the_tick(tmp_path, monkeypatch):
         calls.append(time.monotonic())
         return real(*args, **kwargs)
 
-    for module in ("raptor.runtime.blocked_replan", "raptor.runtime.core"):
-        monkeypatch.setattr(f"{module}.replan_rest", slow, raising=False)
+    # run_replan imports it from there when a replan runs
+    monkeypatch.setattr(replan_local, "replan_rest", slow)
     sc = scenario(tmp_path, None, {"replan": "local"},
                   {"limits": {"max_overrun_s": 1.0, "device_timeout_s": 0.5}})
     durations: list[tuple[float, float]] = []       # (loop time, wall duration of the tick)
