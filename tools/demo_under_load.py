@@ -148,7 +148,9 @@ async def one_run(k: int, out: Path, demo_args: list[str], browser: Any) -> RunR
     report: dict[str, Any] = {}
     with contextlib.suppress(OSError, ValueError):
         report = json.loads((run_dir / "report.json").read_text())
-    cov = report.get("true_coverage_fraction")
+    bed = report.get("ceiling_bed") or {}
+    cov = (bed.get("visible_coverage_executed") if bed.get("target_is_rectangle") is False
+           else report.get("true_coverage_fraction"))   # a ceiling's target, not its rectangle
     return RunResult(k, demo.returncode if demo.returncode is not None else -1,
                      str(report.get("mission_state", "no report")),
                      str(report.get("mission_reason") or ""),

@@ -85,8 +85,10 @@ def bed_figures(plan_doc: dict[str, Any], driven: Trajectory, bed: Bed,
     ceiling = plan_doc.get("ceiling") or {}
     clearance, nearest = min_clearance_m(driven, bed)
     energy = energy or {}
+    x0, y0, x1, y1 = bed.outline.bounds
     return {
         "name": bed.name,
+        "target_is_rectangle": abs(bed.target.area - (x1 - x0) * (y1 - y0)) < 1e-6,
         "visible_coverage_executed": visible_coverage(driven, plan_doc, bed),
         "visible_coverage_predicted": ceiling.get("coverage_visible"),
         "min_clearance_m": clearance, "min_clearance_part": nearest,

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -254,6 +255,23 @@ def build_report(plan_doc: dict[str, Any], truth: Trajectory, capture: Any, *,
     return report
 
 
+def _coverage_rows(r: dict[str, Any], f: Callable[[Any, str], str]) -> list[tuple[str, str, str]]:
+    """The executed run's coverage rows. The executed figure is of the bed's bounding
+    rectangle; on a ceiling whose target is not that rectangle (an L, voids, obstacles) the
+    plan predicts the *visible* target's, and side by side they read as a 20-point miss (B3:
+    80.77 % against 99.61 %). There the rectangle's rows say what they are, and the
+    comparison is the bed section's visible coverage executed / predicted."""
+    executed = f(100 * r["true_coverage_fraction"], ".2f")
+    if (r.get("ceiling_bed") or {}).get("target_is_rectangle") is False:
+        return [("bounding rectangle seen, executed [%]", executed, ""),
+                ("bounding rectangle unseen [m²]", f(r["area_missed_m2"], ".4f"), "")]
+    predicted = r["predicted_coverage_fraction"]
+    return [("true coverage, executed [%]", executed, ""),
+            ("true coverage, predicted [%]",
+             f(None if predicted is None else 100 * predicted, ".2f"), ""),
+            ("area missed [m²]", f(r["area_missed_m2"], ".4f"), "")]
+
+
 def format_report(r: dict[str, Any]) -> str:
     def f(v: Any, fmt: str) -> str:
         return "n/a" if v is None else format(v, fmt)
@@ -265,11 +283,7 @@ def format_report(r: dict[str, Any]) -> str:
         ("executed path [m]", f(r["executed_path_m"], ".3f"), f(paper.get("path_m"), ".3f")),
         ("mission time at real-time scale [s]", f(r["mission_time_s"], ".1f"),
          f(paper.get("time_s"), ".2f")),
-        ("true coverage, executed [%]", f(100 * r["true_coverage_fraction"], ".2f"), ""),
-        ("true coverage, predicted [%]",
-         f(None if r["predicted_coverage_fraction"] is None
-           else 100 * r["predicted_coverage_fraction"], ".2f"), ""),
-        ("area missed [m²]", f(r["area_missed_m2"], ".4f"), ""),
+        *_coverage_rows(r, f),
         ("EKF position error RMS / max [m]",
          f"{f(r['ekf_rms_m'], '.4f')} / {f(r['ekf_max_m'], '.4f')}", ""),
         ("final pose error [m]", f(r["final_pose_error_m"], ".4f"), ""),

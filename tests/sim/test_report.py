@@ -109,3 +109,24 @@ def test_a_slowed_lockstep_run_says_how_fast_it_ran_and_names_the_drive_path():
     assert "ran at x1.50 instead of x5" in text
     assert "planned drive path [m]" in text and "mission ended" not in text
     assert advice(_figures(achieved_speed=4.8), lockstep=True) == []
+
+
+def test_a_ceiling_run_does_not_set_the_rectangle_against_the_visible_prediction():
+    """On B3 the bounding rectangle's coverage (80.77 %, voids counted as target) stood as
+    "true coverage, executed" above the plan's visible-target prediction (99.61 %)."""
+    from raptor.sim.report import format_report
+
+    plain = format_report(_figures())
+    assert "true coverage, executed [%]" in plain and "true coverage, predicted [%]" in plain
+    bed = {"name": "b3-l-shape", "target_is_rectangle": False, "visible_coverage_executed": 0.9959,
+           "visible_coverage_predicted": 0.9961, "bed_collisions": 0, "falls": 0,
+           "min_clearance_m": 0.043, "min_clearance_part": "rod", "time_s_measured": 918.8,
+           "time_s_predicted": 911.6, "energy_j_measured": 4933.0,
+           "energy_j_battery_truth": 4933.0, "energy_j_predicted": 4838.2,
+           "row_j_per_m": 26.27, "turn_j_per_rad": 12.3, "unmapped_contacts": {}}
+    text = format_report(_figures(ceiling_bed=bed))
+    assert "true coverage" not in text
+    assert "bounding rectangle seen, executed [%]" in text
+    assert "visible coverage executed / predicted [%]  99.59 / 99.61" in text
+    on_rectangle = format_report(_figures(ceiling_bed={**bed, "target_is_rectangle": True}))
+    assert "true coverage, executed [%]" in on_rectangle
