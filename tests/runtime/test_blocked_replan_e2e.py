@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 
 import pytest
 from shapely.geometry import box as shapely_box
 
 from raptor.clock import run as run_on_clock
 from raptor.geofence import body_at
-from raptor.plan import Plan, Pose2D, Rotate, Straight, plan_from_json, plan_hash
+from raptor.plan import Pose2D, Straight, plan_from_json, plan_hash
 from raptor.runtime.api import NullSink
 from raptor.runtime.telemetry import blocked_dict
 from raptor.sim.world import WorldConfig
+from tests.mission.util import zigzag_rows
 from tests.runtime.harness import VIRTUAL, Scenario, wait_until
 from tests.sim.unmapped_util import box, write_unmapped
 
@@ -30,22 +30,9 @@ BED = (3.0, 1.8)
 YS = (0.35, 0.9, 1.45)
 
 
-def three_rows() -> Plan:
-    x0, x1 = 0.35, BED[0] - 0.35
-    motions: list[Straight | Rotate] = []
-    for k, y in enumerate(YS):
-        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
-        if k:
-            prev = YS[k - 1]
-            motions += [Rotate((a, prev), math.pi / 2), Straight((a, prev), (a, y)),
-                        Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
-        motions.append(Straight((a, y), (b, y), row=k))
-    return Plan(BED[0], BED[1], Pose2D(x0, YS[0], 0.0), tuple(motions))
-
-
 def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_path):
     unmapped = write_unmapped(tmp_path / "unmapped.json", box(1.5, 0.2, 1.8, 0.5))
-    sc = Scenario(tmp_path, plan=three_rows(), line="nullmodem",
+    sc = Scenario(tmp_path, plan=zigzag_rows(*BED, YS), line="nullmodem",
                   overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]}},
                   world=WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
                                     start=(0.35, YS[0], 0.0), unmapped_file=str(unmapped)))
