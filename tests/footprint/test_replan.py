@@ -15,7 +15,7 @@ from raptor.footprint.replan import parse_replan_request, replan_request, replan
 from raptor.geofence import body_at, check_fits_bed_exact
 from raptor.plan import MotionRole, Pose2D, Rotate, Straight, plan_from_json
 from raptor.runtime.blocked_replan import given_up_by
-from tests.runtime.test_blocked_replan_e2e import three_rows
+from tests.mission.util import three_rows
 
 BOX = (1.5, 0.2, 1.8, 0.5)
 

@@ -4,6 +4,7 @@ a row seen in part is cut to the rest."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -13,34 +14,19 @@ from raptor.errors import UsageError
 from raptor.footprint.replan import parse_replan_request, replan_request, replan_rest_cspace
 from raptor.footprint.replan_seen import plan_footprint, seen_area, unseen_span
 from raptor.geofence import check_fits_bed_exact
-from raptor.plan import Plan, Pose2D, Rotate, Straight
+from raptor.plan import Plan, Pose2D, Straight
 from raptor.runtime.blocked_replan import ReplanRequest, driven_before
 from tests.footprint.test_replan import BOX, with_keepout
+from tests.mission.util import row_lengths_m as rows_m
+from tests.mission.util import three_rows
 
 #: B1's planned camera and mount (a ceiling plan's ``camera`` and ``design``)
 META = {"camera": {"height_m": 0.2251, "fov_rad": 0.92412},
         "design": {"x_m": -0.093, "y_m": -0.055, "alpha_rad": 0.754, "beta_rad": 0.687}}
-YS = (0.35, 0.9, 1.45)
 
 
 def three_rows_with_camera() -> Plan:
-    x0, x1 = 0.35, 2.65
-    motions: list[Straight | Rotate] = []
-    for k, y in enumerate(YS):
-        a, b = (x0, x1) if k % 2 == 0 else (x1, x0)
-        if k:
-            motions += [Rotate((a, YS[k - 1]), math.pi / 2), Straight((a, YS[k - 1]), (a, y)),
-                        Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
-        motions.append(Straight((a, y), (b, y), row=k))
-    return Plan(3.0, 1.8, Pose2D(x0, YS[0], 0.0), tuple(motions), META)
-
-
-def rows_m(plan: Plan) -> dict[int, float]:
-    out: dict[int, float] = {}
-    for m in plan.motions:
-        if isinstance(m, Straight) and m.row is not None:
-            out[m.row] = out.get(m.row, 0.0) + m.length_m
-    return out
+    return dataclasses.replace(three_rows(), meta=META)
 
 
 def test_a_row_seen_whole_is_not_driven_again_and_one_seen_in_part_is_cut() -> None:

@@ -20,7 +20,7 @@ from raptor.runtime.blocked_replan import ReplanRequest, run_replan
 from tests.footprint.test_replan import BOX, with_keepout
 from tests.link.conftest import client_settings, running_robot
 from tests.link.test_planner_service import service
-from tests.runtime.test_blocked_replan_e2e import three_rows
+from tests.mission.util import three_rows
 
 
 def request(timeout_s: float) -> ReplanRequest:

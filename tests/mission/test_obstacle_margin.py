@@ -11,16 +11,12 @@ from raptor.bed import rectangle
 from raptor.footprint.replan import replan_rest_cspace
 from raptor.mission.blocked import BlockedConfig
 from raptor.mission.obstacles import ObstacleStore
-from raptor.plan import Plan, Pose2D
-from tests.mission.util import zigzag_rows
+from raptor.plan import Pose2D
+from tests.mission.util import three_rows
 
 #: on B3 with the unmapped boxes the estimated contact lay 2.3 cm past the box's true face;
 #: the planner service's replan then turned 8 mm from the box and the robot hit it again
 CONTACT_ERROR_M = 0.023
-
-
-def _three_rows() -> Plan:
-    return zigzag_rows(3.0, 1.8, (0.35, 0.9, 1.45))
 
 
 def test_the_mark_reaches_back_by_the_contact_margin(tmp_path) -> None:
@@ -44,7 +40,7 @@ def test_a_replan_keeps_the_clearance_from_a_box_nearer_than_the_estimated_conta
               BlockedConfig().contact_margin_m)
     backed = Pose2D(contact_x - geofence.DEFAULT_BODY.front_m - BlockedConfig().backoff_m,
                     0.35, 0.0)
-    res = replan_rest_cspace(_three_rows(), 0, backed, (), store.working_bed())
+    res = replan_rest_cspace(three_rows(), 0, backed, (), store.working_bed())
     gaps = [p.geometry.distance(true_box) - p.inflate_m
             for p in geofence.placements(res.plan)]
     assert min(gaps) >= geofence.DEFAULT_CLEARANCE_M - 1e-9, min(gaps)

@@ -11,12 +11,7 @@ from raptor.bed import rectangle
 from raptor.mission.obstacles import ObstacleStore
 from raptor.mission.replan_local import replan_rest
 from raptor.plan import Plan, Pose2D, Rotate, Straight
-from tests.mission.util import zigzag_rows
-
-
-def _three_rows(length_m: float = 3.0, width_m: float = 1.8) -> Plan:
-    return zigzag_rows(length_m, width_m, (0.35, 0.9, 1.45))
-
+from tests.mission.util import row_lengths_m, three_rows
 
 #: the turning radius the replan keeps from a keep-out: body + clearance + tracking margin
 R_TURN_M = (geofence.DEFAULT_BODY.turn_radius_m + geofence.DEFAULT_CLEARANCE_M
@@ -32,14 +27,6 @@ def _never_crosses(plan: Plan, marks: list) -> None:
             assert d >= geofence.DEFAULT_CLEARANCE_M - 1e-9, (p, d)
 
 
-def _rows(plan: Plan) -> dict[int, float]:
-    out: dict[int, float] = {}
-    for m in plan.motions:
-        if isinstance(m, Straight) and m.row is not None:
-            out[m.row] = out.get(m.row, 0.0) + m.length_m
-    return out
-
-
 def test_the_blocked_row_goes_on_past_the_keepout_and_only_the_unreachable_is_given_up(
         tmp_path) -> None:
     bed = rectangle(3.0, 1.8)
@@ -48,7 +35,7 @@ def test_the_blocked_row_goes_on_past_the_keepout_and_only_the_unreachable_is_gi
     working = store.working_bed()
     mark = store.obstacles[0].footprint(bed.outline)
     assert mark is not None and mark.bounds == pytest.approx((1.5, 0.2, 1.8, 0.5))
-    plan = _three_rows()
+    plan = three_rows()
     assert geofence.check_plan(plan, working)            # the old plan crosses the mark
     pose = Pose2D(1.205, 0.35, 0.0)     # backed off 10 cm: room to turn (radius 0.26 m)
     local = replan_rest(plan, 0, pose, working)
@@ -70,7 +57,7 @@ def test_the_blocked_row_goes_on_past_the_keepout_and_only_the_unreachable_is_gi
     # given up: only the stretch of row 0 from the robot to where it can turn past the mark
     assert local.given_up_rows == (0,) and local.lost_rows == ()
     assert local.given_up_row_m == pytest.approx(1.8 + R_TURN_M - pose.x_m, abs=0.005)
-    assert _rows(local.plan) == pytest.approx({0: 2.65 - 1.8 - R_TURN_M, 1: 2.3, 2: 2.3},
+    assert row_lengths_m(local.plan) == pytest.approx({0: 2.65 - 1.8 - R_TURN_M, 1: 2.3, 2: 2.3},
                                               abs=0.005)
 
 
@@ -81,7 +68,7 @@ def test_a_later_row_a_keepout_cuts_is_split_and_both_parts_are_kept(tmp_path) -
     store.add(1.5, 0.35, 0.3, 1.0, "travel", "test", (1.305, 0.35, 0.0))     # row 0, now
     working = store.working_bed()
     marks = [m for ob in store.obstacles if (m := ob.footprint(bed.outline))]
-    plan = _three_rows()
+    plan = three_rows()
     local = replan_rest(plan, 0, Pose2D(1.205, 0.35, 0.0), working)
     assert local is not None
     assert geofence.check_plan(local.plan, working) == []
@@ -91,7 +78,7 @@ def test_a_later_row_a_keepout_cuts_is_split_and_both_parts_are_kept(tmp_path) -
     assert sorted(sorted((m.from_m[0], m.to_m[0])) for m in row2) == [
         [0.35, pytest.approx(0.9 - R_TURN_M, abs=0.005)],
         [pytest.approx(1.2 + R_TURN_M, abs=0.005), 2.65]]
-    assert _rows(local.plan)[1] == pytest.approx(2.3)     # row 1 untouched
+    assert row_lengths_m(local.plan)[1] == pytest.approx(2.3)     # row 1 untouched
     assert set(local.given_up_rows) == {0, 2} and local.lost_rows == ()
     cut = (0.9 - R_TURN_M) - 0.35 + 2.65 - (1.2 + R_TURN_M)
     assert local.given_up_row_m == pytest.approx(
@@ -124,7 +111,7 @@ def test_what_cannot_be_reached_past_a_keepout_across_a_corridor_is_given_up(
     assert local is not None
     assert geofence.check_plan(local.plan, working) == []
     turn_at = 1.5 - R_TURN_M
-    assert _rows(local.plan) == pytest.approx({0: turn_at - 1.0, 1: turn_at - 0.35},
+    assert row_lengths_m(local.plan) == pytest.approx({0: turn_at - 1.0, 1: turn_at - 0.35},
                                               abs=0.005)
     assert local.given_up_row_m == pytest.approx(2.65 - turn_at + 2.3 - (turn_at - 0.35),
                                                  abs=0.01)
@@ -135,7 +122,7 @@ def test_the_area_given_up_is_the_length_given_up_times_the_row_spacing(tmp_path
 
     store = ObstacleStore(tmp_path, rectangle(3.0, 1.8), fsync=False)
     store.add(1.5, 0.35, 0.3, 1.0, "travel", "test", (1.305, 0.35, 0.0))
-    plan = _three_rows()
+    plan = three_rows()
     assert row_spacing_m(plan) == pytest.approx(0.55)
     pose = Pose2D(1.205, 0.35, 0.0)
     local = replan_rest(plan, 0, pose, store.working_bed())

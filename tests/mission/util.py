@@ -73,3 +73,22 @@ def zigzag_rows(length_m: float, width_m: float, ys: tuple[float, ...],
                         Rotate((a, y), 0.0 if k % 2 == 0 else math.pi)]
         motions.append(Straight((a, y), (b, y), row=k))
     return Plan(length_m, width_m, Pose2D(x0, ys[0], 0.0), tuple(motions))
+
+
+#: the replan tests' 3 × 1.8 m bed and its three rows
+REPLAN_BED = (3.0, 1.8)
+REPLAN_YS = (0.35, 0.9, 1.45)
+
+
+def three_rows() -> Plan:
+    """The replan tests' plan: three rows over :data:`REPLAN_BED` at :data:`REPLAN_YS`."""
+    return zigzag_rows(*REPLAN_BED, REPLAN_YS)
+
+
+def row_lengths_m(plan: Plan) -> dict[int, float]:
+    """Metres of each row a plan still drives (a row cut in pieces is summed)."""
+    out: dict[int, float] = {}
+    for m in plan.motions:
+        if isinstance(m, Straight) and m.row is not None:
+            out[m.row] = out.get(m.row, 0.0) + m.length_m
+    return out

@@ -20,19 +20,18 @@ from raptor.plan import Pose2D, Straight, plan_from_json, plan_hash
 from raptor.runtime.api import NullSink
 from raptor.runtime.telemetry import blocked_dict
 from raptor.sim.world import WorldConfig
-from tests.mission.util import zigzag_rows
+from tests.mission.util import REPLAN_BED, REPLAN_YS, three_rows
 from tests.runtime.harness import VIRTUAL, Scenario, wait_until
 from tests.sim.unmapped_util import box, write_unmapped
 
 #: the margin on the 0.5 s limits: one control tick (the detector runs in the tick)
 TICK_S = 0.02
-BED = (3.0, 1.8)
-YS = (0.35, 0.9, 1.45)
+BED, YS = REPLAN_BED, REPLAN_YS
 
 
 def test_unmapped_box_on_a_row_is_replanned_around_and_the_mission_finishes(tmp_path):
     unmapped = write_unmapped(tmp_path / "unmapped.json", box(1.5, 0.2, 1.8, 0.5))
-    sc = Scenario(tmp_path, plan=zigzag_rows(*BED, YS), line="nullmodem",
+    sc = Scenario(tmp_path, plan=three_rows(), line="nullmodem",
                   overrides={"mission": {"bed_length_m": BED[0], "bed_width_m": BED[1]}},
                   world=WorldConfig(bed_length_m=BED[0], bed_width_m=BED[1],
                                     start=(0.35, YS[0], 0.0), unmapped_file=str(unmapped)))

@@ -36,8 +36,10 @@ from raptor.plan import Pose2D, Straight, plan_from_json, plan_hash
 from raptor.sim.config import dumps_toml
 from raptor.sim.procs import ProcessGroup, free_port
 from raptor.sim.world import WorldConfig
+from tests.mission.util import REPLAN_BED as BED
+from tests.mission.util import REPLAN_YS as YS
+from tests.mission.util import three_rows
 from tests.runtime.harness import VIRTUAL, Scenario, config_doc, wait_until
-from tests.runtime.test_blocked_replan_e2e import BED, YS, three_rows
 from tests.sim.unmapped_util import box, write_unmapped
 
 pytestmark = pytest.mark.slow
