@@ -82,6 +82,7 @@ from raptor.footprint.coverage_raster import (
 from raptor.footprint.cspace import CSpace
 from raptor.footprint.order import Roadmap, Tour, solve_order
 from raptor.footprint.pockets import Pocket, find_pockets
+from raptor.footprint.refine import refine
 from raptor.footprint.row_order import RowOrder, distinct, drive_order
 from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
@@ -125,12 +126,16 @@ class CeilingConfig:
     #: a pocket scan is driven only when it sees at least this much per second it costs
     #: (the rows see ~0.1 m²/s: coverage is worth more than time, but not at any price)
     pocket_rate_m2_s: float = 0.005
+    #: evaluations of the local refinement after NSGA-II (:mod:`raptor.footprint.refine`),
+    #: shared by the seed directions; 0 turns it off
+    refine_evals: int = 0
 
     def __post_init__(self) -> None:
         checks = {"clearance_m": self.clearance_m >= 0, "tracking_m": self.tracking_m >= 0,
                   "resolution_m": self.resolution_m >= 0, "pitch_m": self.pitch_m >= 0,
                   "pocket_min_m2": self.pocket_min_m2 >= 0,
                   "pocket_rate_m2_s": self.pocket_rate_m2_s >= 0,
+                  "refine_evals": self.refine_evals >= 0,
                   "robust_from_fraction": 0.0 <= self.robust_from_fraction <= 1.0,
                   "mount_bounds": len(self.mount_bounds) == 4
                   and all(lo <= hi for lo, hi in self.mount_bounds)}
@@ -1154,12 +1159,15 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
         res = minimize(_Problem(), NSGA2(pop_size=pop, sampling=init, eliminate_duplicates=True),
                        ("n_gen", gens), seed=seed, callback=_Cb(), verbose=False)
         n_eval = int(res.algorithm.evaluator.n_eval) + screened
+        X, F, refined = refine(np.atleast_2d(res.X), np.atleast_2d(res.opt.get("full")),
+                               pool.evaluate, lambda f: pick(f, ctx.visible_m2), lo, hi,
+                               len(ctx.seed_angles()), cfg.refine_evals, 2 * workers,
+                               np.random.default_rng(seed), search)
+        n_eval += refined
     except BaseException:
         pool.close(abort=True)
         raise
     pool.close()
-    X = np.atleast_2d(res.X)
-    F = np.atleast_2d(res.opt.get("full"))
     order = np.argsort(F[:, 2])
     X, F = X[order], F[order]
     i = _confirm_floor(X, F, ctx, (select or select_default)(F, ctx.visible_m2),

@@ -33,7 +33,7 @@ OPTION_OF = {
     "gens": "--gens", "seed": "--seed", "workers": "--workers", "select": "--select",
     "max_path_m": "--max-path", "evaluate": "--evaluate", "max_time_s": "--max-time",
     "max_energy_wh": "--max-energy", "coverage_margin": "--coverage-margin", "dask": "--dask",
-    "bed_file": "--bed-file", "robot_config": "--robot-config",
+    "bed_file": "--bed-file", "robot_config": "--robot-config", "refine": "--refine",
 }
 
 
@@ -67,6 +67,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--coverage-margin", metavar="SHARE",
                    help="quickest: plans missing at most SHARE of the target more than the best "
                    "(ceiling 0.005, true 0.001 = 0.1 percentage points)")
+    p.add_argument("--refine", metavar="N",
+                   help="ceiling model: N evaluations of a local search after NSGA-II, shared "
+                   "by the sweep directions, around the selected design (default 0: none)")
     p.add_argument("--dask", metavar="ADDRESS",
                    help="evaluate populations on the Dask scheduler at ADDRESS "
                    "(e.g. tcp://127.0.0.1:8786) instead of local processes")
@@ -130,6 +133,8 @@ def build_request(args: argparse.Namespace) -> dict:
             request[key] = _int(getattr(args, key), f"--{key}")
     if args.workers is not None:
         request["workers"] = _int(args.workers, "--workers")
+    if args.refine is not None:
+        request["refine"] = _int(args.refine, "--refine")
     if args.max_path is not None:
         request["max_path_m"] = _floats(args.max_path, "--max-path", 1, ",",
                                         "a path length in metres (> 0)")[0]

@@ -73,6 +73,8 @@ MAX_POP = 100_000
 #: (:func:`raptor.footprint.ceiling.default_budget`)
 DEFAULT_BUDGET = (100, 50)
 MAX_GENS = 100_000
+#: evaluations of the ceiling planner's local refinement a request may ask for
+MAX_REFINE = 100_000
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,8 @@ class PlanRequest:
     motion_limits: MotionLimits = field(default_factory=MotionLimits)
     energy_model: EnergyModel = field(default_factory=EnergyModel)
     robot_config_given: bool = False
+    #: evaluations of the ceiling planner's local refinement after NSGA-II (0: none)
+    refine_evals: int = 0
 
     @property
     def limits(self) -> Limits:
@@ -148,7 +152,7 @@ def parse_request(request: Any) -> PlanRequest:
         raise UsageError("request", "must be a JSON object")
     known = {"bed", "camera", "bounds", "robot", "model", "rows", "design", "algorithm", "pop",
              "gens", "seed", "workers", "select", "max_path_m", "evaluate", "max_time_s",
-             "max_energy_wh", "coverage_margin", "dask", "bed_file", "robot_config"}
+             "max_energy_wh", "coverage_margin", "dask", "bed_file", "robot_config", "refine"}
     unknown = sorted(set(request) - known)
     if unknown:
         raise UsageError(unknown[0], f"unknown field; allowed: {', '.join(sorted(known))}")
@@ -242,7 +246,8 @@ def parse_request(request: Any) -> PlanRequest:
                                                              1, 64),
         _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
         max_path, evaluate, max_time, max_energy, margin, dask, bed_file, motion_limits,
-        energy_model, request.get("robot_config") is not None)
+        energy_model, request.get("robot_config") is not None,
+        _integer(request.get("refine", 0), "refine", 0, MAX_REFINE))
 
 
 def selection_json(req: PlanRequest, chosen: int,
@@ -766,7 +771,7 @@ def ceiling_config(req: PlanRequest):
     return ceiling.CeilingConfig(
         camera=_camera_model(req), body=_body(req),
         mount_bounds=tuple(req.bounds[k] for k in paper_model.DESIGN_KEYS),
-        limits=req.motion_limits, energy=req.energy_model)
+        limits=req.motion_limits, energy=req.energy_model, refine_evals=req.refine_evals)
 
 
 def ceiling_member(req: PlanRequest, search: dict[str, float]) -> dict[str, Any]:
