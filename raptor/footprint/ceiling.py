@@ -1162,7 +1162,8 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
         X, F, refined = refine(np.atleast_2d(res.X), np.atleast_2d(res.opt.get("full")),
                                pool.evaluate, lambda f: pick(f, ctx.visible_m2), lo, hi,
                                len(ctx.seed_angles()), cfg.refine_evals, 2 * workers,
-                               np.random.default_rng(seed), search)
+                               np.random.default_rng(seed), search,
+                               COVERAGE_MARGIN * ctx.visible_m2)
         n_eval += refined
     except BaseException:
         pool.close(abort=True)

@@ -27,21 +27,21 @@ def pick(F: np.ndarray) -> int:
 def test_no_budget_is_the_identity():
     X = np.array([[0.1, 0.5, 0.5, 0.5, 0.5, 0.0, 0.5, 0.5]])
     F = toy(X)
-    X2, F2, n = refine(X, F, toy, pick, LO, HI, 3, 0, 4, np.random.default_rng(1), [0, 2])
+    X2, F2, n = refine(X, F, toy, pick, LO, HI, 3, 0, 4, np.random.default_rng(1), [0, 2], 0.01)
     assert n == 0 and X2 is X and F2 is F
 
 
 def test_it_finds_the_better_direction_and_keeps_a_front():
     X = np.array([[0.1, 0.5, 0.5, 0.5, 0.5, 0.0, 0.9, 0.5]])   # direction 0, x0 far off
     F = toy(X)
-    X2, F2, n = refine(X, F, toy, pick, LO, HI, 3, 120, 4, np.random.default_rng(1), [0, 2])
+    X2, F2, n = refine(X, F, toy, pick, LO, HI, 3, 120, 4, np.random.default_rng(1), [0, 2], 0.01)
     assert n == 120
     best = X2[pick(F2)]
     assert int(best[SWEEP_SEED]) == 2 and F2[pick(F2), 0] < 0.1 < F[0, 0]
     for i in range(len(F2)):        # non-dominated in (missed, time)
         assert not any((F2[j, [0, 2]] <= F2[i, [0, 2]]).all()
                        and (F2[j, [0, 2]] < F2[i, [0, 2]]).any() for j in range(len(F2)))
-    X3, F3, _ = refine(X, F, toy, pick, LO, HI, 3, 120, 4, np.random.default_rng(1), [0, 2])
+    X3, F3, _ = refine(X, F, toy, pick, LO, HI, 3, 120, 4, np.random.default_rng(1), [0, 2], 0.01)
     assert np.array_equal(X2, X3) and np.array_equal(F2, F3)
 
 
