@@ -1012,6 +1012,10 @@ class Progress:
     best_time_s: float
     evaluations: int
     elapsed_s: float
+    #: evaluations of the local refinement done so far (None during NSGA-II), of
+    #: ``refine_evals``
+    refined: int | None = None
+    refine_evals: int = 0
 
 
 @dataclass
@@ -1111,7 +1115,8 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
              progress: Callable[[Progress], None] | None = None,
              select: Callable[[np.ndarray, float], int] | None = None) -> CeilingResult:
     """NSGA-II over :data:`VARIABLES` on the four :data:`OBJECTIVES` of ``bed``. Same seed →
-    same front. ``progress`` after every generation; ``select(objectives, visible_m2)`` picks
+    same front. ``progress`` after every generation and every batch of the refinement;
+    ``select(objectives, visible_m2)`` picks
     the plan (default :func:`select_default`)."""
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.core.callback import Callback
@@ -1139,18 +1144,21 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
 
     pick = select or select_default
 
+    def emit(F: np.ndarray, generation: int, evaluations: int, refined: int | None) -> None:
+        if progress is None:
+            return
+        cov = 1.0 - F[:, 0] / max(ctx.visible_m2, 1e-12)
+        try:           # the time of the plan the selection would pick now, by the same rule
+            time_s = float(F[pick(F, ctx.visible_m2), 2])
+        except UsageError:                         # no member meets the request's limits yet
+            time_s = math.nan
+        progress(Progress(generation, gens, float(cov.max()), time_s, evaluations,
+                          time.perf_counter() - t0, refined, cfg.refine_evals))
+
     class _Cb(Callback):
         def notify(self, algorithm):
-            if progress is None:
-                return
-            F = algorithm.opt.get("full")
-            cov = 1.0 - F[:, 0] / max(ctx.visible_m2, 1e-12)
-            try:       # the time of the plan the selection would pick now, by the same rule
-                time_s = float(F[pick(F, ctx.visible_m2), 2])
-            except UsageError:                     # no member meets the request's limits yet
-                time_s = math.nan
-            progress(Progress(int(algorithm.n_gen), gens, float(cov.max()), time_s,
-                              int(algorithm.evaluator.n_eval), time.perf_counter() - t0))
+            emit(algorithm.opt.get("full"), int(algorithm.n_gen),
+                 int(algorithm.evaluator.n_eval), None)
 
     try:
         seeds, screened = _screen(candidates, pool, search, max(1, pop // 2))
@@ -1159,8 +1167,18 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
         res = minimize(_Problem(), NSGA2(pop_size=pop, sampling=init, eliminate_duplicates=True),
                        ("n_gen", gens), seed=seed, callback=_Cb(), verbose=False)
         n_eval = int(res.algorithm.evaluator.n_eval) + screened
-        X, F, refined = refine(np.atleast_2d(res.X), np.atleast_2d(res.opt.get("full")),
-                               pool.evaluate, lambda f: pick(f, ctx.visible_m2), lo, hi,
+        seen = [np.atleast_2d(res.opt.get("full"))]
+
+        def refining(x: np.ndarray) -> np.ndarray:
+            """An evaluation of the refinement, reported as progress like a generation."""
+            f = pool.evaluate(x)
+            seen.append(f)
+            done = sum(len(s) for s in seen[1:])
+            emit(np.vstack(seen), gens, n_eval - screened + done, done)
+            return f
+
+        X, F, refined = refine(np.atleast_2d(res.X), seen[0],
+                               refining, lambda f: pick(f, ctx.visible_m2), lo, hi,
                                len(ctx.seed_angles()), cfg.refine_evals, 2 * workers,
                                np.random.default_rng(seed), search,
                                COVERAGE_MARGIN * ctx.visible_m2)

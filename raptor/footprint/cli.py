@@ -186,15 +186,20 @@ def _robot_config(path: str) -> dict:
 
 
 class Progress:
-    """What a long planning run shows on stderr: generation, best coverage so far (with its
-    path), elapsed time and ETA. On a terminal one line redrawn in place; otherwise a plain line
-    every ``every_s`` (none for a run shorter than that) and one at the end; nothing with
-    ``quiet``."""
+    """What a long planning run shows on stderr: generation (or, during the ceiling planner's
+    refinement, ``refine k/N`` evaluations), best coverage so far (with its path or the
+    selected plan's time), elapsed time and ETA. On a terminal one line redrawn in place;
+    otherwise a plain line every ``every_s`` (none for a run shorter than that), one when the
+    refinement starts and one at the end; nothing with ``quiet``. ``nsga2_share``: the
+    fraction of the run the generations make up (the rest is the refinement's)."""
 
     def __init__(self, gens: int, stream: TextIO | None = None, quiet: bool = False,
-                 every_s: float = 5.0, clock: Callable[[], float] = time.monotonic) -> None:
+                 every_s: float = 5.0, clock: Callable[[], float] = time.monotonic,
+                 nsga2_share: float = 1.0) -> None:
         self.stream = stream or sys.stderr
         self.gens, self.quiet, self.every_s, self.clock = max(1, gens), quiet, every_s, clock
+        self.nsga2_share = nsga2_share
+        self.refining = False
         self.tty = self.stream.isatty()
         self.t0 = clock()
         self.last_line_t = -math.inf
@@ -211,10 +216,12 @@ class Progress:
         self.fraction = fraction
         now = self.clock()
         line = self.line(now)
+        started = "refine_evals" in self.best and not self.refining
+        self.refining = self.refining or started
         if self.tty:
             self.stream.write("\r" + line.ljust(78))
             self.drawn = True
-        elif (now - max(self.last_line_t, self.t0) >= self.every_s
+        elif (started or now - max(self.last_line_t, self.t0) >= self.every_s
               or (fraction >= 1.0 and self.last_line_t > -math.inf)):
             self.stream.write(line + "\n")
             self.last_line_t = now
@@ -222,8 +229,12 @@ class Progress:
 
     def line(self, now: float) -> str:
         elapsed = now - self.t0
-        gen = min(self.gens, round(self.fraction * self.gens))
-        parts = [f"planning: gen {gen}/{self.gens}"]
+        if "refine_evals" in self.best:
+            parts = [f"planning: refine {int(self.best['refined'])}/"
+                     f"{int(self.best['refine_evals'])}"]
+        else:
+            done = min(1.0, self.fraction / self.nsga2_share) if self.nsga2_share > 0 else 1.0
+            parts = [f"planning: gen {min(self.gens, round(done * self.gens))}/{self.gens}"]
         if "coverage_fraction" in self.best:
             best = f"best coverage {100 * self.best['coverage_fraction']:.2f} %"
             if "time_s" in self.best:
@@ -356,8 +367,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     try:
         try:
-            gens = service.parse_request(request).gens     # also: every value checked now
-            progress = Progress(gens, quiet=args.quiet)
+            req = service.parse_request(request)           # every value checked now
+            progress = Progress(req.gens, quiet=args.quiet,
+                                nsga2_share=service.nsga2_share(req))
             try:
                 doc = service.plan_request(request, progress=progress, report=progress.report)
             finally:

@@ -23,7 +23,9 @@ Request fields (all optional; defaults in brackets):
   [ceiling: by the bed's area, :func:`raptor.footprint.ceiling.default_budget`; else 100];
   ``gens`` ≥ 1 [ceiling: by its area; else 50]; ``seed`` ≥ 0 [1]; ``workers`` ≥ 1 processes
   evaluating each generation [min(2, CPUs)] (the closed form runs in-process); ``dask`` a
-  scheduler address: evaluate on that cluster instead
+  scheduler address: evaluate on that cluster instead; ``refine`` ≥ 0 [0] evaluations of
+  the ceiling planner's local search after NSGA-II (:mod:`raptor.footprint.refine`; refused
+  with the other models)
 * ``select`` ``quickest`` | ``knee`` | ``min-area`` | ``min-path`` | ``max-coverage`` [paper
   model: knee; ceiling and true: quickest — the quickest plan within ``coverage_margin`` (a
   share of the target [ceiling: 0.005, and never below 99.5 % when the best reaches it; true:
@@ -233,6 +235,10 @@ def parse_request(request: Any) -> PlanRequest:
     evaluate = request.get("evaluate", False)
     if not isinstance(evaluate, bool):
         raise UsageError("evaluate", f"must be true or false, got {evaluate!r}")
+    refine_evals = _integer(request.get("refine", 0), "refine", 0, MAX_REFINE)
+    if refine_evals and model != "ceiling":
+        raise UsageError("refine", f"only the ceiling planner (the default model) has a local "
+                         f"refinement; the {model} model has none")
     return PlanRequest(
         length_m, width_m, camera, bounds, robot_l, robot_w,
         model,
@@ -246,8 +252,7 @@ def parse_request(request: Any) -> PlanRequest:
                                                              1, 64),
         _choice(request.get("select") or DEFAULT_RULE[model], "select", RULES),
         max_path, evaluate, max_time, max_energy, margin, dask, bed_file, motion_limits,
-        energy_model, request.get("robot_config") is not None,
-        _integer(request.get("refine", 0), "refine", 0, MAX_REFINE))
+        energy_model, request.get("robot_config") is not None, refine_evals)
 
 
 def selection_json(req: PlanRequest, chosen: int,
@@ -701,9 +706,11 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
     def on_generation(p: ceiling.Progress) -> None:
         if report is not None:
             report({"coverage_fraction": p.best_coverage}
-                   | ({"time_s": p.best_time_s} if math.isfinite(p.best_time_s) else {}))
+                   | ({"time_s": p.best_time_s} if math.isfinite(p.best_time_s) else {})
+                   | ({} if p.refined is None else {"refined": p.refined,
+                                                    "refine_evals": p.refine_evals}))
         if progress is not None:
-            progress(min(p.generation / max(p.generations, 1), 1.0))
+            progress(run_fraction(req, p.generation, p.refined or 0))
 
     def choose(objs: np.ndarray, visible_m2: float) -> int:
         time_s, energy_wh = objs[:, 2], objs[:, 3] / 3600.0
@@ -762,6 +769,21 @@ def _plan_ceiling(req: PlanRequest, progress: Callable[[float], None] | None,
     out.update({k: v for k, v in meta.items()
                 if k not in ("schema", "bed", "start", "motions", "bed_file")})
     return _ordered(out)
+
+
+def nsga2_share(req: PlanRequest) -> float:
+    """NSGA-II's share of a ceiling run's evaluations (pop × gens of pop × gens + refine):
+    the progress fraction reaches it after the last generation, 1 after the refinement."""
+    nsga2 = req.pop * req.gens
+    return nsga2 / (nsga2 + req.refine_evals) if req.model == "ceiling" else 1.0
+
+
+def run_fraction(req: PlanRequest, generation: int, refined: int) -> float:
+    """How much of a ceiling run is done after ``generation`` generations and ``refined``
+    evaluations of the refinement (what ``progress`` is given, 0..1)."""
+    share = nsga2_share(req)
+    done = share * min(generation / max(req.gens, 1), 1.0)
+    return min(done + (1.0 - share) * refined / max(req.refine_evals, 1), 1.0)
 
 
 def ceiling_config(req: PlanRequest):

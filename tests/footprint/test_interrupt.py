@@ -99,3 +99,56 @@ def test_folders_made_for_an_interrupted_run_are_removed(tmp_path):
     assert created == [tmp_path / "a", tmp_path / "a" / "b"] and (tmp_path / "a" / "b").is_dir()
     _remove_empty(created)
     assert not (tmp_path / "a").exists()
+
+
+def _wait_for_line(proc: subprocess.Popen, text: str, timeout_s: float) -> list[str]:
+    """stderr lines up to and including the first containing ``text`` (or all by the timeout)."""
+    import select
+
+    lines: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        ready, _, _ = select.select([proc.stderr], [], [], 0.2)
+        if ready:
+            lines.append(proc.stderr.readline())
+            if text in lines[-1]:
+                break
+    return lines
+
+
+@pytest.mark.parametrize(("sig", "to_group", "code"), [
+    (signal.SIGINT, True, 130), (signal.SIGTERM, False, 143)])
+def test_the_refinement_stops_on_the_first_signal_too(tmp_path, sig, to_group, code):
+    """Interrupted in the local refinement after NSGA-II (its progress line seen), with a
+    budget it could not finish in the test's life: the same exit, line and clean-up."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    argv = [sys.executable, "-m", "raptor", "plan", "--bed", "3x2", "--pop", "6", "--gens", "1",
+            "--refine", "100000", "--workers", "2", "--out", str(tmp_path / "plan.json")]
+    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        before = _wait_for_line(proc, "planning: refine ", 60.0)
+        assert before and "planning: refine " in before[-1], "".join(before)
+        workers = wait_for_descendants(proc.pid, 2, 5.0)
+        assert len(workers) >= 2
+        time.sleep(1.0)                              # a few batches into the refinement
+        t0 = time.monotonic()
+        if to_group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        out, err = proc.communicate(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == code, err
+    assert took < 2.0
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"raptor plan: interrupted ({signal.Signals(sig).name}) after")
+    assert f"not written: --out {tmp_path / 'plan.json'}" in last
+    assert out == "" and not (tmp_path / "plan.json").exists()
+    time.sleep(0.3)
+    assert alive(workers) == []

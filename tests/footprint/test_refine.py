@@ -2,6 +2,7 @@
 the selected member's: it must find that direction, keep a front, and be reproducible."""
 
 import numpy as np
+import pytest
 
 from raptor.footprint.refine import SWEEP_SEED, refine
 
@@ -53,8 +54,16 @@ def test_the_planner_spends_the_refinement_and_still_returns_a_front():
 
     base = plan_bed(rectangle(3.0, 2.0), CeilingConfig(), pop=6, gens=1, seed=1, workers=1)
     cfg = replace(CeilingConfig(), refine_evals=24)
-    res = plan_bed(rectangle(3.0, 2.0), cfg, pop=6, gens=1, seed=1, workers=1)
+    seen = []
+    res = plan_bed(rectangle(3.0, 2.0), cfg, pop=6, gens=1, seed=1, workers=1,
+                   progress=seen.append)
     assert res.evaluations >= base.evaluations + 24
+    # the refinement reports its progress as the generations do: after every batch
+    refining = [p for p in seen if p.refined is not None]
+    assert seen[0].refined is None and refining and refining[-1].refined == 24
+    assert all(p.refine_evals == 24 for p in seen)
+    assert [p.refined for p in refining] == sorted({p.refined for p in refining})
+    assert refining[-1].best_time_s == res.objectives[res.selected, 2]
     F = res.objectives[:, [0, 2]]
     assert not any((F[j] <= F[i]).all() and (F[j] < F[i]).any()
                    for i in range(len(F)) for j in range(len(F)))
@@ -64,8 +73,6 @@ def test_the_planner_spends_the_refinement_and_still_returns_a_front():
 
 
 def test_a_request_asks_for_it_by_name_and_a_bad_count_names_the_key():
-    import pytest
-
     from raptor.errors import UsageError
     from raptor.footprint.service import ceiling_config, parse_request
 
@@ -73,3 +80,85 @@ def test_a_request_asks_for_it_by_name_and_a_bad_count_names_the_key():
     assert req.refine_evals == 50 and ceiling_config(req).refine_evals == 50
     with pytest.raises(UsageError, match="refine"):
         parse_request({"bed": {"length_m": 3.0, "width_m": 2.0}, "refine": -1})
+
+
+def test_the_progress_line_says_refine_and_the_fraction_spans_both_phases():
+    from raptor.footprint.cli import Progress
+    from raptor.footprint.service import nsga2_share, parse_request, run_fraction
+
+    req = parse_request({"bed": {"length_m": 3.0, "width_m": 2.0}, "pop": 10, "gens": 4,
+                         "refine": 60})
+    share = nsga2_share(req)
+    assert share == 40 / 100
+    assert run_fraction(req, 2, 0) == pytest.approx(0.2)
+    assert run_fraction(req, 4, 0) == pytest.approx(share)
+    assert run_fraction(req, 4, 30) == pytest.approx(0.7)
+    assert run_fraction(req, 4, 60) == 1.0
+    plain = parse_request({"bed": {"length_m": 3.0, "width_m": 2.0}, "pop": 10, "gens": 4})
+    assert nsga2_share(plain) == 1.0 and run_fraction(plain, 2, 0) == 0.5
+
+    class Pipe:
+        text = ""
+
+        def isatty(self):
+            return False
+
+        def write(self, s):
+            self.text += s
+
+        def flush(self):
+            pass
+
+    t = [0.0]
+    stream = Pipe()
+    progress = Progress(4, stream, clock=lambda: t[0], nsga2_share=share)
+    for gen in range(1, 5):
+        t[0] = 1.0 * gen
+        progress.report({"coverage_fraction": 0.98, "time_s": 90.0})
+        progress(run_fraction(req, gen, 0))
+    assert stream.text == ""                 # a pipe: nothing in the first 5 s
+    assert progress.line(4.0).startswith("planning: gen 4/4   ")   # NSGA-II's share done
+    progress.fraction = run_fraction(req, 2, 0)
+    assert progress.line(4.0).startswith("planning: gen 2/4   ")
+    t[0] = 4.5                               # the refinement starts: a line at once
+    progress.report({"coverage_fraction": 0.985, "time_s": 88.0, "refined": 4,
+                     "refine_evals": 60})
+    progress(run_fraction(req, 4, 4))
+    assert stream.text.splitlines() == [
+        "planning: refine 4/60   best coverage 98.50 % in 88.0 s   0:04 elapsed, ETA 0:06"]
+    t[0] = 12.0
+    progress.report({"coverage_fraction": 0.99, "time_s": 87.0, "refined": 60,
+                     "refine_evals": 60})
+    progress(1.0)
+    assert stream.text.splitlines()[-1] == \
+        "planning: refine 60/60   best coverage 99.00 % in 87.0 s   0:12 elapsed"
+
+
+@pytest.mark.parametrize(("argv", "why"), [
+    (["--refine", "-1"], "must be an integer in [0, 100000], got -1"),
+    (["--refine", "x"], "must be an integer in [0, 100000], got 'x'"),
+    (["--refine", "2.5"], "must be an integer in [0, 100000], got '2.5'"),
+    (["--bed", "4x2", "--model", "true", "--refine", "5"],
+     "only the ceiling planner (the default model) has a local refinement; the true model "
+     "has none"),
+    (["--bed", "4x2", "--model", "paper", "--refine", "5"], "the paper model has none"),
+])
+def test_a_bad_refine_is_refused_before_planning(tmp_path, capsys, argv, why):
+    import time
+
+    from raptor.cli import main
+
+    t0 = time.monotonic()
+    assert main(["plan", *argv, "--pop", "200", "--gens", "500",
+                 "--out", str(tmp_path / "plan.json")]) == 2
+    assert time.monotonic() - t0 < 1.0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("raptor plan: error: --refine: ")
+    assert why in err[0]
+    assert not (tmp_path / "plan.json").exists()
+
+
+def test_refine_zero_is_accepted_with_any_model():
+    from raptor.footprint.service import parse_request
+
+    assert parse_request({"model": "true", "refine": 0}).refine_evals == 0
