@@ -82,6 +82,7 @@ from raptor.footprint.coverage_raster import (
 from raptor.footprint.cspace import CSpace
 from raptor.footprint.order import Roadmap, Tour, solve_order
 from raptor.footprint.pockets import Pocket, find_pockets
+from raptor.footprint.refine import refine
 from raptor.footprint.row_order import RowOrder, distinct, drive_order
 from raptor.footprint.sweep import RobotBody, plan_moves
 from raptor.footprint.true_model import PAPER_BOUNDS
@@ -125,12 +126,16 @@ class CeilingConfig:
     #: a pocket scan is driven only when it sees at least this much per second it costs
     #: (the rows see ~0.1 m²/s: coverage is worth more than time, but not at any price)
     pocket_rate_m2_s: float = 0.005
+    #: evaluations of the local refinement after NSGA-II (:mod:`raptor.footprint.refine`),
+    #: shared by the seed directions; 0 turns it off
+    refine_evals: int = 0
 
     def __post_init__(self) -> None:
         checks = {"clearance_m": self.clearance_m >= 0, "tracking_m": self.tracking_m >= 0,
                   "resolution_m": self.resolution_m >= 0, "pitch_m": self.pitch_m >= 0,
                   "pocket_min_m2": self.pocket_min_m2 >= 0,
                   "pocket_rate_m2_s": self.pocket_rate_m2_s >= 0,
+                  "refine_evals": self.refine_evals >= 0,
                   "robust_from_fraction": 0.0 <= self.robust_from_fraction <= 1.0,
                   "mount_bounds": len(self.mount_bounds) == 4
                   and all(lo <= hi for lo, hi in self.mount_bounds)}
@@ -1007,6 +1012,10 @@ class Progress:
     best_time_s: float
     evaluations: int
     elapsed_s: float
+    #: evaluations of the local refinement done so far (None during NSGA-II), of
+    #: ``refine_evals``
+    refined: int | None = None
+    refine_evals: int = 0
 
 
 @dataclass
@@ -1106,7 +1115,8 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
              progress: Callable[[Progress], None] | None = None,
              select: Callable[[np.ndarray, float], int] | None = None) -> CeilingResult:
     """NSGA-II over :data:`VARIABLES` on the four :data:`OBJECTIVES` of ``bed``. Same seed →
-    same front. ``progress`` after every generation; ``select(objectives, visible_m2)`` picks
+    same front. ``progress`` after every generation and every batch of the refinement;
+    ``select(objectives, visible_m2)`` picks
     the plan (default :func:`select_default`)."""
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.core.callback import Callback
@@ -1134,18 +1144,21 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
 
     pick = select or select_default
 
+    def emit(F: np.ndarray, generation: int, evaluations: int, refined: int | None) -> None:
+        if progress is None:
+            return
+        cov = 1.0 - F[:, 0] / max(ctx.visible_m2, 1e-12)
+        try:           # the time of the plan the selection would pick now, by the same rule
+            time_s = float(F[pick(F, ctx.visible_m2), 2])
+        except UsageError:                         # no member meets the request's limits yet
+            time_s = math.nan
+        progress(Progress(generation, gens, float(cov.max()), time_s, evaluations,
+                          time.perf_counter() - t0, refined, cfg.refine_evals))
+
     class _Cb(Callback):
         def notify(self, algorithm):
-            if progress is None:
-                return
-            F = algorithm.opt.get("full")
-            cov = 1.0 - F[:, 0] / max(ctx.visible_m2, 1e-12)
-            try:       # the time of the plan the selection would pick now, by the same rule
-                time_s = float(F[pick(F, ctx.visible_m2), 2])
-            except UsageError:                     # no member meets the request's limits yet
-                time_s = math.nan
-            progress(Progress(int(algorithm.n_gen), gens, float(cov.max()), time_s,
-                              int(algorithm.evaluator.n_eval), time.perf_counter() - t0))
+            emit(algorithm.opt.get("full"), int(algorithm.n_gen),
+                 int(algorithm.evaluator.n_eval), None)
 
     try:
         seeds, screened = _screen(candidates, pool, search, max(1, pop // 2))
@@ -1154,12 +1167,26 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
         res = minimize(_Problem(), NSGA2(pop_size=pop, sampling=init, eliminate_duplicates=True),
                        ("n_gen", gens), seed=seed, callback=_Cb(), verbose=False)
         n_eval = int(res.algorithm.evaluator.n_eval) + screened
+        seen = [np.atleast_2d(res.opt.get("full"))]
+
+        def refining(x: np.ndarray) -> np.ndarray:
+            """An evaluation of the refinement, reported as progress like a generation."""
+            f = pool.evaluate(x)
+            seen.append(f)
+            done = sum(len(s) for s in seen[1:])
+            emit(np.vstack(seen), gens, n_eval - screened + done, done)
+            return f
+
+        X, F, refined = refine(np.atleast_2d(res.X), seen[0],
+                               refining, lambda f: pick(f, ctx.visible_m2), lo, hi,
+                               len(ctx.seed_angles()), cfg.refine_evals, 2 * workers,
+                               np.random.default_rng(seed), search,
+                               COVERAGE_MARGIN * ctx.visible_m2)
+        n_eval += refined
     except BaseException:
         pool.close(abort=True)
         raise
     pool.close()
-    X = np.atleast_2d(res.X)
-    F = np.atleast_2d(res.opt.get("full"))
     order = np.argsort(F[:, 2])
     X, F = X[order], F[order]
     i = _confirm_floor(X, F, ctx, (select or select_default)(F, ctx.visible_m2),
