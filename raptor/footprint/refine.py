@@ -71,12 +71,10 @@ def refine(X: np.ndarray, F: np.ndarray, evaluate: Callable[[np.ndarray], np.nda
         if score(out[best]) < w.score:
             w.x, w.score = trial[best], score(out[best])
 
-    walks = []
-    for k in range(n_seeds):
-        x = start.copy()
-        x[SWEEP_SEED], x[SWEEP_OFFSET] = k + 0.5, 0.0
-        f = evaluate(x[None, :])
-        walks.append(_Walk(x, score(f[0]), [x[None, :]], [f]))
+    starts = np.repeat(start[None, :], n_seeds, axis=0)
+    starts[:, SWEEP_SEED], starts[:, SWEEP_OFFSET] = np.arange(n_seeds) + 0.5, 0.0
+    walks = [_Walk(x, score(f), [x[None, :]], [f[None, :]])
+             for x, f in zip(starts, evaluate(starts), strict=True)]
     spent = n_seeds
     first = max(0, int(evals * FIRST_ROUND) - spent) // n_seeds
     for w in walks:
