@@ -3,6 +3,9 @@ installed, else /proc)."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import time
 from pathlib import Path
 
 
@@ -57,3 +60,15 @@ def wait_for_descendants(pid: int, n: int, timeout_s: float) -> list[int]:
             return kids
         time.sleep(0.1)
 
+
+
+def signal_and_wait(proc: subprocess.Popen, sig: int, to_group: bool) -> tuple[str, str, float]:
+    """Send ``sig`` as a terminal's Ctrl-C does (to the process group) or as ``kill PID`` does
+    (to the process), then wait ≤ 10 s for it to end: its stdout, stderr and how long it took."""
+    t0 = time.monotonic()
+    if to_group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    out, err = proc.communicate(timeout=10)
+    return out, err, time.monotonic() - t0

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.footprint.proctree import alive, wait_for_descendants
+from tests.footprint.proctree import alive, signal_and_wait, wait_for_descendants
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,6 +25,27 @@ def _start(tmp_path: Path, bed: list[str]) -> subprocess.Popen:
     # a session of its own, so that a signal to its group is what a terminal's Ctrl-C does
     return subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _kill_if_alive(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def _assert_stopped_cleanly(proc: subprocess.Popen, sig: int, code: int, out: str, err: str,
+                            took: float, tmp_path: Path, workers: list[int]) -> None:
+    """Exit ``code`` within 2 s, no traceback, the last line names the signal and the plan not
+    written, nothing written, no worker left."""
+    assert proc.returncode == code, err
+    assert took < 2.0
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"raptor plan: interrupted ({signal.Signals(sig).name}) after")
+    assert f"not written: --out {tmp_path / 'plan.json'}" in last
+    assert out == "" and not (tmp_path / "plan.json").exists()
+    time.sleep(0.3)
+    assert alive(workers) == []
 
 
 @pytest.mark.parametrize(("sig", "to_group", "code", "bed"), [
@@ -41,27 +62,10 @@ def test_first_signal_stops_the_plan_and_its_workers(tmp_path, sig, to_group, co
         workers = wait_for_descendants(proc.pid, 2, 20.0)
         assert len(workers) >= 2, proc.stderr.read() if proc.poll() is not None else workers
         time.sleep(1.0)                 # inside the search, workers evaluating
-        t0 = time.monotonic()
-        if to_group:
-            os.killpg(proc.pid, sig)
-        else:
-            proc.send_signal(sig)
-        out, err = proc.communicate(timeout=10)
-        took = time.monotonic() - t0
+        out, err, took = signal_and_wait(proc, sig, to_group)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == code, err
-    assert took < 2.0
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert lines[-1].startswith(f"raptor plan: interrupted ({signal.Signals(sig).name}) after")
-    assert f"not written: --out {tmp_path / 'plan.json'}" in lines[-1]
-    assert out == ""
-    assert not (tmp_path / "plan.json").exists()
-    time.sleep(0.3)
-    assert alive(workers) == []
+        _kill_if_alive(proc)
+    _assert_stopped_cleanly(proc, sig, code, out, err, took, tmp_path, workers)
 
 
 def test_unwritable_outputs_are_refused_before_the_search(tmp_path, capsys):
@@ -132,23 +136,7 @@ def test_the_refinement_stops_on_the_first_signal_too(tmp_path, sig, to_group, c
         workers = wait_for_descendants(proc.pid, 2, 5.0)
         assert len(workers) >= 2
         time.sleep(1.0)                              # a few batches into the refinement
-        t0 = time.monotonic()
-        if to_group:
-            os.killpg(proc.pid, sig)
-        else:
-            proc.send_signal(sig)
-        out, err = proc.communicate(timeout=10)
-        took = time.monotonic() - t0
+        out, err, took = signal_and_wait(proc, sig, to_group)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == code, err
-    assert took < 2.0
-    assert "Traceback" not in err
-    last = err.strip().splitlines()[-1]
-    assert last.startswith(f"raptor plan: interrupted ({signal.Signals(sig).name}) after")
-    assert f"not written: --out {tmp_path / 'plan.json'}" in last
-    assert out == "" and not (tmp_path / "plan.json").exists()
-    time.sleep(0.3)
-    assert alive(workers) == []
+        _kill_if_alive(proc)
+    _assert_stopped_cleanly(proc, sig, code, out, err, took, tmp_path, workers)

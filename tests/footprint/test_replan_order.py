@@ -18,7 +18,7 @@ from raptor.footprint.replan_order import best_order, reorder, units_of
 from raptor.mission.obstacles import ObstacleStore
 from raptor.mission.replan_local import replan_rest
 from raptor.plan import MotionRole, Plan, Pose2D, Rotate, Straight
-from tests.mission.util import zigzag_rows
+from tests.mission.util import row_lengths_m, zigzag_rows
 
 
 def euclid(pts: np.ndarray) -> np.ndarray:
@@ -118,15 +118,8 @@ def test_a_mark_across_two_rows_is_passed_once_not_twice(tmp_path, monkeypatch, 
     assert sides(old) == ["L", "R", "L"]                   # out past the mark and back
     assert sides(new) == ["L", "R"]                        # one side, then the other
     assert path_m(new) < path_m(old) - 0.5
-    assert row_lengths(new) == pytest.approx(row_lengths(old))   # the same rows kept
+    assert row_lengths_m(new) == pytest.approx(row_lengths_m(old))   # the same rows kept
 
-
-def row_lengths(plan: Plan) -> dict[int, float]:
-    out: dict[int, float] = {}
-    for m in plan.motions:
-        if isinstance(m, Straight) and m.row is not None:
-            out[m.row] = out.get(m.row, 0.0) + m.length_m
-    return out
 
 
 @pytest.mark.parametrize("which", ["local", "service"])

@@ -154,7 +154,7 @@ def test_serve_stops_on_the_first_signal_mid_plan_and_leaves_nothing(tmp_path, s
     """A true-model plan under way (a service worker and its own 2-process pool): the first
     Ctrl-C (to the group, as a terminal sends it) or SIGTERM (to the service) ends everything
     within 2 s, exit 128 + signal, one line, no traceback, no process left."""
-    from tests.footprint.proctree import alive, descendants, wait_for_descendants
+    from tests.footprint.proctree import alive, descendants, signal_and_wait, wait_for_descendants
     from tests.link.procs import PY, ROOT, _first_line, router_process
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -175,13 +175,7 @@ def test_serve_stops_on_the_first_signal_mid_plan_and_leaves_nothing(tmp_path, s
             time.sleep(1.0)
             kids = descendants(serve.pid)
             assert len(kids) >= 4, kids
-            t0 = time.monotonic()
-            if to_group:
-                os.killpg(serve.pid, sig)
-            else:
-                serve.send_signal(sig)
-            _, err = serve.communicate(timeout=10)
-            took = time.monotonic() - t0
+            _, err, took = signal_and_wait(serve, sig, to_group)
         finally:
             for p in (serve, ctl):
                 if p is not None and p.poll() is None:
