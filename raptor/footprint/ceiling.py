@@ -1177,8 +1177,9 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
             emit(np.vstack(seen), gens, n_eval - screened + done, done)
             return f
 
-        X, F, refined = refine(np.atleast_2d(res.X), seen[0],
-                               refining, lambda f: pick(f, ctx.visible_m2), lo, hi,
+        X, F, refined = refine(np.atleast_2d(res.X), seen[0],      # from the default's pick,
+                               refining, lambda f: select_default(f, ctx.visible_m2),  # so the
+                               lo, hi,                            # front is any rule's to use
                                len(ctx.seed_angles()), cfg.refine_evals, 2 * workers,
                                np.random.default_rng(seed), search,
                                COVERAGE_MARGIN * ctx.visible_m2)

@@ -72,6 +72,23 @@ def test_the_planner_spends_the_refinement_and_still_returns_a_front():
     assert sel[0] <= ref[0] + 0.005 * res.visible_m2   # the rule: not worse beyond its margin
 
 
+
+def test_the_refined_front_is_the_same_whatever_rule_then_selects_from_it():
+    """The walks start from the default rule's pick, not the requested rule's: a user who
+    asks for ``--max-time`` chooses from the front the default would have had (here a rule
+    that picks the slowest member, far from the default's start)."""
+    from dataclasses import replace
+
+    from raptor.bed import rectangle
+    from raptor.footprint.ceiling import CeilingConfig, plan_bed
+
+    cfg = replace(CeilingConfig(), refine_evals=16)
+    default = plan_bed(rectangle(3.0, 2.0), cfg, pop=6, gens=1, seed=1, workers=1)
+    slowest = plan_bed(rectangle(3.0, 2.0), cfg, pop=6, gens=1, seed=1, workers=1,
+                       select=lambda F, visible_m2: int(np.argmax(F[:, 2])))
+    assert np.array_equal(default.objectives, slowest.objectives)
+    assert slowest.objectives[slowest.selected, 2] == slowest.objectives[:, 2].max()
+
 def test_a_request_asks_for_it_by_name_and_a_bad_count_names_the_key():
     from raptor.errors import UsageError
     from raptor.footprint.service import ceiling_config, parse_request
