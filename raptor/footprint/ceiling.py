@@ -1177,9 +1177,12 @@ def plan_bed(bed: Bed, cfg: CeilingConfig | None = None, *, pop: int = 40, gens:
             emit(np.vstack(seen), gens, n_eval - screened + done, done)
             return f
 
-        X, F, refined = refine(np.atleast_2d(res.X), seen[0],      # from the default's pick,
-                               refining, lambda f: select_default(f, ctx.visible_m2),  # so the
-                               lo, hi,                            # front is any rule's to use
+        def default_pick(f: np.ndarray) -> int:
+            """Where the walks start, whatever ``select`` is: the refined front is then the
+            same for every rule, which chooses from it."""
+            return select_default(f, ctx.visible_m2)
+
+        X, F, refined = refine(np.atleast_2d(res.X), seen[0], refining, default_pick, lo, hi,
                                len(ctx.seed_angles()), cfg.refine_evals, 2 * workers,
                                np.random.default_rng(seed), search,
                                COVERAGE_MARGIN * ctx.visible_m2)
