@@ -52,43 +52,39 @@ def refine(X: np.ndarray, F: np.ndarray, evaluate: Callable[[np.ndarray], np.nda
         return X, F, 0
     from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
-    start = X[pick(F)]
-    weight = weight_share / max(float(F[pick(F), 2]), 1e-9)
+    i = pick(F)
+    start = X[i]
+    weight = weight_share / max(float(F[i, 2]), 1e-9)
     free = [k for k in range(len(lo)) if k not in (SWEEP_SEED, SWEEP_OFFSET) and hi[k] > lo[k]]
 
     def score(f: np.ndarray) -> float:
         return float(f[0] + weight * f[2])
 
-    def step(w: _Walk, n: int) -> None:
-        trial = np.repeat(w.x[None, :], n, axis=0)
-        for row in trial:
-            for j in rng.choice(free, size=int(rng.integers(1, 4)), replace=False):
-                row[j] = np.clip(row[j] + rng.normal(0.0, SIGMA) * (hi[j] - lo[j]), lo[j], hi[j])
-        out = evaluate(trial)
-        w.seen_x.append(trial)
-        w.seen_f.append(out)
-        best = int(np.argmin([score(f) for f in out]))
-        if score(out[best]) < w.score:
-            w.x, w.score = trial[best], score(out[best])
+    def walk(w: _Walk, evals: int) -> None:
+        """``evals`` evaluations of ``w``, in batches of ``batch`` trials."""
+        for k in range(0, evals, batch):
+            trial = np.repeat(w.x[None, :], min(batch, evals - k), axis=0)
+            for row in trial:
+                for j in rng.choice(free, size=int(rng.integers(1, 4)), replace=False):
+                    row[j] = np.clip(row[j] + rng.normal(0.0, SIGMA) * (hi[j] - lo[j]),
+                                     lo[j], hi[j])
+            out = evaluate(trial)
+            w.seen_x.append(trial)
+            w.seen_f.append(out)
+            best = int(np.argmin([score(f) for f in out]))
+            if score(out[best]) < w.score:
+                w.x, w.score = trial[best], score(out[best])
 
     starts = np.repeat(start[None, :], n_seeds, axis=0)
     starts[:, SWEEP_SEED], starts[:, SWEEP_OFFSET] = np.arange(n_seeds) + 0.5, 0.0
     walks = [_Walk(x, score(f), [x[None, :]], [f[None, :]])
              for x, f in zip(starts, evaluate(starts), strict=True)]
-    spent = n_seeds
-    first = max(0, int(evals * FIRST_ROUND) - spent) // n_seeds
+    first = max(0, int(evals * FIRST_ROUND) - n_seeds) // n_seeds
     for w in walks:
-        done = 0
-        while done < first:
-            n = min(batch, first - done)
-            step(w, n)
-            done += n
-        spent += done
-    best = min(walks, key=lambda w: w.score)
-    while spent < evals:
-        n = min(batch, evals - spent)
-        step(best, n)
-        spent += n
+        walk(w, first)
+    spent = n_seeds + first * n_seeds
+    walk(min(walks, key=lambda w: w.score), max(0, evals - spent))
+    spent = max(spent, evals)
     X = np.vstack([X, *(x for w in walks for x in w.seen_x)])
     F = np.vstack([F, *(f for w in walks for f in w.seen_f)])
     _, first_of = np.unique(F[:, search], axis=0, return_index=True)
